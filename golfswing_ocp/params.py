@@ -20,6 +20,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from .errors import InputError
+
 __all__ = [
     "Arm",
     "Club",
@@ -35,14 +37,16 @@ __all__ = [
 ]
 
 
-class ProblemFileError(ValueError):
+class ProblemFileError(InputError):
     """A problem file is malformed. The message names the file, the line and the key."""
 
     def __init__(self, path: Path | str, key: str, message: str, line: int | None = None):
         self.path = Path(path)
         self.key = key
         self.line = line
-        where = f"{self.path}" + (f", line {line}" if line else "") + (f", key '{key}'" if key else "")
+        where = (
+            f"{self.path}" + (f", line {line}" if line else "") + (f", key '{key}'" if key else "")
+        )
         super().__init__(f"{where}: {message}")
 
 
@@ -143,7 +147,9 @@ class _Reader:
             if isinstance(item, bool) or not isinstance(item, int | float):
                 raise self._err(key, f"must hold numbers, got {item!r}")
             if not math.isfinite(item) or (nonneg and item < 0):
-                raise self._err(key, f"entries must be finite{' and >= 0' if nonneg else ''}, got {item}")
+                raise self._err(
+                    key, f"entries must be finite{' and >= 0' if nonneg else ''}, got {item}"
+                )
             out.append(float(item))
         return tuple(out)
 
@@ -170,7 +176,9 @@ def _read_toml(path: Path) -> tuple[str, dict[str, Any]]:
         return text, tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         m = re.search(r"line (\d+)", str(exc))
-        raise ProblemFileError(path, "", f"not valid TOML: {exc}", int(m.group(1)) if m else None) from exc
+        raise ProblemFileError(
+            path, "", f"not valid TOML: {exc}", int(m.group(1)) if m else None
+        ) from exc
 
 
 # --------------------------------------------------------------------------------------------

@@ -18,6 +18,7 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import brentq
 
+from .errors import InputError
 from .model import NX, Model, build_model, club_modes, parameter_vector
 from .params import Subject
 
@@ -34,8 +35,8 @@ TorqueFn = Callable[[np.ndarray], np.ndarray]
 CHUNK = 500  # steps per mapaccum call: 50 ms of swing at the paper's dt
 
 
-class NoImpactError(RuntimeError):
-    """The head never reached the ball within t_max."""
+class NoImpactError(InputError):
+    """The head never reached the ball within t_max: the subject or its torque cannot hit."""
 
 
 def initial_state(subject: Subject) -> np.ndarray:
@@ -190,8 +191,12 @@ def simulate(
         U = stage_inputs(tau1, wrist_torque, done * dt, dt, n)
         X = np.array(_chunk_fn(model, n, backend)(chunks[-1][-1], U, p, dt)).T
         if not np.all(np.isfinite(X)):
-            raise FloatingPointError(f"{subject.name}: the state became non-finite near t = {done * dt:.4f} s")
-        ang = np.unwrap(np.concatenate([[polar[-1]], np.array(model.head.map(n)(X.T, p)[2]).ravel()]))[1:]
+            raise FloatingPointError(
+                f"{subject.name}: the state became non-finite near t = {done * dt:.4f} s"
+            )
+        ang = np.unwrap(
+            np.concatenate([[polar[-1]], np.array(model.head.map(n)(X.T, p)[2]).ravel()])
+        )[1:]
         chunks.append(X)
         polar.extend(ang.tolist())
         done += n

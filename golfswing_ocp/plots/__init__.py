@@ -1,0 +1,1 @@
+"""Figures, one module per concept (swing, impedance, ocp, identify, sweep). Matplotlib, Agg."""

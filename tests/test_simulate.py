@@ -1,0 +1,80 @@
+"""The simulator: SPEC 4's check value, events located inside the step, errors that say so."""
+
+import math
+
+import numpy as np
+import pytest
+
+from golfswing_ocp.cbuild import find_compiler
+from golfswing_ocp.model import build_model
+from golfswing_ocp.params import load_subject
+from golfswing_ocp.simulate import NoImpactError, simulate
+
+
+@pytest.fixture(scope="module")
+def robot_swing():
+    return simulate(load_subject("R"))  # the robot replays H1's 25 N m trapezoid
+
+
+def test_spec_check_value_of_an_independent_derivation(robot_swing):
+    r = robot_swing
+    assert r.impact_time == pytest.approx(0.30869, abs=1e-5)
+    assert r.head_speed == pytest.approx(22.516, abs=1e-3)
+    assert math.degrees(r.x[-1, 0]) == pytest.approx(266.78, abs=0.01)
+    assert math.degrees(r.x[-1, 1]) == pytest.approx(-6.31, abs=0.01)
+    assert r.release_time == pytest.approx(0.1735, abs=5e-4)
+
+
+def test_impact_is_located_inside_the_step(robot_swing):
+    r, model = robot_swing, build_model()
+    polar = float(model.head(r.x[-1], r.p)[2]) % (2 * math.pi)
+    assert polar == pytest.approx(math.radians(270.0), abs=1e-10)
+    steps = r.impact_time / r.meta["dt"]
+    assert abs(steps - round(steps)) > 1e-6  # not snapped to the grid
+    assert r.t[-2] < r.impact_time < r.t[-2] + r.meta["dt"]
+
+
+def test_release_is_the_end_of_the_contact_interval(robot_swing):
+    r, model = robot_swing, build_model()
+    margin = np.array(model.stopper.map(r.t.size)(r.x.T, r.p)[1]).ravel()
+    on = r.t[margin > 0]
+    assert on.max() <= r.release_time < on.max() + r.meta["dt"]
+    assert np.all(margin[r.t > r.release_time] <= 0)  # for good
+
+
+def test_head_speed_is_the_tip_velocity_with_bending(robot_swing):
+    r, model = robot_swing, build_model()
+    # second route: finite difference of the head position over the last full steps
+    pos = np.array(model.head.map(r.t.size)(r.x.T, r.p)[0]).T
+    v_fd = np.linalg.norm((pos[-2] - pos[-4]) / (r.t[-2] - r.t[-4]))
+    assert v_fd == pytest.approx(r.head_speed, rel=2e-3)
+
+
+def test_paper_fig11_observation():
+    """H1 and H2 club motions almost the same, H3's different; the arm motions all differ."""
+    res = {n: simulate(load_subject(n)) for n in ("H1", "H2", "H3")}
+    tc = np.arange(0.0, min(r.impact_time for r in res.values()), 1e-3)
+    beta = {n: np.degrees(np.interp(tc, r.t, r.beta)) for n, r in res.items()}
+    theta = {n: np.degrees(np.interp(tc, r.t, r.theta)) for n, r in res.items()}
+    d12 = np.abs(beta["H1"] - beta["H2"]).max()
+    d13 = np.abs(beta["H1"] - beta["H3"]).max()
+    assert d12 < 3.0 and d13 > 3 * d12
+    assert np.abs(theta["H1"] - theta["H2"]).max() > 5.0
+    # the golfers reach the ball about 0.1 s after their torque ended (SPEC 4)
+    for r in res.values():
+        assert 0.05 < r.impact_time - 0.29 < 0.15
+
+
+def test_a_swing_that_never_arrives_is_an_error():
+    s = load_subject("H3")
+    with pytest.raises(NoImpactError, match="never reached the ball angle 270.0 deg"):
+        simulate(s, t_max=0.2)
+    with pytest.raises(NoImpactError):
+        simulate(s, torque=lambda t: 0.0 * t)
+
+
+@pytest.mark.skipif(find_compiler() is None, reason="no C compiler on this machine")
+def test_compiled_backend_matches_the_virtual_machine(robot_swing):
+    c = simulate(load_subject("R"), backend="compiled")
+    assert c.x == pytest.approx(robot_swing.x, abs=1e-10)
+    assert c.impact_time == pytest.approx(robot_swing.impact_time, abs=1e-12)
