@@ -31,6 +31,7 @@ from .modes import ModeSet, solve_modes
 from .params import Club, Subject
 
 __all__ = [
+    "NU",
     "NX",
     "PARAM_NAMES",
     "STATE_NAMES",
@@ -85,6 +86,7 @@ def club_modes(club: Club) -> ModeSet:
     return _modes_cached(club.a3, club.rho, club.EI, club.mR, club.JR)
 
 
+@lru_cache(maxsize=256)
 def club_moments(club: Club) -> dict[str, float]:
     """Mass moments of the club about the wrist and the modal integrals, as named numbers."""
     m = club_modes(club)
@@ -119,7 +121,7 @@ def parameter_vector(
     ``eps_gap`` (rad) and ``eps_force`` (N m) are the smoothing widths used only by the
     smooth contact model (optimisation); the hard model ignores them.
     """
-    values = club_moments(subject.club) | {
+    values = dict(club_moments(subject.club)) | {
         "J1": subject.arm.J1,
         "m1l1": subject.arm.m1 * subject.arm.l1,
         "a1": subject.arm.a1,

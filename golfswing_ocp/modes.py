@@ -22,7 +22,8 @@ from scipy.optimize import brentq
 
 __all__ = ["ModeSet", "frequency_determinant", "solve_modes", "wavenumbers"]
 
-_GAUSS_POINTS = 96  # shapes are entire functions; 96 points integrate them to round-off
+# shapes are entire functions; 96 Gauss-Legendre points integrate them to round-off
+_GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(96)
 
 
 def frequency_determinant(z: float, mu: float, eta: float) -> float:
@@ -96,8 +97,7 @@ class ModeSet:
         return out
 
     def _quad(self) -> tuple[np.ndarray, np.ndarray]:
-        xg, wg = np.polynomial.legendre.leggauss(_GAUSS_POINTS)
-        return 0.5 * self.length * (xg + 1.0), 0.5 * self.length * wg
+        return 0.5 * self.length * (_GAUSS_X + 1.0), 0.5 * self.length * _GAUSS_W
 
     @property
     def tip(self) -> np.ndarray:

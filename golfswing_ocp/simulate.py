@@ -19,7 +19,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from .errors import InputError
-from .model import NX, Model, build_model, club_modes, parameter_vector
+from .model import NU, NX, Model, build_model, club_modes, parameter_vector
 from .params import Subject
 
 __all__ = [
@@ -62,7 +62,21 @@ def stage_inputs(
 
 @lru_cache(maxsize=16)
 def _chunk_fn(model: Model, n: int, backend: str) -> ca.Function:
-    fn = model.step.mapaccum(f"swing_chunk_{model.contact}_{n}", n)
+    """``n`` RK4 steps (mapaccum) followed by the monitor of every state they reach."""
+    steps = model.step.mapaccum(f"swing_steps_{model.contact}_{n}", n)
+    # p and h are declared once per chunk, not stacked per step as mapaccum's own inputs are
+    x0, p, h = ca.MX.sym("x0", NX), ca.MX.sym("p", model.step.size_in(2)), ca.MX.sym("h")
+    U = ca.MX.sym("U", *steps.size_in(1))
+    X = steps(x0, U, p, h)
+    _, _, polar, y_tip = model.head.map(n)(X, p)
+    tau_stop, margin = model.stopper.map(n)(X, p)
+    fn = ca.Function(
+        f"swing_chunk_{model.contact}_{n}",
+        [x0, U, p, h],
+        [X, ca.vertcat(polar, y_tip, tau_stop, margin)],
+        ["x0", "U", "p", "h"],
+        ["X", "monitor"],
+    )
     if backend == "vm":
         return fn
     if backend == "compiled":
@@ -70,6 +84,43 @@ def _chunk_fn(model: Model, n: int, backend: str) -> ca.Function:
 
         return compile_function(fn)
     raise ValueError(f"backend must be 'vm' or 'compiled', got {backend!r}")
+
+
+class _Buffered:
+    """Zero-copy evaluation of a casadi.Function through ``Function.buffer()``.
+
+    SWIG's conversion of numpy arguments costs more than the compiled integration itself, so the
+    inputs and outputs are bound once as contiguous arrays (CasADi reads them column-major).
+    One instance per simulate() call: the bound arrays are its state, so it is never shared.
+    """
+
+    def __init__(self, fn: ca.Function):
+        self.buf, self._eval = fn.buffer()
+        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self.shapes = [fn.size_out(i) for i in range(fn.n_out())]
+        for i, a in enumerate(self.args):
+            self.buf.set_arg(i, a)
+        for i, r in enumerate(self.res):
+            self.buf.set_res(i, r)
+
+    def __call__(self, *args: np.ndarray | float) -> list[np.ndarray]:
+        """Outputs as (columns, rows) arrays, i.e. transposed: one row per mapped evaluation."""
+        for a, v in zip(self.args, args, strict=True):
+            a[:] = np.ravel(v, order="F")
+        self._eval()
+        return [r.reshape(c, rw).copy() for r, (rw, c) in zip(self.res, self.shapes, strict=True)]
+
+
+@lru_cache(maxsize=4)
+def _probe_fn(model: Model) -> ca.Function:
+    """A partial RK4 step and the event functions at its end, in one call."""
+    x, p, h = ca.MX.sym("x", NX), ca.MX.sym("p", model.step.size_in(2)), ca.MX.sym("h")
+    U = ca.MX.sym("U", NU, 3)
+    x_next = model.step(x, U, p, h)
+    polar = model.head(x_next, p)[2]
+    margin = model.stopper(x_next, p)[1]
+    return ca.Function("swing_probe", [x, U, p, h], [x_next, ca.vertcat(polar, margin)])
 
 
 def integrate(
@@ -85,12 +136,14 @@ def integrate(
 ) -> np.ndarray:
     """States after each of ``n_steps`` RK4 steps from ``x0``: an (n_steps + 1, NX) array."""
     out = [np.asarray(x0, dtype=float)[None, :]]
+    runners: dict[int, _Buffered] = {}
     done = 0
     while done < n_steps:
         n = min(CHUNK, n_steps - done)
+        if n not in runners:
+            runners[n] = _Buffered(_chunk_fn(model, n, backend))
         U = stage_inputs(tau1, tau2, t0 + done * dt, dt, n)
-        X = np.array(_chunk_fn(model, n, backend)(out[-1][-1], U, p, dt)).T
-        out.append(X)
+        out.append(runners[n](out[-1][-1], U, p, dt)[0])
         done += n
     return np.vstack(out)
 
@@ -182,46 +235,48 @@ def simulate(
     ball = subject.swing.ball_angle
     n_max = int(math.ceil(t_max / dt - 1e-9))
 
-    chunks = [initial_state(subject)[None, :]]
-    polar = [float(model.head(chunks[0][0], p)[2])]
-    k_hit = None
-    done = 0
-    while done < n_max:
+    x0 = initial_state(subject)
+    _, _, polar0, y0 = model.head(x0, p)
+    tau0, margin0 = (float(v) for v in model.stopper(x0, p))
+    chunks, monitors = [x0[None, :]], [np.array([[float(polar0)], [float(y0)], [tau0], [margin0]])]
+    runners: dict[int, _Buffered] = {}
+    done, hit = 0, False
+    while done < n_max and not hit:
         n = min(CHUNK, n_max - done)
+        if n not in runners:
+            runners[n] = _Buffered(_chunk_fn(model, n, backend))
         U = stage_inputs(tau1, wrist_torque, done * dt, dt, n)
-        X = np.array(_chunk_fn(model, n, backend)(chunks[-1][-1], U, p, dt)).T
+        X, mon = runners[n](chunks[-1][-1], U, p, dt)
+        mon = mon.T
         if not np.all(np.isfinite(X)):
-            raise FloatingPointError(
-                f"{subject.name}: the state became non-finite near t = {done * dt:.4f} s"
-            )
-        ang = np.unwrap(
-            np.concatenate([[polar[-1]], np.array(model.head.map(n)(X.T, p)[2]).ravel()])
-        )[1:]
+            raise FloatingPointError(f"{subject.name}: non-finite state near t = {done * dt:.4f} s")
+        mon[0] = np.unwrap(np.concatenate([[monitors[-1][0, -1]], mon[0]]))[1:]
         chunks.append(X)
-        polar.extend(ang.tolist())
+        monitors.append(mon)
         done += n
-        if ang[-1] >= ball:
-            k_hit = int(np.argmax(np.asarray(polar) >= ball)) - 1  # step that crosses
-            break
-    if k_hit is None:
+        hit = mon[0, -1] >= ball
+    polar, y_tip, tau_stop, margin = np.hstack(monitors)
+    if not hit:
         raise NoImpactError(
             f"{subject.name}: the club head never reached the ball angle "
             f"{math.degrees(ball):.1f} deg within t_max = {t_max} s "
-            f"(it got to {math.degrees(max(polar)):.1f} deg)"
+            f"(it got to {math.degrees(polar.max()):.1f} deg)"
         )
+    k_hit = int(np.argmax(polar >= ball)) - 1  # the step that crosses the ball angle
     X = np.vstack(chunks)[: k_hit + 1]
-    polar_arr = np.asarray(polar[: k_hit + 1])
 
-    def partial(k: int, h: float) -> np.ndarray:
-        U = stage_inputs(tau1, wrist_torque, k * dt, dt, 1, h=h)
-        return np.array(model.step(X[k], U, p, h)).ravel()
+    probe = _Buffered(_probe_fn(model))
+
+    def partial(k: int, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """State after a step of length h from X[k], and (polar angle, stopper margin) there."""
+        x_next, events = probe(X[k], stage_inputs(tau1, wrist_torque, k * dt, dt, 1, h=h), p, h)
+        return x_next.ravel(), events.ravel()
 
     def head_gap(h: float) -> float:
-        a = float(model.head(partial(k_hit, h), p)[2])
-        return _unwrap_near(a, polar_arr[k_hit]) - ball
+        return _unwrap_near(partial(k_hit, h)[1][0], polar[k_hit]) - ball
 
     h_hit = brentq(head_gap, 0.0, dt, xtol=1e-14 * max(dt, 1.0), rtol=1e-15)
-    x_hit = partial(k_hit, h_hit)
+    x_hit = partial(k_hit, h_hit)[0]
     t_hit = k_hit * dt + h_hit
     t = np.append(dt * np.arange(k_hit + 1), t_hit)
     x = np.vstack([X, x_hit])
@@ -230,10 +285,10 @@ def simulate(
     if wrist_torque is not None:
         u[:, 1] = wrist_torque(t)
 
-    tau_stop, margin = (np.array(v).ravel() for v in model.stopper.map(t.size)(x.T, p))
-    release = _release_time(margin, t, lambda k, h: float(model.stopper(partial(k, h), p)[1]), dt)
-    y_tip = np.array(model.head.map(t.size)(x.T, p)[3]).ravel()
-    v_hit = np.array(model.head(x_hit, p)[1]).ravel()
+    _, v_hit, _, y_hit = model.head(x_hit, p)
+    tau_hit, margin_hit = (float(v) for v in model.stopper(x_hit, p))
+    margin = np.append(margin[: k_hit + 1], margin_hit)
+    release = _release_time(margin, t, lambda k, h: partial(k, h)[1][1], dt)
     return SwingResult(
         subject=subject.name,
         t=t,
@@ -241,11 +296,11 @@ def simulate(
         u=u,
         p=p,
         impact_time=float(t_hit),
-        head_speed=float(np.linalg.norm(v_hit)),
+        head_speed=float(np.linalg.norm(np.array(v_hit))),
         release_time=release,
-        peak_tip_deflection=float(np.max(np.abs(y_tip))),
+        peak_tip_deflection=float(max(np.abs(y_tip[: k_hit + 1]).max(), abs(float(y_hit)))),
         omega=club_modes(subject.club).omega,
-        peak_stopper_torque=float(np.max(np.abs(tau_stop))),
+        peak_stopper_torque=float(max(np.abs(tau_stop[: k_hit + 1]).max(), abs(tau_hit))),
         meta={"dt": dt, "backend": backend, "contact": model.contact},
     )
 

@@ -1,0 +1,54 @@
+"""``golfswing reproduce``: the paper's figures and tables into one directory."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from ..paper import GOLFERS, SUBJECTS, fig11_observation, format_table, simulate_cases, summary_table
+from ..params import load_subject
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "reproduce",
+        help="regenerate the paper's figures and tables",
+        description="Simulate R and H1-H3 and write Figs. 10-11, swing pictures and the summary table.",
+    )
+    p.add_argument("--out", type=Path, default=Path("out"), help="output directory (default ./out)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..plots import swing
+
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    subjects = {n: load_subject(n) for n in SUBJECTS}
+    results = simulate_cases(SUBJECTS)
+    written = [
+        swing.fig10_torques([subjects[g] for g in GOLFERS], out / "fig10_torques.png"),
+        swing.fig11_motions({g: results[g] for g in GOLFERS}, out / "fig11_swing_motions.png"),
+    ]
+    written += [swing.stroboscope(subjects[n], results[n], out / f"swing_{n}.png") for n in SUBJECTS]
+    rows = summary_table(results)
+    observation = fig11_observation(results)
+    text = format_table(rows) + "\n\n" + _observation_text(observation) + "\n"
+    (out / "summary.txt").write_text(text)
+    (out / "summary.json").write_text(json.dumps({"swings": rows, "fig11": observation}, indent=2))
+    written += [out / "summary.txt", out / "summary.json"]
+    print(text)
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def _observation_text(obs: dict) -> str:
+    pr = obs["pairs"]
+    verdict = "holds" if obs["holds"] else "does NOT hold"
+    return (
+        f"Fig. 11 observation {verdict} (max |club angle difference| over 0-{obs['window_s'][1]:.3f} s): "
+        f"H1-H2 {pr['H1-H2']['club_max_deg']:.2f} deg, H1-H3 {pr['H1-H3']['club_max_deg']:.2f} deg, "
+        f"H2-H3 {pr['H2-H3']['club_max_deg']:.2f} deg; arm angles differ by up to "
+        f"{max(v['arm_max_deg'] for v in pr.values()):.2f} deg."
+    )

@@ -1,0 +1,62 @@
+"""``golfswing simulate SUBJECT``: one swing to impact."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..errors import InputError
+from ..paper import format_table
+from ..params import ProblemFileError, Subject, TorqueProfile, load_subject
+from ..simulate import simulate
+from ._common import emit_json, positive_float
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "simulate",
+        help="simulate one swing to impact",
+        description="Simulate a robot or golfer from the start of the downswing to impact.",
+    )
+    p.add_argument("subject", help="a shipped subject (R, H1, H2, H3) or a path to a TOML file")
+    p.add_argument(
+        "--torque",
+        metavar="PEAK|SUBJECT",
+        help="shoulder torque: a peak in N m for the subject's trapezoid, or another subject's "
+        "profile (e.g. --torque H1 on R)",
+    )
+    p.add_argument("--dt", type=positive_float, help="RK4 step in s (default: the subject's dt_s)")
+    p.add_argument("--t-max", type=positive_float, help="horizon in s (default: the subject's t_max_s)")
+    p.add_argument("--backend", choices=("vm", "compiled"), default="vm", help="CasADi VM or generated C")
+    p.add_argument("--json", action="store_true", help="print the impact summary as JSON")
+    p.add_argument("--plot", type=Path, metavar="FILE", help="write a stroboscopic swing picture (PNG)")
+    p.set_defaults(func=run)
+
+
+def torque_from(arg: str | None, subject: Subject) -> TorqueProfile:
+    """The shoulder torque named by ``--torque``."""
+    if arg is None:
+        return subject.torque
+    try:
+        return subject.torque.scaled(float(arg))
+    except ValueError:
+        pass
+    try:
+        return load_subject(arg).torque
+    except ProblemFileError as exc:
+        raise InputError(f"--torque {arg!r}: neither a number (N m) nor a subject ({exc})") from None
+
+
+def run(args: argparse.Namespace) -> int:
+    subject = load_subject(args.subject)
+    torque = torque_from(args.torque, subject)
+    result = simulate(subject, torque=torque, dt=args.dt, t_max=args.t_max, backend=args.backend)
+    if args.plot:
+        from ..plots.swing import stroboscope
+
+        stroboscope(subject, result, args.plot)
+    if args.json:
+        emit_json(result.summary())
+    else:
+        print(format_table([result.summary()]))
+    return 0
