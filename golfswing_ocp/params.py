@@ -71,8 +71,15 @@ def find_problem(name_or_path: str | Path) -> Path:
     candidate = problems_dir() / stem
     if candidate.is_file():
         return candidate
-    known = sorted(q.stem for q in problems_dir().glob("*.toml"))
-    raise ProblemFileError(p, "", f"no such problem file; shipped subjects are {known}")
+    known = sorted(q.stem for q in problems_dir().glob("*.toml") if _is_subject_file(q))
+    raise ProblemFileError(p, "", f"no such problem file; shipped subjects are {', '.join(known)}")
+
+
+def _is_subject_file(path: Path) -> bool:
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8")).get("kind") in ("robot", "golfer")
+    except (OSError, tomllib.TOMLDecodeError):
+        return False
 
 
 # --------------------------------------------------------------------------------------------
