@@ -1,0 +1,84 @@
+"""``golfswing emulate GOLFER``: the robot emulates a golfer under impedance control."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..errors import InputError
+from ..impedance import emulation_report, load_impedance_config, with_options
+from ..params import load_subject
+from ._common import emit_json
+
+#: The numbers printed without --json, in order.
+TEXT_KEYS = (
+    ("max_abs_error_theta_deg", "max |arm angle error| (deg)"),
+    ("rms_error_theta_deg", "RMS arm angle error (deg)"),
+    ("max_abs_error_beta_deg", "max |club angle error| (deg)"),
+    ("rms_error_beta_deg", "RMS club angle error (deg)"),
+    ("max_abs_error_theta_dot_deg_s", "max |arm rate error| (deg/s)"),
+    ("max_abs_error_beta_dot_deg_s", "max |club rate error| (deg/s)"),
+    ("replay_max_abs_error_theta_deg", "replay: max |arm angle error| (deg)"),
+    ("replay_max_abs_error_beta_deg", "replay: max |club angle error| (deg)"),
+    ("golfer_head_speed_m_s", "golfer head speed (m/s)"),
+    ("robot_head_speed_m_s", "robot head speed (m/s)"),
+    ("replay_head_speed_m_s", "replay head speed (m/s)"),
+    ("golfer_impact_time_s", "golfer impact time (s)"),
+    ("robot_impact_time_s", "robot impact time (s)"),
+    ("replay_impact_time_s", "replay impact time (s)"),
+)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "emulate",
+        help="the robot emulates a golfer under impedance control",
+        description="Closed-loop simulation of the robot emulating a golfer's arm (paper Sec. 3-4), "
+        "compared with the golfer's own swing and with the golfer's torque replayed on the robot.",
+    )
+    p.add_argument("golfer", help="a golfer (H1, H2, H3) or a path to a subject TOML file")
+    p.add_argument("--robot", default="R", help="the robot; its settings are problems/impedance_ROBOT.toml")
+    p.add_argument(
+        "--noise", action=argparse.BooleanOptionalAction, default=True, help="force-sensor noise (default on)"
+    )
+    p.add_argument(
+        "--friction-comp",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="add the modelled wrist friction to Eq. 35 (default: the impedance file's setting, on)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    p.add_argument("--json", action="store_true", help="print the comparison as JSON")
+    p.add_argument(
+        "--plot", type=Path, metavar="FILE", help="write the error curves (PNG, Figs. 12-14 style)"
+    )
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    golfer = load_subject(args.golfer)
+    robot = load_subject(args.robot)
+    if robot.kind != "robot":
+        raise InputError(f"--robot {args.robot}: {robot.name} is a {robot.kind}, not a robot")
+    config = with_options(
+        load_impedance_config(f"impedance_{robot.name}"), friction_compensation=args.friction_comp
+    )
+    summary, curves = emulation_report(golfer, robot, config, noise=args.noise, seed=args.seed)
+    if args.plot:
+        from ..plots.impedance import error_figure
+
+        error_figure(golfer.name, {label_of(summary): curves["errors"]}, args.plot)
+    if args.json:
+        emit_json(summary)
+    else:
+        print(f"{robot.name} emulating {golfer.name} ({label_of(summary)})")
+        for key, text in TEXT_KEYS:
+            print(f"  {text:<40s} {summary[key]:10.4f}")
+    return 0
+
+
+def label_of(summary: dict) -> str:
+    """One line saying which variant of the loop ran."""
+    noise = f"noise seed {summary['seed']}" if summary["noise"] else "no noise"
+    fc = "friction comp." if summary["friction_compensation"] else "no friction comp."
+    return f"{noise}, {fc}, {summary['force_sampling']} forces, {summary['force_sample']} sample"
