@@ -14,14 +14,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "reproduce",
         help="regenerate the paper's figures and tables",
-        description="Simulate R and H1-H3 and write Figs. 10-11, swing pictures and the summary table.",
+        description="Simulate R and H1-H3 and write Figs. 10-11, swing pictures and the summary table; "
+        "run the impedance-controlled robot emulating H1-H3 and write Figs. 12-14 and their error table.",
     )
     p.add_argument("--out", type=Path, default=Path("out"), help="output directory (default ./out)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..plots import swing
+    from ..plots import impedance, swing
 
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -39,7 +40,11 @@ def run(args: argparse.Namespace) -> int:
     (out / "summary.json").write_text(json.dumps({"swings": rows, "fig11": observation}, indent=2))
     written += [out / "summary.txt", out / "summary.json"]
     print(text)
-    print("wrote " + ", ".join(str(p) for p in written))
+    emulation = impedance.write_reproduction(out)
+    written += emulation["files"]
+    print("Impedance control, robot R emulating the golfers (Figs. 12-14):")
+    print(impedance.format_table(emulation["rows"]))
+    print("\nwrote " + ", ".join(str(p) for p in written))
     return 0
 
 
