@@ -17,7 +17,7 @@ import numpy as np
 from .cbuild import find_compiler
 from .model import build_model, parameter_vector
 from .params import load_subject
-from .simulate import CHUNK, _chunk_fn, initial_state, simulate, stage_inputs
+from .simulate import CHUNK, chunk_function, initial_state, simulate, stage_inputs
 
 __all__ = ["format_report", "run_benchmark"]
 
@@ -36,7 +36,7 @@ def _casadi_wall_ms(backend: str, n_steps: int, repeats: int) -> float:
     """Median over repeats of the summed CasADi t_wall of the chunk calls of one swing."""
     subject = load_subject("H1")
     model, p = build_model(), parameter_vector(subject)
-    fn = _chunk_fn(model, CHUNK, backend)
+    fn = chunk_function(model, CHUNK, backend)
     args = fn.mx_in()
     timed = ca.Function("timed", args, fn.call(args), {"record_time": True})
     U = stage_inputs(subject.torque, None, 0.0, 1e-4, n_steps)

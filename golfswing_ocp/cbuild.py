@@ -62,9 +62,7 @@ def compile_function(fn: ca.Function, *, extra_flags: tuple[str, ...] = ()) -> c
             src = Path(tmp) / f"{name}.c"
             src.write_bytes(source)
             out = Path(tmp) / lib.name
-            res = subprocess.run(
-                [*cmd, str(src), "-o", str(out), "-lm"], capture_output=True, text=True
-            )
+            res = subprocess.run([*cmd, str(src), "-o", str(out), "-lm"], capture_output=True, text=True)
             if res.returncode != 0:
                 raise RuntimeError(f"compiling {name} failed:\n{res.stderr[-2000:]}")
             os.replace(out, lib)  # atomic: concurrent builders never see a half-written library

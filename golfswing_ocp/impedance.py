@@ -39,7 +39,7 @@ from scipy.optimize import brentq
 
 from .errors import InputError
 from .model import NX, PARAM_NAMES, Model, build_model, parameter_vector, set_parameters
-from .params import ProblemFileError, Subject, _read_toml, _Reader, find_problem
+from .params import ProblemFileError, Subject, TableReader, find_problem, read_toml
 from .sensors import SensorConfig, force_noise, read_sensor_table, sensor_functions
 from .simulate import NoImpactError, initial_state, simulate
 
@@ -65,6 +65,8 @@ __all__ = [
     "error_table",
     "linearised_arm_plant",
     "load_impedance_config",
+    "plant_period_function",
+    "tick_function",
     "with_options",
 ]
 
@@ -116,13 +118,6 @@ class ImpedanceConfig:
     source: Path | None = None
 
 
-def _flag(r: _Reader, key: str) -> bool:
-    v = r._get(key)
-    if not isinstance(v, bool):
-        raise r._err(key, f"must be true or false, got {v!r}")
-    return v
-
-
 def load_impedance_config(path_or_name: str | Path) -> ImpedanceConfig:
     """Read an impedance problem file by name (``'impedance_R'``) or path, strictly.
 
@@ -131,8 +126,8 @@ def load_impedance_config(path_or_name: str | Path) -> ImpedanceConfig:
     ProblemFileError : a missing, unknown or malformed key (names the file, line and key).
     """
     path = find_problem(path_or_name)
-    text, data = _read_toml(path)
-    top = _Reader(path, text, data)
+    text, data = read_toml(path)
+    top = TableReader(path, text, data)
     robot = top.string("robot")
     sensors = read_sensor_table(top.sub("sensors"))
     d = top.sub("driver")
@@ -149,7 +144,7 @@ def load_impedance_config(path_or_name: str | Path) -> ImpedanceConfig:
     )
     c = top.sub("controller")
     options = ControllerOptions(
-        friction_compensation=_flag(c, "friction_compensation"),
+        friction_compensation=c.boolean("friction_compensation"),
         force_sample=c.string("force_sample", ("previous", "newest")),
     )
     for r in (d, k, c, top):
@@ -536,16 +531,20 @@ TICK_LOG = ("omega_ref", "theta_counts", "beta_counts", "Fn", "TX", "TY", "omega
             "arm_torque", "friction")  # fmt: skip
 
 
-def tick_function(
-    controller: Controller, config: ImpedanceConfig, robot: Subject, model: Model | None = None
-) -> ca.Function:
-    """One controller period: sample, control, then ``n`` plant steps under the held command.
+def plant_period_function(config: ImpedanceConfig, robot: Subject, model: Model | None = None) -> ca.Function:
+    """One controller period of the plant under a held velocity command, with force sampling.
 
-    ``(acc, tau1h, noise, p) -> (acc_next, log, x_fine, tau_fine)`` where
-    ``acc = (x, I, z, F_sample)``: plant state, driver integrator, controller state and the
-    force sample (Fn, TX, TY) prepared over the period just ended. ``noise`` (3) is added to
-    that sample. ``log`` holds :data:`TICK_LOG`; ``x_fine`` (NX x n) and ``tau_fine`` (1 x n)
-    are the plant states after each sub-step and the motor torque during it.
+    ``(x, I, omega_ref, p) -> (x_next, I_next, F_next, tau_mean, x_fine, tau_fine)``: ``n``
+    steps of the motor driver's PI loop (torque limit, anti-windup) and ``model.step``; ``I``
+    is the driver's integrator; ``F_next`` the force sample (Fn, TX, TY) the sensors deliver at
+    the end of the period (noise-free); ``tau_mean`` the motor torque averaged over the period
+    (what an averaging acquisition of the driver's torque monitor reports); ``x_fine``
+    (NX x n) and ``tau_fine`` (1 x n) the states after each sub-step and the torque during it.
+    This is the plant a software-in-the-loop harness steps (:mod:`.codegen`).
+
+    Raises
+    ------
+    ProblemFileError : the controller period is not a whole multiple of the robot's plant step.
     """
     model = build_model("hard") if model is None else model
     sens, drv = config.sensors, config.driver
@@ -557,18 +556,9 @@ def tick_function(
             f"the controller period {sens.sample_time} s is not a whole multiple of the plant step {h} s",
         )  # fmt: skip
     sf = sensor_functions(sens)
-    nz = len(CONTROLLER_STATE)
-    acc = ca.SX.sym("acc", NX + 1 + nz + 3)
-    tau1h, noise = ca.SX.sym("tau1h"), ca.SX.sym("noise", 3)
-    p = ca.SX.sym("p", len(PARAM_NAMES))
-    x, integ, z, F_sample = acc[:NX], acc[NX], acc[NX + 1 : NX + 1 + nz], acc[NX + 1 + nz :]
-
-    tc, bc = sf.counts(x)
-    meas = F_sample + noise
-    args = (sens.sample_time, tc, bc, meas[0], meas[1], meas[2], tau1h, z)
-    omega_ref, z_next = controller.step(*args)
-    om_hat, alpha, arm_torque, fric = controller.monitor(*args)
-
+    x0, integ0 = ca.SX.sym("x", NX), ca.SX.sym("I")
+    omega_ref, p = ca.SX.sym("omega_ref"), ca.SX.sym("p", len(PARAM_NAMES))
+    x, integ = x0, integ0
     xs, taus, forces = [], [], []
     for _ in range(n_sub):
         err = omega_ref - x[NX // 2]
@@ -582,11 +572,48 @@ def tick_function(
         taus.append(tau)
         forces.append(ca.vertcat(*sf.forces(x, u, p)))  # the sensor reads the force of this step
     F_next = sum(forces) / n_sub if sens.force_sampling == "averaged" else forces[-1]
-    acc_next = ca.vertcat(x, integ, z_next, F_next)
+    return ca.Function(
+        f"impedance_plant_period_{robot.name}",
+        [x0, integ0, omega_ref, p], [x, integ, F_next, sum(taus) / n_sub, ca.hcat(xs), ca.hcat(taus)],
+        ["x", "I", "omega_ref", "p"], ["x_next", "I_next", "F_next", "tau_mean", "x_fine", "tau_fine"],
+        {"cse": True},
+    )  # fmt: skip
+
+
+def tick_function(
+    controller: Controller, config: ImpedanceConfig, robot: Subject, model: Model | None = None
+) -> ca.Function:
+    """One controller period: sample, control, then ``n`` plant steps under the held command.
+
+    ``(acc, tau1h, noise, p) -> (acc_next, log, x_fine, tau_fine)`` where
+    ``acc = (x, I, z, F_sample)``: plant state, driver integrator, controller state and the
+    force sample (Fn, TX, TY) prepared over the period just ended. ``noise`` (3) is added to
+    that sample. ``log`` holds :data:`TICK_LOG`; ``x_fine`` (NX x n) and ``tau_fine`` (1 x n)
+    are the plant states after each sub-step and the motor torque during it.
+
+    It is the composition of three Functions a real-time harness calls one by one (the sensor
+    counts, ``controller.step`` and :func:`plant_period_function`), inlined into one graph.
+    """
+    sens = config.sensors
+    plant = plant_period_function(config, robot, model)
+    sf = sensor_functions(sens)
+    nz = len(CONTROLLER_STATE)
+    acc = ca.SX.sym("acc", NX + 1 + nz + 3)
+    tau1h, noise = ca.SX.sym("tau1h"), ca.SX.sym("noise", 3)
+    p = ca.SX.sym("p", len(PARAM_NAMES))
+    x, integ, z, F_sample = acc[:NX], acc[NX], acc[NX + 1 : NX + 1 + nz], acc[NX + 1 + nz :]
+
+    tc, bc = sf.counts(x)
+    meas = F_sample + noise
+    args = (sens.sample_time, tc, bc, meas[0], meas[1], meas[2], tau1h, z)
+    omega_ref, z_next = controller.step(*args)
+    om_hat, alpha, arm_torque, fric = controller.monitor(*args)
+    x_next, integ_next, F_next, _, x_fine, tau_fine = plant(x, integ, omega_ref, p)
+    acc_next = ca.vertcat(x_next, integ_next, z_next, F_next)
     log = ca.vertcat(omega_ref, tc, bc, meas, om_hat, alpha, arm_torque, fric)
     return ca.Function(
         f"impedance_tick_{controller.golfer}",
-        [acc, tau1h, noise, p], [acc_next, log, ca.hcat(xs), ca.hcat(taus)],
+        [acc, tau1h, noise, p], [acc_next, log, x_fine, tau_fine],
         ["acc", "tau1h", "noise", "p"], ["acc_next", "log", "x_fine", "tau_fine"], {"cse": True},
     )  # fmt: skip
 

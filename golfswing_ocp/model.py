@@ -113,9 +113,7 @@ def club_moments(club: Club) -> dict[str, float]:
     }  # fmt: skip
 
 
-def parameter_vector(
-    subject: Subject, *, eps_gap: float = 1e-4, eps_force: float = 0.05
-) -> np.ndarray:
+def parameter_vector(subject: Subject, *, eps_gap: float = 1e-4, eps_force: float = 0.05) -> np.ndarray:
     """The numeric parameter vector ``p`` of a subject.
 
     ``eps_gap`` (rad) and ``eps_force`` (N m) are the smoothing widths used only by the

@@ -48,9 +48,7 @@ def wavenumbers(mu: float, eta: float, n: int = 2) -> np.ndarray:
     grid = np.linspace(1e-3, 4.0 * (n + 2), 4000 * (n + 2))
     vals = np.array([frequency_determinant(z, mu, eta) for z in grid])
     for k in np.flatnonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) < 0):
-        roots.append(
-            brentq(frequency_determinant, grid[k], grid[k + 1], args=(mu, eta), xtol=1e-15)
-        )
+        roots.append(brentq(frequency_determinant, grid[k], grid[k + 1], args=(mu, eta), xtol=1e-15))
         if len(roots) == n:
             return np.array(roots)
     raise RuntimeError(f"found only {len(roots)} roots below z = {grid[-1]:.1f}")
@@ -91,9 +89,7 @@ class ModeSet:
             # derivatives cycle: (sin - sinh) -> (cos - cosh) -> (-sin - sinh) -> (-cos - cosh)
             cyc_1 = [s - S, c - C, -s - S, -c - C, s - S]
             cyc_2 = [c - C, -s - S, -c - C, s - S, c - C]
-            out[i] = (z / self.length) ** derivative * (
-                c1 * cyc_1[derivative] + c2 * cyc_2[derivative]
-            )
+            out[i] = (z / self.length) ** derivative * (c1 * cyc_1[derivative] + c2 * cyc_2[derivative])
         return out
 
     def _quad(self) -> tuple[np.ndarray, np.ndarray]:
@@ -139,11 +135,7 @@ class ModeSet:
     def modal_mass(self) -> np.ndarray:
         """The full mass operator: shaft + tip mass + tip inertia terms (diagonal, kg)."""
         t, ts = self.tip, self.tip_slope
-        return (
-            self.int_rho_phi_phi
-            + self.tip_mass * np.outer(t, t)
-            + self.tip_inertia * np.outer(ts, ts)
-        )
+        return self.int_rho_phi_phi + self.tip_mass * np.outer(t, t) + self.tip_inertia * np.outer(ts, ts)
 
 
 def solve_modes(

@@ -18,7 +18,7 @@ import re
 import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 from .errors import InputError
 
@@ -28,12 +28,15 @@ __all__ = [
     "ProblemFileError",
     "Subject",
     "Swing",
+    "TableReader",
     "TorqueProfile",
     "Wrist",
     "find_problem",
+    "line_of",
     "load_club",
     "load_subject",
     "problems_dir",
+    "read_toml",
 ]
 
 
@@ -44,9 +47,7 @@ class ProblemFileError(InputError):
         self.path = Path(path)
         self.key = key
         self.line = line
-        where = (
-            f"{self.path}" + (f", line {line}" if line else "") + (f", key '{key}'" if key else "")
-        )
+        where = f"{self.path}" + (f", line {line}" if line else "") + (f", key '{key}'" if key else "")
         super().__init__(f"{where}: {message}")
 
 
@@ -85,7 +86,7 @@ def _is_subject_file(path: Path) -> bool:
 # --------------------------------------------------------------------------------------------
 # A tiny schema checker that knows where each key stands in the file
 # --------------------------------------------------------------------------------------------
-def _line_of(text: str, table: str, key: str) -> int | None:
+def line_of(text: str, table: str, key: str) -> int | None:
     """1-based line of ``key`` inside ``[table]`` (or at top level when table == '')."""
     current = ""
     for i, raw in enumerate(text.splitlines(), start=1):
@@ -99,7 +100,7 @@ def _line_of(text: str, table: str, key: str) -> int | None:
     return None
 
 
-class _Reader:
+class TableReader:
     """Reads one TOML table against a schema, raising errors that point into the file."""
 
     def __init__(self, path: Path, text: str, data: dict[str, Any], table: str = ""):
@@ -107,19 +108,25 @@ class _Reader:
         self.data = data
         self.used: set[str] = set()
 
-    def _err(self, key: str, message: str) -> ProblemFileError:
+    def error(self, key: str, message: str) -> ProblemFileError:
+        """The error for ``key`` of this table, with the file and the key's line."""
         full = f"{self.table}.{key}" if self.table else key
-        return ProblemFileError(self.path, full, message, _line_of(self.text, self.table, key))
+        return ProblemFileError(self.path, full, message, line_of(self.text, self.table, key))
 
-    def sub(self, table: str) -> _Reader:
+    def sub(self, table: str) -> Self:
+        """The reader of a sub-table (of the same reader class, so extensions carry over)."""
         self.used.add(table)
         if table not in self.data:
             raise ProblemFileError(self.path, table, f"missing table [{table}]")
         value = self.data[table]
         if not isinstance(value, dict):
-            raise self._err(table, "must be a table")
+            raise self.error(table, "must be a table")
         name = f"{self.table}.{table}" if self.table else table
-        return _Reader(self.path, self.text, value, name)
+        return type(self)(self.path, self.text, value, name)
+
+    def optional_sub(self, table: str) -> Self | None:
+        """The reader of a sub-table, or None where the file leaves it out."""
+        return self.sub(table) if self.has(table) else None
 
     def has(self, key: str) -> bool:
         return key in self.data
@@ -135,46 +142,73 @@ class _Reader:
     def number(self, key: str, *, positive: bool = False, nonneg: bool = False) -> float:
         v = self._get(key)
         if isinstance(v, bool) or not isinstance(v, int | float):
-            raise self._err(key, f"must be a number, got {v!r}")
+            raise self.error(key, f"must be a number, got {v!r}")
         v = float(v)
         if not math.isfinite(v):
-            raise self._err(key, f"must be finite, got {v}")
+            raise self.error(key, f"must be finite, got {v}")
         if positive and v <= 0:
-            raise self._err(key, f"must be positive, got {v}")
+            raise self.error(key, f"must be positive, got {v}")
         if nonneg and v < 0:
-            raise self._err(key, f"must be non-negative, got {v}")
+            raise self.error(key, f"must be non-negative, got {v}")
         return v
 
     def numbers(self, key: str, n: int, *, nonneg: bool = False) -> tuple[float, ...]:
         v = self._get(key)
         if not isinstance(v, list) or len(v) != n:
-            raise self._err(key, f"must be a list of {n} numbers, got {v!r}")
+            raise self.error(key, f"must be a list of {n} numbers, got {v!r}")
         out = []
         for item in v:
             if isinstance(item, bool) or not isinstance(item, int | float):
-                raise self._err(key, f"must hold numbers, got {item!r}")
+                raise self.error(key, f"must hold numbers, got {item!r}")
             if not math.isfinite(item) or (nonneg and item < 0):
-                raise self._err(
-                    key, f"entries must be finite{' and >= 0' if nonneg else ''}, got {item}"
-                )
+                raise self.error(key, f"entries must be finite{' and >= 0' if nonneg else ''}, got {item}")
             out.append(float(item))
         return tuple(out)
+
+    def integer(self, key: str, *, minimum: int = 1) -> int:
+        """A TOML integer (not a float, not a boolean) of at least ``minimum``."""
+        v = self._get(key)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.error(key, f"must be an integer, got {v!r}")
+        if v < minimum:
+            bound = "positive" if minimum == 1 else f">= {minimum}"
+            raise self.error(key, f"must be {bound}, got {v}")
+        return v
+
+    def boolean(self, key: str) -> bool:
+        v = self._get(key)
+        if not isinstance(v, bool):
+            raise self.error(key, f"must be true or false, got {v!r}")
+        return v
+
+    def trapezoid(self) -> TorqueProfile:
+        """A trapezoid torque profile: ``peak_n_m``, ``rise_end_s``, ``hold_end_s``, ``fall_end_s``."""
+        torque = TorqueProfile(
+            peak=self.number("peak_n_m"),
+            rise_end=self.number("rise_end_s", positive=True),
+            hold_end=self.number("hold_end_s", positive=True),
+            fall_end=self.number("fall_end_s", positive=True),
+        )
+        if not torque.rise_end <= torque.hold_end <= torque.fall_end:
+            raise self.error("hold_end_s", "need rise_end_s <= hold_end_s <= fall_end_s")
+        return torque
 
     def string(self, key: str, choices: tuple[str, ...] | None = None) -> str:
         v = self._get(key)
         if not isinstance(v, str):
-            raise self._err(key, f"must be a string, got {v!r}")
+            raise self.error(key, f"must be a string, got {v!r}")
         if choices is not None and v not in choices:
-            raise self._err(key, f"must be one of {list(choices)}, got {v!r}")
+            raise self.error(key, f"must be one of {list(choices)}, got {v!r}")
         return v
 
     def finish(self) -> None:
         unknown = [k for k in self.data if k not in self.used]
         if unknown:
-            raise self._err(unknown[0], "unknown key")
+            raise self.error(unknown[0], "unknown key")
 
 
-def _read_toml(path: Path) -> tuple[str, dict[str, Any]]:
+def read_toml(path: Path) -> tuple[str, dict[str, Any]]:
+    """The text and the parsed tables of a TOML file; any defect is a ProblemFileError."""
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
@@ -183,9 +217,7 @@ def _read_toml(path: Path) -> tuple[str, dict[str, Any]]:
         return text, tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         m = re.search(r"line (\d+)", str(exc))
-        raise ProblemFileError(
-            path, "", f"not valid TOML: {exc}", int(m.group(1)) if m else None
-        ) from exc
+        raise ProblemFileError(path, "", f"not valid TOML: {exc}", int(m.group(1)) if m else None) from exc
 
 
 # --------------------------------------------------------------------------------------------
@@ -308,13 +340,13 @@ class Subject:
 def load_club(path: str | Path) -> Club:
     """Read a club file (see ``problems/club_robot.toml``)."""
     path = Path(path)
-    text, data = _read_toml(path)
-    top = _Reader(path, text, data)
+    text, data = read_toml(path)
+    top = TableReader(path, text, data)
     name = top.string("name")
     g, s, h, n = top.sub("grip"), top.sub("shaft"), top.sub("head"), top.sub("sensor")
     frac = g.number("com_fraction", positive=True)
     if frac > 1.0:
-        raise g._err("com_fraction", f"must lie in (0, 1], got {frac}")
+        raise g.error("com_fraction", f"must lie in (0, 1], got {frac}")
     club = Club(
         name=name,
         m2=g.number("mass_kg", positive=True),
@@ -339,14 +371,14 @@ def load_club(path: str | Path) -> Club:
 def load_subject(name_or_path: str | Path) -> Subject:
     """Read a robot or golfer file by name (``'H1'``) or path."""
     path = find_problem(name_or_path)
-    text, data = _read_toml(path)
-    top = _Reader(path, text, data)
+    text, data = read_toml(path)
+    top = TableReader(path, text, data)
     name = top.string("name")
     kind = top.string("kind", ("robot", "golfer"))
     club_ref = top.string("club")
     club_path = (path.parent / club_ref) if not Path(club_ref).is_absolute() else Path(club_ref)
     if not club_path.is_file():
-        raise top._err("club", f"club file {club_path} does not exist")
+        raise top.error("club", f"club file {club_path} does not exist")
     club = load_club(club_path)
 
     a = top.sub("arm")
@@ -354,7 +386,7 @@ def load_subject(name_or_path: str | Path) -> Subject:
     a1 = a.number("length_m", positive=True)
     frac = a.number("com_fraction", positive=True)
     if a.has("inertia_kg_m2") and a.has("inertia_rule"):
-        raise a._err("inertia_rule", "give inertia_kg_m2 or inertia_rule, not both")
+        raise a.error("inertia_rule", "give inertia_kg_m2 or inertia_rule, not both")
     if a.has("inertia_rule"):
         a.string("inertia_rule", ("uniform_rod",))
         J1 = m1 * a1**2 / 3.0
@@ -371,7 +403,7 @@ def load_subject(name_or_path: str | Path) -> Subject:
         beta_min=math.radians(w.number("beta_min_deg")),
     )
     if wrist.beta_min >= wrist.beta_s:
-        raise w._err("beta_min_deg", "must be below stopper_angle_deg")
+        raise w.error("beta_min_deg", "must be below stopper_angle_deg")
 
     s = top.sub("swing")
     swing = Swing(
@@ -384,18 +416,11 @@ def load_subject(name_or_path: str | Path) -> Subject:
         t_max=s.number("t_max_s", positive=True),
     )
     if swing.beta0 > wrist.beta_s + 1e-12:
-        raise s._err("beta0_deg", "the swing cannot start beyond the stopper (beta0 > beta_s)")
+        raise s.error("beta0_deg", "the swing cannot start beyond the stopper (beta0 > beta_s)")
 
     t = top.sub("torque")
     t.string("profile", ("trapezoid",))
-    torque = TorqueProfile(
-        peak=t.number("peak_n_m"),
-        rise_end=t.number("rise_end_s", positive=True),
-        hold_end=t.number("hold_end_s", positive=True),
-        fall_end=t.number("fall_end_s", positive=True),
-    )
-    if not torque.rise_end <= torque.hold_end <= torque.fall_end:
-        raise t._err("hold_end_s", "need rise_end_s <= hold_end_s <= fall_end_s")
+    torque = t.trapezoid()
 
     for r in (a, w, s, t, top):
         r.finish()

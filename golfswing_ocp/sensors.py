@@ -28,7 +28,7 @@ import numpy as np
 
 from .errors import InputError
 from .model import NX, build_model
-from .params import _read_toml, _Reader, find_problem
+from .params import TableReader, find_problem, read_toml
 from .simulate import SwingResult
 
 __all__ = [
@@ -82,19 +82,12 @@ class SensorConfig:
         return 1.0 / self.sample_rate_hz
 
 
-def _count(r: _Reader, key: str) -> int:
-    v = r.number(key, positive=True)
-    if v != int(v):
-        raise r._err(key, f"must be a whole number of counts, got {v}")
-    return int(v)
-
-
-def read_sensor_table(r: _Reader) -> SensorConfig:
+def read_sensor_table(r: TableReader) -> SensorConfig:
     """Read and check one ``[sensors]`` table (``r`` points at it); used by every loader."""
     cfg = SensorConfig(
         sample_rate_hz=r.number("sample_rate_hz", positive=True),
-        resolver_counts_per_rev=_count(r, "resolver_counts_per_rev"),
-        encoder_counts_per_rev=_count(r, "encoder_counts_per_rev"),
+        resolver_counts_per_rev=r.integer("resolver_counts_per_rev"),
+        encoder_counts_per_rev=r.integer("encoder_counts_per_rev"),
         encoder_zero=math.radians(r.number("encoder_zero_deg")),
         force_noise_sigma_n=r.number("force_noise_sigma_n", nonneg=True),
         load_cell_noise_sigma_n=r.number("load_cell_noise_sigma_n", nonneg=True),
@@ -118,8 +111,8 @@ def load_sensor_config(path_or_name: str | Path) -> SensorConfig:
     ProblemFileError : the file is missing or malformed; the message names file, line and key.
     """
     path = find_problem(path_or_name)
-    text, data = _read_toml(path)
-    return read_sensor_table(_Reader(path, text, data).sub("sensors"))
+    text, data = read_toml(path)
+    return read_sensor_table(TableReader(path, text, data).sub("sensors"))
 
 
 # --------------------------------------------------------------------------------------------

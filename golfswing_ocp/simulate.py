@@ -5,6 +5,9 @@ one call into CasADi (its virtual machine, or compiled C), never a Python loop p
 Chunks are evaluated until the head passes the ball; the impact (SPEC section 4) and the
 wrist release (SPEC section 3) are then located *inside* their steps by root finding on a
 partial RK4 step from the step's start, so both are as accurate as the integration itself.
+The event helpers (``crossing_step``, ``impact_in_step``, ``last_contact``, ``release_times``,
+``brentq_lanes``) work on arrays of lanes: one swing here is a batch of one, and the sweep's
+batch (``golfswing_ocp.sweep``) locates the events of many swings with the same code.
 """
 
 from __future__ import annotations
@@ -16,17 +19,26 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
-from scipy.optimize import brentq
 
 from .errors import InputError
 from .model import NU, NX, Model, build_model, club_modes, parameter_vector
 from .params import Subject
 
 __all__ = [
+    "BufferedFunction",
     "NoImpactError",
     "SwingResult",
+    "brentq_lanes",
+    "chunk_function",
+    "crossing_step",
+    "impact_in_step",
     "initial_state",
     "integrate",
+    "last_contact",
+    "no_impact_error",
+    "non_finite_error",
+    "probe_function",
+    "release_times",
     "simulate",
     "stage_inputs",
 ]
@@ -37,6 +49,20 @@ CHUNK = 500  # steps per mapaccum call: 50 ms of swing at the paper's dt
 
 class NoImpactError(InputError):
     """The head never reached the ball within t_max: the subject or its torque cannot hit."""
+
+
+def no_impact_error(name: str, ball: float, t_max: float, reached: float) -> NoImpactError:
+    """The error of a swing whose head got only to the unwrapped polar angle ``reached``."""
+    return NoImpactError(
+        f"{name}: the club head never reached the ball angle "
+        f"{math.degrees(ball):.1f} deg within t_max = {t_max} s "
+        f"(it got to {math.degrees(reached):.1f} deg)"
+    )
+
+
+def non_finite_error(name: str, t: float) -> FloatingPointError:
+    """The error of a swing whose state stopped being finite in the chunk starting at ``t``."""
+    return FloatingPointError(f"{name}: non-finite state near t = {t:.4f} s")
 
 
 def initial_state(subject: Subject) -> np.ndarray:
@@ -61,7 +87,7 @@ def stage_inputs(
 
 
 @lru_cache(maxsize=16)
-def _chunk_fn(model: Model, n: int, backend: str) -> ca.Function:
+def chunk_function(model: Model, n: int, backend: str) -> ca.Function:
     """``n`` RK4 steps (mapaccum) followed by the monitor of every state they reach."""
     steps = model.step.mapaccum(f"swing_steps_{model.contact}_{n}", n)
     # p and h are declared once per chunk, not stacked per step as mapaccum's own inputs are
@@ -86,7 +112,7 @@ def _chunk_fn(model: Model, n: int, backend: str) -> ca.Function:
     raise ValueError(f"backend must be 'vm' or 'compiled', got {backend!r}")
 
 
-class _Buffered:
+class BufferedFunction:
     """Zero-copy evaluation of a casadi.Function through ``Function.buffer()``.
 
     SWIG's conversion of numpy arguments costs more than the compiled integration itself, so the
@@ -113,7 +139,7 @@ class _Buffered:
 
 
 @lru_cache(maxsize=4)
-def _probe_fn(model: Model) -> ca.Function:
+def probe_function(model: Model) -> ca.Function:
     """A partial RK4 step and the event functions at its end, in one call."""
     x, p, h = ca.MX.sym("x", NX), ca.MX.sym("p", model.step.size_in(2)), ca.MX.sym("h")
     U = ca.MX.sym("U", NU, 3)
@@ -136,12 +162,12 @@ def integrate(
 ) -> np.ndarray:
     """States after each of ``n_steps`` RK4 steps from ``x0``: an (n_steps + 1, NX) array."""
     out = [np.asarray(x0, dtype=float)[None, :]]
-    runners: dict[int, _Buffered] = {}
+    runners: dict[int, BufferedFunction] = {}
     done = 0
     while done < n_steps:
         n = min(CHUNK, n_steps - done)
         if n not in runners:
-            runners[n] = _Buffered(_chunk_fn(model, n, backend))
+            runners[n] = BufferedFunction(chunk_function(model, n, backend))
         U = stage_inputs(tau1, tau2, t0 + done * dt, dt, n)
         out.append(runners[n](out[-1][-1], U, p, dt)[0])
         done += n
@@ -196,8 +222,136 @@ class SwingResult:
         }
 
 
-def _unwrap_near(angle: float, reference: float) -> float:
-    return angle + 2 * math.pi * round((reference - angle) / (2 * math.pi))
+def _unwrap_near(angle: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    return angle + 2 * math.pi * np.round((reference - angle) / (2 * math.pi))
+
+
+# --------------------------------------------------------------------------------------------
+# Event location, lane by lane: one swing is a batch of one, a sweep's block a batch of many
+# --------------------------------------------------------------------------------------------
+def brentq_lanes(
+    f: Callable[[np.ndarray], np.ndarray],
+    a: np.ndarray,
+    b: np.ndarray,
+    *,
+    xtol: float,
+    rtol: float,
+    maxiter: int = 100,
+) -> np.ndarray:
+    """Roots of ``f`` in the brackets ``[a_i, b_i]``, all lanes at once.
+
+    The algorithm is scipy's ``brentq`` (Brent 1973 as written in scipy/optimize/Zeros/brentq.c)
+    operation for operation, so each lane returns the bit pattern scipy returns for it; a lane
+    that has converged is frozen while the others continue.
+
+    Parameters
+    ----------
+    f : maps an array of abscissae (one per lane) to an array of values. It is always called
+        on every lane, so it can be one mapped CasADi call.
+    a, b : the brackets; ``f(a)`` and ``f(b)`` must differ in sign on every lane.
+    xtol, rtol, maxiter : as for ``scipy.optimize.brentq``.
+
+    Returns
+    -------
+    The roots, one per lane.
+    """
+    xpre, xcur = np.array(a, dtype=float), np.array(b, dtype=float)
+    fpre, fcur = np.array(f(xpre), dtype=float), np.array(f(xcur), dtype=float)
+    if np.isnan(fpre).any() or np.isnan(fcur).any():
+        raise ValueError("brentq_lanes: the function is NaN at a bracket end")
+    root = np.where(fpre == 0, xpre, np.where(fcur == 0, xcur, np.nan))
+    done = (fpre == 0) | (fcur == 0)
+    if np.any(~done & (np.signbit(fpre) == np.signbit(fcur))):
+        raise ValueError("brentq_lanes: f(a) and f(b) must have different signs")
+    xblk, fblk, spre, scur = (np.zeros_like(xpre) for _ in range(4))
+    for _ in range(maxiter):
+        if done.all():
+            return root
+        act = ~done
+        flip = act & (fpre != 0) & (fcur != 0) & (np.signbit(fpre) != np.signbit(fcur))
+        xblk, fblk = np.where(flip, xpre, xblk), np.where(flip, fpre, fblk)
+        spre, scur = np.where(flip, xcur - xpre, spre), np.where(flip, xcur - xpre, scur)
+        swap = act & (np.abs(fblk) < np.abs(fcur))
+        xpre, xcur, xblk = (np.where(swap, u, v) for u, v in ((xcur, xpre), (xblk, xcur), (xcur, xblk)))
+        fpre, fcur, fblk = (np.where(swap, u, v) for u, v in ((fcur, fpre), (fblk, fcur), (fcur, fblk)))
+        delta = (xtol + rtol * np.abs(xcur)) / 2
+        sbis = (xblk - xcur) / 2
+        converged = act & ((fcur == 0) | (np.abs(sbis) < delta))
+        root, done = np.where(converged, xcur, root), done | converged
+        act = ~done
+        with np.errstate(divide="ignore", invalid="ignore"):  # lanes that bisect discard these
+            interpolate = -fcur * (xcur - xpre) / (fcur - fpre)
+            dpre, dblk = (fpre - fcur) / (xpre - xcur), (fblk - fcur) / (xblk - xcur)
+            extrapolate = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
+        stry = np.where(xpre == xblk, interpolate, extrapolate)
+        short = (np.abs(spre) > delta) & (np.abs(fcur) < np.abs(fpre))
+        short &= 2 * np.abs(stry) < np.minimum(np.abs(spre), 3 * np.abs(sbis) - delta)
+        spre = np.where(act, np.where(short, scur, sbis), spre)
+        scur = np.where(act, np.where(short, stry, sbis), scur)
+        xpre, fpre = np.where(act, xcur, xpre), np.where(act, fcur, fpre)
+        step = np.where(np.abs(scur) > delta, scur, np.where(sbis > 0, delta, -delta))
+        xcur = np.where(act, xcur + step, xcur)
+        if act.any():
+            fcur = np.where(act, np.asarray(f(xcur), dtype=float), fcur)
+    raise RuntimeError(f"brentq_lanes: no convergence in {maxiter} iterations")
+
+
+def crossing_step(polar: np.ndarray, ball: float) -> np.ndarray:
+    """The step that crosses the ball angle: per row of unwrapped polar angles of the states
+    0, 1, ..., the index k of the first state after which the head is at or past the ball
+    (polar[k] < ball <= polar[k + 1]). Every row must reach the ball."""
+    return np.argmax(polar >= ball, axis=-1) - 1
+
+
+def impact_in_step(
+    polar_after: Callable[[np.ndarray], np.ndarray], polar_k: np.ndarray, ball: float, dt: float
+) -> np.ndarray:
+    """Length of the partial step from each lane's crossing step start to the ball angle.
+
+    ``polar_after(h)`` is the (wrapped) polar angle of the head after partial steps of lengths
+    ``h`` (one per lane) from the crossing steps' start states, whose unwrapped angles are
+    ``polar_k``.
+    """
+
+    def gap(h: np.ndarray) -> np.ndarray:
+        return _unwrap_near(polar_after(h), polar_k) - ball
+
+    n = np.shape(polar_k)
+    return brentq_lanes(gap, np.zeros(n), np.full(n, dt), xtol=1e-14 * max(dt, 1.0), rtol=1e-15)
+
+
+def last_contact(margin: np.ndarray) -> np.ndarray:
+    """Per row of stopper margins (states 0, 1, ...): the index of the last state in contact
+    (margin > 0), or -1 where the wrist never touches the stopper."""
+    in_contact = margin > 0
+    last = in_contact.shape[-1] - 1 - np.argmax(in_contact[..., ::-1], axis=-1)
+    return np.where(in_contact.any(axis=-1), last, -1)
+
+
+def release_times(
+    last: np.ndarray,
+    k_hit: np.ndarray,
+    t_hit: np.ndarray,
+    margin_after: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    dt: float,
+) -> np.ndarray:
+    """End of the last contact interval before impact, per lane (SPEC 3); NaN for never.
+
+    ``last`` indexes the last state in contact among the grid states 0..k_hit and the impact
+    state (index k_hit + 1). ``margin_after(lanes, h)`` is the stopper margin after partial
+    steps of lengths ``h`` from the states ``last`` of those lanes.
+    """
+    out = np.full(np.shape(last), np.nan)
+    out = np.where(last >= k_hit + 1, t_hit, out)  # still on the stopper at impact: never let go
+    out = np.where(last == k_hit, dt * last, out)  # contact ends in the impact step; no steps beyond
+    lanes = np.flatnonzero((last >= 0) & (last < k_hit))
+    if lanes.size:
+        n = lanes.size
+        h = brentq_lanes(
+            lambda h: margin_after(lanes, h), np.zeros(n), np.full(n, dt), xtol=1e-15, rtol=1e-14
+        )
+        out[lanes] = dt * last[lanes] + h
+    return out
 
 
 def simulate(
@@ -239,17 +393,17 @@ def simulate(
     _, _, polar0, y0 = model.head(x0, p)
     tau0, margin0 = (float(v) for v in model.stopper(x0, p))
     chunks, monitors = [x0[None, :]], [np.array([[float(polar0)], [float(y0)], [tau0], [margin0]])]
-    runners: dict[int, _Buffered] = {}
+    runners: dict[int, BufferedFunction] = {}
     done, hit = 0, False
     while done < n_max and not hit:
         n = min(CHUNK, n_max - done)
         if n not in runners:
-            runners[n] = _Buffered(_chunk_fn(model, n, backend))
+            runners[n] = BufferedFunction(chunk_function(model, n, backend))
         U = stage_inputs(tau1, wrist_torque, done * dt, dt, n)
         X, mon = runners[n](chunks[-1][-1], U, p, dt)
         mon = mon.T
         if not np.all(np.isfinite(X)):
-            raise FloatingPointError(f"{subject.name}: non-finite state near t = {done * dt:.4f} s")
+            raise non_finite_error(subject.name, done * dt)
         mon[0] = np.unwrap(np.concatenate([[monitors[-1][0, -1]], mon[0]]))[1:]
         chunks.append(X)
         monitors.append(mon)
@@ -257,25 +411,21 @@ def simulate(
         hit = mon[0, -1] >= ball
     polar, y_tip, tau_stop, margin = np.hstack(monitors)
     if not hit:
-        raise NoImpactError(
-            f"{subject.name}: the club head never reached the ball angle "
-            f"{math.degrees(ball):.1f} deg within t_max = {t_max} s "
-            f"(it got to {math.degrees(polar.max()):.1f} deg)"
-        )
-    k_hit = int(np.argmax(polar >= ball)) - 1  # the step that crosses the ball angle
+        raise no_impact_error(subject.name, ball, t_max, polar.max())
+    k_hit = int(crossing_step(polar, ball))
     X = np.vstack(chunks)[: k_hit + 1]
 
-    probe = _Buffered(_probe_fn(model))
+    probe = BufferedFunction(probe_function(model))
 
     def partial(k: int, h: float) -> tuple[np.ndarray, np.ndarray]:
         """State after a step of length h from X[k], and (polar angle, stopper margin) there."""
         x_next, events = probe(X[k], stage_inputs(tau1, wrist_torque, k * dt, dt, 1, h=h), p, h)
         return x_next.ravel(), events.ravel()
 
-    def head_gap(h: float) -> float:
-        return _unwrap_near(partial(k_hit, h)[1][0], polar[k_hit]) - ball
+    def polar_after(h: np.ndarray) -> np.ndarray:
+        return partial(k_hit, float(h[0]))[1][:1]
 
-    h_hit = brentq(head_gap, 0.0, dt, xtol=1e-14 * max(dt, 1.0), rtol=1e-15)
+    h_hit = float(impact_in_step(polar_after, polar[k_hit : k_hit + 1], ball, dt)[0])
     x_hit = partial(k_hit, h_hit)[0]
     t_hit = k_hit * dt + h_hit
     t = np.append(dt * np.arange(k_hit + 1), t_hit)
@@ -288,7 +438,16 @@ def simulate(
     _, v_hit, _, y_hit = model.head(x_hit, p)
     tau_hit, margin_hit = (float(v) for v in model.stopper(x_hit, p))
     margin = np.append(margin[: k_hit + 1], margin_hit)
-    release = _release_time(margin, t, lambda k, h: partial(k, h)[1][1], dt)
+    last = last_contact(margin)
+    release = float(
+        release_times(
+            np.array([last]),
+            np.array([k_hit]),
+            np.array([t_hit]),
+            lambda lanes, h: partial(int(last), float(h[0]))[1][1:],
+            dt,
+        )[0]
+    )
     return SwingResult(
         subject=subject.name,
         t=t,
@@ -297,24 +456,9 @@ def simulate(
         p=p,
         impact_time=float(t_hit),
         head_speed=float(np.linalg.norm(np.array(v_hit))),
-        release_time=release,
+        release_time=None if math.isnan(release) else release,
         peak_tip_deflection=float(max(np.abs(y_tip[: k_hit + 1]).max(), abs(float(y_hit)))),
         omega=club_modes(subject.club).omega,
         peak_stopper_torque=float(max(np.abs(tau_stop[: k_hit + 1]).max(), abs(tau_hit))),
         meta={"dt": dt, "backend": backend, "contact": model.contact},
     )
-
-
-def _release_time(
-    margin: np.ndarray, t: np.ndarray, margin_at: Callable[[int, float], float], dt: float
-) -> float | None:
-    """End of the last contact interval before impact, located inside its step."""
-    in_contact = margin > 0
-    if not in_contact.any():
-        return None
-    last = int(np.flatnonzero(in_contact)[-1])
-    if last >= t.size - 1:
-        return float(t[-1])  # still on the stopper at impact: it never let go
-    if last == t.size - 2:  # the contact ends in the impact step; no steps beyond it
-        return float(t[last])
-    return float(t[last] + brentq(lambda h: margin_at(last, h), 0.0, dt, xtol=1e-15, rtol=1e-14))

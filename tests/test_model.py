@@ -124,10 +124,7 @@ def test_rk4_error_shrinks_sixteen_fold_when_dt_halves():
     s = load_subject("H1")
     p = free_club(s)
     x0 = initial_state(s)
-    end = {
-        dt: integrate(MODEL, x0, p, s.torque, dt, int(round(0.24 / dt)))[-1]
-        for dt in (4e-4, 2e-4, 1e-4)
-    }
+    end = {dt: integrate(MODEL, x0, p, s.torque, dt, int(round(0.24 / dt)))[-1] for dt in (4e-4, 2e-4, 1e-4)}
     e1 = np.abs(end[4e-4] - end[2e-4]).max()
     e2 = np.abs(end[2e-4] - end[1e-4]).max()
     assert 12 < e1 / e2 < 20
@@ -156,9 +153,7 @@ def rigid_double_pendulum(subject, t_end):
         return [thd, psd, *np.linalg.solve(M, f)]
 
     y0 = [subject.swing.theta0, subject.swing.theta0 - subject.swing.beta0, 0.0, 0.0]
-    return solve_ivp(
-        rhs, (0, t_end), y0, method="DOP853", rtol=1e-11, atol=1e-11, dense_output=True
-    )
+    return solve_ivp(rhs, (0, t_end), y0, method="DOP853", rtol=1e-11, atol=1e-11, dense_output=True)
 
 
 def test_stiff_shaft_tends_to_an_independent_rigid_double_pendulum():
@@ -184,9 +179,7 @@ def test_club_torque_on_arm_two_routes(p_grav):
     for x in random_states(50):
         x[1] = RNG.uniform(np.pi / 2 - 0.01, np.pi / 2 + 0.02)
         u = RNG.normal(0, 20, 2)
-        torque, F_arm, TX, TY, tau_stop, qdd = (
-            np.array(v).ravel() for v in MODEL.loads(x, u, p_grav)
-        )
+        torque, F_arm, TX, TY, tau_stop, qdd = (np.array(v).ravel() for v in MODEL.loads(x, u, p_grav))
         f_g = -P["g0"] * P["m1l1"] * math.cos(x[0])
         assert torque[0] == pytest.approx(P["J1"] * qdd[0] - u[0] - f_g, rel=1e-9, abs=1e-9)
         # the same torque from the wrist force and the joint torque on the arm

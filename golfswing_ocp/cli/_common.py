@@ -9,8 +9,9 @@ import sys
 from typing import Any
 
 from ..errors import InputError
+from ..params import Subject, load_subject
 
-__all__ = ["emit_json", "positive_float"]
+__all__ = ["emit_json", "load_robot", "positive_float"]
 
 
 def positive_float(text: str) -> float:
@@ -31,3 +32,11 @@ def emit_json(obj: Any) -> None:
     except ValueError as exc:
         raise InputError(f"result holds a non-finite number: {exc}") from exc
     sys.stdout.write("\n")
+
+
+def load_robot(name: str) -> Subject:
+    """The subject named by ``--robot``; a golfer there is bad input, not a silent mix-up."""
+    robot = load_subject(name)
+    if robot.kind != "robot":
+        raise InputError(f"--robot {name}: {robot.name} is a {robot.kind}, not a robot")
+    return robot

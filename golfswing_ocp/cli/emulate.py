@@ -5,10 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..errors import InputError
 from ..impedance import emulation_report, load_impedance_config, with_options
 from ..params import load_subject
-from ._common import emit_json
+from ._common import emit_json, load_robot
 
 #: The numbers printed without --json, in order.
 TEXT_KEYS = (
@@ -57,9 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     golfer = load_subject(args.golfer)
-    robot = load_subject(args.robot)
-    if robot.kind != "robot":
-        raise InputError(f"--robot {args.robot}: {robot.name} is a {robot.kind}, not a robot")
+    robot = load_robot(args.robot)
     config = with_options(
         load_impedance_config(f"impedance_{robot.name}"), friction_compensation=args.friction_comp
     )
