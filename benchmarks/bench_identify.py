@@ -1,0 +1,73 @@
+"""Benchmark: identify c, d1, d2 from one 0.3 s, 1 kHz swing log (goal: <= 2 s on this machine).
+
+Prints Python wall time beside CasADi's own t_wall (summed over the mapped interval Jacobians
+and the rollouts), for the CasADi VM and for the compiled (C, -O3, cached) backend, and the
+ring-down fit of the real recording when ../shared/data/ringdown is present.
+
+    python benchmarks/bench_identify.py [--repeat N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from golfswing_ocp.identify import (
+    identify_swing,
+    load_identify_settings,
+    load_synthetic_settings,
+    synthetic_log,
+    synthetic_swing_log,
+)
+from golfswing_ocp.logs import read_log
+from golfswing_ocp.ringdown import identify_ringdown, load_ringdown_settings
+
+REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "ringdown" / "emptybox5cm_1.csv"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    cfg = load_synthetic_settings()
+    settings = load_identify_settings()
+    cols, meta = synthetic_swing_log(cfg.subject, cfg.swing_truth, cfg.sensor, np.random.default_rng(1))
+    log = synthetic_log(cols, meta)
+    print(
+        f"log: {log.n} samples at {log.sample_rate_hz:g} Hz ({log.t[-1]:.3f} s), channels "
+        f"{', '.join(c for c in log.columns if c != 't')}; estimating {', '.join(settings.params)}"
+    )
+    for backend in ("vm", "compiled"):
+        identify_swing(log, settings, backend=backend)  # build (and compile) once, untimed
+        walls, casadi, iters = [], [], []
+        for _ in range(args.repeat):
+            t0 = time.perf_counter()
+            fit = identify_swing(log, settings, backend=backend)
+            walls.append(time.perf_counter() - t0)
+            casadi.append(fit.casadi_t_wall_s)
+            iters.append(fit.iterations)
+        w, c = statistics.median(walls), statistics.median(casadi)
+        print(
+            f"{backend:>8}: Python wall {w:.3f} s (min {min(walls):.3f}), CasADi t_wall {c:.3f} s "
+            f"({100 * c / w:.0f} %), {iters[-1]} iterations, {fit.meta['n_evaluations']} evaluations, "
+            f"goal 2 s: {'met' if w <= 2.0 else 'NOT met'} (ratio {w / 2.0:.2f})"
+        )
+    if REAL.is_file():
+        rlog = read_log(REAL)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            t0 = time.perf_counter()
+            rfit = identify_ringdown(rlog, load_ringdown_settings())
+        print(
+            f"ring-down of {REAL.name} ({rlog.n} samples, resampled): {time.perf_counter() - t0:.3f} s, "
+            f"f = {', '.join(f'{f:.4f}' for f in rfit.frequencies_hz)} Hz"
+        )
+
+
+if __name__ == "__main__":
+    main()

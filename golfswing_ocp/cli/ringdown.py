@@ -1,0 +1,86 @@
+"""``golfswing ringdown LOG``: natural frequencies and damping ratios of a free decay."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+from ..logs import read_log
+from ..ringdown import (
+    NonUniformSamplingWarning,
+    RingdownFit,
+    identify_ringdown,
+    load_ringdown_settings,
+    log_club,
+    modal_damping,
+    resolve_club,
+)
+from ._common import emit_json
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "ringdown",
+        help="frequencies and damping ratios from a ring-down log",
+        description="Fit a sum of damped sinusoids to a free-vibration log (kind: ringdown) and, "
+        "for a known club, convert the damping ratios to the model's modal damping d_i.",
+    )
+    p.add_argument("log", type=Path, help="a golfswing-log/1 ring-down log (CSV)")
+    p.add_argument(
+        "--club",
+        help="club or subject problem file to compare with (default: the log's subject, if it is one)",
+    )
+    p.add_argument(
+        "--settings", default="identify_ringdown", help="settings problem file (default: identify_ringdown)"
+    )
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--plot", type=Path, metavar="FILE", help="write the fit and its residual (PNG)")
+    p.set_defaults(func=run)
+
+
+def _text(fit: RingdownFit, model: dict | None) -> str:
+    pct = int(round(100 * fit.confidence))
+    lines = [f"fit from t = {fit.t0:.4g} s, {int(fit.mask.sum())} samples of {fit.column}"
+             f"{' (resampled)' if fit.resampled else ''}"]  # fmt: skip
+    lines.append(f"{'mode':<5} {'f_n (Hz)':>12} {pct} % interval{'':<14} {'zeta':>11} {pct} % interval")
+    for i, (f, z) in enumerate(zip(fit.frequencies_hz, fit.damping_ratios, strict=True)):
+        fl, fh = fit.frequencies_ci[i]
+        zl, zh = fit.damping_ci[i]
+        lines.append(f"{i + 1:<5} {f:>12.6g} [{fl:.6g}, {fh:.6g}]   {z:>11.4g} [{zl:.4g}, {zh:.4g}]")
+    lines.append(
+        f"residual rms {fit.sigma2**0.5:.3g}, Ljung-Box p {fit.whiteness.p_value:.2g} "
+        f"(zeta se: Newey-West {', '.join(f'{v:.2g}' for v in fit.damping_se_hac)}, white-noise "
+        f"{', '.join(f'{v:.2g}' for v in fit.damping_se_white)}; the larger is used)"
+    )
+    if model is not None:
+        f_model = ", ".join(f"{v:.4g}" for v in model["model_frequencies_hz"])
+        ratio = ", ".join(f"{v:.4f}" for v in model["frequency_ratio_measured_to_model"])
+        lines.append(f"club {model['club']}: model frequencies {f_model} Hz, measured/model {ratio}")
+        lines.append("modal damping d_i = 2 zeta_i omega_i m_i: " + ", ".join(
+            f"d{i + 1} = {d:.4g} [{lo:.4g}, {hi:.4g}] N s/m"
+            for i, (d, (lo, hi)) in enumerate(zip(model["d_n_s_m"], model["d_ci_n_s_m"], strict=True))
+        ))  # fmt: skip
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    settings = load_ringdown_settings(args.settings)
+    log = read_log(args.log)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", NonUniformSamplingWarning)
+        fit = identify_ringdown(log, settings)
+    for w in caught:  # one plain line on stderr, not Python's source-line format
+        print(f"warning: {w.message}", file=sys.stderr)
+    club = resolve_club(args.club) if args.club is not None else log_club(log)
+    model = modal_damping(fit, club) if club is not None else None
+    if args.plot:
+        from ..plots.identify import ringdown_figure
+
+        ringdown_figure(fit, args.plot)
+    if args.json:
+        emit_json(fit.as_dict() | ({"model": model} if model is not None else {}))
+    else:
+        print(_text(fit, model))
+    return 0

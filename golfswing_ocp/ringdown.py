@@ -1,0 +1,585 @@
+"""Ring-down identification: natural frequencies and damping ratios of a clamped club.
+
+A ring-down log (SPEC section 6, ``kind: ringdown``) records the free vibration of a clamped
+club or beam: tip acceleration or strain. Each mode of a linear, proportionally damped
+structure contributes ``exp(-sigma t) (a cos(omega_d t) + b sin(omega_d t))`` to any linear
+output, with ``omega_n^2 = omega_d^2 + sigma^2`` and ``zeta = sigma / omega_n``. The fit is that
+sum over ``n_modes`` modes plus an offset and a linear drift, by nonlinear least squares over
+the whole free decay (not a log decrement of a few peaks), started from the spectral peaks and
+an envelope slope per mode.
+
+Uncertainty: two covariances of the fitted parameters, the white-noise formula
+``Cov = s^2 (J^T J)^-1`` with ``s^2 = r^T r / (N - n_par)`` (``r`` the residuals, ``J`` their
+Jacobian, ``N`` the samples fitted, ``n_par`` the parameters) and the Newey-West sandwich
+:func:`~golfswing_ocp.identify.newey_west_covariance` with a Bartlett window of ``hac_lag_s``
+(real residuals are coloured: drift, amplitude-dependent damping, timing jitter). The
+reported standard error of each frequency and damping ratio (delta method) is the larger of
+the two: the sandwich is the honest one for coloured residuals, but with a window that is a
+sizeable part of a short record it is biased low (on white noise it covered the truth in only
+75-90 % of 20 synthetic seeds, against 95-100 % for the white formula). Intervals are
+``estimate +- t_{0.975, N - n_par} se``.
+
+Modal damping of the model: the clamped club's modal equation is
+``m_i q_i'' + d_i q_i' + EI k_ii q_i = 0`` with ``m_i`` the modal mass
+(:attr:`~golfswing_ocp.modes.ModeSet.modal_mass`), so ``d_i = 2 zeta_i omega_i m_i``.
+
+Non-uniform logs are resampled to ``resample_rate_hz`` by averaging the samples inside each
+grid period (an anti-aliasing mean), with a :class:`NonUniformSamplingWarning`. Grid periods
+that hold no sample (gaps of the recording host's clock) are not interpolated across: they are
+left out of the fit, and the warning says how many.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+from scipy.optimize import least_squares
+
+from .errors import InputError
+from .identify import Whiteness, ljung_box, newey_west_covariance, t_quantile
+from .logs import RINGDOWN_SIGNALS, Log, LogValueError
+from .model import build_model, club_modes, parameter_vector, set_parameters
+from .params import (
+    Club,
+    ProblemFileError,
+    Subject,
+    TableReader,
+    find_problem,
+    load_club,
+    load_subject,
+    read_toml,
+)
+
+__all__ = [
+    "NonUniformSamplingWarning",
+    "RingdownFit",
+    "RingdownSettings",
+    "UniformSignal",
+    "clamped_club_response",
+    "fit_damped_sinusoids",
+    "identify_ringdown",
+    "load_ringdown_settings",
+    "log_club",
+    "modal_damping",
+    "resolve_club",
+    "synthetic_ringdown_log",
+    "uniform_signal",
+]
+
+
+class NonUniformSamplingWarning(UserWarning):
+    """A non-uniformly sampled log was resampled to a uniform grid."""
+
+
+# --------------------------------------------------------------------------------------------
+# Settings
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RingdownSettings:
+    """Settings of the ring-down fit (table ``[fit]`` of ``problems/identify_ringdown.toml``)."""
+
+    n_modes: int
+    resample_rate_hz: float
+    start: float | None  # None: automatic
+    start_after_peak_s: float
+    duration_s: float
+    drift: str
+    band_hz: tuple[float, float]
+    min_peak_separation_hz: float
+    hac_lag_s: float
+    confidence: float
+    source: Path | None = None
+
+
+def load_ringdown_settings(name_or_path: str | Path = "identify_ringdown") -> RingdownSettings:
+    """Read ring-down settings from a problem file (default: the shipped one)."""
+    path = find_problem(name_or_path)
+    text, data = read_toml(path)
+    r = TableReader(path, text, data).sub("fit")
+    n_modes = r.number("n_modes", positive=True)
+    if n_modes != int(n_modes):
+        raise r.error("n_modes", f"must be a whole number, got {n_modes}")
+    start_raw = r._get("start")
+    if start_raw == "auto":
+        start = None
+    elif isinstance(start_raw, int | float) and not isinstance(start_raw, bool) and start_raw >= 0:
+        start = float(start_raw)
+    else:
+        raise r.error("start", f"must be 'auto' or a time >= 0 in s, got {start_raw!r}")
+    band = r.numbers("band_hz", 2, nonneg=True)
+    if not band[0] < band[1]:
+        raise r.error("band_hz", f"must be [low, high] with low < high, got {list(band)}")
+    conf = r.number("confidence", positive=True)
+    if conf >= 1:
+        raise r.error("confidence", f"must lie in (0, 1), got {conf}")
+    settings = RingdownSettings(
+        n_modes=int(n_modes),
+        resample_rate_hz=r.number("resample_rate_hz", positive=True),
+        start=start,
+        start_after_peak_s=r.number("start_after_peak_s", nonneg=True),
+        duration_s=r.number("duration_s", nonneg=True),
+        drift=r.string("drift", ("linear", "constant")),
+        band_hz=(band[0], band[1]),
+        min_peak_separation_hz=r.number("min_peak_separation_hz", positive=True),
+        hac_lag_s=r.number("hac_lag_s", nonneg=True),
+        confidence=conf,
+        source=path,
+    )
+    r.finish()
+    return settings
+
+
+# --------------------------------------------------------------------------------------------
+# The signal on a uniform grid
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class UniformSignal:
+    """A ring-down signal on a uniform grid; ``valid`` is False where the log has no sample."""
+
+    t: np.ndarray
+    y: np.ndarray
+    valid: np.ndarray
+    column: str
+    resampled: bool
+
+
+def _signal_column(log: Log) -> str:
+    present = [c for c in RINGDOWN_SIGNALS if log.has(c)]
+    if len(present) != 1:
+        raise LogValueError(
+            log.path, f"a ringdown log needs exactly one of {list(RINGDOWN_SIGNALS)}, it has {present}",
+            line=log.header_line,
+        )  # fmt: skip
+    return present[0]
+
+
+def uniform_signal(log: Log, rate_hz: float) -> UniformSignal:
+    """The log's signal on a uniform grid: as logged, or resampled (with a warning)."""
+    col = _signal_column(log)
+    t, y = log.t, log[col]
+    if log.sample_rate_hz is not None:
+        return UniformSignal(t, y, np.ones(t.size, dtype=bool), col, False)
+    T = 1.0 / rate_hz
+    n = int(math.floor((t[-1] - t[0]) / T)) + 1
+    k = np.minimum(((t - t[0]) / T).astype(int), n - 1)  # grid period of each sample
+    counts = np.bincount(k, minlength=n)
+    sums = np.bincount(k, weights=y, minlength=n)
+    tsum = np.bincount(k, weights=t, minlength=n)
+    valid = counts > 0
+    ybar = np.where(valid, sums / np.maximum(counts, 1), 0.0)
+    # the mean of the samples sits at their mean time: the grid point is the period's centre,
+    # and for dense sampling (5 or more per period) the two differ by far less than a period
+    tg = np.where(valid, tsum / np.maximum(counts, 1), t[0] + (np.arange(n) + 0.5) * T)
+    dt = np.diff(t)
+    warnings.warn(
+        f"{log.path}: non-uniform sampling (median step {np.median(dt) * 1e3:.3g} ms, largest gap "
+        f"{dt.max() * 1e3:.3g} ms) resampled to {rate_hz:g} Hz by averaging each period; "
+        f"{int((~valid).sum())} of {n} periods hold no sample and are left out of the fit",
+        NonUniformSamplingWarning,
+        stacklevel=2,
+    )
+    return UniformSignal(tg, ybar, valid, col, True)
+
+
+def _free_decay_window(sig: UniformSignal, settings: RingdownSettings) -> np.ndarray:
+    """Mask of the grid points used by the fit: from the start of the free decay on."""
+    if settings.start is None:
+        yv = sig.y[sig.valid]
+        peak = sig.t[sig.valid][int(np.argmax(np.abs(yv - np.median(yv))))]
+        t0 = peak + settings.start_after_peak_s
+    else:
+        t0 = settings.start
+    mask = sig.valid & (sig.t >= t0)
+    if settings.duration_s > 0:
+        mask &= sig.t <= t0 + settings.duration_s
+    return mask
+
+
+# --------------------------------------------------------------------------------------------
+# The fit
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RingdownFit:
+    """Frequencies and damping ratios of the fitted modes (lowest first) with their uncertainty.
+
+    Attributes
+    ----------
+    frequencies_hz, damping_ratios : undamped natural frequency f_n = omega_n / 2 pi and zeta.
+    frequencies_ci, damping_ci : ``confidence`` intervals.
+    frequencies_se, damping_se : their standard errors, the larger of the Newey-West and the
+        white-noise values (module docstring).
+    damping_se_white, frequencies_se_white : by the white-noise formula alone.
+    damping_se_hac, frequencies_se_hac : by the Newey-West sandwich alone.
+    amplitudes : initial amplitude of each mode at the start of the fit (signal units).
+    t0 : the start of the fit (s); t, y, fitted, mask : the data and the model on the grid.
+    """
+
+    frequencies_hz: np.ndarray
+    damping_ratios: np.ndarray
+    frequencies_se: np.ndarray
+    damping_se: np.ndarray
+    frequencies_ci: np.ndarray
+    damping_ci: np.ndarray
+    damping_se_white: np.ndarray
+    frequencies_se_white: np.ndarray
+    damping_se_hac: np.ndarray
+    frequencies_se_hac: np.ndarray
+    amplitudes: np.ndarray
+    t0: float
+    sigma2: float
+    whiteness: Whiteness
+    t: np.ndarray
+    y: np.ndarray
+    fitted: np.ndarray
+    mask: np.ndarray
+    column: str
+    resampled: bool
+    confidence: float
+    n_iterations: int
+    meta: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        """JSON-ready summary (lists lowest mode first)."""
+        return {
+            "frequencies_hz": self.frequencies_hz.tolist(),
+            "damping_ratios": self.damping_ratios.tolist(),
+            "frequencies_se_hz": self.frequencies_se.tolist(),
+            "damping_ratios_se": self.damping_se.tolist(),
+            "frequencies_ci_hz": self.frequencies_ci.tolist(),
+            "damping_ratios_ci": self.damping_ci.tolist(),
+            "damping_ratios_se_white_noise": self.damping_se_white.tolist(),
+            "damping_ratios_se_newey_west": self.damping_se_hac.tolist(),
+            "confidence": self.confidence,
+            "amplitudes": self.amplitudes.tolist(),
+            "fit_start_s": self.t0,
+            "n_samples": int(self.mask.sum()),
+            "residual_rms": math.sqrt(self.sigma2),
+            "whiteness": self.whiteness.as_dict(),
+            "signal": self.column,
+            "resampled": self.resampled,
+            "iterations": self.n_iterations,
+        }
+
+
+def _model_and_jacobian(beta: np.ndarray, t: np.ndarray, n_modes: int, n_drift: int):
+    """Sum of damped sinusoids + polynomial drift, and its Jacobian in ``beta``.
+
+    ``beta = [drift coefficients..., (a, b, log sigma, omega_d) per mode]``.
+    """
+    y = np.zeros_like(t)
+    J = np.empty((t.size, beta.size))
+    for k in range(n_drift):
+        y += beta[k] * t**k
+        J[:, k] = t**k
+    for i in range(n_modes):
+        a, b, ls, w = beta[n_drift + 4 * i : n_drift + 4 * i + 4]
+        e = np.exp(-np.exp(ls) * t)
+        c, s = np.cos(w * t), np.sin(w * t)
+        osc = e * (a * c + b * s)
+        y += osc
+        j = n_drift + 4 * i
+        J[:, j], J[:, j + 1] = e * c, e * s
+        J[:, j + 2] = -np.exp(ls) * t * osc
+        J[:, j + 3] = t * e * (-a * s + b * c)
+    return y, J
+
+
+def _spectral_peaks(t: np.ndarray, y: np.ndarray, settings: RingdownSettings) -> np.ndarray:
+    """The ``n_modes`` largest periodogram peaks in the band (angular frequencies, ascending)."""
+    T = float(np.median(np.diff(t)))
+    # the periodogram needs a uniform grid: gaps are bridged here, for the starting guess only
+    t_u = np.arange(t[0], t[-1], T)
+    y = np.interp(t_u, t, y)
+    n_fft = 1 << int(math.ceil(math.log2(8 * y.size)))
+    spec = np.abs(np.fft.rfft((y - y.mean()) * np.hanning(y.size), n_fft))
+    freq = np.fft.rfftfreq(n_fft, T)
+    lo, hi = settings.band_hz
+    inband = (freq >= lo) & (freq <= hi)
+    is_peak = np.zeros_like(inband)
+    is_peak[1:-1] = (spec[1:-1] > spec[:-2]) & (spec[1:-1] >= spec[2:]) & inband[1:-1]
+    order = np.flatnonzero(is_peak)[np.argsort(spec[is_peak])[::-1]]
+    chosen: list[float] = []
+    for k in order:
+        if all(abs(freq[k] - f) >= settings.min_peak_separation_hz for f in chosen):
+            chosen.append(float(freq[k]))
+        if len(chosen) == settings.n_modes:
+            break
+    if len(chosen) < settings.n_modes:
+        raise InputError(
+            f"found only {len(chosen)} spectral peaks in {list(settings.band_hz)} Hz; "
+            f"cannot fit {settings.n_modes} modes"
+        )
+    return 2 * math.pi * np.sort(np.array(chosen))
+
+
+def _envelope_decay(t: np.ndarray, y: np.ndarray, omega: float) -> float:
+    """Decay rate sigma of the component at ``omega``: slope of its demodulated log amplitude."""
+    periods = 8
+    win = max(int(round(periods * 2 * math.pi / omega / np.median(np.diff(t)))), 4)
+    z = (y - y.mean()) * np.exp(-1j * omega * t)
+    n_win = z.size // win
+    if n_win < 3:
+        return 1.0 / max(t[-1] - t[0], 1e-9)
+    amp = np.abs(z[: n_win * win].reshape(n_win, win).mean(axis=1))
+    tc = t[: n_win * win].reshape(n_win, win).mean(axis=1)
+    keep = amp > 0.1 * amp.max()  # the tail at the noise floor would flatten the slope
+    if keep.sum() < 2:
+        return 1.0 / max(t[-1] - t[0], 1e-9)
+    slope = np.polyfit(tc[keep], np.log(amp[keep]), 1)[0]
+    return float(max(-slope, 1e-3 / max(t[-1] - t[0], 1e-9)))
+
+
+def _linear_coefficients(beta: np.ndarray, t: np.ndarray, y: np.ndarray, n_modes: int, n_drift: int):
+    """Given the decay rates and frequencies, the best drift and mode amplitudes (linear LS)."""
+    _, J = _model_and_jacobian(beta, t, n_modes, n_drift)
+    lin = list(range(n_drift)) + [n_drift + 4 * i + k for i in range(n_modes) for k in (0, 1)]
+    beta = beta.copy()
+    beta[lin] = np.linalg.lstsq(J[:, lin], y, rcond=None)[0]
+    return beta
+
+
+def fit_damped_sinusoids(
+    t: np.ndarray, y: np.ndarray, settings: RingdownSettings, *, column: str = "signal",
+    resampled: bool = False, mask: np.ndarray | None = None,
+) -> RingdownFit:  # fmt: skip
+    """Fit ``settings.n_modes`` damped sinusoids (+ drift) to ``y(t)`` where ``mask`` is True."""
+    mask = np.ones(t.size, dtype=bool) if mask is None else mask
+    if mask.sum() < 10 * (4 * settings.n_modes + 2):
+        raise InputError(
+            f"only {int(mask.sum())} samples in the free decay: too few to fit {settings.n_modes} modes"
+        )
+    t0 = float(t[mask][0])
+    tt, yy = t[mask] - t0, y[mask]
+    n_drift = 2 if settings.drift == "linear" else 1
+    omegas = _spectral_peaks(tt, yy, settings)
+    beta0 = np.zeros(n_drift + 4 * settings.n_modes)
+    for i, w in enumerate(omegas):
+        beta0[n_drift + 4 * i + 2] = math.log(_envelope_decay(tt, yy, w))
+        beta0[n_drift + 4 * i + 3] = w
+    beta0 = _linear_coefficients(beta0, tt, yy, settings.n_modes, n_drift)
+
+    def fun(b):
+        return _model_and_jacobian(b, tt, settings.n_modes, n_drift)[0] - yy
+
+    def jac(b):
+        return _model_and_jacobian(b, tt, settings.n_modes, n_drift)[1]
+
+    # each mode stays within half the peak separation of its own spectral peak: a weak mode
+    # must not slide onto a strong one (two close modes mimic amplitude-dependent damping)
+    lo, hi = np.full(beta0.size, -np.inf), np.full(beta0.size, np.inf)
+    half = math.pi * settings.min_peak_separation_hz
+    for i, w in enumerate(omegas):
+        lo[n_drift + 4 * i + 3], hi[n_drift + 4 * i + 3] = w - half, w + half
+        hi[n_drift + 4 * i + 2] = math.log(w)  # sigma <= omega_d: an oscillation, not a creep
+        beta0[n_drift + 4 * i + 2] = min(beta0[n_drift + 4 * i + 2], math.log(w) - 1e-6)
+    sol = least_squares(
+        fun, beta0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac", xtol=1e-15, ftol=1e-15, gtol=1e-15
+    )
+    beta = sol.x
+    r = sol.fun
+    J = jac(beta)
+    dof = tt.size - beta.size
+    s2 = float(r @ r) / dof
+    cov_white = s2 * np.linalg.pinv(J.T @ J)
+    lag = int(round(settings.hac_lag_s / float(np.median(np.diff(tt)))))
+    cov_hac = newey_west_covariance(J, r, lag) * tt.size / dof
+    return _modal_summary(
+        beta, cov_hac, cov_white, settings, n_drift, t0=t0, s2=s2, whiteness=ljung_box(r),
+        t=t, y=y, mask=mask, fitted=_model_and_jacobian(beta, t - t0, settings.n_modes, n_drift)[0],
+        column=column, resampled=resampled, n_iter=int(sol.nfev), dof=dof,
+    )  # fmt: skip
+
+
+def _modal_summary(beta, cov_hac, cov_white, settings, n_drift, *, dof, n_iter, **kw) -> RingdownFit:
+    """Frequencies, damping ratios and their delta-method uncertainty, lowest mode first."""
+    n = settings.n_modes
+    f, z, amp = np.empty(n), np.empty(n), np.empty(n)
+    se_f, se_z, se_f_w, se_z_w = (np.empty(n) for _ in range(4))
+    for i in range(n):
+        j = n_drift + 4 * i
+        a, b, ls, wd = beta[j : j + 4]
+        sig = math.exp(ls)
+        wn = math.hypot(wd, sig)
+        f[i], z[i], amp[i] = wn / (2 * math.pi), sig / wn, math.hypot(a, b)
+        # gradients of (f_n, zeta) in (log sigma, omega_d)
+        g_f = np.array([sig * sig / wn, wd / wn]) / (2 * math.pi)
+        g_z = np.array([sig / wn - sig**3 / wn**3, -sig * wd / wn**3])
+        block = slice(j + 2, j + 4)
+        for cov, out_f, out_z in ((cov_hac, se_f, se_z), (cov_white, se_f_w, se_z_w)):
+            C = cov[block, block]
+            out_f[i] = math.sqrt(max(float(g_f @ C @ g_f), 0.0))
+            out_z[i] = math.sqrt(max(float(g_z @ C @ g_z), 0.0))
+    # the conservative of the two (module docstring): HAC is biased low on short records
+    sf, sz = np.maximum(se_f, se_f_w), np.maximum(se_z, se_z_w)
+    order = np.argsort(f)
+    q = t_quantile(settings.confidence, dof)
+    cols = dict(f=f, z=z, sf=sf, sz=sz, sfw=se_f_w, szw=se_z_w, sfh=se_f, szh=se_z, a=amp)
+    pick = {k: v[order] for k, v in cols.items()}
+    return RingdownFit(
+        frequencies_hz=pick["f"], damping_ratios=pick["z"],
+        frequencies_se=pick["sf"], damping_se=pick["sz"],
+        frequencies_ci=np.column_stack([pick["f"] - q * pick["sf"], pick["f"] + q * pick["sf"]]),
+        damping_ci=np.column_stack([pick["z"] - q * pick["sz"], pick["z"] + q * pick["sz"]]),
+        damping_se_white=pick["szw"], frequencies_se_white=pick["sfw"],
+        damping_se_hac=pick["szh"], frequencies_se_hac=pick["sfh"], amplitudes=pick["a"],
+        sigma2=kw.pop("s2"), confidence=settings.confidence, n_iterations=n_iter, **kw,
+    )  # fmt: skip
+
+
+def identify_ringdown(log: Log, settings: RingdownSettings | None = None) -> RingdownFit:
+    """Fit the modes of a ring-down log (resampling a non-uniform one, with a warning)."""
+    if log.kind != "ringdown":
+        raise log.error(
+            LogValueError, "kind", f"a ring-down fit needs 'kind: ringdown', this log is {log.kind!r}"
+        )
+    settings = load_ringdown_settings() if settings is None else settings
+    sig = uniform_signal(log, settings.resample_rate_hz)
+    mask = _free_decay_window(sig, settings)
+    return fit_damped_sinusoids(sig.t, sig.y, settings, column=sig.column, resampled=sig.resampled, mask=mask)
+
+
+# --------------------------------------------------------------------------------------------
+# From modal parameters to the model's modal damping
+# --------------------------------------------------------------------------------------------
+def resolve_club(name_or_path: str | Path) -> Club:
+    """The club of a club problem file, or of a subject problem file (``'R'``, ``'club_robot'``)."""
+    path = find_problem(name_or_path)
+    _, data = read_toml(path)
+    return load_club(path) if "shaft" in data else load_subject(path).club
+
+
+def log_club(log: Log) -> Club | None:
+    """The club a ring-down log's ``subject`` names (a club or subject problem file), if any."""
+    try:
+        return resolve_club(log.subject)
+    except ProblemFileError:
+        return None  # free text (a test beam): nothing to compare with
+
+
+def modal_damping(fit: RingdownFit, club: Club) -> dict:
+    """``d_i = 2 zeta_i omega_i m_i`` with the model's modal masses, and the model's frequencies.
+
+    The measured omega_i is used (not the model's), so ``d_i`` reproduces the measured decay
+    rate ``sigma_i = d_i / (2 m_i)`` exactly. Intervals by the delta method at ``fit.confidence``.
+    """
+    modes = club_modes(club)
+    n = min(fit.frequencies_hz.size, modes.n)
+    m = np.diag(modes.modal_mass)[:n]
+    w = 2 * math.pi * fit.frequencies_hz[:n]
+    z = fit.damping_ratios[:n]
+    d = 2 * z * w * m
+    rel = np.hypot(fit.damping_se[:n] / z, fit.frequencies_se[:n] / fit.frequencies_hz[:n])
+    se = d * rel
+    q = (fit.damping_ci[:n, 1] - z) / np.where(fit.damping_se[:n] > 0, fit.damping_se[:n], 1.0)
+    f_model = modes.omega[:n] / (2 * math.pi)
+    return {
+        "club": club.name,
+        "modal_mass_kg": m.tolist(),
+        "d_n_s_m": d.tolist(),
+        "d_se_n_s_m": se.tolist(),
+        "d_ci_n_s_m": np.column_stack([d - q * se, d + q * se]).tolist(),
+        "model_frequencies_hz": f_model.tolist(),
+        "frequency_ratio_measured_to_model": (fit.frequencies_hz[:n] / f_model).tolist(),
+        "model_d_n_s_m": list(club.d[:n]),
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# Free vibration of the clamped club, on the model graph (for synthetic ring-down logs)
+# --------------------------------------------------------------------------------------------
+def _clamped_functions():
+    """RK4 step of the clamped club's (q, q') and its tip acceleration, from ``model.terms``.
+
+    Clamped: theta and beta held, their rates zero, so the flexible rows of
+    ``B Q'' + h + K Q + G + D Q' = 0`` give ``B_qq q'' = -(h + K Q + G + D Q')_q``.
+    """
+    model = build_model("hard")
+    z = ca.SX.sym("z", 4)  # q1, q2, q1', q2'
+    ang = ca.SX.sym("ang", 2)  # theta, beta (held)
+    p = ca.SX.sym("p", model.f.size1_in(2))
+    x = ca.vertcat(ang, z[:2], 0, 0, z[2:])
+    B, h, Kq, G, Dqd, _ = model.terms(x, p)
+    qdd = ca.solve(B[2:, 2:], -(h[2:] + Kq[2:] + G[2:] + Dqd[2:]))
+    zdot = ca.vertcat(z[2:], qdd)
+    tip = model.head(x, p)[3]
+    tip_acc = ca.mtimes(ca.jacobian(tip, z[:2]), qdd)
+    ode = ca.Function("clamped_ode", [z, ang, p], [zdot, tip_acc])
+    hs = ca.SX.sym("h")
+    k1 = ode(z, ang, p)[0]
+    k2 = ode(z + hs / 2 * k1, ang, p)[0]
+    k3 = ode(z + hs / 2 * k2, ang, p)[0]
+    k4 = ode(z + hs * k3, ang, p)[0]
+    step = ca.Function("clamped_rk4", [z, ang, p, hs], [z + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+    return step, ca.Function("clamped_tip_accel", [z, ang, p], [ode(z, ang, p)[1]])
+
+
+def clamped_club_response(
+    club_subject, q0: tuple[float, float], duration_s: float, sample_rate_hz: float, substeps: int,
+    p: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Tip acceleration of the clamped club released from modal amplitudes ``q0`` (noise-free).
+
+    Parameters
+    ----------
+    club_subject : a :class:`~golfswing_ocp.params.Subject` (its club and parameters are used).
+    q0 : initial modal amplitudes (m), released at rest.
+    duration_s, sample_rate_hz : the record; ``substeps`` RK4 steps per sample.
+    p : parameter vector (default: the subject's), e.g. with other d1, d2.
+
+    Returns
+    -------
+    (t, tip_accel) sampled at ``sample_rate_hz``.
+    """
+    step, accel = _clamped_functions()
+    p = parameter_vector(club_subject) if p is None else p
+    ang = np.array([club_subject.swing.theta0, club_subject.swing.beta0])
+    n = int(round(duration_s * sample_rate_hz)) + 1
+    h = 1.0 / (sample_rate_hz * substeps)
+    z0 = np.array([q0[0], q0[1], 0.0, 0.0])
+    fine = np.array(step.mapaccum("clamped_record", (n - 1) * substeps)(z0, ang, p, h))
+    Z = np.vstack([z0, fine[:, substeps - 1 :: substeps].T])
+    acc = np.array(accel.map(n)(Z.T, ang, p)).ravel()
+    return np.arange(n) / sample_rate_hz, acc
+
+
+def synthetic_ringdown_log(
+    subject: Subject,
+    d: tuple[float, float],
+    q0: tuple[float, float],
+    duration_s: float,
+    sample_rate_hz: float,
+    substeps: int,
+    noise_sigma: float,
+    rng: np.random.Generator | None,
+) -> tuple[dict[str, np.ndarray], dict[str, object]]:
+    """Columns and metadata of a simulated ring-down of ``subject``'s clamped club.
+
+    The club's modal damping is set to ``d`` (recorded as ``true_d1``, ``true_d2``, with the
+    true frequencies and damping ratios); white Gaussian noise of ``noise_sigma`` (m/s^2) is
+    added to the tip acceleration when ``rng`` is given.
+    """
+    p = set_parameters(parameter_vector(subject), d1=d[0], d2=d[1])
+    t, acc = clamped_club_response(subject, q0, duration_s, sample_rate_hz, substeps, p=p)
+    if rng is not None:
+        acc = acc + noise_sigma * rng.standard_normal(acc.size)
+    modes = club_modes(subject.club)
+    zeta = np.asarray(d) / (2 * modes.omega * np.diag(modes.modal_mass))
+    meta: dict[str, object] = {
+        "kind": "ringdown",
+        "subject": subject.name,
+        "sample_rate_hz": sample_rate_hz,
+        "tip_accel_unit": "m/s^2",
+        "true_d1": float(d[0]),
+        "true_d2": float(d[1]),
+        "true_f1_hz": float(modes.omega[0] / (2 * math.pi)),
+        "true_f2_hz": float(modes.omega[1] / (2 * math.pi)),
+        "true_zeta1": float(zeta[0]),
+        "true_zeta2": float(zeta[1]),
+        "noise_sigma_m_s2": noise_sigma if rng is not None else 0.0,
+    }
+    return {"t": t, "tip_accel": acc}, meta

@@ -1,0 +1,192 @@
+"""Swing identification: recovery of known parameters, honest intervals, identifiability, CLI."""
+
+import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from golfswing_ocp.cli import main
+from golfswing_ocp.errors import InputError
+from golfswing_ocp.identify import (
+    identify_swing,
+    ljung_box,
+    load_identify_settings,
+    load_synthetic_settings,
+    newey_west_covariance,
+    synthetic_log,
+    synthetic_swing_log,
+)
+from golfswing_ocp.logs import LogValueError, format_log, parse_log, write_log
+
+ANGLES = ("t", "theta", "beta", "tau1")
+DATA = Path(__file__).resolve().parents[1] / "data"
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_synthetic_settings()
+
+
+@pytest.fixture(scope="module")
+def settings():
+    return load_identify_settings()
+
+
+def rel_err(fit, truth):
+    return {k: abs(fit.fit_values[k] / v - 1) for k, v in truth.items()}
+
+
+def test_noise_free_recovery_to_1e6(cfg, settings):
+    cols, meta = synthetic_swing_log(cfg.subject, cfg.swing_truth, cfg.sensor, None, noise_free=True)
+    fit = identify_swing(synthetic_log(cols, meta), settings)
+    start = {"c": cfg.subject.wrist.c, "d1": cfg.subject.club.d[0], "d2": cfg.subject.club.d[1]}
+    assert all(abs(start[k] / v - 1) > 0.15 for k, v in cfg.swing_truth.items())  # it had to move
+    assert max(rel_err(fit, cfg.swing_truth).values()) < 1e-6, rel_err(fit, cfg.swing_truth)
+    assert fit.converged and not fit.unidentifiable
+    # the arm's initial angle is free: the swing's start (SPEC 4: theta0 = 120 deg) comes out
+    assert fit.x0[0] == pytest.approx(np.radians(120.0), abs=1e-9)
+
+
+def test_truth_inside_95_percent_intervals(cfg, settings):
+    """Default sensor noise and quantisation: a small batch of seeds (3 parameters each)."""
+    hits = total = 0
+    for seed in range(5):
+        cols, meta = synthetic_swing_log(
+            cfg.subject, cfg.swing_truth, cfg.sensor, np.random.default_rng(seed)
+        )
+        fit = identify_swing(synthetic_log(cols, meta), settings)
+        for k, v in cfg.swing_truth.items():
+            lo, hi = fit.ci95[k]
+            hits += lo <= v <= hi
+            total += 1
+        assert fit.s2 == pytest.approx(1.0, abs=0.25)  # the re-estimated sigmas explain the residuals
+        assert fit.sigma["TX"] == pytest.approx(cfg.sensor.force_noise_sigma_n, rel=0.2)
+    # 15 intervals at 95 %: 12 or fewer hits has probability 3.6 % if they are honest
+    assert hits >= 13, f"{hits}/{total}"
+
+
+def test_angles_only_log_reports_d2_unidentifiable(cfg, settings):
+    cols, meta = synthetic_swing_log(cfg.subject, cfg.swing_truth, cfg.sensor, np.random.default_rng(11))
+    keep = {k: cols[k] for k in ANGLES}
+    meta = {k: v for k, v in meta.items() if k not in ("b_m", "ms_kg")}
+    fit = identify_swing(parse_log(format_log(keep, meta)), settings)
+    assert fit.channels == ("theta", "beta")
+    assert "d2" in fit.unidentifiable and fit.estimates["d2"] is None
+    assert "interval spans" in fit.reasons["d2"]
+    assert "47" in fit.suggestion and "ring-down" in fit.suggestion  # the second mode's frequency
+    out = json.loads(json.dumps(fit.as_dict(), allow_nan=False))  # what --json prints
+    assert out["estimates"]["d2"] is None and out["std_errors"]["d2"] is None
+    assert out["unidentifiable"] == ["d2"] and out["ci95"]["d2"][1] / out["ci95"]["d2"][0] > 10
+    assert fit.estimates["c"] == pytest.approx(cfg.swing_truth["c"], rel=0.01)
+
+
+def test_collinear_parameters_are_unidentifiable(cfg, settings):
+    """EI and f1 would describe one stiffness; asked for both, the fit refuses (InputError)."""
+    with pytest.raises(InputError, match="pick one"):
+        settings.with_params(["c", "EI", "f1"])
+    with pytest.raises(InputError, match="unknown parameter"):
+        settings.with_params(["c", "zeta"])
+
+
+def test_estimating_stiffness_and_inertia(cfg, settings):
+    """An EI scale and the arm inertia J1 (problem-file options) are recovered noise-free too."""
+    truth = {"c": cfg.swing_truth["c"], "J1": 0.09, "EI": 4.0}
+    cols, meta = synthetic_swing_log(cfg.subject, truth, cfg.sensor, None, noise_free=True)
+    fit = identify_swing(synthetic_log(cols, meta), settings.with_params(["c", "J1", "EI"]))
+    truth = {k: truth[k] for k in ("c", "J1", "EI")}
+    assert max(rel_err(fit, truth).values()) < 1e-6, rel_err(fit, truth)
+
+
+def test_sensor_body_mass_must_match_the_club(cfg, settings):
+    cols, meta = synthetic_swing_log(cfg.subject, cfg.swing_truth, cfg.sensor, None, noise_free=True)
+    with pytest.raises(LogValueError, match="sensor body mass"):
+        identify_swing(synthetic_log(cols, meta | {"ms_kg": 0.0}), settings)
+
+
+def test_statistics_helpers_against_known_cases():
+    rng = np.random.default_rng(0)
+    white = rng.standard_normal(4000)
+    assert ljung_box(white).white
+    ar = np.zeros(4000)
+    for k in range(1, ar.size):
+        ar[k] = 0.6 * ar[k - 1] + white[k]
+    assert not ljung_box(ar).white
+    # Newey-West with lag 0 on white residuals is the classical sigma^2 (J^T J)^-1 (N/(N-p) aside)
+    J = rng.standard_normal((4000, 3))
+    r = 0.5 * white
+    nw = newey_west_covariance(J, r, 0)
+    classical = (r @ r / r.size) * np.linalg.inv(J.T @ J)
+    np.testing.assert_allclose(np.diag(nw), np.diag(classical), rtol=0.1)
+
+
+def test_cli_json_keys_plot_and_bad_input(cfg, tmp_path, capsys):
+    cols, meta = synthetic_swing_log(cfg.subject, cfg.swing_truth, cfg.sensor, np.random.default_rng(3))
+    path = tmp_path / "swing.csv"
+    write_log(path, cols, meta)
+    png = tmp_path / "fit.png"
+    assert main(["identify", str(path), "--params", "c,d1", "--json", "--plot", str(png)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("estimates", "std_errors", "ci95", "unidentifiable", "cost", "iterations", "solve_time_s"):
+        assert key in out
+    assert set(out["estimates"]) == {"c", "d1"} and out["unidentifiable"] == []
+    assert png.stat().st_size > 0
+    assert main(["identify", str(path), "--params", "c,zeta"]) == 2
+    assert "unknown parameter" in capsys.readouterr().err
+    assert main(["identify", str(tmp_path / "absent.csv")]) == 2
+    broken = tmp_path / "broken.csv"
+    broken.write_text(path.read_text().replace("\n0.002,", "\n0.002,nan,", 1))
+    assert main(["identify", str(broken)]) == 2
+    assert "line" in capsys.readouterr().err
+    ring = tmp_path / "ring.csv"
+    ring.write_text(
+        "# format: golfswing-log/1\n# kind: ringdown\n# subject: x\n# sample_rate_hz: 1\nt,tip_accel\n0,1\n"
+    )
+    assert main(["identify", str(ring)]) == 2
+    unknown = tmp_path / "nobody.csv"
+    write_log(unknown, cols, meta | {"subject": "nobody"})
+    assert main(["identify", str(unknown)]) == 2
+    assert "subject" in capsys.readouterr().err
+
+
+def test_ar1_noise_model_option(cfg, settings):
+    """The prewhitening option (noise_model = "ar1") fits and still covers the truth."""
+    cols, meta = synthetic_swing_log(cfg.subject, cfg.swing_truth, cfg.sensor, np.random.default_rng(4))
+    fit = identify_swing(synthetic_log(cols, meta), dataclasses.replace(settings, prewhiten=True))
+    assert fit.converged
+    for k in ("c", "d1"):
+        lo, hi = fit.ci95[k]
+        assert lo <= cfg.swing_truth[k] <= hi
+
+
+def test_suggested_excitation_determines_d2(cfg):
+    """A 2 N m sine at the second mode's frequency (47.3 Hz) on the trapezoid: d2's predicted
+    interval (Cramer-Rao, the sensors' sigmas) shrinks several-fold against the trapezoid alone."""
+    from golfswing_ocp.identify import excitation_study
+
+    tau = cfg.subject.torque
+    res = excitation_study(
+        cfg.subject, cfg.swing_truth, cfg.sensor,
+        {"trapezoid": tau, "sine": lambda t: tau(t) + 2.0 * np.sin(2 * np.pi * 47.3 * t)},
+    )  # fmt: skip
+    ratio = {k: f.ci95["d2"][1] / f.ci95["d2"][0] for k, f in res.items()}
+    assert ratio["trapezoid"] > 2.0 and ratio["sine"] < 1.3, ratio
+    for f in res.values():  # fitted from the truth, noise-free: it stays there
+        assert f.fit_values["d2"] == pytest.approx(cfg.swing_truth["d2"], rel=1e-6)
+
+
+def test_shipped_logs_are_reproduced_exactly_and_carry_their_truth(cfg):
+    res = subprocess.run(
+        [sys.executable, str(DATA / "regenerate.py"), "--check"], capture_output=True, text=True
+    )
+    assert res.returncode == 0, res.stdout + res.stderr
+    from golfswing_ocp.logs import read_log
+
+    for name in ("swing_R_noise_free.csv", "swing_R_noisy.csv", "swing_R_angles_only.csv"):
+        log = read_log(DATA / name)
+        assert {k: float(log.meta[f"true_{k}"]) for k in cfg.swing_truth} == cfg.swing_truth
+    ring = read_log(DATA / "ringdown_R_synthetic.csv")
+    assert (float(ring.meta["true_d1"]), float(ring.meta["true_d2"])) == cfg.ringdown["d"]
