@@ -1,0 +1,92 @@
+"""``golfswing optimize PROBLEM.toml``: solve, verify and save an optimal-torque problem."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from ..errors import InputError
+from ..ocp import OcpProblem, flex_study, load_problem, load_warm_start, solve
+
+__all__ = ["register"]
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "optimize",
+        help="optimal shoulder torque by multiple shooting (IPOPT), verified by re-simulation",
+        description="Solve an OCP problem file (problems/ocp/*.toml), re-simulate the optimal torque "
+        "with the hard-law simulator and save the result (CSV of node trajectories + JSON summary "
+        "with the warm start). A failed or unverified solve exits with code 2.",
+    )
+    p.add_argument("problem", help="OCP problem file, e.g. problems/ocp/R_max_head_speed.toml")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--plot", metavar="FILE", help="write a figure of the verified solution")
+    p.add_argument("--warm-start", metavar="FILE", help="a result JSON saved by an earlier run")
+    p.add_argument(
+        "--out", metavar="DIR", default=".", help="directory for <name>.csv and <name>.json (default .)"
+    )
+    p.add_argument(
+        "--flex-study",
+        action="store_true",
+        help="co-design problems only: sweep EI over design.sweep_ei_n_m2 and co-optimise EI for each "
+        "subject of design.compare_subjects; --plot draws head speed against EI",
+    )
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    problem = load_problem(args.problem)
+    if args.flex_study:
+        return _run_flex_study(problem, args)
+    warm = load_warm_start(args.warm_start) if args.warm_start else None
+    result = solve(problem, warm_start=warm)  # raises OcpError (exit 2) on failure
+    csv_path, json_path = result.save(Path(args.out))
+    summary = result.summary() | {"csv": str(csv_path), "json": str(json_path)}
+    if args.plot:
+        from ..plots.ocp import plot_solution
+
+        plot_solution(result, args.plot)
+        summary["plot"] = args.plot
+    if args.json:
+        print(json.dumps(summary, indent=1))
+    else:
+        _print_text(summary)
+    return 0
+
+
+def _print_text(s: dict) -> None:
+    print(f"{s['problem']} ({s['subject']}): {s['status']} in {s['iterations']} iterations, "
+          f"{s['solve_time_s']:.3f} s (IPOPT t_wall)")  # fmt: skip
+    print(f"  objective {s['objective']:.6g} ({s['objective_kind']})")
+    print(f"  head speed {s['head_speed_m_s']:.4f} m/s at {s['impact_time_s']:.4f} s (OCP); "
+          f"re-simulated {s['resim_head_speed_m_s']:.4f} m/s at {s['resim_impact_time_s']:.4f} s "
+          f"({100 * s['resim_relative_error']:.3f} %)")  # fmt: skip
+    print(f"  paper trapezoid (clipped to the bound): {s['trapezoid_head_speed_m_s']:.4f} m/s; "
+          f"release {s['release_time_s']:.4f} s (OCP), {s['resim_release_time_s']:.4f} s (re-sim); "
+          f"EI {s['EI_n_m2']:.4g} N m^2")  # fmt: skip
+    print(f"  saved {s['csv']} and {s['json']}")
+
+
+def _run_flex_study(problem: OcpProblem, args: argparse.Namespace) -> int:
+    if args.warm_start:
+        raise InputError("--flex-study warm-starts along its own sweep; drop --warm-start")
+    study = flex_study(problem)  # every solve verified; a failure raises OcpError (exit 2)
+    csv_path, json_path = study.save(Path(args.out))
+    summary = study.summary() | {"csv": str(csv_path), "json": str(json_path)}
+    if args.plot:
+        from ..plots.ocp import plot_ei_sweep
+
+        plot_ei_sweep(study.sweeps, study.optima, args.plot)
+        summary["plot"] = args.plot
+    if args.json:
+        print(json.dumps(summary, indent=1))
+        return 0
+    for name, sweep in study.sweeps.items():
+        best = study.optima[name]
+        line = ", ".join(f"{r.EI:g}: {r.resim_head_speed:.3f}" for r in sweep)
+        print(f"{name}: co-optimised EI {best.EI:.4g} N m^2 -> {best.head_speed:.3f} m/s "
+              f"(re-simulated {best.resim_head_speed:.3f}); sweep EI [N m^2]: v [m/s] {line}")  # fmt: skip
+    print(f"saved {csv_path} and {json_path}")
+    return 0
