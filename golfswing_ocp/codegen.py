@@ -1,0 +1,959 @@
+"""The impedance controller as C: a 1 kHz real-time loop and its software-in-the-loop twin.
+
+:func:`generate` writes a self-contained C project into a directory:
+
+- ``gs_generated.c/.h``: CasADi's C code of five Functions, exactly the ones the Python closed
+  loop (:func:`~golfswing_ocp.impedance.tick_function`) is composed of: the controller step
+  and its init (:func:`~golfswing_ocp.impedance.build_controller`), the sensor laws (counts of
+  a plant state, angles of counts; :mod:`.sensors`) and, for software in the loop only, one
+  controller period of the plant (:func:`~golfswing_ocp.impedance.plant_period_function`:
+  the driver's PI loop and ``n`` RK4 steps of the model graph, with force sampling);
+- ``gs_config.h`` and ``gs_tables.c``: the numbers of this golfer, robot and problem file;
+- the hand-written harness (package data ``csrc/``): the periodic loop with its safety
+  envelope (``gs_loop.c``), the hardware interface (``gs_hw.h``), the software-in-the-loop
+  backend (``gs_sil.c``), the log writer (``gs_log.c``), the program ``gs_sil``
+  (``gs_main.c``) and the step benchmark ``gs_bench`` (``gs_bench.c``);
+- a ``Makefile`` for the system C compiler (``-O3``, warnings on, ``-Werror`` on the harness);
+- a ``README.md``: the files, how to build and run, what is baked in and what is passed as a
+  parameter vector (and why), what a robot's hardware interface implements, the stop reasons.
+
+What is baked in, and what is a parameter vector:
+
+- the controller has every number baked in: the golfer's arm (J1h, a1 = L1h, f_gh from its
+  mass and the plane's gravity), its wrist damping (the friction compensation), the robot's
+  sensor body ms and arm length L1r, the lever arm b, the counts per revolution, the encoder
+  zero and the Kalman gain. On the robot's PC the controller is a certified artefact of one
+  golfer on one robot, regenerated per golfer; constants let the compiler fold them (57
+  operations) and leave no parameter vector for an operator to get wrong. Only its sample
+  time is an input (the CasADi Function's signature), and the harness passes the period the
+  Kalman gain was designed for (``GS_TS``);
+- the golfer's torque profile tau1h is a table of its values at the ticks (``gs_tables.c``);
+- the plant (software in the loop only) takes the model's parameter vector ``p``
+  (:data:`~golfswing_ocp.model.PARAM_NAMES`) as an input, as ``model.step`` does: one build
+  serves every robot variant (an identified damping, another EI) without regenerating; the
+  robot's own vector and start state are baked as defaults (``gs_robot_p``, ``gs_robot_x0``).
+  The driver's gains and torque limit and the plant step are baked into the plant period;
+- the safety envelope's thresholds are defaults from ``problems/codegen_<robot>.toml`` in
+  ``gs_config.h``; the software-in-the-loop entry point accepts others (tests).
+
+The build's shared library ``libgs_sil.so`` is loaded from Python for tests: the controller
+through ``casadi.external`` (:func:`compiled_controller`), the whole loop through ctypes
+(:class:`SilLibrary`). The C is compiled as ISO C11 with ``-ffp-contract=off`` so that it
+computes what CasADi's virtual machine computes, operation for operation.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import math
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from .cbuild import CFLAGS, CompilerMissing, cache_dir, find_compiler
+from .errors import InputError
+from .impedance import (
+    CONTROLLER_STATE,
+    EmulationResult,
+    ImpedanceConfig,
+    build_controller,
+    check_velocity_loop,
+    load_impedance_config,
+    plant_period_function,
+)
+from .model import NX, PARAM_NAMES, parameter_vector
+from .params import ProblemFileError, Subject, TableReader, find_problem, line_of, read_toml
+from .sensors import sensor_functions
+from .simulate import initial_state
+
+__all__ = [
+    "CHANNELS",
+    "FAULT_KINDS",
+    "HARNESS_FILES",
+    "LOG_COLUMNS",
+    "REASONS",
+    "REASON_MEANINGS",
+    "Build",
+    "CodegenConfig",
+    "Fault",
+    "GeneratedCode",
+    "SafetyConfig",
+    "SilLibrary",
+    "SilRun",
+    "build",
+    "cached_build",
+    "compiled_controller",
+    "emulation_log_columns",
+    "generate",
+    "load_codegen_config",
+]
+
+#: The hand-written C harness shipped as package data (golfswing_ocp/csrc).
+HARNESS_FILES = (
+    "gs_hw.h",
+    "gs_loop.h",
+    "gs_loop.c",
+    "gs_log.c",
+    "gs_sil.h",
+    "gs_sil.c",
+    "gs_main.c",
+    "gs_bench.c",
+)
+#: Sample channels of the hardware interface, in the order of ``enum gs_channel``.
+CHANNELS = ("theta_counts", "beta_counts", "Fn", "TX", "TY", "tau1")
+#: Stop reasons, as ``enum gs_reason`` codes them.
+REASONS = {
+    "completed": 0,
+    "sensor_nan": 1,
+    "sensor_range": 2,
+    "encoder_jump": 3,
+    "sensor_stuck": 4,
+    "command_limit": 5,
+    "deadline_streak": 6,
+    "hw_error": 7,
+}
+#: Injectable sensor faults of the software-in-the-loop backend (``enum gs_fault_kind``).
+FAULT_KINDS = {"nan": 1, "offset": 2, "stuck": 3, "io_error": 4}
+#: Columns of the C loop's golfswing-log/1 file (SPEC 6).
+LOG_COLUMNS = ("t", "theta", "beta", "tau1", "omega_ref", "Fn", "TX", "TY")
+#: Channels whose stuck value the envelope detects (a live one always changes under motion;
+#: the load cell legitimately reads exactly 0 N while the club is off the stopper).
+STUCK_CHANNELS = ("theta_counts", "TX", "TY")
+PRODUCTS = ("gs_sil", "gs_bench", "libgs_sil.so")
+
+
+# --------------------------------------------------------------------------------------------
+# The problem file (problems/codegen_<robot>.toml)
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Thresholds of the safety envelope (SI units, radians); see ``problems/codegen_R.toml``."""
+
+    theta_min: float
+    theta_max: float
+    beta_min: float
+    beta_max: float
+    fn_min: float
+    fn_max: float
+    force_max: float
+    tau1_max: float
+    max_arm_rate: float
+    max_club_rate: float
+    stuck_ticks: int
+    stuck_min_command: float
+    omega_ref_max: float
+
+
+@dataclass(frozen=True)
+class CodegenConfig:
+    """The real-time target: run length, deadline, safety envelope, and the impedance settings.
+
+    ``notes`` maps each key (``'safety.theta_min_deg'``) to ``(line, comment)`` of the file, so
+    that the generated header cites the source of every threshold.
+    """
+
+    robot: str
+    impedance: ImpedanceConfig
+    duration_s: float
+    deadline_s: float
+    max_missed_streak: int
+    safety: SafetyConfig
+    source: Path
+    notes: dict[str, tuple[int | None, str]] = field(default_factory=dict, compare=False)
+
+    @property
+    def run_ticks(self) -> int:
+        """Ticks of a run of ``duration_s``."""
+        return int(math.ceil(self.duration_s * self.impedance.sensors.sample_rate_hz - 1e-9))
+
+
+def _read_safety(r: TableReader) -> SafetyConfig:
+    deg = {k: math.radians(r.number(f"{k}_deg")) for k in ("theta_min", "theta_max", "beta_min", "beta_max")}
+    s = SafetyConfig(
+        **deg,
+        fn_min=r.number("fn_min_n"),
+        fn_max=r.number("fn_max_n", positive=True),
+        force_max=r.number("force_max_n", positive=True),
+        tau1_max=r.number("tau1_max_n_m", positive=True),
+        max_arm_rate=r.number("max_arm_rate_rad_s", positive=True),
+        max_club_rate=r.number("max_club_rate_rad_s", positive=True),
+        stuck_ticks=r.integer("stuck_ticks"),
+        stuck_min_command=r.number("stuck_min_command_rad_s", positive=True),
+        omega_ref_max=r.number("omega_ref_max_rad_s", positive=True),
+    )
+    for lo, hi in (("theta_min", "theta_max"), ("beta_min", "beta_max")):
+        if getattr(s, lo) >= getattr(s, hi):
+            raise r.error(f"{hi}_deg", f"must be above {lo}_deg")
+    if s.fn_min >= s.fn_max:
+        raise r.error("fn_max_n", "must be above fn_min_n")
+    r.finish()
+    return s
+
+
+def _notes(path: Path, text: str) -> dict[str, tuple[int | None, str]]:
+    """Every ``key = value  # comment`` of the file, keyed ``table.key``, with its line."""
+    out, table = {}, ""
+    for i, line in enumerate(text.splitlines(), start=1):
+        head = re.match(r"\s*\[([^\]]+)\]", line)
+        if head:
+            table = head.group(1).strip()
+            continue
+        m = re.match(r"\s*([A-Za-z_][A-Za-z0-9_]*)\s*=[^#]*(?:#\s*(.*))?$", line)
+        if m:
+            key = f"{table}.{m.group(1)}" if table else m.group(1)
+            out[key] = (line_of(text, table, m.group(1)) or i, (m.group(2) or "").strip())
+    return out
+
+
+def load_codegen_config(path_or_name: str | Path) -> CodegenConfig:
+    """Read a real-time target file by name (``'codegen_R'``) or path, strictly.
+
+    Raises
+    ------
+    ProblemFileError : a missing, unknown or malformed key, an empty range, a deadline beyond
+        the period, or a torque-monitor range that the driver's own limit would trip.
+    """
+    path = find_problem(path_or_name)
+    text, data = read_toml(path)
+    top = TableReader(path, text, data)
+    robot = top.string("robot")
+    impedance = load_impedance_config(top.string("impedance"))
+    if impedance.robot != robot:
+        raise top.error("impedance", f"that file is for robot {impedance.robot!r}, this one for {robot!r}")
+    run = top.sub("run")
+    duration = run.number("duration_s", positive=True)
+    dl = top.sub("deadline")
+    deadline = dl.number("deadline_us", positive=True) * 1e-6
+    if deadline > impedance.sensors.sample_time:
+        raise dl.error(
+            "deadline_us", f"must not exceed the period ({impedance.sensors.sample_time * 1e6:g} us)"
+        )
+    streak = dl.integer("max_missed_streak")
+    safety = _read_safety(top.sub("safety"))
+    if safety.tau1_max < impedance.driver.torque_limit:
+        raise ProblemFileError(
+            path, "safety.tau1_max_n_m",
+            f"{safety.tau1_max} N m is below the driver's torque limit {impedance.driver.torque_limit} N m "
+            f"({impedance.source}): every saturated tick would stop the robot",
+            line_of(text, "safety", "tau1_max_n_m"),
+        )  # fmt: skip
+    for r in (run, dl, top):
+        r.finish()
+    return CodegenConfig(robot, impedance, duration, deadline, streak, safety, path, _notes(path, text))
+
+
+# --------------------------------------------------------------------------------------------
+# Generating the C project
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class GeneratedCode:
+    """A generated C project: its directory, files and the names of the generated Functions."""
+
+    directory: Path
+    files: tuple[str, ...]
+    step_name: str
+    init_name: str
+    plant_name: str
+    golfer: str
+    robot: str
+    run_ticks: int
+    baked: tuple[str, ...]
+    parameters: tuple[str, ...]
+
+
+def _c(v: float) -> str:
+    """A C double literal that round-trips ``v``."""
+    if not math.isfinite(v):
+        raise ValueError(f"cannot bake a non-finite number into C: {v}")
+    text = repr(float(v))
+    return text if any(ch in text for ch in ".en") else text + ".0"
+
+
+def _c_array(values: Sequence[float]) -> str:
+    return "{" + ", ".join(_c(v) for v in values) + "}"
+
+
+def _cite(cfg: CodegenConfig, key: str) -> str:
+    line, comment = cfg.notes.get(key, (None, ""))
+    where = f"{cfg.source.name}:{line}" if line else cfg.source.name
+    return f"/* {key} ({where}){': ' + comment if comment else ''} */"
+
+
+def _functions(golfer: Subject, robot: Subject, imp: ImpedanceConfig) -> dict[str, ca.Function]:
+    controller = build_controller(golfer, robot, imp)
+    sf = sensor_functions(imp.sensors)
+    fns = {
+        "step": controller.step,
+        "init": controller.init,
+        "counts": sf.counts,
+        "angles": sf.angles,
+        "plant": plant_period_function(imp, robot),
+    }
+    for fn in fns.values():
+        if not fn.name().isidentifier():
+            raise InputError(
+                f"the Function name {fn.name()!r} is no C identifier (rename the golfer or robot)"
+            )
+    return fns
+
+
+def _limits_lines(cfg: CodegenConfig) -> list[str]:
+    s, sens = cfg.safety, cfg.impedance.sensors
+    nr, ne = sens.resolver_counts_per_rev, sens.encoder_counts_per_rev
+    per_rad_r, per_rad_e = nr / (2 * math.pi), ne / (2 * math.pi)
+    ch_min = (s.theta_min * per_rad_r, (s.beta_min - sens.encoder_zero) * per_rad_e, s.fn_min,
+              -s.force_max, -s.force_max, -s.tau1_max)  # fmt: skip
+    ch_max = (s.theta_max * per_rad_r, (s.beta_max - sens.encoder_zero) * per_rad_e, s.fn_max,
+              s.force_max, s.force_max, s.tau1_max)  # fmt: skip
+    step = (
+        s.max_arm_rate * sens.sample_time * per_rad_r,
+        s.max_club_rate * sens.sample_time * per_rad_e,
+        0,
+        0,
+        0,
+        0,
+    )
+    mask = sum(1 << CHANNELS.index(c) for c in STUCK_CHANNELS)
+    ranges = ("theta_min_deg", "theta_max_deg", "beta_min_deg", "beta_max_deg", "fn_min_n", "fn_max_n",
+              "force_max_n", "tau1_max_n_m")  # fmt: skip
+    keys = ["safety." + k for k in ranges]
+    return [
+        "/* ---- safety envelope (channels: " + ", ".join(CHANNELS) + "; counts, N, N m) ---- */",
+        *(_cite(cfg, k) for k in keys),
+        f"#define GS_CH_MIN {_c_array(ch_min)}",
+        f"#define GS_CH_MAX {_c_array(ch_max)}",
+        _cite(cfg, "safety.max_arm_rate_rad_s"),
+        _cite(cfg, "safety.max_club_rate_rad_s"),
+        "/* encoder jump: the largest count change per tick of each counter (0: not checked) */",
+        f"#define GS_CH_MAX_STEP {_c_array(step)}",
+        _cite(cfg, "safety.stuck_ticks"),
+        _cite(cfg, "safety.stuck_min_command_rad_s"),
+        f"#define GS_STUCK_MASK {mask} /* {', '.join(STUCK_CHANNELS)} */",
+        f"#define GS_STUCK_TICKS {s.stuck_ticks}",
+        f"#define GS_STUCK_MIN_COMMAND {_c(s.stuck_min_command)}",
+        _cite(cfg, "safety.omega_ref_max_rad_s"),
+        f"#define GS_OMEGA_REF_MAX {_c(s.omega_ref_max)}",
+        _cite(cfg, "deadline.deadline_us"),
+        f"#define GS_DEADLINE_NS {round(cfg.deadline_s * 1e9)}",
+        _cite(cfg, "deadline.max_missed_streak"),
+        f"#define GS_MAX_MISSED_STREAK {cfg.max_missed_streak}",
+    ]
+
+
+def _config_header(golfer: Subject, robot: Subject, cfg: CodegenConfig, fns: dict[str, ca.Function]) -> str:
+    imp, sens = cfg.impedance, cfg.impedance.sensors
+    period_ns = sens.sample_time * 1e9
+    if abs(period_ns - round(period_ns)) > 1e-6:
+        raise ProblemFileError(
+            imp.source or "<impedance>", "sensors.sample_rate_hz", "the period is no whole ns"
+        )
+    lines = [
+        f"/* Generated by `golfswing codegen {golfer.name} --robot {robot.name}` from {cfg.source.name} and "
+        f"{Path(imp.source or '').name}. Do not edit: regenerate. */",
+        "/* Every number below is baked in (a constant); run-time inputs are the plant's parameter vector",
+        " * p (software in the loop only) and the safety limits gs_sil_run accepts. Why: README.md. */",
+        "#ifndef GS_CONFIG_H",
+        "#define GS_CONFIG_H",
+        "",
+        f"#define GS_TS {_c(sens.sample_time)} /* s: the period the Kalman gain was designed for */",
+        f"#define GS_PERIOD_NS {round(period_ns)}",
+        f'#define GS_SAMPLE_RATE_HZ_TEXT "{sens.sample_rate_hz!r}"',
+        _cite(cfg, "run.duration_s"),
+        f"#define GS_RUN_TICKS {cfg.run_ticks}",
+        f"#define GS_NX {NX}",
+        f"#define GS_NZ {len(CONTROLLER_STATE)} /* {', '.join(CONTROLLER_STATE)} */",
+        f"#define GS_NP {len(PARAM_NAMES)}",
+        "",
+        "/* ---- the generated Functions (gs_generated.h) ---- */",
+    ]
+    for tag, key in (("CTRL_STEP", "step"), ("CTRL_INIT", "init"), ("COUNTS", "counts"), ("ANGLES", "angles"),
+                     ("PLANT", "plant")):  # fmt: skip
+        name = fns[key].name()
+        macro = {"COUNTS": "GS_SENSOR_COUNTS", "ANGLES": "GS_SENSOR_ANGLES", "PLANT": "GS_PLANT_PERIOD"}.get(
+            tag, f"GS_{tag}"
+        )
+        lines.append(f"#define {macro} {name}")
+        lines += [f"#define GS_{tag}_SZ_{s} {name}_SZ_{s}" for s in ("ARG", "RES", "IW", "W")]
+    lines += [
+        f'#define GS_CTRL_STEP_NAME "{fns["step"].name()}"',
+        "",
+        "/* ---- log metadata (SPEC 6) ---- */",
+        f'#define GS_SUBJECT "{robot.name}"',
+        f'#define GS_GOLFER "{golfer.name}"',
+        f'#define GS_CLUB "{robot.club.name}"',
+        f'#define GS_B_M_TEXT "{sens.lever_arm_b_m!r}"',
+        f'#define GS_MS_KG_TEXT "{robot.club.ms!r}"',
+        f"#define GS_THETA_COUNTS_PER_REV {sens.resolver_counts_per_rev}",
+        f"#define GS_BETA_COUNTS_PER_REV {sens.encoder_counts_per_rev}",
+        "",
+        *_limits_lines(cfg),
+        "",
+        "/* ---- tables (gs_tables.c) ---- */",
+        "#define GS_TORQUE_TABLE_LEN " + str(_torque_ticks(golfer, sens.sample_time, cfg.run_ticks)),
+        "extern const double gs_torque_table[GS_TORQUE_TABLE_LEN]; /* tau1h at tick k (N m) */",
+        "extern const double gs_robot_p[GS_NP]; /* the plant's model parameter vector */",
+        "extern const double gs_robot_x0[GS_NX]; /* the plant's start state */",
+        "",
+        "#endif /* GS_CONFIG_H */",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _torque_ticks(golfer: Subject, Ts: float, run_ticks: int) -> int:
+    """Ticks of the torque table: the run, or to the profile's end if that is later."""
+    return max(run_ticks, int(math.ceil(golfer.torque.fall_end / Ts)) + 1)
+
+
+def _tables_source(golfer: Subject, robot: Subject, cfg: CodegenConfig) -> str:
+    Ts = cfg.impedance.sensors.sample_time
+    n = _torque_ticks(golfer, Ts, cfg.run_ticks)
+    torque = np.asarray(golfer.torque(Ts * np.arange(n)), dtype=float)  # as impedance.emulate samples it
+    if torque[-1] != 0.0:
+        raise InputError(f"golfer {golfer.name}: the torque table must end at the profile's end (0 N m)")
+    p = parameter_vector(robot)
+    rows = [", ".join(_c(v) for v in torque[i : i + 6]) for i in range(0, n, 6)]
+    return "\n".join([
+        f"/* Generated by golfswing codegen: golfer {golfer.name}, robot {robot.name}. Do not edit. */",
+        '#include "gs_config.h"',
+        "",
+        f"/* golfer {golfer.name}'s shoulder torque at t = k Ts; past the end it is 0 */",
+        "const double gs_torque_table[GS_TORQUE_TABLE_LEN] = {",
+        *(f"    {r}," for r in rows),
+        "};",
+        "",
+        "/* parameter_vector(robot), in model.PARAM_NAMES order: " + ", ".join(PARAM_NAMES) + " */",
+        f"const double gs_robot_p[GS_NP] = {_c_array(p)};",
+        "",
+        f"/* initial_state(robot): {', '.join(['theta', 'beta', 'q1', 'q2'])} and their rates */",
+        f"const double gs_robot_x0[GS_NX] = {_c_array(initial_state(robot))};",
+        "",
+    ])  # fmt: skip
+
+
+def _makefile(golfer: Subject, robot: Subject, cc: str) -> str:
+    opt = " ".join(f for f in CFLAGS if f not in ("-fPIC", "-shared"))  # cbuild's optimisation flags
+    objs = "gs_generated.o gs_tables.o gs_loop.o gs_log.o gs_sil.o"
+    headers = "gs_config.h gs_generated.h gs_hw.h gs_loop.h gs_sil.h"
+    return f"""# Generated by `golfswing codegen {golfer.name} --robot {robot.name}`: the system C compiler.
+CC = {cc}
+# ISO C11 without FMA contraction: the compiled Functions compute what CasADi's VM computes.
+STD = -std=c11 -ffp-contract=off
+OPT = {opt}
+WARN = -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion
+# The hand-written harness must build warning-free; `make WERROR=` for a compiler whose set differs.
+WERROR = -Werror
+CFLAGS = $(STD) $(OPT) $(WARN) $(WERROR) -fPIC
+# CasADi's generated functions share one signature; some leave its work arguments unused.
+GEN_CFLAGS = $(STD) $(OPT) -Wall -Wextra -Wno-unused-parameter -fPIC
+LDLIBS = -lm
+
+OBJS = {objs}
+
+all: {" ".join(PRODUCTS)}
+
+gs_generated.o: gs_generated.c gs_generated.h
+\t$(CC) $(GEN_CFLAGS) -c gs_generated.c -o $@
+
+%.o: %.c {headers}
+\t$(CC) $(CFLAGS) -c $< -o $@
+
+gs_sil: gs_main.o $(OBJS)
+\t$(CC) $(CFLAGS) gs_main.o $(OBJS) -o $@ $(LDLIBS)
+
+gs_bench: gs_bench.o $(OBJS)
+\t$(CC) $(CFLAGS) gs_bench.o $(OBJS) -o $@ $(LDLIBS)
+
+libgs_sil.so: $(OBJS)
+\t$(CC) -shared $(CFLAGS) $(OBJS) -o $@ $(LDLIBS)
+
+clean:
+\trm -f *.o {" ".join(PRODUCTS)}
+
+.PHONY: all clean
+"""
+
+
+#: What each stop reason of :data:`REASONS` means (the generated README's table).
+REASON_MEANINGS = {
+    "completed": "the run went through its ticks; the brake is engaged at the end",
+    "sensor_nan": "a channel read NaN or infinity",
+    "sensor_range": "a channel left its range (safety.*_min/_max)",
+    "encoder_jump": "a counter changed faster than the robot can move (safety.max_*_rate_rad_s)",
+    "sensor_stuck": "the resolver, TX or TY bit-identical for safety.stuck_ticks samples under a command",
+    "command_limit": "the controller's command beyond safety.omega_ref_max_rad_s (or NaN)",
+    "deadline_streak": "deadline.max_missed_streak commands in a row later than deadline.deadline_us",
+    "hw_error": "a hardware-interface function reported an I/O error",
+}
+
+
+Explained = tuple[tuple[str, str], ...]  # (what, why) pairs
+
+
+def _baked_and_parameters(golfer: Subject, robot: Subject, cfg: CodegenConfig) -> tuple[Explained, Explained]:
+    """What the generated C has as constants and what it takes at run time, each with its reason."""
+    baked = (
+        (
+            f"controller: golfer {golfer.name}'s J1h, a1 and f_gh, its wrist damping c; "
+            f"robot {robot.name}'s ms and L1r; b, counts per rev, encoder zero, Kalman gain",
+            "the controller is a certified artefact of one golfer on one robot, regenerated per golfer and "
+            "proven equal to the casadi Function; constants fold at compile time and leave no parameter "
+            "vector for an operator to get wrong on the robot's PC",
+        ),
+        (
+            f"golfer {golfer.name}'s torque profile as a table at the ticks",
+            "the loop looks up tau1h[k]: no profile law (or its parameters) to evaluate in real time",
+        ),
+        (
+            "plant period: driver PI gains, torque limit, anti-windup, plant step, force sampling",
+            "software in the loop only; they are the driver's settings of "
+            f"{Path(cfg.impedance.source or '').name} the controller was designed against",
+        ),
+        (
+            f"safety thresholds of {cfg.source.name} (defaults; the SIL entry point takes others)",
+            "the envelope of the real loop is fixed at build time, cited line by line in gs_config.h; "
+            "tests replace them through gs_sil_run to reach each stop",
+        ),
+    )
+    parameters = (
+        (
+            "controller input Ts: the Function's signature; the harness passes GS_TS",
+            "the casadi Function is the one the Python closed loop runs; the Kalman gain is designed "
+            "for GS_TS",
+        ),
+        (
+            f"plant input p ({len(PARAM_NAMES)} model parameters, default robot {robot.name}'s)",
+            "as model.step takes it: one build simulates every robot variant (an identified damping, "
+            "another EI) without regenerating; the robot's own vector and start state are the defaults "
+            "gs_robot_p, gs_robot_x0",
+        ),
+    )
+    return baked, parameters
+
+
+def _readme(
+    golfer: Subject,
+    robot: Subject,
+    cfg: CodegenConfig,
+    fns: dict[str, ca.Function],
+    baked: Explained,
+    parameters: Explained,
+) -> str:
+    """The generated project's README: what is in it, how to build and run, what is baked in."""
+    imp, sens = cfg.impedance, cfg.impedance.sensors
+    reasons = "\n".join(f"| {code} | `{name}` | {REASON_MEANINGS[name]} |" for name, code in REASONS.items())
+    return f"""# Impedance controller of {robot.name} emulating {golfer.name}, as C (1 kHz)
+
+Generated by `golfswing codegen {golfer.name} --robot {robot.name}` from `{cfg.source.name}` and
+`{Path(imp.source or "").name}`. Do not edit: regenerate.
+
+| file | what |
+|---|---|
+| `gs_generated.c/.h` | CasADi's C of `{fns["step"].name()}` (the controller step, \
+{fns["step"].n_instructions()} operations) and `{fns["init"].name()}`, the sensor laws \
+`{fns["counts"].name()}`/`{fns["angles"].name()}`, \
+and, for software in the loop only, `{fns["plant"].name()}` (one {sens.sample_time * 1e3:g} ms period of \
+the plant: driver PI loop and {round(sens.sample_time / robot.swing.dt)} RK4 steps of the model graph) |
+| `gs_config.h`, `gs_tables.c` | the numbers of this golfer, robot and target file, each threshold \
+citing its line of `{cfg.source.name}` |
+| `gs_hw.h` | the hardware interface: three functions |
+| `gs_loop.c/.h` | the periodic loop (clock_nanosleep, CLOCK_MONOTONIC, TIMER_ABSTIME), safety envelope, \
+deadline-miss counting; allocates nothing |
+| `gs_sil.c/.h`, `gs_main.c` | the software-in-the-loop backend on the generated plant, and the \
+program `gs_sil` |
+| `gs_log.c` | the run's golfswing-log/1 CSV, written after the loop |
+| `gs_bench.c` | `gs_bench`: the controller step timed in a tight loop |
+
+## Build and run
+
+    make             # gs_sil, gs_bench, libgs_sil.so: -O3, -Wall -Wextra ..., -Werror on the harness
+    ./gs_sil --log swing_log.csv           # virtual clock: {cfg.run_ticks} ticks as fast as they compute
+    ./gs_sil --realtime --ticks 2000 --timing timing.csv --mlock --fifo 80 --cpu 1
+    ./gs_bench 2000
+
+`gs_sil` exits 0 when the run completed, 1 after a safe stop, 2 on bad usage or a failed set-up.
+
+## Baked in, and passed as a parameter vector
+
+Baked in (constants the compiler folds):
+
+{chr(10).join(f"- {what}. *Why:* {why}." for what, why in baked)}
+
+Passed at run time:
+
+{chr(10).join(f"- {what}. *Why:* {why}." for what, why in parameters)}
+
+## On the robot
+
+Implement the three functions of `gs_hw.h` over the robot's I/O: `read_sensors` (latch the
+resolver and encoder counts, the load cell, TX and TY of the 6-D sensor averaged over the period
+before the sample, and the driver's torque monitor), `write_command` (the velocity command in
+rad/s, and the brake flag), `read_time_ns` (CLOCK_MONOTONIC). None of them may block, allocate or
+take a lock. Then, as `gs_sil_run` in `gs_sil.c` does: allocate and touch the log rows
+(`gs_row[n_ticks]`), `gs_limits_default`, `gs_loop_run` with `period_ns = GS_PERIOD_NS` and
+`sleep_until = NULL` (the loop sleeps with `clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`),
+and `gs_log_write` after the run. Lock memory (`mlockall`), run under SCHED_FIFO on an isolated
+CPU of a PREEMPT_RT kernel, and check the wake-up latency `gs_sil --realtime` reports there.
+
+## Stop reasons
+
+Every code but 0 is a safe stop: from that tick on the command is 0 with the brake flag, the
+controller no longer runs, the loop keeps its period to the end of the run, and the log holds
+every tick whose command was sent (its metadata: `stop_reason`, `stop_code`, `stop_tick`,
+`stop_channel`, `deadline_misses`).
+
+| code | reason | meaning |
+|---|---|---|
+{reasons}
+"""
+
+
+def generate(
+    golfer: Subject, robot: Subject, out_dir: str | Path, config: CodegenConfig | None = None
+) -> GeneratedCode:
+    """Write the C project of ``robot`` emulating ``golfer`` into ``out_dir`` (created).
+
+    Parameters
+    ----------
+    golfer, robot : the subjects (``robot`` is the plant of the software in the loop).
+    out_dir : the directory to write into; existing files of the same names are replaced.
+    config : the real-time target; default ``problems/codegen_<robot>.toml``.
+
+    Raises
+    ------
+    InputError : a config for another robot, unstable driver gains, a golfer the controller
+        refuses (see :func:`~golfswing_ocp.impedance.build_controller`).
+    """
+    cfg = load_codegen_config(f"codegen_{robot.name}") if config is None else config
+    if cfg.robot != robot.name:
+        raise ProblemFileError(
+            cfg.source, "robot", f"this file is for robot {cfg.robot!r}, not {robot.name!r}"
+        )
+    check_velocity_loop(robot, cfg.impedance)
+    cc = find_compiler() or "cc"
+    fns = _functions(golfer, robot, cfg.impedance)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cg = ca.CodeGenerator("gs_generated.c", {"with_header": True})
+    for fn in fns.values():
+        cg.add(fn)
+    cg.generate(str(out) + os.sep)
+    baked, parameters = _baked_and_parameters(golfer, robot, cfg)
+    texts = {
+        "gs_config.h": _config_header(golfer, robot, cfg, fns),
+        "gs_tables.c": _tables_source(golfer, robot, cfg),
+        "Makefile": _makefile(golfer, robot, cc),
+        "README.md": _readme(golfer, robot, cfg, fns, baked, parameters),
+    }
+    src = resources.files("golfswing_ocp") / "csrc"
+    for name in HARNESS_FILES:
+        texts[name] = (src / name).read_text(encoding="utf-8")
+    for name, text in texts.items():
+        (out / name).write_text(text, encoding="utf-8")
+    return GeneratedCode(
+        directory=out,
+        files=("gs_generated.c", "gs_generated.h", *texts),
+        step_name=fns["step"].name(),
+        init_name=fns["init"].name(),
+        plant_name=fns["plant"].name(),
+        golfer=golfer.name,
+        robot=robot.name,
+        run_ticks=cfg.run_ticks,
+        baked=tuple(what for what, _ in baked),
+        parameters=tuple(what for what, _ in parameters),
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Building
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Build:
+    """A built C project: its directory, the products and what the compiler said."""
+
+    code: GeneratedCode
+    library: Path
+    sil: Path
+    bench: Path
+    compiler_output: str
+
+
+def build(code: GeneratedCode, *, jobs: int = 2) -> Build:
+    """Run ``make`` in a generated project.
+
+    Raises
+    ------
+    CompilerMissing : no C compiler, or no ``make``.
+    RuntimeError : the build failed (the compiler's output is in the message).
+    """
+    if find_compiler() is None:
+        raise CompilerMissing("no C compiler found (set $CC or install gcc)")
+    make = shutil.which("make")
+    if make is None:
+        raise CompilerMissing("no make found: the generated project builds with its Makefile")
+    res = subprocess.run([make, "-C", str(code.directory), f"-j{jobs}"], capture_output=True, text=True)
+    if res.returncode != 0:
+        raise RuntimeError(f"building {code.directory} failed:\n{res.stderr[-4000:]}")
+    d = code.directory
+    return Build(code, d / "libgs_sil.so", d / "gs_sil", d / "gs_bench", res.stderr)
+
+
+def cached_build(golfer: Subject, robot: Subject, config: CodegenConfig | None = None) -> Build:
+    """Generate and build, reusing an earlier build of the very same sources (hashed).
+
+    The build lives in ``cache_dir()/codegen/<golfer>_<robot>_<hash>``; the compiler's output
+    of the first build is kept beside it (``build.log``).
+    """
+    if find_compiler() is None:
+        raise CompilerMissing("no C compiler found (set $CC or install gcc)")
+    root = cache_dir() / "codegen"
+    root.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=root) as tmp:
+        code = generate(golfer, robot, tmp, config)
+        digest = hashlib.sha256()
+        for name in sorted(code.files):
+            digest.update(name.encode() + b"\0" + (Path(tmp) / name).read_bytes())
+        target = root / f"{golfer.name}_{robot.name}_{digest.hexdigest()[:16]}"
+        if not (target / "build.log").exists():
+            built = build(code)
+            (Path(tmp) / "build.log").write_text(built.compiler_output, encoding="utf-8")
+            try:
+                os.replace(tmp, target)  # atomic: a concurrent builder's copy wins or this one does
+            except OSError:
+                pass  # another process installed the same build meanwhile
+            Path(tmp).mkdir(exist_ok=True)  # for TemporaryDirectory's cleanup
+    code = GeneratedCode(**{**vars(code), "directory": target})
+    log = (target / "build.log").read_text(encoding="utf-8")
+    return Build(code, target / "libgs_sil.so", target / "gs_sil", target / "gs_bench", log)
+
+
+def compiled_controller(built: Build) -> ca.Function:
+    """The generated controller step from the build's library, as a casadi.Function."""
+    return ca.external(built.code.step_name, str(built.library))
+
+
+# --------------------------------------------------------------------------------------------
+# The software-in-the-loop library through ctypes
+# --------------------------------------------------------------------------------------------
+_NCH = len(CHANNELS)
+_I64P, _F64P = ctypes.POINTER(ctypes.c_int64), ctypes.POINTER(ctypes.c_double)
+
+
+class _Fault(ctypes.Structure):
+    _fields_ = [("kind", ctypes.c_int64), ("channel", ctypes.c_int64), ("tick", ctypes.c_int64),
+                ("value", ctypes.c_double)]  # fmt: skip
+
+
+class _Limits(ctypes.Structure):
+    _fields_ = [
+        ("ch_min", ctypes.c_double * _NCH), ("ch_max", ctypes.c_double * _NCH),
+        ("max_step", ctypes.c_double * _NCH), ("stuck_mask", ctypes.c_int64), ("stuck_ticks", ctypes.c_int64),
+        ("stuck_min_command", ctypes.c_double), ("omega_ref_max", ctypes.c_double),
+        ("deadline_ns", ctypes.c_int64), ("max_missed_streak", ctypes.c_int64),
+    ]  # fmt: skip
+
+
+class _Report(ctypes.Structure):
+    _fields_ = [
+        (n, ctypes.c_int64)
+        for n in ("reason", "channel", "stop_tick", "n_logged", "ticks_run", "deadline_misses", "max_streak")
+    ]
+
+
+class _Options(ctypes.Structure):
+    _fields_ = [
+        ("n_ticks", ctypes.c_int64), ("realtime", ctypes.c_int64),
+        ("noise", _F64P), ("n_noise", ctypes.c_int64),
+        ("late_ns", _I64P), ("n_late", ctypes.c_int64), ("faults", ctypes.POINTER(_Fault)),
+        ("n_faults", ctypes.c_int64), ("p", _F64P), ("limits", ctypes.POINTER(_Limits)),
+        ("log_path", ctypes.c_char_p), ("wake_ns", _I64P), ("done_ns", _I64P), ("release_ns", _I64P),
+        ("x_final", _F64P), ("rows", ctypes.c_void_p),
+    ]  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A sensor fault to inject: ``kind`` in :data:`FAULT_KINDS`, ``channel`` in :data:`CHANNELS`,
+    from ``tick`` on (``'nan'``: at that tick only); ``value`` is the offset of ``'offset'``.
+    ``'io_error'``: ``read_sensors`` fails (the device of ``channel``); the loop sees only the
+    failure, so the stop reports no channel."""
+
+    kind: str
+    channel: str
+    tick: int
+    value: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in FAULT_KINDS:
+            raise InputError(f"fault kind must be one of {list(FAULT_KINDS)}, got {self.kind!r}")
+        if self.channel not in CHANNELS:
+            raise InputError(f"fault channel must be one of {list(CHANNELS)}, got {self.channel!r}")
+
+
+@dataclass(frozen=True)
+class SilRun:
+    """What one software-in-the-loop run of the C loop did (times in ns)."""
+
+    reason: str
+    code: int
+    channel: str | None
+    stop_tick: int
+    n_logged: int
+    ticks_run: int
+    deadline_misses: int
+    max_streak: int
+    log_path: Path | None
+    release_ns: np.ndarray = field(repr=False)
+    wake_ns: np.ndarray = field(repr=False)
+    done_ns: np.ndarray = field(repr=False)
+    x_final: np.ndarray = field(repr=False)
+
+
+def _pointer(a: np.ndarray | None, ctype: type) -> ctypes._Pointer | None:
+    return None if a is None else a.ctypes.data_as(ctypes.POINTER(ctype))
+
+
+class SilLibrary:
+    """The C loop on the generated plant, from a build's ``libgs_sil.so`` (ctypes)."""
+
+    def __init__(self, built: Build):
+        self.build = built
+        self._lib = ctypes.CDLL(str(built.library))
+        self._lib.gs_sil_run.argtypes = [ctypes.POINTER(_Options), ctypes.POINTER(_Report)]
+        self._lib.gs_sil_run.restype = ctypes.c_int
+        self._lib.gs_sil_abi.argtypes = [ctypes.c_int64]
+        self._lib.gs_sil_abi.restype = ctypes.c_int64
+        self._lib.gs_reason_name.argtypes = [ctypes.c_int64]
+        self._lib.gs_reason_name.restype = ctypes.c_char_p
+        self._lib.gs_channel_name.argtypes = [ctypes.c_int64]
+        self._lib.gs_channel_name.restype = ctypes.c_char_p
+        self._lib.gs_limits_default.argtypes = [ctypes.POINTER(_Limits)]
+        self._check_abi()
+
+    def _check_abi(self) -> None:
+        sizes = [ctypes.sizeof(s) for s in (_Options, _Report, _Limits, _Fault)]
+        want = [*sizes, NX, len(PARAM_NAMES), _NCH]
+        got = [self._lib.gs_sil_abi(i) for i in range(len(want))]
+        if got != want:
+            raise RuntimeError(
+                f"{self.build.library}: its structs or sizes {got} are not this loader's {want}"
+            )
+
+    def reason_name(self, code: int) -> str:
+        """The C library's name of a stop-reason code."""
+        return self._lib.gs_reason_name(code).decode()
+
+    def channel_name(self, channel: int) -> str:
+        """The C library's name of a channel index."""
+        return self._lib.gs_channel_name(channel).decode()
+
+    def default_limits(self) -> dict[str, object]:
+        """The safety thresholds baked from the problem file (channel arrays in counts, N, N m)."""
+        lim = _Limits()
+        self._lib.gs_limits_default(ctypes.byref(lim))
+        return {name: (np.array(v[:]) if name.startswith(("ch_", "max_step")) else v)
+                for name, v in ((n, getattr(lim, n)) for n, _ in _Limits._fields_)}  # fmt: skip
+
+    def run(
+        self,
+        n_ticks: int,
+        *,
+        realtime: bool = False,
+        noise: np.ndarray | None = None,
+        late_ns: np.ndarray | None = None,
+        faults: Sequence[Fault] = (),
+        limits: Mapping[str, object] | None = None,
+        p: np.ndarray | None = None,
+        log_path: str | Path | None = None,
+    ) -> SilRun:
+        """Run ``n_ticks`` ticks of the C loop on the generated plant.
+
+        Parameters
+        ----------
+        n_ticks : ticks to run (the loop keeps braking after a safe stop).
+        realtime : sleep on CLOCK_MONOTONIC (default: the virtual clock, no sleeping).
+        noise : (3, n) noise of (Fn, TX, TY), as :func:`~golfswing_ocp.sensors.force_noise`.
+        late_ns : virtual clock: how long each tick's work takes until its command (ns).
+        faults : sensor faults to inject.
+        limits : thresholds replacing the problem file's (names of :meth:`default_limits`).
+        p : the plant's model parameter vector (default: the robot's).
+        log_path : where the C loop writes its golfswing-log/1 file.
+        """
+        if n_ticks < 1:
+            raise InputError(f"n_ticks must be >= 1, got {n_ticks}")
+        lim = _Limits()
+        self._lib.gs_limits_default(ctypes.byref(lim))
+        for name, value in (limits or {}).items():
+            if name not in dict(_Limits._fields_):
+                raise InputError(f"unknown safety limit {name!r}; known: {[n for n, _ in _Limits._fields_]}")
+            if isinstance(value, np.ndarray | list | tuple):
+                getattr(lim, name)[:] = [float(v) for v in value]
+            else:
+                setattr(lim, name, value)
+        noise_c = None if noise is None else np.ascontiguousarray(np.asarray(noise, dtype=float).T)
+        late_c = None if late_ns is None else np.ascontiguousarray(late_ns, dtype=np.int64)
+        p_c = None if p is None else np.ascontiguousarray(p, dtype=float)
+        if p_c is not None and p_c.size != len(PARAM_NAMES):
+            raise InputError(f"p must have {len(PARAM_NAMES)} entries, got {p_c.size}")
+        faults_c = (_Fault * max(len(faults), 1))(
+            *(_Fault(FAULT_KINDS[f.kind], CHANNELS.index(f.channel), f.tick, f.value) for f in faults)
+        )
+        times = [np.zeros(n_ticks, dtype=np.int64) for _ in range(3)]
+        x_final = np.zeros(NX)
+        opt = _Options(
+            n_ticks=n_ticks, realtime=int(realtime),
+            noise=_pointer(noise_c, ctypes.c_double), n_noise=0 if noise_c is None else noise_c.shape[0],
+            late_ns=_pointer(late_c, ctypes.c_int64), n_late=0 if late_c is None else late_c.size,
+            faults=faults_c, n_faults=len(faults), p=_pointer(p_c, ctypes.c_double),
+            limits=ctypes.pointer(lim),
+            log_path=None if log_path is None else str(log_path).encode(),
+            release_ns=_pointer(times[0], ctypes.c_int64), wake_ns=_pointer(times[1], ctypes.c_int64),
+            done_ns=_pointer(times[2], ctypes.c_int64), x_final=_pointer(x_final, ctypes.c_double), rows=None,
+        )  # fmt: skip
+        rep = _Report()
+        if self._lib.gs_sil_run(ctypes.byref(opt), ctypes.byref(rep)) < 0:
+            raise OSError(f"the SIL run failed (out of memory, or cannot write {log_path})")
+        n = rep.ticks_run
+        return SilRun(
+            reason=self.reason_name(rep.reason), code=rep.reason,
+            channel=None if rep.channel < 0 else CHANNELS[rep.channel], stop_tick=rep.stop_tick,
+            n_logged=rep.n_logged, ticks_run=n,
+            deadline_misses=rep.deadline_misses, max_streak=rep.max_streak,
+            log_path=None if log_path is None else Path(log_path),
+            release_ns=times[0][:n], wake_ns=times[1][:n], done_ns=times[2][:n], x_final=x_final,
+        )  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------------
+# The Python closed loop in the log's channels
+# --------------------------------------------------------------------------------------------
+def emulation_log_columns(
+    run: EmulationResult, config: ImpedanceConfig, robot: Subject
+) -> dict[str, np.ndarray]:
+    """The Python closed loop (:func:`~golfswing_ocp.impedance.emulate`) as the C loop logs it.
+
+    Channels of :data:`LOG_COLUMNS` at each tick: the angles the controller reconstructs from
+    the counts, the motor torque averaged over the period before the tick (0 at the first),
+    the command, and the force samples the controller was given.
+    """
+    sf = sensor_functions(config.sensors)
+    n = run.t_ticks.size
+    theta, beta = (
+        np.array(a).ravel() for a in sf.angles.map(n)(run.ticks["theta_counts"], run.ticks["beta_counts"])
+    )
+    m = round(config.sensors.sample_time / robot.swing.dt)
+    tau1 = np.zeros(n)
+    tau1[1:] = run.tau[: m * (n - 1)].reshape(n - 1, m).mean(axis=1)
+    return {
+        "t": run.t_ticks, "theta": theta, "beta": beta, "tau1": tau1, "omega_ref": run.ticks["omega_ref"],
+        "Fn": run.ticks["Fn"], "TX": run.ticks["TX"], "TY": run.ticks["TY"],
+    }  # fmt: skip
