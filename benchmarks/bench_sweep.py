@@ -1,0 +1,234 @@
+"""Throughput of population sweeps: full H1-like swings to impact at dt = 1e-4 s.
+
+Routes, all through the same model graph:
+
+- the batch engine (``sweep.simulate_batch``): the compiled RK4 chunk mapped over a block of
+  cases with ``Function.map(..., "thread", n)`` on 1 and 2 threads, events located for all
+  lanes at once;
+- a Python loop over the cases calling ``simulate()`` (compiled and virtual-machine backends);
+- whole sweeps through ``run_sweep`` (CSV rows written as blocks finish): locally, and on a Dask
+  LocalCluster of 2 single-threaded worker processes; the difference is Dask's cost per case.
+
+Beside Python's wall time, CasADi's own ``t_wall`` of one mapped chunk call is reported, per
+RK4 step and lane, and from it the time the batch spends outside CasADi per swing. The
+machine is shared: the load average is printed before and after.
+
+Run: ``python benchmarks/bench_sweep.py [--cases 1024] [--json]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import statistics
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from golfswing_ocp.model import build_model, parameter_vector
+from golfswing_ocp.params import load_subject
+from golfswing_ocp.simulate import CHUNK, initial_state, simulate, stage_inputs
+from golfswing_ocp.sweep import _case_parameters, _mapped_chunk, load_sweep, run_sweep, simulate_batch
+
+SWEEP = """
+name = "bench"
+description = "H1-like golfers: arm 6.5-7.5 kg, strength +-5 %, shafts around the robot club"
+subject = "H1"
+arm_inertia_rule = "uniform_rod"
+[job]
+kind = "simulate"
+[outputs]
+collect = ["head_speed_m_s", "impact_time_s", "release_time_s"]
+[axes.arm_mass_kg]
+random = "uniform"
+low = 6.5
+high = 7.5
+[axes.torque_scale]
+random = "uniform"
+low = 0.95
+high = 1.05
+[axes.shaft_ei_n_m2]
+random = "uniform"
+low = 4.0
+high = 5.5
+[sampling]
+seed = 1
+samples = {n}
+[execution]
+block_cases = {block}
+"""
+
+
+def h1_like(n: int, seed: int = 0) -> list:
+    """n H1-like golfers: arm mass, strength and shaft EI spread around H1's."""
+    H1 = load_subject("H1")
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        s = H1.with_arm_mass(rng.uniform(6.5, 7.5))
+        out.append(replace(s, name=f"g{i}", club=replace(s.club, EI=rng.uniform(4.0, 5.5)),
+                           torque=H1.torque.scaled(25.0 * rng.uniform(0.95, 1.05))))  # fmt: skip
+    return out
+
+
+RATE_GOAL = 1000.0  # swings/s on this 2-core machine (issue 6)
+SPEEDUP_GOAL = 1.8  # "near-linear" on 2 threads (issue 6 asks near-linear; 1.8x is our reading)
+CPU: dict[str, float] = {}  # process CPU seconds of the last best_of, all threads
+
+
+def best_of(fn, repeats: int) -> float:
+    """Median wall time of ``repeats`` calls after one warm-up call (CPU time into CPU['last'])."""
+    fn()
+    times, cpu = [], []
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    CPU["last"] = statistics.median(cpu)
+    return statistics.median(times)
+
+
+def batch_rate(subjects: list, threads: int, block: int, repeats: int) -> float:
+    base_ei = load_subject("H1").club.EI
+
+    def run() -> None:
+        for i in range(0, len(subjects), block):
+            group = subjects[i : i + block]
+            ps = [_case_parameters(s, base_ei) for s in group]  # as run_task does
+            simulate_batch(group, ps=ps, threads=threads, omega=False)
+
+    return len(subjects) / best_of(run, repeats)
+
+
+def loop_rate(subjects: list, backend: str) -> float:
+    return len(subjects) / best_of(lambda: [simulate(s, backend=backend) for s in subjects], 1)
+
+
+def casadi_t_wall(lanes: int, threads: int, repeats: int = 5) -> float:
+    """CasADi's own t_wall of one mapped 500-step chunk call, per step and lane (microseconds)."""
+    H1 = load_subject("H1")
+    model, p = build_model(), parameter_vector(H1)
+    fn = _mapped_chunk(model, CHUNK, lanes, threads, "compiled")
+    args = fn.mx_in()
+    timed = ca.Function("timed", args, fn.call(args), {"record_time": True})
+    X0 = np.tile(initial_state(H1)[:, None], (1, lanes))
+    U = np.tile(stage_inputs(H1.torque, None, 0.0, 1e-4, CHUNK), (1, lanes))
+    P, h = np.tile(p[:, None], (1, lanes)), np.full((1, lanes), 1e-4)
+    walls = []
+    for _ in range(repeats + 1):
+        timed(X0, U, P, h)
+        walls.append(timed.stats()["t_wall_total"])
+    return 1e6 * statistics.median(walls[1:]) / (CHUNK * lanes)
+
+
+def sweep_rates(n: int, block: int) -> dict:
+    """Whole sweeps (rows written) locally on 2 threads and on a 2-worker Dask LocalCluster."""
+    out: dict = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.toml"
+        path.write_text(SWEEP.format(n=n, block=block), encoding="utf-8")
+        sweep = load_sweep(path)
+        run_sweep(load_sweep(_small(path, tmp)), Path(tmp) / "warm")  # compile/load outside timing
+        local = run_sweep(sweep, Path(tmp) / "local", workers=2)
+        out["sweep_local_2_threads_swings_per_s"] = local.swings_per_s
+        try:
+            from distributed import LocalCluster
+        except ImportError:
+            out["dask"] = "not installed (pip install '.[cluster]')"
+            return out
+        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                          silence_logs=logging.CRITICAL) as cl:  # fmt: skip
+            t0 = time.perf_counter()
+            # the whole sweep once, untimed: each worker process loads the compiled chunk and
+            # builds its map widths once, as the local process did in the runs above
+            warm = run_sweep(sweep, Path(tmp) / "dwarm", scheduler=cl.scheduler_address, workers=1)
+            out["dask_warmup_sweep_s"] = time.perf_counter() - t0
+            assert warm.complete
+            dask = run_sweep(sweep, Path(tmp) / "dask", scheduler=cl.scheduler_address, workers=1)
+            out["dask_task_roundtrip_ms"] = _roundtrip_ms(cl.scheduler_address)
+        out["sweep_dask_2_workers_swings_per_s"] = dask.swings_per_s
+        out["dask_overhead_ms_per_case_vs_local"] = 1e3 * (1 / dask.swings_per_s - 1 / local.swings_per_s)
+        out["dask_overhead_ms_per_case_from_roundtrip"] = out["dask_task_roundtrip_ms"] / block
+        out["dask_rows_equal_local"] = _rows(Path(tmp) / "dask", sweep) == _rows(Path(tmp) / "local", sweep)
+    return out
+
+
+def _roundtrip_ms(address: str, n: int = 200) -> float:
+    """Median time of submitting one no-op task and getting its result: Dask's cost per task."""
+    from distributed import Client
+
+    with Client(address) as client:
+        client.submit(abs, -1, pure=False).result()
+        times = []
+        for i in range(n):
+            t0 = time.perf_counter()
+            client.submit(abs, -i, pure=False).result()
+            times.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(times)
+
+
+def _small(path: Path, tmp: str) -> Path:
+    small = Path(tmp) / "small.toml"
+    small.write_text(path.read_text().replace("samples = ", "samples = 2 #"), encoding="utf-8")
+    return small
+
+
+def _rows(out: Path, sweep) -> list:
+    from golfswing_ocp.sweep import ResultStore
+
+    return ResultStore(out, sweep).rows()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", type=int, default=1024)
+    ap.add_argument("--block", type=int, default=256)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    load0 = os.getloadavg()
+    subjects = h1_like(args.cases)
+    ref = simulate(subjects[0])
+    r: dict = {"cases": args.cases, "block": args.block, "dt_s": 1e-4,
+               "steps_to_impact_first_case": int(ref.impact_time / 1e-4) + 1}  # fmt: skip
+    r["batch_1_thread_swings_per_s"] = batch_rate(subjects, 1, args.block, 2)
+    r["batch_1_thread_cpu_ms_per_swing"] = 1e3 * CPU["last"] / args.cases
+    r["batch_2_threads_swings_per_s"] = batch_rate(subjects, 2, args.block, 2)
+    r["batch_2_threads_cpu_ms_per_swing"] = 1e3 * CPU["last"] / args.cases
+    r["thread_speedup"] = r["batch_2_threads_swings_per_s"] / r["batch_1_thread_swings_per_s"]
+    r["casadi_t_wall_us_per_step_lane_1_thread"] = casadi_t_wall(args.block, 1)
+    r["casadi_t_wall_us_per_step_lane_2_threads"] = casadi_t_wall(args.block, 2)
+    # what the batch spends outside its mapped chunk calls (inputs, events, bookkeeping)
+    casadi_ms = 1e-3 * r["casadi_t_wall_us_per_step_lane_1_thread"] * r["steps_to_impact_first_case"]
+    r["batch_1_thread_outside_casadi_ms_per_swing"] = 1e3 / r["batch_1_thread_swings_per_s"] - casadi_ms
+    r["loop_simulate_compiled_swings_per_s"] = loop_rate(subjects[:64], "compiled")
+    r["loop_simulate_compiled_cpu_ms_per_swing"] = 1e3 * CPU["last"] / 64
+    r["loop_simulate_vm_swings_per_s"] = loop_rate(subjects[:16], "vm")
+    r["batch_vs_loop_compiled"] = r["batch_2_threads_swings_per_s"] / r["loop_simulate_compiled_swings_per_s"]
+    r |= sweep_rates(args.cases, args.block)
+    r["loadavg_before_after"] = [load0[0], os.getloadavg()[0]]
+    rate, speedup = r["batch_2_threads_swings_per_s"], r["thread_speedup"]
+    r["goal_rate_met"] = rate >= RATE_GOAL
+    r["goal_speedup_met"] = speedup >= SPEEDUP_GOAL
+    if args.json:
+        print(json.dumps(r, indent=1))
+        return
+    for k, v in r.items():
+        print(f"{k:45s} {v:.4g}" if isinstance(v, float) else f"{k:45s} {v}")
+    casadi_speedup = (r["casadi_t_wall_us_per_step_lane_1_thread"]
+                      / r["casadi_t_wall_us_per_step_lane_2_threads"])  # fmt: skip
+    print(f"goal: >= {RATE_GOAL:.0f} swings/s, compiled batch on 2 threads: "
+          f"{'met' if r['goal_rate_met'] else 'NOT MET'} ({rate:.0f} swings/s)")  # fmt: skip
+    print(f"goal: near-linear thread speed-up (>= {SPEEDUP_GOAL}x on 2 threads): "
+          f"{'met' if r['goal_speedup_met'] else 'NOT MET'} ({speedup:.2f}x whole batch, "
+          f"{casadi_speedup:.2f}x CasADi t_wall of the mapped chunk)")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1234 @@
+"""Population x club sweeps: many golfers, many shafts, one sweep file, nothing lost.
+
+A *sweep file* (``problems/sweeps/*.toml``) names a base subject (and optionally a club file
+replacing the subject's own), the axes to vary (grids or seeded random samples over arm mass,
+arm inertia, torque scale and profile, shaft EI, head mass and wrist damping), the job (a
+simulation with the subject's torque, or an OCP problem file) and the outputs to collect.
+:func:`load_sweep` reads it strictly (file, line and key in every error); :meth:`Sweep.cases`
+expands it into numbered cases.
+
+Execution (:func:`run_sweep`): simulation cases run in *blocks*; a block is one batch through
+the model's RK4 chunk Function mapped over its cases with ``Function.map(..., "thread", n)``
+(compiled C by default), and the impact and release are located inside their steps for all
+lanes at once with simulate's own event functions (:func:`~golfswing_ocp.simulate.crossing_step`,
+:func:`~golfswing_ocp.simulate.impact_in_step`, :func:`~golfswing_ocp.simulate.release_times`),
+so a batch row is :func:`~golfswing_ocp.simulate.simulate` of that case: bit for bit on the
+virtual machine, to ~1e-15 relative compiled (the event probe is compiled too). OCP cases run
+one per process in a process pool. With a scheduler address the same tasks go to a Dask
+distributed cluster; a task is a block, so the rows do not depend on where it ran.
+
+Results (:class:`ResultStore`) are appended to ``results.csv`` as each task finishes, one row per
+case with its parameters, outputs, status and error text. Running the same command again skips
+every case that has a row and redoes only the rest: a killed sweep or a lost worker costs only
+the unfinished tasks. A case that fails (no impact, non-finite state, failed OCP, or a shaft
+bent beyond the sweep's ``max_tip_deflection_m``) is a row with its error; it never aborts the
+sweep. :func:`summarize` gives the head-speed spread and the best club of each golfer class,
+clubs compared on the same golfers; :func:`head_speed_grid` and :func:`optimal_ei` are the data
+of the pictures in :mod:`golfswing_ocp.plots.sweep`.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import itertools
+import json
+import math
+import os
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field, replace
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, TextIO
+
+import casadi as ca
+import numpy as np
+
+from .errors import InputError
+from .model import Model, build_model, club_modes, parameter_vector, set_parameters
+from .params import (
+    ProblemFileError,
+    Subject,
+    TableReader,
+    TorqueProfile,
+    find_problem,
+    load_club,
+    load_subject,
+    problems_dir,
+    read_toml,
+)
+from .simulate import (
+    CHUNK,
+    BufferedFunction,
+    chunk_function,
+    crossing_step,
+    impact_in_step,
+    initial_state,
+    last_contact,
+    no_impact_error,
+    non_finite_error,
+    probe_function,
+    release_times,
+    stage_inputs,
+)
+
+__all__ = [
+    "AXES",
+    "Axis",
+    "Case",
+    "Job",
+    "ResultStore",
+    "Sweep",
+    "SweepReport",
+    "case_subject",
+    "load_sweep",
+    "run_sweep",
+    "run_task",
+    "simulate_batch",
+    "summarize",
+]
+
+#: The axes a sweep may vary: name -> (role, lower limit rule). ``golfer`` axes describe who
+#: swings, ``club`` axes what is swung; the summary ranks clubs within golfer classes.
+AXES: dict[str, tuple[str, str]] = {
+    "arm_mass_kg": ("golfer", "positive"),
+    "arm_inertia_kg_m2": ("golfer", "positive"),
+    "torque_profile": ("golfer", "name"),
+    "torque_scale": ("golfer", "positive"),
+    "wrist_damping_n_m_s_rad": ("golfer", "nonneg"),
+    "shaft_ei_n_m2": ("club", "positive"),
+    "head_mass_kg": ("club", "positive"),
+}
+SIM_OUTPUTS = (
+    "head_speed_m_s", "impact_time_s", "theta_impact_deg", "beta_impact_deg", "release_time_s",
+    "peak_tip_deflection_m", "peak_stopper_torque_n_m", "omega1_rad_s", "omega2_rad_s",
+)  # fmt: skip
+OCP_OUTPUTS = (
+    "head_speed_m_s", "impact_time_s", "release_time_s", "objective", "resim_head_speed_m_s",
+    "resim_relative_error", "trapezoid_head_speed_m_s", "effort_n2_m2_s", "peak_torque_n_m",
+    "EI_n_m2", "iterations", "solve_time_s",
+)  # fmt: skip
+#: Errors that belong to a case (recorded in its row). Anything else is a failure of the
+#: machinery (a killed worker, a bug): the task's cases stay missing and are redone on resume.
+CASE_ERRORS = (InputError, FloatingPointError)
+DEFAULT_BLOCK = 128  # cases per batch call: amortises Python's per-chunk work, bounds memory
+LANE_STEP = 16  # the map widths of a block's running lanes: at most 15 padding lanes per chunk
+RESULTS, MANIFEST = "results.csv", "sweep.json"
+
+
+# ============================================================================================
+# The sweep file
+# ============================================================================================
+@dataclass(frozen=True)
+class Axis:
+    """One varied quantity: a grid of ``values`` or ``random`` = (distribution, low, high)."""
+
+    name: str
+    values: tuple[Any, ...] | None = None
+    random: tuple[str, float, float] | None = None
+
+    @property
+    def role(self) -> str:
+        return AXES[self.name][0]
+
+
+@dataclass(frozen=True)
+class Job:
+    """What each case runs: ``kind`` 'simulate' (the case subject's torque) or 'ocp' (``problem``)."""
+
+    kind: str
+    problem: Path | None = None
+    t_max: float | None = None
+
+
+@dataclass(frozen=True)
+class Case:
+    """One point of the sweep: its number and the axis values, in the order of :data:`AXES`."""
+
+    case_id: int
+    params: tuple[tuple[str, Any], ...]
+
+    def get(self, name: str, default: Any = None) -> Any:
+        return dict(self.params).get(name, default)
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A parsed sweep file (see :func:`load_sweep`)."""
+
+    name: str
+    base: Subject
+    job: Job
+    axes: tuple[Axis, ...]
+    outputs: tuple[str, ...]
+    profiles: tuple[tuple[str, TorqueProfile], ...]
+    inertia_rule: str | None
+    seed: int | None
+    samples: int | None
+    block: int = DEFAULT_BLOCK
+    backend: str = "compiled"
+    max_tip_deflection: float | None = None
+    source: Path | None = field(default=None, compare=False)
+
+    @property
+    def axis_names(self) -> tuple[str, ...]:
+        return tuple(a.name for a in self.axes)
+
+    def profile(self, name: str) -> TorqueProfile:
+        return dict(self.profiles)[name]
+
+    def cases(self) -> list[Case]:
+        """The full case list: the product of the grid axes times the joint random samples."""
+        return list(_expand(self))
+
+    @property
+    def n_cases(self) -> int:
+        return math.prod(len(a.values) for a in self.axes if a.values is not None) * self.n_draws
+
+    @property
+    def n_draws(self) -> int:
+        """Random samples per grid point (1 without random axes)."""
+        return self.samples if any(a.random for a in self.axes) else 1
+
+    def case(self, case_id: int) -> Case:
+        """Case ``case_id`` without expanding the others (a task needs only its own)."""
+        if not 0 <= case_id < self.n_cases:
+            raise IndexError(f"sweep '{self.name}' has {self.n_cases} cases, no case {case_id}")
+        grid = [a for a in self.axes if a.values is not None]
+        g, d = divmod(case_id, self.n_draws)
+        values = dict(_draws(self)[d])
+        for a in reversed(grid):  # itertools.product order: the last grid axis runs fastest
+            g, k = divmod(g, len(a.values))
+            values[a.name] = a.values[k]
+        return Case(case_id, tuple((n, values[n]) for n in self.axis_names))
+
+    def fingerprint(self) -> str:
+        """A hash of everything that determines the rows (not of file paths or formatting)."""
+        base = replace(self.base, source=None, club=replace(self.base.club, source=None))
+        job = replace(self.job, problem=None if self.job.problem is None else self.job.problem.name)
+        ocp_text = self.job.problem.read_bytes() if self.job.problem is not None else b""
+        key = repr((base, job, self.outputs, self.profiles, self.inertia_rule, self.backend,
+                    self.max_tip_deflection, [c.params for c in self.cases()]))  # fmt: skip
+        return hashlib.sha256(key.encode() + ocp_text).hexdigest()[:20]
+
+
+class _SweepReader(TableReader):
+    """params.py's strict reader plus lists of numbers or names and header lines."""
+
+    def header_error(self, message: str) -> ProblemFileError:
+        return ProblemFileError(self.path, self.table, message, _header_line(self.text, self.table))
+
+    def number_list(self, key: str, rule: str) -> tuple[float, ...]:
+        v = self._get(key)
+        if not isinstance(v, list):
+            raise self.error(key, f"must be a list of numbers, got {v!r}")
+        if not v:
+            raise self.error(key, "is empty: a grid needs at least one value")
+        out = []
+        for item in v:
+            if isinstance(item, bool) or not isinstance(item, int | float) or not math.isfinite(item):
+                raise self.error(key, f"must hold finite numbers, got {item!r}")
+            _check_rule(self, key, float(item), rule)
+            out.append(float(item))
+        if len(set(out)) != len(out):
+            raise self.error(key, f"repeats a value: {out}")
+        return tuple(out)
+
+    def name_list(self, key: str) -> tuple[str, ...]:
+        v = self._get(key)
+        if not isinstance(v, list) or not all(isinstance(s, str) for s in v):
+            raise self.error(key, f"must be a list of names, got {v!r}")
+        if not v:
+            raise self.error(key, "is empty: a grid needs at least one value")
+        if len(set(v)) != len(v):
+            raise self.error(key, f"repeats a name: {v}")
+        return tuple(v)
+
+
+def _header_line(text: str, table: str) -> int | None:
+    target = f"[{table}]"
+    for i, raw in enumerate(text.splitlines(), start=1):
+        if raw.split("#", 1)[0].strip().replace(" ", "") == target.replace(" ", ""):
+            return i
+    return None
+
+
+def _check_rule(r: TableReader, key: str, v: float, rule: str) -> None:
+    if rule == "positive" and v <= 0:
+        raise r.error(key, f"must be positive, got {v}")
+    if rule == "nonneg" and v < 0:
+        raise r.error(key, f"must be non-negative, got {v}")
+
+
+def _resolve(path: Path, ref: str, r: TableReader, key: str) -> Path:
+    """A file named in a sweep file: relative to that file, else a shipped problem name."""
+    candidate = Path(ref) if Path(ref).is_absolute() else path.parent / ref
+    if candidate.is_file():
+        return candidate
+    if ref.endswith(".toml"):
+        shipped = problems_dir() / ref
+        if shipped.is_file():
+            return shipped
+        raise r.error(key, f"file {candidate} does not exist")
+    try:
+        return find_problem(ref)
+    except ProblemFileError as exc:
+        raise r.error(key, str(exc)) from exc
+
+
+def _read_axis(r: _SweepReader, name: str) -> Axis:
+    if name not in AXES:
+        raise r.header_error(f"unknown axis '{name}'; known axes: {', '.join(AXES)}")
+    rule = AXES[name][1]
+    given = [k for k in ("values", "linspace", "random") if r.has(k)]
+    if len(given) != 1:
+        raise r.header_error("give exactly one of 'values', 'linspace' or 'random'")
+    kind = given[0]
+    if rule == "name":
+        if kind != "values":
+            raise r.error(kind, "a torque_profile axis is a list of profile names ('values')")
+        axis = Axis(name, values=r.name_list("values"))
+    elif kind == "values":
+        axis = Axis(name, values=r.number_list("values", rule))
+    elif kind == "linspace":
+        v = r._get("linspace")
+        ok = isinstance(v, list) and len(v) == 3 and isinstance(v[2], int) and not isinstance(v[2], bool)
+        if not ok or not all(isinstance(a, int | float) and not isinstance(a, bool) for a in v[:2]):
+            raise r.error("linspace", f"must be [start, stop, count], got {v!r}")
+        if v[2] < 1:
+            raise r.error("linspace", f"is empty: count must be >= 1, got {v[2]}")
+        for end in v[:2]:
+            _check_rule(r, "linspace", float(end), rule)
+        axis = Axis(name, values=tuple(float(x) for x in np.linspace(v[0], v[1], v[2])))
+    else:
+        dist = r.string("random", ("uniform", "log_uniform"))
+        low, high = r.number("low"), r.number("high")
+        for key, val in (("low", low), ("high", high)):
+            _check_rule(r, key, val, "positive" if dist == "log_uniform" else rule)
+        if not low < high:
+            raise r.error("high", f"must exceed low = {low}")
+        axis = Axis(name, random=(dist, low, high))
+    r.finish()
+    return axis
+
+
+def _read_profiles(top: _SweepReader) -> dict[str, TorqueProfile]:
+    if not top.has("profiles"):
+        return {}
+    table = top.sub("profiles")
+    out = {}
+    for name in list(table.data):
+        t = table.sub(name)
+        prof = t.trapezoid()
+        t.finish()
+        out[name] = prof
+    table.finish()
+    return out
+
+
+def _subject_profile(r: _SweepReader, name: str, defined: list[str]) -> TorqueProfile:
+    """A profile named after a shipped subject is that subject's [torque] trapezoid."""
+    try:
+        return load_subject(find_problem(name)).torque
+    except ProblemFileError as exc:
+        raise r.error("values", f"unknown profile '{name}': not in [profiles] ({defined}) and {exc}") from exc
+
+
+def _read_job(top: _SweepReader, path: Path) -> Job:
+    j = top.sub("job")
+    kind = j.string("kind", ("simulate", "ocp"))
+    problem = _resolve(path, j.string("problem"), j, "problem") if kind == "ocp" else None
+    t_max = j.number("t_max_s", positive=True) if j.has("t_max_s") else None
+    if kind == "ocp" and t_max is not None:
+        raise j.error("t_max_s", "an OCP job takes its horizon from its problem file")
+    j.finish()
+    return Job(kind, problem, t_max)
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read a sweep file. Every defect raises :class:`ProblemFileError` naming file, line, key."""
+    path = Path(path)
+    text, data = read_toml(path)
+    top = _SweepReader(path, text, data)
+    name = top.string("name")
+    top.string("description")
+    base = load_subject(_resolve(path, top.string("subject"), top, "subject"))
+    if top.has("club"):  # another base club than the subject's own
+        club = load_club(_resolve(path, top.string("club"), top, "club"))
+        base = replace(base, club=club)
+    job = _read_job(top, path)
+    profiles = {"subject": base.torque} | _read_profiles(top)
+
+    ax = top.sub("axes")
+    axes = tuple(_read_axis(ax.sub(n), n) for n in sorted(ax.data, key=_axis_rank))
+    ax.finish()
+    if not axes:
+        raise ax.header_error("a sweep needs at least one axis")
+    names = {a.name for a in axes}
+    inertia_rule = None
+    if "arm_mass_kg" in names and "arm_inertia_kg_m2" not in names:
+        inertia_rule = top.string("arm_inertia_rule", ("uniform_rod",))
+    elif top.has("arm_inertia_rule"):
+        raise top.error("arm_inertia_rule", "only for an arm_mass_kg axis without arm_inertia_kg_m2")
+    for a in axes:
+        for v in a.values or ():
+            if a.name == "torque_profile" and v not in profiles:
+                profiles[v] = _subject_profile(ax.sub(a.name), v, sorted(profiles))
+    if job.kind == "ocp" and names & {"torque_profile", "torque_scale"}:
+        raise ax.header_error("an OCP job optimises the torque: no torque_profile/torque_scale axes")
+
+    random_axes = [a for a in axes if a.random is not None]
+    seed = samples = None
+    if random_axes or top.has("sampling"):
+        s = top.sub("sampling")
+        seed, samples = s.integer("seed", minimum=0), s.integer("samples", minimum=1)
+        s.finish()
+        if not random_axes:
+            raise s.error("samples", "there is no random axis to sample")
+
+    o = top.sub("outputs")
+    allowed = SIM_OUTPUTS if job.kind == "simulate" else OCP_OUTPUTS
+    outputs = o.name_list("collect")
+    for out in outputs:
+        if out not in allowed:
+            raise o.error("collect", f"unknown output '{out}' for a {job.kind} job; known: {list(allowed)}")
+    if "head_speed_m_s" not in outputs:
+        raise o.error("collect", "the summary and the plots need 'head_speed_m_s'")
+    limit = None
+    if o.has("max_tip_deflection_m"):
+        limit = o.number("max_tip_deflection_m", positive=True)
+        if job.kind != "simulate":
+            raise o.error("max_tip_deflection_m", "applies to simulation jobs only")
+    o.finish()
+
+    block, backend = DEFAULT_BLOCK, "compiled"
+    if top.has("execution"):
+        e = top.sub("execution")
+        block = e.integer("block_cases", minimum=1) if e.has("block_cases") else block
+        backend = e.string("backend", ("compiled", "vm")) if e.has("backend") else backend
+        e.finish()
+    top.finish()
+    return Sweep(name, base, job, axes, outputs, tuple(profiles.items()), inertia_rule, seed,
+                 samples, block, backend, limit, source=path)  # fmt: skip
+
+
+def _axis_rank(name: str) -> int:
+    return list(AXES).index(name) if name in AXES else -1  # unknown names fail in _read_axis
+
+
+def _draws(sweep: Sweep) -> tuple[tuple[tuple[str, float], ...], ...]:
+    """The joint random samples (one per row, the same for every grid point), from the seed."""
+    rand = [a for a in sweep.axes if a.random is not None]
+    if not rand:
+        return ((),)
+    return _draws_cached(sweep.seed, sweep.samples, tuple(rand))
+
+
+@lru_cache(maxsize=8)
+def _draws_cached(seed: int, samples: int, rand: tuple[Axis, ...]) -> tuple:
+    u = np.random.default_rng(seed).random((samples, len(rand)))  # columns in axis order
+    return tuple(tuple((a.name, _draw(a, float(x))) for a, x in zip(rand, row, strict=True)) for row in u)
+
+
+def _expand(sweep: Sweep) -> Iterable[Case]:
+    grid = [a for a in sweep.axes if a.values is not None]
+    draws = [dict(d) for d in _draws(sweep)]
+    case_id = 0
+    for point in itertools.product(*(a.values for a in grid)):
+        fixed = dict(zip((a.name for a in grid), point, strict=True))
+        for d in draws:
+            values = fixed | d
+            yield Case(case_id, tuple((n, values[n]) for n in sweep.axis_names))
+            case_id += 1
+
+
+def _draw(axis: Axis, u: float) -> float:
+    dist, low, high = axis.random
+    if dist == "uniform":
+        return low + (high - low) * u
+    return math.exp(math.log(low) + (math.log(high) - math.log(low)) * u)
+
+
+# ============================================================================================
+# From a case to a subject and a parameter vector
+# ============================================================================================
+def case_subject(sweep: Sweep, case: Case) -> Subject:
+    """The base subject with the case's axis values applied (named ``<sweep>#<case_id>``)."""
+    s = sweep.base
+    arm, wrist, club = s.arm, s.wrist, s.club
+    m1 = case.get("arm_mass_kg")
+    J1 = case.get("arm_inertia_kg_m2")
+    if m1 is not None:
+        arm = s.with_arm_mass(m1, inertia=J1).arm  # uniform rod (sweep's arm_inertia_rule) if J1 is None
+    elif J1 is not None:
+        arm = replace(arm, J1=J1)
+    if case.get("wrist_damping_n_m_s_rad") is not None:
+        wrist = replace(wrist, c=case.get("wrist_damping_n_m_s_rad"))
+    if case.get("shaft_ei_n_m2") is not None:
+        club = replace(club, EI=case.get("shaft_ei_n_m2"))
+    if case.get("head_mass_kg") is not None:
+        club = replace(club, mR=case.get("head_mass_kg"))
+    profile = sweep.profile(case.get("torque_profile", "subject"))
+    torque = profile.scaled(profile.peak * case.get("torque_scale", 1.0))
+    return replace(s, name=f"{sweep.name}#{case.case_id}", arm=arm, wrist=wrist, club=club, torque=torque)
+
+
+def _case_parameters(subject: Subject, base_ei: float) -> np.ndarray:
+    """``parameter_vector(subject)``, solving the modes once per head (EI enters K linearly)."""
+    p = parameter_vector(replace(subject, club=replace(subject.club, EI=base_ei)))
+    return set_parameters(p, EI=subject.club.EI)
+
+
+# ============================================================================================
+# Batch simulation: one mapped chunk call per 50 ms of swing for a whole block of cases
+# ============================================================================================
+@lru_cache(maxsize=64)
+def _mapped_chunk(model: Model, n: int, lanes: int, threads: int, backend: str) -> ca.Function:
+    fn = chunk_function(model, n, backend)
+    return fn.map(lanes, "thread", threads) if threads > 1 else fn.map(lanes)
+
+
+@lru_cache(maxsize=8)
+def _mapped_probe(model: Model, lanes: int, threads: int, backend: str) -> ca.Function:
+    fn = probe_function(model)
+    if backend == "compiled":
+        from .cbuild import compile_function
+
+        fn = compile_function(fn)
+    return fn.map(lanes, "thread", threads) if threads > 1 else fn.map(lanes)
+
+
+class _Trapezoids:
+    """Many :class:`TorqueProfile` trapezoids evaluated at once, bit for bit as their own
+    ``__call__`` (``np.interp``) evaluates each: the same slopes, segment choice and formula."""
+
+    def __init__(self, profiles: Sequence[TorqueProfile]):
+        self.xp = np.array([[0.0, q.rise_end, q.hold_end, q.fall_end] for q in profiles])
+        self.fp = np.array([[0.0, q.peak, q.peak, 0.0] for q in profiles])
+        with np.errstate(divide="ignore", invalid="ignore"):  # zero-width segments are never used
+            self.slope = (self.fp[:, 1:] - self.fp[:, :-1]) / (self.xp[:, 1:] - self.xp[:, :-1])
+
+    def __call__(self, t: np.ndarray, lanes: np.ndarray) -> np.ndarray:
+        """Torques of the profiles ``lanes`` at times ``t`` (one row of times per lane)."""
+        xp, fp, slope = self.xp[lanes][:, None, :], self.fp[lanes][:, None, :], self.slope[lanes]
+        j = (t[:, :, None] >= xp).sum(axis=2) - 1  # np.interp's segment: xp[j] <= t < xp[j + 1]
+        jj = np.clip(j, 0, 2)
+        pick = np.take_along_axis
+        x0, y0 = pick(xp[:, 0], jj, axis=1), pick(fp[:, 0], jj, axis=1)
+        x1, y1 = pick(xp[:, 0], jj + 1, axis=1), pick(fp[:, 0], jj + 1, axis=1)
+        m = pick(slope, jj, axis=1)
+        with np.errstate(invalid="ignore"):
+            v = m * (t - x0) + y0
+            v = np.where(np.isnan(v), m * (t - x1) + y1, v)  # np.interp's retry from the right end
+        v = np.where(t == x0, y0, v)
+        last = xp[:, 0, 3][:, None]
+        v = np.where(t == last, fp[:, 0, 3][:, None], v)
+        return np.where((j < 0) | (t > last), 0.0, v)  # left = right = 0
+
+
+class _Lanes:
+    """Per-lane inputs of a block: the torques, the parameters, the mapped probe."""
+
+    def __init__(self, subjects: Sequence[Subject], ps: np.ndarray, model: Model, backend: str, threads: int):
+        self.subjects, self.P, self.n = subjects, ps, len(subjects)
+        self.torques = _Trapezoids([s.torque for s in subjects])
+        self.probe = BufferedFunction(_mapped_probe(model, self.n, threads, backend))
+
+    def chunk_inputs(self, t0: float, dt: float, n: int, idx: np.ndarray, out: np.ndarray) -> None:
+        """stage_inputs of lanes ``idx`` for n steps from t0, written lane after lane into
+        ``out``, the (2, 3 n lanes) input buffer in CasADi's column-major order."""
+        ts = stage_inputs(lambda t: t, None, t0, dt, n)[0]  # simulate's stage times, exactly
+        U = out.reshape(idx.size, 3 * n, 2)  # U[..., 1], the wrist torque, stays zero
+        done: dict[TorqueProfile, np.ndarray] = {}
+        for row, lane in enumerate(idx):  # one np.interp per distinct profile: the shared times
+            q = self.subjects[lane].torque
+            U[row, :, 0] = done[q] if q in done else done.setdefault(q, q(ts))
+
+    def partial(
+        self, lanes: np.ndarray, X: np.ndarray, k: np.ndarray, h: np.ndarray, dt: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Partial steps of lengths ``h`` from states ``X`` at steps ``k``, for the given lanes.
+
+        Returns (x_next, events) of those lanes, events = (polar angle, stopper margin). The
+        stage times are stage_inputs' for one step of length h from k dt, operation for
+        operation; idle lanes compute a throw-away step from the zero state.
+        """
+        Xf, kf, hf = np.zeros((self.n, X.shape[1])), np.zeros(self.n, dtype=int), np.zeros(self.n)
+        Xf[lanes], kf[lanes], hf[lanes] = X, k, h
+        starts = kf * dt + dt * 0.0
+        ts = starts[:, None] + np.stack([np.zeros(self.n), 0.5 * hf, hf], axis=1)
+        U = np.zeros((self.n, 3, 2))
+        U[:, :, 0] = self.torques(ts, np.arange(self.n))
+        x_next, events = self.probe(Xf.T, U.reshape(-1, 2).T, self.P, hf)
+        return x_next[lanes], events[lanes]
+
+
+def simulate_batch(
+    subjects: Sequence[Subject],
+    *,
+    ps: Sequence[np.ndarray] | None = None,
+    t_max: float | None = None,
+    model: Model | None = None,
+    backend: str = "compiled",
+    threads: int = 2,
+    omega: bool = True,
+) -> list[dict[str, Any] | Exception]:
+    """Simulate many subjects to impact in one batch: the result of ``simulate`` for each.
+
+    All subjects share the start state, step, horizon and ball of ``subjects[0].swing`` (a
+    sweep varies arm, wrist, club and torque, never the swing table). Every 50 ms chunk of all
+    swings is one call of the RK4 chunk Function mapped over the lanes with ``threads`` CasADi
+    threads; the events are then located for all lanes at once.
+
+    Parameters
+    ----------
+    subjects : the swings; they must share one swing table.
+    ps : their parameter vectors, if already known (default: ``parameter_vector`` of each).
+    t_max : horizon in s (default: the swing table's).
+    model, backend : the model graph (default: hard stopper law) and 'compiled' or 'vm'.
+    threads : CasADi map threads.
+    omega : also report the natural frequencies (``omega1_rad_s``, ``omega2_rad_s``); False
+        skips them, since each new EI costs a mode solve (~50 ms), far more than its swing.
+
+    Returns
+    -------
+    Per subject, either ``simulate(subject).summary()``'s numbers or the exception that
+    ``simulate`` would raise (:class:`NoImpactError`, ``FloatingPointError``).
+    """
+    model = build_model("hard") if model is None else model
+    swing = subjects[0].swing
+    for s in subjects:
+        if s.swing != swing:
+            raise InputError(f"{s.name}: a batch needs one swing table (start, dt, t_max, ball)")
+    P = np.stack([parameter_vector(s) if ps is None else ps[i] for i, s in enumerate(subjects)], 1)
+    lanes = _Lanes(subjects, P, model, backend, threads)
+    dt, ball = swing.dt, swing.ball_angle
+    t_max = swing.t_max if t_max is None else t_max
+    track = _Track(model, np.stack([initial_state(s) for s in subjects]), P)
+    done = 0
+    n_max = int(math.ceil(t_max / dt - 1e-9))
+    runners: dict[tuple[int, int], _Views] = {}
+    while done < n_max and track.running.any():
+        n = min(CHUNK, n_max - done)
+        idx = np.flatnonzero(track.running)  # lanes that hit drop out: no work after impact
+        # Mapping the compiled chunk costs ~40 ms, so the map widths come in steps of LANE_STEP
+        # (each made once per process); the padding lanes repeat the last running lane.
+        width = LANE_STEP * math.ceil(idx.size / LANE_STEP)
+        padded = np.concatenate([idx, np.full(width - idx.size, idx[-1])])
+        if (n, width) not in runners:
+            runners[n, width] = _Views(_mapped_chunk(model, n, width, min(threads, width), backend))
+        run = runners[n, width]
+        lanes.chunk_inputs(done * dt, dt, n, padded, out=run.args[1])
+        X, mon = run(track.x_start[padded].T, None, P[:, padded], np.full(width, dt))
+        X, mon = X.reshape(width, n, -1)[: idx.size], mon.reshape(width, n, -1)[: idx.size]
+        track.advance(idx, X, mon, done, dt, ball)
+        done += n
+    out: list[dict[str, Any] | Exception] = list(track.errors(subjects, ball, t_max))
+    hit = np.flatnonzero(track.k_hit >= 0)
+    if hit.size:
+        rows = _impact_rows(model, lanes, track, hit, subjects, dt, ball, omega)
+        for i, row in zip(hit, rows, strict=True):
+            out[i] = row
+    return out
+
+
+class _Views(BufferedFunction):
+    """simulate's zero-copy buffers, returning views of the outputs (valid until the next call:
+    the bookkeeping copies what it keeps before the next chunk runs)."""
+
+    def __call__(self, *args: np.ndarray | float | None) -> list[np.ndarray]:
+        """Evaluate; an argument given as None is already in its buffer."""
+        for a, v in zip(self.args, args, strict=True):
+            if v is not None:
+                a[:] = np.ravel(v, order="F")
+        self._eval()
+        return [r.reshape(c, rw) for r, (rw, c) in zip(self.res, self.shapes, strict=True)]
+
+
+class _Track:
+    """Running per-lane bookkeeping over the chunks: what simulate() keeps for one swing."""
+
+    def __init__(self, model: Model, x0: np.ndarray, P: np.ndarray):
+        n = x0.shape[0]
+        _, _, polar0, y0 = (np.array(v).ravel() for v in model.head.map(n)(x0.T, P))
+        tau0, margin0 = (np.array(v).ravel() for v in model.stopper.map(n)(x0.T, P))
+        self.x_start, self.polar = x0.copy(), polar0
+        self.reached = polar0.copy()
+        self.peak_y, self.peak_tau = np.abs(y0), np.abs(tau0)
+        self.last = np.where(margin0 > 0, 0, -1)
+        self.x_last = x0.copy()
+        self.k_hit = np.full(n, -1)
+        self.x_k, self.polar_k = np.zeros_like(x0), np.zeros(n)
+        self.failed: dict[int, Exception] = {}
+        self.running = np.ones(n, dtype=bool)
+        self.t_fail = np.zeros(n)
+
+    def advance(
+        self, idx: np.ndarray, X: np.ndarray, mon: np.ndarray, done: int, dt: float, ball: float
+    ) -> None:
+        """Take in one chunk of the running lanes ``idx``: X (lanes, n, NX), monitor (lanes, n, 4)."""
+        n = X.shape[1]
+        # x_next = x + h (...) carries a NaN or inf of any state of the chunk into its last one
+        ok = np.isfinite(X[:, -1]).all(axis=1)
+        self.t_fail[idx[~ok]] = done * dt
+        self.running[idx[~ok]] = False
+        mon = np.ascontiguousarray(mon.transpose(2, 0, 1))  # (4, lanes, n): one monitor a block
+        polar = _unwrap_rows(np.concatenate([self.polar[idx, None], mon[0]], axis=1))
+        furthest = polar[:, 1:].max(axis=1)
+        hit = ok & (furthest >= ball)
+        k_local = np.where(hit, crossing_step(np.where(hit[:, None], polar, ball), ball), n)
+        # the chunk's states before impact: chunk index j < k_local (global state done + j + 1);
+        # all of them for the lanes that do not hit, a masked prefix for the few that do
+        peaks = np.abs(mon[1:3]).max(axis=2).T
+        j = last_contact(mon[3])
+        for m in np.flatnonzero(hit):
+            k = int(k_local[m])
+            peaks[m] = np.abs(mon[1:3, m, :k]).max(axis=1) if k else 0.0
+            j[m] = last_contact(mon[3, m, :k]) if k else -1
+        self.peak_y[idx[ok]] = np.maximum(self.peak_y[idx[ok]], peaks[ok, 0])
+        self.peak_tau[idx[ok]] = np.maximum(self.peak_tau[idx[ok]], peaks[ok, 1])
+        c = np.flatnonzero(ok & (j >= 0))
+        self.last[idx[c]] = done + j[c] + 1
+        self.x_last[idx[c]] = X[c, j[c]]
+        self.reached[idx[ok]] = np.maximum(self.reached[idx[ok]], furthest[ok])
+        for m in np.flatnonzero(hit):
+            i, k = idx[m], int(k_local[m])
+            self.k_hit[i] = done + k
+            self.x_k[i] = self.x_start[i] if k == 0 else X[m, k - 1]
+            self.polar_k[i] = polar[m, k]
+        self.running[idx[hit]] = False
+        self.x_start[idx], self.polar[idx] = X[:, -1], polar[:, -1]
+
+    def errors(self, subjects: Sequence[Subject], ball: float, t_max: float) -> Iterable[Any]:
+        """What simulate() raises for the lanes that did not hit (None for those that did)."""
+        for i, s in enumerate(subjects):
+            if self.k_hit[i] >= 0:
+                yield None
+            elif self.running[i]:
+                yield no_impact_error(s.name, ball, t_max, self.reached[i])
+            else:
+                yield non_finite_error(s.name, self.t_fail[i])
+
+
+def _unwrap_rows(polar: np.ndarray) -> np.ndarray:
+    """``np.unwrap(polar, axis=1)``, bit for bit, paying for it only on rows that wrap: where
+    no step jumps by pi or more, np.unwrap adds a cumulative sum of zeros, i.e. nothing."""
+    wraps = (np.abs(np.diff(polar, axis=1)) >= np.pi).any(axis=1)
+    out = polar.copy()
+    out[:, 1:] += 0.0  # np.unwrap's p + cumsum(0): it turns -0.0 into 0.0 after the first column
+    if wraps.any():
+        out[wraps] = np.unwrap(polar[wraps], axis=1)
+    return out
+
+
+def _impact_rows(model, lanes: _Lanes, tr: _Track, hit, subjects, dt: float, ball: float, omega: bool):
+    k_hit = tr.k_hit[hit]
+
+    def polar_after(h: np.ndarray) -> np.ndarray:
+        return lanes.partial(hit, tr.x_k[hit], k_hit, h, dt)[1][:, 0]
+
+    h_hit = impact_in_step(polar_after, tr.polar_k[hit], ball, dt)
+    x_hit = lanes.partial(hit, tr.x_k[hit], k_hit, h_hit, dt)[0]
+    t_hit = k_hit * dt + h_hit
+    P = lanes.P[:, hit]
+    _, v_hit, _, y_hit = (np.array(v) for v in model.head.map(hit.size)(x_hit.T, P))
+    tau_hit, margin_hit = (np.array(v).ravel() for v in model.stopper.map(hit.size)(x_hit.T, P))
+    last = np.where(margin_hit > 0, k_hit + 1, tr.last[hit])
+
+    def margin_after(sel: np.ndarray, h: np.ndarray) -> np.ndarray:
+        return lanes.partial(hit[sel], tr.x_last[hit][sel], last[sel], h, dt)[1][:, 1]
+
+    release = release_times(last, k_hit, t_hit, margin_after, dt)
+    for m, i in enumerate(hit):
+        w = club_modes(subjects[i].club).omega if omega else (None, None)
+        yield {
+            "impact_time_s": float(t_hit[m]),
+            "head_speed_m_s": float(np.linalg.norm(v_hit[:, m])),
+            "theta_impact_deg": math.degrees(x_hit[m, 0]),
+            "beta_impact_deg": math.degrees(x_hit[m, 1]),
+            "release_time_s": None if math.isnan(release[m]) else float(release[m]),
+            "peak_tip_deflection_m": float(max(tr.peak_y[i], abs(float(y_hit.ravel()[m])))),
+            "peak_stopper_torque_n_m": float(max(tr.peak_tau[i], abs(float(tau_hit[m])))),
+            "omega1_rad_s": None if w[0] is None else float(w[0]),
+            "omega2_rad_s": None if w[1] is None else float(w[1]),
+        }
+
+
+# ============================================================================================
+# Tasks: a block of cases in, rows out (the same function runs locally and on Dask workers)
+# ============================================================================================
+def _row(sweep: Sweep, case: Case, result: dict[str, Any] | Exception) -> dict[str, Any]:
+    row: dict[str, Any] = {"case_id": case.case_id, **dict(case.params)}
+    if isinstance(result, Exception):
+        return row | {"status": "failed", **dict.fromkeys(sweep.outputs), "error": _error_text(result)}
+    row |= {"status": "ok", **{k: result.get(k) for k in sweep.outputs}, "error": ""}
+    y, limit = result.get("peak_tip_deflection_m"), sweep.max_tip_deflection
+    if limit is not None and y is not None and y > limit:
+        # the swing exists, but the shaft model does not hold there: keep the numbers, fail the row
+        row |= {"status": "failed", "error": (
+            f"ModelValidityError: peak tip deflection {y:.4g} m exceeds max_tip_deflection_m = "
+            f"{limit:g} m (linear assumed-mode shaft without foreshortening, SPEC 1)")}  # fmt: skip
+    return row
+
+
+def _error_text(exc: Exception) -> str:
+    return f"{type(exc).__name__}: " + " ".join(str(exc).split())
+
+
+def run_task(sweep: Sweep, case_ids: Sequence[int], threads: int = 1) -> list[dict[str, Any]]:
+    """Run the cases ``case_ids`` of ``sweep`` and return their rows (one per case, in order).
+
+    Case errors (:data:`CASE_ERRORS`) become rows with status 'failed'; any other exception
+    propagates, so the task counts as lost and its cases are redone on resume.
+    """
+    cases = [sweep.case(i) for i in case_ids]
+    if sweep.job.kind == "ocp":
+        return [_row(sweep, c, _solve_ocp(sweep, c)) for c in cases]
+    prepared: list[tuple[Case, Subject, np.ndarray] | tuple[Case, Exception]] = []
+    for c in cases:
+        try:
+            s = case_subject(sweep, c)
+            prepared.append((c, s, _case_parameters(s, sweep.base.club.EI)))
+        except CASE_ERRORS as exc:
+            prepared.append((c, exc))
+    runnable = [item for item in prepared if len(item) == 3]
+    results: dict[int, dict[str, Any] | Exception] = {}
+    if runnable:
+        batch = simulate_batch(
+            [s for _, s, _ in runnable], ps=[p for _, _, p in runnable], t_max=sweep.job.t_max,
+            backend=sweep.backend, threads=threads,
+            omega=any(o.startswith("omega") for o in sweep.outputs),
+        )  # fmt: skip
+        results = {c.case_id: r for (c, _, _), r in zip(runnable, batch, strict=True)}
+    return [_row(sweep, item[0], results.get(item[0].case_id, item[-1])) for item in prepared]
+
+
+def _solve_ocp(sweep: Sweep, case: Case) -> dict[str, Any] | Exception:
+    from . import ocp
+
+    try:
+        problem = ocp.load_problem(sweep.job.problem).with_subject(case_subject(sweep, case))
+        if case.get("shaft_ei_n_m2") is not None:
+            problem = problem.with_ei(case.get("shaft_ei_n_m2"))
+        summary = ocp.solve(problem).summary()
+    except CASE_ERRORS as exc:
+        return exc
+    return {k: summary.get(k) for k in OCP_OUTPUTS}
+
+
+# ============================================================================================
+# The results on disk: one CSV row per case, appended as tasks finish
+# ============================================================================================
+class ResultStore:
+    """``results.csv`` (one row per case) and ``sweep.json`` (which sweep they belong to)."""
+
+    def __init__(self, out: str | Path, sweep: Sweep):
+        self.dir = Path(out)
+        self.path, self.manifest = self.dir / RESULTS, self.dir / MANIFEST
+        self.sweep = sweep
+        self.columns = ["case_id", *sweep.axis_names, "status", *sweep.outputs, "error"]
+        self.warnings: list[str] = []
+
+    def open(self) -> dict[int, dict[str, Any]]:
+        """Create the directory or check that it holds this sweep; the rows already there."""
+        self.dir.mkdir(parents=True, exist_ok=True)
+        fp = self.sweep.fingerprint()
+        if self.manifest.exists():
+            doc = json.loads(self.manifest.read_text(encoding="utf-8"))
+            if doc.get("fingerprint") != fp:
+                raise InputError(
+                    f"{self.dir}: holds results of another sweep ('{doc.get('name')}', fingerprint "
+                    f"{doc.get('fingerprint')}, this one {fp}); choose another --out or remove it"
+                )
+        elif self.path.exists():
+            raise InputError(f"{self.path}: results without {MANIFEST}; choose another --out")
+        else:
+            doc = {"format": "golfswing-sweep/1", "name": self.sweep.name, "fingerprint": fp,
+                   "cases": self.sweep.n_cases, "columns": self.columns}  # fmt: skip
+            self.manifest.write_text(json.dumps(doc, indent=1), encoding="utf-8")
+        if not self.path.exists():
+            self._write(",".join(self.columns) + "\n")
+        return {r["case_id"]: r for r in self.rows()}
+
+    def append(self, rows: Sequence[dict[str, Any]]) -> None:
+        """Append rows in one write, flushed to disk: a kill never leaves half a task."""
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        for r in rows:
+            w.writerow([_fmt(r[c]) for c in self.columns])
+        self._write(buf.getvalue())
+
+    def _write(self, text: str) -> None:
+        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        try:
+            os.write(fd, text.encode("utf-8"))
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+    def rows(self) -> list[dict[str, Any]]:
+        """All rows, sorted by case id. A torn last line (a kill mid-write) is cut off, with a
+        warning; its case is redone. Any other defect is an error naming the line."""
+        raw = self.path.read_bytes()
+        if raw and not raw.endswith(b"\n"):
+            cut = raw.rfind(b"\n") + 1
+            self.warnings.append(f"{self.path}: removed a torn last line (an interrupted write)")
+            with self.path.open("r+b") as fh:
+                fh.truncate(cut)
+            raw = raw[:cut]
+        lines = raw.decode("utf-8").splitlines()
+        if not lines or lines[0] != ",".join(self.columns):
+            raise InputError(f"{self.path}, line 1: header is not {','.join(self.columns)}")
+        n_cases, out = self.sweep.n_cases, {}
+        for lineno, fields in enumerate(csv.reader(lines[1:]), start=2):
+            row = self._parse(fields, lineno)
+            if not 0 <= row["case_id"] < n_cases:
+                raise InputError(f"{self.path}, line {lineno}: case_id {row['case_id']} is not in the sweep")
+            if row["case_id"] in out and out[row["case_id"]] != row:
+                raise InputError(
+                    f"{self.path}, line {lineno}: a second, different row for case {row['case_id']}"
+                )
+            out[row["case_id"]] = row
+        return [out[k] for k in sorted(out)]
+
+    def _parse(self, fields: list[str], lineno: int) -> dict[str, Any]:
+        if len(fields) != len(self.columns):
+            raise InputError(
+                f"{self.path}, line {lineno}: {len(fields)} fields, expected {len(self.columns)}"
+            )
+        row: dict[str, Any] = {}
+        for col, text in zip(self.columns, fields, strict=True):
+            try:
+                row[col] = _parse_value(col, text)
+            except ValueError as exc:
+                raise InputError(f"{self.path}, line {lineno}, column '{col}': {exc}") from exc
+        if row["status"] not in ("ok", "failed"):
+            raise InputError(f"{self.path}, line {lineno}, column 'status': {row['status']!r}")
+        return row
+
+
+def _fmt(v: Any) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, bool | str):
+        return str(v)
+    if isinstance(v, int | np.integer):
+        return str(int(v))
+    return repr(float(v))  # round-trips exactly
+
+
+def _parse_value(col: str, text: str) -> Any:
+    if col == "case_id":
+        return int(text)
+    if col in ("status", "error", "torque_profile"):
+        return text
+    return None if text == "" else float(text)
+
+
+# ============================================================================================
+# Running a sweep
+# ============================================================================================
+@dataclass
+class SweepReport:
+    """What a run did: case counts, speed, where the rows are, the summary."""
+
+    cases: int
+    done: int
+    failed: int
+    missing: int
+    ran: int
+    elapsed_s: float
+    swings_per_s: float
+    out: Path
+    summary: dict[str, Any]
+    lost: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def complete(self) -> bool:
+        return self.missing == 0
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"cases": self.cases, "done": self.done, "failed": self.failed, "missing": self.missing,
+                "ran": self.ran, "elapsed_s": self.elapsed_s, "swings_per_s": self.swings_per_s,
+                "out": str(self.out), "lost_tasks": self.lost, "warnings": self.warnings,
+                "summary": self.summary}  # fmt: skip
+
+
+class _Progress:
+    """cases done, failed, rate and ETA on one line of stderr (redrawn on a terminal)."""
+
+    def __init__(self, stream: TextIO | None, total: int, already: int, failed: int, unit: str):
+        self.stream, self.total, self.done, self.failed, self.unit = stream, total, already, failed, unit
+        self.ran, self.start, self.shown, self.drawn = 0, time.perf_counter(), 0.0, (-1, -1)
+        self.tty = bool(stream is not None and getattr(stream, "isatty", lambda: False)())
+
+    def update(self, rows: Sequence[dict[str, Any]]) -> None:
+        self.ran += len(rows)
+        self.done += len(rows)
+        self.failed += sum(r["status"] == "failed" for r in rows)
+        now = time.perf_counter()
+        if self.tty or now - self.shown >= 1.0 or self.done == self.total:
+            self.shown = now
+            self._draw(final=False)
+
+    def _draw(self, final: bool) -> None:
+        if self.stream is None:
+            return
+        elapsed = time.perf_counter() - self.start
+        rate = self.ran / elapsed if elapsed > 0 else 0.0
+        eta = (self.total - self.done) / rate if rate > 0 else float("inf")
+        width = 30
+        fill = int(width * self.done / max(self.total, 1))
+        line = (f"[{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} cases, "
+                f"{self.failed} failed, {rate:.3g} {self.unit}/s, ETA "
+                f"{'--' if math.isinf(eta) else f'{eta:.1f} s'}")  # fmt: skip
+        self.drawn = (self.done, self.failed)
+        end = "\n" if final or not self.tty else ""
+        print(("\r" if self.tty else "") + line, end=end, file=self.stream, flush=True)
+
+    def close(self) -> None:
+        """The last line: redrawn unless it is already on screen."""
+        if self.tty or self.shown == 0.0 or self.drawn != (self.done, self.failed):
+            self._draw(final=True)
+
+
+def run_sweep(
+    sweep: Sweep,
+    out: str | Path,
+    *,
+    scheduler: str | Any | None = None,
+    workers: int | None = None,
+    progress: TextIO | None = None,
+) -> SweepReport:
+    """Run (or resume) ``sweep``, writing rows to ``out``; only cases without a row are run.
+
+    Parameters
+    ----------
+    scheduler : a Dask scheduler address (``tcp://host:8786``) or a ``distributed.Client``;
+        None runs locally.
+    workers : locally, the CasADi map threads of a simulation block (default 2, the cores) or
+        the processes of the OCP pool; on Dask, the map threads inside each task (default 1:
+        Dask's workers are the parallelism).
+    progress : stream for the progress line (stderr in the CLI), None for silence.
+    """
+    store = ResultStore(out, sweep)
+    existing = store.open()
+    cases = sweep.cases()
+    pending = [c.case_id for c in cases if c.case_id not in existing]
+    per_task = sweep.block if sweep.job.kind == "simulate" else 1
+    tasks = [pending[i : i + per_task] for i in range(0, len(pending), per_task)]
+    n_failed = sum(r["status"] == "failed" for r in existing.values())
+    unit = "swings" if sweep.job.kind == "simulate" else "solves"
+    bar = _Progress(progress, len(cases), len(existing), n_failed, unit)
+    lost: list[str] = []
+    t0 = time.perf_counter()
+
+    def take(rows: Sequence[dict[str, Any]]) -> None:
+        store.append(rows)
+        bar.update(rows)
+
+    try:
+        if scheduler is not None:
+            _run_dask(sweep, tasks, scheduler, workers or 1, take, lost)
+        elif sweep.job.kind == "ocp":
+            _run_pool(sweep, tasks, workers or 2, take, lost)
+        else:
+            _run_local(sweep, tasks, workers or 2, take, lost)
+    finally:
+        bar.close()
+    elapsed = time.perf_counter() - t0
+    rows = store.rows()
+    return SweepReport(
+        cases=len(cases), done=len(rows), failed=sum(r["status"] == "failed" for r in rows),
+        missing=len(cases) - len(rows), ran=bar.ran, elapsed_s=elapsed,
+        swings_per_s=bar.ran / elapsed if elapsed > 0 and bar.ran else 0.0, out=store.dir,
+        summary=summarize(sweep, rows), lost=lost, warnings=store.warnings,
+    )  # fmt: skip
+
+
+def _lost(task: Sequence[int], exc: BaseException) -> str:
+    return f"cases {task[0]}..{task[-1]}: {_error_text(exc)}"  # type: ignore[arg-type]
+
+
+def _run_local(sweep: Sweep, tasks, threads: int, take, lost: list[str]) -> None:
+    for task in tasks:
+        try:
+            rows = run_task(sweep, task, threads)
+        except Exception as exc:  # a broken task must not stop the others
+            lost.append(_lost(task, exc))
+            continue
+        take(rows)
+
+
+def _run_pool(sweep: Sweep, tasks, processes: int, take, lost: list[str]) -> None:
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    with ProcessPoolExecutor(max_workers=processes) as pool:
+        futures = {pool.submit(run_task, sweep, task, 1): task for task in tasks}
+        for fut in as_completed(futures):
+            try:
+                take(fut.result())
+            except Exception as exc:  # a lost worker costs only its task
+                lost.append(_lost(futures[fut], exc))
+
+
+def _run_dask(sweep: Sweep, tasks, scheduler: str | Any, threads: int, take, lost: list[str]) -> None:
+    try:
+        from distributed import Client, as_completed
+    except ImportError as exc:
+        raise InputError("--scheduler needs Dask: pip install '.[cluster]'") from exc
+    client = scheduler if isinstance(scheduler, Client) else None
+    try:
+        if client is None:
+            try:
+                client = Client(scheduler, timeout="10s")
+            except OSError as exc:
+                raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from exc
+        remote = client.scatter(sweep, broadcast=True)
+        futures = {client.submit(run_task, remote, task, threads, pure=False): task for task in tasks}
+        for fut in as_completed(futures):
+            try:
+                take(fut.result())
+            except Exception as exc:  # a lost worker costs only its task
+                lost.append(_lost(futures[fut], exc))
+    finally:
+        if client is not None and client is not scheduler:
+            client.close()
+
+
+# ============================================================================================
+# Summary: the population's spread and the best club of each golfer class
+# ============================================================================================
+def summarize(sweep: Sweep, rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Head-speed spread over the population and the best club per golfer class.
+
+    A golfer class is one value of each *gridded* golfer axis; the random golfer axes are the
+    population inside a class (the same draws for every club). A club is one combination of
+    club-axis values. Clubs are compared on the same golfers: the class's draws for which every
+    club with any success succeeded (``paired``); if there are none, each club's mean runs over
+    its own successful cases (``paired`` False). Clubs without any success in the class are
+    counted in ``clubs_never_ok``.
+    """
+    ok = [r for r in rows if r["status"] == "ok"]
+    out: dict[str, Any] = {"cases": len(rows), "ok": len(ok), "failed": len(rows) - len(ok)}
+    if not ok:
+        return out | {"head_speed_m_s": None, "classes": []}
+    v = np.array([r["head_speed_m_s"] for r in ok])
+    q = np.percentile(v, [0, 10, 50, 90, 100])
+    out["head_speed_m_s"] = {"min": q[0], "p10": q[1], "median": q[2], "p90": q[3], "max": q[4],
+                             "mean": float(v.mean()), "std": float(v.std())}  # fmt: skip
+    golfer = [a.name for a in sweep.axes if a.role == "golfer" and a.values is not None]
+    club = [a.name for a in sweep.axes if a.role == "club"]
+    all_clubs = set(_group(rows, club))
+    classes = []
+    for g_key, members in _group(ok, golfer).items():
+        by_club = {c: {r["case_id"] % sweep.n_draws: r["head_speed_m_s"] for r in rs}
+                   for c, rs in _group(members, club).items()}  # fmt: skip
+        common = set.intersection(*(set(d) for d in by_club.values()))
+        means = {c: float(np.mean([d[k] for k in (common or d)])) for c, d in by_club.items()}
+        best, worst = max(means, key=means.get), min(means, key=means.get)
+        classes.append({
+            "golfer": dict(zip(golfer, g_key, strict=True)), "cases": len(members),
+            "paired": bool(common), "golfers_compared": len(common),
+            "clubs_never_ok": len(all_clubs - set(by_club)),
+            "best_club": dict(zip(club, best, strict=True)), "best_head_speed_m_s": means[best],
+            "worst_club": dict(zip(club, worst, strict=True)), "worst_head_speed_m_s": means[worst],
+            "gain_percent": 100.0 * (means[best] / means[worst] - 1.0),
+        })  # fmt: skip
+    return out | {"classes": classes}
+
+
+def _group(rows: Iterable[dict[str, Any]], keys: Sequence[str]) -> dict[tuple, list[dict[str, Any]]]:
+    groups: dict[tuple, list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault(tuple(r[k] for k in keys), []).append(r)
+    return dict(sorted(groups.items(), key=lambda kv: tuple(str(x) for x in kv[0])))
+
+
+def summary_table(summary: dict[str, Any]) -> str:
+    """The summary as plain text: population spread, then one line per golfer class."""
+    lines = [f"cases {summary['cases']}: {summary['ok']} ok, {summary['failed']} failed"]
+    hs = summary.get("head_speed_m_s")
+    if hs:
+        lines.append(
+            "head speed over the population (m/s): "
+            + ", ".join(f"{k} {hs[k]:.3f}" for k in ("min", "p10", "median", "p90", "max", "mean", "std"))
+        )
+    if summary.get("classes"):
+        lines.append("best club per golfer class (mean head speed over the class):")
+        for c in summary["classes"]:
+            who = ", ".join(f"{k}={_short(v)}" for k, v in c["golfer"].items()) or "everyone"
+            best = ", ".join(f"{k}={_short(v)}" for k, v in c["best_club"].items()) or "the base club"
+            basis = (f"same {_count(c['golfers_compared'], 'golfer')} for every club" if c["paired"]
+                     else "unpaired: no golfer valid with every club")  # fmt: skip
+            never = f"; {_count(c['clubs_never_ok'], 'club')} never valid" if c["clubs_never_ok"] else ""
+            lines.append(f"  {who}: {best} -> {c['best_head_speed_m_s']:.3f} m/s "
+                         f"(+{c['gain_percent']:.2f} % over the worst; {basis}{never})")  # fmt: skip
+    return "\n".join(lines)
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" + ("" if n == 1 else "s")
+
+
+def _short(v: Any) -> str:
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+# ============================================================================================
+# Head speed over (arm mass x shaft EI): the data behind the pictures
+# ============================================================================================
+def head_speed_grid(
+    sweep: Sweep, rows: Sequence[dict[str, Any]]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Mean head speed on the (arm mass x shaft EI) grid, over all other axes.
+
+    Returns (arm masses, EIs, means[mass, EI], failed[mass, EI]). A cell's mean is taken only
+    when every one of its cases succeeded, so that all cells average over the same golfers and
+    heads; a cell with a failed case (no impact, outside the shaft model's validity) is NaN and
+    counts its failures in ``failed``. Needs both axes as grids (``values`` or ``linspace``).
+    """
+    axes = {a.name: a for a in sweep.axes}
+    for name in ("arm_mass_kg", "shaft_ei_n_m2"):
+        if name not in axes or axes[name].values is None:
+            raise InputError(f"sweep '{sweep.name}': the (arm mass x EI) grid needs a grid axis {name}")
+    masses, eis = np.array(axes["arm_mass_kg"].values), np.array(axes["shaft_ei_n_m2"].values)
+    total, count, failed = (np.zeros((masses.size, eis.size)) for _ in range(3))
+    im, ie = {m: i for i, m in enumerate(masses)}, {e: i for i, e in enumerate(eis)}
+    for r in rows:
+        cell = im[r["arm_mass_kg"]], ie[r["shaft_ei_n_m2"]]
+        if r["status"] == "ok":
+            total[cell] += r["head_speed_m_s"]
+            count[cell] += 1
+        else:
+            failed[cell] += 1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return masses, eis, np.where((count > 0) & (failed == 0), total / count, np.nan), failed
+
+
+def optimal_ei(sweep: Sweep, rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Which flex for which golfer: per arm mass, the EI of the highest mean head speed.
+
+    ``ei_grid_n_m2`` is the best grid value; ``ei_refined_n_m2`` the vertex of the parabola in
+    log EI through it and its two neighbours (None at the grid's edge: the optimum may lie
+    beyond the swept range).
+    """
+    masses, eis, v, _ = head_speed_grid(sweep, rows)
+    out = []
+    for i, m in enumerate(masses):
+        if np.all(np.isnan(v[i])):
+            out.append({"arm_mass_kg": float(m), "ei_grid_n_m2": None, "ei_refined_n_m2": None,
+                        "head_speed_m_s": None})  # fmt: skip
+            continue
+        j = int(np.nanargmax(v[i]))
+        refined = None
+        if 0 < j < eis.size - 1 and np.all(np.isfinite(v[i, j - 1 : j + 2])):
+            x, y = np.log(eis[j - 1 : j + 2]), v[i, j - 1 : j + 2]
+            a, b, _ = np.polyfit(x, y, 2)
+            refined = float(np.exp(-b / (2 * a))) if a < 0 else None
+        out.append({"arm_mass_kg": float(m), "ei_grid_n_m2": float(eis[j]), "ei_refined_n_m2": refined,
+                    "head_speed_m_s": float(v[i, j])})  # fmt: skip
+    return out

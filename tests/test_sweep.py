@@ -1,0 +1,473 @@
+"""Population x club sweeps: batch = simulate, nothing lost on interruption, strict sweep files."""
+
+import json
+import logging
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from golfswing_ocp import sweep as sw
+from golfswing_ocp.cli import main
+from golfswing_ocp.model import parameter_vector
+from golfswing_ocp.params import ProblemFileError, TorqueProfile, load_subject
+from golfswing_ocp.simulate import brentq_lanes, simulate
+
+REPO = Path(__file__).resolve().parents[1]
+
+SMALL = """
+name = "small"
+description = "test sweep"
+subject = "H1"
+arm_inertia_rule = "uniform_rod"
+
+[job]
+kind = "simulate"
+t_max_s = 0.45
+
+[outputs]
+collect = ["head_speed_m_s", "impact_time_s", "release_time_s", "peak_stopper_torque_n_m"]
+
+[axes.arm_mass_kg]
+values = [3.0, 7.0]
+
+[axes.torque_scale]
+values = [0.2, 1.0]          # 0.2 x 25 N m cannot reach the ball within 0.45 s
+
+[axes.shaft_ei_n_m2]
+linspace = [3.0, 9.0, 3]
+
+[execution]
+block_cases = {block}
+backend = "{backend}"
+"""
+
+
+def write(tmp_path: Path, text: str, name: str = "sweep.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+@pytest.fixture()
+def small(tmp_path):
+    return sw.load_sweep(write(tmp_path, SMALL.format(block=4, backend="compiled")))
+
+
+@pytest.fixture(scope="module")
+def reference_rows(tmp_path_factory):
+    """The small sweep run once, uninterrupted, locally."""
+    d = tmp_path_factory.mktemp("ref")
+    sweep = sw.load_sweep(write(d, SMALL.format(block=4, backend="compiled")))
+    report = sw.run_sweep(sweep, d / "out")
+    assert report.complete and report.ran == 12
+    return sw.ResultStore(d / "out", sweep).rows()
+
+
+# --------------------------------------------------------------------------------------------
+# The batch is simulate(), lane by lane
+# --------------------------------------------------------------------------------------------
+def test_brentq_lanes_returns_scipys_bits_on_every_lane():
+    rng = np.random.default_rng(1)
+    c, r0 = rng.normal(size=(200, 3)), rng.uniform(0.05, 0.95, 200)
+
+    def g(x, c=c, r0=r0):
+        return (x - r0) * (1 + c[:, 0] * x + c[:, 1] * x**2) + c[:, 2] * np.sin(7 * x) * (x - r0) ** 2
+
+    ok = np.sign(g(np.zeros(200))) != np.sign(g(np.ones(200)))
+    c, r0, n = c[ok], r0[ok], int(ok.sum())
+    lanes = brentq_lanes(lambda x: g(x, c, r0), np.zeros(n), np.ones(n), xtol=1e-14, rtol=1e-15)
+    ref = [
+        brentq(lambda x, i=i: float(g(np.array([x]), c[i : i + 1], r0[i : i + 1])[0]), 0.0, 1.0,
+               xtol=1e-14, rtol=1e-15)
+        for i in range(n)
+    ]  # fmt: skip
+    assert n > 100
+    assert np.array_equal(lanes, np.array(ref))
+
+
+def test_batch_helpers_reproduce_numpy_bit_for_bit():
+    rng = np.random.default_rng(3)
+    profiles = []
+    for i in range(200):  # including rise_end == hold_end and hold_end == fall_end
+        r = rng.uniform(0.05, 0.2)
+        h = r + (0.0 if i % 7 == 0 else rng.uniform(0.0, 0.1))
+        f = h + (0.0 if i % 11 == 0 else rng.uniform(0.01, 0.2))
+        profiles.append(TorqueProfile(peak=rng.uniform(-30, 40), rise_end=r, hold_end=h, fall_end=f))
+    t = rng.uniform(-0.1, 0.6, (200, 500))
+    t[:, :4] = [[0.0, q.rise_end, q.hold_end, q.fall_end] for q in profiles]  # the breakpoints
+    got = sw._Trapezoids(profiles)(t, np.arange(200))
+    assert np.array_equal(got, np.stack([q(t[i]) for i, q in enumerate(profiles)]))
+    polar = np.angle(np.exp(1j * np.cumsum(rng.normal(0, 0.5, (100, 300)), axis=1)))
+    polar[::2] = np.linspace(0, 3, 300)  # rows that never wrap
+    polar[1, 0], polar[3, 9] = -0.0, -0.0
+    a, b = sw._unwrap_rows(polar), np.unwrap(polar, axis=1)
+    assert np.array_equal(a, b) and np.array_equal(np.signbit(a), np.signbit(b))
+
+
+def test_vm_batch_is_bit_identical_to_simulate():
+    H1 = load_subject("H1")
+    subjects = [
+        replace(H1.with_arm_mass(3.0), name="light", club=replace(H1.club, EI=3.0)),
+        replace(H1, name="robot-club"),
+        replace(H1.with_arm_mass(9.0), name="heavy", torque=H1.torque.scaled(30.0)),
+        replace(H1, name="weak", torque=H1.torque.scaled(2.0)),  # never reaches the ball
+    ]
+    out = sw.simulate_batch(subjects, t_max=0.5, backend="vm", threads=1)
+    for s, got in zip(subjects, out, strict=True):
+        try:
+            ref = simulate(s, t_max=0.5).summary()
+        except Exception as exc:  # the batch returns what simulate raises
+            assert type(got) is type(exc) and str(got) == str(exc)
+            continue
+        for key, value in got.items():
+            expected = ref["omega_rad_s"][int(key[5]) - 1] if key.startswith("omega") else ref[key]
+            assert value == expected, (s.name, key)
+    assert "never reached the ball" in str(out[-1])
+
+
+def test_compiled_batch_agrees_with_simulate(small):
+    cases = small.cases()[::3]
+    subjects = [sw.case_subject(small, c) for c in cases]
+    out = sw.simulate_batch(subjects, t_max=0.45, backend="compiled", threads=2)
+    for s, got in zip(subjects, out, strict=True):
+        if isinstance(got, Exception):
+            with pytest.raises(type(got)):
+                simulate(s, t_max=0.45)
+            continue
+        ref = simulate(s, t_max=0.45, backend="compiled").summary()
+        for key in ("head_speed_m_s", "impact_time_s", "release_time_s", "peak_stopper_torque_n_m"):
+            assert got[key] == pytest.approx(ref[key], rel=1e-12), (s.name, key)
+
+
+def test_case_subjects_and_their_parameters(small):
+    case = small.cases()[-1]  # 7 kg, scale 1.0, EI 9
+    s = sw.case_subject(small, case)
+    assert s.arm.J1 == pytest.approx(7.0 * 0.3**2 / 3)  # uniform rod, a1 = 0.3 m
+    assert s.club.EI == 9.0 and s.torque.peak == 25.0
+    # EI enters K linearly: one mode solve per head mass gives parameter_vector's numbers exactly
+    assert np.array_equal(sw._case_parameters(s, small.base.club.EI), parameter_vector(s))
+
+
+def test_every_axis_reaches_the_subject(tmp_path):
+    path = write(
+        tmp_path,
+        """
+name = "all"
+description = "one value per axis"
+subject = "H1"
+[profiles.fast]
+peak_n_m = 30.0
+rise_end_s = 0.1
+hold_end_s = 0.15
+fall_end_s = 0.25
+[job]
+kind = "simulate"
+[outputs]
+collect = ["head_speed_m_s"]
+[axes.arm_mass_kg]
+values = [6.0]
+[axes.arm_inertia_kg_m2]
+values = [0.2]
+[axes.torque_profile]
+values = ["fast", "H3"]
+[axes.torque_scale]
+values = [0.5]
+[axes.wrist_damping_n_m_s_rad]
+values = [0.0]
+[axes.shaft_ei_n_m2]
+values = [6.0]
+[axes.head_mass_kg]
+values = [0.07]
+""",
+    )
+    sweep = sw.load_sweep(path)
+    fast, h3 = (sw.case_subject(sweep, c) for c in sweep.cases())
+    assert (fast.arm.m1, fast.arm.J1, fast.wrist.c, fast.club.EI, fast.club.mR) == (6.0, 0.2, 0.0, 6.0, 0.07)
+    assert (fast.torque.peak, fast.torque.fall_end) == (15.0, 0.25)
+    assert h3.torque == load_subject("H3").torque.scaled(0.5 * 17.0)
+    assert np.array_equal(sw._case_parameters(fast, sweep.base.club.EI), parameter_vector(fast))
+
+
+def test_a_base_club_file_replaces_the_subjects_club(tmp_path):
+    robot = (REPO / "problems" / "club_robot.toml").read_text(encoding="utf-8")
+    assert "mass_kg = 0.06 " in robot
+    write(tmp_path, robot.replace("mass_kg = 0.06 ", "mass_kg = 0.09 "), "heavy_head.toml")
+    text = SMALL.format(block=4, backend="compiled").replace(
+        'subject = "H1"', 'subject = "H1"\nclub = "heavy_head.toml"')  # fmt: skip
+    sweep = sw.load_sweep(write(tmp_path, text))
+    s = sw.case_subject(sweep, sweep.cases()[0])
+    assert sweep.base.club.mR == s.club.mR == 0.09 and s.club.EI == 3.0
+    assert np.array_equal(sw._case_parameters(s, sweep.base.club.EI), parameter_vector(s))
+
+
+# --------------------------------------------------------------------------------------------
+# Rows, failures, resume
+# --------------------------------------------------------------------------------------------
+def test_every_case_has_a_row_and_failures_carry_their_error(reference_rows, small):
+    assert [r["case_id"] for r in reference_rows] == list(range(12))
+    failed = [r for r in reference_rows if r["status"] == "failed"]
+    assert {r["torque_scale"] for r in failed} == {0.2} and len(failed) == 6
+    assert all(r["error"].startswith("NoImpactError:") and "never reached" in r["error"] for r in failed)
+    assert all(r["head_speed_m_s"] is None for r in failed)
+    ok = [r for r in reference_rows if r["status"] == "ok"]
+    r = ok[0]
+    s = sw.case_subject(small, small.cases()[r["case_id"]])
+    assert r["head_speed_m_s"] == pytest.approx(simulate(s, t_max=0.45).head_speed, rel=1e-12)
+
+
+def test_cases_beyond_the_shaft_models_validity_fail_with_their_numbers(tmp_path):
+    text = (
+        SMALL.format(block=4, backend="compiled")
+        .replace('"peak_stopper_torque_n_m"]', '"peak_tip_deflection_m"]\nmax_tip_deflection_m = 0.1')
+        .replace("[0.2, 1.0]", "[1.0]")
+    )
+    sweep = sw.load_sweep(write(tmp_path, text))
+    sw.run_sweep(sweep, tmp_path / "out")
+    for r in sw.ResultStore(tmp_path / "out", sweep).rows():
+        s = sw.case_subject(sweep, sweep.cases()[r["case_id"]])
+        y = simulate(s, t_max=0.45, backend="compiled").peak_tip_deflection
+        assert r["peak_tip_deflection_m"] == pytest.approx(y, rel=1e-12)
+        assert (r["status"] == "failed") == (y > 0.1)
+        assert (r["error"].startswith("ModelValidityError")) == (y > 0.1)
+    assert {r["status"] for r in sw.ResultStore(tmp_path / "out", sweep).rows()} == {"ok", "failed"}
+
+
+def test_a_task_raising_loses_only_its_cases_and_resume_redoes_them(
+    tmp_path, small, reference_rows, monkeypatch
+):
+    real = sw.run_task
+
+    def flaky(sweep, ids, threads=1):
+        if 4 in ids:
+            raise MemoryError("worker died")
+        return real(sweep, ids, threads)
+
+    monkeypatch.setattr(sw, "run_task", flaky)
+    first = sw.run_sweep(small, tmp_path / "out")
+    assert not first.complete and first.missing == 4 and "MemoryError" in first.lost[0]
+    monkeypatch.setattr(sw, "run_task", real)
+    second = sw.run_sweep(small, tmp_path / "out")
+    assert second.complete and second.ran == 4  # only the lost task's cases
+    assert sw.ResultStore(tmp_path / "out", small).rows() == reference_rows
+
+
+def test_killed_sweep_resumes_with_the_same_command(tmp_path):
+    path = write(tmp_path, SMALL.format(block=1, backend="vm"))  # vm: slow enough to be caught midway
+    clean = sw.run_sweep(sw.load_sweep(path), tmp_path / "clean")
+    assert clean.complete
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "golfswing_ocp.cli", "sweep", str(path), "--out", str(out), "--no-plots"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    results = out / "results.csv"
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        if results.exists() and results.read_text().count("\n") >= 3:  # header + 2 rows
+            break
+        time.sleep(0.01)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    sweep = sw.load_sweep(path)
+    before = len(sw.ResultStore(out, sweep).rows())
+    assert 2 <= before < 12
+    with results.open("a") as fh:  # a torn write: half a row without its newline
+        fh.write("11,7.0,1.0,9.0,o")
+    report = sw.run_sweep(sweep, out)
+    assert report.complete and report.ran == 12 - before
+    assert any("torn last line" in w for w in report.warnings)
+    assert sw.ResultStore(out, sweep).rows() == sw.ResultStore(tmp_path / "clean", sweep).rows()
+
+
+def test_results_of_another_sweep_are_refused(tmp_path, small):
+    sw.run_sweep(small, tmp_path / "out")
+    other = sw.load_sweep(write(tmp_path, SMALL.format(block=4, backend="compiled").replace(
+        "[3.0, 7.0]", "[3.0, 6.0]"), "other.toml"))  # fmt: skip
+    with pytest.raises(sw.InputError, match="another sweep"):
+        sw.run_sweep(other, tmp_path / "out")
+
+
+# --------------------------------------------------------------------------------------------
+# Dask: the same rows from a LocalCluster
+# --------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def cluster():
+    """One LocalCluster of two single-threaded worker processes for every Dask test (startup is slow)."""
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None, silence_logs=logging.ERROR) as c:  # fmt: skip
+        yield c
+
+
+def test_dask_local_cluster_gives_the_same_rows(tmp_path, small, reference_rows, cluster):
+    report = sw.run_sweep(small, tmp_path / "out", scheduler=cluster.scheduler_address)
+    assert report.complete and report.ran == 12
+    assert sw.ResultStore(tmp_path / "out", small).rows() == reference_rows
+
+
+def test_dask_worker_raising_then_resume_with_the_same_command(
+    tmp_path, small, reference_rows, monkeypatch, cluster, capsys
+):
+    real = sw.run_task
+
+    def flaky(sweep, ids, threads=1):  # shipped to the workers by value
+        if 0 in ids:
+            raise RuntimeError("worker lost")
+        return real(sweep, ids, threads)
+
+    monkeypatch.setattr(sw, "run_task", flaky)
+    first = sw.run_sweep(small, tmp_path / "out", scheduler=cluster.scheduler_address)
+    monkeypatch.setattr(sw, "run_task", real)
+    assert first.missing == 4 and "worker lost" in first.lost[0]
+    cmd = ["sweep", str(small.source), "--out", str(tmp_path / "out"), "--json", "--no-plots"]
+    assert main([*cmd, "--scheduler", cluster.scheduler_address]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert (doc["cases"], doc["done"], doc["ran"]) == (12, 12, 4)  # only the lost task's cases
+    assert sw.ResultStore(tmp_path / "out", small).rows() == reference_rows
+
+
+def test_ocp_cases_run_in_a_process_pool_and_infeasible_ones_are_rows(tmp_path):
+    path = write(
+        tmp_path,
+        f"""
+name = "ocp"
+description = "two shafts, R's arm and one too heavy to reach the ball"
+subject = "R"
+[job]
+kind = "ocp"
+problem = "{REPO / "problems" / "ocp" / "R_max_head_speed.toml"}"
+[outputs]
+collect = ["head_speed_m_s", "resim_head_speed_m_s", "trapezoid_head_speed_m_s"]
+[axes.arm_inertia_kg_m2]
+values = [0.082, 5.0]        # R's J1 (Table 1); 60 x that: the guess swing cannot reach the ball
+[axes.shaft_ei_n_m2]
+values = [4.725, 7.0]
+""",
+    )
+    sweep = sw.load_sweep(path)
+    report = sw.run_sweep(sweep, tmp_path / "out", workers=2)
+    rows = sw.ResultStore(tmp_path / "out", sweep).rows()
+    assert report.complete and [r["status"] for r in rows] == ["ok", "ok", "failed", "failed"]
+    # the robot club's row: its trapezoid is the SPEC 4 check swing, and the optimum beats it
+    assert rows[0]["trapezoid_head_speed_m_s"] == pytest.approx(22.516, abs=1e-3)
+    for r in rows[:2]:
+        assert r["head_speed_m_s"] > r["trapezoid_head_speed_m_s"]
+        assert r["resim_head_speed_m_s"] == pytest.approx(r["head_speed_m_s"], rel=5e-3)
+    for r in rows[2:]:
+        assert r["error"].startswith("OcpError:") and "never reached the ball" in r["error"]
+        assert r["head_speed_m_s"] is None
+
+
+# --------------------------------------------------------------------------------------------
+# Bad sweep files
+# --------------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("old", "new", "key", "message"),
+    [
+        ("[axes.torque_scale]", "[axes.torque_scal]", "axes.torque_scal", "unknown axis 'torque_scal'"),
+        ("values = [3.0, 7.0]", "values = []", "axes.arm_mass_kg.values", "is empty"),
+        ("linspace = [3.0, 9.0, 3]", "linspace = [3.0, 9.0, 0]", "axes.shaft_ei_n_m2.linspace", "is empty"),
+        ("values = [3.0, 7.0]", "values = [3.0, -7.0]", "axes.arm_mass_kg.values", "must be positive"),
+        ("linspace = [3.0, 9.0, 3]", "linspace = [0.0, 9.0, 3]", "axes.shaft_ei_n_m2.linspace", "positive"),
+        ('"release_time_s"', '"release_s"', "outputs.collect", "unknown output 'release_s'"),
+        ('arm_inertia_rule = "uniform_rod"\n', "", "arm_inertia_rule", "missing key"),
+        ("t_max_s = 0.45", "t_max_s = 0.45\nspeed = 3", "job.speed", "unknown key"),
+        ('subject = "H1"', 'subject = "H1"\nclub = "no_club.toml"', "club", "does not exist"),
+    ],
+)
+def test_bad_sweep_files_name_file_line_and_key(tmp_path, old, new, key, message):
+    text = SMALL.format(block=4, backend="compiled")
+    assert old in text
+    path = write(tmp_path, text.replace(old, new))
+    with pytest.raises(ProblemFileError, match=message) as err:
+        sw.load_sweep(path)
+    assert err.value.key == key and str(path) in str(err.value)
+    if key != "arm_inertia_rule":
+        line = err.value.line
+        assert line is not None and key.split(".")[-1] in path.read_text().splitlines()[line - 1]
+
+
+def test_random_axes_are_seeded(tmp_path):
+    random_axis = '[axes.torque_scale]\nrandom = "uniform"\nlow = 0.9\nhigh = 1.1'
+    text = (
+        SMALL.format(block=4, backend="compiled").replace(
+            "[axes.torque_scale]\nvalues = [0.2, 1.0]", random_axis
+        )
+        + "\n[sampling]\nseed = 5\nsamples = 3\n"
+    )
+    a = sw.load_sweep(write(tmp_path, text)).cases()
+    b = sw.load_sweep(write(tmp_path, text, "b.toml")).cases()
+    assert a == b and len(a) == 2 * 3 * 3
+    scales = {c.get("torque_scale") for c in a}
+    assert len(scales) == 3 and all(0.9 <= s <= 1.1 for s in scales)  # one population, every grid point
+    sweep = sw.load_sweep(write(tmp_path, text))
+    assert sweep.n_cases == len(a) and [sweep.case(i) for i in range(len(a))] == a  # tasks' route
+    with pytest.raises(ProblemFileError, match="sampling"):
+        sw.load_sweep(write(tmp_path, text.replace("[sampling]\nseed = 5\nsamples = 3\n", ""), "c.toml"))
+
+
+# --------------------------------------------------------------------------------------------
+# Summary and pictures, on rows whose answer is known
+# --------------------------------------------------------------------------------------------
+def synthetic_rows(sweep):
+    """Head speed = 20 - (log EI - log EI*(m))^2 with EI*(m) = 2 m: the best EI is known."""
+    rows = []
+    for c in sweep.cases():
+        m, ei = c.get("arm_mass_kg"), c.get("shaft_ei_n_m2")
+        v = 20.0 - (math.log(ei) - math.log(2.0 * m)) ** 2
+        rows.append({"case_id": c.case_id, **dict(c.params), "status": "ok", "head_speed_m_s": v})
+    return rows
+
+
+def test_summary_and_optimal_ei_on_a_known_surface(tmp_path):
+    text = SMALL.format(block=4, backend="compiled").replace("[0.2, 1.0]", "[1.0]").replace(
+        "linspace = [3.0, 9.0, 3]", "values = [2.0, 4.0, 8.0, 16.0, 32.0]")  # fmt: skip
+    sweep = sw.load_sweep(write(tmp_path, text))
+    rows = synthetic_rows(sweep)
+    rows[0] |= {"status": "failed", "head_speed_m_s": None}
+    summary = sw.summarize(sweep, rows)
+    assert summary["failed"] == 1
+    speeds = [r["head_speed_m_s"] for r in rows[1:]]
+    assert summary["head_speed_m_s"]["median"] == pytest.approx(np.median(speeds))
+    best = {c["golfer"]["arm_mass_kg"]: c["best_club"]["shaft_ei_n_m2"] for c in summary["classes"]}
+    assert best == {3.0: 8.0, 7.0: 16.0}  # nearest grid EI to 6 and 14 in log EI
+    assert [c["clubs_never_ok"] for c in summary["classes"]] == [1, 0]  # the failed row's club
+    opt = {o["arm_mass_kg"]: o["ei_refined_n_m2"] for o in sw.optimal_ei(sweep, rows)}
+    assert opt[3.0] == pytest.approx(6.0) and opt[7.0] == pytest.approx(14.0)  # the parabola is exact
+    from golfswing_ocp.plots.sweep import heatmap_figure, optimal_ei_figure, plottable
+
+    assert plottable(sweep)
+    for make in (heatmap_figure, optimal_ei_figure):
+        make(sweep, rows).savefig(tmp_path / f"{make.__name__}.png")
+    assert "best club per golfer class" in sw.summary_table(summary)
+
+
+# --------------------------------------------------------------------------------------------
+# The command line
+# --------------------------------------------------------------------------------------------
+def test_cli_json_report(tmp_path, capsys):
+    path = write(tmp_path, SMALL.format(block=6, backend="compiled"))
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert {"cases", "done", "failed", "swings_per_s", "out"} <= set(doc)
+    assert (doc["cases"], doc["done"], doc["failed"]) == (12, 12, 6) and doc["swings_per_s"] > 0
+    assert (tmp_path / "out" / "heatmap.png").is_file() and (tmp_path / "out" / "optimal_ei.png").is_file()
+
+
+def test_cli_bad_sweep_file_exits_2(tmp_path, capsys):
+    path = write(tmp_path, SMALL.format(block=4, backend="compiled").replace("[3.0, 7.0]", "[]"))
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert "is empty" in capsys.readouterr().err
+
+
+def test_shipped_sweep_files_load():
+    for name in ("demo", "population"):
+        sweep = sw.load_sweep(REPO / "problems" / "sweeps" / f"{name}.toml")
+        assert len(sweep.cases()) > 0
