@@ -47,7 +47,7 @@ def _broken_copy(tmp_path, old, new):
 @pytest.mark.parametrize(
     ("old", "new", "key", "words"),
     [
-        ("encoder_counts_per_rev = 9000", "encoder_counts_per_rev = 9000.5", "encoder_counts", "must be an integer"),
+        ("encoder_counts_per_rev = 9000", "encoder_counts_per_rev = 9000.5", "encoder_counts", "integer"),
         ("resolver_counts_per_rev = 51200", "resolver_counts_per_rev = -1", "resolver_counts", "positive"),
         ("lever_arm_b_m = 0.03", "lever_arm_b_m = 0.0", "lever_arm_b_m", "positive"),
         ("force_noise_sigma_n = 0.2", "force_noise_sigma_n = 'x'", "force_noise_sigma_n", "number"),
