@@ -19,6 +19,7 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
+from scipy.optimize import brentq
 
 from .errors import InputError
 from .model import NU, NX, Model, build_model, club_modes, parameter_vector
@@ -37,6 +38,7 @@ __all__ = [
     "last_contact",
     "no_impact_error",
     "non_finite_error",
+    "on_backend",
     "probe_function",
     "release_times",
     "simulate",
@@ -103,6 +105,11 @@ def chunk_function(model: Model, n: int, backend: str) -> ca.Function:
         ["x0", "U", "p", "h"],
         ["X", "monitor"],
     )
+    return on_backend(fn, backend)
+
+
+def on_backend(fn: ca.Function, backend: str) -> ca.Function:
+    """``fn`` itself for ``'vm'``; its generated C (-O3, cached build) for ``'compiled'``."""
     if backend == "vm":
         return fn
     if backend == "compiled":
@@ -138,15 +145,15 @@ class BufferedFunction:
         return [r.reshape(c, rw).copy() for r, (rw, c) in zip(self.res, self.shapes, strict=True)]
 
 
-@lru_cache(maxsize=4)
-def probe_function(model: Model) -> ca.Function:
+@lru_cache(maxsize=8)
+def probe_function(model: Model, backend: str = "vm") -> ca.Function:
     """A partial RK4 step and the event functions at its end, in one call."""
     x, p, h = ca.MX.sym("x", NX), ca.MX.sym("p", model.step.size_in(2)), ca.MX.sym("h")
     U = ca.MX.sym("U", NU, 3)
     x_next = model.step(x, U, p, h)
     polar = model.head(x_next, p)[2]
     margin = model.stopper(x_next, p)[1]
-    return ca.Function("swing_probe", [x, U, p, h], [x_next, ca.vertcat(polar, margin)])
+    return on_backend(ca.Function("swing_probe", [x, U, p, h], [x_next, ca.vertcat(polar, margin)]), backend)
 
 
 def integrate(
@@ -255,6 +262,14 @@ def brentq_lanes(
     -------
     The roots, one per lane.
     """
+    if np.size(a) == 1:
+        # One lane (every single swing): scipy's C loop gives the same bits without the ~50 us
+        # of numpy bookkeeping per iteration that the lane-wise form costs.
+        def f1(v: float) -> float:
+            return float(np.asarray(f(np.array([v])), dtype=float)[0])
+
+        a1, b1 = float(np.ravel(a)[0]), float(np.ravel(b)[0])
+        return np.array([brentq(f1, a1, b1, xtol=xtol, rtol=rtol, maxiter=maxiter)])
     xpre, xcur = np.array(a, dtype=float), np.array(b, dtype=float)
     fpre, fcur = np.array(f(xpre), dtype=float), np.array(f(xcur), dtype=float)
     if np.isnan(fpre).any() or np.isnan(fcur).any():
@@ -415,7 +430,7 @@ def simulate(
     k_hit = int(crossing_step(polar, ball))
     X = np.vstack(chunks)[: k_hit + 1]
 
-    probe = BufferedFunction(probe_function(model))
+    probe = BufferedFunction(probe_function(model, backend))
 
     def partial(k: int, h: float) -> tuple[np.ndarray, np.ndarray]:
         """State after a step of length h from X[k], and (polar angle, stopper margin) there."""

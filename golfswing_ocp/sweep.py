@@ -492,11 +492,7 @@ def _mapped_chunk(model: Model, n: int, lanes: int, threads: int, backend: str) 
 
 @lru_cache(maxsize=8)
 def _mapped_probe(model: Model, lanes: int, threads: int, backend: str) -> ca.Function:
-    fn = probe_function(model)
-    if backend == "compiled":
-        from .cbuild import compile_function
-
-        fn = compile_function(fn)
+    fn = probe_function(model, backend)
     return fn.map(lanes, "thread", threads) if threads > 1 else fn.map(lanes)
 
 
