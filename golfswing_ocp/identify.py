@@ -11,6 +11,8 @@ Model of the measurements (the sensor laws of :mod:`golfswing_ocp.sensors`, writ
 biased by half a count, and its error has variance ``delta^2 / 12``), likewise ``beta_k``; each
 force sample is the mean of the sensor forces at the ``substeps_per_sample`` RK4 sub-steps of
 the period before it (``force_sampling: averaged``, SPEC 5) or the value at ``t_k`` (``point``).
+The input ``tau1`` is read the same way (``tau1_sampling``, see :data:`golfswing_ocp.logs.TAU1_SAMPLINGS`):
+point samples joined by a first-order hold, or period means held over their periods.
 
 Method (Bock's multiple shooting with condensing): one shooting node per sample, every
 interval ``substeps_per_sample`` steps of ``model.step``; Gauss-Newton on the stacked residuals
@@ -422,13 +424,21 @@ def _mapped(fn: ca.Function, n: int, backend: str) -> ca.Function:
     raise ValueError(f"backend must be 'vm' or 'compiled', got {backend!r}")
 
 
-def _stage_inputs(t: np.ndarray, tau1: np.ndarray, substeps: int) -> np.ndarray:
-    """Inputs at the RK4 stage times of every sub-step: tau1 by first-order hold, tau2 = 0."""
+def _stage_inputs(t: np.ndarray, tau1: np.ndarray, substeps: int, sampling: str = "point") -> np.ndarray:
+    """Inputs at the RK4 stage times of every sub-step (tau2 = 0).
+
+    ``sampling`` is the log's ``tau1_sampling``: point samples are joined by a first-order hold;
+    a period mean (the row at t_k holds the mean over (t_{k-1}, t_k]) is held over the period it
+    averages, which keeps each period's torque impulse exact. Reading a period mean as a point
+    sample shifts the torque by half a sample: on a closed-loop log that biased d1 by 47 %.
+    """
     T = np.diff(t)
     frac = (np.arange(substeps)[:, None] + np.array([0.0, 0.5, 1.0])[None, :]).ravel() / substeps
-    ts = (t[:-1, None] + T[:, None] * frac[None, :]).ravel()
-    U = np.zeros((2, ts.size))
-    U[0] = np.interp(ts, t, tau1)
+    U = np.zeros((2, T.size * frac.size))
+    if sampling == "averaged":
+        U[0] = np.repeat(tau1[1:], frac.size)
+    else:
+        U[0] = np.interp((t[:-1, None] + T[:, None] * frac[None, :]).ravel(), t, tau1)
     return U
 
 
@@ -836,7 +846,8 @@ def identify_swing(
     graph = _graph(names, settings.substeps, setup.sensor)
     prob = _Problem(
         graph=graph, fn=_mapped(graph.interval, n - 1, backend), p0=p0,
-        U=_stage_inputs(t, log["tau1"], settings.substeps), u0=np.array([log["tau1"][0], 0.0]),
+        U=_stage_inputs(t, log["tau1"], settings.substeps, log.tau1_sampling),
+        u0=np.array([log["tau1"][0], 0.0]),
         h=float(1.0 / (log.sample_rate_hz * settings.substeps)),
         y={ch: log[ch] for ch in setup.channels}, bias=setup.bias, channels=setup.channels,
         use={ch: _moving_samples(log[ch]) if setup.bias.get(ch) else np.ones(n) for ch in setup.channels},

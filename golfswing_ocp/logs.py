@@ -42,6 +42,7 @@ __all__ = [
     "LogTimeOrderError",
     "LogUnitError",
     "LogValueError",
+    "TAU1_SAMPLINGS",
     "read_log",
     "write_log",
 ]
@@ -76,6 +77,11 @@ RINGDOWN_SIGNALS = ("tip_accel", "strain")
 REQUIRED_KEYS = ("format", "sample_rate_hz", "subject")
 FORCE_KEYS = ("b_m", "ms_kg")
 KINDS = ("swing", "ringdown")
+#: What the ``tau1`` of a row means (metadata key ``tau1_sampling``; SPEC 6 leaves it open):
+#: ``point``, the torque at the row's time (the default: a sampled profile); ``averaged``, the
+#: mean torque over the sample period that ends at the row's time (a driver's averaged torque
+#: monitor, and what the closed-loop C harness logs).
+TAU1_SAMPLINGS = ("point", "averaged")
 #: Relative tolerance of a time step against 1/sample_rate_hz: timestamps are written with
 #: finite precision, so equality is too strict; a wrong rate is off by far more than this.
 _RATE_TOLERANCE = 1e-3
@@ -218,6 +224,11 @@ class Log:
     def subject(self) -> str:
         return self.meta["subject"]
 
+    @property
+    def tau1_sampling(self) -> str:
+        """``'point'`` or ``'averaged'``: what a row's ``tau1`` means (see :data:`TAU1_SAMPLINGS`)."""
+        return self.meta.get("tau1_sampling", "point")
+
     def error(self, cls: type[LogError], key: str, message: str) -> LogError:
         """An error of class ``cls`` that points at metadata ``key`` of this log."""
         return cls(self.path, message, line=self.meta_lines.get(key), key=key)
@@ -292,6 +303,12 @@ def _check_keys(meta: dict[str, str], where: dict[str, int], path: Path | None) 
         raise LogValueError(
             path, f"kind must be one of {list(KINDS)}, got {kind!r}", line=where["kind"], key="kind"
         )
+    sampling = meta.get("tau1_sampling", "point")
+    if sampling not in TAU1_SAMPLINGS:
+        raise LogValueError(
+            path, f"tau1_sampling must be one of {list(TAU1_SAMPLINGS)}, got {sampling!r}",
+            line=where["tau1_sampling"], key="tau1_sampling",
+        )  # fmt: skip
     rate_text = meta["sample_rate_hz"]
     if rate_text == "nonuniform":
         if kind != "ringdown":

@@ -23,6 +23,7 @@ from golfswing_ocp.codegen import (
     emulation_log_columns,
     load_codegen_config,
 )
+from golfswing_ocp.identify import identify_swing
 from golfswing_ocp.impedance import build_controller, emulate, load_impedance_config
 from golfswing_ocp.logs import LogEmptyError, read_log
 from golfswing_ocp.model import parameter_vector
@@ -128,6 +129,22 @@ def test_c_log_is_a_golfswing_log(clean_c, config, subjects):
     assert int(log.meta["theta_counts_per_rev"]) == config.sensors.resolver_counts_per_rev
     assert log.meta["stop_reason"] == "completed" and log.meta["deadline_misses"] == "0"
     assert list(log.columns) == list(LOG_COLUMNS)
+
+
+def test_identification_recovers_the_robots_damping_from_the_c_log(clean_c, subjects):
+    """A log of the C loop is an identification input, read with its own tau1 convention.
+
+    The C harness logs the driver's torque averaged over the period that ends at each row
+    (``tau1_sampling: averaged``). Read as point samples, that torque lags by half a sample and
+    the fit misses d1 by 47 %; held over its period, R's Table 1 damping comes back.
+    """
+    _, log = clean_c
+    assert log.tau1_sampling == "averaged"
+    fit = identify_swing(log)
+    robot = subjects[1]
+    assert fit.estimates["c"] == pytest.approx(robot.wrist.c, rel=5e-3)
+    assert fit.estimates["d1"] == pytest.approx(robot.club.d[0], rel=1e-2)
+    assert fit.estimates["d2"] == pytest.approx(robot.club.d[1], rel=5e-2)
 
 
 def test_c_swing_with_the_same_noise_sequence(lib, subjects, config):

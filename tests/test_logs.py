@@ -92,6 +92,8 @@ CASES = [
     ("unknown kind", sub("kind: swing", "kind: putt"), E.LogValueError, 2, None, "kind"),
     ("nonuniform swing", sub(": 1000", ": nonuniform"), E.LogValueError, 4, None, "sample_rate_hz"),
     ("missing b_m", sub("# b_m: 0.03\n", ""), E.LogKeyError, None, None, "b_m"),
+    ("bad tau1 sampling", sub("# b_m", "# tau1_sampling: x\n# b_m"), E.LogValueError, 5, None,
+     "tau1_sampling"),
     ("missing column", NO_TAU, E.LogColumnError, 7, "tau1", None),
     ("unknown column", sub(",Fn\n", ",Fz\n"), E.LogColumnError, 7, "Fz", None),
     ("repeated column", sub(",Fn\n", ",theta\n"), E.LogDuplicateError, 7, "theta", None),

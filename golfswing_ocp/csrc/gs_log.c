@@ -29,6 +29,8 @@ int gs_log_write(const char *path, const gs_row *rows, const gs_report *rep, con
     fprintf(f, "# ms_kg: %s\n", GS_MS_KG_TEXT);
     fprintf(f, "# theta_counts_per_rev: %d\n", GS_THETA_COUNTS_PER_REV);
     fprintf(f, "# beta_counts_per_rev: %d\n", GS_BETA_COUNTS_PER_REV);
+    /* tau1 of a row is the driver's torque averaged over the period that ends at the row */
+    fprintf(f, "# tau1_sampling: averaged\n");
     fprintf(f, "# stop_reason: %s\n", gs_reason_name(rep->reason));
     fprintf(f, "# stop_code: %lld\n", (long long)rep->reason);
     fprintf(f, "# stop_tick: %lld\n", (long long)rep->stop_tick);
