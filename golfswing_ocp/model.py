@@ -39,6 +39,7 @@ __all__ = [
     "build_model",
     "club_modes",
     "parameter_vector",
+    "rk4",
     "set_parameters",
     "stopper_torque",
 ]
@@ -292,11 +293,7 @@ def build_model(contact: str = "hard") -> Model:
     # one RK4 step, inlined in SX so that CSE sees all four stages
     U = ca.SX.sym("U", NU, 3)
     hs = ca.SX.sym("h")
-    k1 = f(x, U[:, 0], p)
-    k2 = f(x + hs / 2 * k1, U[:, 1], p)
-    k3 = f(x + hs / 2 * k2, U[:, 1], p)
-    k4 = f(x + hs * k3, U[:, 2], p)
-    x_next = x + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    x_next = rk4(f, x, U, p, hs)
     step = ca.Function("swing_rk4", [x, U, p, hs], [x_next], ["x", "U", "p", "h"], ["x_next"], opts)
 
     # head: the shaft tip, bending included
@@ -351,6 +348,19 @@ def build_model(contact: str = "hard") -> Model:
         ["x", "p", "station"], ["wrist", "grip_end", "shaft_point"], opts,
     )  # fmt: skip
     return Model(contact, f, terms, step, head, stopper, energy, loads, points)
+
+
+def rk4(dyn, x, U, p, h):
+    """One classical RK4 step of ``xdot = dyn(x, u, p)``; ``U`` (2x3) holds u at t, t+h/2, t+h.
+
+    ``dyn`` is any callable of that signature (a casadi.Function, or a lambda that picks one of
+    its outputs); called on SX it is inlined, so CSE sees all four stages.
+    """
+    k1 = dyn(x, U[:, 0], p)
+    k2 = dyn(x + h / 2 * k1, U[:, 1], p)
+    k3 = dyn(x + h / 2 * k2, U[:, 1], p)
+    k4 = dyn(x + h * k3, U[:, 2], p)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
 def _inv2(M):

@@ -67,7 +67,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import InputError
-from .model import NX, PARAM_NAMES, STATE_NAMES, build_model, parameter_vector, set_parameters
+from .model import NX, PARAM_NAMES, STATE_NAMES, build_model, parameter_vector, rk4, set_parameters
 from .params import Subject, TableReader, load_subject, read_toml
 from .simulate import NoImpactError, SwingResult, initial_state, simulate
 
@@ -434,17 +434,16 @@ def _interval_fn(phase: str, m: int) -> ca.Function:
     x0, ua, ub = ca.SX.sym("x", NX), ca.SX.sym("ua", 2), ca.SX.sym("ub", 2)
     p, h = ca.SX.sym("p", _NP), ca.SX.sym("h")
     hs, x = h / m, x0
-    step, locked = build_model("hard").step, _locked_dynamics()
+    if phase == "free":
+        dyn = build_model("hard").f
+    else:
+        locked = _locked_dynamics()
+
+        def dyn(x, u, p):
+            return locked(x, u, p)[0]
+
     for j in range(m):
-        U = _input_stages(ua, ub, j, m)
-        if phase == "free":
-            x = step(x, U, p, hs)
-        else:
-            k1 = locked(x, U[:, 0], p)[0]
-            k2 = locked(x + hs / 2 * k1, U[:, 1], p)[0]
-            k3 = locked(x + hs / 2 * k2, U[:, 1], p)[0]
-            k4 = locked(x + hs * k3, U[:, 2], p)[0]
-            x = x + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = rk4(dyn, x, _input_stages(ua, ub, j, m), p, hs)
     return ca.Function(f"interval_{phase}_{m}", [x0, ua, ub, p, h], [x], {"cse": True})
 
 
@@ -488,6 +487,11 @@ class _Structure:
     @property
     def n_u(self) -> int:
         return self.n + 1 if self.piecewise_linear else self.n
+
+    def n_rate_rows(self, start0: bool) -> int:
+        """Rate-bound rows of one input: a step per interval, less the first one unless
+        the torque is piecewise linear or jumps from zero into the first interval."""
+        return self.n if self.piecewise_linear or start0 else self.n - 1
 
     def key(self) -> dict:
         return {"n1": self.n1, "n2": self.n2, "substeps": self.substeps,
@@ -564,11 +568,10 @@ def _replace_entries(p: ca.MX, values: dict[int, Any]) -> ca.MX:
 
 def _rate_rows(u: ca.MX, h: ca.MX, rate: ca.MX, start0: bool, linear: bool):
     """Rows ``du - rate h`` (<= 0) and ``du + rate h`` (>= 0) for each step of the torque."""
+    du = u[1:] - u[:-1]
     if linear:
-        du = u[1:] - u[:-1]
         hk = h
     else:  # jumps between intervals, and from zero into the first when it starts at zero
-        du = u[1:] - u[:-1]
         hk = h[:-1]
         if start0:
             du, hk = ca.vertcat(u[0], du), ca.vertcat(h[0], hk)
@@ -618,8 +621,8 @@ def _build_nlp(s: _Structure, opts: SolverOptions, warm: bool) -> _Nlp:
     add(lam[: s.n1 - 1].T, [f"stopper torque <= 0 (wrist locked), node {k}" for k in range(1, s.n1)])
     add(lam[s.n1 - 1], "release: stopper torque = 0 at the switch")
 
-    phi, _, y_tip = _head_fn().map(s.n + 1)(X, p_model)
-    speed = ca.sqrt(_head_fn()(X[:, s.n], p_model)[1])
+    phi, v2, y_tip = _head_fn().map(s.n + 1)(X, p_model)
+    speed = ca.sqrt(v2[s.n])
     add(phi[1 : s.n].T, [f"head before the ball, node {k}" for k in range(1, s.n)])
     add(y_tip[1:].T, [f"tip deflection bound, node {k}" for k in range(1, s.n + 1)])
     add(phi[s.n], "terminal head angle")
@@ -634,7 +637,7 @@ def _build_nlp(s: _Structure, opts: SolverOptions, warm: bool) -> _Nlp:
             continue
         who = "torque rate" if j == 0 else "wrist torque rate"
         lo, hi = _rate_rows(u, h, rate, start0, s.piecewise_linear)
-        offset = 0 if s.piecewise_linear or start0 else 1
+        offset = s.n - s.n_rate_rows(start0)
         labels = [f"{who}, interval {k + offset}" for k in range(lo.numel())]
         add(lo, labels)
         add(hi, labels)
@@ -674,14 +677,7 @@ def _change(U: ca.MX, h: ca.MX, linear: bool) -> ca.MX:
     return ca.sum2(ca.sum1(d * d) / h.T)
 
 
-_NLP_CACHE: dict[tuple, _Nlp] = {}
-
-
-def _nlp(s: _Structure, opts: SolverOptions, warm: bool) -> _Nlp:
-    key = (s, opts, warm)
-    if key not in _NLP_CACHE:
-        _NLP_CACHE[key] = _build_nlp(s, opts, warm)
-    return _NLP_CACHE[key]
+_nlp = lru_cache(maxsize=None)(_build_nlp)  # one IPOPT solver per structure, options and warm flag
 
 
 # ============================================================================================
@@ -935,8 +931,8 @@ def _bounds(s: _Structure, lay: _Layout, problem: OcpProblem, v_req: float | Non
             lbx[i0] = ubx[i0] = 0.0
     ball = sub.swing.ball_angle
     n_gap = (NX - len(_LOCKED_STATES)) * s.n1 + NX * s.n2
-    n_rate = s.n if s.piecewise_linear else (s.n if s.start0[0] else s.n - 1)
-    n_rate2 = (s.n if s.piecewise_linear else (s.n if s.start0[1] else s.n - 1)) if s.wrist else 0
+    n_rate = s.n_rate_rows(s.start0[0])
+    n_rate2 = s.n_rate_rows(s.start0[1]) if s.wrist else 0
     y_max = problem.max_tip_deflection
     lo = [
         np.zeros(n_gap),
@@ -1120,7 +1116,7 @@ def _verify(problem: OcpProblem, result: OcpResult, raise_on_failure: bool) -> N
     t_max = max(problem.subject.swing.t_max, 1.5 * result.impact_time)
     try:
         result.resim = simulate(
-            problem.subject,
+            problem.with_ei(result.EI).subject,  # its club's modes are the optimised shaft's
             torque=result.torque_function(1),
             wrist_torque=result.torque_function(2),
             p=result.meta["p"],
