@@ -43,6 +43,7 @@ __all__ = [
     "release_times",
     "simulate",
     "stage_inputs",
+    "stage_times",
 ]
 
 TorqueFn = Callable[[np.ndarray], np.ndarray]
@@ -74,13 +75,24 @@ def initial_state(subject: Subject) -> np.ndarray:
     return x0
 
 
+def stage_times(t0: float | np.ndarray, dt: float, n: int, h: float | np.ndarray | None = None) -> np.ndarray:
+    """The RK4 stage times t, t+h/2, t+h of ``n`` steps of ``dt`` from ``t0`` (h defaults to dt).
+
+    Scalars give the 3n times of one swing; arrays ``t0`` and ``h`` of one entry per lane (with
+    ``n = 1``) give one row of 3 times per lane, computed by the same operations.
+    """
+    h = dt if h is None else np.asarray(h)
+    starts = np.asarray(t0)[..., None] + dt * np.arange(n)
+    offsets = np.stack([np.zeros_like(h), 0.5 * h, h], axis=-1)
+    ts = starts[..., :, None] + offsets[..., None, :]
+    return ts.reshape(*np.shape(t0), 3 * n)
+
+
 def stage_inputs(
     tau1: TorqueFn, tau2: TorqueFn | None, t0: float, dt: float, n: int, h: float | None = None
 ) -> np.ndarray:
     """Inputs at the RK4 stage times t, t+h/2, t+h of ``n`` steps: a 2 x 3n matrix."""
-    h = dt if h is None else h
-    starts = t0 + dt * np.arange(n)
-    ts = (starts[:, None] + np.array([0.0, 0.5 * h, h])[None, :]).ravel()
+    ts = stage_times(t0, dt, n, h)
     u = np.zeros((2, ts.size))
     u[0] = tau1(ts)
     if tau2 is not None:
@@ -137,12 +149,18 @@ class BufferedFunction:
         for i, r in enumerate(self.res):
             self.buf.set_res(i, r)
 
-    def __call__(self, *args: np.ndarray | float) -> list[np.ndarray]:
-        """Outputs as (columns, rows) arrays, i.e. transposed: one row per mapped evaluation."""
+    def __call__(self, *args: np.ndarray | float | None, copy: bool = True) -> list[np.ndarray]:
+        """Outputs as (columns, rows) arrays, i.e. transposed: one row per mapped evaluation.
+
+        An argument given as None is already in its buffer (``self.args``). With ``copy=False``
+        the outputs are views of the buffers, valid until the next call.
+        """
         for a, v in zip(self.args, args, strict=True):
-            a[:] = np.ravel(v, order="F")
+            if v is not None:
+                a[:] = np.ravel(v, order="F")
         self._eval()
-        return [r.reshape(c, rw).copy() for r, (rw, c) in zip(self.res, self.shapes, strict=True)]
+        out = [r.reshape(c, rw) for r, (rw, c) in zip(self.res, self.shapes, strict=True)]
+        return [o.copy() for o in out] if copy else out
 
 
 @lru_cache(maxsize=8)

@@ -71,7 +71,7 @@ from .simulate import (
     non_finite_error,
     probe_function,
     release_times,
-    stage_inputs,
+    stage_times,
 )
 
 __all__ = [
@@ -496,46 +496,22 @@ def _mapped_probe(model: Model, lanes: int, threads: int, backend: str) -> ca.Fu
     return fn.map(lanes, "thread", threads) if threads > 1 else fn.map(lanes)
 
 
-class _Trapezoids:
-    """Many :class:`TorqueProfile` trapezoids evaluated at once, bit for bit as their own
-    ``__call__`` (``np.interp``) evaluates each: the same slopes, segment choice and formula."""
-
-    def __init__(self, profiles: Sequence[TorqueProfile]):
-        self.xp = np.array([[0.0, q.rise_end, q.hold_end, q.fall_end] for q in profiles])
-        self.fp = np.array([[0.0, q.peak, q.peak, 0.0] for q in profiles])
-        with np.errstate(divide="ignore", invalid="ignore"):  # zero-width segments are never used
-            self.slope = (self.fp[:, 1:] - self.fp[:, :-1]) / (self.xp[:, 1:] - self.xp[:, :-1])
-
-    def __call__(self, t: np.ndarray, lanes: np.ndarray) -> np.ndarray:
-        """Torques of the profiles ``lanes`` at times ``t`` (one row of times per lane)."""
-        xp, fp, slope = self.xp[lanes][:, None, :], self.fp[lanes][:, None, :], self.slope[lanes]
-        j = (t[:, :, None] >= xp).sum(axis=2) - 1  # np.interp's segment: xp[j] <= t < xp[j + 1]
-        jj = np.clip(j, 0, 2)
-        pick = np.take_along_axis
-        x0, y0 = pick(xp[:, 0], jj, axis=1), pick(fp[:, 0], jj, axis=1)
-        x1, y1 = pick(xp[:, 0], jj + 1, axis=1), pick(fp[:, 0], jj + 1, axis=1)
-        m = pick(slope, jj, axis=1)
-        with np.errstate(invalid="ignore"):
-            v = m * (t - x0) + y0
-            v = np.where(np.isnan(v), m * (t - x1) + y1, v)  # np.interp's retry from the right end
-        v = np.where(t == x0, y0, v)
-        last = xp[:, 0, 3][:, None]
-        v = np.where(t == last, fp[:, 0, 3][:, None], v)
-        return np.where((j < 0) | (t > last), 0.0, v)  # left = right = 0
-
-
 class _Lanes:
     """Per-lane inputs of a block: the torques, the parameters, the mapped probe."""
 
     def __init__(self, subjects: Sequence[Subject], ps: np.ndarray, model: Model, backend: str, threads: int):
         self.subjects, self.P, self.n = subjects, ps, len(subjects)
-        self.torques = _Trapezoids([s.torque for s in subjects])
         self.probe = BufferedFunction(_mapped_probe(model, self.n, threads, backend))
+        # lanes grouped by torque profile: one vectorised call of each distinct profile
+        groups: dict[TorqueProfile, list[int]] = {}
+        for lane, s in enumerate(subjects):
+            groups.setdefault(s.torque, []).append(lane)
+        self.groups = [(q, np.array(rows)) for q, rows in groups.items()]
 
     def chunk_inputs(self, t0: float, dt: float, n: int, idx: np.ndarray, out: np.ndarray) -> None:
         """stage_inputs of lanes ``idx`` for n steps from t0, written lane after lane into
         ``out``, the (2, 3 n lanes) input buffer in CasADi's column-major order."""
-        ts = stage_inputs(lambda t: t, None, t0, dt, n)[0]  # simulate's stage times, exactly
+        ts = stage_times(t0, dt, n)  # simulate's stage times, exactly
         U = out.reshape(idx.size, 3 * n, 2)  # U[..., 1], the wrist torque, stays zero
         done: dict[TorqueProfile, np.ndarray] = {}
         for row, lane in enumerate(idx):  # one np.interp per distinct profile: the shared times
@@ -553,10 +529,10 @@ class _Lanes:
         """
         Xf, kf, hf = np.zeros((self.n, X.shape[1])), np.zeros(self.n, dtype=int), np.zeros(self.n)
         Xf[lanes], kf[lanes], hf[lanes] = X, k, h
-        starts = kf * dt + dt * 0.0
-        ts = starts[:, None] + np.stack([np.zeros(self.n), 0.5 * hf, hf], axis=1)
+        ts = stage_times(kf * dt, dt, 1, hf)
         U = np.zeros((self.n, 3, 2))
-        U[:, :, 0] = self.torques(ts, np.arange(self.n))
+        for q, rows in self.groups:  # the profile's own __call__: its bits, as in simulate()
+            U[rows, :, 0] = q(ts[rows])
         x_next, events = self.probe(Xf.T, U.reshape(-1, 2).T, self.P, hf)
         return x_next[lanes], events[lanes]
 
@@ -605,7 +581,7 @@ def simulate_batch(
     track = _Track(model, np.stack([initial_state(s) for s in subjects]), P)
     done = 0
     n_max = int(math.ceil(t_max / dt - 1e-9))
-    runners: dict[tuple[int, int], _Views] = {}
+    runners: dict[tuple[int, int], BufferedFunction] = {}
     while done < n_max and track.running.any():
         n = min(CHUNK, n_max - done)
         idx = np.flatnonzero(track.running)  # lanes that hit drop out: no work after impact
@@ -614,10 +590,11 @@ def simulate_batch(
         width = LANE_STEP * math.ceil(idx.size / LANE_STEP)
         padded = np.concatenate([idx, np.full(width - idx.size, idx[-1])])
         if (n, width) not in runners:
-            runners[n, width] = _Views(_mapped_chunk(model, n, width, min(threads, width), backend))
+            runners[n, width] = BufferedFunction(_mapped_chunk(model, n, width, min(threads, width), backend))
         run = runners[n, width]
         lanes.chunk_inputs(done * dt, dt, n, padded, out=run.args[1])
-        X, mon = run(track.x_start[padded].T, None, P[:, padded], np.full(width, dt))
+        # views, valid until the next call: the bookkeeping copies what it keeps
+        X, mon = run(track.x_start[padded].T, None, P[:, padded], np.full(width, dt), copy=False)
         X, mon = X.reshape(width, n, -1)[: idx.size], mon.reshape(width, n, -1)[: idx.size]
         track.advance(idx, X, mon, done, dt, ball)
         done += n
@@ -628,19 +605,6 @@ def simulate_batch(
         for i, row in zip(hit, rows, strict=True):
             out[i] = row
     return out
-
-
-class _Views(BufferedFunction):
-    """simulate's zero-copy buffers, returning views of the outputs (valid until the next call:
-    the bookkeeping copies what it keeps before the next chunk runs)."""
-
-    def __call__(self, *args: np.ndarray | float | None) -> list[np.ndarray]:
-        """Evaluate; an argument given as None is already in its buffer."""
-        for a, v in zip(self.args, args, strict=True):
-            if v is not None:
-                a[:] = np.ravel(v, order="F")
-        self._eval()
-        return [r.reshape(c, rw) for r, (rw, c) in zip(self.res, self.shapes, strict=True)]
 
 
 class _Track:

@@ -18,7 +18,7 @@ from scipy.optimize import brentq
 from golfswing_ocp import sweep as sw
 from golfswing_ocp.cli import main
 from golfswing_ocp.model import parameter_vector
-from golfswing_ocp.params import ProblemFileError, TorqueProfile, load_subject
+from golfswing_ocp.params import ProblemFileError, load_subject
 from golfswing_ocp.simulate import brentq_lanes, simulate
 
 REPO = Path(__file__).resolve().parents[1]
@@ -94,18 +94,8 @@ def test_brentq_lanes_returns_scipys_bits_on_every_lane():
     assert np.array_equal(lanes, np.array(ref))
 
 
-def test_batch_helpers_reproduce_numpy_bit_for_bit():
+def test_batch_unwrap_reproduces_numpy_bit_for_bit():
     rng = np.random.default_rng(3)
-    profiles = []
-    for i in range(200):  # including rise_end == hold_end and hold_end == fall_end
-        r = rng.uniform(0.05, 0.2)
-        h = r + (0.0 if i % 7 == 0 else rng.uniform(0.0, 0.1))
-        f = h + (0.0 if i % 11 == 0 else rng.uniform(0.01, 0.2))
-        profiles.append(TorqueProfile(peak=rng.uniform(-30, 40), rise_end=r, hold_end=h, fall_end=f))
-    t = rng.uniform(-0.1, 0.6, (200, 500))
-    t[:, :4] = [[0.0, q.rise_end, q.hold_end, q.fall_end] for q in profiles]  # the breakpoints
-    got = sw._Trapezoids(profiles)(t, np.arange(200))
-    assert np.array_equal(got, np.stack([q(t[i]) for i, q in enumerate(profiles)]))
     polar = np.angle(np.exp(1j * np.cumsum(rng.normal(0, 0.5, (100, 300)), axis=1)))
     polar[::2] = np.linspace(0, 3, 300)  # rows that never wrap
     polar[1, 0], polar[3, 9] = -0.0, -0.0
