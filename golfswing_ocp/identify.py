@@ -17,8 +17,9 @@ point samples joined by a first-order hold, or period means held over their peri
 Method (Bock's multiple shooting with condensing): one shooting node per sample, every
 interval ``substeps_per_sample`` steps of ``model.step``; Gauss-Newton on the stacked residuals
 with continuity constraints, the linearised constraints eliminated by forward recursion, so each
-iteration solves a least-squares problem in (initial state, unknowns) only; Levenberg-Marquardt
-damping and a merit function of residuals and continuity defects decide the step.
+iteration solves a least-squares problem in (initial state, unknowns) only. Every trial is the
+rollout from its initial state, so the iterates have no continuity defects; Levenberg-Marquardt
+damping and the cost ``r^T r`` of the trial decide the step.
 
 Contact: the hard stopper law of SPEC 3 (the generator's law). Near a fit the contact sequence
 is fixed, the model is piecewise smooth in the unknowns, and Gauss-Newton with the hard law
@@ -55,8 +56,8 @@ from .errors import InputError
 from .logs import FORCE_COLUMNS, Log, LogValueError, format_log, parse_log
 from .model import NX, PARAM_NAMES, STATE_NAMES, build_model, parameter_vector
 from .params import ProblemFileError, Subject, TableReader, find_problem, load_subject, read_toml
-from .sensors import SensorConfig, sample_swing, sensor_functions
-from .simulate import simulate
+from .sensors import FORCE_SAMPLING, SensorConfig, sample_swing, sensor_functions
+from .simulate import on_backend, simulate
 
 __all__ = [
     "ESTIMABLE",
@@ -304,7 +305,7 @@ def _log_setup(log: Log, settings: IdentifySettings) -> _LogSetup:
                 f"{subject.name!r} ({subject.club.ms} kg); the force channels would not fit",
             )  # fmt: skip
         sampling = log.meta.get("force_sampling", "averaged")
-        if sampling not in ("averaged", "point"):
+        if sampling not in FORCE_SAMPLING:
             raise log.error(
                 LogValueError, "force_sampling", f"must be 'averaged' or 'point', got {sampling!r}"
             )
@@ -414,14 +415,7 @@ def _timed(fn: ca.Function) -> ca.Function:
 
 @lru_cache(maxsize=32)
 def _mapped(fn: ca.Function, n: int, backend: str) -> ca.Function:
-    mapped = fn.map(n)
-    if backend == "vm":
-        return _timed(mapped)
-    if backend == "compiled":
-        from .cbuild import compile_function
-
-        return _timed(compile_function(mapped))
-    raise ValueError(f"backend must be 'vm' or 'compiled', got {backend!r}")
+    return _timed(on_backend(fn.map(n), backend))
 
 
 def _stage_inputs(t: np.ndarray, tau1: np.ndarray, substeps: int, sampling: str = "point") -> np.ndarray:
@@ -477,7 +471,6 @@ class _Problem:
 class _Point:
     S: np.ndarray  # (n, NX) node states
     th: np.ndarray
-    Xp: np.ndarray  # (n-1, NX) interval ends
     F: np.ndarray  # (n, 3) model forces at the samples (empty without force channels)
     Jk: np.ndarray  # (n-1, n_out, nz)
     J0: np.ndarray  # (3, nz) point forces at sample 0
@@ -495,14 +488,15 @@ def _evaluate(prob: _Problem, S: np.ndarray, th: np.ndarray) -> _Point:
         F0, J0 = prob.graph.point(S[0], th, prob.u0, prob.p0)
         F[0], J0 = np.array(F0).ravel(), np.array(J0)
         F[1:] = out[:, NX:]
-    return _Point(S, th, out[:, :NX], F, Jk, J0)
+    return _Point(S, th, F, Jk, J0)
 
 
-def _model_outputs(prob: _Problem, pt: _Point) -> dict[str, np.ndarray]:
-    out = {"theta": pt.S[:, 0] + prob.bias["theta"], "beta": pt.S[:, 1] + prob.bias["beta"]}
+def _model_outputs(prob: _Problem, S: np.ndarray, F: np.ndarray) -> dict[str, np.ndarray]:
+    """The modelled channels from node states ``S`` and model forces ``F``."""
+    out = {"theta": S[:, 0] + prob.bias["theta"], "beta": S[:, 1] + prob.bias["beta"]}
     for j, ch in enumerate(FORCE_COLUMNS):
         if ch in prob.channels:
-            out[ch] = pt.F[:, j]
+            out[ch] = F[:, j]
     return out
 
 
@@ -519,50 +513,36 @@ def _whiten(v: np.ndarray, rho: float) -> np.ndarray:
     return out
 
 
-def _residuals(prob: _Problem, pt: _Point, w: Weights) -> np.ndarray:
-    mod = _model_outputs(prob, pt)
+def _residuals(prob: _Problem, S: np.ndarray, F: np.ndarray, w: Weights) -> np.ndarray:
+    mod = _model_outputs(prob, S, F)
     return np.concatenate(
         [_whiten((mod[ch] - prob.y[ch]) * (w[ch][0] * prob.use[ch]), w[ch][1]) for ch in prob.channels]
     )
 
 
-def _condensed(
-    prob: _Problem, pt: _Point, w: Weights
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Node sensitivities ``dS_k = M_k dz + m_k`` and the residuals' linearisation ``J dz + off``."""
+def _condensed(prob: _Problem, pt: _Point, w: Weights) -> np.ndarray:
+    """The residuals' Jacobian in z = (initial state, unknowns), condensed through the node
+    sensitivities ``dS_k = M_k dz`` (the iterates are rollouts: no continuity defects)."""
     n, nz = prob.n, prob.nz
-    d = pt.Xp - pt.S[1:]  # continuity defects
     M = np.zeros((n, NX, nz))
-    m = np.zeros((n, NX))
     M[0, :, :NX] = np.eye(NX)
     has_f = prob.graph.point is not None
     JF = np.zeros((n, 3, nz))
-    oF = np.zeros((n, 3))
     if has_f:
         JF[0] = pt.J0
     for k in range(n - 1):
         A, B = pt.Jk[k, :NX, :NX], pt.Jk[k, :NX, NX:]
         M[k + 1] = A @ M[k]
         M[k + 1, :, NX:] += B
-        m[k + 1] = A @ m[k] + d[k]
         if has_f:
-            C = pt.Jk[k, NX:, :NX]
-            JF[k + 1] = C @ M[k]
+            JF[k + 1] = pt.Jk[k, NX:, :NX] @ M[k]
             JF[k + 1, :, NX:] += pt.Jk[k, NX:, NX:]
-            oF[k + 1] = C @ m[k]
-    rows, offs = [], []
+    rows = []
     for ch in prob.channels:
-        if ch in _ANGLES:
-            i = _ANGLES.index(ch)
-            wk = w[ch][0] * prob.use[ch]
-            rows.append(_whiten(wk[:, None] * M[:, i, :], w[ch][1]))
-            offs.append(_whiten(wk * m[:, i], w[ch][1]))
-        else:
-            j = FORCE_COLUMNS.index(ch)
-            wk = w[ch][0] * prob.use[ch]
-            rows.append(_whiten(wk[:, None] * JF[:, j, :], w[ch][1]))
-            offs.append(_whiten(wk * oF[:, j], w[ch][1]))
-    return np.vstack(rows), np.concatenate(offs), M, m
+        wk = w[ch][0] * prob.use[ch]
+        sens = M[:, _ANGLES.index(ch), :] if ch in _ANGLES else JF[:, FORCE_COLUMNS.index(ch), :]
+        rows.append(_whiten(wk[:, None] * sens, w[ch][1]))
+    return np.vstack(rows)
 
 
 @lru_cache(maxsize=32)
@@ -615,9 +595,12 @@ def inverse_normal_matrix(J: np.ndarray) -> np.ndarray:
     return core / np.outer(scale, scale)
 
 
-def _gauss_newton(
-    prob: _Problem, s0: np.ndarray, th: np.ndarray, w: Weights, settings: IdentifySettings
-) -> _Solution:
+def _start(prob: _Problem, s0: np.ndarray, th: np.ndarray) -> _Point:
+    """The rollout from ``s0`` with its interval Jacobians: a starting point of the fit."""
+    return _evaluate(prob, _rollout(prob, s0, th)[0], th)
+
+
+def _gauss_newton(prob: _Problem, pt: _Point, w: Weights, settings: IdentifySettings) -> _Solution:
     """Levenberg-Marquardt on the condensed problem, iterates kept continuous.
 
     Each iteration evaluates the interval Jacobians at the nodes of the current trajectory
@@ -625,15 +608,12 @@ def _gauss_newton(
     (initial state, unknowns), and tries the damped Gauss-Newton step on the rollout from the
     new initial state: a trial is accepted when it lowers the cost.
     """
-    S, _ = _rollout(prob, s0, th)
-    pt = _evaluate(prob, S, th)
-    r = _residuals(prob, pt, w)
+    r = _residuals(prob, pt.S, pt.F, w)
     phi = float(r @ r)
     mu, stalls, converged, it = 1e-6, 0, False, 0
     while it < settings.max_iterations:
         it += 1
-        J, _, M, _ = _condensed(prob, pt, w)
-        J = J[:, prob.cols]
+        J = _condensed(prob, pt, w)[:, prob.cols]
         scale = np.linalg.norm(J, axis=0)
         scale = np.where(scale > 0, scale, 1.0)
         Js = J / scale
@@ -643,7 +623,7 @@ def _gauss_newton(
             dz[prob.cols] = _lm_step(Js, r, scale, mu, prob.nth, settings.max_log_step)
             s_new, th_new = pt.S[0] + dz[:NX], pt.th + dz[NX:]
             S_new, F_new = _rollout(prob, s_new, th_new)
-            r_new = _residuals(prob, _Point(S_new, th_new, S_new[1:], F_new, pt.Jk, pt.J0), w)
+            r_new = _residuals(prob, S_new, F_new, w)
             phi_new = float(r_new @ r_new)
             if np.isfinite(phi_new) and phi_new <= phi:
                 accepted = True
@@ -654,7 +634,7 @@ def _gauss_newton(
             break
         gained = phi - phi_new
         pt = _evaluate(prob, S_new, th_new)
-        r, phi = _residuals(prob, pt, w), float(r_new @ r_new)
+        r, phi = _residuals(prob, pt.S, pt.F, w), float(r_new @ r_new)
         mu = max(mu / 10.0, 1e-12)
         # the step measured in standard errors: once it is a tiny fraction of the uncertainty,
         # further digits are noise (and, noise-free, round-off and the contact's kinks)
@@ -673,8 +653,7 @@ def _gauss_newton(
         if stalls >= 3:
             converged = True
             break
-    J, _, _, _ = _condensed(prob, pt, w)
-    return _Solution(pt, J[:, prob.cols], r, it, converged)
+    return _Solution(pt, _condensed(prob, pt, w)[:, prob.cols], r, it, converged)
 
 
 # --------------------------------------------------------------------------------------------
@@ -856,11 +835,11 @@ def identify_swing(
     s0 = _initial_state(log, setup, settings)
     prior = setup.prior_sigma if known_sigma is None else known_sigma
     w = {ch: (1.0 / prior[ch], 0.0) for ch in setup.channels}
-    sol = _gauss_newton(prob, s0, th0, w, settings)
+    sol = _gauss_newton(prob, _start(prob, s0, th0), w, settings)
     iterations = sol.iterations
     for _ in range(settings.reweight_passes if known_sigma is None else 0):
         w = _noise_model(prob, sol, settings)
-        sol = _gauss_newton(prob, sol.pt.S[0], sol.pt.th, w, settings)
+        sol = _gauss_newton(prob, sol.pt, w, settings)  # already evaluated there
         iterations += sol.iterations
     sigma = {ch: 1.0 / w[ch][0] for ch in setup.channels}
     n_res = sol.r.size
@@ -869,7 +848,7 @@ def identify_swing(
     cov = s2 * inverse_normal_matrix(sol.J)
     cov_th = cov[-len(names) :, -len(names) :]
     values, se, ci, corr, unident, reasons = _report(names, sol.pt.th, cov_th, dof, settings)
-    fitted = _model_outputs(prob, sol.pt)
+    fitted = _model_outputs(prob, sol.pt.S, sol.pt.F)
     resid = {ch: prob.y[ch] - fitted[ch] for ch in setup.channels}
     return SwingFit(
         names=names, fit_values=values, std_errors=se, ci95=ci, correlation=corr,
@@ -894,7 +873,7 @@ def _noise_model(prob: _Problem, sol: _Solution, settings: IdentifySettings) -> 
     ``sigma_j^2 = ||e_j||^2 / (N_j - n_z N_j / N)``; ``rho_j`` is the lag-1 autocorrelation of
     ``e_j`` (clipped to [0, max_rho]): quantisation errors of a slowly moving angle are not white.
     """
-    mod = _model_outputs(prob, sol.pt)
+    mod = _model_outputs(prob, sol.pt.S, sol.pt.F)
     out: Weights = {}
     n_tot = sum(float(prob.use[ch].sum()) for ch in prob.channels)
     for ch in prob.channels:

@@ -382,7 +382,7 @@ def fit_damped_sinusoids(
     )
     beta = sol.x
     r = sol.fun
-    J = jac(beta)
+    J = sol.jac  # the Jacobian at sol.x (linear loss: not modified)
     dof = tt.size - beta.size
     s2 = float(r @ r) / dof
     cov_white = s2 * np.linalg.pinv(J.T @ J)
