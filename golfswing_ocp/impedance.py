@@ -41,7 +41,7 @@ from .errors import InputError
 from .model import NX, PARAM_NAMES, Model, build_model, parameter_vector, set_parameters
 from .params import ProblemFileError, Subject, TableReader, find_problem, read_toml
 from .sensors import SensorConfig, force_noise, read_sensor_table, sensor_functions
-from .simulate import NoImpactError, initial_state, simulate
+from .simulate import NoImpactError, crossing_step, initial_state, simulate
 
 __all__ = [
     "CONTROLLER_STATE",
@@ -691,7 +691,7 @@ def emulate(
     noise = force_noise(config.sensors, n_ticks_max, rng)
     ball = robot.swing.ball_angle
     X, tau, log, polar = _run_to_ball(tick, golfer, robot, acc, noise, p, Ts)
-    k_hit = int(np.argmax(np.asarray(polar) >= ball)) - 1
+    k_hit = int(crossing_step(np.asarray(polar), ball))
     t_hit, x_hit = _locate_impact(model, X[k_hit], tau[k_hit], p, h, polar[k_hit], ball)
     t = np.append(h * np.arange(k_hit + 1), k_hit * h + t_hit)
     x = np.vstack([X[: k_hit + 1], x_hit])
