@@ -5,13 +5,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
+from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
 from ..params import Subject, load_subject
 
-__all__ = ["emit_json", "load_robot", "positive_float"]
+__all__ = ["emit_json", "load_robot", "output_dir", "output_file", "positive_float"]
 
 
 def positive_float(text: str) -> float:
@@ -40,3 +42,40 @@ def load_robot(name: str) -> Subject:
     if robot.kind != "robot":
         raise InputError(f"--robot {name}: {robot.name} is a {robot.kind}, not a robot")
     return robot
+
+
+def output_dir(path: str | Path, *, option: str = "--out") -> Path:
+    """Check, before any long work, that ``path`` is a directory we can write into; create it.
+
+    An existing file, a parent that is a file, or a folder we may not write is bad input
+    (InputError naming ``option``), not a traceback after the work is done.
+    """
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{option} {out}: exists and is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{option} {out}: cannot create the directory ({exc.strerror})") from exc
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise InputError(f"{option} {out}: the directory is not writable")
+    return out
+
+
+def output_file(path: str | Path, *, option: str, force: bool = False) -> Path:
+    """Check, before any long work, that a file may be written at ``path``.
+
+    Its folder must exist (nothing is created where the user did not ask), and an existing file
+    is replaced only with ``force``.
+    """
+    out = Path(path)
+    if out.is_dir():
+        raise InputError(f"{option} {out}: is a directory, not a file name")
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.is_dir():
+        raise InputError(f"{option} {out}: the folder {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise InputError(f"{option} {out}: the folder {parent} is not writable")
+    if out.exists() and not force:
+        raise InputError(f"{option} {out}: the file exists (give --force to replace it)")
+    return out
