@@ -1,20 +1,83 @@
-"""The paper's cases (R, H1-H3) and the quantities its Sec. 4 talks about."""
+"""The paper's cases (R, H1-H3), the quantities its Sec. 4 talks about, and the data behind
+its figures (Figs. 10-14 and the stroboscopic swing pictures).
+
+Everything a figure shows is computed here, from the model graph and the simulations; the
+modules in :mod:`golfswing_ocp.plots` only draw what they are given.
+"""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
-from .params import load_subject
+from .model import build_model, club_modes
+from .params import Subject, load_subject
 from .simulate import SwingResult, simulate
 
-__all__ = ["GOLFERS", "SUBJECTS", "fig11_observation", "format_table", "simulate_cases", "summary_table"]
+__all__ = [
+    "EMULATION_CASES",
+    "EMULATION_TABLE_COLUMNS",
+    "ERROR_FIGURES",
+    "ERROR_FIGURE_CASES",
+    "GOLFERS",
+    "SAMPLING_CASES",
+    "SUBJECTS",
+    "EmulationStudy",
+    "StrobeFrames",
+    "emulate_cases",
+    "fig11_observation",
+    "format_emulation_table",
+    "format_table",
+    "head_speed_history",
+    "simulate_cases",
+    "strobe_frames",
+    "summary_table",
+]
 
 GOLFERS = ("H1", "H2", "H3")
 SUBJECTS = ("R", *GOLFERS)
 
+#: The paper's figure of the robot's errors when it emulates each golfer.
+ERROR_FIGURES = {"H1": 12, "H2": 13, "H3": 14}
 
+#: The loop variants of the emulation study: (label, force noise, options for with_options).
+EMULATION_CASES = (
+    ("default", True, {}),
+    ("no noise", False, {}),
+    ("no friction comp.", True, {"friction_compensation": False}),
+    ("point-sampled forces", True, {"force_sampling": "point"}),
+    ("newest sample in Eq. 35", True, {"force_sample": "newest"}),
+)
+#: The cases drawn in each golfer's error figure (Figs. 12-14).
+ERROR_FIGURE_CASES = ("default", "no noise", "no friction comp.")
+#: Point sampling costs degrees where the rest costs tenths: a figure of its own.
+SAMPLING_CASES = ("default", "point-sampled forces")
+
+#: Columns of the emulation table: (row key, heading, format).
+EMULATION_TABLE_COLUMNS = (
+    ("golfer", "golfer", "s"),
+    ("case", "case", "s"),
+    ("max_abs_error_theta_deg", "max|e_th| deg", ".3f"),
+    ("rms_error_theta_deg", "rms e_th", ".3f"),
+    ("max_abs_error_beta_deg", "max|e_be| deg", ".3f"),
+    ("rms_error_beta_deg", "rms e_be", ".3f"),
+    ("max_abs_error_theta_dot_deg_s", "max|e_thd| deg/s", ".2f"),
+    ("max_abs_error_beta_dot_deg_s", "max|e_bed| deg/s", ".2f"),
+    ("golfer_head_speed_m_s", "v_golfer m/s", ".3f"),
+    ("robot_head_speed_m_s", "v_robot m/s", ".3f"),
+    ("golfer_impact_time_s", "t_golfer s", ".4f"),
+    ("robot_impact_time_s", "t_robot s", ".4f"),
+    ("replay_max_abs_error_theta_deg", "replay max|e_th|", ".2f"),
+    ("replay_max_abs_error_beta_deg", "replay max|e_be|", ".2f"),
+)
+
+
+# --------------------------------------------------------------------------------------------
+# Figs. 10-11: the golfers' swings
+# --------------------------------------------------------------------------------------------
 def simulate_cases(names: tuple[str, ...] = SUBJECTS, backend: str = "vm") -> dict[str, SwingResult]:
     """Simulate the named shipped subjects with their own torque profiles."""
     return {n: simulate(load_subject(n), backend=backend) for n in names}
@@ -63,3 +126,130 @@ def format_table(rows: list[dict]) -> str:
             f"{r['omega_rad_s'][0]:10.2f}{r['omega_rad_s'][1]:10.1f}"
         )
     return "\n".join(lines)
+
+
+def head_speed_history(swing: SwingResult) -> np.ndarray:
+    """The head's speed (m/s) at every saved time of a swing, from the model's head Function."""
+    v = np.array(build_model("hard").head.map(swing.t.size)(swing.x.T, swing.p)[1])
+    return np.hypot(v[0], v[1])
+
+
+# --------------------------------------------------------------------------------------------
+# Stroboscopic swing pictures
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class StrobeFrames:
+    """The geometry of a stroboscopic swing picture, in the swing plane (m, origin O).
+
+    Frame ``k`` is the arm from O to ``wrist[k]``, the grip to ``grip_end[k]`` and the shaft
+    through ``shaft[k]`` (grip end to head, the last point being the head). The frames before
+    impact have their bending multiplied by ``bending_scale`` so that it can be seen; the last
+    frame is the located impact state at true scale, so its head lies on the ball line.
+    """
+
+    times: np.ndarray
+    wrist: np.ndarray
+    grip_end: np.ndarray
+    shaft: np.ndarray
+    bending_scale: float
+    impact_point: np.ndarray
+    ball_angle: float
+
+    @property
+    def head(self) -> np.ndarray:
+        """The head of every frame, (n, 2)."""
+        return self.shaft[:, -1, :]
+
+
+def strobe_frames(
+    subject: Subject,
+    result: SwingResult,
+    every: float = 0.01,
+    bending_scale: float = 5.0,
+    stations: int = 25,
+) -> StrobeFrames:
+    """Frames every ``every`` seconds from the start of the downswing, and the impact frame.
+
+    The frames between saved steps are interpolated linearly in the state (at 0.1 ms steps far
+    below what a drawing resolves); the impact frame is ``result.impact_state`` itself.
+    """
+    if not (every > 0 and math.isfinite(every)):
+        raise ValueError(f"every = {every!r}: the frame interval must be a positive number of seconds")
+    if not (bending_scale > 0 and math.isfinite(bending_scale)):
+        raise ValueError(f"bending_scale = {bending_scale!r}: must be a positive finite number")
+    model = build_model()
+    xs = np.linspace(0.0, subject.club.a3, stations)
+    shape = np.vstack([xs, club_modes(subject.club).shape(xs)])
+    points = model.points.map(xs.size)
+    times = np.arange(0.0, result.impact_time, every)
+    states = [np.array([np.interp(t, result.t, col) for col in result.x.T]) for t in times]
+    for x in states:
+        x[2:4] *= bending_scale
+    states.append(np.array(result.impact_state))
+    wrist, grip, shaft = [], [], []
+    for x in states:
+        W, G, S = (np.array(v) for v in points(x, result.p, shape))
+        wrist.append(W[:, 0])
+        grip.append(G[:, 0])
+        shaft.append(S.T)
+    impact_point = np.array(model.head(result.impact_state, result.p)[0]).ravel()
+    return StrobeFrames(
+        times=np.append(times, result.impact_time),
+        wrist=np.array(wrist),
+        grip_end=np.array(grip),
+        shaft=np.array(shaft),
+        bending_scale=float(bending_scale),
+        impact_point=impact_point,
+        ball_angle=subject.swing.ball_angle,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Figs. 12-14: the robot emulating the golfers
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class EmulationStudy:
+    """The emulation runs of :data:`EMULATION_CASES` for each golfer.
+
+    ``rows``: one per golfer and case, :func:`~golfswing_ocp.impedance.emulation_report`'s
+    summary with ``golfer`` and ``case``. ``curves[golfer][case]``: that report's curves (the
+    errors, the replay's errors and the runs).
+    """
+
+    robot: str
+    rows: list[dict]
+    curves: dict[str, dict[str, dict]]
+
+    def errors(self, golfer: str, cases: Sequence[str]) -> dict[str, dict[str, np.ndarray]]:
+        """The error curves of ``golfer`` for ``cases``, by case label."""
+        return {case: self.curves[golfer][case]["errors"] for case in cases}
+
+
+def emulate_cases(golfers: Sequence[str] = GOLFERS, robot: str = "R") -> EmulationStudy:
+    """Run the robot ``robot`` emulating each golfer, once per loop variant of :data:`EMULATION_CASES`."""
+    # imported here: python-control (under impedance) imports pyplot, which the figures of the
+    # swings, and anyone importing this module for them, should not get
+    from .impedance import emulation_report, load_impedance_config, with_options
+
+    robot_subject = load_subject(robot)
+    base = load_impedance_config(f"impedance_{robot}")
+    rows: list[dict] = []
+    curves: dict[str, dict[str, dict]] = {}
+    for name in golfers:
+        golfer = load_subject(name)
+        curves[name] = {}
+        for label, noise, options in EMULATION_CASES:
+            summary, run = emulation_report(golfer, robot_subject, with_options(base, **options), noise=noise)
+            rows.append({"golfer": name, "case": label, **summary})
+            curves[name][label] = run
+    return EmulationStudy(robot=robot_subject.name, rows=rows, curves=curves)
+
+
+def format_emulation_table(rows: list[dict]) -> str:
+    """The emulation rows as a fixed-width text table."""
+    cells = [[format(row[key], fmt) for key, _, fmt in EMULATION_TABLE_COLUMNS] for row in rows]
+    heads = [head for _, head, _ in EMULATION_TABLE_COLUMNS]
+    widths = [max(len(c) for c in col) for col in zip(heads, *cells, strict=True)]
+    return "\n".join(
+        "  ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)) for line in [heads, *cells]
+    )

@@ -68,8 +68,8 @@ def test_reproduce_writes_figures_and_tables(tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert [row["subject"] for row in summary["swings"]] == ["R", "H1", "H2", "H3"]
     assert summary["fig11"]["holds"] is True
-    for golfer in ("H1", "H2", "H3"):  # paper Figs. 12-14: the impedance-controlled robot
-        assert (tmp_path / f"impedance_errors_{golfer}.png").stat().st_size > 10_000
+    for number, golfer in ((12, "H1"), (13, "H2"), (14, "H3")):  # the impedance-controlled robot
+        assert (tmp_path / f"fig{number}_{golfer}_impedance_errors.png").stat().st_size > 10_000
     table = json.loads((tmp_path / "impedance_table.json").read_text())
     assert table  # the emulation error table, written beside the figures
 

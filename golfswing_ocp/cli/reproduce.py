@@ -6,9 +6,6 @@ import argparse
 import json
 from pathlib import Path
 
-from ..paper import GOLFERS, SUBJECTS, fig11_observation, format_table, simulate_cases, summary_table
-from ..params import load_subject
-
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -22,17 +19,36 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..paper import (
+        ERROR_FIGURE_CASES,
+        ERROR_FIGURES,
+        GOLFERS,
+        SAMPLING_CASES,
+        SUBJECTS,
+        emulate_cases,
+        fig11_observation,
+        format_emulation_table,
+        format_table,
+        simulate_cases,
+        summary_table,
+    )
+    from ..params import load_subject
     from ..plots import impedance, swing
 
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+
+    def save(fig, name: str) -> None:
+        fig.savefig(out / name, dpi=120)
+        written.append(out / name)
+
     subjects = {n: load_subject(n) for n in SUBJECTS}
     results = simulate_cases(SUBJECTS)
-    written = [
-        swing.fig10_torques([subjects[g] for g in GOLFERS], out / "fig10_torques.png"),
-        swing.fig11_motions({g: results[g] for g in GOLFERS}, out / "fig11_swing_motions.png"),
-    ]
-    written += [swing.stroboscope(subjects[n], results[n], out / f"swing_{n}.png") for n in SUBJECTS]
+    save(swing.fig10_torques([subjects[g] for g in GOLFERS]), "fig10_torques.png")
+    save(swing.fig11_motions({g: results[g] for g in GOLFERS}), "fig11_swing_motions.png")
+    for n in SUBJECTS:
+        save(swing.stroboscope(subjects[n], results[n]), f"swing_{n}.png")
     rows = summary_table(results)
     observation = fig11_observation(results)
     text = format_table(rows) + "\n\n" + _observation_text(observation) + "\n"
@@ -40,10 +56,32 @@ def run(args: argparse.Namespace) -> int:
     (out / "summary.json").write_text(json.dumps({"swings": rows, "fig11": observation}, indent=2))
     written += [out / "summary.txt", out / "summary.json"]
     print(text)
-    emulation = impedance.write_reproduction(out)
-    written += emulation["files"]
-    print("Impedance control, robot R emulating the golfers (Figs. 12-14):")
-    print(impedance.format_table(emulation["rows"]))
+
+    study = emulate_cases(GOLFERS)
+    for g in GOLFERS:
+        number = ERROR_FIGURES[g]
+        save(
+            impedance.error_figure(g, study.errors(g, ERROR_FIGURE_CASES), robot=study.robot, number=number),
+            f"fig{number}_{g}_impedance_errors.png",
+        )
+        save(
+            impedance.error_figure(
+                g, study.errors(g, SAMPLING_CASES), robot=study.robot,
+                subject=f"anti-aliased vs point-sampled forces (beyond the paper; cf. Fig. {number})",
+            ),
+            f"impedance_sampling_{g}.png",
+        )  # fmt: skip
+        save(
+            impedance.motion_figure(g, study.curves[g]["default"], robot=study.robot, number=number),
+            f"impedance_motion_{g}.png",
+        )
+    table_text = format_emulation_table(study.rows)
+    written += [out / "impedance_table.txt", out / "impedance_table.json"]
+    (out / "impedance_table.txt").write_text(table_text + "\n")
+    table = {"rows": study.rows, "files": [str(f) for f in written]}
+    (out / "impedance_table.json").write_text(json.dumps(table, indent=2))
+    print(f"Impedance control, robot {study.robot} emulating the golfers (Figs. 12-14):")
+    print(table_text)
     print("\nwrote " + ", ".join(str(p) for p in written))
     return 0
 

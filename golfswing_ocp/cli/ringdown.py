@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         from ..plots.identify import ringdown_figure
 
-        ringdown_figure(fit, args.plot)
+        ringdown_figure(fit, args.plot, unit=log.units.get(fit.column))
     if args.json:
         emit_json(fit.as_dict() | ({"model": model} if model is not None else {}))
     else:

@@ -9,6 +9,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..identify import SwingFit
+from ..logs import COLUMN_UNITS
 from ..ringdown import RingdownFit
 
 __all__ = ["ringdown_figure", "swing_fit_figure"]
@@ -70,29 +71,46 @@ def swing_fit_figure(fit: SwingFit, path: Path | str | None = None) -> Figure:
     return fig
 
 
-def ringdown_figure(fit: RingdownFit, path: Path | str | None = None, zoom_s: float = 1.0) -> Figure:
-    """The free decay and the fit (top), a zoom at the start, the residual, and the spectrum."""
-    fig = Figure(figsize=(11, 7))
+def ringdown_figure(
+    fit: RingdownFit, path: Path | str | None = None, zoom_s: float = 1.0, *, unit: str | None = None
+) -> Figure:
+    """The free decay and the fit, a zoom at the start, the residual, and the spectrum.
+
+    ``unit`` is the signal's unit as the log declares it (``Log.units[fit.column]``; a
+    ring-down log may declare any unit for its signal, even a sentence, which is then stated
+    once below the panels); by default the column's SI unit.
+    The spectrum is the Hann-windowed amplitude spectrum, scaled so that a steady sinusoid of
+    amplitude A shows a peak of height A (a decaying mode shows less: its mean amplitude).
+    """
+    unit = COLUMN_UNITS.get(fit.column, "unit not declared") if unit is None else unit.strip()
+    fig = Figure(figsize=(11, 7), layout="constrained")
+    if len(unit) > 16:  # a sentence, not a symbol: say it once, below the panels
+        fig.supxlabel(f"{fit.column}: unit as the log declares it: {unit}", fontsize=8)
+        unit = "log's unit"
+    signal = f"{fit.column} ({unit})"
     ax = fig.subplots(2, 2)
     m = fit.mask
     t, y, yf = fit.t, fit.y, fit.fitted
     ax[0, 0].plot(t, y, lw=0.4, color="0.5", label="measured")
     ax[0, 0].plot(t[m], yf[m], lw=0.4, color="tab:red", label="fit")
     ax[0, 0].axvline(fit.t0, color="k", ls="--", lw=0.8, label="fit start")
-    ax[0, 0].set(xlabel="time (s)", ylabel=fit.column, title="free decay")
+    ax[0, 0].set(xlabel="time (s)", ylabel=signal, title="free decay")
     ax[0, 0].legend(fontsize=8)
     z = m & (t <= fit.t0 + zoom_s)
     ax[0, 1].plot(t[z], y[z], ".", ms=2, color="0.5")
     ax[0, 1].plot(t[z], yf[z], lw=1, color="tab:red")
-    ax[0, 1].set(xlabel="time (s)", title=f"first {zoom_s:g} s of the fit")
+    ax[0, 1].set(xlabel="time (s)", ylabel=signal, title=f"first {zoom_s:g} s of the fit")
     ax[1, 0].plot(t[m], (y - yf)[m], lw=0.4, color="tab:blue")
     ax[1, 0].set(
-        xlabel="time (s)", ylabel="residual", title=f"residual (Ljung-Box p = {fit.whiteness.p_value:.2g})"
+        xlabel="time (s)",
+        ylabel=f"residual ({unit})",
+        title=f"residual (Ljung-Box p = {fit.whiteness.p_value:.2g})",
     )
     dt = float(np.median(np.diff(t[m])))
     tt = np.arange(t[m][0], t[m][-1], dt)
     yy = np.interp(tt, t[m], y[m])
-    spec = np.abs(np.fft.rfft((yy - yy.mean()) * np.hanning(yy.size)))
+    window = np.hanning(yy.size)
+    spec = 2.0 * np.abs(np.fft.rfft((yy - yy.mean()) * window)) / window.sum()
     f = np.fft.rfftfreq(yy.size, dt)
     ax[1, 1].semilogy(f, spec + 1e-300, lw=0.6, color="0.3")
     for fi, zi in zip(fit.frequencies_hz, fit.damping_ratios, strict=True):
@@ -100,12 +118,12 @@ def ringdown_figure(fit: RingdownFit, path: Path | str | None = None, zoom_s: fl
         ax[1, 1].annotate(f"{fi:.3f} Hz\nζ = {zi:.2e}", (fi, spec.max()), fontsize=8, va="top")
     ax[1, 1].set(
         xlabel="frequency (Hz)",
-        title="spectrum of the fitted window",
+        ylabel=f"amplitude spectrum ({unit})",
+        title="spectrum of the fitted window (Hann)",
         xlim=(0, 2.5 * fit.frequencies_hz.max()),
     )
     for a in ax.ravel():
         a.grid(alpha=0.3)
-    fig.tight_layout()
     if path is not None:
         fig.savefig(path, dpi=120)
     return fig

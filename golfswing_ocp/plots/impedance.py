@@ -1,21 +1,18 @@
-"""Impedance-control figures (paper Figs. 12-14) and the golfer-vs-robot table."""
+"""Impedance-control figures: the robot's errors (paper Figs. 12-14) and its motion.
+
+The runs they draw come from :func:`golfswing_ocp.paper.emulate_cases` or
+:func:`golfswing_ocp.impedance.emulation_report`; nothing is simulated here.
+"""
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ..impedance import emulation_report, load_impedance_config, with_options  # noqa: E402
-from ..params import load_subject  # noqa: E402
-
-__all__ = ["CASES", "error_figure", "format_table", "motion_figure", "write_reproduction"]
+__all__ = ["error_figure", "motion_figure"]
 
 PANELS = (
     ("theta", "(a) arm angle error (deg)"),
@@ -24,37 +21,24 @@ PANELS = (
     ("beta_dot", "(d) club rate error (deg/s)"),
 )
 
-#: The loop variants of the reproduction: (label, noise, options for with_options).
-CASES = (
-    ("default", True, {}),
-    ("no noise", False, {}),
-    ("no friction comp.", True, {"friction_compensation": False}),
-    ("point-sampled forces", True, {"force_sampling": "point"}),
-    ("newest sample in Eq. 35", True, {"force_sample": "newest"}),
-)
-FIGURE_CASES = ("default", "no noise", "no friction comp.")  # Figs. 12-14 style panels
 
-TABLE_COLUMNS = (
-    ("golfer", "golfer", "s"),
-    ("case", "case", "s"),
-    ("max_abs_error_theta_deg", "max|e_th| deg", ".3f"),
-    ("rms_error_theta_deg", "rms e_th", ".3f"),
-    ("max_abs_error_beta_deg", "max|e_be| deg", ".3f"),
-    ("rms_error_beta_deg", "rms e_be", ".3f"),
-    ("max_abs_error_theta_dot_deg_s", "max|e_thd| deg/s", ".2f"),
-    ("max_abs_error_beta_dot_deg_s", "max|e_bed| deg/s", ".2f"),
-    ("golfer_head_speed_m_s", "v_golfer m/s", ".3f"),
-    ("robot_head_speed_m_s", "v_robot m/s", ".3f"),
-    ("golfer_impact_time_s", "t_golfer s", ".4f"),
-    ("robot_impact_time_s", "t_robot s", ".4f"),
-    ("replay_max_abs_error_theta_deg", "replay max|e_th|", ".2f"),
-    ("replay_max_abs_error_beta_deg", "replay max|e_be|", ".2f"),
-)
+def error_figure(
+    golfer: str,
+    runs: Mapping[str, Mapping[str, np.ndarray]],
+    path: Path | str | None = None,
+    *,
+    robot: str = "R",
+    number: int | None = None,
+    subject: str = "errors robot - golfer",
+) -> Figure:
+    """Robot-minus-golfer errors of arm/club angle and rate against time, one curve per run.
 
-
-def error_figure(golfer: str, runs: Mapping[str, Mapping[str, np.ndarray]], path: Path) -> Path:
-    """Robot-minus-golfer errors of arm/club angle and rate against time, one curve per run."""
-    fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
+    ``runs`` maps a label to :func:`~golfswing_ocp.impedance.compare_swings` errors. ``number``
+    is the paper's figure this one reproduces (12-14), stated in the title; ``subject`` is the
+    rest of the title.
+    """
+    fig = Figure(figsize=(10, 7), layout="constrained")
+    axes = fig.subplots(2, 2, sharex=True)
     for ax, (name, label) in zip(axes.flat, PANELS, strict=True):
         for run_label, err in runs.items():
             ax.plot(err["t"], np.degrees(err[name]), lw=1, label=run_label)
@@ -64,86 +48,43 @@ def error_figure(golfer: str, runs: Mapping[str, Mapping[str, np.ndarray]], path
     for ax in axes[1]:
         ax.set_xlabel("time (s)")
     axes[0, 0].legend(fontsize=8)
-    fig.suptitle(f"Robot R emulating {golfer}: errors robot - golfer (cf. paper Figs. 12-14)")
-    return _save(fig, path)
+    fig.suptitle(f"{_prefix(number)}robot {robot} emulating {golfer}: {subject}")
+    return _saved(fig, path)
 
 
-def motion_figure(golfer: str, curves: Mapping, path: Path) -> Path:
-    """Arm and club angle of the golfer, the emulating robot and the replay baseline."""
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharex=True)
-    runs = (("golfer", curves["golfer"], "k-"), ("robot, impedance control", curves["robot"], "r--"),
-            ("robot, golfer's torque replayed", curves["replay"], "b:"))  # fmt: skip
+def motion_figure(
+    golfer: str,
+    curves: Mapping,
+    path: Path | str | None = None,
+    *,
+    robot: str = "R",
+    number: int | None = None,
+) -> Figure:
+    """Arm and club angle of the golfer, the emulating robot and the replay baseline.
+
+    ``curves`` is :func:`~golfswing_ocp.impedance.emulation_report`'s second result. Not a
+    figure of the paper; ``number`` names the paper figure of the same golfer's errors.
+    """
+    fig = Figure(figsize=(10, 3.8), layout="constrained")
+    axes = fig.subplots(1, 2, sharex=True)
+    runs = (("golfer", curves["golfer"], "k-"), (f"robot {robot}, impedance control", curves["robot"], "r--"),
+            (f"robot {robot}, golfer's torque replayed", curves["replay"], "b:"))  # fmt: skip
     for ax, (col, label) in zip(axes, ((0, "arm angle (deg)"), (1, "club angle (deg)")), strict=True):
         for name, run, style in runs:
             ax.plot(run.t, np.degrees(run.x[:, col]), style, lw=1.2, label=name)
         ax.set(xlabel="time (s)", ylabel=label)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.suptitle(f"{golfer}: the golfer, the robot emulating it, and the replay baseline")
-    return _save(fig, path)
+    errors = f" (its errors: Fig. {number})" if number is not None else ""
+    fig.suptitle(f"{golfer}: the golfer, robot {robot} emulating it, and the replay baseline{errors}")
+    return _saved(fig, path)
 
 
-def format_table(rows: list[dict]) -> str:
-    """The rows as a fixed-width text table."""
-    cells = [[format(row[key], fmt) for key, _, fmt in TABLE_COLUMNS] for row in rows]
-    heads = [head for _, head, _ in TABLE_COLUMNS]
-    widths = [max(len(c) for c in col) for col in zip(heads, *cells, strict=True)]
-    return "\n".join(
-        "  ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)) for line in [heads, *cells]
-    )
+def _prefix(number: int | None) -> str:
+    return f"Fig. {number}: " if number is not None else ""
 
 
-def write_reproduction(
-    out_dir: Path, golfers: tuple[str, ...] = ("H1", "H2", "H3"), robot: str = "R"
-) -> dict:
-    """Run the emulations of :data:`CASES` for each golfer; write figures and the table.
-
-    Writes ``impedance_errors_<golfer>.png`` (Figs. 12-14 style: default, no noise, no friction
-    compensation), ``impedance_sampling_<golfer>.png`` (anti-aliased vs point-sampled forces),
-    ``impedance_motion_<golfer>.png`` (golfer, robot, replay), ``impedance_table.txt`` and
-    ``impedance_table.json`` into ``out_dir``.
-
-    Returns
-    -------
-    dict with ``rows`` (one per golfer and case: the errors, head speeds, impact times and the
-    replay baseline) and ``files`` (the paths written).
-    """
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    robot_subject = load_subject(robot)
-    base = load_impedance_config(f"impedance_{robot}")
-    rows, files = [], []
-    for name in golfers:
-        golfer = load_subject(name)
-        errors = {}
-        for label, noise, options in CASES:
-            summary, curves = emulation_report(
-                golfer, robot_subject, with_options(base, **options), noise=noise
-            )
-            rows.append({"golfer": name, "case": label, **summary})
-            errors[label] = curves["errors"]
-            if label == "default":
-                files.append(motion_figure(name, curves, out_dir / f"impedance_motion_{name}.png"))
-        figure = {label: errors[label] for label in FIGURE_CASES}
-        files.append(error_figure(name, figure, out_dir / f"impedance_errors_{name}.png"))
-        # point sampling costs degrees where the rest costs tenths: a figure of its own
-        sampling = {
-            "anti-aliased forces (default)": errors["default"],
-            "point-sampled forces": errors["point-sampled forces"],
-        }
-        files.append(error_figure(name, sampling, out_dir / f"impedance_sampling_{name}.png"))
-    text = format_table(rows)
-    files += [out_dir / "impedance_table.txt", out_dir / "impedance_table.json"]
-    table = {"rows": rows, "files": [str(f) for f in files]}
-    (out_dir / "impedance_table.txt").write_text(text + "\n")
-    (out_dir / "impedance_table.json").write_text(json.dumps(table, indent=2))
-    return table
-
-
-def _save(fig: plt.Figure, path: Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+def _saved(fig: Figure, path: Path | str | None) -> Figure:
+    if path is not None:
+        fig.savefig(path, dpi=120)
+    return fig

@@ -9,6 +9,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..ocp import OcpResult
+from ..paper import head_speed_history
 
 __all__ = ["plot_ei_sweep", "plot_solution"]
 
@@ -43,7 +44,7 @@ def plot_solution(result: OcpResult, path: str | Path | None = None, *, trapezoi
     ax[0, 1].axvline(result.release_time, color="0.6", lw=0.8)
     ax[0, 1].set(xlabel="t [s]", ylabel="angle [deg]", title="arm and wrist")
     ax[0, 1].legend(fontsize=8)
-    ax[1, 0].plot(r.t, _head_speed(r), label="re-simulated")
+    ax[1, 0].plot(r.t, head_speed_history(r), label="re-simulated")
     ax[1, 0].plot([result.impact_time], [result.head_speed], "o", label="OCP at impact")
     ax[1, 0].set(xlabel="t [s]", ylabel="head speed [m/s]",
                  title=f"impact {result.resim.head_speed:.3f} m/s (OCP {result.head_speed:.3f})")  # fmt: skip
@@ -59,13 +60,6 @@ def plot_solution(result: OcpResult, path: str | Path | None = None, *, trapezoi
 
 def _nodes(values: np.ndarray, n: int) -> np.ndarray:
     return np.append(values, values[-1]) if values.size < n else values
-
-
-def _head_speed(swing) -> np.ndarray:
-    from ..model import build_model
-
-    v = np.array(build_model("hard").head.map(swing.t.size)(swing.x.T, swing.p)[1])
-    return np.hypot(v[0], v[1])
 
 
 def plot_ei_sweep(

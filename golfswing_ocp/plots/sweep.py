@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
 
 from ..sweep import Sweep, head_speed_grid, optimal_ei
 
@@ -21,12 +22,16 @@ def plottable(sweep: Sweep) -> bool:
 
 def heatmap_figure(sweep: Sweep, rows: Sequence[dict[str, Any]]) -> Figure:
     """Mean head speed (over all other axes) on the (arm mass x EI) grid, absolute and as a
-    percentage of each arm mass's best shaft; star = best EI. Cells with failed cases are blank
-    and show how many failed ("x3"): their mean would average over other golfers."""
+    percentage of each arm mass's best shaft; a red frame marks the best EI of each arm mass
+    (an outline, so that the value stays readable). A cell with failed cases is blank: its mean
+    would average over other golfers. It says how many of its cases failed and why (the error
+    kind of its rows, or their status), and the note below the maps gives each kind's message;
+    on grids too large for text in the cells a failed cell is crossed."""
     masses, eis, v, failed = head_speed_grid(sweep, rows)
+    cell_kinds, totals, notes = _failures(rows, masses, eis)
     with np.errstate(invalid="ignore"):
         rel = 100.0 * v / np.nanmax(np.where(np.isfinite(v), v, -np.inf), axis=1, keepdims=True)
-    fig = Figure(figsize=(12.0, 4.8), layout="constrained")
+    fig = Figure(figsize=(12.0, 4.8 + 0.16 * len(notes)), layout="constrained")
     best = np.array([np.nanargmax(r) if np.isfinite(r).any() else -1 for r in v])
     for k, (data, label, fmt) in enumerate(
         ((v, "mean head speed at impact (m/s)", "{:.1f}"), (rel, "% of the arm mass's best shaft", "{:.1f}"))
@@ -38,16 +43,71 @@ def heatmap_figure(sweep: Sweep, rows: Sequence[dict[str, Any]]) -> Figure:
         ax.set_xlabel("shaft bending stiffness EI (N m$^2$)")
         ax.set_ylabel("arm mass (kg)")
         if data.size <= 200:
+            small = 6 if eis.size <= 6 else 5
             for (i, j), val in np.ndenumerate(data):
-                text = fmt.format(val) if np.isfinite(val) else f"x{failed[i, j]:.0f}"
-                ax.text(j, i, text, ha="center", va="center", fontsize=7,
-                        color="w" if np.isfinite(val) else "0.3")  # fmt: skip
-        rows_with = np.flatnonzero(best >= 0)
-        ax.plot(best[rows_with], rows_with, "r*", ms=9, label="best EI of the arm mass")
-        ax.legend(loc="upper right", fontsize=8)
+                if np.isfinite(val):  # dark text on the bright end of viridis
+                    color = "k" if im.norm(val) > 0.6 else "w"
+                    ax.text(j, i, fmt.format(val), ha="center", va="center", fontsize=7, color=color)
+                else:
+                    text = f"{failed[i, j]:.0f} of {totals.get((i, j), 0)} failed\n" + "\n".join(
+                        cell_kinds.get((i, j), ())
+                    )
+                    ax.text(j, i, text, ha="center", va="center", fontsize=small, color="0.25")
+        else:
+            i_failed, j_failed = np.nonzero(~np.isfinite(data))
+            ax.plot(j_failed, i_failed, "x", color="0.3", ms=4, ls="none")
+        for i in np.flatnonzero(best >= 0):
+            ax.add_patch(
+                Rectangle((best[i] - 0.5, i - 0.5), 1, 1, fill=False, ec="tab:red", lw=2, gid="best")
+            )
+        ax.set_title("red frame: the best EI of each arm mass", fontsize=8)
         fig.colorbar(im, ax=ax, label=label)
     fig.suptitle(f"sweep '{sweep.name}': head speed over arm mass x shaft EI (mean over the other axes)")
+    if notes:
+        fig.supxlabel("failed cases: " + "\n".join(notes), fontsize=7, ha="left", x=0.01)
     return fig
+
+
+def _failures(
+    rows: Sequence[dict[str, Any]], masses: np.ndarray, eis: np.ndarray
+) -> tuple[dict[tuple[int, int], list[str]], dict[tuple[int, int], int], list[str]]:
+    """Why cells failed: the error kinds of each cell's failed rows, the rows of each cell, and
+    one note per kind.
+
+    A row's kind is the exception name its ``error`` starts with (``NoImpactError: ...``),
+    shown in the cell without its ``Error`` suffix to fit; a failed row without an error text
+    says so, with its ``status``.
+    """
+    im, ie = {m: i for i, m in enumerate(masses)}, {e: j for j, e in enumerate(eis)}
+    cells: dict[tuple[int, int], list[str]] = {}
+    totals: dict[tuple[int, int], int] = {}
+    kinds: dict[str, list] = {}  # short kind -> [full kind, count, first message]
+    for r in rows:
+        at = im[r["arm_mass_kg"]], ie[r["shaft_ei_n_m2"]]
+        totals[at] = totals.get(at, 0) + 1
+        if r["status"] == "ok":
+            continue
+        error = str(r.get("error") or "").strip()
+        head, _, message = error.partition(":")
+        if head.isidentifier() and message:
+            kind, short, message = head, head.removesuffix("Error") or head, message.strip()
+        else:
+            kind = short = "no error text" if not error else "error"
+            message = error or f"status '{r['status']}'"
+        cell = cells.setdefault(at, [])
+        if short not in cell:
+            cell.append(short)
+        entry = kinds.setdefault(short, [kind, 0, message])
+        entry[1] += 1
+    notes = [
+        f"{short if short == kind else f'{short} = {kind}'} ({n} case{'s' if n > 1 else ''}): {_shorten(msg)}"
+        for short, (kind, n, msg) in kinds.items()
+    ]
+    return cells, totals, notes
+
+
+def _shorten(text: str, width: int = 150) -> str:
+    return text if len(text) <= width else text[: width - 1] + "…"
 
 
 def optimal_ei_figure(sweep: Sweep, rows: Sequence[dict[str, Any]]) -> Figure:
