@@ -61,7 +61,8 @@ def heatmap_figure(sweep: Sweep, rows: Sequence[dict[str, Any]]) -> Figure:
                 Rectangle((best[i] - 0.5, i - 0.5), 1, 1, fill=False, ec="tab:red", lw=2, gid="best")
             )
         ax.set_title("red frame: the best EI of each arm mass", fontsize=8)
-        fig.colorbar(im, ax=ax, label=label)
+        if np.isfinite(data).any():  # a scale of nothing would only mislead
+            fig.colorbar(im, ax=ax, label=label)
     fig.suptitle(f"sweep '{sweep.name}': head speed over arm mass x shaft EI (mean over the other axes)")
     if notes:
         fig.supxlabel("failed cases: " + "\n".join(notes), fontsize=7, ha="left", x=0.01)
@@ -99,10 +100,10 @@ def _failures(
             cell.append(short)
         entry = kinds.setdefault(short, [kind, 0, message])
         entry[1] += 1
-    notes = [
-        f"{short if short == kind else f'{short} = {kind}'} ({n} case{'s' if n > 1 else ''}): {_shorten(msg)}"
-        for short, (kind, n, msg) in kinds.items()
-    ]
+    notes = []
+    for short, (kind, n, msg) in kinds.items():
+        name = short if short == kind else f"{short} = {kind}"
+        notes.append(f"{name} ({n} case{'s' if n > 1 else ''}), first: {_shorten(msg)}")
     return cells, totals, notes
 
 
