@@ -7,6 +7,7 @@ sweep cell says why; and ``golfswing_ocp.plots`` only draws: no pyplot, no backe
 
 from __future__ import annotations
 
+import ast
 import math
 import os
 import subprocess
@@ -204,12 +205,20 @@ def test_heatmap_failed_cells_say_why_and_best_marks_hide_nothing(tmp_path):
 # plots/ only draws
 # --------------------------------------------------------------------------------------------
 def test_plots_use_no_pyplot_and_set_no_backend():
-    for path in sorted(PLOTS.glob("*.py")):
-        source = path.read_text(encoding="utf-8")
-        assert "pyplot" not in source, path.name
-        assert "matplotlib.use" not in source, path.name
+    # the whole package: the figures are drawn on Figure objects, the backend is the user's
     for path in sorted((REPO / "golfswing_ocp").rglob("*.py")):
-        assert "matplotlib.use(" not in path.read_text(encoding="utf-8"), path
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        imported = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+        imported += [
+            f"{n.module}.{a.name}" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) for a in n.names
+        ]
+        assert not [m for m in imported if "pyplot" in m], path
+        calls = [
+            n.func for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)
+        ]
+        assert not [f for f in calls if f.attr == "use" and ast.unparse(f.value) in ("matplotlib", "mpl")], (
+            path
+        )
     modules = ", ".join(
         f"golfswing_ocp.plots.{p.stem}" for p in sorted(PLOTS.glob("*.py")) if p.stem != "__init__"
     )
