@@ -111,7 +111,8 @@ def test_compiled_controller_equals_the_function_on_a_recorded_sequence(built, s
 def test_c_swing_of_h1_matches_the_python_closed_loop(clean, clean_c, config, subjects):
     run, cols = clean
     res, log = clean_c
-    assert res.reason == "completed" and res.code == 0 and res.deadline_misses == 0
+    # the Python loop ends at the ball, before the target file's 0.45 s swing: a short run
+    assert res.reason == "short_run" and res.code == REASONS["short_run"] and res.deadline_misses == 0
     assert res.n_logged == run.t_ticks.size > 300
     assert_rows_match(log, cols, run.t_ticks.size)
     assert np.ptp(log["theta"]) > 2.5 and np.max(log["omega_ref"]) > 10  # a whole swing, to the ball
@@ -127,7 +128,7 @@ def test_c_log_is_a_golfswing_log(clean_c, config, subjects):
     assert float(log.meta["b_m"]) == config.sensors.lever_arm_b_m
     assert float(log.meta["ms_kg"]) == robot.club.ms
     assert int(log.meta["theta_counts_per_rev"]) == config.sensors.resolver_counts_per_rev
-    assert log.meta["stop_reason"] == "completed" and log.meta["deadline_misses"] == "0"
+    assert log.meta["stop_reason"] == "short_run" and log.meta["deadline_misses"] == "0"
     assert list(log.columns) == list(LOG_COLUMNS)
 
 
@@ -154,7 +155,7 @@ def test_c_swing_with_the_same_noise_sequence(lib, subjects, config):
     noise = force_noise(config.sensors, n_max, np.random.default_rng(11))  # emulate's draw, replayed
     cols = emulation_log_columns(run, config, robot)
     res = lib.run(run.t_ticks.size, noise=noise, log_path=None)
-    assert res.reason == "completed"
+    assert res.reason == "short_run"
     path = lib.build.code.directory.parent / f"noisy_{time.monotonic_ns()}.csv"
     try:
         lib.run(run.t_ticks.size, noise=noise, log_path=path)
@@ -171,7 +172,7 @@ def test_plant_parameter_vector_is_an_input(lib, subjects, config, clean, tmp_pa
     variant = replace(robot, wrist=replace(robot.wrist, c=3 * robot.wrist.c))
     run = emulate(golfer, variant, config, rng=None)
     res = lib.run(run.t_ticks.size, p=parameter_vector(variant), log_path=tmp_path / "variant.csv")
-    assert res.reason == "completed"
+    assert res.reason == "short_run"
     log = read_log(tmp_path / "variant.csv")
     assert_rows_match(log, emulation_log_columns(run, config, variant), res.n_logged)
     n = min(log.n, clean[0].t_ticks.size)
@@ -261,7 +262,7 @@ def test_small_encoder_offset_is_no_jump(lib, clean):
     """50 counts in one tick (35 rad/s of club rate) is below the 50 rad/s jump threshold."""
     run, _ = clean
     res = lib.run(run.t_ticks.size, faults=[Fault("offset", "beta_counts", 150, -50.0)])
-    assert res.reason == "completed"
+    assert res.reason == "short_run"
     step = lib.default_limits()["max_step"][CHANNELS.index("beta_counts")]
     assert 50.0 < step < 200.0
 

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
-from ..codegen import build, generate, load_codegen_config
 from ..errors import InputError
 from ..params import load_subject
-from ._common import load_robot
+from ._common import load_robot, output_dir
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,8 +22,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("golfer", help="a golfer (H1, H2, H3) or a path to a subject TOML file")
     p.add_argument(
-        "--out", type=Path, required=True, metavar="DIR", help="directory to write the project into"
-    )
+        "--out", type=Path, required=True, metavar="DIR",
+        help="directory to write the project into: new, empty, or written by codegen before (it holds "
+        "codegen's marker file); regenerating there removes the earlier build's programs and objects",
+    )  # fmt: skip
+    p.add_argument(
+        "--force", action="store_true",
+        help="also write into a non-empty DIR that codegen did not write (files of the generated names "
+        "are replaced)",
+    )  # fmt: skip
     p.add_argument(
         "--robot", default="R", help="the robot (default R); its target file is codegen_ROBOT.toml"
     )
@@ -35,12 +42,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # imported here: casadi is heavy, and `golfswing --help` should not wait for it
+    from ..codegen import build, check_project_dir, generate, load_codegen_config
+
+    out = output_dir(args.out)
+    check_project_dir(out, force=args.force)  # before any work; generate checks again
     golfer = load_subject(args.golfer)
     robot = load_robot(args.robot)
     if golfer.kind != "golfer":
         raise InputError(f"GOLFER {args.golfer}: {golfer.name} is a {golfer.kind}, not a golfer")
     config = load_codegen_config(args.config or f"codegen_{robot.name}")
-    code = generate(golfer, robot, args.out, config)
+    code = generate(golfer, robot, out, config, force=args.force)
     print(f"wrote {len(code.files)} files to {code.directory} ({robot.name} emulating {golfer.name})")
     print(f"  controller: {code.step_name} (+ {code.init_name}); plant period: {code.plant_name}")
     print("  baked in:")
@@ -50,9 +62,16 @@ def run(args: argparse.Namespace) -> int:
     for line in code.parameters:
         print(f"    - {line}")
     if args.build:
-        built = build(code)
+        try:
+            built = build(code)
+        except RuntimeError as exc:  # no compiler or make (CompilerMissing), or the build failed
+            print(f"golfswing codegen: {exc}", file=sys.stderr)
+            return 1
         print(f"  built {built.sil.name}, {built.bench.name}, {built.library.name}")
     else:
         print(f"  build: make -C {code.directory}")
-    print(f"  run:   {code.directory}/gs_sil --log swing_log.csv  ({code.run_ticks} ticks)")
+    print(
+        f"  run:   {code.directory}/gs_sil --log swing_log.csv  (the {code.run_ticks}-tick swing; "
+        "exit 0 swing_complete, 1 a safe stop)"
+    )
     return 0

@@ -9,6 +9,7 @@
  */
 #define _POSIX_C_SOURCE 200809L
 
+#include <errno.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -38,30 +39,51 @@ static void stats(const char *what, int64_t *d, size_t n)
            (long long)d[(n * 99) / 100], (long long)d[0], (long long)d[n - 1], n);
 }
 
-/* The controller's inputs of one swing: the samples the loop logged. */
-static int64_t record(gs_row **rows_out)
+/* The controller's inputs of one swing: the samples the loop logged (rows: GS_RUN_TICKS). */
+static int64_t record(gs_row *rows)
 {
     gs_sil_options opt;
     gs_report rep;
     memset(&opt, 0, sizeof opt);
     opt.n_ticks = GS_RUN_TICKS;
-    opt.rows = *rows_out = calloc((size_t)GS_RUN_TICKS, sizeof(gs_row));
-    if (!opt.rows || gs_sil_run(&opt, &rep) < 0) return -1;
+    opt.rows = rows;
+    if (gs_sil_run(&opt, &rep) < 0) return -1;
     return rep.n_logged;
 }
 
+/* the replays of one swing: a whole number, 1..MAX_REPEATS (the timing arrays take 16 bytes a call) */
+#define MAX_REPEATS 100000L
+
 int main(int argc, char **argv)
 {
-    const long repeats = argc > 1 ? atol(argv[1]) : 2000;
-    gs_row *rows = NULL;
-    const int64_t n = record(&rows);
-    if (n < 1 || repeats < 1) {
+    long repeats = 2000;
+    if (argc > 2) {
+        fprintf(stderr, "usage: gs_bench [REPEATS]\n");
+        return 2;
+    }
+    if (argc == 2) {
+        char *end = NULL;
+        errno = 0;
+        repeats = (argv[1][0] >= '0' && argv[1][0] <= '9') ? strtol(argv[1], &end, 10) : 0;
+        if (end == NULL || *end != '\0' || errno == ERANGE || repeats < 1 || repeats > MAX_REPEATS) {
+            fprintf(stderr, "gs_bench: REPEATS '%s': not a whole number in 1..%ld\n", argv[1], MAX_REPEATS);
+            return 2;
+        }
+    }
+    gs_row *rows = calloc((size_t)GS_RUN_TICKS, sizeof *rows);
+    const int64_t n = rows ? record(rows) : -1;
+    if (n < 1) {
         fprintf(stderr, "gs_bench: no recorded swing\n");
+        free(rows);
         return 2;
     }
     const size_t calls = (size_t)n * (size_t)repeats;
     int64_t *dt = malloc(calls * sizeof *dt), *empty = malloc(calls * sizeof *empty);
-    if (!dt || !empty) return 2;
+    if (!dt || !empty) {
+        fprintf(stderr, "gs_bench: no memory for %zu timed calls\n", calls);
+        free(dt), free(empty), free(rows);
+        return 2;
+    }
     static const double Ts = GS_TS;
     double z[GS_NZ], z_next[GS_NZ], cmd = 0.0, tau1h;
     volatile double sink = 0.0;

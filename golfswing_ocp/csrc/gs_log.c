@@ -15,7 +15,8 @@ static void angles(const gs_row *row, double *theta, double *beta)
     GS_SENSOR_ANGLES(arg, res, iw, w, 0);
 }
 
-int gs_log_write(const char *path, const gs_row *rows, const gs_report *rep, const char *mode)
+int gs_log_write(const char *path, const gs_row *rows, const gs_report *rep, const char *mode,
+                 const char *angle_quantiser)
 {
     FILE *f = fopen(path, "w");
     if (!f) return -1;
@@ -31,6 +32,10 @@ int gs_log_write(const char *path, const gs_row *rows, const gs_report *rep, con
     fprintf(f, "# beta_counts_per_rev: %d\n", GS_BETA_COUNTS_PER_REV);
     /* tau1 of a row is the driver's torque averaged over the period that ends at the row */
     fprintf(f, "# tau1_sampling: averaged\n");
+    /* the force samples as the backend delivers them (the SIL plant: the impedance file's) */
+    fprintf(f, "# force_sampling: %s\n", GS_FORCE_SAMPLING);
+    /* theta, beta are the counts times the angle per count: their quantiser is the counters' */
+    fprintf(f, "# angle_quantiser: %s\n", angle_quantiser ? angle_quantiser : "unknown");
     fprintf(f, "# stop_reason: %s\n", gs_reason_name(rep->reason));
     fprintf(f, "# stop_code: %lld\n", (long long)rep->reason);
     fprintf(f, "# stop_tick: %lld\n", (long long)rep->stop_tick);

@@ -9,7 +9,9 @@
  * command beyond its limit, a streak of missed deadlines or an I/O error makes a safe stop:
  * from then on every tick writes command 0 with the brake, and the controller no longer runs.
  * The loop itself keeps its period to the end of the run (a watchdog of the brake, and so
- * that the timing of the whole run is measured). The log holds the ticks whose controller
+ * that the timing of the whole run is measured). The end of the swing (swing_ticks) ends the
+ * controller's work the same way, without a fault: reason GS_SWING_COMPLETE; a run shorter than
+ * the swing ends with GS_SHORT_RUN. The log holds the ticks whose controller
  * command was sent to the driver, so everything before the stop is intact.
  */
 #define _POSIX_C_SOURCE 200809L
@@ -33,7 +35,7 @@ const char *gs_reason_name(int64_t reason)
 {
     switch (reason) {
     case GS_RUNNING: return "running";
-    case GS_COMPLETED: return "completed";
+    case GS_SWING_COMPLETE: return "swing_complete";
     case GS_STOP_SENSOR_NAN: return "sensor_nan";
     case GS_STOP_SENSOR_RANGE: return "sensor_range";
     case GS_STOP_ENCODER_JUMP: return "encoder_jump";
@@ -41,6 +43,7 @@ const char *gs_reason_name(int64_t reason)
     case GS_STOP_COMMAND_LIMIT: return "command_limit";
     case GS_STOP_DEADLINE_STREAK: return "deadline_streak";
     case GS_STOP_HW_ERROR: return "hw_error";
+    case GS_SHORT_RUN: return "short_run";
     default: return "unknown";
     }
 }
@@ -193,6 +196,7 @@ int gs_loop_run(const gs_hw *hw, const gs_loop_config *cfg, gs_report *rep)
         sleep_until(cfg->sleep_ctx, release);
         const int64_t t_wake = hw->read_time_ns(hw->ctx);
         double cmd = 0.0;
+        if (k == cfg->swing_ticks) stop(rep, GS_SWING_COMPLETE, -1, k); /* the swing is over: brake */
 
         if (hw->read_sensors(hw->ctx, &s) != 0) {
             stop(rep, GS_STOP_HW_ERROR, -1, k);
@@ -227,9 +231,7 @@ int gs_loop_run(const gs_hw *hw, const gs_loop_config *cfg, gs_report *rep)
         rep->ticks_run = k + 1;
     }
     hw->write_command(hw->ctx, 0.0, 1); /* the end of every run: command 0, brake on */
-    if (rep->reason == GS_RUNNING) {
-        rep->reason = GS_COMPLETED;
-        rep->stop_tick = cfg->n_ticks;
-    }
-    return rep->reason == GS_COMPLETED ? 0 : 1;
+    if (rep->reason == GS_RUNNING) /* the ticks ran out at the swing's end, or before it */
+        stop(rep, cfg->n_ticks >= cfg->swing_ticks ? GS_SWING_COMPLETE : GS_SHORT_RUN, -1, cfg->n_ticks);
+    return (rep->reason == GS_SWING_COMPLETE || rep->reason == GS_SHORT_RUN) ? 0 : 1;
 }

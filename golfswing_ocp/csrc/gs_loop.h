@@ -6,17 +6,19 @@
 
 #include "gs_hw.h"
 
-/* Why a run ended. GS_COMPLETED: it ran its ticks; every other code is a safe stop. */
+/* Why the controller stopped commanding. GS_SWING_COMPLETE and GS_SHORT_RUN end a run without
+ * a fault; codes 1-7 are safe stops. */
 enum gs_reason {
     GS_RUNNING = -1,
-    GS_COMPLETED = 0,
+    GS_SWING_COMPLETE = 0,       /* the controller ran the whole swing (swing_ticks); then the brake */
     GS_STOP_SENSOR_NAN = 1,      /* a channel is NaN or infinite */
     GS_STOP_SENSOR_RANGE = 2,    /* a channel is outside its range */
     GS_STOP_ENCODER_JUMP = 3,    /* a counter changed faster than the robot can move */
     GS_STOP_SENSOR_STUCK = 4,    /* a channel is bit-identical while the arm is commanded to move */
     GS_STOP_COMMAND_LIMIT = 5,   /* the controller's command is beyond its limit (or NaN) */
     GS_STOP_DEADLINE_STREAK = 6, /* too many consecutive missed deadlines */
-    GS_STOP_HW_ERROR = 7         /* the hardware interface reported an I/O error */
+    GS_STOP_HW_ERROR = 7,        /* the hardware interface reported an I/O error */
+    GS_SHORT_RUN = 8             /* the run's n_ticks ended before the swing did (no fault) */
 };
 
 /* Thresholds of the safety envelope (defaults: gs_limits_default, from the problem file).
@@ -37,7 +39,7 @@ typedef struct {
 typedef struct {
     int64_t reason;          /* enum gs_reason */
     int64_t channel;         /* the offending channel (enum gs_channel) or -1 */
-    int64_t stop_tick;       /* tick of the stop (n_ticks when completed) */
+    int64_t stop_tick;       /* tick of the stop (swing_ticks at the swing's end, n_ticks if short) */
     int64_t n_logged;        /* rows in the log: ticks whose controller command was sent */
     int64_t ticks_run;       /* ticks the loop went through (it keeps braking after a stop) */
     int64_t deadline_misses; /* ticks whose command was later than deadline_ns */
@@ -52,7 +54,8 @@ typedef struct {
 } gs_row;
 
 typedef struct {
-    int64_t n_ticks;     /* ticks to run */
+    int64_t n_ticks;     /* ticks the loop runs, keeping its period (timing, and the brake's watchdog) */
+    int64_t swing_ticks; /* ticks the controller commands: the swing; from then on command 0, brake */
     int64_t period_ns;   /* the controller period */
     int64_t start_delay_ns; /* first release = read_time + this */
     const gs_limits *limits;
@@ -61,20 +64,24 @@ typedef struct {
      * passes its virtual clock here so that runs in tests are fast and deterministic. */
     void (*sleep_until)(void *ctx, int64_t t_ns);
     void *sleep_ctx;
-    gs_row *rows;        /* n_ticks rows, allocated and touched by the caller before the run */
+    gs_row *rows;        /* min(n_ticks, swing_ticks) rows, allocated and touched before the run */
     int64_t *wake_ns;    /* n_ticks: time read after each wake-up, or NULL */
     int64_t *done_ns;    /* n_ticks: time read after each command, or NULL */
     int64_t *release_ns; /* n_ticks: each release time, or NULL */
 } gs_loop_config;
 
 void gs_limits_default(gs_limits *limits);
-/* Run the loop. Returns 0 when the run completed, 1 after a safe stop. Allocates nothing. */
+/* Run the loop. Returns 0 when it ended without a fault (swing complete, or a short run), 1 after
+ * a safe stop. Allocates nothing. */
 int gs_loop_run(const gs_hw *hw, const gs_loop_config *cfg, gs_report *rep);
 /* The golfer's shoulder torque tau1h at tick k (the generated table, 0 past its end). */
 double gs_golfer_torque(int64_t k);
 const char *gs_reason_name(int64_t reason);
 const char *gs_channel_name(int64_t channel);
-/* Write the logged rows as a golfswing-log/1 CSV (SPEC 6). Returns 0, or -1 (errno set). */
-int gs_log_write(const char *path, const gs_row *rows, const gs_report *rep, const char *mode);
+/* Write the logged rows as a golfswing-log/1 CSV (SPEC 6). `angle_quantiser` is what the angle
+ * counters do: "floor" (a counter: the count below), "round" (the nearest count), or NULL for
+ * "unknown" (SPEC 6's default). Returns 0, or -1 (errno set). */
+int gs_log_write(const char *path, const gs_row *rows, const gs_report *rep, const char *mode,
+                 const char *angle_quantiser);
 
 #endif /* GS_LOOP_H */

@@ -13,6 +13,7 @@
  */
 #define _POSIX_C_SOURCE 200809L
 
+#include <errno.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -137,6 +138,7 @@ int64_t gs_sil_abi(int64_t what)
     case 4: return GS_NX;
     case 5: return GS_NP;
     case 6: return GS_NCH;
+    case 7: return GS_MAX_TICKS;
     default: return -1;
     }
 }
@@ -145,6 +147,10 @@ int gs_sil_run(const gs_sil_options *opt, gs_report *rep)
 {
     sil_state S;
     gs_limits limits;
+    if (opt->n_ticks < 1 || opt->n_ticks > GS_MAX_TICKS) { /* checked before anything is allocated */
+        errno = EINVAL;
+        return -1;
+    }
     memset(&S, 0, sizeof S);
     S.opt = opt;
     S.late_period = -1;
@@ -152,8 +158,9 @@ int gs_sil_run(const gs_sil_options *opt, gs_report *rep)
     if (opt->limits) limits = *opt->limits;
     else gs_limits_default(&limits);
 
-    /* all memory of the run, allocated and touched before the loop starts */
-    const size_t n_rows = (size_t)(opt->n_ticks > 0 ? opt->n_ticks : 1);
+    /* all memory of the run, allocated and touched before the loop starts; only the swing's
+     * ticks are logged */
+    const size_t n_rows = (size_t)(opt->n_ticks < GS_RUN_TICKS ? opt->n_ticks : GS_RUN_TICKS);
     gs_row *rows = opt->rows ? opt->rows : calloc(n_rows, sizeof *rows);
     if (!rows) return -1;
     memset(rows, 0, n_rows * sizeof *rows); /* touched: no page faults inside the loop */
@@ -161,6 +168,7 @@ int gs_sil_run(const gs_sil_options *opt, gs_report *rep)
     const gs_hw hw = {&S, sil_read_sensors, sil_write_command, sil_read_time_ns};
     const gs_loop_config cfg = {
         .n_ticks = opt->n_ticks,
+        .swing_ticks = GS_RUN_TICKS,
         .period_ns = GS_PERIOD_NS,
         .start_delay_ns = opt->realtime ? GS_PERIOD_NS : 0,
         .limits = &limits,
@@ -173,7 +181,8 @@ int gs_sil_run(const gs_sil_options *opt, gs_report *rep)
     };
     int status = gs_loop_run(&hw, &cfg, rep);
     if (opt->x_final) memcpy(opt->x_final, S.x, sizeof S.x);
-    if (opt->log_path && gs_log_write(opt->log_path, rows, rep, opt->realtime ? "sil, real time" : "sil, virtual clock") != 0)
+    if (opt->log_path && gs_log_write(opt->log_path, rows, rep, opt->realtime ? "sil, real time" : "sil, virtual clock",
+                                      GS_SIL_ANGLE_QUANTISER) != 0)
         status = -1;
     if (!opt->rows) free(rows);
     return status;

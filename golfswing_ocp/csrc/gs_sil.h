@@ -24,7 +24,7 @@ typedef struct {
 /* A software-in-the-loop run. Every pointer may be NULL (noise off, no lateness, no faults,
  * the robot's baked parameter vector, the problem file's limits, no log file, no timing). */
 typedef struct {
-    int64_t n_ticks;
+    int64_t n_ticks;         /* 1..GS_MAX_TICKS; the controller runs the first GS_RUN_TICKS of them */
     int64_t realtime;        /* 1: sleep on CLOCK_MONOTONIC; 0: virtual clock, no sleeping */
     const double *noise;     /* 3 per tick (Fn, TX, TY), added to the force samples */
     int64_t n_noise;         /* ticks of noise given */
@@ -39,10 +39,11 @@ typedef struct {
     int64_t *done_ns;
     int64_t *release_ns;
     double *x_final;         /* GS_NX: the plant state at the end */
-    gs_row *rows;            /* n_ticks log rows; NULL: allocated (before the loop) and freed */
+    gs_row *rows;            /* min(n_ticks, GS_RUN_TICKS) log rows; NULL: allocated (before the loop), freed */
 } gs_sil_options;
 
-/* Run the loop on the plant. Returns 0 (completed), 1 (safe stop), -1 (no memory / log I/O). */
+/* Run the loop on the plant. Returns 0 (swing complete, or a short run), 1 (safe stop), -1 (n_ticks
+ * outside 1..GS_MAX_TICKS, no memory, or the log's I/O; errno set). */
 int gs_sil_run(const gs_sil_options *opt, gs_report *rep);
 /* Sizes the Python loader checks against its own view of the build. */
 int64_t gs_sil_abi(int64_t what);
