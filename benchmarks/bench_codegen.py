@@ -12,9 +12,10 @@ Reported:
   the work per tick (command written - wake), deadline misses. Run once as a normal process
   and, where permitted, once with ``--mlock --fifo 80 --cpu 1`` (mlockall, SCHED_FIFO, pinned).
 
-The loop runs 2 s, but the swing reaches the ball in 0.39 s; the arm then runs out of its range
-(360 deg) and the envelope makes a safe stop: from then on the loop keeps its period, braking.
-No PREEMPT_RT here, 2 cores shared with other jobs: the load average is printed.
+The loop runs 2 s; the controller runs the 0.45 s swing of ``codegen_R.toml`` (``swing_complete``)
+and the loop then keeps its period, braking, to the end. A run that ends in a safe stop instead
+(a streak of missed deadlines on a loaded machine) says so in its ``stop`` field. No PREEMPT_RT
+here, 2 cores shared with other jobs: the load average is printed.
 
 Run: ``python benchmarks/bench_codegen.py [--repeats 2000] [--ticks 2000] [--json]``.
 """
@@ -86,7 +87,7 @@ def loop_timing(sil: Path, ticks: int, extra: list[str]) -> dict:
              "--timing", str(timing), *extra],
             capture_output=True, text=True,
         )  # fmt: skip
-        if res.returncode not in (0, 1):  # 1: a safe stop, which the run is expected to make
+        if res.returncode not in (0, 1):  # 0: the swing completed; 1: a safe stop (still timed)
             return {"refused": res.stderr.strip()}
         rel, wake, done = np.loadtxt(timing, delimiter=",", skiprows=1, dtype=np.int64).T
     latency = (wake - rel) / 1e3
