@@ -414,7 +414,8 @@ def test_regenerating_removes_the_earlier_golfers_build_products(tmp_path, workd
     for name in products:  # as `make` and `make sanitize` leave them
         (out / name).write_bytes(b"built for H1\n")
     marker = out / MARKER  # an older generation's source that this one no longer writes
-    marker.write_text(marker.read_text() + "gs_retired.c\n")
+    (tmp_path / "victim.txt").write_text("outside the project\n")  # a marker names no path outside
+    marker.write_text(marker.read_text() + "gs_retired.c\n../victim.txt\n")
     (out / "gs_retired.c").write_text("/* H1 */\n")
     (out / "swing_log.csv").write_text("the user's log of H1\n")  # not codegen's: kept
     before = snapshot(tmp_path)
@@ -436,12 +437,11 @@ def test_codegen_out_that_is_a_file_or_cannot_be_created(tmp_path, workdir, wher
     afile.write_text("a user's file\n")
     out = afile if where == "file" else afile / "sub"
     before = snapshot(tmp_path)
-    t0 = time.monotonic()
-    err = assert_clean_failure(run_cli("codegen", "H1", "--out", out, cwd=workdir), match=message)
-    assert err.startswith("golfswing") or "--out" in err
-    assert len(err.strip().splitlines()) == 1
+    proc = run_cli("codegen", "H1", "--out", out, cwd=workdir)
+    err = assert_clean_failure(proc, match=message)
+    assert f"--out {out}" in err and len(err.strip().splitlines()) == 1
+    assert proc.stdout == ""  # refused before the work: nothing generated, nothing printed
     assert changed(before, snapshot(tmp_path)) == []
-    assert time.monotonic() - t0 < 60  # refused before the work, not after it (a generous bound)
 
 
 # --------------------------------------------------------------------------------------------
@@ -550,7 +550,7 @@ def sanitizer_missing(tmp) -> str | None:
     return None
 
 
-def test_sil_and_its_fault_cases_run_clean_under_sanitizers(built, tmp_path, workdir):
+def test_sil_and_its_fault_cases_run_clean_under_sanitizers(built, lib, tmp_path, workdir):
     why = sanitizer_missing(tmp_path)
     if why:
         pytest.skip(why)
@@ -571,7 +571,7 @@ def test_sil_and_its_fault_cases_run_clean_under_sanitizers(built, tmp_path, wor
         (["--fault", "stuck:theta_counts:150", "--log", "f5.csv"], 1, "sensor_stuck"),
         (["--fault", "io_error:TX:120", "--log", "f6.csv"], 1, "hw_error"),
         (["--realtime", "--ticks", "20", "--log", "rt.csv", "--timing", "rt.txt"], None, "wake-up latency"),
-        *((["--log", "bad.csv", *args], 2, message) for args, message in bad_options(3_600_000)[:8]),
+        *((["--log", "bad.csv", *args], 2, message) for args, message in bad_options(lib.max_ticks)[:8]),
         (["--log", "missing/x.csv"], 2, "does not exist"),
         (["--log", "clean.csv"], 2, "the file exists"),
     ]

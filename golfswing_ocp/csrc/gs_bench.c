@@ -51,8 +51,9 @@ static int64_t record(gs_row *rows)
     return rep.n_logged;
 }
 
-/* the replays of one swing: a whole number, 1..MAX_REPEATS (the timing arrays take 16 bytes a call) */
-#define MAX_REPEATS 100000L
+/* the replays of one swing: a whole number, 1..MAX_REPEATS (16 bytes of timing a call: 144 MB
+ * for a 450-tick swing at the most) */
+#define MAX_REPEATS 20000L
 
 int main(int argc, char **argv)
 {

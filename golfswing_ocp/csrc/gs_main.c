@@ -323,7 +323,9 @@ int main(int argc, char **argv)
     cli_args a;
     if (parse_args(argc, argv, &a) != 0) return 2;
     if (a.help) {
-        printf("%s", usage);
+        printf("%sthe swing: %d ticks; --ticks N: 1..%d (GS_MAX_TICKS); exit 0 swing_complete or short_run, "
+               "1 a safe stop, 2 bad usage\n",
+               usage, GS_RUN_TICKS, GS_MAX_TICKS);
         return 0;
     }
     /* the run's memory, before the set-up locks it (n_ticks is at most GS_MAX_TICKS) */
