@@ -13,9 +13,13 @@
   envelope (``gs_loop.c``), the hardware interface (``gs_hw.h``), the software-in-the-loop
   backend (``gs_sil.c``), the log writer (``gs_log.c``), the program ``gs_sil``
   (``gs_main.c``) and the step benchmark ``gs_bench`` (``gs_bench.c``);
-- a ``Makefile`` for the system C compiler (``-O3``, warnings on, ``-Werror`` on the harness);
+- a ``Makefile`` for the system C compiler (``-O3``, warnings on, ``-Werror`` on the harness;
+  ``make sanitize``: ``gs_sil_san`` under AddressSanitizer and UndefinedBehaviorSanitizer);
 - a ``README.md``: the files, how to build and run, what is baked in and what is passed as a
-  parameter vector (and why), what a robot's hardware interface implements, the stop reasons.
+  parameter vector (and why), what a robot's hardware interface implements, the stop reasons;
+- a marker (:data:`MARKER`) listing those files: :func:`generate` writes only into a new or
+  empty folder or one it wrote (unless forced), and regenerating removes the earlier files,
+  programs and objects.
 
 What is baked in, and what is a parameter vector:
 
@@ -975,6 +979,12 @@ class SilRun:
     wake_ns: np.ndarray = field(repr=False)
     done_ns: np.ndarray = field(repr=False)
     x_final: np.ndarray = field(repr=False)
+
+    @property
+    def safe_stop(self) -> bool:
+        """The envelope stopped the run (``gs_sil`` exits 1); else the swing completed or the
+        run was shorter than the swing."""
+        return self.reason not in CLEAN_ENDS
 
 
 def _pointer(a: np.ndarray | None, ctype: type) -> ctypes._Pointer | None:

@@ -193,7 +193,7 @@ def check_safe_stop(res, log_path, cols, *, reason, tick, channel, logged, match
     """The stop and its report; the log has ``logged`` rows, the first ``matched`` of them (all by
     default) equal to the fault-free Python closed loop."""
     assert (res.reason, res.stop_tick, res.channel) == (reason, tick, channel)
-    assert res.code == REASONS[reason]
+    assert res.code == REASONS[reason] and res.safe_stop
     assert res.ticks_run == cols["t"].size  # the loop kept its period, braking, to the end
     assert abs(res.x_final[4]) < 0.05 * np.max(np.abs(cols["omega_ref"]))  # command 0: the arm has stopped
     log = read_log(log_path)
@@ -515,10 +515,12 @@ def test_gs_sil_ends_cleanly_at_the_end_of_the_swing(built, lib, workdir):
     res = lib.run(2000)
     assert (res.reason, res.code, res.stop_tick, res.n_logged, res.ticks_run) == ("swing_complete", 0, swing,
                                                                                   swing, 2000)  # fmt: skip
+    assert not res.safe_stop
     peak = np.max(np.abs(log["omega_ref"]))
     assert abs(res.x_final[4]) < 1e-3 * peak  # braked after the swing: the arm is at rest
     short = lib.run(100)
     assert (short.reason, short.code, short.stop_tick) == ("short_run", REASONS["short_run"], 100)
+    assert not short.safe_stop
     with pytest.raises(InputError, match="GS_MAX_TICKS"):  # refused before anything is allocated
         lib.run(lib.max_ticks + 1)
 
