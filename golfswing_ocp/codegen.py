@@ -728,12 +728,16 @@ def check_project_dir(out_dir: str | Path, *, force: bool = False) -> tuple[str,
 
     Raises
     ------
-    InputError : ``out_dir`` is a file, or a non-empty folder that codegen did not write.
+    InputError : ``out_dir`` is a file or under one, or a non-empty folder that codegen did not
+        write.
     """
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a directory")
     if not out.is_dir():
+        ancestor = next(p for p in out.absolute().parents if p.exists())
+        if not ancestor.is_dir():
+            raise InputError(f"{out}: cannot be created ({ancestor} is not a directory)")
         return ()
     marked = _marked_files(out)
     if marked is not None:

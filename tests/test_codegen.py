@@ -441,6 +441,8 @@ def test_codegen_out_that_is_a_file_or_cannot_be_created(tmp_path, workdir, wher
     err = assert_clean_failure(proc, match=message)
     assert f"--out {out}" in err and len(err.strip().splitlines()) == 1
     assert proc.stdout == ""  # refused before the work: nothing generated, nothing printed
+    with pytest.raises(InputError, match="directory"):  # the library checks before its work too
+        generate(load_subject("H1"), load_subject("R"), out)
     assert changed(before, snapshot(tmp_path)) == []
 
 
