@@ -588,6 +588,12 @@ def test_sil_and_its_fault_cases_run_clean_under_sanitizers(built, lib, tmp_path
         assert says in out, f"{args}:\n{out}"
     assert not (workdir / "bad.csv").exists()
     assert read_log(workdir / "f3.csv").meta["stop_reason"] == "encoder_jump"
+    # the sanitized program computes the swing the -O3 one does (both -ffp-contract=off)
+    assert gs_sil(built, "--log", "o3.csv", cwd=workdir).returncode == 0
+    san, o3 = read_log(workdir / "clean.csv"), read_log(workdir / "o3.csv")
+    assert san.n == o3.n == built.code.run_ticks
+    for name in LOG_COLUMNS:
+        np.testing.assert_allclose(san[name], o3[name], rtol=0, atol=TOL, err_msg=name)
 
 
 # --------------------------------------------------------------------------------------------
