@@ -683,7 +683,7 @@ resolver and encoder counts, the load cell, TX and TY of the 6-D sensor averaged
 before the sample, and the driver's torque monitor), `write_command` (the velocity command in
 rad/s, and the brake flag), `read_time_ns` (CLOCK_MONOTONIC). None of them may block, allocate or
 take a lock. Then, as `gs_sil_run` in `gs_sil.c` does: allocate and touch the log rows
-(`gs_row[n_ticks]`), `gs_limits_default`, `gs_loop_run` with `period_ns = GS_PERIOD_NS` and
+(`gs_row[GS_RUN_TICKS]`: the swing), `gs_limits_default`, `gs_loop_run` with `period_ns = GS_PERIOD_NS` and
 `sleep_until = NULL` (the loop sleeps with `clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`),
 `swing_ticks = GS_RUN_TICKS`, and `gs_log_write` after the run, with your counters' quantiser
 (`"floor"` or `"round"`; NULL writes `angle_quantiser: unknown`). Lock memory (`mlockall`), run
