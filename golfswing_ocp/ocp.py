@@ -312,7 +312,8 @@ def load_problem(path: str | Path) -> OcpProblem:
     path = Path(path)
     text, data = read_toml(path)
     top = _OcpReader(path, text, data)
-    name = top.string("name")
+    top.expect_kind("an OCP problem")
+    name = top.stem("name")  # the output files are <name>.csv and <name>.json
     top.string("description")
     subject = _resolve_subject(top, path)
 

@@ -32,6 +32,7 @@ __all__ = [
     "TorqueProfile",
     "Wrist",
     "find_problem",
+    "kind_of",
     "line_of",
     "load_club",
     "load_subject",
@@ -66,8 +67,12 @@ def problems_dir() -> Path:
 def find_problem(name_or_path: str | Path) -> Path:
     """Resolve ``'H1'``, ``'H1.toml'`` or a path to an existing problem file."""
     p = Path(name_or_path)
+    if p.is_dir():
+        raise ProblemFileError(p, "", "is a directory, not a problem file (give a .toml file in it)")
     if p.suffix == ".toml" and p.is_file():
         return p
+    if p.is_file():
+        raise ProblemFileError(p, "", "is not a TOML problem file (problem files end in .toml)")
     stem = p.name if p.suffix == ".toml" else f"{p.name}.toml"
     candidate = problems_dir() / stem
     if candidate.is_file():
@@ -79,8 +84,26 @@ def find_problem(name_or_path: str | Path) -> Path:
 def _is_subject_file(path: Path) -> bool:
     try:
         return tomllib.loads(path.read_text(encoding="utf-8")).get("kind") in ("robot", "golfer")
-    except (OSError, tomllib.TOMLDecodeError):
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
         return False
+
+
+#: How each kind of problem file is recognised by its top level (keys every file of that kind
+#: must have), so that a file given to the wrong command is named for what it is.
+_FILE_KINDS: dict[str, Any] = {
+    "a subject file": lambda d: d.get("kind") in ("robot", "golfer"),
+    "a club file": lambda d: {"grip", "shaft", "head"} <= d.keys(),
+    "an OCP problem": lambda d: {"horizon", "grid", "torque"} <= d.keys(),
+    "a sweep file": lambda d: {"axes", "job"} <= d.keys(),
+    "a codegen target file": lambda d: {"deadline", "safety"} <= d.keys(),
+    "an impedance settings file": lambda d: {"robot", "driver"} <= d.keys(),
+    "an identification settings file": lambda d: "fit" in d,
+}
+
+
+def kind_of(data: dict[str, Any]) -> str | None:
+    """The kind of problem file ``data`` (parsed TOML) looks like ("a subject file", ...), or None."""
+    return next((kind for kind, looks in _FILE_KINDS.items() if looks(data)), None)
 
 
 # --------------------------------------------------------------------------------------------
@@ -98,6 +121,9 @@ def line_of(text: str, table: str, key: str) -> int | None:
         if current == table and re.match(rf"{re.escape(key)}\s*=", line):
             return i
     return None
+
+
+_STEM = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]{0,99}")
 
 
 class TableReader:
@@ -201,6 +227,26 @@ class TableReader:
             raise self.error(key, f"must be one of {list(choices)}, got {v!r}")
         return v
 
+    def stem(self, key: str) -> str:
+        """A name that becomes a file or folder name: a plain stem, never a path.
+
+        Letters, digits, ``_``, ``-`` and ``.`` (not first), at most 100 characters; so a name can
+        neither climb out of the output directory (``../x``) nor point elsewhere (``/x``).
+        """
+        v = self.string(key)
+        if not _STEM.fullmatch(v):
+            raise self.error(
+                key, "must be a plain file-name stem (letters, digits, '_', '-', '.' not first; "
+                f"no folders, at most 100 characters), got {v!r}",
+            )  # fmt: skip
+        return v
+
+    def expect_kind(self, kind: str) -> None:
+        """Refuse a file of another kind (``kind`` as in :func:`kind_of`: "an OCP problem", ...)."""
+        found = kind_of(self.data)
+        if found is not None and found != kind:
+            raise ProblemFileError(self.path, "", f"this is {found}, not {kind}")
+
     def finish(self) -> None:
         unknown = [k for k in self.data if k not in self.used]
         if unknown:
@@ -208,16 +254,29 @@ class TableReader:
 
 
 def read_toml(path: Path) -> tuple[str, dict[str, Any]]:
-    """The text and the parsed tables of a TOML file; any defect is a ProblemFileError."""
+    """The text and the parsed tables of a TOML file; any defect is a ProblemFileError.
+
+    The file is UTF-8 (TOML's encoding); a byte-order mark, which some editors write, is skipped.
+    """
+    if path.is_dir():
+        raise ProblemFileError(path, "", "is a directory, not a problem file (give a .toml file in it)")
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = path.read_bytes()
     except OSError as exc:
         raise ProblemFileError(path, "", f"cannot read: {exc.strerror}") from exc
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise ProblemFileError(
+            path, "", f"not a TOML problem file: byte 0x{raw[exc.start]:02x} is not UTF-8 text", line
+        ) from None
     try:
         return text, tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         m = re.search(r"line (\d+)", str(exc))
-        raise ProblemFileError(path, "", f"not valid TOML: {exc}", int(m.group(1)) if m else None) from exc
+        what = "not valid TOML" if path.suffix == ".toml" else "not a TOML problem file (they end in .toml)"
+        raise ProblemFileError(path, "", f"{what}: {exc}", int(m.group(1)) if m else None) from exc
 
 
 # --------------------------------------------------------------------------------------------
@@ -342,6 +401,7 @@ def load_club(path: str | Path) -> Club:
     path = Path(path)
     text, data = read_toml(path)
     top = TableReader(path, text, data)
+    top.expect_kind("a club file")
     name = top.string("name")
     g, s, h, n = top.sub("grip"), top.sub("shaft"), top.sub("head"), top.sub("sensor")
     frac = g.number("com_fraction", positive=True)
@@ -373,6 +433,7 @@ def load_subject(name_or_path: str | Path) -> Subject:
     path = find_problem(name_or_path)
     text, data = read_toml(path)
     top = TableReader(path, text, data)
+    top.expect_kind("a subject file")
     name = top.string("name")
     kind = top.string("kind", ("robot", "golfer"))
     club_ref = top.string("club")

@@ -352,7 +352,8 @@ def load_sweep(path: str | Path) -> Sweep:
     path = Path(path)
     text, data = read_toml(path)
     top = _SweepReader(path, text, data)
-    name = top.string("name")
+    top.expect_kind("a sweep file")
+    name = top.stem("name")  # the default results folder is out/sweeps/<name>
     top.string("description")
     base = load_subject(_resolve(path, top.string("subject"), top, "subject"))
     if top.has("club"):  # another base club than the subject's own

@@ -13,7 +13,17 @@ from typing import Any
 from ..errors import InputError
 from ..params import Subject, load_subject
 
-__all__ = ["emit_json", "load_robot", "output_dir", "output_file", "positive_float"]
+__all__ = [
+    "add_force",
+    "add_plot",
+    "emit_json",
+    "load_robot",
+    "output_dir",
+    "output_file",
+    "plot_file",
+    "positive_float",
+    "wrote",
+]
 
 
 def positive_float(text: str) -> float:
@@ -79,3 +89,47 @@ def output_file(path: str | Path, *, option: str, force: bool = False) -> Path:
     if out.exists() and not force:
         raise InputError(f"{option} {out}: the file exists (give --force to replace it)")
     return out
+
+
+def add_plot(parser: argparse.ArgumentParser, what: str) -> None:
+    """The ``--plot FILE|DIR/`` option (``what`` the figure shows) and the ``--force`` it needs."""
+    parser.add_argument(
+        "--plot", metavar="FILE", help=f"write {what}; the format follows the extension (.png, .pdf, "
+        ".svg ...); DIR/ writes a default name into DIR",
+    )  # fmt: skip
+    add_force(parser)
+
+
+def add_force(parser: argparse.ArgumentParser) -> None:
+    """``--force``: replace files that exist (without it, an existing file is refused)."""
+    parser.add_argument("--force", action="store_true", help="replace output files that already exist")
+
+
+def plot_file(arg: str | None, *, default_name: str, force: bool = False) -> Path | None:
+    """Check a ``--plot`` argument before any work; the figure's path, or None without ``--plot``.
+
+    ``DIR/`` (or an existing folder) means ``DIR/default_name``; the folder must exist, the
+    extension must be a format matplotlib writes, and an existing file needs ``force``.
+    """
+    if arg is None:
+        return None
+    path = Path(arg)
+    if arg.endswith(("/", os.sep)) or path.is_dir():
+        if not path.is_dir():
+            raise InputError(f"--plot {arg}: the folder {path} does not exist")
+        path = path / default_name
+    from matplotlib.backend_bases import FigureCanvasBase  # only when a figure is asked for
+
+    formats = FigureCanvasBase.get_supported_filetypes()
+    ext = path.suffix.lower().lstrip(".")
+    if ext not in formats:
+        given = f"'.{ext}' is not a figure format" if ext else "no extension"
+        raise InputError(
+            f"--plot {arg}: {given}; use one of {', '.join('.' + f for f in sorted(formats))} or DIR/"
+        )
+    return output_file(path, option="--plot", force=force)
+
+
+def wrote(path: Path | str, *, json_mode: bool = False) -> None:
+    """Say which file a command wrote: on stdout, or on stderr when stdout is one JSON object."""
+    print(f"wrote {path}", file=sys.stderr if json_mode else sys.stdout)

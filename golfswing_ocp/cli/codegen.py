@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..codegen import build, generate, load_codegen_config
 from ..errors import InputError
 from ..params import load_subject
 from ._common import load_robot
@@ -35,6 +34,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..codegen import build, generate, load_codegen_config  # heavy: not for --help
+
     golfer = load_subject(args.golfer)
     robot = load_robot(args.robot)
     if golfer.kind != "golfer":

@@ -5,9 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..impedance import emulation_report, load_impedance_config, with_options
 from ..params import load_subject
-from ._common import emit_json, load_robot
+from ._common import add_plot, emit_json, load_robot, plot_file, wrote
 
 #: The numbers printed without --json, in order.
 TEXT_KEYS = (
@@ -48,29 +47,33 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     p.add_argument("--json", action="store_true", help="print the comparison as JSON")
-    p.add_argument(
-        "--plot", type=Path, metavar="FILE", help="write the error curves (PNG, Figs. 12-14 style)"
-    )
+    add_plot(p, "the error curves (Figs. 12-14 style)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..impedance import emulation_report, load_impedance_config, with_options
+
     golfer = load_subject(args.golfer)
     robot = load_robot(args.robot)
     config = with_options(
         load_impedance_config(f"impedance_{robot.name}"), friction_compensation=args.friction_comp
     )
+    name = Path(golfer.source or golfer.name).stem
+    plot = plot_file(args.plot, default_name=f"impedance_errors_{name}.png", force=args.force)
     summary, curves = emulation_report(golfer, robot, config, noise=args.noise, seed=args.seed)
-    if args.plot:
+    if plot is not None:
         from ..plots.impedance import error_figure
 
-        error_figure(golfer.name, {label_of(summary): curves["errors"]}, args.plot)
+        error_figure(golfer.name, {label_of(summary): curves["errors"]}, plot)
     if args.json:
         emit_json(summary)
     else:
         print(f"{robot.name} emulating {golfer.name} ({label_of(summary)})")
         for key, text in TEXT_KEYS:
             print(f"  {text:<40s} {summary[key]:10.4f}")
+    if plot is not None:
+        wrote(plot, json_mode=args.json)
     return 0
 
 

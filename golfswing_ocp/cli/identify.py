@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from ..identify import SwingFit, identify_swing, load_identify_settings
-from ..logs import read_log
-from ._common import emit_json
+from ._common import add_plot, emit_json, plot_file, wrote
+
+if TYPE_CHECKING:
+    from ..identify import SwingFit
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -15,7 +17,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "identify",
         help="identify damping (c, d1, d2, ...) from a swing log",
         description="Output-error least squares over a logged swing (golfswing-log/1), multiple "
-        "shooting on the model graph, with standard errors, 95 %% intervals, correlations and "
+        "shooting on the model graph, with standard errors, 95 % intervals, correlations and "
         "an identifiability verdict.",
     )
     p.add_argument("log", type=Path, help="a golfswing-log/1 swing log (CSV)")
@@ -25,7 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--backend", choices=("vm", "compiled"), default="vm", help="CasADi VM or generated C")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
-    p.add_argument("--plot", type=Path, metavar="FILE", help="write measured vs fitted channels (PNG)")
+    add_plot(p, "measured vs fitted channels")
     p.set_defaults(func=run)
 
 
@@ -65,17 +67,23 @@ def _text(fit: SwingFit) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..identify import identify_swing, load_identify_settings
+    from ..logs import read_log
+
+    plot = plot_file(args.plot, default_name=f"identify_{args.log.stem}.png", force=args.force)
     settings = load_identify_settings(args.settings)
     if args.params is not None:
         settings = settings.with_params(args.params.split(","))
     log = read_log(args.log)
     fit = identify_swing(log, settings, backend=args.backend)
-    if args.plot:
+    if plot is not None:
         from ..plots.identify import swing_fit_figure
 
-        swing_fit_figure(fit, args.plot)
+        swing_fit_figure(fit, plot)
     if args.json:
         emit_json(fit.as_dict())
     else:
         print(_text(fit))
+    if plot is not None:
+        wrote(plot, json_mode=args.json)
     return 0

@@ -5,11 +5,18 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..errors import InputError
-from ..ocp import OcpProblem, flex_study, load_problem, load_warm_start, solve
+from ._common import add_plot, output_dir, output_file, plot_file, wrote
+
+if TYPE_CHECKING:
+    from ..ocp import OcpProblem
 
 __all__ = ["register"]
+
+#: Where results go without --out: under the git-ignored out/, like the other commands.
+DEFAULT_OUT = Path("out") / "ocp"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -18,15 +25,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="optimal shoulder torque by multiple shooting (IPOPT), verified by re-simulation",
         description="Solve an OCP problem file (problems/ocp/*.toml), re-simulate the optimal torque "
         "with the hard-law simulator and save the result (CSV of node trajectories + JSON summary "
-        "with the warm start). A failed or unverified solve exits with code 2.",
+        "with the warm start) into --out. A failed or unverified solve exits with code 2.",
     )
     p.add_argument("problem", help="OCP problem file, e.g. problems/ocp/R_max_head_speed.toml")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--plot", metavar="FILE", help="write a figure of the verified solution")
+    add_plot(p, "a figure of the verified solution")
     p.add_argument("--warm-start", metavar="FILE", help="a result JSON saved by an earlier run")
     p.add_argument(
-        "--out", metavar="DIR", default=".", help="directory for <name>.csv and <name>.json (default .)"
-    )
+        "--out", metavar="DIR", type=Path, default=DEFAULT_OUT,
+        help=f"directory for <name>.csv and <name>.json (default {DEFAULT_OUT}; created if missing)",
+    )  # fmt: skip
     p.add_argument(
         "--flex-study",
         action="store_true",
@@ -36,23 +44,36 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run)
 
 
+def _outputs(args: argparse.Namespace, stem: str) -> Path | None:
+    """Check every path the solve will write, before it starts: the --plot path or None."""
+    out = output_dir(args.out)
+    for suffix in (".csv", ".json"):
+        output_file(out / f"{stem}{suffix}", option="--out", force=args.force)
+    return plot_file(args.plot, default_name=f"{stem}.png", force=args.force)
+
+
 def _run(args: argparse.Namespace) -> int:
+    from ..ocp import load_problem, load_warm_start, solve
+
     problem = load_problem(args.problem)
     if args.flex_study:
         return _run_flex_study(problem, args)
     warm = load_warm_start(args.warm_start) if args.warm_start else None
+    plot = _outputs(args, problem.name)
     result = solve(problem, warm_start=warm)  # raises OcpError (exit 2) on failure
-    csv_path, json_path = result.save(Path(args.out))
+    csv_path, json_path = result.save(args.out)
     summary = result.summary() | {"csv": str(csv_path), "json": str(json_path)}
-    if args.plot:
+    if plot is not None:
         from ..plots.ocp import plot_solution
 
-        plot_solution(result, args.plot)
-        summary["plot"] = args.plot
+        plot_solution(result, plot)
+        summary["plot"] = str(plot)
     if args.json:
         print(json.dumps(summary, indent=1))
     else:
         _print_text(summary)
+    if plot is not None:
+        wrote(plot, json_mode=args.json)
     return 0
 
 
@@ -70,23 +91,28 @@ def _print_text(s: dict) -> None:
 
 
 def _run_flex_study(problem: OcpProblem, args: argparse.Namespace) -> int:
+    from ..ocp import flex_study
+
     if args.warm_start:
         raise InputError("--flex-study warm-starts along its own sweep; drop --warm-start")
+    plot = _outputs(args, f"{problem.name}_flex_study")
     study = flex_study(problem)  # every solve verified; a failure raises OcpError (exit 2)
-    csv_path, json_path = study.save(Path(args.out))
+    csv_path, json_path = study.save(args.out)
     summary = study.summary() | {"csv": str(csv_path), "json": str(json_path)}
-    if args.plot:
+    if plot is not None:
         from ..plots.ocp import plot_ei_sweep
 
-        plot_ei_sweep(study.sweeps, study.optima, args.plot)
-        summary["plot"] = args.plot
+        plot_ei_sweep(study.sweeps, study.optima, plot)
+        summary["plot"] = str(plot)
     if args.json:
         print(json.dumps(summary, indent=1))
-        return 0
-    for name, sweep in study.sweeps.items():
-        best = study.optima[name]
-        line = ", ".join(f"{r.EI:g}: {r.resim_head_speed:.3f}" for r in sweep)
-        print(f"{name}: co-optimised EI {best.EI:.4g} N m^2 -> {best.head_speed:.3f} m/s "
-              f"(re-simulated {best.resim_head_speed:.3f}); sweep EI [N m^2]: v [m/s] {line}")  # fmt: skip
-    print(f"saved {csv_path} and {json_path}")
+    else:
+        for name, sweep in study.sweeps.items():
+            best = study.optima[name]
+            line = ", ".join(f"{r.EI:g}: {r.resim_head_speed:.3f}" for r in sweep)
+            print(f"{name}: co-optimised EI {best.EI:.4g} N m^2 -> {best.head_speed:.3f} m/s (re-simulated "
+                  f"{best.resim_head_speed:.3f}); sweep EI [N m^2]: v [m/s] {line}")  # fmt: skip
+        print(f"saved {csv_path} and {json_path}")
+    if plot is not None:
+        wrote(plot, json_mode=args.json)
     return 0

@@ -6,8 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from ..paper import GOLFERS, SUBJECTS, fig11_observation, format_table, simulate_cases, summary_table
-from ..params import load_subject
+from ._common import output_dir
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -17,15 +16,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Simulate R and H1-H3 and write Figs. 10-11, swing pictures and the summary table; "
         "run the impedance-controlled robot emulating H1-H3 and write Figs. 12-14 and their error table.",
     )
-    p.add_argument("--out", type=Path, default=Path("out"), help="output directory (default ./out)")
+    p.add_argument(
+        "--out", type=Path, default=Path("out"), help="output directory, created if missing (default ./out)"
+    )
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..paper import GOLFERS, SUBJECTS, fig11_observation, format_table, simulate_cases, summary_table
+    from ..params import load_subject
     from ..plots import impedance, swing
 
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(args.out)
     subjects = {n: load_subject(n) for n in SUBJECTS}
     results = simulate_cases(SUBJECTS)
     written = [

@@ -6,18 +6,12 @@ import argparse
 import sys
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from ..logs import read_log
-from ..ringdown import (
-    NonUniformSamplingWarning,
-    RingdownFit,
-    identify_ringdown,
-    load_ringdown_settings,
-    log_club,
-    modal_damping,
-    resolve_club,
-)
-from ._common import emit_json
+from ._common import add_plot, emit_json, plot_file, wrote
+
+if TYPE_CHECKING:
+    from ..ringdown import RingdownFit
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -36,7 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--settings", default="identify_ringdown", help="settings problem file (default: identify_ringdown)"
     )
     p.add_argument("--json", action="store_true", help="print the result as JSON")
-    p.add_argument("--plot", type=Path, metavar="FILE", help="write the fit and its residual (PNG)")
+    add_plot(p, "the fit and its residual")
     p.set_defaults(func=run)
 
 
@@ -66,6 +60,17 @@ def _text(fit: RingdownFit, model: dict | None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..logs import read_log
+    from ..ringdown import (
+        NonUniformSamplingWarning,
+        identify_ringdown,
+        load_ringdown_settings,
+        log_club,
+        modal_damping,
+        resolve_club,
+    )
+
+    plot = plot_file(args.plot, default_name=f"ringdown_{args.log.stem}.png", force=args.force)
     settings = load_ringdown_settings(args.settings)
     log = read_log(args.log)
     with warnings.catch_warnings(record=True) as caught:
@@ -75,12 +80,14 @@ def run(args: argparse.Namespace) -> int:
         print(f"warning: {w.message}", file=sys.stderr)
     club = resolve_club(args.club) if args.club is not None else log_club(log)
     model = modal_damping(fit, club) if club is not None else None
-    if args.plot:
+    if plot is not None:
         from ..plots.identify import ringdown_figure
 
-        ringdown_figure(fit, args.plot)
+        ringdown_figure(fit, plot)
     if args.json:
         emit_json(fit.as_dict() | ({"model": model} if model is not None else {}))
     else:
         print(_text(fit, model))
+    if plot is not None:
+        wrote(plot, json_mode=args.json)
     return 0

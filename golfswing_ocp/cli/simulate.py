@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..errors import InputError
-from ..paper import format_table
-from ..params import ProblemFileError, Subject, TorqueProfile, load_subject
-from ..simulate import simulate
-from ._common import emit_json, positive_float
+from ..params import ProblemFileError, load_subject
+from ._common import add_plot, emit_json, plot_file, positive_float, wrote
+
+if TYPE_CHECKING:
+    from ..params import Subject, TorqueProfile
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -29,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--t-max", type=positive_float, help="horizon in s (default: the subject's t_max_s)")
     p.add_argument("--backend", choices=("vm", "compiled"), default="vm", help="CasADi VM or generated C")
     p.add_argument("--json", action="store_true", help="print the impact summary as JSON")
-    p.add_argument("--plot", type=Path, metavar="FILE", help="write a stroboscopic swing picture (PNG)")
+    add_plot(p, "a stroboscopic swing picture")
     p.set_defaults(func=run)
 
 
@@ -48,15 +50,22 @@ def torque_from(arg: str | None, subject: Subject) -> TorqueProfile:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..paper import format_table
+    from ..simulate import simulate
+
     subject = load_subject(args.subject)
     torque = torque_from(args.torque, subject)
+    plot = plot_file(args.plot, default_name=f"swing_{Path(subject.source or subject.name).stem}.png",
+                     force=args.force)  # fmt: skip
     result = simulate(subject, torque=torque, dt=args.dt, t_max=args.t_max, backend=args.backend)
-    if args.plot:
+    if plot is not None:
         from ..plots.swing import stroboscope
 
-        stroboscope(subject, result, args.plot)
+        stroboscope(subject, result, plot)
     if args.json:
         emit_json(result.summary())
     else:
         print(format_table([result.summary()]))
+    if plot is not None:
+        wrote(plot, json_mode=args.json)
     return 0

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError
+from ._common import output_dir
 
 __all__ = ["register"]
 
@@ -39,7 +40,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
     sweep = load_sweep(args.sweep)
-    out = args.out if args.out is not None else Path("out") / "sweeps" / sweep.name
+    out = output_dir(args.out if args.out is not None else Path("out") / "sweeps" / sweep.name)
     try:
         report = run_sweep(sweep, out, scheduler=args.scheduler, workers=args.workers, progress=sys.stderr)
     except KeyboardInterrupt:
