@@ -67,16 +67,16 @@ def problems_dir() -> Path:
 def find_problem(name_or_path: str | Path) -> Path:
     """Resolve ``'H1'``, ``'H1.toml'`` or a path to an existing problem file."""
     p = Path(name_or_path)
-    if p.is_dir():
-        raise ProblemFileError(p, "", "is a directory, not a problem file (give a .toml file in it)")
     if p.suffix == ".toml" and p.is_file():
         return p
-    if p.is_file():
-        raise ProblemFileError(p, "", "is not a TOML problem file (problem files end in .toml)")
     stem = p.name if p.suffix == ".toml" else f"{p.name}.toml"
     candidate = problems_dir() / stem
     if candidate.is_file():
         return candidate
+    if p.is_dir():
+        raise ProblemFileError(p, "", "is a directory, not a problem file (give a .toml file in it)")
+    if p.is_file():
+        raise ProblemFileError(p, "", "is not a TOML problem file (problem files end in .toml)")
     known = sorted(q.stem for q in problems_dir().glob("*.toml") if _is_subject_file(q))
     raise ProblemFileError(p, "", f"no such problem file; shipped subjects are {', '.join(known)}")
 

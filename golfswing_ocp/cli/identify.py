@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     from ..identify import identify_swing, load_identify_settings
     from ..logs import read_log
 
-    plot = plot_file(args.plot, default_name=f"identify_{args.log.stem}.png", force=args.force)
+    plot = plot_file(args.plot, default_name=f"{args.log.stem}_fit.png", force=args.force)
     settings = load_identify_settings(args.settings)
     if args.params is not None:
         settings = settings.with_params(args.params.split(","))

@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
         resolve_club,
     )
 
-    plot = plot_file(args.plot, default_name=f"ringdown_{args.log.stem}.png", force=args.force)
+    plot = plot_file(args.plot, default_name=f"{args.log.stem}_fit.png", force=args.force)
     settings = load_ringdown_settings(args.settings)
     log = read_log(args.log)
     with warnings.catch_warnings(record=True) as caught:
