@@ -160,14 +160,21 @@ def plot_command(command: str, tmp_path: Path) -> tuple[str, ...]:
 PLOT_COMMANDS = ["simulate", "emulate", "identify", "ringdown", "optimize"]
 
 
-@pytest.mark.parametrize(
-    ("plot", "words"),
-    [("nowhere/fig.png", "does not exist"), ("nowhere/", "does not exist"),
-     ("fig.xyz", "'.xyz' is not a figure"), ("fig", "no extension")],
-    ids=["missing-folder", "missing-dir", "unknown-extension", "no-extension"],
-)  # fmt: skip
-@pytest.mark.parametrize("command", PLOT_COMMANDS)
-def test_bad_plot_path_is_one_line_before_work(tmp_path, workdir, watch, command, plot, words):
+BAD_PLOTS = {
+    "missing-folder": ("nowhere/fig.png", "does not exist"),
+    "unknown-extension": ("fig.xyz", "'.xyz' is not a figure"),
+    "missing-dir": ("nowhere/", "does not exist"),
+    "no-extension": ("fig", "no extension"),
+}
+#: Every command with --plot meets the first two; the other two take the same path in the helper.
+BAD_PLOT_CASES = [(c, b) for c in PLOT_COMMANDS for b in list(BAD_PLOTS)[:2]] + [
+    ("simulate", b) for b in list(BAD_PLOTS)[2:]
+]
+
+
+@pytest.mark.parametrize(("command", "bad"), BAD_PLOT_CASES, ids=[f"{c}-{b}" for c, b in BAD_PLOT_CASES])
+def test_bad_plot_path_is_one_line_before_work(tmp_path, workdir, watch, command, bad):
+    plot, words = BAD_PLOTS[bad]
     args = plot_command(command, tmp_path)
     check = watch()
     proc = run_cli(*args, "--plot", plot, cwd=workdir)

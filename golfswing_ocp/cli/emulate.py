@@ -52,10 +52,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..impedance import emulation_report, load_impedance_config, with_options
-
     golfer = load_subject(args.golfer)
     robot = load_robot(args.robot)
+    from ..impedance import emulation_report, load_impedance_config, with_options  # after the cheap checks
+
     config = with_options(
         load_impedance_config(f"impedance_{robot.name}"), friction_compensation=args.friction_comp
     )

@@ -23,11 +23,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    out = output_dir(args.out)
     from ..paper import GOLFERS, SUBJECTS, fig11_observation, format_table, simulate_cases, summary_table
     from ..params import load_subject
     from ..plots import impedance, swing
-
-    out = output_dir(args.out)
     subjects = {n: load_subject(n) for n in SUBJECTS}
     results = simulate_cases(SUBJECTS)
     written = [

@@ -50,13 +50,12 @@ def torque_from(arg: str | None, subject: Subject) -> TorqueProfile:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..paper import format_table
-    from ..simulate import simulate
-
     subject = load_subject(args.subject)
     torque = torque_from(args.torque, subject)
     plot = plot_file(args.plot, default_name=f"swing_{Path(subject.source or subject.name).stem}.png",
                      force=args.force)  # fmt: skip
+    from ..paper import format_table  # after the cheap checks
+    from ..simulate import simulate
     result = simulate(subject, torque=torque, dt=args.dt, t_max=args.t_max, backend=args.backend)
     if plot is not None:
         from ..plots.swing import stroboscope
