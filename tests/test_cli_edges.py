@@ -146,6 +146,16 @@ def test_out_that_is_a_file_is_refused_before_work(tmp_path, workdir, watch, com
     check()
 
 
+def test_sweep_does_not_write_into_a_folder_of_other_files(tmp_path, workdir, watch):
+    theirs = workdir / "figures"
+    theirs.mkdir()
+    (theirs / "heatmap.png").write_bytes(b"the user's heat map")
+    check = watch()
+    proc = run_cli("sweep", PROBLEMS / "sweeps" / "demo.toml", "--out", theirs, cwd=workdir)
+    assert_clean_failure(proc, match="holds other files")
+    check()
+
+
 def plot_command(command: str, tmp_path: Path) -> tuple[str, ...]:
     """A quick run of each command that takes --plot."""
     return {

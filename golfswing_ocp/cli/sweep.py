@@ -35,12 +35,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..sweep import load_sweep, run_sweep, summary_table
+    from ..sweep import MANIFEST, load_sweep, run_sweep, summary_table
 
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
     sweep = load_sweep(args.sweep)
     out = output_dir(args.out if args.out is not None else Path("out") / "sweeps" / sweep.name)
+    if not (out / MANIFEST).exists() and any(out.iterdir()):  # its heat map would replace theirs
+        raise InputError(f"--out {out}: holds other files and no {MANIFEST}; choose a new or empty folder")
     try:
         report = run_sweep(sweep, out, scheduler=args.scheduler, workers=args.workers, progress=sys.stderr)
     except KeyboardInterrupt:
