@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import re
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Self
@@ -90,7 +91,7 @@ def _is_subject_file(path: Path) -> bool:
 
 #: How each kind of problem file is recognised by its top level (keys every file of that kind
 #: must have), so that a file given to the wrong command is named for what it is.
-_FILE_KINDS: dict[str, Any] = {
+_FILE_KINDS: dict[str, Callable[[dict[str, Any]], bool]] = {
     "a subject file": lambda d: d.get("kind") in ("robot", "golfer"),
     "a club file": lambda d: {"grip", "shaft", "head"} <= d.keys(),
     "an OCP problem": lambda d: {"horizon", "grid", "torque"} <= d.keys(),
@@ -269,7 +270,7 @@ def read_toml(path: Path) -> tuple[str, dict[str, Any]]:
     except UnicodeDecodeError as exc:
         line = raw[: exc.start].count(b"\n") + 1
         raise ProblemFileError(
-            path, "", f"not a TOML problem file: byte 0x{raw[exc.start]:02x} is not UTF-8 text", line
+            path, "", f"is not UTF-8 text (byte 0x{raw[exc.start]:02x}), so not a TOML problem file", line
         ) from None
     try:
         return text, tomllib.loads(text)

@@ -224,7 +224,8 @@ def test_an_existing_figure_is_replaced_only_with_force(tmp_path, workdir, watch
 
 def test_identify_help_shows_a_plain_percent():
     proc = run_cli("identify", "--help")
-    assert proc.returncode == 0 and "95 % intervals" in proc.stdout and "%%" not in proc.stdout
+    text = " ".join(proc.stdout.split())  # argparse wraps to the terminal's width
+    assert proc.returncode == 0 and "95 % intervals" in text and "%%" not in text
 
 
 # --------------------------------------------------------------------------------------------
