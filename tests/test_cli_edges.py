@@ -207,6 +207,9 @@ def test_every_plot_says_what_it_wrote_and_a_dir_gets_a_default_name(tmp_path, w
     [figure] = list(figs.iterdir())
     assert figure.suffix == ".png" and figure.stat().st_size > 0
     assert f"wrote figs/{figure.name}" in proc.stderr
+    results = {f"results/H1_max_head_speed.{ext}" for ext in ("csv", "json") if command == "optimize"}
+    written = {str(p.relative_to(workdir)) for p in workdir.rglob("*") if p.is_file()}
+    assert written == {f"figs/{figure.name}"} | results  # the figure (and optimize's --out), nothing else
     check(allowed="cwd")
 
 
