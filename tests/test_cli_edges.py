@@ -1,10 +1,11 @@
 """The command line's edges (issue 10, sections 2, 4 and 5): what a new user meets first.
 
-Every test runs the real entry point in a subprocess and asserts the exit code, that no
-traceback reached stderr, and that no file changed outside the output the command was given
-(the test's temporary tree, the shipped problems and data, and the repository's top level are
-watched). Each bad input is caught before any long work, so the failures here take about a
-second each; the few successful runs use a coarse OCP grid or a one-parameter fit.
+Each command-line test runs the real entry point in a subprocess and asserts the exit code,
+that no traceback reached stderr, and that no file changed outside the output the command was
+given (the test's temporary tree, the shipped problems and data, and the repository's top level
+are watched); two unit tests pin the name rule itself. Each bad input is caught before any
+long work, so the failures here take about a second each; the few successful runs use a coarse
+OCP grid or a one-parameter fit.
 """
 
 from __future__ import annotations
