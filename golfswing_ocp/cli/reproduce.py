@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from ._common import output_dir
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -14,7 +16,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Simulate R and H1-H3 and write Figs. 10-11, swing pictures and the summary table; "
         "run the impedance-controlled robot emulating H1-H3 and write Figs. 12-14 and their error table.",
     )
-    p.add_argument("--out", type=Path, default=Path("out"), help="output directory (default ./out)")
+    p.add_argument(
+        "--out", type=Path, default=Path("out"), help="output directory, created if missing (default ./out)"
+    )
     p.set_defaults(func=run)
 
 
@@ -35,8 +39,7 @@ def run(args: argparse.Namespace) -> int:
     from ..params import load_subject
     from ..plots import impedance, swing
 
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(args.out)
     written: list[Path] = []
 
     def save(fig, name: str) -> None:
