@@ -70,6 +70,7 @@ from .errors import InputError
 from .model import NX, PARAM_NAMES, STATE_NAMES, build_model, parameter_vector, rk4, set_parameters
 from .params import Subject, TableReader, load_subject, read_toml
 from .simulate import NoImpactError, SwingResult, initial_state, simulate
+from .stepsize import unstable
 
 __all__ = [
     "InputBounds",
@@ -98,7 +99,6 @@ TERMINAL_CONDITIONS = ("impact",)
 _I_EI, _I_KS, _I_CS = (PARAM_NAMES.index(n) for n in ("EI", "k_s", "c_s"))
 _NP = len(PARAM_NAMES)
 _LOCKED_STATES = (1, 5)  # beta, beta_dot: fixed on the stopper in phase 1
-_RK4_STABILITY = 2 * math.sqrt(2)  # RK4's stability bound on the imaginary axis, |omega h| < 2.83
 
 
 # ============================================================================================
@@ -325,8 +325,9 @@ def load_problem(path: str | Path) -> OcpProblem:
     g = top.sub("grid")
     intervals, substeps = g.integer("intervals", minimum=4), g.integer("substeps", minimum=1)
     max_omega_h = g.number("max_omega_h", positive=True)
-    if max_omega_h >= _RK4_STABILITY:
-        raise g.error("max_omega_h", f"must stay below RK4's stability limit {_RK4_STABILITY:.3f}")
+    reason = unstable(max_omega_h)  # the simulator's rule (golfswing_ocp.stepsize)
+    if reason is not None:
+        raise g.error("max_omega_h", f"must stay below RK4's stability limit: {reason}")
     g.finish()
 
     t = top.sub("torque")

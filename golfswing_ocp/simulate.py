@@ -13,6 +13,7 @@ batch (``golfswing_ocp.sweep``) locates the events of many swings with the same 
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -24,18 +25,31 @@ from scipy.optimize import brentq
 from .errors import InputError
 from .model import NU, NX, Model, build_model, club_modes, parameter_vector
 from .params import Subject
+from .stepsize import (
+    MAX_STEPS,
+    RK4_REAL_STABILITY,
+    RK4_STABILITY,
+    AccuracyWarning,
+    StepSizeError,
+    amplification,
+    inaccurate,
+    unstable,
+)
 
 __all__ = [
     "BufferedFunction",
     "NoImpactError",
+    "NonFiniteStateError",
     "SwingResult",
     "brentq_lanes",
+    "check_step",
     "chunk_function",
     "crossing_step",
     "impact_in_step",
     "initial_state",
     "integrate",
     "last_contact",
+    "linear_rates",
     "no_impact_error",
     "non_finite_error",
     "on_backend",
@@ -63,9 +77,28 @@ def no_impact_error(name: str, ball: float, t_max: float, reached: float) -> NoI
     )
 
 
-def non_finite_error(name: str, t: float) -> FloatingPointError:
-    """The error of a swing whose state stopped being finite in the chunk starting at ``t``."""
-    return FloatingPointError(f"{name}: non-finite state near t = {t:.4f} s")
+class NonFiniteStateError(InputError, FloatingPointError):
+    """The simulated state overflowed (inf or NaN): inputs far beyond what the model describes.
+
+    Also a ``FloatingPointError``, so code that caught the old arithmetic error still does.
+    """
+
+
+def non_finite_error(
+    name: str, t: float, *, dt: float | None = None, peak_torque: float | None = None
+) -> NonFiniteStateError:
+    """The error of a swing whose state stopped being finite in the chunk starting at ``t``.
+
+    ``dt`` and ``peak_torque`` (the largest |input torque| of that chunk, N m), when known, are
+    named in the message: they are the usual causes.
+    """
+    run = f"RK4 at dt = {dt:g} s, " if dt is not None else ""
+    torque = f"torques up to {peak_torque:.3g} N m, " if peak_torque is not None else ""
+    return NonFiniteStateError(
+        f"{name}: the simulated swing ({run}{torque}from t = {t:.4f} s) reached a non-finite state "
+        "(inf or NaN): the inputs are beyond what the model can describe; check the torque "
+        "(peak_n_m) and the subject's masses, lengths and stiffnesses for a typo"
+    )
 
 
 def initial_state(subject: Subject) -> np.ndarray:
@@ -73,6 +106,96 @@ def initial_state(subject: Subject) -> np.ndarray:
     x0 = np.zeros(NX)
     x0[0], x0[1] = subject.swing.theta0, subject.swing.beta0
     return x0
+
+
+@lru_cache(maxsize=8)
+def _state_jacobian(model: Model) -> ca.Function:
+    """``(x, p) -> df/dx`` at zero input: the linearised dynamics, from the model graph."""
+    x, p = ca.SX.sym("x", NX), ca.SX.sym("p", model.f.size_in(2))
+    return ca.Function("swing_jacobian", [x, p], [ca.jacobian(model.f(x, ca.DM.zeros(NU), p), x)])
+
+
+#: The wrist angle, beyond the stopper or short of it, at which the rates of the contact and of
+#: the free wrist are taken: far beyond the smooth law's gap width (1e-4 rad), small against a swing.
+_CONTACT_PROBE = 1e-3
+
+
+def linear_rates(subject: Subject, p: np.ndarray, model: Model) -> tuple[float, float]:
+    """The fastest rates the integrator meets at the start of the swing, from the linearised model.
+
+    Returns ``(omega, r)``: ``omega`` (rad/s), the largest ``|lambda|`` of the oscillatory
+    eigenvalues with the wrist free (the flexible club on a free wrist vibrates faster than the
+    clamped shaft of ``club_modes``: 370 against 297 rad/s for the robot's club); ``r`` (1/s), the
+    largest ``|lambda|`` of the real eigenvalues with the wrist pressed on the stopper (its stiff,
+    overdamped contact). Both at rest: a spinning shaft stiffens, which :mod:`.stepsize` leaves
+    to the caller's frequency.
+    """
+    jac = _state_jacobian(model)
+    x = initial_state(subject)
+    beta_s = subject.wrist.beta_s
+    x[1] = min(subject.swing.beta0, beta_s - _CONTACT_PROBE)
+    free = np.linalg.eigvals(np.array(jac(x, p)))
+    x[1] = beta_s + _CONTACT_PROBE
+    contact = np.linalg.eigvals(np.array(jac(x, p)))
+    oscillating = free[np.abs(free.imag) > 1e-9 * np.abs(free)]
+    real = contact[np.abs(contact.imag) <= 1e-9 * np.abs(contact)]
+    return float(np.abs(oscillating).max(initial=0.0)), float(np.abs(real).max(initial=0.0))
+
+
+def check_step(
+    subject: Subject, p: np.ndarray, model: Model, dt: float, t_max: float, *, max_steps: int = MAX_STEPS
+) -> list[str]:
+    """The step rule of :mod:`.stepsize` for one swing: refuse what RK4 cannot do, warn where it is poor.
+
+    Raises
+    ------
+    StepSizeError : ``dt`` or ``t_max`` not positive and finite, ``dt >= t_max``, more than
+        ``max_steps`` steps, or ``omega dt`` beyond RK4's stability for the fastest vibration.
+
+    Returns
+    -------
+    Warnings (text): the vibration or the stopper contact is poorly resolved at this step.
+    """
+    name = subject.name
+    if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
+        raise StepSizeError(f"{name}: max_steps must be a positive integer, got {max_steps!r}")
+    for key, v in (("dt", dt), ("t_max", t_max)):
+        if not (math.isfinite(v) and v > 0):
+            raise StepSizeError(f"{name}: {key} must be a positive finite number of seconds, got {v!r}")
+    if dt >= t_max:
+        raise StepSizeError(
+            f"{name}: the step dt = {dt:g} s is not shorter than the horizon t_max = {t_max:g} s"
+        )
+    n = t_max / dt
+    if n > max_steps:
+        raise StepSizeError(
+            f"{name}: dt = {dt:g} s over t_max = {t_max:g} s is {n:.3g} RK4 steps, beyond the bound of "
+            f"{max_steps:,} (a million steps hold ~300 MB of states; the subject's "
+            f"dt_s = {subject.swing.dt:g} s takes {t_max / subject.swing.dt:,.0f}); use a longer step, "
+            "or raise the bound (simulate(..., max_steps=N), golfswing simulate --max-steps N)"
+        )
+    omega, rate = linear_rates(subject, p, model)
+    reason = unstable(omega * dt)
+    if reason is not None:
+        raise StepSizeError(
+            f"{name}: dt = {dt:g} s is too long for the club's fastest vibration, {omega:.4g} rad/s: "
+            f"{reason}; use dt < {RK4_STABILITY / omega:.3g} s (the subject's dt_s is {subject.swing.dt:g} s)"
+        )
+    out = []
+    reason = inaccurate(omega * dt)
+    if reason is not None:
+        out.append(
+            f"{name}: dt = {dt:g} s resolves the club's fastest vibration ({omega:.4g} rad/s) poorly, "
+            f"{reason}; head speed and bending may be wrong"
+        )
+    if abs(amplification(-rate * dt)) > 1:
+        out.append(
+            f"{name}: dt = {dt:g} s is beyond RK4's stability for the wrist stopper's contact "
+            f"(it decays at {rate:.4g} 1/s: r dt = {rate * dt:.3g} > {RK4_REAL_STABILITY:.3f}), so the "
+            f"contact chatters instead of holding and the release and head speed may be wrong; "
+            f"dt < {RK4_REAL_STABILITY / rate:.3g} s resolves it"
+        )
+    return out
 
 
 def stage_times(t0: float | np.ndarray, dt: float, n: int, h: float | np.ndarray | None = None) -> np.ndarray:
@@ -219,6 +342,8 @@ class SwingResult:
     omega: np.ndarray
     peak_stopper_torque: float
     meta: dict = field(default_factory=dict)
+    #: the step rule's warnings (:func:`check_step`): where they are, the numbers are inaccurate
+    warnings: tuple[str, ...] = ()
 
     @property
     def theta(self) -> np.ndarray:
@@ -397,6 +522,7 @@ def simulate(
     t_max: float | None = None,
     model: Model | None = None,
     backend: str = "vm",
+    max_steps: int = MAX_STEPS,
 ) -> SwingResult:
     """Simulate ``subject`` from the start of the downswing to impact.
 
@@ -409,10 +535,18 @@ def simulate(
     dt, t_max : step and horizon; default from the subject's [swing] table.
     model : the model Functions; default the hard-contact model.
     backend : ``'vm'`` (CasADi virtual machine) or ``'compiled'`` (generated C, -O3, cached).
+    max_steps : the most RK4 steps ``t_max / dt`` may take (:data:`.stepsize.MAX_STEPS`).
+
+    Warns
+    -----
+    AccuracyWarning : the step resolves the club's vibration or the stopper contact poorly
+        (also in ``result.warnings``).
 
     Raises
     ------
+    StepSizeError : a step RK4 cannot take (see :func:`check_step`).
     NoImpactError : the head does not reach the ball angle within ``t_max``.
+    NonFiniteStateError : the state overflowed (inputs far beyond the model's range).
     """
     model = build_model("hard") if model is None else model
     p = parameter_vector(subject) if p is None else np.asarray(p, dtype=float)
@@ -420,6 +554,9 @@ def simulate(
     dt = subject.swing.dt if dt is None else dt
     t_max = subject.swing.t_max if t_max is None else t_max
     ball = subject.swing.ball_angle
+    step_warnings = check_step(subject, p, model, dt, t_max, max_steps=max_steps)
+    for text in step_warnings:
+        warnings.warn(text, AccuracyWarning, stacklevel=2)
     n_max = int(math.ceil(t_max / dt - 1e-9))
 
     x0 = initial_state(subject)
@@ -436,7 +573,7 @@ def simulate(
         X, mon = runners[n](chunks[-1][-1], U, p, dt)
         mon = mon.T
         if not np.all(np.isfinite(X)):
-            raise non_finite_error(subject.name, done * dt)
+            raise non_finite_error(subject.name, done * dt, dt=dt, peak_torque=float(np.abs(U).max()))
         mon[0] = np.unwrap(np.concatenate([[monitors[-1][0, -1]], mon[0]]))[1:]
         chunks.append(X)
         monitors.append(mon)
@@ -494,4 +631,5 @@ def simulate(
         omega=club_modes(subject.club).omega,
         peak_stopper_torque=float(max(np.abs(tau_stop[: k_hit + 1]).max(), abs(tau_hit))),
         meta={"dt": dt, "backend": backend, "contact": model.contact},
+        warnings=tuple(step_warnings),
     )

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import sys
+import warnings
 from pathlib import Path
 
 from ..errors import InputError
 from ..paper import format_table
 from ..params import ProblemFileError, Subject, TorqueProfile, load_subject
 from ..simulate import simulate
+from ..stepsize import MAX_STEPS, AccuracyWarning
 from ._common import emit_json, positive_float
 
 
@@ -27,6 +30,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--dt", type=positive_float, help="RK4 step in s (default: the subject's dt_s)")
     p.add_argument("--t-max", type=positive_float, help="horizon in s (default: the subject's t_max_s)")
+    p.add_argument(
+        "--max-steps", type=int, default=MAX_STEPS, metavar="N",
+        help=f"refuse more than N RK4 steps (t_max / dt; default {MAX_STEPS:,})",
+    )  # fmt: skip
     p.add_argument("--backend", choices=("vm", "compiled"), default="vm", help="CasADi VM or generated C")
     p.add_argument("--json", action="store_true", help="print the impact summary as JSON")
     p.add_argument("--plot", type=Path, metavar="FILE", help="write a stroboscopic swing picture (PNG)")
@@ -50,13 +57,18 @@ def torque_from(arg: str | None, subject: Subject) -> TorqueProfile:
 def run(args: argparse.Namespace) -> int:
     subject = load_subject(args.subject)
     torque = torque_from(args.torque, subject)
-    result = simulate(subject, torque=torque, dt=args.dt, t_max=args.t_max, backend=args.backend)
+    with warnings.catch_warnings():  # printed once below, as the command's own lines
+        warnings.simplefilter("ignore", AccuracyWarning)
+        result = simulate(subject, torque=torque, dt=args.dt, t_max=args.t_max, backend=args.backend,
+                          max_steps=args.max_steps)  # fmt: skip
+    for text in result.warnings:
+        print(f"golfswing simulate: warning: {text}", file=sys.stderr)
     if args.plot:
         from ..plots.swing import stroboscope
 
         stroboscope(subject, result, args.plot)
     if args.json:
-        emit_json(result.summary())
+        emit_json(result.summary() | {"warnings": list(result.warnings)})
     else:
         print(format_table([result.summary()]))
     return 0

@@ -1,0 +1,135 @@
+"""The step-size rule of classical fixed-step RK4, one rule for the simulator and the OCP.
+
+One RK4 step of ``x' = lambda x`` multiplies ``x`` by the stability polynomial
+
+    R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24,    z = lambda h.
+
+*Stability.* A vibration mode of angular frequency ``omega`` has ``lambda ~ +-i omega``; on the
+imaginary axis ``|R(iy)|^2 = 1 - y^6/72 + y^8/576``, which exceeds 1 exactly when
+``y > 2 sqrt 2``. A step with ``omega h >= 2 sqrt 2`` (:data:`RK4_STABILITY`) makes the mode grow
+without bound: a "result" is then numerical noise, so such a step is refused. A decaying real
+mode (``lambda = -r``, e.g. the stiff, overdamped contact of the wrist stopper) stays bounded
+for ``r h <= 2.785`` (:data:`RK4_REAL_STABILITY`, the root of ``R(-x) = 1``).
+
+*Accuracy.* Below the bound, RK4 damps and delays a vibration by ``|R(i omega h)|`` and
+``arg R(i omega h) - omega h`` per step: per period (``2 pi / (omega h)`` steps) it loses about
+``2 pi (omega h)^5 / 144`` of the amplitude and lags ``(omega h)^4 / 120`` of a period. The
+threshold :data:`ACCURACY_OMEGA_H` is where either loss reaches :data:`PERIOD_TOLERANCE`
+(0.1 % per period, i.e. ``omega h ~ 0.47``); a longer step gets a warning, not a refusal.
+Why 0.1 %: the shaft's own damping takes ``2 pi zeta_2 ~ 3 %`` of its second mode per period
+(zeta_2 ~ 0.005 for the robot's club), so at the threshold RK4's artificial damping stays near
+a thirtieth of the physical one over the ~20 periods of a swing.
+
+The frequency is an argument: callers give the top frequency of what they integrate (the
+simulator its linearised model, the OCP its clamped shaft), and can give a stiffened one (a
+spinning shaft's first mode rises with speed) without a change here.
+"""
+
+from __future__ import annotations
+
+import math
+
+from .errors import InputError
+
+__all__ = [
+    "ACCURACY_OMEGA_H",
+    "MAX_STEPS",
+    "PERIOD_TOLERANCE",
+    "RK4_REAL_STABILITY",
+    "RK4_STABILITY",
+    "AccuracyWarning",
+    "StepSizeError",
+    "accuracy_omega_h",
+    "amplification",
+    "inaccurate",
+    "period_errors",
+    "unstable",
+]
+
+#: RK4's stability bound on the imaginary axis: |R(iy)| = 1 at y = 2 sqrt 2 (exact, see above).
+RK4_STABILITY = 2 * math.sqrt(2)
+
+#: Relative amplitude loss and phase lag per period of a vibration above which a step is
+#: inaccurate (the module docstring says why 0.1 %).
+PERIOD_TOLERANCE = 1e-3
+
+#: Steps one simulation may take: the paper's swing takes 6,000 (0.6 s at 0.1 ms). A million
+#: hold ~300 MB of states and take seconds (H1 at dt = 6e-7 s, 0.64 million steps to impact:
+#: +190 MB and +1.5 s on a 2-core laptop-class machine); beyond it a step is a typo, not a choice.
+MAX_STEPS = 1_000_000
+
+
+class StepSizeError(InputError):
+    """A step that fixed-step RK4 cannot take: unstable, longer than the horizon, or too many."""
+
+
+class AccuracyWarning(UserWarning):
+    """A step that RK4 can take, but whose answer is inaccurate (see :data:`PERIOD_TOLERANCE`)."""
+
+
+def amplification(z: complex) -> complex:
+    """RK4's stability polynomial ``R(z)``: one step's factor on ``x' = lambda x``, ``z = lambda h``."""
+    return 1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24
+
+
+def _real_root() -> float:
+    """The ``x > 0`` with ``R(-x) = 1`` (R(-x) - 1 = x (-1 + x/2 - x^2/6 + x^3/24)), by bisection."""
+    lo, hi = 2.0, 3.0  # R(-2) = 1/3 < 1 < R(-3) = 1.375
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if amplification(-mid).real < 1 else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+#: The end of RK4's stability interval on the negative real axis, ``R(-2.785...) = 1``.
+RK4_REAL_STABILITY = _real_root()
+
+
+def period_errors(omega_h: float) -> tuple[float, float]:
+    """RK4's relative amplitude loss and phase lag per period of an undamped vibration.
+
+    Exact, from ``R(i omega h)`` raised to the ``2 pi / (omega h)`` steps of one period; defined
+    for ``0 < omega h < RK4_STABILITY``.
+    """
+    r = amplification(1j * omega_h)
+    steps = 2 * math.pi / omega_h
+    phase = math.atan2(r.imag, r.real) % (2 * math.pi)  # arg R stays in (0, 2 pi) below the bound
+    return 1 - abs(r) ** steps, abs(phase / omega_h - 1)
+
+
+def accuracy_omega_h(tolerance: float = PERIOD_TOLERANCE) -> float:
+    """The largest ``omega h`` whose per-period amplitude loss and phase lag stay within ``tolerance``."""
+    lo, hi = 1e-6, 2.0  # both errors grow monotonically on (0, 2]; at 2 the loss is 60 %
+    if max(period_errors(hi)) <= tolerance:
+        return hi
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if max(period_errors(mid)) <= tolerance else (lo, mid)
+    return lo
+
+
+#: ``omega h`` at which RK4 loses :data:`PERIOD_TOLERANCE` per period (about 0.47).
+ACCURACY_OMEGA_H = accuracy_omega_h()
+
+
+def unstable(omega_h: float) -> str | None:
+    """Why ``omega h`` is beyond RK4's stability, or None when RK4 is stable there."""
+    if omega_h >= RK4_STABILITY:
+        return (
+            f"omega h = {omega_h:.3g} is beyond RK4's stability limit 2 sqrt 2 = {RK4_STABILITY:.3f} "
+            "(the vibration would grow without bound)"
+        )
+    return None
+
+
+def inaccurate(omega_h: float, tolerance: float = PERIOD_TOLERANCE) -> str | None:
+    """Why a stable ``omega h`` is inaccurate (errors per period above ``tolerance``), or None."""
+    limit = ACCURACY_OMEGA_H if tolerance == PERIOD_TOLERANCE else accuracy_omega_h(tolerance)
+    if omega_h <= limit:
+        return None
+    amp, phase = period_errors(omega_h)
+    return (
+        f"omega h = {omega_h:.3g}: RK4 loses {100 * amp:.2g} % of the amplitude and lags "
+        f"{100 * phase:.2g} % of a period per period (accurate up to omega h = {limit:.3g}, "
+        f"{100 * tolerance:g} % per period)"
+    )
