@@ -39,9 +39,12 @@ __all__ = [
     "LogNumberError",
     "LogRaggedRowError",
     "LogSampleRateError",
+    "LogSizeError",
     "LogTimeOrderError",
+    "LogTornRowError",
     "LogUnitError",
     "LogValueError",
+    "MAX_LOG_BYTES",
     "TAU1_SAMPLINGS",
     "read_log",
     "write_log",
@@ -85,6 +88,12 @@ TAU1_SAMPLINGS = ("point", "averaged")
 #: Relative tolerance of a time step against 1/sample_rate_hz: timestamps are written with
 #: finite precision, so equality is too strict; a wrong rate is off by far more than this.
 _RATE_TOLERANCE = 1e-3
+#: The largest log :func:`read_log` reads. A 1 kHz swing log is ~40 kB per second of swing; the
+#: real ring-down recordings (20 s at ~5.6 kHz) have 2.2 MB, and `golfswing ringdown` on one
+#: takes 11 s and 174 MB; memory and time grow in proportion (a 50 MB log took 4.3 GB). 16 MB,
+#: 7 times the real recordings, keeps a fit within ~1.3 GB; a larger file is refused unread.
+MAX_LOG_BYTES = 16_000_000
+_BOM = "\ufeff"
 
 
 def _unit_stripped(name: str) -> str | None:
@@ -160,6 +169,14 @@ class LogNaNError(LogError):
 
 class LogRaggedRowError(LogError):
     """A data row has more or fewer fields than the header."""
+
+
+class LogTornRowError(LogRaggedRowError):
+    """The last data row has no end of line: a write cut short (it may have lost digits or fields)."""
+
+
+class LogSizeError(LogError):
+    """The file is larger than any log a user means (:data:`MAX_LOG_BYTES`)."""
 
 
 class LogTimeOrderError(LogError):
@@ -395,13 +412,25 @@ def _check_units(
     return units
 
 
-def _parse_rows(lines: list[str], start: int, names: list[str], path: Path | None) -> dict[str, np.ndarray]:
+def _parse_rows(
+    lines: list[str], start: int, names: list[str], path: Path | None, terminated: bool
+) -> dict[str, np.ndarray]:
+    """The data rows, every kind of log by the same rules; ``terminated``: the text ends a line."""
     ncol = len(names)
     end = len(lines)
     while end > start and not lines[end - 1].strip():
         end -= 1  # trailing blank lines are the end of the file, not missing rows
     if end == start:
         raise LogEmptyError(path, "the log has a header but no data rows", line=start)
+    if end == len(lines) and not terminated:
+        # a row is complete only with its end of line (format_log writes one): without it,
+        # "2.0,1.8" may be what is left of "2.0,1.8738...", and the field count cannot tell
+        fields = lines[end - 1].split(",")
+        raise LogTornRowError(
+            path, "the last row has no end of line, so it may be cut short (a torn write); "
+            "remove it, or end it with a newline if it is complete",
+            line=end, column=names[min(len(fields), ncol) - 1],
+        )  # fmt: skip
     data = np.empty((end - start, ncol))
     for r in range(start, end):
         fields = lines[r].split(",")
@@ -461,8 +490,10 @@ def _check_force_keys(
         _as_float(log_meta[key], path, where[key], key, nonneg=True)
 
 
-def read_log(path: str | Path) -> Log:
-    """Read and validate a golfswing-log/1 file.
+def read_log(path: str | Path, *, max_bytes: int = MAX_LOG_BYTES) -> Log:
+    """Read and validate a golfswing-log/1 file (UTF-8; a byte-order mark is allowed).
+
+    Files larger than ``max_bytes`` are refused before they are read.
 
     Raises
     ------
@@ -470,6 +501,13 @@ def read_log(path: str | Path) -> Log:
     """
     path = Path(path)
     try:
+        size = path.stat().st_size
+        if size > max_bytes:
+            raise LogSizeError(
+                path, f"the file has {size:,} bytes, more than the {max_bytes:,} a log may have "
+                "(MAX_LOG_BYTES, 7 times a 20 s ring-down at 5.6 kHz); cut or decimate the log, "
+                "or raise the bound with read_log(path, max_bytes=N)",
+            )  # fmt: skip
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise LogError(path, f"cannot read: {exc.strerror}") from exc
@@ -480,6 +518,7 @@ def read_log(path: str | Path) -> Log:
 
 def parse_log(text: str, path: Path | None = None) -> Log:
     """Validate log text (see :func:`read_log`); ``path`` is used in messages only."""
+    text = text.removeprefix(_BOM)  # editors on Windows write UTF-8 with a byte-order mark
     lines = text.splitlines()
     meta, where, header_idx = _parse_metadata(lines, path)
     kind, rate = _check_keys(meta, where, path)
@@ -491,7 +530,7 @@ def parse_log(text: str, path: Path | None = None) -> Log:
         units.setdefault(k, COLUMN_UNITS[k])
     if kind == "swing":
         _check_force_keys(meta, where, names, path)
-    columns = _parse_rows(lines, header_idx + 1, names, path)
+    columns = _parse_rows(lines, header_idx + 1, names, path, text.endswith(("\n", "\r")))
     _check_time(columns["t"], header_idx + 2, rate, path)
     return Log(path, kind, meta, where, columns, rate, header_line=header_idx + 1, units=units)
 
