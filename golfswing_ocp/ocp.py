@@ -16,7 +16,8 @@ Problem files
 -------------
 Tables (every assumption a key with its source in a comment; unknown keys are errors):
 ``subject``; ``[horizon]`` t_min_s, t_max_s (free final time); ``[grid]`` intervals, substeps,
-max_omega_h; ``[torque]`` parameterisation (piecewise_constant / piecewise_linear), max_n_m,
+max_omega_h, optional max_rk4_steps (bound on intervals x substeps, default :data:`MAX_RK4_STEPS`);
+``[torque]`` parameterisation (piecewise_constant / piecewise_linear), max_n_m,
 max_rate_n_m_s, start_at_zero; optional ``[wrist_torque]`` (a second input, same keys);
 ``[limits]`` max_tip_deflection_m; ``[stopper]`` handling (two_phase), beta_min_deg;
 ``[initial_state]`` theta0_deg, beta0_deg; ``[terminal]`` condition (impact), ball_angle_deg;
@@ -57,6 +58,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
@@ -99,6 +101,12 @@ TERMINAL_CONDITIONS = ("impact",)
 _I_EI, _I_KS, _I_CS = (PARAM_NAMES.index(n) for n in ("EI", "k_s", "c_s"))
 _NP = len(PARAM_NAMES)
 _LOCKED_STATES = (1, 5)  # beta, beta_dot: fixed on the stopper in phase 1
+#: Default bound on intervals x substeps, the RK4 steps of a transcription (``grid.max_rk4_steps``
+#: raises it). The shipped problems use 100-160. Measured on H1's maximum head speed (2 shared
+#: cores): 500 intervals of 2 steps took 48 s and 230 MB, 50 intervals of 40 steps 111 s and
+#: 870 MB, and 1e6 intervals reached 3.5 GB before IPOPT started. 2000 is 12 times the shipped
+#: grids, a couple of minutes and under a gigabyte.
+MAX_RK4_STEPS = 2000
 
 
 # ============================================================================================
@@ -184,6 +192,7 @@ class OcpProblem:
     beta_min: float
     ball_angle: float
     source: Path | None = None
+    max_rk4_steps: int = MAX_RK4_STEPS
 
     def with_subject(self, subject: Subject) -> OcpProblem:
         """The same problem for another robot or golfer (the problem's start, range and ball kept)."""
@@ -324,6 +333,10 @@ def load_problem(path: str | Path) -> OcpProblem:
 
     g = top.sub("grid")
     intervals, substeps = g.integer("intervals", minimum=4), g.integer("substeps", minimum=1)
+    max_steps = g.integer("max_rk4_steps") if g.has("max_rk4_steps") else MAX_RK4_STEPS
+    too_big = _grid_too_big(intervals, substeps, max_steps)
+    if too_big is not None:
+        raise g.error("intervals", too_big)
     max_omega_h = g.number("max_omega_h", positive=True)
     reason = unstable(max_omega_h)  # the simulator's rule (golfswing_ocp.stepsize)
     if reason is not None:
@@ -401,8 +414,19 @@ def load_problem(path: str | Path) -> OcpProblem:
         verify_dt=verify_dt, verify_tolerance=verify_tol, max_omega_h=max_omega_h,
         sweep_ei=sweep_ei, compare_subjects=compare, stopper_handling=handling, theta0=theta0,
         beta0=beta0, beta_min=beta_min, ball_angle=ball_angle,
-        source=path,
+        source=path, max_rk4_steps=max_steps,
     )  # fmt: skip
+
+
+def _grid_too_big(intervals: int, substeps: int, max_steps: int) -> str | None:
+    """Why a shooting grid is larger than any user means (see :data:`MAX_RK4_STEPS`), or None."""
+    if intervals * substeps <= max_steps:
+        return None
+    return (
+        f"intervals x substeps = {intervals:,} x {substeps:,} = {intervals * substeps:,} RK4 steps, "
+        f"beyond the bound of {max_steps:,} (the shipped problems use 100-160; 1000 take ~50 s); "
+        "lower grid.intervals or grid.substeps, or raise the bound with grid.max_rk4_steps"
+    )
 
 
 # ============================================================================================
@@ -829,13 +853,23 @@ def load_warm_start(path: str | Path) -> WarmStart:
         raise InputError(
             f"{path}: not a saved OCP result (no 'warm_start' block with structure, w, lam_x, lam_g)"
         )
-    arrays = {}
-    for key in ("w", "lam_x", "lam_g"):
-        a = np.asarray(block[key], dtype=float)
-        if a.ndim != 1 or not np.all(np.isfinite(a)):
-            raise InputError(f"{path}: warm_start.{key} must be a list of finite numbers")
-        arrays[key] = a
+    if not isinstance(block["structure"], dict):
+        raise InputError(f"{path}: warm_start.structure must be an object, got {block['structure']!r}")
+    arrays = {key: _finite_list(block[key], path, f"warm_start.{key}") for key in ("w", "lam_x", "lam_g")}
     return WarmStart(block["structure"], arrays["w"], arrays["lam_x"], arrays["lam_g"], path)
+
+
+def _finite_list(values: Any, path: Path, key: str) -> np.ndarray:
+    """A JSON list of finite numbers as an array; anything else names the file, key and entry."""
+    if not isinstance(values, list):
+        raise InputError(f"{path}: {key} must be a list of finite numbers, got {type(values).__name__}")
+    out = np.empty(len(values))
+    for i, v in enumerate(values):
+        number = not isinstance(v, bool) and isinstance(v, int | float)
+        out[i] = float(v) if number and abs(v) <= sys.float_info.max else math.nan  # ints beyond a double too
+        if not math.isfinite(out[i]):
+            raise InputError(f"{path}: {key}[{i}] must be a finite number, got {v!r}")
+    return out
 
 
 # ============================================================================================
@@ -995,10 +1029,14 @@ def solve(
     OcpError : IPOPT did not converge (status, most violated constraints, a hint).
     OcpVerificationError : the re-simulated head speed misses the OCP's by more than the tolerance.
     """
+    too_big = _grid_too_big(problem.intervals, problem.substeps, problem.max_rk4_steps)
+    if too_big is not None:  # a variant made in code (with_grid) is checked as a file is
+        raise InputError(f"{problem.name}: {too_big}")
     p = parameter_vector(problem.subject)
     guess = _guess_swing(problem, p)
     v_req = _required_speed(problem, guess, p)
     s = _structure(problem, guess, warm_start)
+    fastest = _check_reachable(problem, v_req, guess)
     lay = _Layout(s)
     nlp = _nlp(s, problem.solver, warm_start is not None)
     lbx, ubx, lbg, ubg = _bounds(s, lay, problem, v_req)
@@ -1017,7 +1055,7 @@ def solve(
     result = _assemble(problem, s, lay, nlp, sol, stats, P, p, lbx, ubx, lbg, ubg, guess, v_req)
     if not result.success:
         if raise_on_failure:
-            raise OcpError(_failure_message(result, _speed_diagnosis(problem, v_req)), result)
+            raise OcpError(_failure_message(result, _speed_diagnosis(problem, v_req, fastest)), result)
         return result
     if verify:
         _verify(problem, result, raise_on_failure)
@@ -1073,28 +1111,62 @@ _HINTS = {
 }
 
 
-def _speed_diagnosis(problem: OcpProblem, v_req: float | None) -> str | None:
-    """When a required head speed may be the culprit, compare it with the reachable maximum.
+def _fastest_swing(problem: OcpProblem) -> OcpResult:
+    """The maximum-head-speed optimum of the same subject, bounds and grid (not verified).
 
-    IPOPT rarely proves infeasibility cleanly; the maximum head speed under the same bounds
-    (a second, unconstrained solve) says directly whether the requirement can be met.
+    IPOPT rarely proves infeasibility cleanly; the maximum head speed under the same bounds (an
+    unconstrained solve, ~25 iterations for H1) says directly whether a requirement can be met.
     """
-    if v_req is None:
-        return None
-    # the diagnosis gets at least the default iteration budget, whatever the failed solve had
+    # at least the default iteration budget, whatever the problem's own solve has
     budget = max(problem.solver.max_iter, SolverOptions().max_iter)
     fastest = replace(
         problem,
         objective=Objective("max_head_speed", 1.0, 0.0, 0.0, None),
         solver=replace(problem.solver, max_iter=budget),
     )
-    best = solve(fastest, verify=False, raise_on_failure=False)
+    return solve(fastest, verify=False, raise_on_failure=False)
+
+
+_SPEED_REMEDY = "lower objective.required_head_speed_m_s or raise torque.max_n_m / max_rate_n_m_s"
+
+
+def _unreachable(v_req: float, best: OcpResult, how: str = "") -> str:
+    return (
+        f"the required head speed {v_req:.4g} m/s is unreachable: the fastest admissible swing "
+        f"under these bounds{how} reaches {best.head_speed:.4g} m/s"
+    )
+
+
+def _check_reachable(problem: OcpProblem, v_req: float | None, guess: SwingResult) -> OcpResult | None:
+    """Refuse, before the main solve, a required head speed above the problem's fastest swing.
+
+    A requirement the trapezoid guess already meets needs no check. Otherwise the maximum-speed
+    optimum is solved first (seconds): an infeasible requirement would take IPOPT its whole
+    iteration budget (500 iterations, 80 s for H1) to fail. The optimum is a local one, from the
+    same start as the main solve; a requirement below it goes on to the main solve.
+
+    Returns the fastest swing when it was solved (for the diagnosis of a later failure).
+    """
+    if v_req is None or v_req <= guess.head_speed:
+        return None
+    best = _fastest_swing(problem)
     if best.success and best.head_speed < v_req:
-        return (
-            f"the required head speed {v_req:.4g} m/s is unreachable: the fastest admissible swing "
-            f"under these bounds reaches {best.head_speed:.4g} m/s; lower "
-            "objective.required_head_speed_m_s or raise torque.max_n_m / max_rate_n_m_s"
+        how = f" (the maximum-head-speed optimum, solved first in {best.iterations} IPOPT iterations)"
+        raise OcpError(
+            f"{problem.name} ({problem.subject.name}): {_unreachable(v_req, best, how)}. "
+            f"Hint: {_SPEED_REMEDY}.",
+            best,
         )
+    return best
+
+
+def _speed_diagnosis(problem: OcpProblem, v_req: float | None, best: OcpResult | None = None) -> str | None:
+    """When a required head speed may be the culprit, compare it with the reachable maximum."""
+    if v_req is None:
+        return None
+    best = _fastest_swing(problem) if best is None else best
+    if best.success and best.head_speed < v_req:
+        return f"{_unreachable(v_req, best)}; {_SPEED_REMEDY}"
     return None
 
 

@@ -178,7 +178,8 @@ def test_unreachable_head_speed_is_a_clear_error(tmp_path, capsys):
     plot = tmp_path / "failed.png"
     assert main(["optimize", str(path), "--out", str(tmp_path), "--plot", str(plot)]) == 2
     err = capsys.readouterr().err
-    assert "IPOPT returned" in err and "most violated constraints" in err
+    # refused before the main solve, against the maximum-head-speed optimum (tests/test_guards.py)
+    assert "fastest admissible swing" in err
     assert "required head speed 60 m/s is unreachable" in err and "Hint:" in err
     assert not (tmp_path / "H1_min_effort.json").exists()  # nothing saved for a failure ...
     assert not plot.exists()  # ... and no figure of it
