@@ -214,6 +214,21 @@ def test_unreachable_head_speed_fails_against_the_fastest_swing_first(tmp_path):
     assert f"{best.head_speed:.4g} m/s" in str(info.value)
 
 
+def test_cli_optimize_reports_the_step_rules_warnings(tmp_path, workdir):
+    """A verification step that under-resolves the stopper contact: the answer comes with a warning."""
+    path = _ocp_variant(
+        tmp_path, "H1_max_head_speed",
+        ("intervals = 50", "intervals = 30"), ("substeps = 2", "substeps = 3"),
+        ("dt_s = 1.0e-4", "dt_s = 1.0e-3"),
+    )  # fmt: skip
+    proc = run_cli("optimize", str(path), "--out", str(tmp_path / "out"), "--json", cwd=workdir)
+    assert proc.returncode == 0, proc.stderr
+    notes = json.loads(proc.stdout)["warnings"]
+    assert len(notes) == 1 and "stopper's contact" in notes[0]  # the guess and the re-simulation: once
+    assert proc.stderr.count("warning:") == 1 and "Traceback" not in proc.stderr
+    assert snapshot(workdir) == {}
+
+
 # --------------------------------------------------------------------------------------------
 # 5. Logs: one row rule for every kind, a BOM, a size bound
 # --------------------------------------------------------------------------------------------

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
+import warnings
 from pathlib import Path
 
 from ..errors import InputError
 from ..ocp import OcpProblem, flex_study, load_problem, load_warm_start, solve
+from ..stepsize import AccuracyWarning
 
 __all__ = ["register"]
 
@@ -41,9 +44,12 @@ def _run(args: argparse.Namespace) -> int:
     if args.flex_study:
         return _run_flex_study(problem, args)
     warm = load_warm_start(args.warm_start) if args.warm_start else None
-    result = solve(problem, warm_start=warm)  # raises OcpError (exit 2) on failure
+    with warnings.catch_warnings(record=True) as caught:  # the step rule's, e.g. a coarse dt_s
+        warnings.simplefilter("always")
+        result = solve(problem, warm_start=warm)  # raises OcpError (exit 2) on failure
+    notes = _step_warnings(caught)
     csv_path, json_path = result.save(Path(args.out))
-    summary = result.summary() | {"csv": str(csv_path), "json": str(json_path)}
+    summary = result.summary() | {"csv": str(csv_path), "json": str(json_path), "warnings": notes}
     if args.plot:
         from ..plots.ocp import plot_solution
 
@@ -54,6 +60,18 @@ def _run(args: argparse.Namespace) -> int:
     else:
         _print_text(summary)
     return 0
+
+
+def _step_warnings(caught: list[warnings.WarningMessage]) -> list[str]:
+    """The step rule's warnings, once each, on stderr; any other warning is shown as Python would."""
+    notes = []
+    for w in caught:
+        if not issubclass(w.category, AccuracyWarning):
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        elif str(w.message) not in notes:
+            notes.append(str(w.message))
+            print(f"golfswing optimize: warning: {w.message}", file=sys.stderr)
+    return notes
 
 
 def _print_text(s: dict) -> None:
