@@ -31,9 +31,9 @@ from .stepsize import (
     RK4_STABILITY,
     AccuracyWarning,
     StepSizeError,
-    amplification,
     inaccurate,
     unstable,
+    unstable_decay,
 )
 
 __all__ = [
@@ -188,12 +188,12 @@ def check_step(
             f"{name}: dt = {dt:g} s resolves the club's fastest vibration ({omega:.4g} rad/s) poorly, "
             f"{reason}; head speed and bending may be wrong"
         )
-    if abs(amplification(-rate * dt)) > 1:
+    reason = unstable_decay(rate * dt)
+    if reason is not None:  # a one-sided contact bounces off instead of blowing up: a warning
         out.append(
-            f"{name}: dt = {dt:g} s is beyond RK4's stability for the wrist stopper's contact "
-            f"(it decays at {rate:.4g} 1/s: r dt = {rate * dt:.3g} > {RK4_REAL_STABILITY:.3f}), so the "
-            f"contact chatters instead of holding and the release and head speed may be wrong; "
-            f"dt < {RK4_REAL_STABILITY / rate:.3g} s resolves it"
+            f"{name}: dt = {dt:g} s is too long for the wrist stopper's contact, which decays at "
+            f"{rate:.4g} 1/s: {reason}, so the contact chatters instead of holding and the release "
+            f"and head speed may be wrong; dt < {RK4_REAL_STABILITY / rate:.3g} s resolves it"
         )
     return out
 

@@ -44,6 +44,7 @@ __all__ = [
     "inaccurate",
     "period_errors",
     "unstable",
+    "unstable_decay",
 ]
 
 #: RK4's stability bound on the imaginary axis: |R(iy)| = 1 at y = 2 sqrt 2 (exact, see above).
@@ -133,3 +134,10 @@ def inaccurate(omega_h: float, tolerance: float = PERIOD_TOLERANCE) -> str | Non
         f"{100 * phase:.2g} % of a period per period (accurate up to omega h = {limit:.3g}, "
         f"{100 * tolerance:g} % per period)"
     )
+
+
+def unstable_decay(rate_h: float) -> str | None:
+    """Why a decaying real mode (``lambda = -r``, ``r h = rate_h``) is beyond RK4's stability, or None."""
+    if abs(amplification(-rate_h)) > 1:
+        return f"r h = {rate_h:.3g} is beyond RK4's real-axis stability limit {RK4_REAL_STABILITY:.3f}"
+    return None

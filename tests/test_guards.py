@@ -53,7 +53,9 @@ def test_rk4_stability_bound_is_where_the_polynomial_leaves_the_unit_circle():
     # the real-axis end: the negative real root of R(z) - 1 = z (1 + z/2 + z^2/6 + z^3/24)
     roots = np.roots([1 / 24, 1 / 6, 1 / 2, 1])
     real = roots[np.abs(roots.imag) < 1e-12].real
-    assert stepsize.RK4_REAL_STABILITY == pytest.approx(-real[0], rel=1e-12)
+    r = -real[0]
+    assert stepsize.RK4_REAL_STABILITY == pytest.approx(r, rel=1e-12)
+    assert stepsize.unstable_decay(0.999 * r) is None and stepsize.unstable_decay(1.001 * r) is not None
     assert stepsize.unstable(0.999 * y) is None and stepsize.unstable(y) is not None
 
 
@@ -106,6 +108,11 @@ def test_simulate_refuses_an_unstable_step_and_warns_where_accuracy_is_poor():
     with warnings.catch_warnings():
         warnings.simplefilter("error", stepsize.AccuracyWarning)
         assert simulate(s).warnings == ()  # the paper's step is fine: no false alarm
+    # the stopper contact: stable on both sides of its bound r dt = 2.785 (r ~ 6156 1/s for H1)
+    _, rate = linear_rates(s, parameter_vector(s), build_model("hard"))
+    assert simulate(s, dt=0.99 * stepsize.RK4_REAL_STABILITY / rate).warnings == ()
+    with pytest.warns(stepsize.AccuracyWarning, match="stopper's contact"):
+        simulate(s, dt=1.01 * stepsize.RK4_REAL_STABILITY / rate)
 
 
 def test_simulate_refuses_too_many_steps_before_stepping():
