@@ -4,7 +4,10 @@ A log is a UTF-8 CSV file: ``# key: value`` metadata lines first, then one heade
 column names, then one row per sample with time strictly increasing. Validation is strict and
 every defect has its own exception class (all :class:`LogError`, an
 :class:`~golfswing_ocp.errors.InputError`), whose message names the file, the line and the
-column or key. Nothing is dropped, clipped or guessed.
+column or key. Nothing is dropped, clipped or guessed. Every kind of log goes through the same
+row rules: in particular a last row without its end of line is refused as possibly torn, since
+a write cut short can leave as many fields as the header. A UTF-8 byte-order mark is accepted;
+a file larger than :data:`MAX_LOG_BYTES` is refused before it is read.
 
 Units are SI and fixed per column (:data:`COLUMN_UNITS`). A log may declare a column's unit in
 the metadata (``theta_unit: rad``); a declaration that differs from the SI unit is an error, and

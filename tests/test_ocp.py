@@ -69,7 +69,7 @@ def test_locked_wrist_torque_matches_the_equations_of_motion():
 def test_unwrapped_head_angle_matches_the_simulator():
     """theta + atan2 in arm axes = the simulator's unwrapped polar angle along a whole swing."""
     subject = load_subject("H1")
-    swing = simulate(subject, dt=1e-3)
+    swing = simulate(subject, dt=4e-4)  # a coarse step, within the step rule (no AccuracyWarning)
     phi = np.array(ocp._head_fn().map(swing.t.size)(swing.x.T, swing.p)[0]).ravel()
     polar = np.unwrap(np.array(build_model("hard").head.map(swing.t.size)(swing.x.T, swing.p)[2]).ravel())
     np.testing.assert_allclose(phi, polar, atol=1e-12)
