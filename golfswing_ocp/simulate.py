@@ -130,10 +130,15 @@ def linear_rates(subject: Subject, p: np.ndarray, model: Model) -> tuple[float, 
     overdamped contact). Both at rest: a spinning shaft stiffens, which :mod:`.stepsize` leaves
     to the caller's frequency.
     """
-    jac = _state_jacobian(model)
-    x = initial_state(subject)
-    beta_s = subject.wrist.beta_s
-    x[1] = min(subject.swing.beta0, beta_s - _CONTACT_PROBE)
+    x0 = initial_state(subject)
+    return _linear_rates(model, np.asarray(p, dtype=float).tobytes(), x0.tobytes(), subject.wrist.beta_s)
+
+
+@lru_cache(maxsize=256)
+def _linear_rates(model: Model, p_bytes: bytes, x0_bytes: bytes, beta_s: float) -> tuple[float, float]:
+    """:func:`linear_rates` by value: a Jacobian costs more than a compiled swing's stepping."""
+    jac, p, x = _state_jacobian(model), np.frombuffer(p_bytes), np.frombuffer(x0_bytes).copy()
+    x[1] = min(x[1], beta_s - _CONTACT_PROBE)
     free = np.linalg.eigvals(np.array(jac(x, p)))
     x[1] = beta_s + _CONTACT_PROBE
     contact = np.linalg.eigvals(np.array(jac(x, p)))
