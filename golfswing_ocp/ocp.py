@@ -1021,7 +1021,8 @@ def solve(
     warm_start : a previous solution of a problem of the same structure (primal and dual).
     verify : re-simulate the optimal torque with the hard-law simulator (``problem.verify_dt``).
     raise_on_failure : raise :class:`OcpError` when IPOPT fails or the verification disagrees
-        by more than ``problem.verify_tolerance``; otherwise return the result with
+        by more than ``problem.verify_tolerance``, or, before the main solve, when the required
+        head speed exceeds the maximum-head-speed optimum; otherwise return the result with
         ``success = False``.
 
     Raises
@@ -1036,7 +1037,8 @@ def solve(
     guess = _guess_swing(problem, p)
     v_req = _required_speed(problem, guess, p)
     s = _structure(problem, guess, warm_start)
-    fastest = _check_reachable(problem, v_req, guess)
+    # a required speed above the fastest swing is an error in seconds, not after max_iter iterations
+    fastest = _check_reachable(problem, v_req, guess) if raise_on_failure else None
     lay = _Layout(s)
     nlp = _nlp(s, problem.solver, warm_start is not None)
     lbx, ubx, lbg, ubg = _bounds(s, lay, problem, v_req)
