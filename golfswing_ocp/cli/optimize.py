@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import InputError
+from ..stepsize import AccuracyWarning
 from ._common import add_plot, output_dir, output_file, plot_file, wrote
 
 if TYPE_CHECKING:
@@ -60,9 +63,12 @@ def _run(args: argparse.Namespace) -> int:
         return _run_flex_study(problem, args)
     warm = load_warm_start(args.warm_start) if args.warm_start else None
     plot = _outputs(args, problem.name)
-    result = solve(problem, warm_start=warm)  # raises OcpError (exit 2) on failure
+    with warnings.catch_warnings(record=True) as caught:  # the step rule's, e.g. a coarse dt_s
+        warnings.simplefilter("always")
+        result = solve(problem, warm_start=warm)  # raises OcpError (exit 2) on failure
+    notes = _step_warnings(caught)
     csv_path, json_path = result.save(args.out)
-    summary = result.summary() | {"csv": str(csv_path), "json": str(json_path)}
+    summary = result.summary() | {"csv": str(csv_path), "json": str(json_path), "warnings": notes}
     if plot is not None:
         from ..plots.ocp import plot_solution
 
@@ -75,6 +81,18 @@ def _run(args: argparse.Namespace) -> int:
     if plot is not None:
         wrote(plot, json_mode=args.json)
     return 0
+
+
+def _step_warnings(caught: list[warnings.WarningMessage]) -> list[str]:
+    """The step rule's warnings, once each, on stderr; any other warning is shown as Python would."""
+    notes = []
+    for w in caught:
+        if not issubclass(w.category, AccuracyWarning):
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        elif str(w.message) not in notes:
+            notes.append(str(w.message))
+            print(f"golfswing optimize: warning: {w.message}", file=sys.stderr)
+    return notes
 
 
 def _print_text(s: dict) -> None:

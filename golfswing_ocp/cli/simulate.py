@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import sys
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import InputError
 from ..params import ProblemFileError, load_subject
+from ..stepsize import MAX_STEPS, AccuracyWarning
 from ._common import add_plot, emit_json, plot_file, positive_float, wrote
 
 if TYPE_CHECKING:
@@ -29,6 +32,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--dt", type=positive_float, help="RK4 step in s (default: the subject's dt_s)")
     p.add_argument("--t-max", type=positive_float, help="horizon in s (default: the subject's t_max_s)")
+    p.add_argument(
+        "--max-steps", type=int, default=MAX_STEPS, metavar="N",
+        help=f"refuse more than N RK4 steps (t_max / dt; default {MAX_STEPS:,})",
+    )  # fmt: skip
     p.add_argument("--backend", choices=("vm", "compiled"), default="vm", help="CasADi VM or generated C")
     p.add_argument("--json", action="store_true", help="print the impact summary as JSON")
     add_plot(p, "a stroboscopic swing picture")
@@ -56,13 +63,19 @@ def run(args: argparse.Namespace) -> int:
                      force=args.force)  # fmt: skip
     from ..paper import format_table  # after the cheap checks
     from ..simulate import simulate
-    result = simulate(subject, torque=torque, dt=args.dt, t_max=args.t_max, backend=args.backend)
+
+    with warnings.catch_warnings():  # printed once below, as the command's own lines
+        warnings.simplefilter("ignore", AccuracyWarning)
+        result = simulate(subject, torque=torque, dt=args.dt, t_max=args.t_max, backend=args.backend,
+                          max_steps=args.max_steps)  # fmt: skip
+    for text in result.warnings:
+        print(f"golfswing simulate: warning: {text}", file=sys.stderr)
     if plot is not None:
         from ..plots.swing import stroboscope
 
         stroboscope(subject, result, plot)
     if args.json:
-        emit_json(result.summary())
+        emit_json(result.summary() | {"warnings": list(result.warnings)})
     else:
         print(format_table([result.summary()]))
     if plot is not None:
