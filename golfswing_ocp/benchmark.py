@@ -15,7 +15,7 @@ import casadi as ca
 import numpy as np
 
 from .cbuild import find_compiler
-from .model import build_model, parameter_vector
+from .model import model_for, parameter_vector
 from .params import load_subject
 from .simulate import CHUNK, chunk_function, initial_state, simulate, stage_inputs
 
@@ -35,7 +35,7 @@ def _median_ms(fn, repeats: int) -> float:
 def _casadi_wall_ms(backend: str, n_steps: int, repeats: int) -> float:
     """Median over repeats of the summed CasADi t_wall of the chunk calls of one swing."""
     subject = load_subject("H1")
-    model, p = build_model(), parameter_vector(subject)
+    model, p = model_for(subject), parameter_vector(subject)
     fn = chunk_function(model, CHUNK, backend)
     args = fn.mx_in()
     timed = ca.Function("timed", args, fn.call(args), {"record_time": True})
@@ -53,7 +53,7 @@ def _casadi_wall_ms(backend: str, n_steps: int, repeats: int) -> float:
 def run_benchmark(repeats: int = 20) -> dict:
     """Time the three routes; returns the figures and ratios as a dict (milliseconds)."""
     subject = load_subject("H1")
-    model = build_model()
+    model = model_for(subject)
     p = parameter_vector(subject)
     ref = simulate(subject)
     n_steps = int(ref.impact_time / 1e-4) + 1

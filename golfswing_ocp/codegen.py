@@ -71,7 +71,7 @@ from .impedance import (
     load_impedance_config,
     plant_period_function,
 )
-from .model import NX, PARAM_NAMES, parameter_vector
+from .model import NX, PARAM_NAMES, paper_model, parameter_vector
 from .params import ProblemFileError, Subject, TableReader, find_problem, line_of, read_toml
 from .sensors import sensor_functions
 from .simulate import initial_state
@@ -634,6 +634,7 @@ def generate(
         refuses (see :func:`~golfswing_ocp.impedance.build_controller`).
     """
     cfg = load_codegen_config(f"codegen_{robot.name}") if config is None else config
+    paper_model(robot, "code generation")
     if cfg.robot != robot.name:
         raise ProblemFileError(
             cfg.source, "robot", f"this file is for robot {cfg.robot!r}, not {robot.name!r}"

@@ -54,7 +54,7 @@ from scipy import stats
 
 from .errors import InputError
 from .logs import FORCE_COLUMNS, Log, LogValueError, format_log, parse_log
-from .model import NX, PARAM_NAMES, STATE_NAMES, build_model, parameter_vector
+from .model import NX, PARAM_NAMES, STATE_NAMES, build_model, paper_model, parameter_vector
 from .params import ProblemFileError, Subject, TableReader, find_problem, load_subject, read_toml
 from .sensors import FORCE_SAMPLING, SensorConfig, sample_swing, sensor_functions
 from .simulate import on_backend, simulate
@@ -817,6 +817,7 @@ def identify_swing(
     t_start = time.perf_counter()
     setup = _log_setup(log, settings)
     names = settings.params
+    paper_model(setup.subject, "identification")
     p0 = parameter_vector(setup.subject)
     th0 = np.log(nominal_unknowns(p0, names) if initial is None else np.array([initial[n] for n in names]))
     t, n = log.t, log.n

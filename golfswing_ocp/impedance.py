@@ -38,7 +38,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from .errors import InputError
-from .model import NX, PARAM_NAMES, Model, build_model, parameter_vector, set_parameters
+from .model import NX, PARAM_NAMES, Model, build_model, paper_model, parameter_vector, set_parameters
 from .params import ProblemFileError, Subject, TableReader, find_problem, read_toml
 from .sensors import SensorConfig, force_noise, read_sensor_table, sensor_functions
 from .simulate import NoImpactError, crossing_step, initial_state, simulate
@@ -261,7 +261,7 @@ def arm_inertia(subject: Subject, point: str) -> float:
     Locked wrist: the whole body rigid, ``B_tt``. Free wrist: the club turns freely about the
     wrist, ``B_tt - B_tb^2 / B_bb``.
     """
-    model = build_model("hard")
+    model = paper_model(subject, "impedance control")
     B = np.array(model.terms(_operating_state(subject, point), parameter_vector(subject))[0])
     return float(B[0, 0] if point == "locked" else B[0, 0] - B[0, 1] ** 2 / B[1, 1])
 
@@ -273,7 +273,7 @@ def linearised_arm_plant(subject: Subject, point: str) -> control.StateSpace:
     gravity, the club angle of a free wrist) are pure integrators of their rates that nothing
     observes; they are dropped, which is exact, so closed-loop poles at z = 1 mean instability.
     """
-    model = build_model("hard")
+    model = paper_model(subject, "impedance control")
     x, u = ca.SX.sym("x", NX), ca.SX.sym("u", 2)
     p = parameter_vector(subject)
     xdot = model.f(x, u, p)
@@ -438,7 +438,7 @@ def _golfer_arm_functions(golfer: Subject) -> tuple[ca.Function, ca.Function]:
     (its masses zeroed in the golfer's parameter vector); the friction is the model's Rayleigh
     term on beta with the golfer's wrist damping.
     """
-    model = build_model("hard")
+    model = paper_model(golfer, "impedance control")
     p = parameter_vector(golfer)
     p_arm = set_parameters(p, Mc=0.0, ms=0.0, Su=0.0, s1=0.0, s2=0.0)
     theta, beta_dot = ca.SX.sym("theta"), ca.SX.sym("beta_dot")
@@ -546,7 +546,7 @@ def plant_period_function(config: ImpedanceConfig, robot: Subject, model: Model 
     ------
     ProblemFileError : the controller period is not a whole multiple of the robot's plant step.
     """
-    model = build_model("hard") if model is None else model
+    model = paper_model(robot, "impedance control") if model is None else model
     sens, drv = config.sensors, config.driver
     h = robot.swing.dt
     n_sub = round(sens.sample_time / h)
@@ -679,7 +679,7 @@ def emulate(
     loop = check_velocity_loop(robot, config)
     kalman = design_kalman(config.sensors, config.kalman)
     controller, tick = _loop_functions(golfer, robot, config)
-    model = build_model("hard")
+    model = paper_model(robot, "impedance control")
     p = parameter_vector(robot)
     Ts, h = config.sensors.sample_time, robot.swing.dt
     t_max = robot.swing.t_max if t_max is None else t_max

@@ -1,17 +1,33 @@
 """The flexible-club swing dynamics, written once as a CasADi SX graph.
 
-State ``x = (theta, beta, q1, q2, theta', beta', q1', q2')``, input ``u = (tau1, tau2_active)``,
-parameters ``p`` (see :data:`PARAM_NAMES`; build them with :func:`parameter_vector`).
+State ``x = (theta, beta, q_1..q_n, theta', beta', q_1'..q_n')``, input ``u = (tau1, tau2_active)``,
+parameters ``p`` (see :func:`param_names`; build them with :func:`parameter_vector`). The number
+of modes ``n`` (1-6) and the geometric stiffening are the club's shaft options
+(``[shaft] modes``, ``geometric_stiffening``): :func:`model_for` builds the graph of a club, and
+the built :class:`Model` carries its own state size and parameter layout. The module constants
+:data:`NX`, :data:`STATE_NAMES` and :data:`PARAM_NAMES` are those of the paper's model (two
+modes, no stiffening).
 
 The Lagrangian of SPEC section 1 is written in terms of the club's *mass moments* about the
-wrist, taken in the grip frame ``(e_psi, n_psi)``. A club point at ``u e_psi + v n_psi`` from
+wrist, taken in the grip frame ``(e_psi, n_psi)``. A club point at ``xi e_psi + v n_psi`` from
 the wrist W, with ``v = sum_i phi_i(x) q_i`` on the shaft, moves with
 
-    r' = W' + psi' (u n_psi - v e_psi) + v' n_psi,
+    r' = W' + (xi' - psi' v) e_psi + (v' + psi' xi) n_psi,
 
 so integrating ``1/2 |r'|^2 dm`` over grip, shaft and head needs only the moments
-``M, S_u, I_uu`` and the modal integrals of :mod:`golfswing_ocp.modes`. That is the exact
-assumed-mode Lagrangian, not an approximation of it, and it keeps the graph small.
+``M, S_u, I_uu`` and the modal integrals of :mod:`golfswing_ocp.modes`. In the paper's model
+``xi = a2 + x`` is fixed: that is the exact assumed-mode Lagrangian, not an approximation of it.
+
+Geometric stiffening adds the shaft's axial shortening ``u(x) = -1/2 q^T S(x) q`` to ``xi``
+(and to the head point). ``T`` is then kept to second order in the elastic coordinates
+(``q`` and ``q'`` counted alike): the terms that stay are ``W' . e_psi int u' dm`` and
+``psi' W' . n_psi int u dm`` (the wrist's acceleration loading the shaft axially) and
+``psi'^2 int (a2 + x) u dm`` (the centrifugal tension), all quadratic forms in q whose matrices
+(``sa``, ``sc``, ``sL``) are computed once per club. The dropped terms are third and fourth order
+(``psi' int (v' u - v u') dm``, ``1/2 int (u'^2 + psi'^2 u^2) dm``): they are of the order of the
+error of ``u`` itself, and only they would make ``T`` a sum of squares, so ``B`` stays positive
+definite only while the deflection is moderate (see :func:`check_mass_matrix`). The equations of
+motion are thereby consistent to first order in q: the linear beam with its geometric stiffness.
 
 ``B``, ``h``, ``K q``, ``G`` and ``D q'`` are obtained from ``T``, ``V`` and the Rayleigh function
 by CasADi's differentiation. The forward dynamics solves ``B Q'' = rhs`` by block elimination:
@@ -27,91 +43,163 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .modes import ModeSet, solve_modes
-from .params import Club, Subject
+from .errors import InputError
+from .modes import ModeSet, ProfileModeSet, shortening_integrals, solve_modes, solve_profile_modes
+from .params import MAX_MODES, Club, Subject
 
 __all__ = [
     "NU",
     "NX",
     "PARAM_NAMES",
     "STATE_NAMES",
+    "MASS_MARGIN_MIN",
     "Model",
+    "ModelValidityError",
     "build_model",
+    "check_mass_matrix",
     "club_modes",
+    "club_moments",
+    "model_for",
+    "paper_model",
+    "param_names",
     "parameter_vector",
     "rk4",
     "set_parameters",
+    "shaft_stations",
+    "state_names",
     "stopper_torque",
 ]
 
-STATE_NAMES = ("theta", "beta", "q1", "q2", "theta_dot", "beta_dot", "q1_dot", "q2_dot")
+def state_names(n_modes: int = 2) -> tuple[str, ...]:
+    """The state of the model with ``n_modes`` modes: angles, modal amplitudes, then their rates."""
+    q = tuple(f"q{i}" for i in range(1, n_modes + 1))
+    return ("theta", "beta", *q, "theta_dot", "beta_dot", *(f"{v}_dot" for v in q))
+
+
+def param_names(n_modes: int = 2, stiffening: bool = False) -> tuple[str, ...]:
+    """Layout of the parameter vector ``p``. Club moments are about the wrist, in the grip frame.
+
+    ``J1`` arm inertia about the shoulder (kg m^2); ``m1l1`` arm mass times its centre-of-mass
+    distance (kg m, gravity only); ``a1`` arm length (m); ``g0`` in-plane gravity (m/s^2);
+    ``Mc`` club mass, sensor body + grip + shaft + head (kg); ``ms`` sensor body mass (kg);
+    ``Su`` club first moment along the grip axis (kg m); ``Ic`` club rigid inertia about the
+    wrist, rotary inertias included (kg m^2); ``s<i>`` int phi_i dm over shaft + head (kg);
+    ``r<i>`` int (a2 + x) phi_i dm + JR phi_i'(L) (kg m), the psi'-q_i' coupling;
+    ``M<ij>`` int phi_i phi_j dm, shaft + head (kg); ``Bq<ij>`` the flexible mass block, head
+    inertia included (kg); ``k<ij>`` int (EI(x)/EI) phi_i'' phi_j'' dx (1/m^3); ``EI`` bending
+    stiffness (scale) (N m^2); ``c`` wrist damping (N m s/rad); ``d<i>`` modal damping (N s/m);
+    ``k_s, c_s, beta_s`` stopper; ``eps_gap, eps_force`` smoothing widths of the smooth contact
+    law (rad, N m); ``a2, a3`` grip and shaft lengths (m); ``phi<i>L`` tip values of the shapes.
+    With stiffening (the shortening ``u = -1/2 q^T S(x) q``): ``sa<ij>`` int S_ij dm (kg/m),
+    ``sc<ij>`` int (a2 + x) S_ij dm (kg), the centrifugal geometric stiffness, ``sL<ij>`` S_ij(L)
+    (1/m). Matrices are listed by their upper triangle, row by row. The paper's model (two modes,
+    no stiffening) is :data:`PARAM_NAMES`; the stiffening entries come after the others, so the
+    indices of the common names do not depend on it.
+    """
+    if not 1 <= n_modes <= MAX_MODES:
+        raise ValueError(f"the model has 1 to {MAX_MODES} modes, got {n_modes}")
+    idx = range(1, n_modes + 1)
+
+    def upper(prefix: str) -> tuple[str, ...]:
+        return tuple(f"{prefix}{i}{j}" for i in idx for j in idx if j >= i)
+
+    names = (
+        "J1", "m1l1", "a1", "g0", "Mc", "ms", "Su", "Ic",
+        *(f"s{i}" for i in idx), *(f"r{i}" for i in idx),
+        *upper("M"), *upper("Bq"), *upper("k"),
+        "EI", "c", *(f"d{i}" for i in idx),
+        "k_s", "c_s", "beta_s", "eps_gap", "eps_force", "a2", "a3",
+        *(f"phi{i}L" for i in idx),
+    )  # fmt: skip
+    return names + (upper("sa") + upper("sc") + upper("sL") if stiffening else ())
+
+
+STATE_NAMES = state_names(2)
 NX = len(STATE_NAMES)
 NU = 2
 
-#: Layout of the parameter vector ``p``. Club moments are about the wrist, in the grip frame.
-PARAM_NAMES = (
-    "J1",  # arm inertia about the shoulder (kg m^2)
-    "m1l1",  # arm mass times its centre-of-mass distance (kg m), gravity only
-    "a1",  # arm length (m)
-    "g0",  # in-plane gravity g sin(alpha) (m/s^2)
-    "Mc",  # club mass: sensor body + grip + shaft + head (kg)
-    "ms",  # sensor body mass at the wrist (kg)
-    "Su",  # club first moment along the grip axis (kg m)
-    "Ic",  # club rigid inertia about the wrist, rotary inertias included (kg m^2)
-    "s1", "s2",  # int phi_i dm over shaft + head (kg)
-    "r1", "r2",  # int u phi_i dm + JR phi_i'(L) (kg m): psi'-q_i' coupling
-    "M11", "M12", "M22",  # int phi_i phi_j dm, shaft + head (kg)
-    "Bq11", "Bq12", "Bq22",  # flexible mass block, head inertia included (kg)
-    "k11", "k12", "k22",  # int phi_i'' phi_j'' dx (1/m^3)
-    "EI",  # bending stiffness (N m^2)
-    "c",  # wrist viscous damping (N m s/rad)
-    "d1", "d2",  # modal damping (N s/m)
-    "k_s", "c_s", "beta_s",  # stopper stiffness, damping, angle
-    "eps_gap", "eps_force",  # smoothing widths of the smooth contact law (rad, N m)
-    "a2", "a3",  # grip and shaft lengths (m)
-    "phi1L", "phi2L",  # tip values of the mode shapes
-)  # fmt: skip
+#: Layout of the parameter vector ``p`` of the paper's model (see :func:`param_names`).
+PARAM_NAMES = param_names(2, False)
 _IDX = {name: i for i, name in enumerate(PARAM_NAMES)}
+# every layout has its own length, so a parameter vector tells which layout it has
+_LAYOUTS = {len(param_names(n, s)): param_names(n, s) for n in range(1, MAX_MODES + 1) for s in (False, True)}
 
 
 # --------------------------------------------------------------------------------------------
 # Parameters: from a Subject to the numeric vector p
 # --------------------------------------------------------------------------------------------
 @lru_cache(maxsize=64)
-def _modes_cached(a3: float, rho: float, EI: float, mR: float, JR: float) -> ModeSet:
-    return solve_modes(a3, rho, EI, mR, JR, n=2)
+def _modes_cached(a3: float, rho: float, EI: float, mR: float, JR: float, n: int = 2) -> ModeSet:
+    return solve_modes(a3, rho, EI, mR, JR, n=n)
 
 
-def club_modes(club: Club) -> ModeSet:
-    """The two assumed modes of a club's shaft (cached per club geometry)."""
-    return _modes_cached(club.a3, club.rho, club.EI, club.mR, club.JR)
+@lru_cache(maxsize=64)
+def _profile_modes_cached(
+    x: tuple[float, ...],
+    ei: tuple[float, ...],
+    rho: tuple[float, ...],
+    mR: float,
+    JR: float,
+    n: int,
+    EI: float,
+) -> ProfileModeSet:
+    return solve_profile_modes(x, ei, rho, mR, JR, n, EI=EI)
+
+
+def club_modes(club: Club) -> ModeSet | ProfileModeSet:
+    """The assumed modes of a club's shaft, ``club.modes`` of them (cached per club geometry).
+
+    A tapered shaft's stiffness profile is scaled by ``club.EI`` over its mean, so that changing
+    ``EI`` (a sweep's or the co-design's axis) scales the whole profile.
+    """
+    pr = club.profile
+    if pr is None:
+        return _modes_cached(club.a3, club.rho, club.EI, club.mR, club.JR, club.modes)
+    ei = tuple(e * club.EI / pr.mean_ei for e in pr.ei)
+    return _profile_modes_cached(pr.x, ei, pr.rho, club.mR, club.JR, club.modes, club.EI)
+
+
+def _upper(prefix: str, A: np.ndarray) -> dict[str, float]:
+    n = A.shape[0]
+    return {f"{prefix}{i + 1}{j + 1}": A[i, j] for i in range(n) for j in range(i, n)}
+
+
+def _vec(prefix: str, v: np.ndarray, suffix: str = "") -> dict[str, float]:
+    return {f"{prefix}{i + 1}{suffix}": v[i] for i in range(v.size)}
 
 
 @lru_cache(maxsize=256)
 def club_moments(club: Club) -> dict[str, float]:
     """Mass moments of the club about the wrist and the modal integrals, as named numbers."""
     m = club_modes(club)
-    a2, L, rho = club.a2, club.a3, club.rho
+    a2, L = club.a2, club.a3
     uc = club.grip_com_fraction * a2
     uL = a2 + L  # head distance from the wrist along the grip axis
+    if club.profile is None:
+        rho = club.rho
+        m3, first, second = rho * L, rho * (uL**2 - a2**2) / 2, rho * (uL**3 - a2**3) / 3
+    else:
+        m3, first, second = (m.rigid_moment(a2, k) for k in (0, 1, 2))
     tip, tip_slope = m.tip, m.tip_slope
     Mqq = m.int_rho_phi_phi + club.mR * np.outer(tip, tip)
     Bqq = m.modal_mass
     s = m.int_rho_phi + club.mR * tip
     r = a2 * m.int_rho_phi + m.int_rho_x_phi + club.mR * uL * tip + club.JR * tip_slope
     k = m.int_ddphi_ddphi
-    return {
-        "Mc": club.ms + club.m2 + rho * L + club.mR,
+    out = {
+        "Mc": club.ms + club.m2 + m3 + club.mR,
         "ms": club.ms,
-        "Su": club.m2 * uc + rho * (uL**2 - a2**2) / 2 + club.mR * uL,
-        "Ic": club.J2 + club.m2 * uc**2 + rho * (uL**3 - a2**3) / 3 + club.mR * uL**2 + club.JR,
-        "s1": s[0], "s2": s[1], "r1": r[0], "r2": r[1],
-        "M11": Mqq[0, 0], "M12": Mqq[0, 1], "M22": Mqq[1, 1],
-        "Bq11": Bqq[0, 0], "Bq12": Bqq[0, 1], "Bq22": Bqq[1, 1],
-        "k11": k[0, 0], "k12": k[0, 1], "k22": k[1, 1],
-        "EI": club.EI, "d1": club.d[0], "d2": club.d[1],
-        "a2": a2, "a3": L, "phi1L": tip[0], "phi2L": tip[1],
+        "Su": club.m2 * uc + first + club.mR * uL,
+        "Ic": club.J2 + club.m2 * uc**2 + second + club.mR * uL**2 + club.JR,
+        **_vec("s", s), **_vec("r", r),
+        **_upper("M", Mqq), **_upper("Bq", Bqq), **_upper("k", k),
+        "EI": club.EI, **_vec("d", np.asarray(club.d)),
+        "a2": a2, "a3": L, **_vec("phi", tip, "L"),
     }  # fmt: skip
+    if club.geometric_stiffening:
+        sh = shortening_integrals(m, a2)
+        out |= _upper("sa", sh["mass"]) | _upper("sc", sh["moment"]) | _upper("sL", sh["tip"])
+    return out
 
 
 def parameter_vector(subject: Subject, *, eps_gap: float = 1e-4, eps_force: float = 0.05) -> np.ndarray:
@@ -132,16 +220,24 @@ def parameter_vector(subject: Subject, *, eps_gap: float = 1e-4, eps_force: floa
         "eps_gap": eps_gap,
         "eps_force": eps_force,
     }
-    return np.array([float(values[n]) for n in PARAM_NAMES])
+    names = param_names(subject.club.modes, subject.club.geometric_stiffening)
+    return np.array([float(values[n]) for n in names])
 
 
 def set_parameters(p: np.ndarray, **values: float) -> np.ndarray:
-    """A copy of ``p`` with named entries replaced (``set_parameters(p, c=0.0, EI=10.0)``)."""
+    """A copy of ``p`` with named entries replaced (``set_parameters(p, c=0.0, EI=10.0)``).
+
+    The layout (number of modes, stiffening) is the one of ``p``: each has its own length.
+    """
     out = np.array(p, dtype=float, copy=True)
+    names = _LAYOUTS.get(out.size)
+    if names is None:
+        raise ValueError(f"a parameter vector of {out.size} entries matches no model layout")
+    index = _IDX if names == PARAM_NAMES else {name: i for i, name in enumerate(names)}
     for name, v in values.items():
-        if name not in _IDX:
-            raise KeyError(f"unknown model parameter '{name}'; known: {', '.join(PARAM_NAMES)}")
-        out[_IDX[name]] = v
+        if name not in index:
+            raise KeyError(f"unknown model parameter '{name}'; known: {', '.join(names)}")
+        out[index[name]] = v
     return out
 
 
@@ -183,10 +279,11 @@ class Model:
     ----------
     f : ``(x, u, p) -> xdot``, the forward dynamics.
     terms : ``(x, p) -> (B, h, Kq, G, Dqd, tau_stop)``, the pieces of
-        ``B Q'' + h + K Q + G + D Q' = (tau1, tau2 + tau_stop, 0, 0)``.
+        ``B Q'' + h + K Q + G + D Q' = (tau1, tau2 + tau_stop, 0, ..., 0)``.
     step : ``(x, U, p, h) -> x_next``, one RK4 step; ``U`` (2x3) holds u at t, t+h/2, t+h.
     head : ``(x, p) -> (r_head, v_head, polar_angle, y_tip)``: the head point (shaft tip, bending
-        included), its velocity, its polar angle from O (wrapped) and the tip deflection.
+        and, with stiffening, shortening included), its velocity, its polar angle from O
+        (wrapped) and the tip deflection ``sum_i phi_i(L) q_i`` along n_psi.
     stopper : ``(x, p) -> (tau_stop, margin)``; ``margin = min(k_s delta, k_s delta + c_s delta')``
         is positive exactly while the hard stopper transmits torque (for event location).
     energy : ``(x, u, p) -> (T, V, P_in, P_diss)``: kinetic and potential energy, the power of
@@ -195,7 +292,12 @@ class Model:
         the club assembly's torque about O and force at the wrist on the arm (Newton-Euler, from
         the club's momentum), the sensor-face force on the club in grip axes, the stopper torque.
     points : ``(x, p, station) -> (wrist, grip_end, shaft_point)`` for drawing, where
-        ``station = (x_k, phi_1(x_k), phi_2(x_k))`` is one point along the shaft (map it).
+        ``station`` is one point along the shaft (a column of :func:`shaft_stations`; map it).
+    n_modes, stiffening : the shaft options the graph was built for.
+    mass_margin : ``(x, p) -> margin``, ``det S(x) / det S(x with q = 0)`` for the 2x2 Schur
+        complement ``S`` of ``B`` in (theta, beta): 1 for a straight shaft, and ``B`` is positive
+        definite exactly while it is positive (``B_qq`` is constant and positive definite). It
+        stays 1 without stiffening; with it see :func:`check_mass_matrix`.
     """
 
     contact: str
@@ -207,28 +309,134 @@ class Model:
     energy: ca.Function
     loads: ca.Function
     points: ca.Function
+    n_modes: int = 2
+    stiffening: bool = False
+    mass_margin: ca.Function | None = None
+
+    @property
+    def nx(self) -> int:
+        """State size ``2 (2 + n_modes)``."""
+        return 2 * (2 + self.n_modes)
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        return state_names(self.n_modes)
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return param_names(self.n_modes, self.stiffening)
 
 
-@lru_cache(maxsize=4)
-def build_model(contact: str = "hard") -> Model:
-    """Build the model's Functions; ``contact`` is ``'hard'`` (simulation) or ``'smooth'``."""
+class ModelValidityError(InputError):
+    """The swing left the range where the model holds (the shaft bent too far)."""
+
+
+#: Below this :attr:`Model.mass_margin` the second-order shaft is refused. Where the dropped
+#: fourth-order terms of T are of the square of the kept second-order ones, a margin of 0.5
+#: (the bent shaft's terms have halved the rigid-body inertia determinant) leaves them at ~25 %:
+#: no longer a small correction. For the robot's club the margin reaches 0.5 at a tip
+#: deflection of about 0.19 m and 0 (B singular) at about 0.25 m (tests/test_stiffening.py).
+MASS_MARGIN_MIN = 0.5
+
+
+@lru_cache(maxsize=32)
+def _mapped_margin(model: Model, n: int) -> ca.Function:
+    return model.mass_margin.map(n)
+
+
+def check_mass_matrix(
+    model: Model, X: np.ndarray, p: np.ndarray, name: str, t0: float = 0.0, dt: float = 0.0
+) -> None:
+    """Refuse states ``X`` (one per row, at ``t0 + k dt``) beyond the validity of a stiffened model.
+
+    Without stiffening ``B`` is positive definite at any state and nothing is checked. With it,
+    ``T`` is truncated at second order in q and :attr:`Model.mass_margin` falls as the shaft
+    bends; any finite state with a margin below :data:`MASS_MARGIN_MIN` raises
+    :class:`ModelValidityError`.
+    """
+    if not model.stiffening or X.shape[0] == 0:
+        return
+    margin = np.asarray(_mapped_margin(model, X.shape[0])(X.T, p)).ravel()
+    bad = np.flatnonzero(margin < MASS_MARGIN_MIN)
+    if bad.size:
+        k = int(bad[0])
+        raise ModelValidityError(
+            f"{name}: the shaft bends beyond the second-order stiffening model at t = "
+            f"{t0 + k * dt:.4f} s (mass-matrix margin {margin[k]:.3f} < {MASS_MARGIN_MIN}; tip "
+            f"deflection {float(model.head(X[k], p)[3]):.3g} m): the bent shaft's inertia terms "
+            f"are no longer a small correction"
+        )
+
+
+def paper_model(club: Club | Subject, what: str, contact: str = "hard") -> Model:
+    """The paper's graph (two modes, no stiffening), for the modules written for its layout
+    (:data:`NX`, :data:`PARAM_NAMES`); a club with other shaft options is an InputError."""
+    club = club.club if isinstance(club, Subject) else club
+    if club.modes != 2 or club.geometric_stiffening:
+        where = f" ({club.source})" if club.source else ""
+        raise InputError(
+            f"{what} supports the paper's shaft only ([shaft] modes = 2, geometric_stiffening = "
+            f"false); club '{club.name}'{where} has modes = {club.modes}, geometric_stiffening = "
+            f"{str(club.geometric_stiffening).lower()}"
+        )
+    return build_model(contact)
+
+
+def model_for(club: Club | Subject, contact: str = "hard") -> Model:
+    """The model graph of a club's shaft options (or a subject's club), cached."""
+    club = club.club if isinstance(club, Subject) else club
+    return build_model(contact, n_modes=club.modes, stiffening=club.geometric_stiffening)
+
+
+def shaft_stations(club: Club, xs: np.ndarray) -> np.ndarray:
+    """The ``station`` columns of :attr:`Model.points` for the shaft positions ``xs`` (m):
+    ``x_k``, the shapes ``phi_i(x_k)`` and, with stiffening, the upper triangle of ``S(x_k)``."""
+    m = club_modes(club)
+    xs = np.atleast_1d(np.asarray(xs, dtype=float))
+    rows = [xs[None, :], m.shape(xs)]
+    if club.geometric_stiffening:
+        S = m.shortening(xs)
+        rows.append(np.array([S[i, j] for i in range(m.n) for j in range(i, m.n)]))
+    return np.vstack(rows)
+
+
+def _sym(P: dict, prefix: str, n: int) -> ca.SX:
+    """The symmetric matrix of the parameters ``<prefix><ij>`` (upper triangle)."""
+    return ca.blockcat([[P[f"{prefix}{min(i, j) + 1}{max(i, j) + 1}"] for j in range(n)] for i in range(n)])
+
+
+def _sum(terms: list) -> ca.SX:
+    total = terms[0]
+    for t in terms[1:]:
+        total = total + t
+    return total
+
+
+@lru_cache(maxsize=32)
+def build_model(contact: str = "hard", *, n_modes: int = 2, stiffening: bool = False) -> Model:
+    """Build the model's Functions; ``contact`` is ``'hard'`` (simulation) or ``'smooth'``.
+
+    ``n_modes`` (1-6) and ``stiffening`` are the shaft options; the default is the paper's
+    model. :func:`model_for` picks them from a club.
+    """
     if contact not in ("hard", "smooth"):
         raise ValueError(f"contact must be 'hard' or 'smooth', got {contact!r}")
-    x = ca.SX.sym("x", NX)
+    names = param_names(n_modes, stiffening)
+    n, nq = n_modes, 2 + n_modes
+    x = ca.SX.sym("x", 2 * nq)
     u = ca.SX.sym("u", NU)
-    p = ca.SX.sym("p", len(PARAM_NAMES))
-    P = {name: p[i] for i, name in enumerate(PARAM_NAMES)}
+    p = ca.SX.sym("p", len(names))
+    P = {name: p[i] for i, name in enumerate(names)}
 
-    Q, Qd = x[:4], x[4:]
-    th, be, q = Q[0], Q[1], Q[2:4]
-    thd, bed, qd = Qd[0], Qd[1], Qd[2:4]
+    Q, Qd = x[:nq], x[nq:]
+    th, be, q = Q[0], Q[1], Q[2:]
+    thd, bed, qd = Qd[0], Qd[1], Qd[2:]
     psi, psid = th - be, thd - bed
     a1 = P["a1"]
-    s = ca.vertcat(P["s1"], P["s2"])
-    r = ca.vertcat(P["r1"], P["r2"])
-    Mqq = ca.blockcat([[P["M11"], P["M12"]], [P["M12"], P["M22"]]])
-    Bqq = ca.blockcat([[P["Bq11"], P["Bq12"]], [P["Bq12"], P["Bq22"]]])
-    Kqq = P["EI"] * ca.blockcat([[P["k11"], P["k12"]], [P["k12"], P["k22"]]])
+    s = ca.vertcat(*(P[f"s{i}"] for i in range(1, n + 1)))
+    r = ca.vertcat(*(P[f"r{i}"] for i in range(1, n + 1)))
+    Mqq, Bqq = _sym(P, "M", n), _sym(P, "Bq", n)
+    Kqq = P["EI"] * _sym(P, "k", n)
 
     # frames and the wrist
     e_th = ca.vertcat(ca.cos(th), ca.sin(th))
@@ -239,23 +447,32 @@ def build_model(contact: str = "hard") -> Model:
     Wd = a1 * thd * n_th
     w_e, w_n = -a1 * thd * ca.sin(be), a1 * thd * ca.cos(be)  # W' in grip axes
     Sv, Svd = ca.dot(s, q), ca.dot(s, qd)
+    if stiffening:
+        # int xi dm along the grip axis and its rate, with int u dm = -1/2 q^T sa q; the
+        # centrifugal tension lowers the spin inertia by q^T sc q (2 int (a2 + x) u dm)
+        Sa = _sym(P, "sa", n)
+        Su = P["Su"] - 0.5 * ca.bilin(Sa, q, q)
+        Sud = -ca.bilin(Sa, q, qd)
+        Ic = P["Ic"] + ca.bilin(Mqq - _sym(P, "sc", n), q, q)
+    else:
+        Su, Sud, Ic = P["Su"], None, P["Ic"] + ca.bilin(Mqq, q, q)
 
     # kinetic energy: arm + club (sensor body, grip, shaft, head) from the club's moments
-    L_rel = psid * (P["Ic"] + ca.bilin(Mqq, q, q)) + ca.dot(r, qd)  # club ang. mom. about W
+    L_rel = psid * Ic + ca.dot(r, qd)  # club ang. mom. about W
     T = (
         0.5 * P["J1"] * thd**2
         + 0.5 * P["Mc"] * a1**2 * thd**2
-        + w_e * (-psid * Sv)
-        + w_n * (psid * P["Su"] + Svd)
-        + 0.5 * psid**2 * (P["Ic"] + ca.bilin(Mqq, q, q))
+        + w_e * (-psid * Sv if Sud is None else Sud - psid * Sv)
+        + w_n * (psid * Su + Svd)
+        + 0.5 * psid**2 * Ic
         + psid * ca.dot(r, qd)
         + 0.5 * ca.bilin(Bqq, qd, qd)
     )
     # potential energy: gravity g = (0, -g0) and bending; Rayleigh dissipation
-    S_vec = P["Su"] * e_ps + Sv * n_ps  # club first moment about W, world frame
+    S_vec = Su * e_ps + Sv * n_ps  # club first moment about W, world frame
     V_grav = P["g0"] * (P["m1l1"] * e_th[1] + P["Mc"] * W[1] + S_vec[1])
     V_el = 0.5 * ca.bilin(Kqq, q, q)
-    Rayleigh = 0.5 * P["c"] * bed**2 + 0.5 * (P["d1"] * qd[0] ** 2 + P["d2"] * qd[1] ** 2)
+    Rayleigh = 0.5 * P["c"] * bed**2 + 0.5 * _sum([P[f"d{i + 1}"] * qd[i] ** 2 for i in range(n)])
 
     # Euler-Lagrange by differentiation
     dT_dQd = ca.gradient(T, Qd)
@@ -270,16 +487,21 @@ def build_model(contact: str = "hard") -> Model:
         delta, delta_dot, P["k_s"], P["c_s"],
         smooth=contact == "smooth", eps_gap=P["eps_gap"], eps_force=P["eps_force"],
     )  # fmt: skip
-    tau = ca.vertcat(u[0], u[1] + tau_stop, 0, 0)
+    tau = ca.vertcat(u[0], u[1] + tau_stop, ca.SX.zeros(n))
     rhs = tau - h - Kq - G - Dqd
 
     # block solve: B = [[A, C], [C^T, E]] with E = B_qq constant
     A, C, E = B[:2, :2], B[:2, 2:], B[2:, 2:]
-    Einv = _inv2(E)
+    Einv = _inv2(E) if n == 2 else (1.0 / E if n == 1 else ca.inv(E))
     CEi = ca.mtimes(C, Einv)
     S_schur = A - ca.mtimes(CEi, C.T)
     qdd_r = ca.mtimes(_inv2(S_schur), rhs[:2] - ca.mtimes(CEi, rhs[2:]))
     qdd_q = ca.mtimes(Einv, rhs[2:] - ca.mtimes(C.T, qdd_r))
+    schur_det = S_schur[0, 0] * S_schur[1, 1] - S_schur[0, 1] * S_schur[1, 0]
+    mass_margin = ca.Function(
+        "swing_mass_margin", [x, p], [schur_det / ca.substitute(schur_det, q, ca.SX.zeros(n))],
+        ["x", "p"], ["margin"], {"cse": True},
+    )  # fmt: skip
     Qdd = ca.vertcat(qdd_r, qdd_q)
     xdot = ca.vertcat(Qd, Qdd)
 
@@ -296,9 +518,12 @@ def build_model(contact: str = "hard") -> Model:
     x_next = rk4(f, x, U, p, hs)
     step = ca.Function("swing_rk4", [x, U, p, hs], [x_next], ["x", "U", "p", "h"], ["x_next"], opts)
 
-    # head: the shaft tip, bending included
-    y_tip = P["phi1L"] * q[0] + P["phi2L"] * q[1]
-    r_head = W + (P["a2"] + P["a3"]) * e_ps + y_tip * n_ps
+    # head: the shaft tip, bending (and shortening) included
+    y_tip = _sum([P[f"phi{i + 1}L"] * q[i] for i in range(n)])
+    reach = P["a2"] + P["a3"]
+    if stiffening:
+        reach = reach - 0.5 * ca.bilin(_sym(P, "sL", n), q, q)
+    r_head = W + reach * e_ps + y_tip * n_ps
     v_head = ca.jtimes(r_head, Q, Qd)
     head = ca.Function(
         "swing_head", [x, p], [r_head, v_head, ca.atan2(r_head[1], r_head[0]), y_tip],
@@ -317,8 +542,12 @@ def build_model(contact: str = "hard") -> Model:
         ["x", "u", "p"], ["T", "V", "P_in", "P_diss"], opts,
     )  # fmt: skip
 
-    # Newton-Euler on the club from its momentum: the route independent of the arm equation
-    P_rel = psid * (P["Su"] * n_ps - Sv * e_ps) + Svd * n_ps  # club momentum relative to W
+    # Newton-Euler on the club from its momentum: the route independent of the arm equation.
+    # With stiffening these are the momenta of the truncated T (dT/dW', and W x dT/dW' + dT/dpsi'),
+    # which T's invariance under rigid motions of the club makes obey Newton-Euler exactly.
+    P_rel = psid * (Su * n_ps - Sv * e_ps) + Svd * n_ps  # club momentum relative to W
+    if Sud is not None:
+        P_rel = P_rel + Sud * e_ps
     P_club = P["Mc"] * Wd + P_rel
     L_O = P["Mc"] * _cross(W, Wd) + _cross(W, P_rel) + _cross(S_vec, Wd) + L_rel
     g_vec = ca.vertcat(0, -P["g0"])
@@ -340,14 +569,24 @@ def build_model(contact: str = "hard") -> Model:
         opts,
     )  # fmt: skip
 
-    shape = ca.SX.sym("shape", 3, 1)
+    n_station = 1 + n + (n * (n + 1) // 2 if stiffening else 0)
+    shape = ca.SX.sym("shape", n_station, 1)
     G_end = W + P["a2"] * e_ps
-    station = G_end + shape[0] * e_ps + (shape[1] * q[0] + shape[2] * q[1]) * n_ps
+    along = shape[0]
+    if stiffening:
+        S_k = ca.SX(n, n)
+        pairs = [(i, j) for i in range(n) for j in range(i, n)]
+        for k, (i, j) in enumerate(pairs):
+            S_k[i, j] = S_k[j, i] = shape[1 + n + k]
+        along = along - 0.5 * ca.bilin(S_k, q, q)
+    station = G_end + along * e_ps + _sum([shape[1 + i] * q[i] for i in range(n)]) * n_ps
     points = ca.Function(
         "swing_points", [x, p, shape], [W, G_end, station],
         ["x", "p", "station"], ["wrist", "grip_end", "shaft_point"], opts,
     )  # fmt: skip
-    return Model(contact, f, terms, step, head, stopper, energy, loads, points)
+    return Model(
+        contact, f, terms, step, head, stopper, energy, loads, points, n_modes, stiffening, mass_margin
+    )
 
 
 def rk4(dyn, x, U, p, h):

@@ -11,6 +11,15 @@ clamped at x = 0 and, at x = L, ``EI phi'' = JR w^2 phi'`` and ``EI phi''' = -mR
 
 The integrals the Lagrangian needs are computed here once per club by Gauss-Legendre
 quadrature of the analytic shapes; the model graph receives them as numbers.
+
+A tapered shaft (``EI(x)``, ``rho(x)`` piecewise linear, :class:`ShaftProfile`) has no closed-form
+modes: :func:`solve_profile_modes` computes them with Hermite-cubic beam elements (the tip mass
+and rotary inertia lumped on the last node) and a generalised symmetric eigen-solve, with the
+same normalisation. :class:`ProfileModeSet` offers the same integrals as :class:`ModeSet`.
+
+Geometric stiffening (SPEC 1) needs the shaft's axial shortening
+``u(x) = -1/2 q^T S(x) q`` with ``S_ij(x) = int_0^x phi_i' phi_j' ds``; both mode sets give
+``S(x)`` and its mass moments (:func:`shortening_integrals`).
 """
 
 from __future__ import annotations
@@ -18,9 +27,20 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import eigh
 from scipy.optimize import brentq
+from scipy.sparse import csc_matrix
+from scipy.sparse.linalg import eigsh
 
-__all__ = ["ModeSet", "frequency_determinant", "solve_modes", "wavenumbers"]
+__all__ = [
+    "ModeSet",
+    "ProfileModeSet",
+    "frequency_determinant",
+    "shortening_integrals",
+    "solve_modes",
+    "solve_profile_modes",
+    "wavenumbers",
+]
 
 # shapes are entire functions; 96 Gauss-Legendre points integrate them to round-off
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(96)
@@ -137,6 +157,15 @@ class ModeSet:
         t, ts = self.tip, self.tip_slope
         return self.int_rho_phi_phi + self.tip_mass * np.outer(t, t) + self.tip_inertia * np.outer(ts, ts)
 
+    def shortening(self, x: np.ndarray) -> np.ndarray:
+        """``S_ij(x) = int_0^x phi_i' phi_j' ds`` (1/m) at positions ``x``: an (n, n, len(x)) array."""
+        return _shortening(self, x)
+
+    def _tension(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``int_x^L rho ds`` and ``int_x^L rho s ds``: the shaft beyond x, per unit spin."""
+        L = self.length
+        return self.rho * (L - x), self.rho * (L**2 - x**2) / 2
+
 
 def solve_modes(
     length: float, rho: float, EI: float, tip_mass: float, tip_inertia: float, n: int = 2
@@ -163,3 +192,262 @@ def solve_modes(
     # normalise int rho phi^2 = rho L and fix the sign by phi(L) > 0
     scale = np.sqrt(rho * length / np.diag(raw.int_rho_phi_phi)) * np.sign(raw.tip)
     return ModeSet(z, omega, coeffs * scale[:, None], length, rho, EI, tip_mass, tip_inertia)
+
+
+def _shortening(modes: ModeSet | ProfileModeSet, x: np.ndarray) -> np.ndarray:
+    x = np.atleast_1d(np.asarray(x, dtype=float))
+    out = np.empty((modes.n, modes.n, x.size))
+    for k, xk in enumerate(x):
+        # S(x) = int_0^x of products of slopes: Gauss on [0, x]
+        s, w = 0.5 * xk * (_GAUSS_X + 1.0), 0.5 * xk * _GAUSS_W
+        d = modes.shape(s, 1)
+        out[:, :, k] = (d * w) @ d.T
+    return out
+
+
+def shortening_integrals(modes: ModeSet | ProfileModeSet, offset: float) -> dict[str, np.ndarray]:
+    """The mass moments of the axial shortening ``u(x) = -1/2 q^T S(x) q`` (SPEC 1).
+
+    With ``dm`` the shaft (rho dx) and the head (mR at x = L), and the head point at ``offset + L``
+    from the reference point along the shaft's axis (the wrist: ``offset`` is the grip length):
+
+    - ``tip``: ``S(L)`` (1/m), the head's shortening ``u(L) = -1/2 q^T S(L) q``;
+    - ``mass``: ``int S(x) dm = int_0^L phi' phi'^T (N0(s) + mR) ds`` (kg/m), so that
+      ``int u dm = -1/2 q^T mass q``;
+    - ``moment``: ``int (offset + x) S(x) dm`` (kg), i.e. the slope products weighted by the
+      centrifugal tension per unit spin ``int_s^L rho (offset + x) dx + mR (offset + L)``: the
+      geometric stiffness of the shaft spinning about the reference point.
+
+    ``N0(s) = int_s^L rho dx`` is the shaft beyond s; swapping the order of integration turns the
+    double integrals into single ones, integrated by the mode set's own quadrature.
+    """
+    x, w = modes._quad()
+    d = modes.shape(x, 1)
+    n0, n1 = modes._tension(x)
+    mR, L = modes.tip_mass, modes.length
+
+    def weighted(weight: np.ndarray | float) -> np.ndarray:
+        return (d * (w * weight)) @ d.T
+
+    return {
+        "tip": weighted(1.0),
+        "mass": weighted(n0 + mR),
+        "moment": weighted(n1 + offset * n0 + mR * (offset + L)),
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# Tapered shafts: Hermite-cubic finite elements
+# --------------------------------------------------------------------------------------------
+# 6 Gauss points per element integrate (cubic shape)^2 x (linear rho or EI) exactly
+_ELEM_X, _ELEM_W = np.polynomial.legendre.leggauss(6)
+_ELEM_X, _ELEM_W = 0.5 * (_ELEM_X + 1.0), 0.5 * _ELEM_W
+
+
+def _hermite(s: np.ndarray, h: np.ndarray, derivative: int) -> np.ndarray:
+    """The 4 Hermite-cubic basis functions (w0, theta0, w1, theta1) at local s in [0, 1],
+    differentiated ``derivative`` times in x (element length ``h``); shape (4, len(s))."""
+    s, h = np.broadcast_arrays(np.asarray(s, dtype=float), np.asarray(h, dtype=float))
+    one = np.ones_like(s)
+    basis = {
+        0: (1 - 3 * s**2 + 2 * s**3, s - 2 * s**2 + s**3, 3 * s**2 - 2 * s**3, -(s**2) + s**3),
+        1: (-6 * s + 6 * s**2, 1 - 4 * s + 3 * s**2, 6 * s - 6 * s**2, -2 * s + 3 * s**2),
+        2: (-6 + 12 * s, -4 + 6 * s, 6 - 12 * s, -2 + 6 * s),
+        3: (12 * one, 6 * one, -12 * one, 6 * one),
+    }[derivative]
+    # the slope functions carry a factor h; each x-derivative divides by h
+    return np.stack([basis[0], h * basis[1], basis[2], h * basis[3]]) / h**derivative
+
+
+@dataclass(frozen=True)
+class ProfileModeSet:
+    """Assumed modes of a shaft with piecewise-linear ``EI(x)`` and ``rho(x)`` (Hermite cubics).
+
+    Attributes
+    ----------
+    z : equivalent dimensionless roots ``L (omega^2 rho_mean / EI)^(1/4)`` (lam_i L when uniform).
+    omega : natural angular frequencies (rad/s) of the clamped club.
+    nodes : element node positions (m); ``dofs`` (n, 2 len(nodes)): the nodal deflections and
+        slopes of each normalised mode.
+    profile_x, profile_ei, profile_rho : the profile (m, N m^2, kg/m), linear between the points.
+    length, tip_mass, tip_inertia : as for :class:`ModeSet`; ``rho`` is the mean mass per length
+    (``int rho dx = rho L``) and ``EI`` the stiffness scale: ``int_ddphi_ddphi`` is weighted by
+    ``EI(x) / EI``, so that the model's stiffness ``EI * int_ddphi_ddphi`` is the profile's.
+    """
+
+    z: np.ndarray
+    omega: np.ndarray
+    nodes: np.ndarray
+    dofs: np.ndarray
+    profile_x: np.ndarray
+    profile_ei: np.ndarray
+    profile_rho: np.ndarray
+    length: float
+    rho: float
+    EI: float
+    tip_mass: float
+    tip_inertia: float
+
+    @property
+    def n(self) -> int:
+        return len(self.z)
+
+    def shape(self, x: np.ndarray, derivative: int = 0) -> np.ndarray:
+        """``d^k phi_i / dx^k`` at positions ``x`` (m); returns an (n, len(x)) array."""
+        x = np.atleast_1d(np.asarray(x, dtype=float))
+        e = np.clip(np.searchsorted(self.nodes, x, side="right") - 1, 0, self.nodes.size - 2)
+        h = self.nodes[e + 1] - self.nodes[e]
+        basis = _hermite((x - self.nodes[e]) / h, h, derivative)  # (4, m)
+        idx = 2 * e[None, :] + np.arange(4)[:, None]  # (4, m) global dof numbers
+        return np.einsum("km,nkm->nm", basis, self.dofs[:, idx])
+
+    def _quad(self) -> tuple[np.ndarray, np.ndarray]:
+        a, h = self.nodes[:-1], np.diff(self.nodes)
+        return (a[:, None] + h[:, None] * _ELEM_X).ravel(), (h[:, None] * _ELEM_W).ravel()
+
+    def rho_at(self, x: np.ndarray) -> np.ndarray:
+        return np.interp(x, self.profile_x, self.profile_rho)
+
+    def ei_at(self, x: np.ndarray) -> np.ndarray:
+        return np.interp(x, self.profile_x, self.profile_ei)
+
+    def rigid_moment(self, offset: float, power: int) -> float:
+        """``int_0^L rho (offset + x)^power dx`` (exact: polynomial on each element)."""
+        x, w = self._quad()
+        return float(np.sum(w * self.rho_at(x) * (offset + x) ** power))
+
+    def _tension(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``int_x^L rho ds`` and ``int_x^L rho s ds``, exactly for the piecewise-linear rho."""
+        xp, rp = self.profile_x, self.profile_rho
+
+        def cumulative(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            k = np.clip(np.searchsorted(xp, x, side="right") - 1, 0, xp.size - 2)
+            slope = np.diff(rp) / np.diff(xp)
+            seg0 = np.concatenate([[0.0], np.cumsum(0.5 * (rp[1:] + rp[:-1]) * np.diff(xp))])
+            a, b = xp[:-1], xp[1:]
+            full1 = rp[:-1] * (b**2 - a**2) / 2 + slope * ((b**3 - a**3) / 3 - a * (b**2 - a**2) / 2)
+            seg1 = np.concatenate([[0.0], np.cumsum(full1)])
+            a, r, m = xp[k], rp[k], slope[k]
+            f0 = seg0[k] + r * (x - a) + m * (x - a) ** 2 / 2
+            f1 = seg1[k] + r * (x**2 - a**2) / 2 + m * ((x**3 - a**3) / 3 - a * (x**2 - a**2) / 2)
+            return f0, f1
+
+        x = np.asarray(x, dtype=float)
+        f0, f1 = cumulative(x)
+        end0, end1 = cumulative(np.array([self.length]))
+        return end0[0] - f0, end1[0] - f1
+
+    @property
+    def tip(self) -> np.ndarray:
+        return self.dofs[:, -2].copy()
+
+    @property
+    def tip_slope(self) -> np.ndarray:
+        return self.dofs[:, -1].copy()
+
+    @property
+    def int_rho_phi(self) -> np.ndarray:
+        x, w = self._quad()
+        return self.shape(x) @ (w * self.rho_at(x))
+
+    @property
+    def int_rho_x_phi(self) -> np.ndarray:
+        x, w = self._quad()
+        return self.shape(x) @ (w * self.rho_at(x) * x)
+
+    @property
+    def int_rho_phi_phi(self) -> np.ndarray:
+        x, w = self._quad()
+        p = self.shape(x)
+        return (p * (w * self.rho_at(x))) @ p.T
+
+    @property
+    def int_ddphi_ddphi(self) -> np.ndarray:
+        """``int (EI(x) / EI) phi_i'' phi_j'' dx`` (1/m^3)."""
+        x, w = self._quad()
+        p = self.shape(x, 2)
+        return (p * (w * self.ei_at(x) / self.EI)) @ p.T
+
+    @property
+    def modal_mass(self) -> np.ndarray:
+        t, ts = self.tip, self.tip_slope
+        return self.int_rho_phi_phi + self.tip_mass * np.outer(t, t) + self.tip_inertia * np.outer(ts, ts)
+
+    def shortening(self, x: np.ndarray) -> np.ndarray:
+        """``S_ij(x) = int_0^x phi_i' phi_j' ds`` (1/m) at positions ``x``: an (n, n, len(x)) array."""
+        return _shortening(self, x)
+
+
+def solve_profile_modes(
+    x: np.ndarray,
+    ei: np.ndarray,
+    rho: np.ndarray,
+    tip_mass: float,
+    tip_inertia: float,
+    n: int = 2,
+    *,
+    EI: float | None = None,
+    elements: int = 200,
+) -> ProfileModeSet:
+    """The first ``n`` modes of a clamped shaft with piecewise-linear ``ei`` and ``rho`` at ``x``.
+
+    ``x`` runs from 0 (the clamp) to the shaft length. The mesh has ``elements`` equal elements
+    with the profile's points added as nodes, so that EI and rho are linear on every element and
+    the element matrices are integrated exactly. The Hermite-cubic eigenvalues converge as
+    ``h^4`` (the frequencies are the modes' Rayleigh quotients, so the eigen-solver's round-off
+    enters squared); with 200 elements the first root is exact to 1e-11, the sixth to 3e-7.
+    ``EI`` is the stiffness scale the model multiplies (default: the mean of EI(x) over the
+    length).
+    """
+    x, ei, rho = (np.asarray(v, dtype=float) for v in (x, ei, rho))
+    if x.ndim != 1 or x.size < 2 or ei.shape != x.shape or rho.shape != x.shape:
+        raise ValueError("a profile needs x, EI and rho of the same length, at least 2 points")
+    if x[0] != 0.0 or np.any(np.diff(x) <= 0):
+        raise ValueError("profile x must start at 0 and increase strictly")
+    if np.any(ei <= 0) or np.any(rho <= 0) or tip_mass < 0 or tip_inertia < 0:
+        raise ValueError("profile EI and rho must be positive, tip mass and inertia >= 0")
+    L = float(x[-1])
+    mean_rho = float(np.sum(0.5 * (rho[1:] + rho[:-1]) * np.diff(x))) / L
+    EI = float(np.sum(0.5 * (ei[1:] + ei[:-1]) * np.diff(x))) / L if EI is None else float(EI)
+    nodes = np.unique(np.concatenate([np.linspace(0.0, L, elements + 1), x]))
+    nodes = nodes[np.concatenate([[True], np.diff(nodes) > 1e-12 * L])]
+    ne = nodes.size - 1
+    if 2 * ne < n:
+        raise ValueError(f"{ne} elements cannot carry {n} modes")
+    h = np.diff(nodes)
+    K = np.zeros((2 * ne + 2, 2 * ne + 2))
+    M = np.zeros_like(K)
+    for s, w in zip(_ELEM_X, _ELEM_W, strict=True):
+        xg = nodes[:-1] + s * h
+        N = _hermite(np.full(ne, s), h, 0)  # (4, ne)
+        B = _hermite(np.full(ne, s), h, 2)
+        ke = np.einsum("ie,je->eij", B, B) * (w * h * np.interp(xg, x, ei))[:, None, None]
+        me = np.einsum("ie,je->eij", N, N) * (w * h * np.interp(xg, x, rho))[:, None, None]
+        for e in range(ne):
+            sl = slice(2 * e, 2 * e + 4)
+            K[sl, sl] += ke[e]
+            M[sl, sl] += me[e]
+    M_shaft = M[2:, 2:].copy()
+    M[-2, -2] += tip_mass
+    M[-1, -1] += tip_inertia
+    # shift-invert about 0 (the flexibility form K^-1 M v = v / omega^2): the wanted modes are
+    # its largest eigenvalues, so K's condition number (~ (L/h)^4) does not spoil them; the
+    # banded matrices make it a sparse solve
+    if 2 * ne > 6 * n:
+        lam, vec = eigsh(csc_matrix(K[2:, 2:]), k=n, M=csc_matrix(M[2:, 2:]), sigma=0.0, which="LM", tol=0.0)
+    else:
+        lam, vec = eigh(K[2:, 2:], M[2:, 2:], subset_by_index=[0, n - 1])
+    order = np.argsort(lam)
+    lam, vec = lam[order], vec[:, order].T  # (n, dofs), ascending frequency
+    # normalise int rho phi^2 = int rho dx and fix the sign by phi(L) > 0
+    scale = np.sqrt(mean_rho * L / np.einsum("nd,de,ne->n", vec, M_shaft, vec)) * np.sign(vec[:, -2])
+    dofs = np.hstack([np.zeros((n, 2)), vec * scale[:, None]])
+    raw = ProfileModeSet(np.ones(n), np.sqrt(lam), nodes, dofs, x, ei, rho, L, mean_rho, EI,
+                         float(tip_mass), float(tip_inertia))  # fmt: skip
+    # the Rayleigh quotient of each mode, its energy summed element by element: stationary at
+    # the eigenvector, it carries the solver's round-off squared
+    omega = np.sqrt(EI * np.diag(raw.int_ddphi_ddphi) / np.diag(raw.modal_mass))
+    z = L * (omega**2 * mean_rho / EI) ** 0.25
+    return ProfileModeSet(
+        z, omega, nodes, dofs, x, ei, rho, L, mean_rho, EI, float(tip_mass), float(tip_inertia)
+    )

@@ -67,7 +67,16 @@ import casadi as ca
 import numpy as np
 
 from .errors import InputError
-from .model import NX, PARAM_NAMES, STATE_NAMES, build_model, parameter_vector, rk4, set_parameters
+from .model import (
+    NX,
+    PARAM_NAMES,
+    STATE_NAMES,
+    build_model,
+    paper_model,
+    parameter_vector,
+    rk4,
+    set_parameters,
+)
 from .params import Subject, TableReader, load_subject, read_toml
 from .simulate import NoImpactError, SwingResult, initial_state, simulate
 
@@ -315,6 +324,7 @@ def load_problem(path: str | Path) -> OcpProblem:
     name = top.string("name")
     top.string("description")
     subject = _resolve_subject(top, path)
+    paper_model(subject, "optimal control")
 
     h = top.sub("horizon")
     t_min, t_max = h.number("t_min_s", positive=True), h.number("t_max_s", positive=True)

@@ -22,10 +22,15 @@ from typing import Any, Self
 
 from .errors import InputError
 
+#: The most assumed modes a shaft may have (``[shaft] modes``).
+MAX_MODES = 6
+
 __all__ = [
     "Arm",
     "Club",
+    "MAX_MODES",
     "ProblemFileError",
+    "ShaftProfile",
     "Subject",
     "Swing",
     "TableReader",
@@ -224,13 +229,41 @@ def read_toml(path: Path) -> tuple[str, dict[str, Any]]:
 # The data
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
+class ShaftProfile:
+    """A tapered shaft: ``EI`` (N m^2) and mass per length ``rho`` (kg/m), linear between the
+    positions ``x`` (m, from the grip end: ``x[0] = 0``, ``x[-1]`` the shaft length)."""
+
+    x: tuple[float, ...]
+    ei: tuple[float, ...]
+    rho: tuple[float, ...]
+
+    def _mean(self, v: tuple[float, ...]) -> float:
+        x = self.x
+        return sum(0.5 * (v[k] + v[k + 1]) * (x[k + 1] - x[k]) for k in range(len(x) - 1)) / x[-1]
+
+    @property
+    def mean_ei(self) -> float:
+        """Length-averaged EI (N m^2)."""
+        return self._mean(self.ei)
+
+    @property
+    def mean_rho(self) -> float:
+        """Length-averaged mass per length (kg/m): shaft mass over length."""
+        return self._mean(self.rho)
+
+
+@dataclass(frozen=True)
 class Club:
-    """A club: rigid handgrip, uniform Euler-Bernoulli shaft, head point mass, sensor body.
+    """A club: rigid handgrip, Euler-Bernoulli shaft, head point mass, sensor body.
 
     Attributes (SI): grip mass ``m2``, grip inertia about its centre ``J2``, grip length ``a2``,
     grip centre of mass as a fraction of ``a2`` from the wrist, shaft mass per length ``rho``,
-    shaft length ``a3``, bending stiffness ``EI``, modal damping ``d`` (N s/m), head mass ``mR``,
-    head rotary inertia ``JR``, head radius ``R``, sensor body mass ``ms`` (at the wrist).
+    shaft length ``a3``, bending stiffness ``EI``, modal damping ``d`` (N s/m, one per mode),
+    head mass ``mR``, head rotary inertia ``JR``, head radius ``R``, sensor body mass ``ms`` (at
+    the wrist). Shaft options: ``profile`` (a tapered shaft; then ``rho`` and ``EI`` are its
+    length means and the model scales the EI profile by ``EI`` over its mean), the number of
+    assumed ``modes`` (1-6) and ``geometric_stiffening`` (the shaft's axial shortening, SPEC 1;
+    False is the paper's model).
     """
 
     name: str
@@ -241,12 +274,15 @@ class Club:
     rho: float
     a3: float
     EI: float
-    d: tuple[float, float]
+    d: tuple[float, ...]
     mR: float
     JR: float
     R: float
     ms: float
     source: Path | None = None
+    profile: ShaftProfile | None = None
+    modes: int = 2
+    geometric_stiffening: bool = True
 
     @property
     def m3(self) -> float:
@@ -347,25 +383,65 @@ def load_club(path: str | Path) -> Club:
     frac = g.number("com_fraction", positive=True)
     if frac > 1.0:
         raise g.error("com_fraction", f"must lie in (0, 1], got {frac}")
+    length = s.number("length_m", positive=True)
+    n_modes = s.integer("modes") if s.has("modes") else 2
+    if n_modes > MAX_MODES:
+        raise s.error("modes", f"must lie in 1..{MAX_MODES}, got {n_modes}")
+    # the default is the physics; the paper's files say false (SPEC 1)
+    stiffening = s.boolean("geometric_stiffening") if s.has("geometric_stiffening") else True
+    profile = _shaft_profile(s, length) if s.has("profile") else None
+    if profile is None:
+        rho = s.number("mass_per_length_kg_m", positive=True)
+        EI = s.number("area_moment_m4", positive=True) * s.number("youngs_modulus_pa", positive=True)
+    else:
+        rho, EI = profile.mean_rho, profile.mean_ei
     club = Club(
         name=name,
         m2=g.number("mass_kg", positive=True),
         J2=g.number("inertia_kg_m2", positive=True),
         a2=g.number("length_m", positive=True),
         grip_com_fraction=frac,
-        rho=s.number("mass_per_length_kg_m", positive=True),
-        a3=s.number("length_m", positive=True),
-        EI=s.number("area_moment_m4", positive=True) * s.number("youngs_modulus_pa", positive=True),
-        d=s.numbers("mode_damping_n_s_m", 2, nonneg=True),  # type: ignore[arg-type]
+        rho=rho,
+        a3=length,
+        EI=EI,
+        d=s.numbers("mode_damping_n_s_m", n_modes, nonneg=True),
         mR=h.number("mass_kg", positive=True),
         JR=h.number("inertia_kg_m2", nonneg=True),
         R=h.number("radius_m", positive=True),
         ms=n.number("mass_kg", nonneg=True),
         source=path,
+        profile=profile,
+        modes=n_modes,
+        geometric_stiffening=stiffening,
     )
     for r in (g, s, h, n, top):
         r.finish()
     return club
+
+
+_UNIFORM_SHAFT_KEYS = ("mass_per_length_kg_m", "area_moment_m4", "youngs_modulus_pa")
+
+
+def _shaft_profile(s: TableReader, length: float) -> ShaftProfile:
+    """``[shaft.profile]``: x_m, ei_n_m2, mass_per_length_kg_m, instead of the uniform keys."""
+    for key in _UNIFORM_SHAFT_KEYS:
+        if s.has(key):
+            raise s.error(key, "give [shaft.profile] or the uniform shaft's keys, not both")
+    pr = s.sub("profile")
+    raw = pr.data.get("x_m")
+    count = len(raw) if isinstance(raw, list) and len(raw) >= 2 else 2
+    x = pr.numbers("x_m", count, nonneg=True)
+    ei = pr.numbers("ei_n_m2", count)
+    rho = pr.numbers("mass_per_length_kg_m", count)
+    if x[0] != 0.0 or any(b <= a for a, b in zip(x, x[1:], strict=False)):
+        raise pr.error("x_m", f"must start at 0 (the grip end) and increase strictly, got {list(x)}")
+    if abs(x[-1] - length) > 1e-9 * length:
+        raise pr.error("x_m", f"must end at the shaft's length_m = {length}, got {x[-1]}")
+    for key, values in (("ei_n_m2", ei), ("mass_per_length_kg_m", rho)):
+        if min(values) <= 0:
+            raise pr.error(key, f"entries must be positive, got {list(values)}")
+    pr.finish()
+    return ShaftProfile(x=x[:-1] + (length,), ei=ei, rho=rho)
 
 
 def load_subject(name_or_path: str | Path) -> Subject:

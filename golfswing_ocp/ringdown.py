@@ -43,7 +43,7 @@ from scipy.optimize import least_squares
 from .errors import InputError
 from .identify import Whiteness, ljung_box, newey_west_covariance, t_quantile
 from .logs import RINGDOWN_SIGNALS, Log, LogValueError
-from .model import build_model, club_modes, parameter_vector, set_parameters
+from .model import build_model, club_modes, paper_model, parameter_vector, set_parameters
 from .params import (
     Club,
     ProblemFileError,
@@ -535,6 +535,7 @@ def clamped_club_response(
     -------
     (t, tip_accel) sampled at ``sample_rate_hz``.
     """
+    paper_model(club_subject, "the clamped-club ring-down")
     step, accel = _clamped_functions()
     p = parameter_vector(club_subject) if p is None else p
     ang = np.array([club_subject.swing.theta0, club_subject.swing.beta0])

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from .errors import InputError
-from .model import NU, NX, Model, build_model, club_modes, parameter_vector
+from .model import NU, Model, check_mass_matrix, club_modes, model_for, parameter_vector
 from .params import Subject
 
 __all__ = [
@@ -70,7 +70,7 @@ def non_finite_error(name: str, t: float) -> FloatingPointError:
 
 def initial_state(subject: Subject) -> np.ndarray:
     """SPEC section 4: theta0, beta0, no bending, all rates zero."""
-    x0 = np.zeros(NX)
+    x0 = np.zeros(2 * (2 + subject.club.modes))
     x0[0], x0[1] = subject.swing.theta0, subject.swing.beta0
     return x0
 
@@ -105,7 +105,7 @@ def chunk_function(model: Model, n: int, backend: str) -> ca.Function:
     """``n`` RK4 steps (mapaccum) followed by the monitor of every state they reach."""
     steps = model.step.mapaccum(f"swing_steps_{model.contact}_{n}", n)
     # p and h are declared once per chunk, not stacked per step as mapaccum's own inputs are
-    x0, p, h = ca.MX.sym("x0", NX), ca.MX.sym("p", model.step.size_in(2)), ca.MX.sym("h")
+    x0, p, h = ca.MX.sym("x0", model.nx), ca.MX.sym("p", model.step.size_in(2)), ca.MX.sym("h")
     U = ca.MX.sym("U", *steps.size_in(1))
     X = steps(x0, U, p, h)
     _, _, polar, y_tip = model.head.map(n)(X, p)
@@ -166,7 +166,7 @@ class BufferedFunction:
 @lru_cache(maxsize=8)
 def probe_function(model: Model, backend: str = "vm") -> ca.Function:
     """A partial RK4 step and the event functions at its end, in one call."""
-    x, p, h = ca.MX.sym("x", NX), ca.MX.sym("p", model.step.size_in(2)), ca.MX.sym("h")
+    x, p, h = ca.MX.sym("x", model.nx), ca.MX.sym("p", model.step.size_in(2)), ca.MX.sym("h")
     U = ca.MX.sym("U", NU, 3)
     x_next = model.step(x, U, p, h)
     polar = model.head(x_next, p)[2]
@@ -185,7 +185,7 @@ def integrate(
     t0: float = 0.0,
     backend: str = "vm",
 ) -> np.ndarray:
-    """States after each of ``n_steps`` RK4 steps from ``x0``: an (n_steps + 1, NX) array."""
+    """States after each of ``n_steps`` RK4 steps from ``x0``: an (n_steps + 1, model.nx) array."""
     out = [np.asarray(x0, dtype=float)[None, :]]
     runners: dict[int, BufferedFunction] = {}
     done = 0
@@ -407,14 +407,14 @@ def simulate(
     wrist_torque : optional active wrist torque tau2(t).
     p : model parameter vector; default :func:`parameter_vector` of the subject.
     dt, t_max : step and horizon; default from the subject's [swing] table.
-    model : the model Functions; default the hard-contact model.
+    model : the model Functions; default the hard-contact model of the subject's club.
     backend : ``'vm'`` (CasADi virtual machine) or ``'compiled'`` (generated C, -O3, cached).
 
     Raises
     ------
     NoImpactError : the head does not reach the ball angle within ``t_max``.
     """
-    model = build_model("hard") if model is None else model
+    model = model_for(subject.club) if model is None else model
     p = parameter_vector(subject) if p is None else np.asarray(p, dtype=float)
     tau1 = subject.torque if torque is None else torque
     dt = subject.swing.dt if dt is None else dt
@@ -435,6 +435,7 @@ def simulate(
         U = stage_inputs(tau1, wrist_torque, done * dt, dt, n)
         X, mon = runners[n](chunks[-1][-1], U, p, dt)
         mon = mon.T
+        check_mass_matrix(model, X[np.all(np.isfinite(X), axis=1)], p, subject.name, (done + 1) * dt, dt)
         if not np.all(np.isfinite(X)):
             raise non_finite_error(subject.name, done * dt)
         mon[0] = np.unwrap(np.concatenate([[monitors[-1][0, -1]], mon[0]]))[1:]

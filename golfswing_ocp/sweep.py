@@ -47,7 +47,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import InputError
-from .model import Model, build_model, club_modes, parameter_vector, set_parameters
+from .model import Model, club_modes, model_for, parameter_vector, set_parameters
 from .params import (
     ProblemFileError,
     Subject,
@@ -569,11 +569,13 @@ def simulate_batch(
     Per subject, either ``simulate(subject).summary()``'s numbers or the exception that
     ``simulate`` would raise (:class:`NoImpactError`, ``FloatingPointError``).
     """
-    model = build_model("hard") if model is None else model
+    model = model_for(subjects[0]) if model is None else model
     swing = subjects[0].swing
     for s in subjects:
         if s.swing != swing:
             raise InputError(f"{s.name}: a batch needs one swing table (start, dt, t_max, ball)")
+        if (s.club.modes, s.club.geometric_stiffening) != (model.n_modes, model.stiffening):
+            raise InputError(f"{s.name}: a batch needs one shaft model (modes, geometric_stiffening)")
     P = np.stack([parameter_vector(s) if ps is None else ps[i] for i, s in enumerate(subjects)], 1)
     lanes = _Lanes(subjects, P, model, backend, threads)
     dt, ball = swing.dt, swing.ball_angle
@@ -702,7 +704,7 @@ def _impact_rows(model, lanes: _Lanes, tr: _Track, hit, subjects, dt: float, bal
 
     release = release_times(last, k_hit, t_hit, margin_after, dt)
     for m, i in enumerate(hit):
-        w = club_modes(subjects[i].club).omega if omega else (None, None)
+        w = (*club_modes(subjects[i].club).omega, None) if omega else (None, None)
         yield {
             "impact_time_s": float(t_hit[m]),
             "head_speed_m_s": float(np.linalg.norm(v_hit[:, m])),

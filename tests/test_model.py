@@ -11,6 +11,7 @@ from scipy.integrate import solve_ivp
 from golfswing_ocp.model import (
     PARAM_NAMES,
     build_model,
+    model_for,
     parameter_vector,
     set_parameters,
 )
@@ -19,6 +20,7 @@ from golfswing_ocp.simulate import initial_state, integrate, simulate
 
 RNG = np.random.default_rng(20080229)
 MODEL = build_model("hard")
+STIFF = build_model("hard", stiffening=True)
 
 
 def tilted(subject, alpha_deg):
@@ -28,19 +30,37 @@ def tilted(subject, alpha_deg):
     )
 
 
-def random_states(n, q_scale=0.05):
-    x = np.zeros((n, 8))
+def stiffened(subject, n_modes=None):
+    """The subject with geometric stiffening on (and optionally another number of modes)."""
+    n = subject.club.modes if n_modes is None else n_modes
+    d = (subject.club.d + (0.5,) * n)[:n]
+    club = dataclasses.replace(subject.club, geometric_stiffening=True, modes=n, d=d)
+    return dataclasses.replace(subject, club=club)
+
+
+def random_states(n, q_scale=0.05, n_modes=2):
+    x = np.zeros((n, 2 * (2 + n_modes)))
+    nq = 2 + n_modes
     x[:, 0] = RNG.uniform(-np.pi, 2 * np.pi, n)
     x[:, 1] = RNG.uniform(-np.pi / 2, np.pi / 2, n)
-    x[:, 2:4] = RNG.normal(0, q_scale, (n, 2))
-    x[:, 4:6] = RNG.normal(0, 30, (n, 2))
-    x[:, 6:8] = RNG.normal(0, 3, (n, 2))
+    x[:, 2:nq] = RNG.normal(0, q_scale, (n, n_modes))
+    x[:, nq : nq + 2] = RNG.normal(0, 30, (n, 2))
+    x[:, nq + 2 :] = RNG.normal(0, 3, (n, n_modes))
     return x
 
 
 @pytest.fixture(scope="module")
 def p_grav():
     return parameter_vector(tilted(load_subject("H1"), 35.0))
+
+
+@pytest.fixture(scope="module", params=["paper", "stiffened", "stiffened-4-modes"])
+def graph(request):
+    """(model, p) of H1 on a tilted plane: the paper's graph and the stiffened ones."""
+    s = tilted(load_subject("H1"), 35.0)
+    if request.param != "paper":
+        s = stiffened(s, 4 if request.param.endswith("4-modes") else 2)
+    return model_for(s), parameter_vector(s)
 
 
 def test_mass_matrix_is_symmetric_positive_definite(p_grav):
@@ -50,12 +70,30 @@ def test_mass_matrix_is_symmetric_positive_definite(p_grav):
         assert np.linalg.eigvalsh(B).min() > 0
 
 
-def test_mass_matrix_depends_only_on_beta_and_q(p_grav):
-    x = random_states(1)[0]
-    B0 = np.array(MODEL.terms(x, p_grav)[0])
+def test_stiffened_mass_matrix_is_positive_definite_at_moderate_deflection(graph):
+    """Truncated at second order, B stays positive definite for tip deflections of 0.1 m.
+
+    The higher modes are an order of magnitude stiffer (omega_2 / omega_1 = 8.3): a load that
+    bends mode 1 by q1 bends them by far less, so they are drawn ten times smaller.
+    """
+    model, p = graph
+    states = random_states(200, q_scale=0.025, n_modes=model.n_modes)
+    states[:, 3 : 2 + model.n_modes] *= 0.1
+    for x in states:
+        B = np.array(model.terms(x, p)[0])
+        assert np.allclose(B, B.T, rtol=0, atol=1e-14)
+        assert np.linalg.eigvalsh(B).min() > 0
+        assert float(model.mass_margin(x, p)) > 0.5
+
+
+def test_mass_matrix_depends_only_on_beta_and_q(graph):
+    model, p = graph
+    x = random_states(1, n_modes=model.n_modes)[0]
+    B0 = np.array(model.terms(x, p)[0])
     x2 = x.copy()
-    x2[[0, 4, 5, 6, 7]] = RNG.normal(size=5)
-    assert np.array(MODEL.terms(x2, p_grav)[0]) == pytest.approx(B0, abs=1e-15)
+    rest = [0, *range(2 + model.n_modes, model.nx)]
+    x2[rest] = RNG.normal(size=len(rest))
+    assert np.array(model.terms(x2, p)[0]) == pytest.approx(B0, abs=1e-15)
 
 
 def test_modes_decouple_only_with_the_head_terms(p_grav):
@@ -73,13 +111,14 @@ def test_modes_decouple_only_with_the_head_terms(p_grav):
     assert abs(P["M12"]) > 1e6 * abs(B[2, 3])
 
 
-def test_power_balance_is_an_identity_of_the_graph(p_grav):
+def test_power_balance_is_an_identity_of_the_graph(graph):
     """d(T + V)/dt along f equals input power minus Rayleigh dissipation, at any state."""
-    x, u = ca.SX.sym("x", 8), ca.SX.sym("u", 2)
-    T, V, P_in, P_diss = MODEL.energy(x, u, p_grav)
-    dE = ca.jtimes(T + V, x, MODEL.f(x, u, p_grav))
+    model, p = graph
+    x, u = ca.SX.sym("x", model.nx), ca.SX.sym("u", 2)
+    T, V, P_in, P_diss = model.energy(x, u, p)
+    dE = ca.jtimes(T + V, x, model.f(x, u, p))
     check = ca.Function("check", [x, u], [dE, P_in - P_diss])
-    for xs in random_states(100):
+    for xs in random_states(100, n_modes=model.n_modes):
         xs[1] = RNG.uniform(np.pi / 2 - 0.01, np.pi / 2 + 0.02)  # often on the stopper
         us = RNG.normal(0, 20, 2)
         lhs, rhs = (float(v) for v in check(xs, us))
@@ -91,15 +130,18 @@ def free_club(subject, **overrides):
     return set_parameters(parameter_vector(subject), beta_s=100.0, **overrides)
 
 
-def test_energy_is_conserved_without_damping_torque_or_stopper():
+@pytest.mark.parametrize("stiff", [False, True], ids=["paper", "stiffened"])
+def test_energy_is_conserved_without_damping_torque_or_stopper(stiff):
     s = tilted(load_subject("R"), 30.0)
+    s = stiffened(s) if stiff else s
+    model = model_for(s)
     p = free_club(s, c=0.0, d1=0.0, d2=0.0)
     x0 = np.array([2.0, 1.2, 0.01, -0.002, 8.0, -15.0, 0.5, 0.3])
     zero = lambda t: 0.0 * t  # noqa: E731
 
     def drift(dt):
-        X = integrate(MODEL, x0, p, zero, dt, int(round(0.3 / dt)))
-        T, V = (np.array(v).ravel() for v in MODEL.energy.map(X.shape[0])(X.T, np.zeros(2), p)[:2])
+        X = integrate(model, x0, p, zero, dt, int(round(0.3 / dt)))
+        T, V = (np.array(v).ravel() for v in model.energy.map(X.shape[0])(X.T, np.zeros(2), p)[:2])
         E = T + V
         return np.abs(E - E[0]).max() / np.abs(E[0])
 
@@ -156,8 +198,11 @@ def rigid_double_pendulum(subject, t_end):
     return solve_ivp(rhs, (0, t_end), y0, method="DOP853", rtol=1e-11, atol=1e-11, dense_output=True)
 
 
-def test_stiff_shaft_tends_to_an_independent_rigid_double_pendulum():
+@pytest.mark.parametrize("stiff", [False, True], ids=["paper", "stiffened"])
+def test_stiff_shaft_tends_to_an_independent_rigid_double_pendulum(stiff):
     s = tilted(load_subject("H1"), 40.0)
+    s = stiffened(s) if stiff else s
+    model = model_for(s)
     t_end, dt = 0.25, 5e-5
     ref = rigid_double_pendulum(s, t_end)
     n = int(round(t_end / dt))
@@ -166,54 +211,62 @@ def test_stiff_shaft_tends_to_an_independent_rigid_double_pendulum():
     errors = []
     for factor in (10.0, 100.0, 1000.0):
         p = free_club(s, EI=s.club.EI * factor)
-        X = integrate(MODEL, initial_state(s), p, s.torque, dt, n)
+        X = integrate(model, initial_state(s), p, s.torque, dt, n)
         beta_rigid = y[0] - y[1]
         errors.append(max(np.abs(X[:, 0] - y[0]).max(), np.abs(X[:, 1] - beta_rigid).max()))
     assert errors[2] < 2e-4  # rad
     assert errors[0] > errors[1] > errors[2]  # converging as the shaft stiffens
 
 
-def test_club_torque_on_arm_two_routes(p_grav):
-    """Newton-Euler on the club's momentum = the arm's own equation J1 th'' - tau1 - f_g."""
-    P = dict(zip(PARAM_NAMES, p_grav, strict=True))
-    for x in random_states(50):
+def test_club_torque_on_arm_two_routes(graph):
+    """Newton-Euler on the club's momentum = the arm's own equation J1 th'' - tau1 - f_g.
+
+    With stiffening the momenta are those of the truncated T; its invariance under rigid motions
+    of the club makes Newton-Euler hold exactly, so the two routes still agree to round-off.
+    """
+    model, p_grav = graph
+    P = dict(zip(model.param_names, p_grav, strict=True))
+    for x in random_states(50, n_modes=model.n_modes):
         x[1] = RNG.uniform(np.pi / 2 - 0.01, np.pi / 2 + 0.02)
         u = RNG.normal(0, 20, 2)
-        torque, F_arm, TX, TY, tau_stop, qdd = (np.array(v).ravel() for v in MODEL.loads(x, u, p_grav))
+        torque, F_arm, TX, TY, tau_stop, qdd = (np.array(v).ravel() for v in model.loads(x, u, p_grav))
         f_g = -P["g0"] * P["m1l1"] * math.cos(x[0])
         assert torque[0] == pytest.approx(P["J1"] * qdd[0] - u[0] - f_g, rel=1e-9, abs=1e-9)
         # the same torque from the wrist force and the joint torque on the arm
         n_th = np.array([-math.sin(x[0]), math.cos(x[0])])
-        joint = u[1] + tau_stop[0] - P["c"] * x[5]
+        joint = u[1] + tau_stop[0] - P["c"] * x[3 + model.n_modes]
         assert torque[0] == pytest.approx(P["a1"] * F_arm @ n_th + joint, rel=1e-9, abs=1e-9)
 
 
-def test_sensor_face_force_excludes_the_sensor_body(p_grav):
+def test_sensor_face_force_excludes_the_sensor_body(graph):
     """Force on the arm = -(ms a_W - ms g + face force): the sensor body sits between them."""
-    P = dict(zip(PARAM_NAMES, p_grav, strict=True))
-    for x in random_states(20):
+    model, p_grav = graph
+    P = dict(zip(model.param_names, p_grav, strict=True))
+    for x in random_states(20, n_modes=model.n_modes):
         u = RNG.normal(0, 20, 2)
-        _, F_arm, TX, TY, _, qdd = (np.array(v).ravel() for v in MODEL.loads(x, u, p_grav))
+        _, F_arm, TX, TY, _, qdd = (np.array(v).ravel() for v in model.loads(x, u, p_grav))
         th, psi = x[0], x[0] - x[1]
         e_th, n_th = np.array([math.cos(th), math.sin(th)]), np.array([-math.sin(th), math.cos(th)])
         e_ps, n_ps = (
             np.array([math.cos(psi), math.sin(psi)]),
             np.array([-math.sin(psi), math.cos(psi)]),
         )
-        a_W = P["a1"] * (qdd[0] * n_th - x[4] ** 2 * e_th)
+        a_W = P["a1"] * (qdd[0] * n_th - x[2 + model.n_modes] ** 2 * e_th)
         g = np.array([0.0, -P["g0"]])
         expected = -(P["ms"] * (a_W - g) + TX[0] * e_ps + TY[0] * n_ps)
         assert F_arm == pytest.approx(expected, rel=1e-9, abs=1e-9)
 
 
-def test_hanging_club_is_an_equilibrium():
+@pytest.mark.parametrize("stiff", [False, True], ids=["paper", "stiffened"])
+def test_hanging_club_is_an_equilibrium(stiff):
     s = tilted(load_subject("H2"), 90.0)
-    p = parameter_vector(s)
+    s = stiffened(s) if stiff else s
+    model, p = model_for(s), parameter_vector(s)
     x = np.zeros(8)
     x[0] = -math.pi / 2  # arm straight down, club in line (beta = 0, far from the stopper)
-    assert np.abs(np.array(MODEL.f(x, [0, 0], p))).max() < 1e-12
+    assert np.abs(np.array(model.f(x, [0, 0], p))).max() < 1e-12
     x[0] += 0.1
-    assert float(MODEL.f(x, [0, 0], p)[4]) < 0  # displaced up to the left, it falls back
+    assert float(model.f(x, [0, 0], p)[4]) < 0  # displaced up to the left, it falls back
 
 
 def test_smooth_stopper_converges_to_the_hard_law():

@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ..model import build_model, club_modes  # noqa: E402
+from ..model import model_for, shaft_stations  # noqa: E402
 from ..params import Subject  # noqa: E402
 from ..simulate import SwingResult  # noqa: E402
 
@@ -58,17 +58,16 @@ def stroboscope(
     subject: Subject, result: SwingResult, path: Path, every: float = 0.01, exaggeration: float = 5.0
 ) -> Path:
     """Arm, grip and bent shaft drawn every ``every`` seconds, bending scaled by ``exaggeration``."""
-    model = build_model()
-    modes = club_modes(subject.club)
+    model = model_for(subject)
     xs = np.linspace(0.0, subject.club.a3, 25)
-    stations = np.vstack([xs, modes.shape(xs)])
+    stations = shaft_stations(subject.club, xs)
     points = model.points.map(xs.size)
     times = np.append(np.arange(0.0, result.impact_time, every), result.impact_time)
     fig, ax = plt.subplots(figsize=(6.5, 6.5))
     cmap = plt.get_cmap("viridis")
     for i, t in enumerate(times):
         x = np.array([np.interp(t, result.t, result.x[:, j]) for j in range(result.x.shape[1])])
-        x[2:4] *= exaggeration
+        x[2 : 2 + model.n_modes] *= exaggeration
         W, G, S = (np.array(v) for v in points(x, result.p, stations))
         color = cmap(i / max(len(times) - 1, 1))
         ax.plot([0, W[0, 0]], [0, W[1, 0]], color=color, lw=2.5, alpha=0.8)
