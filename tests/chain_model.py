@@ -1,0 +1,165 @@
+"""An independent nonlinear swing model for the tests: the shaft as a chain of rigid segments.
+
+Nothing here comes from the model graph: arm, grip and the ``N`` shaft segments are rigid
+bodies of a planar open chain with exact (nonlinear) kinematics, the shaft's bending stiffness
+lumped into rotational springs between the segments. The Lagrangian of such a chain is standard:
+every body's centre of mass is a sum of link vectors ``l_k e(alpha_k)``, so
+
+    B = A^T (G o cos(alpha_k - alpha_l)) A + sum_b I_b a_b a_b^T,
+    h = -A^T (G o sin(alpha_l - alpha_k)) omega^2,
+
+with ``alpha = A q`` the link angles, ``omega = A q'`` their rates and ``G = C^T diag(m) C``
+the links' mass coupling (``C[b, k]``: how far body b lies along link k). The wrist has the
+same viscous damping and hard stopper law as SPEC 3; the shaft has no damping.
+
+Spring layout (a Hencky bar chain): joints at ``x = 0, l, ..., (N - 1) l`` with stiffness
+``EI / l``, the clamp's ``2 EI / l`` (it carries half a cell), so that the springs' energy is the
+midpoint rule of ``1/2 int EI w''^2`` and the chain converges as ``1/N^2``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.linalg.lapack import dposv as _dposv
+
+
+@dataclass(frozen=True)
+class ChainImpact:
+    """The chain's swing at impact (SPEC 4 conventions)."""
+
+    time: float
+    head_speed: float
+    theta: float
+    beta: float
+    tip_deflection: float  # head offset from the grip axis along n_psi (m)
+    tip_slope: float  # last segment's angle relative to the grip (rad)
+    release_time: float | None
+    peak_tip_deflection: float
+
+
+class Chain:
+    """The subject's arm, wrist and club with the shaft as ``segments`` rigid links."""
+
+    def __init__(self, subject, segments: int):
+        arm, club, wrist = subject.arm, subject.club, subject.wrist
+        N = segments
+        ell = club.a3 / N
+        n_links, n_q = N + 2, N + 2  # links: arm, grip, N shaft segments; q = (theta, beta, phi)
+        # link angles: arm theta; grip psi = theta - beta; segment k psi + phi_1 + ... + phi_k
+        A = np.zeros((n_links, n_q))
+        A[0, 0] = 1.0
+        A[1:, 0], A[1:, 1] = 1.0, -1.0
+        for k in range(N):
+            A[2 + k, 2 : 3 + k] = 1.0
+        lengths = np.array([arm.a1, club.a2] + [ell] * N)
+        bodies = []  # (mass, inertia about the centre, C row, angle link or None)
+        c_arm = np.zeros(n_links)
+        c_arm[0] = arm.l1
+        bodies.append((arm.m1, arm.J1 - arm.m1 * arm.l1**2, c_arm, 0))
+        c_w = np.zeros(n_links)
+        c_w[0] = arm.a1
+        bodies.append((club.ms, 0.0, c_w, None))
+        c_g = c_w.copy()
+        c_g[1] = club.grip_com_fraction * club.a2
+        bodies.append((club.m2, club.J2, c_g, 1))
+        m_seg = club.rho * ell
+        for k in range(N):
+            c = np.zeros(n_links)
+            c[:2 + k] = lengths[:2 + k]
+            c[2 + k] = 0.5 * ell
+            bodies.append((m_seg, m_seg * ell**2 / 12.0, c, 2 + k))
+        c_head = lengths.copy()
+        bodies.append((club.mR, club.JR, c_head, 1 + N))
+        m = np.array([b[0] for b in bodies])
+        C = np.array([b[2] for b in bodies])
+        self.G = C.T @ (m[:, None] * C)
+        self.Cm = C.T @ m  # first moments per link, for gravity
+        rot = np.zeros((n_q, n_q))
+        for _, inertia, _, link in bodies:
+            if link is not None:
+                rot += inertia * np.outer(A[link], A[link])
+        self.B_rot = rot
+        self.A, self.lengths, self.N, self.ell = A, lengths, N, ell
+        self.k = np.full(N, club.EI / ell)
+        self.k[0] = 2.0 * club.EI / ell
+        self.c, self.k_s, self.c_s, self.beta_s = wrist.c, wrist.k_s, wrist.c_s, wrist.beta_s
+        self.g0, self.torque, self.table = subject.swing.g0, subject.torque, subject.swing
+
+    def stopper(self, beta: float, beta_dot: float) -> float:
+        delta = beta - self.beta_s
+        return -max(0.0, self.k_s * delta + self.c_s * beta_dot) if delta > 0 else 0.0
+
+    def shoulder_torque(self, t: float) -> float:
+        tp = self.torque
+        if t <= 0.0 or t >= tp.fall_end:
+            return 0.0
+        if t < tp.rise_end:
+            return tp.peak * t / tp.rise_end
+        if t <= tp.hold_end:
+            return tp.peak
+        return tp.peak * (tp.fall_end - t) / (tp.fall_end - tp.hold_end)
+
+    def rhs(self, t: float, y: np.ndarray) -> np.ndarray:
+        n = self.N + 2
+        q, qd = y[:n], y[n:]
+        alpha, omega = self.A @ q, self.A @ qd
+        c, s = np.cos(alpha), np.sin(alpha)
+        cos_kl = np.outer(c, c) + np.outer(s, s)  # cos(alpha_l - alpha_k)
+        sin_kl = np.outer(c, s) - np.outer(s, c)  # sin(alpha_l - alpha_k)
+        B = self.A.T @ (self.G * cos_kl) @ self.A + self.B_rot
+        h = -self.A.T @ ((self.G * sin_kl) @ omega**2)
+        Q = np.zeros(n)
+        Q[0] = self.shoulder_torque(t)
+        Q[1] = self.stopper(q[1], qd[1]) - self.c * qd[1]
+        Q[2:] = -self.k * q[2:]
+        Q -= self.g0 * self.A.T @ (self.Cm * c)
+        _, qdd, info = _dposv(B, Q - h)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"chain mass matrix not positive definite (info {info})")
+        return np.concatenate([qd, qdd])
+
+    def head(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """Head position and velocity, tip deflection along n_psi and tip slope."""
+        n = self.N + 2
+        alpha, omega = self.A @ y[:n], self.A @ y[n:]
+        e = np.stack([np.cos(alpha), np.sin(alpha)])
+        nrm = np.stack([-np.sin(alpha), np.cos(alpha)])
+        r = e @ self.lengths
+        v = nrm @ (self.lengths * omega)
+        grip_end = e[:, :2] @ self.lengths[:2]
+        y_tip = float((r - grip_end) @ nrm[:, 1])
+        return r, v, y_tip, float(alpha[-1] - alpha[1])
+
+    def swing(self, rtol: float = 1e-10) -> ChainImpact:
+        n = self.N + 2
+        y0 = np.zeros(2 * n)
+        y0[0], y0[1] = self.table.theta0, self.table.beta0
+        ball = self.table.ball_angle
+        b = np.array([math.cos(ball), math.sin(ball)])
+
+        def at_ball(t, y):  # the head's direction crosses the ball's, counter-clockwise
+            r = self.head(y)[0]
+            return r[0] * b[1] - r[1] * b[0]
+
+        at_ball.terminal, at_ball.direction = True, -1
+
+        def contact(t, y):
+            delta = y[1] - self.beta_s
+            return min(self.k_s * delta, self.k_s * delta + self.c_s * y[n + 1])
+
+        sol = solve_ivp(self.rhs, (0.0, self.table.t_max), y0, method="DOP853", rtol=rtol,
+                        atol=rtol * 1e-2, events=(at_ball, contact), dense_output=True)  # fmt: skip
+        if sol.status != 1 or not sol.t_events[0].size:
+            raise RuntimeError(f"the chain never reached the ball: {sol.message}")
+        t_hit, y_hit = sol.t_events[0][0], sol.y_events[0][0]
+        r, v, y_tip, slope = self.head(y_hit)
+        if r @ b <= 0:
+            raise RuntimeError("the head crossed the ball's line on the wrong side")
+        ends = [t for t in sol.t_events[1] if t < t_hit and contact(t - 1e-7, sol.sol(t - 1e-7)) > 0]
+        peak = max(abs(self.head(sol.sol(t))[2]) for t in np.linspace(0, t_hit, 600))
+        return ChainImpact(t_hit, float(np.linalg.norm(v)), float(y_hit[0]), float(y_hit[1]),
+                           y_tip, slope, ends[-1] if ends else None, max(peak, abs(y_tip)))  # fmt: skip
