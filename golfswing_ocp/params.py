@@ -24,6 +24,11 @@ from .errors import InputError
 
 #: The most assumed modes a shaft may have (``[shaft] modes``).
 MAX_MODES = 6
+#: Defaults of a club file's optional ``[impact]`` table: the Rules of Golf's limits, a ball of
+#: at most 45.93 g (Rule 5-1/Appendix III) and a coefficient of restitution of at most 0.830
+#: (the USGA/R&A spring-like-effect limit, measured as a characteristic time of 239 us).
+BALL_MASS_KG = 0.04593
+RESTITUTION = 0.83
 
 __all__ = [
     "Arm",
@@ -263,7 +268,8 @@ class Club:
     the wrist). Shaft options: ``profile`` (a tapered shaft; then ``rho`` and ``EI`` are its
     length means and the model scales the EI profile by ``EI`` over its mean), the number of
     assumed ``modes`` (1-6) and ``geometric_stiffening`` (the shaft's axial shortening, SPEC 1;
-    False is the paper's model).
+    False is the paper's model). Impact (beyond the paper): the ball's mass ``ball_mass`` and the
+    head-ball coefficient of restitution ``restitution`` (see :mod:`golfswing_ocp.impact`).
     """
 
     name: str
@@ -283,6 +289,8 @@ class Club:
     profile: ShaftProfile | None = None
     modes: int = 2
     geometric_stiffening: bool = True
+    ball_mass: float = BALL_MASS_KG
+    restitution: float = RESTITUTION
 
     @property
     def m3(self) -> float:
@@ -390,6 +398,11 @@ def load_club(path: str | Path) -> Club:
     # the default is the physics; the paper's files say false (SPEC 1)
     stiffening = s.boolean("geometric_stiffening") if s.has("geometric_stiffening") else True
     profile = _shaft_profile(s, length) if s.has("profile") else None
+    imp = top.optional_sub("impact")
+    ball_mass = imp.number("ball_mass_kg", positive=True) if imp and imp.has("ball_mass_kg") else BALL_MASS_KG
+    restitution = imp.number("restitution", nonneg=True) if imp and imp.has("restitution") else RESTITUTION
+    if restitution > 1.0:
+        raise imp.error("restitution", f"must lie in [0, 1], got {restitution}")
     if profile is None:
         rho = s.number("mass_per_length_kg_m", positive=True)
         EI = s.number("area_moment_m4", positive=True) * s.number("youngs_modulus_pa", positive=True)
@@ -413,8 +426,10 @@ def load_club(path: str | Path) -> Club:
         profile=profile,
         modes=n_modes,
         geometric_stiffening=stiffening,
+        ball_mass=ball_mass,
+        restitution=restitution,
     )
-    for r in (g, s, h, n, top):
+    for r in (g, s, h, n, top, *((imp,) if imp else ())):
         r.finish()
     return club
 

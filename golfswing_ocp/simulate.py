@@ -22,6 +22,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from .errors import InputError
+from .impact import ball_speed, tip_slope
 from .model import NU, Model, check_mass_matrix, club_modes, model_for, parameter_vector
 from .params import Subject
 
@@ -219,6 +220,9 @@ class SwingResult:
     omega: np.ndarray
     peak_stopper_torque: float
     meta: dict = field(default_factory=dict)
+    tip_deflection_impact: float = math.nan  # y(L) along n_psi at impact (m)
+    tip_slope_impact: float = math.nan  # y'(L) at impact (rad), see golfswing_ocp.impact
+    ball_speed: float = math.nan  # after a square impact (m/s), see golfswing_ocp.impact
 
     @property
     def theta(self) -> np.ndarray:
@@ -244,6 +248,9 @@ class SwingResult:
             "peak_tip_deflection_m": self.peak_tip_deflection,
             "peak_stopper_torque_n_m": self.peak_stopper_torque,
             "omega_rad_s": [float(w) for w in self.omega],
+            "tip_deflection_impact_m": self.tip_deflection_impact,
+            "tip_slope_impact_deg": math.degrees(self.tip_slope_impact),
+            "ball_speed_m_s": self.ball_speed,
         }
 
 
@@ -495,4 +502,7 @@ def simulate(
         omega=club_modes(subject.club).omega,
         peak_stopper_torque=float(max(np.abs(tau_stop[: k_hit + 1]).max(), abs(tau_hit))),
         meta={"dt": dt, "backend": backend, "contact": model.contact},
+        tip_deflection_impact=float(y_hit),
+        tip_slope_impact=tip_slope(subject.club, x_hit),
+        ball_speed=ball_speed(float(np.linalg.norm(np.array(v_hit))), subject.club),
     )

@@ -1,0 +1,41 @@
+"""The head at impact: the shaft's deflection and slope at the head, and the ball's speed.
+
+Beyond the paper (issue 12), which ends the swing at the ball. The impact itself is a collision
+of the head with a ball at rest, along the head's velocity, of the momentum + restitution kind:
+
+    v_ball = (1 + e) m_eff / (m_eff + m_ball) v_head.
+
+Effective mass of the head: the head alone, ``m_eff = mR``. A ball's contact lasts about
+0.45 ms, far shorter than the shaft's bending periods (the robot club's 5.7 and 47 Hz modes:
+176 and 21 ms), so during the contact the shaft transmits next to nothing of the club's and the
+arm's momentum: the head collides as a free body. (Oblique impact and spin, which the head's
+loft and the shaft's tip slope would bring, are left out: the speed is the centred, square
+impact's.) The restitution ``e`` and the ball's mass are the club file's ``[impact]`` keys.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .model import club_modes
+from .params import Club
+
+__all__ = ["ball_speed", "head_effective_mass", "tip_slope"]
+
+
+def head_effective_mass(club: Club) -> float:
+    """The mass the ball meets (kg): the head's, see the module docstring."""
+    return club.mR
+
+
+def ball_speed(head_speed: float, club: Club) -> float:
+    """Ball speed (m/s) after a square, centred impact of the head at ``head_speed``."""
+    m = head_effective_mass(club)
+    return (1.0 + club.restitution) * m / (m + club.ball_mass) * head_speed
+
+
+def tip_slope(club: Club, x: np.ndarray) -> float:
+    """The shaft's slope at the head, ``y'(L) = sum_i phi_i'(L) q_i`` (rad), at the state ``x``:
+    the head's rotation from the shaft's bend (on loft or face, depending on the swing plane)."""
+    modes = club_modes(club)
+    return float(modes.tip_slope @ np.asarray(x)[2 : 2 + modes.n])
