@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from chain_model import Chain
 
-from golfswing_ocp.model import model_for
+from golfswing_ocp.model import model_for, parameter_vector, set_parameters
 from golfswing_ocp.params import load_subject
 from golfswing_ocp.simulate import simulate
 
@@ -85,6 +85,13 @@ def test_stiffened_graph_matches_the_nonlinear_chain_and_the_paper_graph_does_no
     for name, r, t, a, b in zip(QUANTITIES, ref, tol, stiff, paper, strict=True):
         assert abs(a - r) < t, f"stiffened graph, {name}: {a:.6g} vs chain {r:.6g} +- {t:.2g}"
         assert abs(b - r) > 10 * t, f"paper graph, {name}: {b:.6g} vs chain {r:.6g} +- {t:.2g}"
+    # each ingredient matters: without the wrist's acceleration loading the shaft axially (the
+    # terms of int u dm, parameters sa) the centrifugal tension alone is not enough
+    half = undamped_shaft(s, stiffening=True, modes=4)
+    p = parameter_vector(half)
+    p = set_parameters(p, **{n: 0.0 for n in model_for(half).param_names if n.startswith("sa")})
+    r = simulate(half, p=p)
+    assert abs(r.head_speed - ref[1]) > 5 * tol[1] and abs(r.x[-1, 1] - ref[2]) > 5 * tol[2]
     assert 0.012 < (paper[1] - ref[1]) / ref[1] < 0.02  # too fast by 1.6 %
     assert paper[3] < -0.01 < 0 < ref[3]  # the kick at the ball: opposite sign
     assert 0.002 < paper[4] - ref[4] < 0.004  # release about 3 ms late
