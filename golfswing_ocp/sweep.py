@@ -47,7 +47,15 @@ import casadi as ca
 import numpy as np
 
 from .errors import InputError
-from .model import Model, club_modes, model_for, parameter_vector, set_parameters
+from .model import (
+    Model,
+    ModelValidityError,
+    check_mass_matrix,
+    club_modes,
+    model_for,
+    parameter_vector,
+    set_parameters,
+)
 from .params import (
     ProblemFileError,
     Subject,
@@ -599,6 +607,7 @@ def simulate_batch(
         X, mon = run(track.x_start[padded].T, None, P[:, padded], np.full(width, dt), copy=False)
         X, mon = X.reshape(width, n, -1)[: idx.size], mon.reshape(width, n, -1)[: idx.size]
         track.advance(idx, X, mon, done, dt, ball)
+        track.check_validity(model, idx, X, P, subjects, done, dt)
         done += n
     out: list[dict[str, Any] | Exception] = list(track.errors(subjects, ball, t_max))
     hit = np.flatnonzero(track.k_hit >= 0)
@@ -663,10 +672,24 @@ class _Track:
         self.running[idx[hit]] = False
         self.x_start[idx], self.polar[idx] = X[:, -1], polar[:, -1]
 
+    def check_validity(self, model: Model, idx, X, P, subjects, done: int, dt: float) -> None:
+        """simulate()'s refusal of a shaft bent beyond the stiffened model (before impact)."""
+        if not model.stiffening:
+            return
+        for m, i in enumerate(idx):
+            k = self.k_hit[i] - done if self.k_hit[i] >= done else X.shape[1]
+            states = X[m, :k][np.isfinite(X[m, :k]).all(axis=1)]
+            try:
+                check_mass_matrix(model, states, P[:, i], subjects[i].name, (done + 1) * dt, dt)
+            except ModelValidityError as exc:
+                self.failed[i], self.running[i], self.k_hit[i] = exc, False, -1
+
     def errors(self, subjects: Sequence[Subject], ball: float, t_max: float) -> Iterable[Any]:
         """What simulate() raises for the lanes that did not hit (None for those that did)."""
         for i, s in enumerate(subjects):
-            if self.k_hit[i] >= 0:
+            if i in self.failed:
+                yield self.failed[i]
+            elif self.k_hit[i] >= 0:
                 yield None
             elif self.running[i]:
                 yield no_impact_error(s.name, ball, t_max, self.reached[i])

@@ -245,3 +245,16 @@ def test_bad_profiles_are_refused(tmp_path, x, uniform_keys, match):
     with pytest.raises(ProblemFileError, match=match) as err:
         load_club(path)
     assert "line" in str(err.value)
+
+
+def test_a_sweep_batch_refuses_the_too_soft_lane_and_keeps_the_others():
+    from golfswing_ocp.sweep import simulate_batch
+
+    s = load_subject("R")
+    ok, soft = with_shaft(s), with_shaft(s, EI=0.15 * s.club.EI)
+    rows = simulate_batch([ok, soft, ok])
+    assert isinstance(rows[1], ModelValidityError)
+    single = simulate(ok)
+    for row in (rows[0], rows[2]):
+        assert row["head_speed_m_s"] == pytest.approx(single.head_speed, rel=1e-12)
+        assert row["impact_time_s"] == pytest.approx(single.impact_time, rel=1e-12)
