@@ -26,8 +26,12 @@ Geometric stiffening adds the shaft's axial shortening ``u(x) = -1/2 q^T S(x) q`
 (``sa``, ``sc``, ``sL``) are computed once per club. The dropped terms are third and fourth order
 (``psi' int (v' u - v u') dm``, ``1/2 int (u'^2 + psi'^2 u^2) dm``): they are of the order of the
 error of ``u`` itself, and only they would make ``T`` a sum of squares, so ``B`` stays positive
-definite only while the deflection is moderate (see :func:`check_mass_matrix`). The equations of
-motion are thereby consistent to first order in q: the linear beam with its geometric stiffness.
+definite only while the deflection is moderate. The equations of motion are thereby consistent
+to first order in q: the linear beam with its geometric stiffness. Rather than keep the
+fourth-order terms (tensors of n^4 slope-product integrals, and no more accurate than the
+second-order u they would square), a stiffened swing is refused where B's Schur complement has
+lost half its determinant (:func:`check_mass_matrix`): for the robot's club at a tip deflection
+of about 0.19 m, three times the paper's swings, where the linear beam itself no longer holds.
 
 ``B``, ``h``, ``K q``, ``G`` and ``D q'`` are obtained from ``T``, ``V`` and the Rayleigh function
 by CasADi's differentiation. The forward dynamics solves ``B Q'' = rhs`` by block elimination:
