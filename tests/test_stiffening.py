@@ -258,3 +258,29 @@ def test_a_sweep_batch_refuses_the_too_soft_lane_and_keeps_the_others():
     for row in (rows[0], rows[2]):
         assert row["head_speed_m_s"] == pytest.approx(single.head_speed, rel=1e-12)
         assert row["impact_time_s"] == pytest.approx(single.impact_time, rel=1e-12)
+
+
+@pytest.mark.parametrize("modes", [1, 3])
+def test_simulate_and_sweep_batches_run_any_number_of_modes(modes):
+    from golfswing_ocp.sweep import simulate_batch
+
+    s = with_shaft(load_subject("H1"), modes=modes)
+    single = simulate(s)
+    assert single.x.shape[1] == 2 * (2 + modes) and single.omega.size == modes
+    (row,) = simulate_batch([s])
+    assert row["head_speed_m_s"] == pytest.approx(single.head_speed, rel=1e-12)
+    assert row["omega1_rad_s"] == pytest.approx(single.omega[0])
+
+
+def test_modules_written_for_the_papers_layout_refuse_other_shafts():
+    from golfswing_ocp.errors import InputError
+    from golfswing_ocp.impedance import arm_inertia
+    from golfswing_ocp.model import paper_model
+
+    s = load_subject("R")
+    assert arm_inertia(s, "locked") > 0
+    for other in (with_shaft(s), with_shaft(s, stiffening=False, modes=3)):
+        with pytest.raises(InputError, match="supports the paper's shaft only"):
+            arm_inertia(other, "locked")
+        with pytest.raises(InputError, match="club_robot.toml"):
+            paper_model(other, "optimal control")
