@@ -947,6 +947,7 @@ def synthetic_swing_log(
     """
     names = tuple(truth)
     check_params(names, where="truth")
+    paper_model(subject, "synthetic swing logs")
     p = apply_unknowns(parameter_vector(subject), names, [truth[n] for n in names])
     result = simulate(subject, torque=torque, p=p)
     if noise_free:
