@@ -138,7 +138,7 @@ TAPER = dict(x=[0.0, 0.2, 0.5], ei=[8.0, 5.0, 3.0], rho=[0.30, 0.26, 0.20])
 def test_tapered_profile_agrees_with_an_independent_shooting_solution():
     fe = solve_profile_modes(TAPER["x"], TAPER["ei"], TAPER["rho"], 0.06, 6.89e-6, n=2)
     ref = shooting_frequencies(TAPER["x"], TAPER["ei"], TAPER["rho"], 0.06, 6.89e-6, 2)
-    assert fe.omega == pytest.approx(ref, rel=1e-6)  # the issue asks 1e-4
+    assert fe.omega == pytest.approx(ref, rel=1e-8)  # the issue asks 1e-4; they agree to 1e-10
     # and the taper matters: the uniform shaft of the same mean EI and rho is clearly off
     mean = solve_profile_modes([0, 0.5], [fe.EI] * 2, [fe.rho] * 2, 0.06, 6.89e-6, n=2)
     assert np.abs(mean.omega / fe.omega - 1).max() > 0.05
