@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model import build_model, club_modes
+from .model import build_model, layout_of, model_for, shaft_stations
 from .params import Subject, load_subject
 from .simulate import SwingResult, simulate
 
@@ -130,7 +130,9 @@ def format_table(rows: list[dict]) -> str:
 
 def head_speed_history(swing: SwingResult) -> np.ndarray:
     """The head's speed (m/s) at every saved time of a swing, from the model's head Function."""
-    v = np.array(build_model("hard").head.map(swing.t.size)(swing.x.T, swing.p)[1])
+    n_modes, stiffening = layout_of(swing.p)
+    model = build_model("hard", n_modes=n_modes, stiffening=stiffening)
+    v = np.array(model.head.map(swing.t.size)(swing.x.T, swing.p)[1])
     return np.hypot(v[0], v[1])
 
 
@@ -177,14 +179,14 @@ def strobe_frames(
         raise ValueError(f"every = {every!r}: the frame interval must be a positive number of seconds")
     if not (bending_scale > 0 and math.isfinite(bending_scale)):
         raise ValueError(f"bending_scale = {bending_scale!r}: must be a positive finite number")
-    model = build_model()
+    model = model_for(subject)
     xs = np.linspace(0.0, subject.club.a3, stations)
-    shape = np.vstack([xs, club_modes(subject.club).shape(xs)])
+    shape = shaft_stations(subject.club, xs)
     points = model.points.map(xs.size)
     times = np.arange(0.0, result.impact_time, every)
     states = [np.array([np.interp(t, result.t, col) for col in result.x.T]) for t in times]
     for x in states:
-        x[2:4] *= bending_scale
+        x[2 : 2 + model.n_modes] *= bending_scale
     states.append(np.array(result.impact_state))
     wrist, grip, shaft = [], [], []
     for x in states:

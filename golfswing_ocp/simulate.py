@@ -23,7 +23,8 @@ import numpy as np
 from scipy.optimize import brentq
 
 from .errors import InputError
-from .model import NU, NX, Model, build_model, club_modes, parameter_vector
+from .impact import ball_speed, tip_slope
+from .model import NU, Model, check_mass_matrix, club_modes, model_for, parameter_vector
 from .params import Subject
 from .stepsize import (
     MAX_STEPS,
@@ -103,7 +104,7 @@ def non_finite_error(
 
 def initial_state(subject: Subject) -> np.ndarray:
     """SPEC section 4: theta0, beta0, no bending, all rates zero."""
-    x0 = np.zeros(NX)
+    x0 = np.zeros(2 * (2 + subject.club.modes))
     x0[0], x0[1] = subject.swing.theta0, subject.swing.beta0
     return x0
 
@@ -111,7 +112,7 @@ def initial_state(subject: Subject) -> np.ndarray:
 @lru_cache(maxsize=8)
 def _state_jacobian(model: Model) -> ca.Function:
     """``(x, p) -> df/dx`` at zero input: the linearised dynamics, from the model graph."""
-    x, p = ca.SX.sym("x", NX), ca.SX.sym("p", model.f.size_in(2))
+    x, p = ca.SX.sym("x", model.nx), ca.SX.sym("p", model.f.size_in(2))
     return ca.Function("swing_jacobian", [x, p], [ca.jacobian(model.f(x, ca.DM.zeros(NU), p), x)])
 
 
@@ -233,7 +234,7 @@ def chunk_function(model: Model, n: int, backend: str) -> ca.Function:
     """``n`` RK4 steps (mapaccum) followed by the monitor of every state they reach."""
     steps = model.step.mapaccum(f"swing_steps_{model.contact}_{n}", n)
     # p and h are declared once per chunk, not stacked per step as mapaccum's own inputs are
-    x0, p, h = ca.MX.sym("x0", NX), ca.MX.sym("p", model.step.size_in(2)), ca.MX.sym("h")
+    x0, p, h = ca.MX.sym("x0", model.nx), ca.MX.sym("p", model.step.size_in(2)), ca.MX.sym("h")
     U = ca.MX.sym("U", *steps.size_in(1))
     X = steps(x0, U, p, h)
     _, _, polar, y_tip = model.head.map(n)(X, p)
@@ -294,7 +295,7 @@ class BufferedFunction:
 @lru_cache(maxsize=8)
 def probe_function(model: Model, backend: str = "vm") -> ca.Function:
     """A partial RK4 step and the event functions at its end, in one call."""
-    x, p, h = ca.MX.sym("x", NX), ca.MX.sym("p", model.step.size_in(2)), ca.MX.sym("h")
+    x, p, h = ca.MX.sym("x", model.nx), ca.MX.sym("p", model.step.size_in(2)), ca.MX.sym("h")
     U = ca.MX.sym("U", NU, 3)
     x_next = model.step(x, U, p, h)
     polar = model.head(x_next, p)[2]
@@ -313,7 +314,7 @@ def integrate(
     t0: float = 0.0,
     backend: str = "vm",
 ) -> np.ndarray:
-    """States after each of ``n_steps`` RK4 steps from ``x0``: an (n_steps + 1, NX) array."""
+    """States after each of ``n_steps`` RK4 steps from ``x0``: an (n_steps + 1, model.nx) array."""
     out = [np.asarray(x0, dtype=float)[None, :]]
     runners: dict[int, BufferedFunction] = {}
     done = 0
@@ -349,6 +350,9 @@ class SwingResult:
     meta: dict = field(default_factory=dict)
     #: the step rule's warnings (:func:`check_step`): where they are, the numbers are inaccurate
     warnings: tuple[str, ...] = ()
+    tip_deflection_impact: float = math.nan  # y(L) along n_psi at impact (m)
+    tip_slope_impact: float = math.nan  # y'(L) at impact (rad), see golfswing_ocp.impact
+    ball_speed: float = math.nan  # after a square impact (m/s), see golfswing_ocp.impact
 
     @property
     def theta(self) -> np.ndarray:
@@ -374,6 +378,9 @@ class SwingResult:
             "peak_tip_deflection_m": self.peak_tip_deflection,
             "peak_stopper_torque_n_m": self.peak_stopper_torque,
             "omega_rad_s": [float(w) for w in self.omega],
+            "tip_deflection_impact_m": self.tip_deflection_impact,
+            "tip_slope_impact_deg": math.degrees(self.tip_slope_impact),
+            "ball_speed_m_s": self.ball_speed,
         }
 
 
@@ -538,7 +545,7 @@ def simulate(
     wrist_torque : optional active wrist torque tau2(t).
     p : model parameter vector; default :func:`parameter_vector` of the subject.
     dt, t_max : step and horizon; default from the subject's [swing] table.
-    model : the model Functions; default the hard-contact model.
+    model : the model Functions; default the hard-contact model of the subject's club.
     backend : ``'vm'`` (CasADi virtual machine) or ``'compiled'`` (generated C, -O3, cached).
     max_steps : the most RK4 steps ``t_max / dt`` may take (:data:`.stepsize.MAX_STEPS`).
 
@@ -553,7 +560,7 @@ def simulate(
     NoImpactError : the head does not reach the ball angle within ``t_max``.
     NonFiniteStateError : the state overflowed (inputs far beyond the model's range).
     """
-    model = build_model("hard") if model is None else model
+    model = model_for(subject.club) if model is None else model
     p = parameter_vector(subject) if p is None else np.asarray(p, dtype=float)
     tau1 = subject.torque if torque is None else torque
     dt = subject.swing.dt if dt is None else dt
@@ -577,6 +584,7 @@ def simulate(
         U = stage_inputs(tau1, wrist_torque, done * dt, dt, n)
         X, mon = runners[n](chunks[-1][-1], U, p, dt)
         mon = mon.T
+        check_mass_matrix(model, X[np.all(np.isfinite(X), axis=1)], p, subject.name, (done + 1) * dt, dt)
         if not np.all(np.isfinite(X)):
             raise non_finite_error(subject.name, done * dt, dt=dt, peak_torque=float(np.abs(U).max()))
         mon[0] = np.unwrap(np.concatenate([[monitors[-1][0, -1]], mon[0]]))[1:]
@@ -637,4 +645,7 @@ def simulate(
         peak_stopper_torque=float(max(np.abs(tau_stop[: k_hit + 1]).max(), abs(tau_hit))),
         meta={"dt": dt, "backend": backend, "contact": model.contact},
         warnings=tuple(step_warnings),
+        tip_deflection_impact=float(y_hit),
+        tip_slope_impact=tip_slope(subject.club, x_hit),
+        ball_speed=ball_speed(float(np.linalg.norm(np.array(v_hit))), subject.club),
     )

@@ -47,7 +47,15 @@ import casadi as ca
 import numpy as np
 
 from .errors import InputError
-from .model import Model, build_model, club_modes, parameter_vector, set_parameters
+from .model import (
+    Model,
+    ModelValidityError,
+    check_mass_matrix,
+    club_modes,
+    model_for,
+    parameter_vector,
+    set_parameters,
+)
 from .params import (
     ProblemFileError,
     Subject,
@@ -570,11 +578,13 @@ def simulate_batch(
     Per subject, either ``simulate(subject).summary()``'s numbers or the exception that
     ``simulate`` would raise (:class:`NoImpactError`, ``FloatingPointError``).
     """
-    model = build_model("hard") if model is None else model
+    model = model_for(subjects[0]) if model is None else model
     swing = subjects[0].swing
     for s in subjects:
         if s.swing != swing:
             raise InputError(f"{s.name}: a batch needs one swing table (start, dt, t_max, ball)")
+        if (s.club.modes, s.club.geometric_stiffening) != (model.n_modes, model.stiffening):
+            raise InputError(f"{s.name}: a batch needs one shaft model (modes, geometric_stiffening)")
     P = np.stack([parameter_vector(s) if ps is None else ps[i] for i, s in enumerate(subjects)], 1)
     lanes = _Lanes(subjects, P, model, backend, threads)
     dt, ball = swing.dt, swing.ball_angle
@@ -598,6 +608,7 @@ def simulate_batch(
         X, mon = run(track.x_start[padded].T, None, P[:, padded], np.full(width, dt), copy=False)
         X, mon = X.reshape(width, n, -1)[: idx.size], mon.reshape(width, n, -1)[: idx.size]
         track.advance(idx, X, mon, done, dt, ball)
+        track.check_validity(model, idx, X, P, subjects, done, dt)
         done += n
     out: list[dict[str, Any] | Exception] = list(track.errors(subjects, ball, t_max))
     hit = np.flatnonzero(track.k_hit >= 0)
@@ -662,10 +673,24 @@ class _Track:
         self.running[idx[hit]] = False
         self.x_start[idx], self.polar[idx] = X[:, -1], polar[:, -1]
 
+    def check_validity(self, model: Model, idx, X, P, subjects, done: int, dt: float) -> None:
+        """simulate()'s refusal of a shaft bent beyond the stiffened model (before impact)."""
+        if not model.stiffening:
+            return
+        for m, i in enumerate(idx):
+            k = self.k_hit[i] - done if self.k_hit[i] >= done else X.shape[1]
+            states = X[m, :k][np.isfinite(X[m, :k]).all(axis=1)]
+            try:
+                check_mass_matrix(model, states, P[:, i], subjects[i].name, (done + 1) * dt, dt)
+            except ModelValidityError as exc:
+                self.failed[i], self.running[i], self.k_hit[i] = exc, False, -1
+
     def errors(self, subjects: Sequence[Subject], ball: float, t_max: float) -> Iterable[Any]:
         """What simulate() raises for the lanes that did not hit (None for those that did)."""
         for i, s in enumerate(subjects):
-            if self.k_hit[i] >= 0:
+            if i in self.failed:
+                yield self.failed[i]
+            elif self.k_hit[i] >= 0:
                 yield None
             elif self.running[i]:
                 yield no_impact_error(s.name, ball, t_max, self.reached[i])
@@ -703,7 +728,7 @@ def _impact_rows(model, lanes: _Lanes, tr: _Track, hit, subjects, dt: float, bal
 
     release = release_times(last, k_hit, t_hit, margin_after, dt)
     for m, i in enumerate(hit):
-        w = club_modes(subjects[i].club).omega if omega else (None, None)
+        w = (*club_modes(subjects[i].club).omega, None) if omega else (None, None)
         yield {
             "impact_time_s": float(t_hit[m]),
             "head_speed_m_s": float(np.linalg.norm(v_hit[:, m])),
