@@ -17,13 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from golfswing_ocp.identify import (
-    identify_swing,
-    load_identify_settings,
-    load_synthetic_settings,
-    synthetic_log,
-    synthetic_swing_log,
-)
+from golfswing_ocp.identify import identify_swing, load_identify_settings
+from golfswing_ocp.identify_synthetic import load_synthetic_settings, synthetic_log, synthetic_swing_log
 from golfswing_ocp.logs import read_log
 from golfswing_ocp.ringdown import identify_ringdown, load_ringdown_settings
 

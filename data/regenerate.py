@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from golfswing_ocp.identify import load_synthetic_settings, synthetic_swing_log
+from golfswing_ocp.identify_synthetic import load_synthetic_settings, synthetic_swing_log
 from golfswing_ocp.logs import format_log, parse_log
 from golfswing_ocp.ringdown import synthetic_ringdown_log
 

@@ -11,7 +11,7 @@ an envelope slope per mode.
 Uncertainty: two covariances of the fitted parameters, the white-noise formula
 ``Cov = s^2 (J^T J)^-1`` with ``s^2 = r^T r / (N - n_par)`` (``r`` the residuals, ``J`` their
 Jacobian, ``N`` the samples fitted, ``n_par`` the parameters) and the Newey-West sandwich
-:func:`~golfswing_ocp.identify.newey_west_covariance` with a Bartlett window of ``hac_lag_s``
+:func:`~golfswing_ocp.fit_statistics.newey_west_covariance` with a Bartlett window of ``hac_lag_s``
 (real residuals are coloured: drift, amplitude-dependent damping, timing jitter). The
 reported standard error of each frequency and damping ratio (delta method) is the larger of
 the two: the sandwich is the honest one for coloured residuals, but with a window that is a
@@ -41,7 +41,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from .errors import InputError
-from .identify import Whiteness, ljung_box, newey_west_covariance, t_quantile
+from .fit_statistics import Whiteness, ljung_box, newey_west_covariance, t_quantile
 from .logs import RINGDOWN_SIGNALS, Log, LogValueError
 from .model import build_model, club_modes, parameter_vector, set_parameters
 from .params import (

@@ -11,15 +11,9 @@ import pytest
 
 from golfswing_ocp.cli import main
 from golfswing_ocp.errors import InputError
-from golfswing_ocp.identify import (
-    identify_swing,
-    ljung_box,
-    load_identify_settings,
-    load_synthetic_settings,
-    newey_west_covariance,
-    synthetic_log,
-    synthetic_swing_log,
-)
+from golfswing_ocp.fit_statistics import ljung_box, newey_west_covariance
+from golfswing_ocp.identify import identify_swing, load_identify_settings
+from golfswing_ocp.identify_synthetic import load_synthetic_settings, synthetic_log, synthetic_swing_log
 from golfswing_ocp.logs import LogValueError, format_log, parse_log, write_log
 
 ANGLES = ("t", "theta", "beta", "tau1")
@@ -165,7 +159,7 @@ def test_ar1_noise_model_option(cfg, settings):
 def test_suggested_excitation_determines_d2(cfg):
     """A 2 N m sine at the second mode's frequency (47.3 Hz) on the trapezoid: d2's predicted
     interval (Cramer-Rao, the sensors' sigmas) shrinks several-fold against the trapezoid alone."""
-    from golfswing_ocp.identify import excitation_study
+    from golfswing_ocp.identify_synthetic import excitation_study
 
     tau = cfg.subject.torque
     res = excitation_study(

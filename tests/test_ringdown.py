@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from golfswing_ocp.cli import main
-from golfswing_ocp.identify import load_synthetic_settings
+from golfswing_ocp.identify_synthetic import load_synthetic_settings
 from golfswing_ocp.logs import LogValueError, format_log, parse_log, write_log
 from golfswing_ocp.model import club_modes
 from golfswing_ocp.ringdown import (

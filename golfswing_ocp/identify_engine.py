@@ -1,0 +1,385 @@
+"""The least-squares engine of the swing fit: multiple shooting on the model graph.
+
+One shooting node per sample, every interval ``substeps`` steps of ``model.step``; the sensor
+laws of :mod:`golfswing_ocp.sensors` give the force channels (period means or point samples).
+Gauss-Newton on the stacked residuals with continuity constraints, the linearised constraints
+eliminated by forward recursion (condensing), so each iteration solves a least-squares problem
+in (initial state, unknowns, angle offsets) only. Every trial is the rollout from its initial
+state, so the iterates have no continuity defects; Levenberg-Marquardt damping and the cost
+``r^T r`` of the trial decide the step. The log set-up, the statistics of the result and the
+report are :mod:`golfswing_ocp.identify`'s.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from .fit_statistics import inverse_normal_matrix
+from .identify_settings import IdentifySettings
+from .logs import FORCE_COLUMNS
+from .model import NX, PARAM_NAMES, build_model
+from .sensors import SensorConfig, sensor_functions
+from .simulate import on_backend
+
+__all__ = [
+    "ANGLES",
+    "Graph",
+    "Point",
+    "Problem",
+    "Solution",
+    "Weights",
+    "apply_unknowns",
+    "condensed",
+    "evaluate",
+    "gauss_newton",
+    "interval_graph",
+    "mapped",
+    "model_outputs",
+    "noise_model",
+    "nominal_unknowns",
+    "residuals",
+    "rollout",
+    "stage_inputs",
+    "start_point",
+]
+
+_IDX = {name: i for i, name in enumerate(PARAM_NAMES)}
+#: The angle channels, in the state's order (theta, beta are x[0], x[1]).
+ANGLES = ("theta", "beta")
+
+
+def _parameter_expression(pn, th, names: tuple[str, ...]):
+    """The model's parameter vector with the free entries written in the log-unknowns ``th``."""
+    parts = ca.vertsplit(pn)
+    for j, name in enumerate(names):
+        v = ca.exp(th[j])
+        if name in ("f1", "f2"):
+            i = name[1]
+            # omega_i^2 = EI k_ii / Bq_ii for the decoupled clamped modes (SPEC 2)
+            parts[_IDX[f"k{i}{i}"]] = (2 * math.pi * v) ** 2 * pn[_IDX[f"Bq{i}{i}"]] / pn[_IDX["EI"]]
+        else:
+            parts[_IDX[name]] = v
+    return ca.vertcat(*parts)
+
+
+def nominal_unknowns(p: np.ndarray, names: Sequence[str]) -> np.ndarray:
+    """The unknowns' values in a parameter vector ``p`` (the starting point of the fit)."""
+    out = []
+    for name in names:
+        if name in ("f1", "f2"):
+            i = name[1]
+            out.append(math.sqrt(p[_IDX["EI"]] * p[_IDX[f"k{i}{i}"]] / p[_IDX[f"Bq{i}{i}"]]) / (2 * math.pi))
+        else:
+            out.append(float(p[_IDX[name]]))
+    return np.array(out)
+
+
+def apply_unknowns(p: np.ndarray, names: Sequence[str], values: Sequence[float]) -> np.ndarray:
+    """``p`` with the unknowns set to ``values`` (the inverse of :func:`nominal_unknowns`)."""
+    pn, th = ca.SX.sym("p", p.size), ca.SX.sym("th", len(names))
+    f = ca.Function("apply_unknowns", [pn, th], [_parameter_expression(pn, th, tuple(names))])
+    return np.array(f(p, np.log(np.asarray(values, dtype=float)))).ravel()
+
+
+@dataclass(frozen=True)
+class Graph:
+    interval: ca.Function  # (s, th, U, p, h) -> (out = [x_next; F], d out / d [s; th])
+    point: ca.Function | None  # (s, th, u, p) -> (F, dF / d [s; th]) at a sample instant
+    n_out: int
+    advance: ca.Function  # (s, th, U, p, h) -> (x_next, F): one interval, values only
+
+
+@lru_cache(maxsize=16)
+def interval_graph(names: tuple[str, ...], substeps: int, sensor: SensorConfig | None) -> Graph:
+    model = build_model("hard")
+    nth = len(names)
+    s, th = ca.MX.sym("s", NX), ca.MX.sym("th", nth)
+    U, pn, h = ca.MX.sym("U", 2, 3 * substeps), ca.MX.sym("p", len(PARAM_NAMES)), ca.MX.sym("h")
+    p = _parameter_expression(pn, th, names)
+    z = ca.vertcat(s, th)
+    x, forces = s, []
+    law = sensor_functions(sensor).forces if sensor is not None else None
+    for j in range(substeps):
+        x = model.step(x, U[:, 3 * j : 3 * j + 3], p, h)
+        if law is not None:
+            forces.append(ca.vertcat(*law(x, U[:, 3 * j + 2], p)))
+    point = None
+    if law is None:
+        out = x
+    else:
+        F = sum(forces[1:], forces[0]) / substeps if sensor.force_sampling == "averaged" else forces[-1]
+        out = ca.vertcat(x, F)
+        u = ca.MX.sym("u", 2)
+        F0 = ca.vertcat(*law(s, u, p))
+        point = ca.Function("ident_point", [s, th, u, pn], [F0, ca.jacobian(F0, z)]).expand()
+    # expanded to SX: one flat instruction list, about 1.4x faster in the VM than the MX calls
+    interval = ca.Function("ident_interval", [s, th, U, pn, h], [out, ca.jacobian(out, z)]).expand()
+    advance = ca.Function(
+        "ident_advance", [s, th, U, pn, h], [x, out[NX:, :] if law is not None else ca.MX(0, 1)]
+    ).expand()
+    return Graph(interval, point, int(out.size1()), advance)
+
+
+def _timed(fn: ca.Function) -> ca.Function:
+    """``fn`` wrapped so that CasADi records its own wall time (``stats()['t_wall_total']``)."""
+    args = [ca.MX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
+    return ca.Function(f"{fn.name()}_timed", args, fn.call(args), {"record_time": True})
+
+
+@lru_cache(maxsize=32)
+def mapped(fn: ca.Function, n: int, backend: str) -> ca.Function:
+    return _timed(on_backend(fn.map(n), backend))
+
+
+def stage_inputs(t: np.ndarray, tau1: np.ndarray, substeps: int, sampling: str = "point") -> np.ndarray:
+    """Inputs at the RK4 stage times of every sub-step (tau2 = 0).
+
+    ``sampling`` is the log's ``tau1_sampling``: point samples are joined by a first-order hold;
+    a period mean (the row at t_k holds the mean over (t_{k-1}, t_k]) is held over the period it
+    averages, which keeps each period's torque impulse exact. Reading a period mean as a point
+    sample shifts the torque by half a sample: on a closed-loop log that biased d1 by 47 %.
+    """
+    T = np.diff(t)
+    frac = (np.arange(substeps)[:, None] + np.array([0.0, 0.5, 1.0])[None, :]).ravel() / substeps
+    U = np.zeros((2, T.size * frac.size))
+    if sampling == "averaged":
+        U[0] = np.repeat(tau1[1:], frac.size)
+    else:
+        U[0] = np.interp((t[:-1, None] + T[:, None] * frac[None, :]).ravel(), t, tau1)
+    return U
+
+
+
+# --------------------------------------------------------------------------------------------
+# Gauss-Newton with condensing
+# --------------------------------------------------------------------------------------------
+@dataclass
+class Problem:
+    graph: Graph
+    fn: ca.Function  # mapped interval
+    p0: np.ndarray
+    U: np.ndarray
+    u0: np.ndarray
+    h: float
+    y: dict[str, np.ndarray]  # measured channels
+    bias: dict[str, float]
+    channels: tuple[str, ...]
+    use: dict[str, np.ndarray]  # 1.0 for the samples a channel contributes, 0.0 for dwells
+    free_states: tuple[int, ...]
+    n: int
+    nth: int
+    t_wall: float = 0.0  # CasADi's own wall time, summed over calls
+    n_eval: int = 0
+
+    @property
+    def nz(self) -> int:
+        return NX + self.nth
+
+    @property
+    def cols(self) -> np.ndarray:
+        """Indices of the free variables in z = (initial state, unknowns)."""
+        return np.r_[np.asarray(self.free_states, dtype=int), NX + np.arange(self.nth)]
+
+
+@dataclass
+class Point:
+    S: np.ndarray  # (n, NX) node states
+    th: np.ndarray
+    F: np.ndarray  # (n, 3) model forces at the samples (empty without force channels)
+    Jk: np.ndarray  # (n-1, n_out, nz)
+    J0: np.ndarray  # (3, nz) point forces at sample 0
+
+
+def evaluate(prob: Problem, S: np.ndarray, th: np.ndarray) -> Point:
+    out, J = prob.fn(S[:-1].T, th, prob.U, prob.p0, prob.h)
+    prob.t_wall += float(prob.fn.stats().get("t_wall_total", 0.0))
+    prob.n_eval += 1
+    out = np.array(out).T
+    Jk = np.array(J).reshape(prob.graph.n_out, prob.n - 1, prob.nz).transpose(1, 0, 2)
+    F = np.zeros((prob.n, 3))
+    J0 = np.zeros((3, prob.nz))
+    if prob.graph.point is not None:
+        F0, J0 = prob.graph.point(S[0], th, prob.u0, prob.p0)
+        F[0], J0 = np.array(F0).ravel(), np.array(J0)
+        F[1:] = out[:, NX:]
+    return Point(S, th, F, Jk, J0)
+
+
+def model_outputs(prob: Problem, S: np.ndarray, F: np.ndarray) -> dict[str, np.ndarray]:
+    """The modelled channels from node states ``S`` and model forces ``F``."""
+    out = {"theta": S[:, 0] + prob.bias["theta"], "beta": S[:, 1] + prob.bias["beta"]}
+    for j, ch in enumerate(FORCE_COLUMNS):
+        if ch in prob.channels:
+            out[ch] = F[:, j]
+    return out
+
+
+#: Channel weighting: name -> (1 / sigma_j, rho_j), the marginal sigma and lag-1 correlation.
+Weights = dict[str, tuple[float, float]]
+
+
+def _whiten(v: np.ndarray, rho: float) -> np.ndarray:
+    """AR(1) prewhitening of a residual sequence (rows of ``v``): innovations of unit variance."""
+    if rho == 0.0:
+        return v
+    out = v.copy()
+    out[1:] = (v[1:] - rho * v[:-1]) / math.sqrt(1.0 - rho * rho)
+    return out
+
+
+def residuals(prob: Problem, S: np.ndarray, F: np.ndarray, w: Weights) -> np.ndarray:
+    mod = model_outputs(prob, S, F)
+    return np.concatenate(
+        [_whiten((mod[ch] - prob.y[ch]) * (w[ch][0] * prob.use[ch]), w[ch][1]) for ch in prob.channels]
+    )
+
+
+def condensed(prob: Problem, pt: Point, w: Weights) -> np.ndarray:
+    """The residuals' Jacobian in z = (initial state, unknowns), condensed through the node
+    sensitivities ``dS_k = M_k dz`` (the iterates are rollouts: no continuity defects)."""
+    n, nz = prob.n, prob.nz
+    M = np.zeros((n, NX, nz))
+    M[0, :, :NX] = np.eye(NX)
+    has_f = prob.graph.point is not None
+    JF = np.zeros((n, 3, nz))
+    if has_f:
+        JF[0] = pt.J0
+    for k in range(n - 1):
+        A, B = pt.Jk[k, :NX, :NX], pt.Jk[k, :NX, NX:]
+        M[k + 1] = A @ M[k]
+        M[k + 1, :, NX:] += B
+        if has_f:
+            JF[k + 1] = pt.Jk[k, NX:, :NX] @ M[k]
+            JF[k + 1, :, NX:] += pt.Jk[k, NX:, NX:]
+    rows = []
+    for ch in prob.channels:
+        wk = w[ch][0] * prob.use[ch]
+        sens = M[:, ANGLES.index(ch), :] if ch in ANGLES else JF[:, FORCE_COLUMNS.index(ch), :]
+        rows.append(_whiten(wk[:, None] * sens, w[ch][1]))
+    return np.vstack(rows)
+
+
+@lru_cache(maxsize=32)
+def _rollout_fn(fn: ca.Function, n: int) -> ca.Function:
+    return _timed(fn.mapaccum(f"{fn.name()}_roll", n))
+
+
+def rollout(prob: Problem, s0: np.ndarray, th: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Node states and model forces of the continuous trajectory from ``s0`` (values only)."""
+    roll = _rollout_fn(prob.graph.advance, prob.n - 1)
+    X, F = roll(s0, th, prob.U, prob.p0, prob.h)
+    prob.t_wall += float(roll.stats().get("t_wall_total", 0.0))
+    prob.n_eval += 1
+    S = np.vstack([s0, np.array(X).T])
+    Fm = np.zeros((prob.n, 3))
+    if prob.graph.point is not None:
+        Fm[0] = np.array(prob.graph.point(s0, th, prob.u0, prob.p0)[0]).ravel()
+        Fm[1:] = np.array(F).T
+    return S, Fm
+
+
+@dataclass
+class Solution:
+    pt: Point
+    J: np.ndarray
+    r: np.ndarray
+    iterations: int
+    converged: bool
+
+
+def _lm_step(Js: np.ndarray, r: np.ndarray, scale: np.ndarray, mu: float, nth: int, cap: float) -> np.ndarray:
+    """Damped Gauss-Newton step by least squares on ``[J_s; sqrt(mu) I]`` (no normal equations:
+    the channels' weights differ by many orders, and ``J^T J`` would square the condition)."""
+    A = np.vstack([Js, math.sqrt(mu) * np.eye(Js.shape[1])])
+    b = np.concatenate([-r, np.zeros(Js.shape[1])])
+    dz = np.linalg.lstsq(A, b, rcond=None)[0] / scale
+    big = float(np.max(np.abs(dz[-nth:]))) if nth else 0.0
+    return dz * (cap / big) if big > cap else dz
+
+
+def start_point(prob: Problem, s0: np.ndarray, th: np.ndarray) -> Point:
+    """The rollout from ``s0`` with its interval Jacobians: a starting point of the fit."""
+    return evaluate(prob, rollout(prob, s0, th)[0], th)
+
+
+def gauss_newton(prob: Problem, pt: Point, w: Weights, settings: IdentifySettings) -> Solution:
+    """Levenberg-Marquardt on the condensed problem, iterates kept continuous.
+
+    Each iteration evaluates the interval Jacobians at the nodes of the current trajectory
+    (in parallel, one ``map`` call), condenses them into the sensitivity of every residual to
+    (initial state, unknowns), and tries the damped Gauss-Newton step on the rollout from the
+    new initial state: a trial is accepted when it lowers the cost.
+    """
+    r = residuals(prob, pt.S, pt.F, w)
+    phi = float(r @ r)
+    mu, stalls, converged, it = 1e-6, 0, False, 0
+    while it < settings.max_iterations:
+        it += 1
+        J = condensed(prob, pt, w)[:, prob.cols]
+        scale = np.linalg.norm(J, axis=0)
+        scale = np.where(scale > 0, scale, 1.0)
+        Js = J / scale
+        accepted, rejected = False, 0
+        while rejected < 30:
+            dz = np.zeros(prob.nz)
+            dz[prob.cols] = _lm_step(Js, r, scale, mu, prob.nth, settings.max_log_step)
+            s_new, th_new = pt.S[0] + dz[:NX], pt.th + dz[NX:]
+            S_new, F_new = rollout(prob, s_new, th_new)
+            r_new = residuals(prob, S_new, F_new, w)
+            phi_new = float(r_new @ r_new)
+            if np.isfinite(phi_new) and phi_new <= phi:
+                accepted = True
+                break
+            mu *= 10.0
+            rejected += 1
+        if not accepted:
+            break
+        gained = phi - phi_new
+        pt = evaluate(prob, S_new, th_new)
+        r, phi = residuals(prob, pt.S, pt.F, w), float(r_new @ r_new)
+        mu = max(mu / 10.0, 1e-12)
+        # the step measured in standard errors: once it is a tiny fraction of the uncertainty,
+        # further digits are noise (and, noise-free, round-off and the contact's kinks)
+        se = np.sqrt(
+            max(phi, 1e-300) / max(r.size - len(prob.cols), 1) * np.abs(np.diag(inverse_normal_matrix(J)))
+        )
+        if float(np.max(np.abs(dz[prob.cols]) / np.maximum(se, 1e-300))) < settings.step_tolerance:
+            converged = True
+            break
+        if gained <= settings.decrease_tolerance * (phi + gained):
+            converged = True  # at the floor of round-off and of the contact law's kinks
+            break
+        # damped steps that gain little: the linearisation no longer predicts the cost, the
+        # non-smooth floor of the hard contact law (reached only far below the sensor noise)
+        stalls = stalls + 1 if rejected > 0 and gained < 1e-3 * (phi + gained) else 0
+        if stalls >= 3:
+            converged = True
+            break
+    return Solution(pt, condensed(prob, pt, w)[:, prob.cols], r, it, converged)
+
+
+def noise_model(prob: Problem, sol: Solution, settings: IdentifySettings) -> Weights:
+    """Each channel's sigma and lag-1 correlation, from the residuals of a fit.
+
+    ``sigma_j^2 = ||e_j||^2 / (N_j - n_z N_j / N)``; ``rho_j`` is the lag-1 autocorrelation of
+    ``e_j`` (clipped to [0, max_rho]): quantisation errors of a slowly moving angle are not white.
+    """
+    mod = model_outputs(prob, sol.pt.S, sol.pt.F)
+    out: Weights = {}
+    n_tot = sum(float(prob.use[ch].sum()) for ch in prob.channels)
+    for ch in prob.channels:
+        used = prob.use[ch] > 0
+        e = (mod[ch] - prob.y[ch])[used]
+        dof = used.sum() * (1.0 - len(prob.cols) / n_tot)
+        # a floor far below any sensor keeps a noise-free log's weights finite
+        sigma = max(math.sqrt(float(e @ e) / dof), 1e-14)
+        ec = e - e.mean()
+        rho = float(ec[:-1] @ ec[1:]) / max(float(ec @ ec), 1e-300)
+        out[ch] = (1.0 / sigma, min(max(rho, 0.0), settings.max_rho) if settings.prewhiten else 0.0)
+    return out

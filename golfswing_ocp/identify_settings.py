@@ -1,0 +1,112 @@
+"""Settings of the swing identification (``problems/identify_swing.toml``) and the unknowns' names."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from .errors import InputError
+from .model import STATE_NAMES
+from .params import TableReader, find_problem, read_toml
+
+__all__ = ["ESTIMABLE", "IdentifySettings", "check_params", "load_identify_settings"]
+
+ESTIMABLE = ("c", "d1", "d2", "J1", "EI", "f1", "f2")
+
+
+@dataclass(frozen=True)
+class IdentifySettings:
+    """Settings of the swing fit (``problems/identify_swing.toml``)."""
+
+    params: tuple[str, ...]
+    substeps: int
+    max_iterations: int
+    step_tolerance: float
+    decrease_tolerance: float
+    reweight_passes: int
+    max_log_step: float
+    prewhiten: bool
+    free_states: tuple[int, ...]
+    max_rho: float
+    confidence: float
+    max_ci_ratio: float
+    max_abs_correlation: float
+    whiteness_lags: int
+    prior_sigma: dict[str, float]
+    source: Path | None = None
+
+    def with_params(self, params: Sequence[str]) -> IdentifySettings:
+        """The same settings with other free parameters (checked)."""
+        return replace(self, params=check_params(params))
+
+
+def check_params(params: Sequence[str], where: str = "--params") -> tuple[str, ...]:
+    """Validate a list of parameter names to estimate."""
+    params = tuple(p.strip() for p in params)
+    for p in params:
+        if p not in ESTIMABLE:
+            raise InputError(f"{where}: unknown parameter {p!r}; estimable are {list(ESTIMABLE)}")
+    if len(set(params)) != len(params):
+        raise InputError(f"{where}: a parameter is listed twice: {list(params)}")
+    if not params:
+        raise InputError(f"{where}: give at least one parameter to estimate")
+    if "EI" in params and ({"f1", "f2"} & set(params)):
+        raise InputError(
+            f"{where}: EI and the modal frequencies f1, f2 describe the same stiffness; pick one"
+        )
+    return params
+
+
+def _free_states(r: TableReader) -> tuple[int, ...]:
+    raw = r._get("free_initial_state")
+    if not isinstance(raw, list) or not all(isinstance(x, str) and x in STATE_NAMES for x in raw):
+        raise r.error(
+            "free_initial_state", f"must be a list of state names from {list(STATE_NAMES)}, got {raw!r}"
+        )
+    return tuple(STATE_NAMES.index(x) for x in raw)
+
+
+def load_identify_settings(name_or_path: str | Path = "identify_swing") -> IdentifySettings:
+    """Read the swing-identification settings (default: the shipped problem file)."""
+    path = find_problem(name_or_path)
+    text, data = read_toml(path)
+    top = TableReader(path, text, data)
+    e, f, r, n = top.sub("estimate"), top.sub("fit"), top.sub("report"), top.sub("noise")
+    raw = e._get("params")
+    if not isinstance(raw, list) or not all(isinstance(x, str) for x in raw):
+        raise e.error("params", f"must be a list of names, got {raw!r}")
+    try:
+        params = check_params(raw, where=f"{path}: [estimate] params")
+    except InputError as exc:
+        raise e.error("params", str(exc).split(": ", 2)[-1]) from None
+    conf = r.number("confidence", positive=True)
+    if conf >= 1:
+        raise r.error("confidence", f"must lie in (0, 1), got {conf}")
+    settings = IdentifySettings(
+        params=params,
+        substeps=f.integer("substeps_per_sample"),
+        max_iterations=f.integer("max_iterations"),
+        step_tolerance=f.number("step_tolerance", positive=True),
+        decrease_tolerance=f.number("decrease_tolerance", positive=True),
+        reweight_passes=int(f.number("reweight_passes", nonneg=True)),
+        max_log_step=f.number("max_log_step", positive=True),
+        prewhiten=f.string("noise_model", ("white", "ar1")) == "ar1",
+        free_states=_free_states(f),
+        max_rho=f.number("max_rho", positive=True),
+        confidence=conf,
+        max_ci_ratio=r.number("max_ci_ratio", positive=True),
+        max_abs_correlation=r.number("max_abs_correlation", positive=True),
+        whiteness_lags=r.integer("whiteness_lags"),
+        prior_sigma={
+            "theta": n.number("theta_rad", positive=True),
+            "beta": n.number("beta_rad", positive=True),
+            "Fn": n.number("load_cell_n", positive=True),
+            "TX": n.number("force_n", positive=True),
+            "TY": n.number("force_n", positive=True),
+        },
+        source=path,
+    )
+    for reader in (e, f, r, n, top):
+        reader.finish()
+    return settings
