@@ -4,7 +4,11 @@
 - :func:`newey_west_covariance`: the HAC sandwich of a fit with autocorrelated residuals;
 - :func:`t_quantile`: Student-t quantiles of two-sided intervals;
 - :func:`inverse_normal_matrix`: ``(J^T J)^-1`` by a column-scaled SVD, infinite along null
-  directions.
+  directions; :func:`pseudo_inverse`, ``J^+``, for sandwich covariances ``J^+ Omega J^+T``;
+- :func:`rounding_error_covariance`: the exact covariance of quantisation errors whose
+  sub-count phase is unknown, and :func:`quadratic_form_quantised`, ``A^T Omega A`` with it,
+  blocked for long logs; :func:`tapered_autocorrelation_form`, the same with a coloured
+  residual's own (Bartlett-tapered) autocorrelation.
 """
 
 from __future__ import annotations
@@ -19,7 +23,11 @@ __all__ = [
     "inverse_normal_matrix",
     "ljung_box",
     "newey_west_covariance",
+    "pseudo_inverse",
+    "quadratic_form_quantised",
+    "rounding_error_covariance",
     "t_quantile",
+    "tapered_autocorrelation_form",
 ]
 
 
@@ -95,3 +103,72 @@ def inverse_normal_matrix(J: np.ndarray) -> np.ndarray:
         core = (Vt.T * inv_sv2) @ Vt
     # a null direction (singular value ~ 0) has unbounded variance: infinite, never a number
     return core / np.outer(scale, scale)
+
+
+# --------------------------------------------------------------------------------------------
+# Quantised measurements: the covariance of rounding errors with an unknown sub-count phase
+# --------------------------------------------------------------------------------------------
+def rounding_error_covariance(x_i: np.ndarray, x_j: np.ndarray, step: float) -> np.ndarray:
+    """Covariance of the quantisation errors of samples ``x_i`` (rows) and ``x_j`` (columns).
+
+    A quantiser of step ``q`` whose zero (sub-count phase) is unknown, uniform over a count,
+    makes errors ``e = Q(x + phi) - x - phi`` that are uniform on a count and a deterministic
+    function of ``x``: ``Cov(e_i, e_j) = q^2 (1/12 - d (1 - d) / 2)`` with
+    ``d = frac((x_j - x_i) / q)``. Two samples a whole number of counts apart have the same
+    error (covariance ``q^2 / 12``); half a count apart, ``-q^2 / 24``. It holds for a floor, a
+    round or any other staircase of step ``q``: the phase is what is unknown.
+    """
+    d = np.mod((np.asarray(x_j)[None, :] - np.asarray(x_i)[:, None]) / step, 1.0)
+    return step * step * (1.0 / 12.0 - 0.5 * d * (1.0 - d))
+
+
+def quadratic_form_quantised(
+    A: np.ndarray, x: np.ndarray, step: float, white_var: float = 0.0, block: int = 1024
+) -> np.ndarray:
+    """``A^T Omega A`` for ``Omega`` = :func:`rounding_error_covariance` of samples ``x``, plus
+    ``white_var I`` (independent noise on top of the quantisation).
+
+    ``Omega`` is n x n and dense (the errors of samples a whole count apart are equal, however
+    far apart in time), so it is never formed: it is built and contracted in blocks of
+    ``block`` rows, O(block n) memory and O(n^2 p) time for ``A`` of shape (n, p).
+    """
+    A = np.asarray(A, dtype=float)
+    x = np.asarray(x, dtype=float)
+    out = white_var * (A.T @ A)
+    for i in range(0, x.size, block):
+        rows = slice(i, min(i + block, x.size))
+        out += A[rows].T @ (rounding_error_covariance(x[rows], x, step) @ A)
+    return 0.5 * (out + out.T)
+
+
+def pseudo_inverse(J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``J^+ = (J^T J)^-1 J^T`` by the SVD of the column-scaled ``J``, and a mask of the
+    columns that lie along a null direction (their variance is unbounded)."""
+    scale = np.linalg.norm(J, axis=0)
+    scale = np.where(scale > 0, scale, 1.0)
+    U, sv, Vt = np.linalg.svd(J / scale, full_matrices=False)
+    keep = sv > sv[0] * 1e-14
+    pinv = (Vt[keep].T / sv[keep]) @ U[:, keep].T
+    null = np.any(np.abs(Vt[~keep]) > 1e-8, axis=0) if (~keep).any() else np.zeros(J.shape[1], bool)
+    return pinv / scale[:, None], null
+
+
+def tapered_autocorrelation_form(A: np.ndarray, residual: np.ndarray, lag: int) -> np.ndarray:
+    """``A^T R A`` for ``R_ij = (1 - |i - j| / (lag + 1)) rho_|i-j|``, the Bartlett-tapered
+    autocorrelation matrix of ``residual`` (rows of ``A`` and ``residual`` aligned).
+
+    The biased sample autocorrelation is a positive semi-definite sequence and so is the
+    Bartlett window; their product is too (Schur), so ``R`` is a valid correlation matrix. For a
+    coloured residual it replaces the identity of the white-noise model: a model error that
+    persists over many samples informs the fit less than as many independent errors.
+    """
+    e = np.asarray(residual, dtype=float) - np.mean(residual)
+    denom = float(e @ e)
+    out = A.T @ A
+    if denom == 0.0:
+        return out
+    for k in range(1, min(lag, e.size - 1) + 1):
+        rho = float(e[:-k] @ e[k:]) / denom
+        G = A[:-k].T @ A[k:]
+        out += (1.0 - k / (lag + 1.0)) * rho * (G + G.T)
+    return out

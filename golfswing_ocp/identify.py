@@ -44,13 +44,23 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .fit_statistics import Whiteness, inverse_normal_matrix, ljung_box, t_quantile
+from .fit_statistics import (
+    Whiteness,
+    inverse_normal_matrix,
+    ljung_box,
+    pseudo_inverse,
+    quadratic_form_quantised,
+    t_quantile,
+    tapered_autocorrelation_form,
+)
 from .identify_engine import (
     Problem,
+    Solution,
+    Weights,
     gauss_newton,
     interval_graph,
     mapped,
@@ -59,10 +69,11 @@ from .identify_engine import (
     nominal_unknowns,
     stage_inputs,
     start_point,
+    whiten_transpose,
 )
 from .identify_settings import IdentifySettings, load_identify_settings
 from .logs import FORCE_COLUMNS, Log, LogValueError
-from .model import NX, STATE_NAMES, parameter_vector
+from .model import NX, PARAM_NAMES, STATE_NAMES, parameter_vector
 from .params import ProblemFileError, Subject, load_subject
 from .sensors import FORCE_SAMPLING, SensorConfig
 
@@ -84,9 +95,12 @@ class _LogSetup:
     subject: Subject
     sensor: SensorConfig | None  # None: no force channels
     channels: tuple[str, ...]  # measured outputs used, in residual order
-    bias: dict[str, float]  # quantisation bias of the angle channels (rad)
+    bias: dict[str, float]  # known quantisation bias of the angle channels (rad)
+    steps: dict[str, float | None]  # quantisation step of each angle channel (rad), if stated
+    offsets: tuple[str, ...]  # angle channels whose zero offset is a nuisance unknown
     prior_sigma: dict[str, float]
     unused: tuple[str, ...]  # logged columns that are not outputs of the open-loop model
+    stated_sigma: dict[str, float]  # the noise the log states (or implies: a count / sqrt(12))
 
 
 def _log_subject(log: Log) -> Subject:
@@ -113,12 +127,16 @@ def _log_setup(log: Log, settings: IdentifySettings) -> _LogSetup:
     rate = log.sample_rate_hz
     channels = list(_ANGLES)
     bias: dict[str, float] = {}
+    steps: dict[str, float | None] = {}
     prior = dict(settings.prior_sigma)
+    quantiser = log.angle_quantiser
     for ch, key in (("theta", "theta_counts_per_rev"), ("beta", "beta_counts_per_rev")):
-        step = _count_step(log, key)
-        bias[ch] = -step / 2 if step is not None else 0.0
+        step = steps[ch] = _count_step(log, key)
+        # a stated floor counter reads the count below: half a count low on average
+        bias[ch] = -step / 2 if step is not None and quantiser == "floor" else 0.0
         if step is not None:
             prior[ch] = max(step / math.sqrt(12.0), 1e-3 * settings.prior_sigma[ch])
+    offsets = () if quantiser != "unknown" else _offset_channels(subject, settings)
     sensor = None
     forces = tuple(c for c in FORCE_COLUMNS if log.has(c))
     if forces:
@@ -154,7 +172,24 @@ def _log_setup(log: Log, settings: IdentifySettings) -> _LogSetup:
                 prior[ch] = v
         channels += list(forces)
     unused = tuple(c for c in log.columns if c not in ("t", "tau1", *channels))
-    return _LogSetup(subject, sensor, tuple(channels), bias, prior, unused)
+    stated = {ch: st / math.sqrt(12.0) for ch, st in steps.items() if st is not None}
+    for ch in forces:
+        if prior[ch] != settings.prior_sigma[ch]:
+            stated[ch] = prior[ch]
+    return _LogSetup(subject, sensor, tuple(channels), bias, steps, offsets, prior, unused, stated)
+
+
+def _offset_channels(subject: Subject, settings: IdentifySettings) -> tuple[str, ...]:
+    """The angle channels whose unknown zero offset the fit can tell apart from the rest.
+
+    In a horizontal plane (no in-plane gravity, ``g0 = 0``) nothing in the model depends on
+    the arm's absolute angle: an offset of theta is the same as another initial arm angle, so
+    with theta0 free its offset is already absorbed and would only make the problem singular.
+    beta is the wrist angle against the stopper, which fixes its zero.
+    """
+    theta_free = STATE_NAMES.index("theta") in settings.free_states
+    g0 = float(parameter_vector(subject)[PARAM_NAMES.index("g0")])
+    return ("beta",) if theta_free and g0 == 0.0 else ("theta", "beta")
 
 
 # --------------------------------------------------------------------------------------------
@@ -196,6 +231,12 @@ class SwingFit:
     #: per channel, True for the samples the fit uses (False where a quantised angle dwells)
     used_mask: dict[str, np.ndarray] = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
+    covariance_method: str = ""
+    angle_quantiser: str = "unknown"
+    #: angle channels whose zero offset was estimated as a nuisance (not reported as a result)
+    nuisance_offsets: tuple[str, ...] = ()
+    #: adequacy warnings: dicts with at least ``kind``, ``channel`` (or None) and ``message``
+    warnings: tuple[dict, ...] = ()
 
     @property
     def estimates(self) -> dict[str, float | None]:
@@ -233,6 +274,10 @@ class SwingFit:
             "casadi_t_wall_s": self.casadi_t_wall_s,
             "initial_state": self.x0.tolist(),
             "suggestion": self.suggestion,
+            "covariance_method": self.covariance_method,
+            "angle_quantiser": self.angle_quantiser,
+            "nuisance_offsets": list(self.nuisance_offsets),
+            "warnings": [dict(w) for w in self.warnings],
         }
 
 
@@ -323,34 +368,29 @@ def identify_swing(
     t, n = log.t, log.n
     if n < 3:
         raise log.error(LogValueError, "sample_rate_hz", f"only {n} samples: too few to identify anything")
-    graph = interval_graph(names, settings.substeps, setup.sensor)
-    prob = Problem(
-        graph=graph, fn=mapped(graph.interval, n - 1, backend), p0=p0,
-        U=stage_inputs(t, log["tau1"], settings.substeps, log.tau1_sampling),
-        u0=np.array([log["tau1"][0], 0.0]),
-        h=float(1.0 / (log.sample_rate_hz * settings.substeps)),
-        y={ch: log[ch] for ch in setup.channels}, bias=setup.bias, channels=setup.channels,
-        use={ch: _moving_samples(log[ch]) if setup.bias.get(ch) else np.ones(n) for ch in setup.channels},
-        free_states=settings.free_states, n=n, nth=len(names),
-    )  # fmt: skip
-    s0 = _initial_state(log, setup, settings)
-    prior = setup.prior_sigma if known_sigma is None else known_sigma
-    w = {ch: (1.0 / prior[ch], 0.0) for ch in setup.channels}
-    sol = gauss_newton(prob, start_point(prob, s0, th0), w, settings)
-    iterations = sol.iterations
-    for _ in range(settings.reweight_passes if known_sigma is None else 0):
-        w = noise_model(prob, sol, settings)
-        sol = gauss_newton(prob, sol.pt, w, settings)  # already evaluated there
-        iterations += sol.iterations
+    prob, sol, w, iterations = _fit(log, setup, settings, backend, th0, known_sigma)
     sigma = {ch: 1.0 / w[ch][0] for ch in setup.channels}
     n_res = sol.r.size
     dof = n_res - len(prob.cols)
     s2 = float(sol.r @ sol.r) / dof if known_sigma is None else 1.0
-    cov = s2 * inverse_normal_matrix(sol.J)
-    cov_th = cov[-len(names) :, -len(names) :]
+    fitted = model_outputs(prob, sol.pt.S, sol.pt.F, sol.pt.off)
+    if known_sigma is None:
+        cov = _sandwich(
+            prob, sol, w, setup, fitted, noise_model(prob, sol, settings),
+            settings.whiteness_lags, settings.coloured_lag,
+        )  # fmt: skip
+        method = SANDWICH
+    else:
+        cov, method = inverse_normal_matrix(sol.J), CRAMER_RAO
+    cov_th = cov[prob.th_cols, prob.th_cols]
     values, se, ci, corr, unident, reasons = _report(names, sol.pt.th, cov_th, dof, settings)
-    fitted = model_outputs(prob, sol.pt.S, sol.pt.F)
     resid = {ch: prob.y[ch] - fitted[ch] for ch in setup.channels}
+    whiteness = {ch: ljung_box(resid[ch][prob.use[ch] > 0], settings.whiteness_lags) for ch in resid}
+    warnings = []
+    if known_sigma is None:
+        final = noise_model(prob, sol, settings)
+        warnings = _adequacy(log, setup, prob, resid, final, whiteness, settings)
+        warnings += _sampling_check(log, setup, settings, backend, prob, sol, w)
     return SwingFit(
         names=names, fit_values=values, std_errors=se, ci95=ci, correlation=corr,
         unidentifiable=unident, reasons=reasons, cost=0.5 * float(sol.r @ sol.r), s2=s2, sigma=sigma,
@@ -359,13 +399,187 @@ def identify_swing(
         casadi_t_wall_s=prob.t_wall, x0=sol.pt.S[0].copy(), t=t.copy(),
         measured={ch: prob.y[ch].copy() for ch in setup.channels},
         fitted={ch: fitted[ch] for ch in setup.channels},
-        whiteness={ch: ljung_box(resid[ch][prob.use[ch] > 0], settings.whiteness_lags) for ch in resid},
+        whiteness=whiteness, warnings=tuple(warnings),
         used_samples={ch: int(prob.use[ch].sum()) for ch in setup.channels},
         used_mask={ch: prob.use[ch] > 0 for ch in setup.channels},
         channels=setup.channels, unused_columns=setup.unused, confidence=settings.confidence,
         suggestion=_suggestion(unident, setup.subject), subject=setup.subject.name,
-        meta={"n_evaluations": prob.n_eval, "backend": backend, "covariance": cov_th},
+        meta={"n_evaluations": prob.n_eval, "backend": backend, "covariance": cov_th,
+              "offsets": dict(zip(setup.offsets, sol.pt.off.tolist(), strict=True))},
+        covariance_method=method, angle_quantiser=log.angle_quantiser, nuisance_offsets=setup.offsets,
     )  # fmt: skip
+
+
+def _fit(
+    log: Log, setup: _LogSetup, settings: IdentifySettings, backend: str, th0: np.ndarray,
+    known_sigma: dict[str, float] | None, weights: Weights | None = None,
+) -> tuple[Problem, Solution, Weights, int]:  # fmt: skip
+    """The least-squares fit of a set-up log: its problem, solution, final weights, iterations.
+
+    ``weights`` given: one pass with those weights, none re-estimated (a comparison fit).
+    """
+    names, t, n = settings.params, log.t, log.n
+    p0 = parameter_vector(setup.subject)
+    graph = interval_graph(names, settings.substeps, setup.sensor)
+    prob = Problem(
+        graph=graph, fn=mapped(graph.interval, n - 1, backend), p0=p0,
+        U=stage_inputs(t, log["tau1"], settings.substeps, log.tau1_sampling),
+        u0=np.array([log["tau1"][0], 0.0]),
+        h=float(1.0 / (log.sample_rate_hz * settings.substeps)),
+        y={ch: log[ch] for ch in setup.channels}, bias=setup.bias, channels=setup.channels,
+        use={ch: _moving_samples(log[ch]) if setup.steps.get(ch) else np.ones(n) for ch in setup.channels},
+        free_states=settings.free_states, n=n, nth=len(names), offsets=setup.offsets,
+    )  # fmt: skip
+    s0 = _initial_state(log, setup, settings)
+    prior = setup.prior_sigma if known_sigma is None else known_sigma
+    w = weights or {ch: (1.0 / prior[ch], 0.0) for ch in setup.channels}
+    sol = gauss_newton(prob, start_point(prob, s0, th0, np.zeros(len(setup.offsets))), w, settings)
+    iterations = sol.iterations
+    for _ in range(settings.reweight_passes if known_sigma is None and weights is None else 0):
+        w = noise_model(prob, sol, settings)
+        sol = gauss_newton(prob, sol.pt, w, settings)  # already evaluated there
+        iterations += sol.iterations
+    return prob, sol, w, iterations
+
+
+
+# --------------------------------------------------------------------------------------------
+# Does the model describe the log? (warnings, and a refusal where it plainly does not)
+# --------------------------------------------------------------------------------------------
+def _adequacy(
+    log: Log, setup: _LogSetup, prob: Problem, resid: dict[str, np.ndarray], final: Weights,
+    whiteness: dict[str, Whiteness], settings: IdentifySettings,
+) -> list[dict]:  # fmt: skip
+    """Warnings on residuals that are far above the sensor noise or not white; an error for an
+    angle channel whose residual is so large that no estimate of this model means anything."""
+    out = []
+    for ch in setup.channels:
+        e = resid[ch][prob.use[ch] > 0]
+        rms = float(np.sqrt(np.mean(e * e)))
+        if ch in _ANGLES and rms > settings.max_angle_residual:
+            raise log.error(
+                LogValueError, "subject",
+                f"the model of subject {setup.subject.name!r} does not describe this log: the "
+                f"{ch} residual is {rms:.3g} rad rms (limit {settings.max_angle_residual:g} rad, "
+                "[adequacy] max_angle_residual_rad); is the subject the robot that made the log?",
+            )  # fmt: skip
+        sigma = 1.0 / final[ch][0]
+        stated = setup.stated_sigma.get(ch)
+        noise = stated if stated is not None else setup.prior_sigma[ch]
+        source = "stated" if stated is not None else "prior (settings [noise])"
+        ratio = sigma / noise
+        lag1 = float(whiteness[ch].autocorr[0]) if whiteness[ch].autocorr.size else 0.0
+        base = {"channel": ch, "sigma": sigma, "noise_sigma": noise, "noise_source": source,
+                "sigma_ratio": ratio, "autocorr_lag1": lag1}  # fmt: skip
+        if ratio > settings.misfit_ratio:
+            out.append(base | {
+                "kind": "model_misfit",
+                "message": f"{ch}: residual sigma {sigma:.3g} is {ratio:.3g}x the {source} noise "
+                f"{noise:.3g}: the model does not describe the log (a wrong subject, a sampling "
+                "convention the log does not state, or an unmodelled effect); the estimates and "
+                "intervals describe the model's best compromise, not the robot",
+            })  # fmt: skip
+        if not whiteness[ch].white:
+            out.append(base | {
+                "kind": "residuals_not_white",
+                "p_value": whiteness[ch].p_value,
+                "message": f"{ch}: residuals not white (Ljung-Box p {whiteness[ch].p_value:.2g}, "
+                f"lag-1 autocorrelation {lag1:.2f}, residual sigma {ratio:.3g}x the {source} "
+                f"noise): a model error, not sensor noise. Its own autocorrelation over "
+                f"{settings.coloured_lag} samples widens the intervals, but an error that "
+                "persists longer than that or lies along the parameters is not covered: read "
+                "the intervals as approximate",
+            })  # fmt: skip
+    return out
+
+
+def _force_residual_sum(prob: Problem, sol: Solution) -> float:
+    fitted = model_outputs(prob, sol.pt.S, sol.pt.F, sol.pt.off)
+    return sum(
+        float(np.sum((prob.y[ch] - fitted[ch]) ** 2)) for ch in prob.channels if ch in FORCE_COLUMNS
+    )
+
+
+def _sampling_check(
+    log: Log, setup: _LogSetup, settings: IdentifySettings, backend: str, prob: Problem,
+    sol: Solution, w: Weights,
+) -> list[dict]:  # fmt: skip
+    """A log with force channels that does not state ``force_sampling`` is fitted as SPEC 6's
+    default (period means); refit it as point samples and compare the force channels' residual
+    sums of squares. The fit keeps the default (no silent guess) and warns if the other fits
+    far better."""
+    if setup.sensor is None or "force_sampling" in log.meta:
+        return []
+    other = "point" if setup.sensor.force_sampling == "averaged" else "averaged"
+    alt = replace(setup, sensor=replace(setup.sensor, force_sampling=other))
+    alt_prob, alt_sol, _, _ = _fit(log, alt, settings, backend, sol.pt.th, None, weights=w)
+    base = _force_residual_sum(prob, sol)
+    cost_other = _force_residual_sum(alt_prob, alt_sol)
+    if base <= settings.sampling_cost_ratio * cost_other:
+        return []
+    return [{
+        "kind": "force_sampling",
+        "channel": None,
+        "assumed": setup.sensor.force_sampling,
+        "better": other,
+        "cost_assumed": base,
+        "cost_other": cost_other,
+        "message": f"the log does not state force_sampling; it was read as the default "
+        f"'{setup.sensor.force_sampling}', but as '{other}' the force residuals' sum of squares is "
+        f"{base / cost_other:.3g}x smaller ({cost_other:.4g} against {base:.4g} N^2). If its forces "
+        f"are {other} samples, add '# force_sampling: {other}' to the log and fit again",
+    }]  # fmt: skip
+
+
+#: How the intervals are computed (named in the report and in ``--json``).
+SANDWICH = (
+    "sandwich H^-1 (J^T Omega J) H^-1: angle channels with the exact covariance of quantisation "
+    "errors of unknown sub-count phase, q^2 (1/12 - d (1 - d) / 2), d = frac((x_j - x_i) / q) on "
+    "the fitted trajectory (plus white noise where the residuals exceed it); force channels white"
+)
+CRAMER_RAO = "Cramer-Rao: (J_w^T J_w)^-1 with the given sigmas, white"
+
+
+def _sandwich(
+    prob: Problem, sol: Solution, w: Weights, setup: _LogSetup, fitted: dict[str, np.ndarray],
+    final: Weights, lags: int, lag: int,
+) -> np.ndarray:  # fmt: skip
+    """``Cov(z) = J^+ Cov(r) J^+T`` of the free variables, with ``J^+ = (J^T J)^-1 J^T``.
+
+    The estimator weights channel j by ``w_j`` (and AR(1)-prewhitens it if asked); the weighted
+    residuals of an angle channel with a stated count step q have the covariance of rounding
+    errors (:func:`~golfswing_ocp.fit_statistics.rounding_error_covariance`): the errors of
+    samples a whole count apart are equal, and the low-frequency part of that error lies along
+    the Jacobian's columns, which the fit removes from the residuals, so no residual-based
+    estimate can see it. Where a channel's residual sigma exceeds q / sqrt(12), the excess is
+    added as white noise. The force channels (and angles of unknown step) are white with the
+    residual sigma of the final fit (``final``). A channel whose residuals fail the Ljung-Box
+    test (a model error, e.g. a closed loop's torque varying within each logged period) has
+    that white part replaced by its own Bartlett-tapered residual autocorrelation over ``lag``
+    samples (:func:`~golfswing_ocp.fit_statistics.tapered_autocorrelation_form`).
+    """
+    P, null = pseudo_inverse(sol.J)
+    out = np.zeros((P.shape[0], P.shape[0]))
+    for k, ch in enumerate(prob.channels):
+        rows = slice(k * prob.n, (k + 1) * prob.n)
+        used = prob.use[ch] > 0
+        # r_j = W D e_j, so P_j Cov(r_j) P_j^T = A^T Cov(e_j) A with A = D W^T P_j^T
+        A = whiten_transpose(P[:, rows].T, w[ch][1]) * (w[ch][0] * prob.use[ch])[:, None]
+        var = (1.0 / final[ch][0]) ** 2
+        e = (prob.y[ch] - fitted[ch])[used]
+        coloured = not ljung_box(e, lags).white
+        step = setup.steps.get(ch)
+        white = var
+        if step is not None:
+            white = max(var - step * step / 12.0, 0.0)
+            out += quadratic_form_quantised(A[used], fitted[ch][used], step, 0.0 if coloured else white)
+        if coloured:
+            out += white * tapered_autocorrelation_form(A[used], e, lag)
+        elif step is None:
+            out += white * (A[used].T @ A[used])
+    out[null, :] = np.inf
+    out[:, null] = np.inf
+    return out
 
 
 def _moving_samples(y: np.ndarray) -> np.ndarray:

@@ -36,6 +36,8 @@ __all__ = [
     "Weights",
     "apply_unknowns",
     "condensed",
+    "sensitivities",
+    "whiten_transpose",
     "evaluate",
     "gauss_newton",
     "interval_graph",
@@ -155,7 +157,6 @@ def stage_inputs(t: np.ndarray, tau1: np.ndarray, substeps: int, sampling: str =
     return U
 
 
-
 # --------------------------------------------------------------------------------------------
 # Gauss-Newton with condensing
 # --------------------------------------------------------------------------------------------
@@ -174,46 +175,64 @@ class Problem:
     free_states: tuple[int, ...]
     n: int
     nth: int
+    #: angle channels whose zero offset is a nuisance unknown (the log does not state it)
+    offsets: tuple[str, ...] = ()
     t_wall: float = 0.0  # CasADi's own wall time, summed over calls
     n_eval: int = 0
 
     @property
-    def nz(self) -> int:
+    def ng(self) -> int:
+        """Size of the graph's variables (initial state, unknowns): what the dynamics see."""
         return NX + self.nth
 
     @property
+    def nz(self) -> int:
+        """Size of z = (initial state, unknowns, angle offsets)."""
+        return NX + self.nth + len(self.offsets)
+
+    @property
     def cols(self) -> np.ndarray:
-        """Indices of the free variables in z = (initial state, unknowns)."""
-        return np.r_[np.asarray(self.free_states, dtype=int), NX + np.arange(self.nth)]
+        """Indices of the free variables in z."""
+        return np.r_[np.asarray(self.free_states, dtype=int), NX + np.arange(self.nth + len(self.offsets))]
+
+    @property
+    def th_cols(self) -> slice:
+        """Where the unknowns sit among the free variables ``z[cols]``."""
+        k = len(self.free_states)
+        return slice(k, k + self.nth)
 
 
 @dataclass
 class Point:
     S: np.ndarray  # (n, NX) node states
     th: np.ndarray
+    off: np.ndarray  # the angle offsets of prob.offsets (rad)
     F: np.ndarray  # (n, 3) model forces at the samples (empty without force channels)
-    Jk: np.ndarray  # (n-1, n_out, nz)
-    J0: np.ndarray  # (3, nz) point forces at sample 0
+    Jk: np.ndarray  # (n-1, n_out, ng)
+    J0: np.ndarray  # (3, ng) point forces at sample 0
 
 
-def evaluate(prob: Problem, S: np.ndarray, th: np.ndarray) -> Point:
+def evaluate(prob: Problem, S: np.ndarray, th: np.ndarray, off: np.ndarray) -> Point:
     out, J = prob.fn(S[:-1].T, th, prob.U, prob.p0, prob.h)
     prob.t_wall += float(prob.fn.stats().get("t_wall_total", 0.0))
     prob.n_eval += 1
     out = np.array(out).T
-    Jk = np.array(J).reshape(prob.graph.n_out, prob.n - 1, prob.nz).transpose(1, 0, 2)
+    Jk = np.array(J).reshape(prob.graph.n_out, prob.n - 1, prob.ng).transpose(1, 0, 2)
     F = np.zeros((prob.n, 3))
-    J0 = np.zeros((3, prob.nz))
+    J0 = np.zeros((3, prob.ng))
     if prob.graph.point is not None:
         F0, J0 = prob.graph.point(S[0], th, prob.u0, prob.p0)
         F[0], J0 = np.array(F0).ravel(), np.array(J0)
         F[1:] = out[:, NX:]
-    return Point(S, th, F, Jk, J0)
+    return Point(S, th, np.asarray(off, dtype=float), F, Jk, J0)
 
 
-def model_outputs(prob: Problem, S: np.ndarray, F: np.ndarray) -> dict[str, np.ndarray]:
-    """The modelled channels from node states ``S`` and model forces ``F``."""
-    out = {"theta": S[:, 0] + prob.bias["theta"], "beta": S[:, 1] + prob.bias["beta"]}
+def model_outputs(prob: Problem, S: np.ndarray, F: np.ndarray, off: np.ndarray) -> dict[str, np.ndarray]:
+    """The modelled channels from node states ``S``, model forces ``F`` and angle offsets ``off``."""
+    out = {}
+    for j, ch in enumerate(ANGLES):
+        o = off[prob.offsets.index(ch)] if ch in prob.offsets else 0.0
+        out[ch] = S[:, j] + prob.bias[ch] + o
     for j, ch in enumerate(FORCE_COLUMNS):
         if ch in prob.channels:
             out[ch] = F[:, j]
@@ -233,17 +252,29 @@ def _whiten(v: np.ndarray, rho: float) -> np.ndarray:
     return out
 
 
-def residuals(prob: Problem, S: np.ndarray, F: np.ndarray, w: Weights) -> np.ndarray:
-    mod = model_outputs(prob, S, F)
+def whiten_transpose(v: np.ndarray, rho: float) -> np.ndarray:
+    """The transpose of :func:`_whiten`'s matrix applied to ``v`` (rows): for sandwich terms."""
+    if rho == 0.0:
+        return v
+    s = math.sqrt(1.0 - rho * rho)
+    out = v.copy()
+    out[1:] = v[1:] / s
+    out[:-1] -= rho * v[1:] / s
+    return out
+
+
+def residuals(prob: Problem, S: np.ndarray, F: np.ndarray, off: np.ndarray, w: Weights) -> np.ndarray:
+    mod = model_outputs(prob, S, F, off)
     return np.concatenate(
         [_whiten((mod[ch] - prob.y[ch]) * (w[ch][0] * prob.use[ch]), w[ch][1]) for ch in prob.channels]
     )
 
 
-def condensed(prob: Problem, pt: Point, w: Weights) -> np.ndarray:
-    """The residuals' Jacobian in z = (initial state, unknowns), condensed through the node
-    sensitivities ``dS_k = M_k dz`` (the iterates are rollouts: no continuity defects)."""
-    n, nz = prob.n, prob.nz
+def sensitivities(prob: Problem, pt: Point) -> dict[str, np.ndarray]:
+    """Each channel's unweighted sensitivity (n, nz) to z = (initial state, unknowns, offsets),
+    condensed through the node sensitivities ``dS_k = M_k dz`` (the iterates are rollouts: no
+    continuity defects)."""
+    n, nz = prob.n, prob.ng
     M = np.zeros((n, NX, nz))
     M[0, :, :NX] = np.eye(NX)
     has_f = prob.graph.point is not None
@@ -257,12 +288,22 @@ def condensed(prob: Problem, pt: Point, w: Weights) -> np.ndarray:
         if has_f:
             JF[k + 1] = pt.Jk[k, NX:, :NX] @ M[k]
             JF[k + 1, :, NX:] += pt.Jk[k, NX:, NX:]
-    rows = []
+    out = {}
     for ch in prob.channels:
-        wk = w[ch][0] * prob.use[ch]
-        sens = M[:, ANGLES.index(ch), :] if ch in ANGLES else JF[:, FORCE_COLUMNS.index(ch), :]
-        rows.append(_whiten(wk[:, None] * sens, w[ch][1]))
-    return np.vstack(rows)
+        sens = np.zeros((n, prob.nz))
+        sens[:, :nz] = M[:, ANGLES.index(ch), :] if ch in ANGLES else JF[:, FORCE_COLUMNS.index(ch), :]
+        if ch in prob.offsets:
+            sens[:, nz + prob.offsets.index(ch)] = 1.0
+        out[ch] = sens
+    return out
+
+
+def condensed(prob: Problem, pt: Point, w: Weights) -> np.ndarray:
+    """The weighted residuals' Jacobian in z (all of it; :attr:`Problem.cols` picks the free)."""
+    sens = sensitivities(prob, pt)
+    return np.vstack(
+        [_whiten((w[ch][0] * prob.use[ch])[:, None] * sens[ch], w[ch][1]) for ch in prob.channels]
+    )
 
 
 @lru_cache(maxsize=32)
@@ -293,19 +334,21 @@ class Solution:
     converged: bool
 
 
-def _lm_step(Js: np.ndarray, r: np.ndarray, scale: np.ndarray, mu: float, nth: int, cap: float) -> np.ndarray:
+def _lm_step(
+    Js: np.ndarray, r: np.ndarray, scale: np.ndarray, mu: float, th: slice, cap: float
+) -> np.ndarray:
     """Damped Gauss-Newton step by least squares on ``[J_s; sqrt(mu) I]`` (no normal equations:
     the channels' weights differ by many orders, and ``J^T J`` would square the condition)."""
     A = np.vstack([Js, math.sqrt(mu) * np.eye(Js.shape[1])])
     b = np.concatenate([-r, np.zeros(Js.shape[1])])
     dz = np.linalg.lstsq(A, b, rcond=None)[0] / scale
-    big = float(np.max(np.abs(dz[-nth:]))) if nth else 0.0
+    big = float(np.max(np.abs(dz[th]))) if dz[th].size else 0.0
     return dz * (cap / big) if big > cap else dz
 
 
-def start_point(prob: Problem, s0: np.ndarray, th: np.ndarray) -> Point:
+def start_point(prob: Problem, s0: np.ndarray, th: np.ndarray, off: np.ndarray) -> Point:
     """The rollout from ``s0`` with its interval Jacobians: a starting point of the fit."""
-    return evaluate(prob, rollout(prob, s0, th)[0], th)
+    return evaluate(prob, rollout(prob, s0, th)[0], th, off)
 
 
 def gauss_newton(prob: Problem, pt: Point, w: Weights, settings: IdentifySettings) -> Solution:
@@ -313,10 +356,10 @@ def gauss_newton(prob: Problem, pt: Point, w: Weights, settings: IdentifySetting
 
     Each iteration evaluates the interval Jacobians at the nodes of the current trajectory
     (in parallel, one ``map`` call), condenses them into the sensitivity of every residual to
-    (initial state, unknowns), and tries the damped Gauss-Newton step on the rollout from the
+    (initial state, unknowns, angle offsets), and tries the damped Gauss-Newton step on the rollout from the
     new initial state: a trial is accepted when it lowers the cost.
     """
-    r = residuals(prob, pt.S, pt.F, w)
+    r = residuals(prob, pt.S, pt.F, pt.off, w)
     phi = float(r @ r)
     mu, stalls, converged, it = 1e-6, 0, False, 0
     while it < settings.max_iterations:
@@ -328,10 +371,11 @@ def gauss_newton(prob: Problem, pt: Point, w: Weights, settings: IdentifySetting
         accepted, rejected = False, 0
         while rejected < 30:
             dz = np.zeros(prob.nz)
-            dz[prob.cols] = _lm_step(Js, r, scale, mu, prob.nth, settings.max_log_step)
-            s_new, th_new = pt.S[0] + dz[:NX], pt.th + dz[NX:]
+            dz[prob.cols] = _lm_step(Js, r, scale, mu, prob.th_cols, settings.max_log_step)
+            s_new, th_new = pt.S[0] + dz[:NX], pt.th + dz[NX : prob.ng]
+            off_new = pt.off + dz[prob.ng :]
             S_new, F_new = rollout(prob, s_new, th_new)
-            r_new = residuals(prob, S_new, F_new, w)
+            r_new = residuals(prob, S_new, F_new, off_new, w)
             phi_new = float(r_new @ r_new)
             if np.isfinite(phi_new) and phi_new <= phi:
                 accepted = True
@@ -341,8 +385,8 @@ def gauss_newton(prob: Problem, pt: Point, w: Weights, settings: IdentifySetting
         if not accepted:
             break
         gained = phi - phi_new
-        pt = evaluate(prob, S_new, th_new)
-        r, phi = residuals(prob, pt.S, pt.F, w), float(r_new @ r_new)
+        pt = evaluate(prob, S_new, th_new, off_new)
+        r, phi = residuals(prob, pt.S, pt.F, pt.off, w), float(r_new @ r_new)
         mu = max(mu / 10.0, 1e-12)
         # the step measured in standard errors: once it is a tiny fraction of the uncertainty,
         # further digits are noise (and, noise-free, round-off and the contact's kinks)
@@ -370,7 +414,7 @@ def noise_model(prob: Problem, sol: Solution, settings: IdentifySettings) -> Wei
     ``sigma_j^2 = ||e_j||^2 / (N_j - n_z N_j / N)``; ``rho_j`` is the lag-1 autocorrelation of
     ``e_j`` (clipped to [0, max_rho]): quantisation errors of a slowly moving angle are not white.
     """
-    mod = model_outputs(prob, sol.pt.S, sol.pt.F)
+    mod = model_outputs(prob, sol.pt.S, sol.pt.F, sol.pt.off)
     out: Weights = {}
     n_tot = sum(float(prob.use[ch].sum()) for ch in prob.channels)
     for ch in prob.channels:

@@ -33,6 +33,10 @@ class IdentifySettings:
     max_ci_ratio: float
     max_abs_correlation: float
     whiteness_lags: int
+    coloured_lag: int
+    misfit_ratio: float
+    max_angle_residual: float
+    sampling_cost_ratio: float
     prior_sigma: dict[str, float]
     source: Path | None = None
 
@@ -73,6 +77,7 @@ def load_identify_settings(name_or_path: str | Path = "identify_swing") -> Ident
     text, data = read_toml(path)
     top = TableReader(path, text, data)
     e, f, r, n = top.sub("estimate"), top.sub("fit"), top.sub("report"), top.sub("noise")
+    a = top.sub("adequacy")
     raw = e._get("params")
     if not isinstance(raw, list) or not all(isinstance(x, str) for x in raw):
         raise e.error("params", f"must be a list of names, got {raw!r}")
@@ -98,6 +103,10 @@ def load_identify_settings(name_or_path: str | Path = "identify_swing") -> Ident
         max_ci_ratio=r.number("max_ci_ratio", positive=True),
         max_abs_correlation=r.number("max_abs_correlation", positive=True),
         whiteness_lags=r.integer("whiteness_lags"),
+        coloured_lag=r.integer("coloured_lag_samples"),
+        misfit_ratio=a.number("misfit_ratio", positive=True),
+        max_angle_residual=a.number("max_angle_residual_rad", positive=True),
+        sampling_cost_ratio=a.number("sampling_cost_ratio", positive=True),
         prior_sigma={
             "theta": n.number("theta_rad", positive=True),
             "beta": n.number("beta_rad", positive=True),
@@ -107,6 +116,6 @@ def load_identify_settings(name_or_path: str | Path = "identify_swing") -> Ident
         },
         source=path,
     )
-    for reader in (e, f, r, n, top):
+    for reader in (e, f, r, n, a, top):
         reader.finish()
     return settings

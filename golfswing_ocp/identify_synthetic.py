@@ -57,7 +57,10 @@ def synthetic_swing_log(
     subject : the robot (its problem file's name goes into the log's ``subject``).
     truth : values of estimable parameters (see :data:`ESTIMABLE`) that differ from the subject's;
         they are recorded in the metadata as ``true_<name>``.
-    sensor : the sensor models (``sensors.load_sensor_config('impedance_R')``).
+    sensor : the sensor models (``sensors.load_sensor_config('impedance_R')``); its
+        ``angle_quantiser`` and ``angle_offset_counts`` make logs of other counters. The log
+        states its quantiser (``angle_quantiser``) only where its zero offsets are zero: an
+        encoder zeroed off its nominal position is ``unknown`` to the reader, as on a robot.
     rng : noise source of the force channels (None: noise-free forces).
     torque : shoulder torque tau1(t) (default: the subject's trapezoid).
     noise_free : also no quantisation (the counters get :data:`NOISE_FREE_COUNTS` counts/rev).
@@ -81,11 +84,15 @@ def synthetic_swing_log(
         "ms_kg": subject.club.ms,
         "theta_counts_per_rev": sensor.resolver_counts_per_rev,
         "beta_counts_per_rev": sensor.encoder_counts_per_rev,
+        "angle_quantiser": sensor.angle_quantiser if not any(sensor.angle_offset_counts) else "unknown",
         "force_noise_sigma_N": sensor.force_noise_sigma_n if noisy else 0.0,
         "load_cell_noise_sigma_N": sensor.load_cell_noise_sigma_n if noisy else 0.0,
         "force_sampling": sensor.force_sampling,
     }
     meta |= {f"true_{n}": float(truth[n]) for n in names}
+    if any(sensor.angle_offset_counts):
+        meta["true_theta_offset_counts"] = float(sensor.angle_offset_counts[0])
+        meta["true_beta_offset_counts"] = float(sensor.angle_offset_counts[1])
     meta["impact_time_s"] = result.impact_time
     if note:
         meta["note"] = note

@@ -42,6 +42,7 @@ __all__ = [
     "LogTimeOrderError",
     "LogUnitError",
     "LogValueError",
+    "ANGLE_QUANTISERS",
     "TAU1_SAMPLINGS",
     "read_log",
     "write_log",
@@ -82,6 +83,10 @@ KINDS = ("swing", "ringdown")
 #: mean torque over the sample period that ends at the row's time (a driver's averaged torque
 #: monitor, and what the closed-loop C harness logs).
 TAU1_SAMPLINGS = ("point", "averaged")
+#: How a log's angle counters quantise (metadata key ``angle_quantiser``, SPEC 6): ``floor`` (a
+#: counter, the count below), ``round`` (the nearest count) or ``unknown`` (the default: then the
+#: zero offset of each angle channel is unknown, up to about a count, and a fit estimates it).
+ANGLE_QUANTISERS = ("floor", "round", "unknown")
 #: Relative tolerance of a time step against 1/sample_rate_hz: timestamps are written with
 #: finite precision, so equality is too strict; a wrong rate is off by far more than this.
 _RATE_TOLERANCE = 1e-3
@@ -229,6 +234,12 @@ class Log:
         """``'point'`` or ``'averaged'``: what a row's ``tau1`` means (see :data:`TAU1_SAMPLINGS`)."""
         return self.meta.get("tau1_sampling", "point")
 
+    @property
+    def angle_quantiser(self) -> str:
+        """``'floor'``, ``'round'`` or ``'unknown'``: how the angles were quantised (see
+        :data:`ANGLE_QUANTISERS`); only a stated quantiser fixes the angles' zero offsets."""
+        return self.meta.get("angle_quantiser", "unknown")
+
     def error(self, cls: type[LogError], key: str, message: str) -> LogError:
         """An error of class ``cls`` that points at metadata ``key`` of this log."""
         return cls(self.path, message, line=self.meta_lines.get(key), key=key)
@@ -308,6 +319,12 @@ def _check_keys(meta: dict[str, str], where: dict[str, int], path: Path | None) 
         raise LogValueError(
             path, f"tau1_sampling must be one of {list(TAU1_SAMPLINGS)}, got {sampling!r}",
             line=where["tau1_sampling"], key="tau1_sampling",
+        )  # fmt: skip
+    quantiser = meta.get("angle_quantiser", "unknown")
+    if quantiser not in ANGLE_QUANTISERS:
+        raise LogValueError(
+            path, f"angle_quantiser must be one of {list(ANGLE_QUANTISERS)}, got {quantiser!r}",
+            line=where["angle_quantiser"], key="angle_quantiser",
         )  # fmt: skip
     rate_text = meta["sample_rate_hz"]
     if rate_text == "nonuniform":

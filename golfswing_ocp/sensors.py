@@ -6,10 +6,12 @@
 - the 6-D force sensor at the wrist, axes fixed to the grip: ``TX, TY`` = force of its measuring
   face on the club (the sensor body excluded), straight from ``model.loads``.
 
-Angles are quantised by ``floor`` like a counter. The force channels are either anti-aliased
-(each sample is the mean over the sample period before it, an oversampling, averaging
-acquisition) or point samples; ``SensorConfig.force_sampling`` chooses. Gaussian noise of the
-configured sigma is added to each delivered force sample when a random generator is given.
+Angles are quantised by ``floor`` like a counter (or, for synthetic logs of other hardware, to
+the nearest count), optionally with a zero offset of a fraction of a count. The force channels
+are either anti-aliased (each sample is the mean over the sample period before it, an
+oversampling, averaging acquisition) or point samples; ``SensorConfig.force_sampling`` chooses.
+Gaussian noise of the configured sigma is added to each delivered force sample when a random
+generator is given.
 
 The sensor laws are written once, as casadi expressions (:func:`sensor_functions`), and used by
 both the open-loop sampler :func:`sample_swing` and the closed loop of :mod:`.impedance`.
@@ -34,6 +36,7 @@ from .simulate import SwingResult
 __all__ = [
     "CHANNELS",
     "FORCE_SAMPLING",
+    "QUANTISERS",
     "SensorConfig",
     "SensorFunctions",
     "force_noise",
@@ -47,6 +50,8 @@ __all__ = [
 #: Channel names of a sampled swing, in SPEC section 6's spelling and units.
 CHANNELS = ("t", "theta", "beta", "tau1", "Fn", "TX", "TY")
 FORCE_SAMPLING = ("averaged", "point")
+#: The counters' rounding: ``floor`` (the robot's counters) or ``round`` (the nearest count).
+QUANTISERS = ("floor", "round")
 
 
 @dataclass(frozen=True)
@@ -64,6 +69,9 @@ class SensorConfig:
     lever_arm_b_m : lever arm b of the load cell about the wrist (m), Eq. 36.
     force_sampling : ``'averaged'`` (mean over the period before each sample) or ``'point'``.
     source : the file it was read from.
+    angle_quantiser : ``'floor'`` (the robot's counters, the default) or ``'round'``.
+    angle_offset_counts : zero offsets of the (theta, beta) counters in counts: the counter
+        reads ``Q(angle / step + offset)``, where an encoder was zeroed off its nominal position.
     """
 
     sample_rate_hz: float
@@ -75,6 +83,8 @@ class SensorConfig:
     lever_arm_b_m: float
     force_sampling: str
     source: Path | None = None
+    angle_quantiser: str = "floor"
+    angle_offset_counts: tuple[float, float] = (0.0, 0.0)
 
     @property
     def sample_time(self) -> float:
@@ -118,8 +128,13 @@ def load_sensor_config(path_or_name: str | Path) -> SensorConfig:
 # --------------------------------------------------------------------------------------------
 # The sensor laws, once, in casadi
 # --------------------------------------------------------------------------------------------
-def _floor_counts(angle, counts_per_rev):
-    return ca.floor(angle * (counts_per_rev / (2 * math.pi)))
+def _counts(angle, counts_per_rev, quantiser: str, offset: float):
+    scaled = angle * (counts_per_rev / (2 * math.pi)) + offset
+    if quantiser == "floor":
+        return ca.floor(scaled)
+    if quantiser == "round":
+        return ca.floor(scaled + 0.5)
+    raise InputError(f"angle_quantiser must be one of {list(QUANTISERS)}, got {quantiser!r}")
 
 
 def quantize_angle(angle_rad: float | np.ndarray, counts_per_rev: int) -> np.ndarray:
@@ -158,7 +173,10 @@ def sensor_functions(config: SensorConfig) -> SensorFunctions:
     nr, ne = config.resolver_counts_per_rev, config.encoder_counts_per_rev
     counts = ca.Function(
         "sensor_counts", [x],
-        [_floor_counts(x[0], nr), _floor_counts(x[1] - config.encoder_zero, ne)],
+        [
+            _counts(x[0], nr, config.angle_quantiser, config.angle_offset_counts[0]),
+            _counts(x[1] - config.encoder_zero, ne, config.angle_quantiser, config.angle_offset_counts[1]),
+        ],
         ["x"], ["theta_counts", "beta_counts"],
     )  # fmt: skip
     tc, bc = ca.SX.sym("theta_counts"), ca.SX.sym("beta_counts")

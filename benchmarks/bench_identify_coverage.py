@@ -1,0 +1,146 @@
+"""Benchmark: do the swing fit's 95 % intervals contain the truth on logs like a real robot's?
+
+Logs as issue 11 describes the foreign ones, made with the project's generator
+(``identify_synthetic.synthetic_swing_log``): robot R open loop under a 22 N m trapezoid,
+damping truths drawn per seed (c 0.015-0.06, d1 0.1-0.5, d2 0.2-0.8), angles rounded to the
+nearest of 51,200 and 9,000 counts/rev with a random zero offset within +-1 count and no other
+angle noise, white force noise of 0.05 N, the quantiser not stated (``angle_quantiser:
+unknown``). Cases:
+
+- ``round-averaged``: force samples are period means (``force_sampling: averaged``);
+- ``round-point``: point samples (``force_sampling: point``);
+- ``closed-loop``: the C loop's log, noise-free and quantised by its floor counters, made by the
+  Python closed loop that the C loop equals to 1e-9 (``impedance.emulate`` of R emulating H1,
+  ``codegen.emulation_log_columns``), with a random zero offset within +-1 count per seed (its
+  truth is R's Table 1 damping).
+
+For each case it prints the hits per parameter (the truth inside the 95 % interval), the
+unidentifiable verdicts, the rms of (estimate - truth) / se, the median interval width and the
+fit time. Goal (issue 11): c and d1 covered in >= 90 % of the logs of every case, d2 too or
+flagged unidentifiable.
+
+    python benchmarks/bench_identify_coverage.py [--seeds 50] [--cases round-averaged,...]
+        [--backend vm|compiled]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from golfswing_ocp.codegen import emulation_log_columns
+from golfswing_ocp.identify import identify_swing, load_identify_settings
+from golfswing_ocp.identify_synthetic import load_synthetic_settings, synthetic_log, synthetic_swing_log
+from golfswing_ocp.impedance import emulate, load_impedance_config
+from golfswing_ocp.params import load_subject
+
+PARAMS = ("c", "d1", "d2")
+CASES = ("round-averaged", "round-point", "closed-loop")
+GOAL = 0.90
+#: the foreign logs' damping truths (issue 11) and their force noise
+TRUTH_RANGE = {"c": (0.015, 0.06), "d1": (0.1, 0.5), "d2": (0.2, 0.8)}
+FORCE_SIGMA_N = 0.05
+TORQUE_N_M = 22.0
+
+
+def open_loop_log(cfg, sampling: str, rng: np.random.Generator):
+    truth = {k: float(rng.uniform(*TRUTH_RANGE[k])) for k in PARAMS}
+    sensor = replace(
+        cfg.sensor, angle_quantiser="round", angle_offset_counts=tuple(rng.uniform(-1, 1, 2)),
+        force_noise_sigma_n=FORCE_SIGMA_N, load_cell_noise_sigma_n=FORCE_SIGMA_N, force_sampling=sampling,
+    )  # fmt: skip
+    torque = cfg.subject.torque.scaled(TORQUE_N_M)
+    cols, meta = synthetic_swing_log(cfg.subject, truth, sensor, rng, torque=torque)
+    return synthetic_log(cols, meta), truth
+
+
+def closed_loop_log(rng: np.random.Generator, golfer, robot, config):
+    sensors = replace(config.sensors, angle_offset_counts=tuple(rng.uniform(-1, 1, 2)))
+    config = replace(config, sensors=sensors)
+    run = emulate(golfer, robot, config, rng=None)
+    cols = emulation_log_columns(run, config, robot)
+    meta = {
+        "subject": robot.name, "sample_rate_hz": sensors.sample_rate_hz, "b_m": sensors.lever_arm_b_m,
+        "ms_kg": robot.club.ms, "theta_counts_per_rev": sensors.resolver_counts_per_rev,
+        "beta_counts_per_rev": sensors.encoder_counts_per_rev, "tau1_sampling": "averaged",
+        "angle_quantiser": "unknown",
+    }  # fmt: skip
+    truth = {"c": robot.wrist.c, "d1": robot.club.d[0], "d2": robot.club.d[1]}
+    return synthetic_log(cols, meta), truth
+
+
+def run_case(case: str, seeds: int, backend: str) -> dict:
+    cfg = load_synthetic_settings()
+    settings = load_identify_settings()
+    if case == "closed-loop":
+        golfer, robot, config = load_subject("H1"), load_subject("R"), load_impedance_config("impedance_R")
+    hits = dict.fromkeys(PARAMS, 0)
+    unident = dict.fromkeys(PARAMS, 0)
+    z2 = {k: [] for k in PARAMS}
+    width = {k: [] for k in PARAMS}
+    times, warned = [], 0
+    for seed in range(seeds):
+        rng = np.random.default_rng(1000 + seed)
+        if case == "closed-loop":
+            log, truth = closed_loop_log(rng, golfer, robot, config)
+        else:
+            log, truth = open_loop_log(cfg, case.split("-")[1], rng)
+        t0 = time.perf_counter()
+        fit = identify_swing(log, settings, backend=backend)
+        times.append(time.perf_counter() - t0)
+        warned += bool(fit.warnings)
+        for k in PARAMS:
+            if k in fit.unidentifiable:
+                unident[k] += 1
+                continue
+            lo, hi = fit.ci95[k]
+            hits[k] += lo <= truth[k] <= hi
+            se_log = fit.std_errors[k] / fit.fit_values[k]
+            z2[k].append((math.log(fit.fit_values[k] / truth[k]) / se_log) ** 2)
+            width[k].append(hi / lo)
+    return {"hits": hits, "unident": unident, "z2": z2, "width": width, "times": times, "warned": warned}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=50)
+    ap.add_argument("--cases", default=",".join(CASES))
+    ap.add_argument("--backend", choices=("vm", "compiled"), default="vm")
+    args = ap.parse_args()
+    settings = load_identify_settings()
+    print(f"{args.seeds} logs per case, {int(100 * settings.confidence)} % intervals, backend {args.backend}")
+    print(
+        f"{'case':<15} {'param':<5} {'hits':>7} {'unident':>8} {'rate':>6} {'rms z':>6} "
+        f"{'median hi/lo':>12}  goal"
+    )
+    all_met = True
+    for case in args.cases.split(","):
+        t0 = time.perf_counter()
+        res = run_case(case, args.seeds, args.backend)
+        for k in PARAMS:
+            n_id = args.seeds - res["unident"][k]
+            # covered, or (d2 only) flagged unidentifiable: the goal of issue 11
+            good = res["hits"][k] + (res["unident"][k] if k == "d2" else 0)
+            rate = good / args.seeds
+            met = rate >= GOAL
+            all_met &= met
+            rms = math.sqrt(statistics.fmean(res["z2"][k])) if res["z2"][k] else float("nan")
+            wid = statistics.median(res["width"][k]) if res["width"][k] else float("nan")
+            print(
+                f"{case:<15} {k:<5} {res['hits'][k]:>3}/{n_id:<3} {res['unident'][k]:>8} {rate:>6.2f} "
+                f"{rms:>6.2f} {wid:>12.5g}  {'met' if met else 'NOT met'}"
+            )
+        print(
+            f"{case:<15} fit time median {statistics.median(res['times']):.2f} s, logs with a warning "
+            f"{res['warned']}/{args.seeds}, case wall {time.perf_counter() - t0:.0f} s"
+        )
+    print(f"goal (>= {GOAL:.0%} per parameter and case): {'met' if all_met else 'NOT met'}")
+
+
+if __name__ == "__main__":
+    main()
