@@ -179,6 +179,20 @@ def _log_setup(log: Log, settings: IdentifySettings) -> _LogSetup:
     return _LogSetup(subject, sensor, tuple(channels), bias, steps, offsets, prior, unused, stated)
 
 
+def _check_ranges(log: Log, setup: _LogSetup, settings: IdentifySettings) -> None:
+    """Refuse a logged value no sensor delivers (a defect of the log), naming its line and column:
+    it would overflow the fit long before any statistics could flag it."""
+    for col in ("tau1", *setup.channels):
+        limit = settings.max_abs["angle" if col in _ANGLES else "torque" if col == "tau1" else "force"]
+        bad = np.flatnonzero(np.abs(log[col]) > limit)
+        if bad.size:
+            k = int(bad[0])
+            raise LogValueError(
+                log.path, f"{float(log[col][k])!r} is beyond any {col} a swing logs (|value| <= {limit:g}, "
+                "settings [adequacy])", line=log.header_line + 1 + k, column=col,
+            )  # fmt: skip
+
+
 def _offset_channels(subject: Subject, settings: IdentifySettings) -> tuple[str, ...]:
     """The angle channels whose unknown zero offset the fit can tell apart from the rest.
 
@@ -368,7 +382,14 @@ def identify_swing(
     t, n = log.t, log.n
     if n < 3:
         raise log.error(LogValueError, "sample_rate_hz", f"only {n} samples: too few to identify anything")
-    prob, sol, w, iterations = _fit(log, setup, settings, backend, th0, known_sigma)
+    _check_ranges(log, setup, settings)
+    try:
+        prob, sol, w, iterations = _fit(log, setup, settings, backend, th0, known_sigma)
+    except (ZeroDivisionError, FloatingPointError, np.linalg.LinAlgError) as exc:
+        raise log.error(
+            LogValueError, "subject", f"the fit failed numerically ({type(exc).__name__}: {exc}): "
+            f"the model of subject {setup.subject.name!r} cannot follow this log",
+        ) from None  # fmt: skip
     sigma = {ch: 1.0 / w[ch][0] for ch in setup.channels}
     n_res = sol.r.size
     dof = n_res - len(prob.cols)
@@ -377,7 +398,7 @@ def identify_swing(
     if known_sigma is None:
         cov = _sandwich(
             prob, sol, w, setup, fitted, noise_model(prob, sol, settings),
-            settings.whiteness_lags, settings.coloured_lag,
+            settings.whiteness_lags, settings.coloured_lag, settings.whiteness_p,
         )  # fmt: skip
         method = SANDWICH
     else:
@@ -428,7 +449,7 @@ def _fit(
         h=float(1.0 / (log.sample_rate_hz * settings.substeps)),
         y={ch: log[ch] for ch in setup.channels}, bias=setup.bias, channels=setup.channels,
         use={ch: _moving_samples(log[ch]) if setup.steps.get(ch) else np.ones(n) for ch in setup.channels},
-        free_states=settings.free_states, n=n, nth=len(names), offsets=setup.offsets,
+        free_states=settings.free_states, n=n, nth=len(names), offsets=setup.offsets, backend=backend,
     )  # fmt: skip
     s0 = _initial_state(log, setup, settings)
     prior = setup.prior_sigma if known_sigma is None else known_sigma
@@ -440,7 +461,6 @@ def _fit(
         sol = gauss_newton(prob, sol.pt, w, settings)  # already evaluated there
         iterations += sol.iterations
     return prob, sol, w, iterations
-
 
 
 # --------------------------------------------------------------------------------------------
@@ -465,7 +485,8 @@ def _adequacy(
             )  # fmt: skip
         sigma = 1.0 / final[ch][0]
         stated = setup.stated_sigma.get(ch)
-        noise = stated if stated is not None else setup.prior_sigma[ch]
+        floor = settings.noise_floor["angle" if ch in _ANGLES else "force"]
+        noise = max(stated if stated is not None else setup.prior_sigma[ch], floor)
         source = "stated" if stated is not None else "prior (settings [noise])"
         ratio = sigma / noise
         lag1 = float(whiteness[ch].autocorr[0]) if whiteness[ch].autocorr.size else 0.0
@@ -479,7 +500,7 @@ def _adequacy(
                 "convention the log does not state, or an unmodelled effect); the estimates and "
                 "intervals describe the model's best compromise, not the robot",
             })  # fmt: skip
-        if not whiteness[ch].white:
+        if whiteness[ch].p_value < settings.whiteness_p and sigma > floor:
             out.append(base | {
                 "kind": "residuals_not_white",
                 "p_value": whiteness[ch].p_value,
@@ -495,9 +516,7 @@ def _adequacy(
 
 def _force_residual_sum(prob: Problem, sol: Solution) -> float:
     fitted = model_outputs(prob, sol.pt.S, sol.pt.F, sol.pt.off)
-    return sum(
-        float(np.sum((prob.y[ch] - fitted[ch]) ** 2)) for ch in prob.channels if ch in FORCE_COLUMNS
-    )
+    return sum(float(np.sum((prob.y[ch] - fitted[ch]) ** 2)) for ch in prob.channels if ch in FORCE_COLUMNS)
 
 
 def _sampling_check(
@@ -542,7 +561,7 @@ CRAMER_RAO = "Cramer-Rao: (J_w^T J_w)^-1 with the given sigmas, white"
 
 def _sandwich(
     prob: Problem, sol: Solution, w: Weights, setup: _LogSetup, fitted: dict[str, np.ndarray],
-    final: Weights, lags: int, lag: int,
+    final: Weights, lags: int, lag: int, p_coloured: float,
 ) -> np.ndarray:  # fmt: skip
     """``Cov(z) = J^+ Cov(r) J^+T`` of the free variables, with ``J^+ = (J^T J)^-1 J^T``.
 
@@ -567,7 +586,7 @@ def _sandwich(
         A = whiten_transpose(P[:, rows].T, w[ch][1]) * (w[ch][0] * prob.use[ch])[:, None]
         var = (1.0 / final[ch][0]) ** 2
         e = (prob.y[ch] - fitted[ch])[used]
-        coloured = not ljung_box(e, lags).white
+        coloured = ljung_box(e, lags).p_value < p_coloured
         step = setup.steps.get(ch)
         white = var
         if step is not None:

@@ -135,8 +135,18 @@ def _timed(fn: ca.Function) -> ca.Function:
 
 
 @lru_cache(maxsize=32)
+def _on_backend(fn: ca.Function, backend: str) -> ca.Function:
+    """One interval (or one advance) on ``backend``: for ``'compiled'``, the C of the single
+    interval, built once per settings (names, substeps, sensor) and cached on disk across
+    processes by :mod:`golfswing_ocp.cbuild`; the map over a log's samples is then CasADi's
+    own loop over that library, so no log length ever compiles again."""
+    return on_backend(fn, backend)
+
+
+@lru_cache(maxsize=32)
 def mapped(fn: ca.Function, n: int, backend: str) -> ca.Function:
-    return _timed(on_backend(fn.map(n), backend))
+    """``fn`` mapped over ``n`` intervals, evaluated on ``backend``, CasADi's time recorded."""
+    return _timed(_on_backend(fn, backend).map(n))
 
 
 def stage_inputs(t: np.ndarray, tau1: np.ndarray, substeps: int, sampling: str = "point") -> np.ndarray:
@@ -177,6 +187,7 @@ class Problem:
     nth: int
     #: angle channels whose zero offset is a nuisance unknown (the log does not state it)
     offsets: tuple[str, ...] = ()
+    backend: str = "vm"
     t_wall: float = 0.0  # CasADi's own wall time, summed over calls
     n_eval: int = 0
 
@@ -307,13 +318,13 @@ def condensed(prob: Problem, pt: Point, w: Weights) -> np.ndarray:
 
 
 @lru_cache(maxsize=32)
-def _rollout_fn(fn: ca.Function, n: int) -> ca.Function:
-    return _timed(fn.mapaccum(f"{fn.name()}_roll", n))
+def _rollout_fn(fn: ca.Function, n: int, backend: str) -> ca.Function:
+    return _timed(_on_backend(fn, backend).mapaccum(f"{fn.name()}_roll", n))
 
 
 def rollout(prob: Problem, s0: np.ndarray, th: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Node states and model forces of the continuous trajectory from ``s0`` (values only)."""
-    roll = _rollout_fn(prob.graph.advance, prob.n - 1)
+    roll = _rollout_fn(prob.graph.advance, prob.n - 1, prob.backend)
     X, F = roll(s0, th, prob.U, prob.p0, prob.h)
     prob.t_wall += float(roll.stats().get("t_wall_total", 0.0))
     prob.n_eval += 1

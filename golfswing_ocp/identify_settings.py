@@ -37,6 +37,9 @@ class IdentifySettings:
     misfit_ratio: float
     max_angle_residual: float
     sampling_cost_ratio: float
+    whiteness_p: float
+    noise_floor: dict[str, float]
+    max_abs: dict[str, float]
     prior_sigma: dict[str, float]
     source: Path | None = None
 
@@ -107,6 +110,16 @@ def load_identify_settings(name_or_path: str | Path = "identify_swing") -> Ident
         misfit_ratio=a.number("misfit_ratio", positive=True),
         max_angle_residual=a.number("max_angle_residual_rad", positive=True),
         sampling_cost_ratio=a.number("sampling_cost_ratio", positive=True),
+        whiteness_p=a.number("whiteness_p", positive=True),
+        noise_floor={
+            "angle": a.number("noise_floor_rad", positive=True),
+            "force": a.number("noise_floor_n", positive=True),
+        },
+        max_abs={
+            "angle": a.number("max_abs_angle_rad", positive=True),
+            "force": a.number("max_abs_force_n", positive=True),
+            "torque": a.number("max_abs_torque_n_m", positive=True),
+        },
         prior_sigma={
             "theta": n.number("theta_rad", positive=True),
             "beta": n.number("beta_rad", positive=True),

@@ -93,6 +93,7 @@ class RingdownSettings:
     min_peak_separation_hz: float
     hac_lag_s: float
     confidence: float
+    max_frequency_ratio: float
     source: Path | None = None
 
 
@@ -128,6 +129,7 @@ def load_ringdown_settings(name_or_path: str | Path = "identify_ringdown") -> Ri
         min_peak_separation_hz=r.number("min_peak_separation_hz", positive=True),
         hac_lag_s=r.number("hac_lag_s", nonneg=True),
         confidence=conf,
+        max_frequency_ratio=r.number("max_frequency_ratio", positive=True),
         source=path,
     )
     r.finish()
@@ -461,11 +463,15 @@ def log_club(log: Log) -> Club | None:
         return None  # free text (a test beam): nothing to compare with
 
 
-def modal_damping(fit: RingdownFit, club: Club) -> dict:
+def modal_damping(fit: RingdownFit, club: Club, *, max_frequency_ratio: float | None = None) -> dict:
     """``d_i = 2 zeta_i omega_i m_i`` with the model's modal masses, and the model's frequencies.
 
     The measured omega_i is used (not the model's), so ``d_i`` reproduces the measured decay
     rate ``sigma_i = d_i / (2 m_i)`` exactly. Intervals by the delta method at ``fit.confidence``.
+    With ``max_frequency_ratio`` (settings ``max_frequency_ratio``), a mode whose measured
+    frequency is beyond that factor of the model's is not that mode of this club: its ``d_i``
+    and interval are None, and ``warnings`` says why (the model's modal mass would turn its
+    damping ratio into a confident wrong number).
     """
     modes = club_modes(club)
     n = min(fit.frequencies_hz.size, modes.n)
@@ -477,15 +483,29 @@ def modal_damping(fit: RingdownFit, club: Club) -> dict:
     se = d * rel
     q = (fit.damping_ci[:n, 1] - z) / np.where(fit.damping_se[:n] > 0, fit.damping_se[:n], 1.0)
     f_model = modes.omega[:n] / (2 * math.pi)
+    ratio = fit.frequencies_hz[:n] / f_model
+    ci = np.column_stack([d - q * se, d + q * se]).tolist()
+    d_out, se_out, warn = d.tolist(), se.tolist(), []
+    for i in range(n):
+        if max_frequency_ratio is not None and not 1 / max_frequency_ratio <= ratio[i] <= max_frequency_ratio:
+            d_out[i] = se_out[i] = ci[i] = None
+            warn.append({
+                "kind": "frequency_mismatch", "mode": i + 1, "ratio": float(ratio[i]),
+                "message": f"mode {i + 1}: measured {fit.frequencies_hz[i]:.4g} Hz is {ratio[i]:.3g}x "
+                f"the model's {f_model[i]:.4g} Hz of club {club.name!r} (limit {max_frequency_ratio:g}x): "
+                f"the log is not of this club's mode {i + 1}, so no d{i + 1} is derived from its modal "
+                "mass; check --club or the log's subject",
+            })  # fmt: skip
     return {
         "club": club.name,
         "modal_mass_kg": m.tolist(),
-        "d_n_s_m": d.tolist(),
-        "d_se_n_s_m": se.tolist(),
-        "d_ci_n_s_m": np.column_stack([d - q * se, d + q * se]).tolist(),
+        "d_n_s_m": d_out,
+        "d_se_n_s_m": se_out,
+        "d_ci_n_s_m": ci,
         "model_frequencies_hz": f_model.tolist(),
-        "frequency_ratio_measured_to_model": (fit.frequencies_hz[:n] / f_model).tolist(),
+        "frequency_ratio_measured_to_model": ratio.tolist(),
         "model_d_n_s_m": list(club.d[:n]),
+        "warnings": warn,
     }
 
 

@@ -184,3 +184,140 @@ def test_shipped_logs_are_reproduced_exactly_and_carry_their_truth(cfg):
         assert {k: float(log.meta[f"true_{k}"]) for k in cfg.swing_truth} == cfg.swing_truth
     ring = read_log(DATA / "ringdown_R_synthetic.csv")
     assert (float(ring.meta["true_d1"]), float(ring.meta["true_d2"])) == cfg.ringdown["d"]
+
+
+# --------------------------------------------------------------------------------------------
+# Issue 11: offsets, quantisation-true intervals, adequacy, compile once
+# --------------------------------------------------------------------------------------------
+def test_rounding_error_kernel_against_monte_carlo():
+    """The kernel q^2 (1/12 - d (1 - d) / 2) is the covariance of rounding errors over a
+    uniformly random sub-count phase: checked by drawing the phase (an independent route)."""
+    from golfswing_ocp.fit_statistics import quadratic_form_quantised, rounding_error_covariance
+
+    q = 2 * np.pi / 9000
+    rng = np.random.default_rng(5)
+    x = np.cumsum(rng.uniform(0, 3 * q, 12))  # a moving angle, 0-3 counts per sample
+    phi = rng.uniform(0, q, 200_000)[:, None]
+    e = q * np.round((x + phi) / q) - (x + phi)  # a rounding counter of unknown zero
+    empirical = np.cov(e, rowvar=False)
+    # 2e5 draws: the standard error of each entry is about q^2 / 12 / sqrt(1e5), below 1e-2 q^2 / 12
+    np.testing.assert_allclose(empirical, rounding_error_covariance(x, x, q), atol=1e-2 * q * q / 12)
+    # the blocked contraction equals the dense one (blocks of 5 rows do not divide 12)
+    A = rng.standard_normal((12, 3))
+    dense = A.T @ (rounding_error_covariance(x, x, q) + 0.3 * q * q * np.eye(12)) @ A
+    np.testing.assert_allclose(quadratic_form_quantised(A, x, q, 0.3 * q * q, block=5), dense, rtol=1e-12)
+
+
+def test_angle_quantiser_is_read_and_validated(cfg):
+    cols, meta = synthetic_swing_log(cfg.subject, cfg.swing_truth, cfg.sensor, None, noise_free=True)
+    assert meta["angle_quantiser"] == "floor"  # the generator states what it did
+    assert (
+        parse_log(format_log(cols, {k: v for k, v in meta.items() if k != "angle_quantiser"})).angle_quantiser
+        == "unknown"
+    )
+    with pytest.raises(LogValueError, match=r"line \d+, key 'angle_quantiser'.*floor.*round.*unknown"):
+        parse_log(format_log(cols, meta | {"angle_quantiser": "ceil"}))
+    # a zero offset off the counter's nominal zero: the reader cannot know the offset
+    offset = dataclasses.replace(cfg.sensor, angle_quantiser="round", angle_offset_counts=(0.3, -0.6))
+    assert synthetic_swing_log(cfg.subject, cfg.swing_truth, offset, None)[1]["angle_quantiser"] == "unknown"
+
+
+def foreign_log(cfg, rng, sampling="averaged", state_sampling=True):
+    """A log like issue 11's foreign ones: rounding counters with a random zero offset within a
+    count, no other angle noise, 0.05 N of white force noise, 22 N m, damping truths drawn."""
+    truth = {"c": rng.uniform(0.015, 0.06), "d1": rng.uniform(0.1, 0.5), "d2": rng.uniform(0.2, 0.8)}
+    sensor = dataclasses.replace(
+        cfg.sensor, angle_quantiser="round", angle_offset_counts=tuple(rng.uniform(-1, 1, 2)),
+        force_noise_sigma_n=0.05, load_cell_noise_sigma_n=0.05, force_sampling=sampling,
+    )  # fmt: skip
+    cols, meta = synthetic_swing_log(cfg.subject, truth, sensor, rng, torque=cfg.subject.torque.scaled(22.0))
+    if not state_sampling:
+        meta.pop("force_sampling")
+    return cols, meta, truth
+
+
+def test_intervals_cover_the_truth_on_foreign_logs(cfg, settings):
+    """Issue 11's coverage, a few seeds (the full table: benchmarks/bench_identify_coverage.py).
+
+    With the floor offset taken as known, c's interval held the truth in 3 of 20 such logs. The
+    fit now estimates beta's zero offset (theta's is the free theta0: a horizontal plane) and
+    its sandwich covariance holds the exact quantisation covariance. 12 intervals at 95 %:
+    9 or fewer hits has probability 2.0 % if they are honest (binomial).
+    """
+    hits = 0
+    for seed in range(4):
+        cols, meta, truth = foreign_log(cfg, np.random.default_rng(100 + seed))
+        fit = identify_swing(synthetic_log(cols, meta), settings)
+        assert fit.angle_quantiser == "unknown" and fit.nuisance_offsets == ("beta",)
+        assert "sandwich" in fit.covariance_method and not fit.warnings
+        # the estimated offset is the generator's, within a count
+        assert abs(fit.meta["offsets"]["beta"] / (2 * np.pi / 9000) - meta["true_beta_offset_counts"]) < 0.5
+        hits += sum(fit.ci95[k][0] <= v <= fit.ci95[k][1] for k, v in truth.items())
+    assert hits >= 10, f"{hits}/12"
+
+
+def test_unstated_point_sampling_warns_in_text_and_json(cfg, tmp_path, capsys):
+    """A point-sampled log without `force_sampling` is read as the default (period means); the
+    fit compares both conventions, warns and names the key to add. Its forces' residuals are
+    then far above their 0.05 N and not white: each is said too."""
+    cols, meta, _ = foreign_log(cfg, np.random.default_rng(7), sampling="point", state_sampling=False)
+    path = tmp_path / "point.csv"
+    write_log(path, cols, meta)
+    assert main(["identify", str(path), "--params", "c,d1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    kinds = {(w["kind"], w["channel"]) for w in out["warnings"]}
+    assert ("force_sampling", None) in kinds and ("model_misfit", "Fn") in kinds
+    assert ("residuals_not_white", "Fn") in kinds
+    fs = next(w for w in out["warnings"] if w["kind"] == "force_sampling")
+    assert fs["better"] == "point" and fs["cost_assumed"] > 10 * fs["cost_other"]
+    assert "# force_sampling: point" in fs["message"]
+    fn = next(w for w in out["warnings"] if w["kind"] == "residuals_not_white" and w["channel"] == "Fn")
+    assert fn["autocorr_lag1"] > 0.9 and fn["sigma_ratio"] > 5
+    assert main(["identify", str(path), "--params", "c,d1"]) == 0
+    text = capsys.readouterr().out
+    assert "warning: the log does not state force_sampling" in text and "intervals: sandwich" in text
+    # stated, the same log fits without a warning
+    write_log(path, cols, meta | {"force_sampling": "point"})
+    assert main(["identify", str(path), "--params", "c,d1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["warnings"] == []
+
+
+def test_log_of_another_robot_is_refused(cfg, tmp_path, capsys):
+    """R's log relabelled `subject: H1` (issue 10): theta residuals of 0.4 rad. Refused, exit 2."""
+    path = tmp_path / "relabelled.csv"
+    write_log(path, *synthetic_swing_log(cfg.subject, cfg.swing_truth, cfg.sensor, np.random.default_rng(1)))
+    path.write_text(path.read_text().replace("# subject: R\n", "# subject: H1\n"))
+    assert main(["identify", str(path), "--json"]) == 2
+    captured = capsys.readouterr()
+    assert "does not describe this log" in captured.err and "theta residual" in captured.err
+    assert "Traceback" not in captured.err
+
+
+def test_absurd_log_value_is_a_clear_error(tmp_path, capsys):
+    """One cell of 1e300 (issue 10): a line and a column, exit 2, not a ZeroDivisionError."""
+    lines = (DATA / "swing_R_noisy.csv").read_text().splitlines()
+    k = next(i for i, line in enumerate(lines) if line.startswith("t,")) + 40
+    fields = lines[k].split(",")
+    fields[5] = "1e300"  # TX
+    lines[k] = ",".join(fields)
+    path = tmp_path / "huge.csv"
+    path.write_text("\n".join(lines) + "\n")
+    assert main(["identify", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert f"line {k + 1}, column 'TX'" in err and "1e+300" in err and "Traceback" not in err
+
+
+def test_compiled_backend_builds_one_interval_for_any_log_length(monkeypatch):
+    """The compiled backend compiles the single interval (and the single advance), never a map
+    of a given length: one build per settings serves every log (cbuild caches it on disk)."""
+    from golfswing_ocp import identify_engine as engine
+
+    built = []
+    monkeypatch.setattr(engine, "on_backend", lambda fn, backend: built.append(fn.name()) or fn)
+    engine._on_backend.cache_clear()
+    graph = engine.interval_graph(("c", "d1"), 2, None)
+    for n in (10, 37):
+        engine.mapped(graph.interval, n, "compiled")
+        engine._rollout_fn(graph.advance, n, "compiled")
+    engine._on_backend.cache_clear()
+    assert built == ["ident_interval", "ident_advance"]

@@ -13,6 +13,7 @@ from golfswing_ocp.cli import main
 from golfswing_ocp.identify_synthetic import load_synthetic_settings
 from golfswing_ocp.logs import LogValueError, format_log, parse_log, write_log
 from golfswing_ocp.model import club_modes
+from golfswing_ocp.params import find_problem
 from golfswing_ocp.ringdown import (
     NonUniformSamplingWarning,
     identify_ringdown,
@@ -163,3 +164,29 @@ def test_cli_json_and_bad_input(cfg, tmp_path, capsys):
     )
     assert main(["ringdown", str(swing)]) == 2
     assert main(["ringdown", str(path), "--club", "no_such_club"]) == 2
+
+
+def test_a_frequency_far_from_the_model_gives_no_modal_damping(cfg, settings, tmp_path, capsys):
+    """A decay 39x faster than the club model (issue 10 printed d1 = 739 N s/m for such a log):
+    no d_i from the model's modal mass, and a warning in text and JSON."""
+    cols, meta = make(cfg, np.random.default_rng(3))
+    fast = {"t": cols["t"] / 39, "tip_accel": cols["tip_accel"]}
+    path = tmp_path / "fast.csv"
+    write_log(path, fast, meta | {"sample_rate_hz": 39 * meta["sample_rate_hz"]})
+    toml = (find_problem("identify_ringdown").read_text()
+            .replace('start = "auto"', "start = 0.0")
+            .replace("band_hz = [0.5, 200.0]", "band_hz = [0.5, 5000.0]"))  # fmt: skip
+    (tmp_path / "fast.toml").write_text(toml)
+    args = ["ringdown", str(path), "--club", "R", "--settings", str(tmp_path / "fast.toml")]
+    assert main([*args, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    np.testing.assert_allclose(out["model"]["frequency_ratio_measured_to_model"], [39, 39], rtol=1e-3)
+    assert out["model"]["d_n_s_m"] == [None, None]
+    assert [w["mode"] for w in out["warnings"]] == [1, 2] and "39x" in out["warnings"][0]["message"]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert "d1 not derived" in text and "warning: mode 1" in text
+    # the club's own decay passes the same check
+    fit = identify_ringdown(parse_log(format_log(cols, meta)), settings)
+    ok = modal_damping(fit, cfg.subject.club, max_frequency_ratio=settings.max_frequency_ratio)
+    assert ok["warnings"] == [] and None not in ok["d_n_s_m"]

@@ -61,6 +61,14 @@ def _text(fit: SwingFit) -> str:
     )
     if fit.suggestion:
         lines.append(f"to identify the rest: {fit.suggestion}")
+    offsets = (
+        f"; zero offsets of {', '.join(fit.nuisance_offsets)} estimated as nuisances"
+        if fit.nuisance_offsets
+        else ""
+    )
+    lines.append(f"angle_quantiser {fit.angle_quantiser}{offsets}")
+    lines.append(f"intervals: {fit.covariance_method}")
+    lines.extend(f"warning: {w['message']}" for w in fit.warnings)
     return "\n".join(lines)
 
 

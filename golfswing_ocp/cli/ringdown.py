@@ -59,9 +59,11 @@ def _text(fit: RingdownFit, model: dict | None) -> str:
         ratio = ", ".join(f"{v:.4f}" for v in model["frequency_ratio_measured_to_model"])
         lines.append(f"club {model['club']}: model frequencies {f_model} Hz, measured/model {ratio}")
         lines.append("modal damping d_i = 2 zeta_i omega_i m_i: " + ", ".join(
-            f"d{i + 1} = {d:.4g} [{lo:.4g}, {hi:.4g}] N s/m"
-            for i, (d, (lo, hi)) in enumerate(zip(model["d_n_s_m"], model["d_ci_n_s_m"], strict=True))
+            f"d{i + 1} = {d:.4g} [{ci[0]:.4g}, {ci[1]:.4g}] N s/m" if d is not None
+            else f"d{i + 1} not derived"
+            for i, (d, ci) in enumerate(zip(model["d_n_s_m"], model["d_ci_n_s_m"], strict=True))
         ))  # fmt: skip
+        lines.extend(f"warning: {w['message']}" for w in model["warnings"])
     return "\n".join(lines)
 
 
@@ -74,13 +76,16 @@ def run(args: argparse.Namespace) -> int:
     for w in caught:  # one plain line on stderr, not Python's source-line format
         print(f"warning: {w.message}", file=sys.stderr)
     club = resolve_club(args.club) if args.club is not None else log_club(log)
-    model = modal_damping(fit, club) if club is not None else None
+    model = None
+    if club is not None:
+        model = modal_damping(fit, club, max_frequency_ratio=settings.max_frequency_ratio)
+    warned = model["warnings"] if model is not None else []
     if args.plot:
         from ..plots.identify import ringdown_figure
 
         ringdown_figure(fit, args.plot)
     if args.json:
-        emit_json(fit.as_dict() | ({"model": model} if model is not None else {}))
+        emit_json(fit.as_dict() | ({"model": model} if model is not None else {}) | {"warnings": warned})
     else:
         print(_text(fit, model))
     return 0
