@@ -1,8 +1,10 @@
 """Benchmark: identify c, d1, d2 from one 0.3 s, 1 kHz swing log (goal: <= 2 s on this machine).
 
 Prints Python wall time beside CasADi's own t_wall (summed over the mapped interval Jacobians
-and the rollouts), for the CasADi VM and for the compiled (C, -O3, cached) backend, and the
-ring-down fit of the real recording when ../shared/data/ringdown is present.
+and the rollouts), for the CasADi VM and for the compiled (C, -O3, cached) backend, the first
+fit (which builds, and compiles or loads the cached library) and a fit of a shorter log (no new
+compile: one library per settings serves every length), and the ring-down fit of the real
+recording when ../shared/data/ringdown is present.
 
     python benchmarks/bench_identify.py [--repeat N]
 """
@@ -33,12 +35,22 @@ def main() -> None:
     settings = load_identify_settings()
     cols, meta = synthetic_swing_log(cfg.subject, cfg.swing_truth, cfg.sensor, np.random.default_rng(1))
     log = synthetic_log(cols, meta)
+    short = synthetic_log({k: v[: log.n * 2 // 3] for k, v in cols.items()}, meta)
     print(
         f"log: {log.n} samples at {log.sample_rate_hz:g} Hz ({log.t[-1]:.3f} s), channels "
         f"{', '.join(c for c in log.columns if c != 't')}; estimating {', '.join(settings.params)}"
     )
     for backend in ("vm", "compiled"):
-        identify_swing(log, settings, backend=backend)  # build (and compile) once, untimed
+        t0 = time.perf_counter()
+        identify_swing(log, settings, backend=backend)  # build (and compile) once
+        first = time.perf_counter() - t0
+        # the compiled backend builds one interval per settings, for any log length, and keeps
+        # it on disk: a second log length, or another process, loads it instead of compiling
+        t0 = time.perf_counter()
+        identify_swing(short, settings, backend=backend)
+        other = time.perf_counter() - t0
+        built = "graph build" + (" + C compile or disk cache" if backend == "compiled" else "")
+        print(f"{backend:>8}: first fit {first:.2f} s ({built}), then a {short.n}-sample log {other:.2f} s")
         walls, casadi, iters = [], [], []
         for _ in range(args.repeat):
             t0 = time.perf_counter()

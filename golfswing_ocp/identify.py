@@ -7,19 +7,19 @@ them, the force channels Fn, TX, TY, with the logged shoulder torque ``tau1`` as
 (first-order hold between samples). Positive quantities are estimated by their logarithms.
 
 Model of the measurements (the sensor laws of :mod:`golfswing_ocp.sensors`, written once):
-``theta_k = theta(t_k) - delta_theta / 2`` (a floor-quantising counter of step ``delta`` is
-biased by half a count, and its error has variance ``delta^2 / 12``), likewise ``beta_k``; each
-force sample is the mean of the sensor forces at the ``substeps_per_sample`` RK4 sub-steps of
-the period before it (``force_sampling: averaged``, SPEC 5) or the value at ``t_k`` (``point``).
-The input ``tau1`` is read the same way (``tau1_sampling``, see :data:`golfswing_ocp.logs.TAU1_SAMPLINGS`):
-point samples joined by a first-order hold, or period means held over their periods.
-
-Method (Bock's multiple shooting with condensing): one shooting node per sample, every
-interval ``substeps_per_sample`` steps of ``model.step``; Gauss-Newton on the stacked residuals
-with continuity constraints, the linearised constraints eliminated by forward recursion, so each
-iteration solves a least-squares problem in (initial state, unknowns) only. Every trial is the
-rollout from its initial state, so the iterates have no continuity defects; Levenberg-Marquardt
-damping and the cost ``r^T r`` of the trial decide the step.
+``theta_k = theta(t_k) + o_theta + e``, likewise ``beta_k``, with ``e`` the quantisation error
+of a counter of step ``q`` (``theta_counts_per_rev``). The zero offset ``o`` is known only where
+the log states its quantiser (``angle_quantiser``, SPEC 6): ``floor``, half a count low
+(``-q/2``), or ``round``, zero. Otherwise (``unknown``, the default: a real encoder is zeroed
+within about a count) each angle channel's offset is a nuisance unknown of the fit, not
+reported, its uncertainty in everyone else's. theta's offset is left out where it is the same
+as another initial arm angle (theta0 free, no in-plane gravity). Each force sample is the mean
+of the sensor forces at the ``substeps_per_sample`` RK4 sub-steps of the period before it
+(``force_sampling: averaged``, SPEC 5) or the value at ``t_k`` (``point``). The input ``tau1``
+is read the same way (``tau1_sampling``, see :data:`golfswing_ocp.logs.TAU1_SAMPLINGS`): point
+samples joined by a first-order hold, or period means held over their periods. The
+least-squares engine (multiple shooting with condensing, Gauss-Newton/Levenberg-Marquardt) is
+:mod:`golfswing_ocp.identify_engine`.
 
 Contact: the hard stopper law of SPEC 3 (the generator's law). Near a fit the contact sequence
 is fixed, the model is piecewise smooth in the unknowns, and Gauss-Newton with the hard law
@@ -27,16 +27,30 @@ converges; a smoothed law would bias the estimates against logs of the real (har
 
 Statistics: the channels are weighted by ``1 / sigma_j``; after a first fit each sigma_j is
 re-estimated as ``sigma_j^2 = ||e_j||^2 / (N_j - n_z N_j / N)`` (``e_j`` the channel's residuals,
-``n_z`` the free variables: 8 initial states + unknowns) and the fit repeated. Then
+``n_z`` the free variables) and the fit repeated. The covariance is the sandwich
 
-    s^2 = r_w^T r_w / (N - n_z),    Cov(z) = s^2 (J_w^T J_w)^-1,
+    Cov(z) = J^+ Omega J^+T = H^-1 (J^T Omega J) H^-1,    H = J^T J,
 
-with ``J_w`` the weighted sensitivity of all residuals to ``z`` (the condensed multiple-shooting
-Jacobian, equal to the single-shooting one at convergence). Standard errors of the log
+with ``J`` the weighted sensitivity of all residuals to z (the condensed Jacobian) and
+``Omega`` the covariance of the weighted measurement errors: on an angle channel of stated step
+q, the exact covariance of rounding errors of unknown sub-count phase,
+``q^2 (1/12 - d (1 - d)/2)``, ``d = frac((x_j - x_i)/q)`` on the fitted trajectory
+(:func:`~golfswing_ocp.fit_statistics.rounding_error_covariance`), plus white noise for any
+residual sigma beyond ``q / sqrt(12)``; a force channel white with its residual sigma. A channel
+whose residuals fail the Ljung-Box test at ``[adequacy] whiteness_p`` (a model error) has its
+white part replaced by its own Bartlett-tapered autocorrelation. Standard errors of the log
 parameters give intervals ``exp(log p +- t_{0.975} se)``; the reported standard error of p is
 ``p se_log`` (delta method). A parameter whose interval is wider than ``max_ci_ratio`` or whose
 correlation with another estimated parameter exceeds ``max_abs_correlation`` is reported as
-unidentifiable, with no estimate.
+unidentifiable, with no estimate. Given ``known_sigma`` (an experiment design), the white
+Cramer-Rao bound ``(J_w^T J_w)^-1`` is used instead.
+
+Adequacy (``SwingFit.warnings``): a channel whose residual sigma is far above its stated noise,
+or whose residuals are not white, is named with its lag-1 autocorrelation and sigma ratio; a
+log with force channels that does not state ``force_sampling`` is refitted with the other
+convention and a warning names the key to add when that fits far better. An angle residual
+beyond ``max_angle_residual_rad`` (the log of another robot) and a value no sensor gives are
+refused (:class:`~golfswing_ocp.logs.LogValueError`).
 """
 
 from __future__ import annotations
@@ -552,9 +566,8 @@ def _sampling_check(
 
 #: How the intervals are computed (named in the report and in ``--json``).
 SANDWICH = (
-    "sandwich H^-1 (J^T Omega J) H^-1: angle channels with the exact covariance of quantisation "
-    "errors of unknown sub-count phase, q^2 (1/12 - d (1 - d) / 2), d = frac((x_j - x_i) / q) on "
-    "the fitted trajectory (plus white noise where the residuals exceed it); force channels white"
+    "sandwich H^-1 (J^T Omega J) H^-1; Omega: angles the exact covariance of rounding errors of "
+    "unknown sub-count phase, forces white (a coloured channel: its own autocorrelation)"
 )
 CRAMER_RAO = "Cramer-Rao: (J_w^T J_w)^-1 with the given sigmas, white"
 
@@ -604,11 +617,11 @@ def _sandwich(
 def _moving_samples(y: np.ndarray) -> np.ndarray:
     """1.0 where a quantised angle differs from both neighbours, 0.0 where the counter dwells.
 
-    While an angle moves by a count or more per sample, its floor-quantisation error is close
-    to independent and uniform on (-delta, 0]: the measurement model ``angle - delta / 2`` with
-    variance ``delta^2 / 12`` holds. While it dwells on one count (the wrist on the stopper, the
-    arm at rest) the error is a deterministic function of the unknown sub-count position, not
-    noise; those samples are left out of that channel (counted in ``SwingFit.used_samples``).
+    While an angle dwells on one count (the wrist on the stopper, the arm at rest), its samples
+    repeat one error, a deterministic function of the unknown sub-count position: as many
+    samples would weigh one error as many times. They are left out of that channel (counted in
+    ``SwingFit.used_samples``); the moving samples' errors, correlated where they lie a whole
+    count apart, are what the sandwich's quantisation covariance describes.
     """
     same_prev = np.r_[False, y[1:] == y[:-1]]
     same_next = np.r_[y[:-1] == y[1:], False]
