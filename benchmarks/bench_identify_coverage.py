@@ -16,7 +16,9 @@ unknown``). Cases:
 
 For each case it prints the hits per parameter (the truth inside the 95 % interval), the
 unidentifiable verdicts, the rms of (estimate - truth) / se, the median interval width and the
-fit time. Goal (issue 11): c and d1 covered in >= 90 % of the logs of every case, d2 too or
+fit time. After the closed-loop case it fits the closed loop's own log once (zero offsets,
+``angle_quantiser: floor`` stated, as its harness knows them).
+Goal (issue 11): c and d1 covered in >= 90 % of the logs of every case, d2 too or
 flagged unidentifiable.
 
     python benchmarks/bench_identify_coverage.py [--seeds 50] [--cases round-averaged,...]
@@ -59,8 +61,10 @@ def open_loop_log(cfg, sampling: str, rng: np.random.Generator):
     return synthetic_log(cols, meta), truth
 
 
-def closed_loop_log(rng: np.random.Generator, golfer, robot, config):
-    sensors = replace(config.sensors, angle_offset_counts=tuple(rng.uniform(-1, 1, 2)))
+def closed_loop_log(rng: np.random.Generator | None, golfer, robot, config):
+    """The closed loop's log; with ``rng`` None its own (zero offsets, the floor counters stated)."""
+    offsets = (0.0, 0.0) if rng is None else tuple(rng.uniform(-1, 1, 2))
+    sensors = replace(config.sensors, angle_offset_counts=offsets)
     config = replace(config, sensors=sensors)
     run = emulate(golfer, robot, config, rng=None)
     cols = emulation_log_columns(run, config, robot)
@@ -68,7 +72,7 @@ def closed_loop_log(rng: np.random.Generator, golfer, robot, config):
         "subject": robot.name, "sample_rate_hz": sensors.sample_rate_hz, "b_m": sensors.lever_arm_b_m,
         "ms_kg": robot.club.ms, "theta_counts_per_rev": sensors.resolver_counts_per_rev,
         "beta_counts_per_rev": sensors.encoder_counts_per_rev, "tau1_sampling": "averaged",
-        "angle_quantiser": "unknown",
+        "angle_quantiser": "unknown" if rng is not None else "floor",
     }  # fmt: skip
     truth = {"c": robot.wrist.c, "d1": robot.club.d[0], "d2": robot.club.d[1]}
     return synthetic_log(cols, meta), truth
@@ -140,6 +144,21 @@ def main() -> None:
             f"{res['warned']}/{args.seeds}, case wall {time.perf_counter() - t0:.0f} s"
         )
     print(f"goal (>= {GOAL:.0%} per parameter and case): {'met' if all_met else 'NOT met'}")
+    if "closed-loop" in args.cases:
+        # one log, not a case: the C loop's own, as its harness writes it (floor counters, zero
+        # offsets known), where the error that remains is the model's, not the counters'
+        golfer, robot, config = load_subject("H1"), load_subject("R"), load_impedance_config("impedance_R")
+        log, truth = closed_loop_log(None, golfer, robot, config)
+        fit = identify_swing(log, settings, backend=args.backend)
+        print("the closed loop's own log (angle_quantiser: floor, zero offsets):")
+        for k in PARAMS:
+            lo, hi = fit.ci95[k]
+            z = math.log(fit.fit_values[k] / truth[k]) / (fit.std_errors[k] / fit.fit_values[k])
+            print(
+                f"  {k:<3} {fit.fit_values[k]:.5g} [{lo:.5g}, {hi:.5g}] truth {truth[k]:.5g}: "
+                f"z {z:+.2f}, {'covered' if lo <= truth[k] <= hi else 'MISSED'}"
+            )
+        print(f"  warnings: {', '.join(sorted({w['kind'] + ' ' + str(w['channel']) for w in fit.warnings}))}")
 
 
 if __name__ == "__main__":
