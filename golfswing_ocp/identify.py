@@ -72,6 +72,7 @@ from .fit_statistics import (
     tapered_autocorrelation_form,
 )
 from .identify_engine import (
+    ANGLES,
     Problem,
     Solution,
     Weights,
@@ -92,8 +93,6 @@ from .params import ProblemFileError, Subject, load_subject
 from .sensors import FORCE_SAMPLING, SensorConfig
 
 __all__ = ["SwingFit", "identify_swing", "load_identify_settings"]
-
-_ANGLES = ("theta", "beta")
 
 
 def _json_number(v: float) -> float | None:
@@ -139,7 +138,7 @@ def _log_setup(log: Log, settings: IdentifySettings) -> _LogSetup:
         )
     subject = _log_subject(log)
     rate = log.sample_rate_hz
-    channels = list(_ANGLES)
+    channels = list(ANGLES)
     bias: dict[str, float] = {}
     steps: dict[str, float | None] = {}
     prior = dict(settings.prior_sigma)
@@ -197,7 +196,7 @@ def _check_ranges(log: Log, setup: _LogSetup, settings: IdentifySettings) -> Non
     """Refuse a logged value no sensor delivers (a defect of the log), naming its line and column:
     it would overflow the fit long before any statistics could flag it."""
     for col in ("tau1", *setup.channels):
-        limit = settings.max_abs["angle" if col in _ANGLES else "torque" if col == "tau1" else "force"]
+        limit = settings.max_abs["angle" if col in ANGLES else "torque" if col == "tau1" else "force"]
         bad = np.flatnonzero(np.abs(log[col]) > limit)
         if bad.size:
             k = int(bad[0])
@@ -409,9 +408,10 @@ def identify_swing(
     dof = n_res - len(prob.cols)
     s2 = float(sol.r @ sol.r) / dof if known_sigma is None else 1.0
     fitted = model_outputs(prob, sol.pt.S, sol.pt.F, sol.pt.off)
+    final = noise_model(prob, sol, settings)  # the residual sigmas of the final fit
     if known_sigma is None:
         cov = _sandwich(
-            prob, sol, w, setup, fitted, noise_model(prob, sol, settings),
+            prob, sol, w, setup, fitted, final,
             settings.whiteness_lags, settings.coloured_lag, settings.whiteness_p,
         )  # fmt: skip
         method = SANDWICH
@@ -423,7 +423,6 @@ def identify_swing(
     whiteness = {ch: ljung_box(resid[ch][prob.use[ch] > 0], settings.whiteness_lags) for ch in resid}
     warnings = []
     if known_sigma is None:
-        final = noise_model(prob, sol, settings)
         warnings = _adequacy(log, setup, prob, resid, final, whiteness, settings)
         warnings += _sampling_check(log, setup, settings, backend, prob, sol, w)
     return SwingFit(
@@ -490,7 +489,7 @@ def _adequacy(
     for ch in setup.channels:
         e = resid[ch][prob.use[ch] > 0]
         rms = float(np.sqrt(np.mean(e * e)))
-        if ch in _ANGLES and rms > settings.max_angle_residual:
+        if ch in ANGLES and rms > settings.max_angle_residual:
             raise log.error(
                 LogValueError, "subject",
                 f"the model of subject {setup.subject.name!r} does not describe this log: the "
@@ -499,7 +498,7 @@ def _adequacy(
             )  # fmt: skip
         sigma = 1.0 / final[ch][0]
         stated = setup.stated_sigma.get(ch)
-        floor = settings.noise_floor["angle" if ch in _ANGLES else "force"]
+        floor = settings.noise_floor["angle" if ch in ANGLES else "force"]
         noise = max(stated if stated is not None else setup.prior_sigma[ch], floor)
         source = "stated" if stated is not None else "prior (settings [noise])"
         ratio = sigma / noise

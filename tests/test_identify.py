@@ -319,5 +319,6 @@ def test_compiled_backend_builds_one_interval_for_any_log_length(monkeypatch):
     for n in (10, 37):
         engine.mapped(graph.interval, n, "compiled")
         engine._rollout_fn(graph.advance, n, "compiled")
-    engine._on_backend.cache_clear()
+    for cache in (engine._on_backend, engine.mapped, engine._rollout_fn):
+        cache.cache_clear()  # nothing built under the stand-in stays behind
     assert built == ["ident_interval", "ident_advance"]
