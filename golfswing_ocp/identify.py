@@ -424,7 +424,7 @@ def identify_swing(
     warnings = []
     if known_sigma is None:
         warnings = _adequacy(log, setup, prob, resid, final, whiteness, settings)
-        warnings += _sampling_check(log, setup, settings, backend, prob, sol, w)
+        warnings += _sampling_check(log, setup, settings, prob, sol, w)
     return SwingFit(
         names=names, fit_values=values, std_errors=se, ci95=ci, correlation=corr,
         unidentifiable=unident, reasons=reasons, cost=0.5 * float(sol.r @ sol.r), s2=s2, sigma=sigma,
@@ -533,9 +533,8 @@ def _force_residual_sum(prob: Problem, sol: Solution) -> float:
 
 
 def _sampling_check(
-    log: Log, setup: _LogSetup, settings: IdentifySettings, backend: str, prob: Problem,
-    sol: Solution, w: Weights,
-) -> list[dict]:  # fmt: skip
+    log: Log, setup: _LogSetup, settings: IdentifySettings, prob: Problem, sol: Solution, w: Weights
+) -> list[dict]:
     """A log with force channels that does not state ``force_sampling`` is fitted as SPEC 6's
     default (period means); refit it as point samples and compare the force channels' residual
     sums of squares. The fit keeps the default (no silent guess) and warns if the other fits
@@ -544,7 +543,8 @@ def _sampling_check(
         return []
     other = "point" if setup.sensor.force_sampling == "averaged" else "averaged"
     alt = replace(setup, sensor=replace(setup.sensor, force_sampling=other))
-    alt_prob, alt_sol, _, _ = _fit(log, alt, settings, backend, sol.pt.th, None, weights=w)
+    # in the VM: a comparison, one pass with the main fit's weights, is not worth a C build
+    alt_prob, alt_sol, _, _ = _fit(log, alt, settings, "vm", sol.pt.th, None, weights=w)
     base = _force_residual_sum(prob, sol)
     cost_other = _force_residual_sum(alt_prob, alt_sol)
     if base <= settings.sampling_cost_ratio * cost_other:

@@ -206,6 +206,11 @@ def test_rounding_error_kernel_against_monte_carlo():
     A = rng.standard_normal((12, 3))
     dense = A.T @ (rounding_error_covariance(x, x, q) + 0.3 * q * q * np.eye(12)) @ A
     np.testing.assert_allclose(quadratic_form_quantised(A, x, q, 0.3 * q * q, block=5), dense, rtol=1e-12)
+    # the sandwich's transpose of the AR(1) prewhitening is the explicit matrix's transpose
+    from golfswing_ocp.identify_engine import _whiten, whiten_transpose
+
+    W = _whiten(np.eye(12), 0.6)
+    np.testing.assert_allclose(whiten_transpose(A, 0.6), W.T @ A, atol=1e-14)
 
 
 def test_angle_quantiser_is_read_and_validated(cfg):
