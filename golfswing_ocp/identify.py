@@ -149,7 +149,11 @@ def _log_setup(log: Log, settings: IdentifySettings) -> _LogSetup:
         bias[ch] = -step / 2 if step is not None and quantiser == "floor" else 0.0
         if step is not None:
             prior[ch] = max(step / math.sqrt(12.0), 1e-3 * settings.prior_sigma[ch])
-    offsets = () if quantiser != "unknown" else _offset_channels(subject, settings)
+    # a stated floor of unstated step still leaves its half-count offset unknown
+    offsets = tuple(
+        ch for ch in _offset_channels(subject, settings)
+        if quantiser == "unknown" or (quantiser == "floor" and steps[ch] is None)
+    )  # fmt: skip
     sensor = None
     forces = tuple(c for c in FORCE_COLUMNS if log.has(c))
     if forces:
