@@ -7,19 +7,19 @@ them, the force channels Fn, TX, TY, with the logged shoulder torque ``tau1`` as
 (first-order hold between samples). Positive quantities are estimated by their logarithms.
 
 Model of the measurements (the sensor laws of :mod:`golfswing_ocp.sensors`, written once):
-``theta_k = theta(t_k) - delta_theta / 2`` (a floor-quantising counter of step ``delta`` is
-biased by half a count, and its error has variance ``delta^2 / 12``), likewise ``beta_k``; each
-force sample is the mean of the sensor forces at the ``substeps_per_sample`` RK4 sub-steps of
-the period before it (``force_sampling: averaged``, SPEC 5) or the value at ``t_k`` (``point``).
-The input ``tau1`` is read the same way (``tau1_sampling``, see :data:`golfswing_ocp.logs.TAU1_SAMPLINGS`):
-point samples joined by a first-order hold, or period means held over their periods.
-
-Method (Bock's multiple shooting with condensing): one shooting node per sample, every
-interval ``substeps_per_sample`` steps of ``model.step``; Gauss-Newton on the stacked residuals
-with continuity constraints, the linearised constraints eliminated by forward recursion, so each
-iteration solves a least-squares problem in (initial state, unknowns) only. Every trial is the
-rollout from its initial state, so the iterates have no continuity defects; Levenberg-Marquardt
-damping and the cost ``r^T r`` of the trial decide the step.
+``theta_k = theta(t_k) + o_theta + e``, likewise ``beta_k``, with ``e`` the quantisation error
+of a counter of step ``q`` (``theta_counts_per_rev``). The zero offset ``o`` is known only where
+the log states its quantiser (``angle_quantiser``, SPEC 6): ``floor``, half a count low
+(``-q/2``), or ``round``, zero. Otherwise (``unknown``, the default: a real encoder is zeroed
+within about a count) each angle channel's offset is a nuisance unknown of the fit, not
+reported, its uncertainty in everyone else's. theta's offset is left out where it is the same
+as another initial arm angle (theta0 free, no in-plane gravity). Each force sample is the mean
+of the sensor forces at the ``substeps_per_sample`` RK4 sub-steps of the period before it
+(``force_sampling: averaged``, SPEC 5) or the value at ``t_k`` (``point``). The input ``tau1``
+is read the same way (``tau1_sampling``, see :data:`golfswing_ocp.logs.TAU1_SAMPLINGS`): point
+samples joined by a first-order hold, or period means held over their periods. The
+least-squares engine (multiple shooting with condensing, Gauss-Newton/Levenberg-Marquardt) is
+:mod:`golfswing_ocp.identify_engine`.
 
 Contact: the hard stopper law of SPEC 3 (the generator's law). Near a fit the contact sequence
 is fixed, the model is piecewise smooth in the unknowns, and Gauss-Newton with the hard law
@@ -27,223 +27,72 @@ converges; a smoothed law would bias the estimates against logs of the real (har
 
 Statistics: the channels are weighted by ``1 / sigma_j``; after a first fit each sigma_j is
 re-estimated as ``sigma_j^2 = ||e_j||^2 / (N_j - n_z N_j / N)`` (``e_j`` the channel's residuals,
-``n_z`` the free variables: 8 initial states + unknowns) and the fit repeated. Then
+``n_z`` the free variables) and the fit repeated. The covariance is the sandwich
 
-    s^2 = r_w^T r_w / (N - n_z),    Cov(z) = s^2 (J_w^T J_w)^-1,
+    Cov(z) = J^+ Omega J^+T = H^-1 (J^T Omega J) H^-1,    H = J^T J,
 
-with ``J_w`` the weighted sensitivity of all residuals to ``z`` (the condensed multiple-shooting
-Jacobian, equal to the single-shooting one at convergence). Standard errors of the log
+with ``J`` the weighted sensitivity of all residuals to z (the condensed Jacobian) and
+``Omega`` the covariance of the weighted measurement errors: on an angle channel of stated step
+q, the exact covariance of rounding errors of unknown sub-count phase,
+``q^2 (1/12 - d (1 - d)/2)``, ``d = frac((x_j - x_i)/q)`` on the fitted trajectory
+(:func:`~golfswing_ocp.fit_statistics.rounding_error_covariance`), plus white noise for any
+residual sigma beyond ``q / sqrt(12)``; a force channel white with its residual sigma. A channel
+whose residuals fail the Ljung-Box test at ``[adequacy] whiteness_p`` (a model error) has its
+white part replaced by its own Bartlett-tapered autocorrelation. Standard errors of the log
 parameters give intervals ``exp(log p +- t_{0.975} se)``; the reported standard error of p is
 ``p se_log`` (delta method). A parameter whose interval is wider than ``max_ci_ratio`` or whose
 correlation with another estimated parameter exceeds ``max_abs_correlation`` is reported as
-unidentifiable, with no estimate.
+unidentifiable, with no estimate. Given ``known_sigma`` (an experiment design), the white
+Cramer-Rao bound ``(J_w^T J_w)^-1`` is used instead.
+
+Adequacy (``SwingFit.warnings``): a channel whose residual sigma is far above its stated noise,
+or whose residuals are not white, is named with its lag-1 autocorrelation and sigma ratio; a
+log with force channels that does not state ``force_sampling`` is refitted with the other
+convention and a warning names the key to add when that fits far better. An angle residual
+beyond ``max_angle_residual_rad`` (the log of another robot) and a value no sensor gives are
+refused (:class:`~golfswing_ocp.logs.LogValueError`).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from functools import lru_cache
-from pathlib import Path
 
-import casadi as ca
 import numpy as np
-from scipy import stats
 
-from .errors import InputError
-from .logs import FORCE_COLUMNS, Log, LogValueError, format_log, parse_log
-from .model import NX, PARAM_NAMES, STATE_NAMES, build_model, paper_model, parameter_vector
-from .params import ProblemFileError, Subject, TableReader, find_problem, load_subject, read_toml
-from .sensors import FORCE_SAMPLING, SensorConfig, sample_swing, sensor_functions
-from .simulate import on_backend, simulate
+from .fit_statistics import (
+    Whiteness,
+    inverse_normal_matrix,
+    ljung_box,
+    pseudo_inverse,
+    quadratic_form_quantised,
+    t_quantile,
+    tapered_autocorrelation_form,
+)
+from .identify_engine import (
+    ANGLES,
+    Problem,
+    Solution,
+    Weights,
+    gauss_newton,
+    interval_graph,
+    mapped,
+    model_outputs,
+    noise_model,
+    nominal_unknowns,
+    stage_inputs,
+    start_point,
+    whiten_transpose,
+)
+from .identify_settings import IdentifySettings, load_identify_settings
+from .logs import FORCE_COLUMNS, Log, LogValueError
+from .model import NX, PARAM_NAMES, STATE_NAMES, paper_model, parameter_vector
+from .params import ProblemFileError, Subject, load_subject
+from .sensors import FORCE_SAMPLING, SensorConfig
 
-__all__ = [
-    "ESTIMABLE",
-    "IdentifySettings",
-    "SwingFit",
-    "Whiteness",
-    "excitation_study",
-    "identify_swing",
-    "ljung_box",
-    "load_identify_settings",
-    "load_synthetic_settings",
-    "SyntheticSettings",
-    "newey_west_covariance",
-    "synthetic_swing_log",
-    "t_quantile",
-]
-
-#: Parameters the swing fit can estimate (all positive, all by their logarithms).
-ESTIMABLE = ("c", "d1", "d2", "J1", "EI", "f1", "f2")
-_IDX = {name: i for i, name in enumerate(PARAM_NAMES)}
-_ANGLES = ("theta", "beta")
-
-
-# --------------------------------------------------------------------------------------------
-# Settings
-# --------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class IdentifySettings:
-    """Settings of the swing fit (``problems/identify_swing.toml``)."""
-
-    params: tuple[str, ...]
-    substeps: int
-    max_iterations: int
-    step_tolerance: float
-    decrease_tolerance: float
-    reweight_passes: int
-    max_log_step: float
-    prewhiten: bool
-    free_states: tuple[int, ...]
-    max_rho: float
-    confidence: float
-    max_ci_ratio: float
-    max_abs_correlation: float
-    whiteness_lags: int
-    prior_sigma: dict[str, float]
-    source: Path | None = None
-
-    def with_params(self, params: Sequence[str]) -> IdentifySettings:
-        """The same settings with other free parameters (checked)."""
-        return replace(self, params=check_params(params))
-
-
-def check_params(params: Sequence[str], where: str = "--params") -> tuple[str, ...]:
-    """Validate a list of parameter names to estimate."""
-    params = tuple(p.strip() for p in params)
-    for p in params:
-        if p not in ESTIMABLE:
-            raise InputError(f"{where}: unknown parameter {p!r}; estimable are {list(ESTIMABLE)}")
-    if len(set(params)) != len(params):
-        raise InputError(f"{where}: a parameter is listed twice: {list(params)}")
-    if not params:
-        raise InputError(f"{where}: give at least one parameter to estimate")
-    if "EI" in params and ({"f1", "f2"} & set(params)):
-        raise InputError(
-            f"{where}: EI and the modal frequencies f1, f2 describe the same stiffness; pick one"
-        )
-    return params
-
-
-def _free_states(r: TableReader) -> tuple[int, ...]:
-    raw = r._get("free_initial_state")
-    if not isinstance(raw, list) or not all(isinstance(x, str) and x in STATE_NAMES for x in raw):
-        raise r.error(
-            "free_initial_state", f"must be a list of state names from {list(STATE_NAMES)}, got {raw!r}"
-        )
-    return tuple(STATE_NAMES.index(x) for x in raw)
-
-
-def load_identify_settings(name_or_path: str | Path = "identify_swing") -> IdentifySettings:
-    """Read the swing-identification settings (default: the shipped problem file)."""
-    path = find_problem(name_or_path)
-    text, data = read_toml(path)
-    top = TableReader(path, text, data)
-    e, f, r, n = top.sub("estimate"), top.sub("fit"), top.sub("report"), top.sub("noise")
-    raw = e._get("params")
-    if not isinstance(raw, list) or not all(isinstance(x, str) for x in raw):
-        raise e.error("params", f"must be a list of names, got {raw!r}")
-    try:
-        params = check_params(raw, where=f"{path}: [estimate] params")
-    except InputError as exc:
-        raise e.error("params", str(exc).split(": ", 2)[-1]) from None
-    conf = r.number("confidence", positive=True)
-    if conf >= 1:
-        raise r.error("confidence", f"must lie in (0, 1), got {conf}")
-    settings = IdentifySettings(
-        params=params,
-        substeps=f.integer("substeps_per_sample"),
-        max_iterations=f.integer("max_iterations"),
-        step_tolerance=f.number("step_tolerance", positive=True),
-        decrease_tolerance=f.number("decrease_tolerance", positive=True),
-        reweight_passes=int(f.number("reweight_passes", nonneg=True)),
-        max_log_step=f.number("max_log_step", positive=True),
-        prewhiten=f.string("noise_model", ("white", "ar1")) == "ar1",
-        free_states=_free_states(f),
-        max_rho=f.number("max_rho", positive=True),
-        confidence=conf,
-        max_ci_ratio=r.number("max_ci_ratio", positive=True),
-        max_abs_correlation=r.number("max_abs_correlation", positive=True),
-        whiteness_lags=r.integer("whiteness_lags"),
-        prior_sigma={
-            "theta": n.number("theta_rad", positive=True),
-            "beta": n.number("beta_rad", positive=True),
-            "Fn": n.number("load_cell_n", positive=True),
-            "TX": n.number("force_n", positive=True),
-            "TY": n.number("force_n", positive=True),
-        },
-        source=path,
-    )
-    for reader in (e, f, r, n, top):
-        reader.finish()
-    return settings
-
-
-# --------------------------------------------------------------------------------------------
-# Statistics shared by the swing and the ring-down fits
-# --------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Whiteness:
-    """Ljung-Box portmanteau test of a residual sequence.
-
-    ``q`` is ``n (n + 2) sum_k rho_k^2 / (n - k)`` over ``lags`` lags, chi-square with ``lags``
-    degrees of freedom under whiteness; ``white`` is ``p_value >= 0.05``. ``autocorr`` holds
-    rho_1 .. rho_lags.
-    """
-
-    q: float
-    lags: int
-    p_value: float
-    autocorr: np.ndarray
-
-    @property
-    def white(self) -> bool:
-        return bool(self.p_value >= 0.05)
-
-    def as_dict(self) -> dict:
-        return {
-            "ljung_box_q": self.q,
-            "lags": self.lags,
-            "p_value": self.p_value,
-            "white": self.white,
-            "autocorr_lag1": float(self.autocorr[0]),
-        }
-
-
-def ljung_box(residual: np.ndarray, lags: int = 20) -> Whiteness:
-    """Ljung-Box test of ``residual`` (1-D) over ``lags`` lags."""
-    e = np.asarray(residual, dtype=float) - np.mean(residual)
-    n = e.size
-    lags = int(min(lags, n - 1))
-    denom = float(e @ e)
-    if denom == 0.0:
-        return Whiteness(0.0, lags, 1.0, np.zeros(lags))
-    rho = np.array([float(e[:-k] @ e[k:]) / denom for k in range(1, lags + 1)])
-    q = n * (n + 2) * float(np.sum(rho**2 / (n - np.arange(1, lags + 1))))
-    return Whiteness(q, lags, float(stats.chi2.sf(q, lags)), rho)
-
-
-def newey_west_covariance(J: np.ndarray, r: np.ndarray, lag: int) -> np.ndarray:
-    """Heteroscedasticity- and autocorrelation-consistent covariance of a least-squares fit.
-
-    ``cov = (J^T J)^-1 S (J^T J)^-1`` with ``S = sum_{|l| <= lag} (1 - |l|/(lag+1)) sum_t g_t
-    g_{t+l}^T`` and ``g_t = J_t r_t`` (Bartlett kernel, Newey & West 1987). With ``lag = 0`` and
-    white residuals it reduces to the usual ``sigma^2 (J^T J)^-1``.
-    """
-    g = J * r[:, None]
-    S = g.T @ g
-    for k in range(1, lag + 1):
-        G = g[:-k].T @ g[k:]
-        S += (1.0 - k / (lag + 1.0)) * (G + G.T)
-    H_inv = np.linalg.pinv(J.T @ J)
-    return H_inv @ S @ H_inv
-
-
-def t_quantile(confidence: float, dof: int) -> float:
-    """Two-sided Student-t quantile for a ``confidence`` interval with ``dof`` degrees of freedom."""
-    return float(stats.t.ppf(0.5 + confidence / 2.0, max(dof, 1)))
+__all__ = ["SwingFit", "identify_swing", "load_identify_settings"]
 
 
 def _json_number(v: float) -> float | None:
@@ -259,9 +108,12 @@ class _LogSetup:
     subject: Subject
     sensor: SensorConfig | None  # None: no force channels
     channels: tuple[str, ...]  # measured outputs used, in residual order
-    bias: dict[str, float]  # quantisation bias of the angle channels (rad)
+    bias: dict[str, float]  # known quantisation bias of the angle channels (rad)
+    steps: dict[str, float | None]  # quantisation step of each angle channel (rad), if stated
+    offsets: tuple[str, ...]  # angle channels whose zero offset is a nuisance unknown
     prior_sigma: dict[str, float]
     unused: tuple[str, ...]  # logged columns that are not outputs of the open-loop model
+    stated_sigma: dict[str, float]  # the noise the log states (or implies: a count / sqrt(12))
 
 
 def _log_subject(log: Log) -> Subject:
@@ -286,14 +138,22 @@ def _log_setup(log: Log, settings: IdentifySettings) -> _LogSetup:
         )
     subject = _log_subject(log)
     rate = log.sample_rate_hz
-    channels = list(_ANGLES)
+    channels = list(ANGLES)
     bias: dict[str, float] = {}
+    steps: dict[str, float | None] = {}
     prior = dict(settings.prior_sigma)
+    quantiser = log.angle_quantiser
     for ch, key in (("theta", "theta_counts_per_rev"), ("beta", "beta_counts_per_rev")):
-        step = _count_step(log, key)
-        bias[ch] = -step / 2 if step is not None else 0.0
+        step = steps[ch] = _count_step(log, key)
+        # a stated floor counter reads the count below: half a count low on average
+        bias[ch] = -step / 2 if step is not None and quantiser == "floor" else 0.0
         if step is not None:
             prior[ch] = max(step / math.sqrt(12.0), 1e-3 * settings.prior_sigma[ch])
+    # a stated floor of unstated step still leaves its half-count offset unknown
+    offsets = tuple(
+        ch for ch in _offset_channels(subject, settings)
+        if quantiser == "unknown" or (quantiser == "floor" and steps[ch] is None)
+    )  # fmt: skip
     sensor = None
     forces = tuple(c for c in FORCE_COLUMNS if log.has(c))
     if forces:
@@ -329,331 +189,38 @@ def _log_setup(log: Log, settings: IdentifySettings) -> _LogSetup:
                 prior[ch] = v
         channels += list(forces)
     unused = tuple(c for c in log.columns if c not in ("t", "tau1", *channels))
-    return _LogSetup(subject, sensor, tuple(channels), bias, prior, unused)
+    stated = {ch: st / math.sqrt(12.0) for ch, st in steps.items() if st is not None}
+    for ch in forces:
+        if prior[ch] != settings.prior_sigma[ch]:
+            stated[ch] = prior[ch]
+    return _LogSetup(subject, sensor, tuple(channels), bias, steps, offsets, prior, unused, stated)
 
 
-# --------------------------------------------------------------------------------------------
-# The shooting intervals on the graph
-# --------------------------------------------------------------------------------------------
-def _parameter_expression(pn, th, names: tuple[str, ...]):
-    """The model's parameter vector with the free entries written in the log-unknowns ``th``."""
-    parts = ca.vertsplit(pn)
-    for j, name in enumerate(names):
-        v = ca.exp(th[j])
-        if name in ("f1", "f2"):
-            i = name[1]
-            # omega_i^2 = EI k_ii / Bq_ii for the decoupled clamped modes (SPEC 2)
-            parts[_IDX[f"k{i}{i}"]] = (2 * math.pi * v) ** 2 * pn[_IDX[f"Bq{i}{i}"]] / pn[_IDX["EI"]]
-        else:
-            parts[_IDX[name]] = v
-    return ca.vertcat(*parts)
+def _check_ranges(log: Log, setup: _LogSetup, settings: IdentifySettings) -> None:
+    """Refuse a logged value no sensor delivers (a defect of the log), naming its line and column:
+    it would overflow the fit long before any statistics could flag it."""
+    for col in ("tau1", *setup.channels):
+        limit = settings.max_abs["angle" if col in ANGLES else "torque" if col == "tau1" else "force"]
+        bad = np.flatnonzero(np.abs(log[col]) > limit)
+        if bad.size:
+            k = int(bad[0])
+            raise LogValueError(
+                log.path, f"{float(log[col][k])!r} is beyond any {col} a swing logs (|value| <= {limit:g}, "
+                "settings [adequacy])", line=log.header_line + 1 + k, column=col,
+            )  # fmt: skip
 
 
-def nominal_unknowns(p: np.ndarray, names: Sequence[str]) -> np.ndarray:
-    """The unknowns' values in a parameter vector ``p`` (the starting point of the fit)."""
-    out = []
-    for name in names:
-        if name in ("f1", "f2"):
-            i = name[1]
-            out.append(math.sqrt(p[_IDX["EI"]] * p[_IDX[f"k{i}{i}"]] / p[_IDX[f"Bq{i}{i}"]]) / (2 * math.pi))
-        else:
-            out.append(float(p[_IDX[name]]))
-    return np.array(out)
+def _offset_channels(subject: Subject, settings: IdentifySettings) -> tuple[str, ...]:
+    """The angle channels whose unknown zero offset the fit can tell apart from the rest.
 
-
-def apply_unknowns(p: np.ndarray, names: Sequence[str], values: Sequence[float]) -> np.ndarray:
-    """``p`` with the unknowns set to ``values`` (the inverse of :func:`nominal_unknowns`)."""
-    pn, th = ca.SX.sym("p", p.size), ca.SX.sym("th", len(names))
-    f = ca.Function("apply_unknowns", [pn, th], [_parameter_expression(pn, th, tuple(names))])
-    return np.array(f(p, np.log(np.asarray(values, dtype=float)))).ravel()
-
-
-@dataclass(frozen=True)
-class _Graph:
-    interval: ca.Function  # (s, th, U, p, h) -> (out = [x_next; F], d out / d [s; th])
-    point: ca.Function | None  # (s, th, u, p) -> (F, dF / d [s; th]) at a sample instant
-    n_out: int
-    advance: ca.Function  # (s, th, U, p, h) -> (x_next, F): one interval, values only
-
-
-@lru_cache(maxsize=16)
-def _graph(names: tuple[str, ...], substeps: int, sensor: SensorConfig | None) -> _Graph:
-    model = build_model("hard")
-    nth = len(names)
-    s, th = ca.MX.sym("s", NX), ca.MX.sym("th", nth)
-    U, pn, h = ca.MX.sym("U", 2, 3 * substeps), ca.MX.sym("p", len(PARAM_NAMES)), ca.MX.sym("h")
-    p = _parameter_expression(pn, th, names)
-    z = ca.vertcat(s, th)
-    x, forces = s, []
-    law = sensor_functions(sensor).forces if sensor is not None else None
-    for j in range(substeps):
-        x = model.step(x, U[:, 3 * j : 3 * j + 3], p, h)
-        if law is not None:
-            forces.append(ca.vertcat(*law(x, U[:, 3 * j + 2], p)))
-    point = None
-    if law is None:
-        out = x
-    else:
-        F = sum(forces[1:], forces[0]) / substeps if sensor.force_sampling == "averaged" else forces[-1]
-        out = ca.vertcat(x, F)
-        u = ca.MX.sym("u", 2)
-        F0 = ca.vertcat(*law(s, u, p))
-        point = ca.Function("ident_point", [s, th, u, pn], [F0, ca.jacobian(F0, z)]).expand()
-    # expanded to SX: one flat instruction list, about 1.4x faster in the VM than the MX calls
-    interval = ca.Function("ident_interval", [s, th, U, pn, h], [out, ca.jacobian(out, z)]).expand()
-    advance = ca.Function(
-        "ident_advance", [s, th, U, pn, h], [x, out[NX:, :] if law is not None else ca.MX(0, 1)]
-    ).expand()
-    return _Graph(interval, point, int(out.size1()), advance)
-
-
-def _timed(fn: ca.Function) -> ca.Function:
-    """``fn`` wrapped so that CasADi records its own wall time (``stats()['t_wall_total']``)."""
-    args = [ca.MX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
-    return ca.Function(f"{fn.name()}_timed", args, fn.call(args), {"record_time": True})
-
-
-@lru_cache(maxsize=32)
-def _mapped(fn: ca.Function, n: int, backend: str) -> ca.Function:
-    return _timed(on_backend(fn.map(n), backend))
-
-
-def _stage_inputs(t: np.ndarray, tau1: np.ndarray, substeps: int, sampling: str = "point") -> np.ndarray:
-    """Inputs at the RK4 stage times of every sub-step (tau2 = 0).
-
-    ``sampling`` is the log's ``tau1_sampling``: point samples are joined by a first-order hold;
-    a period mean (the row at t_k holds the mean over (t_{k-1}, t_k]) is held over the period it
-    averages, which keeps each period's torque impulse exact. Reading a period mean as a point
-    sample shifts the torque by half a sample: on a closed-loop log that biased d1 by 47 %.
+    In a horizontal plane (no in-plane gravity, ``g0 = 0``) nothing in the model depends on
+    the arm's absolute angle: an offset of theta is the same as another initial arm angle, so
+    with theta0 free its offset is already absorbed and would only make the problem singular.
+    beta is the wrist angle against the stopper, which fixes its zero.
     """
-    T = np.diff(t)
-    frac = (np.arange(substeps)[:, None] + np.array([0.0, 0.5, 1.0])[None, :]).ravel() / substeps
-    U = np.zeros((2, T.size * frac.size))
-    if sampling == "averaged":
-        U[0] = np.repeat(tau1[1:], frac.size)
-    else:
-        U[0] = np.interp((t[:-1, None] + T[:, None] * frac[None, :]).ravel(), t, tau1)
-    return U
-
-
-# --------------------------------------------------------------------------------------------
-# Gauss-Newton with condensing
-# --------------------------------------------------------------------------------------------
-@dataclass
-class _Problem:
-    graph: _Graph
-    fn: ca.Function  # mapped interval
-    p0: np.ndarray
-    U: np.ndarray
-    u0: np.ndarray
-    h: float
-    y: dict[str, np.ndarray]  # measured channels
-    bias: dict[str, float]
-    channels: tuple[str, ...]
-    use: dict[str, np.ndarray]  # 1.0 for the samples a channel contributes, 0.0 for dwells
-    free_states: tuple[int, ...]
-    n: int
-    nth: int
-    t_wall: float = 0.0  # CasADi's own wall time, summed over calls
-    n_eval: int = 0
-
-    @property
-    def nz(self) -> int:
-        return NX + self.nth
-
-    @property
-    def cols(self) -> np.ndarray:
-        """Indices of the free variables in z = (initial state, unknowns)."""
-        return np.r_[np.asarray(self.free_states, dtype=int), NX + np.arange(self.nth)]
-
-
-@dataclass
-class _Point:
-    S: np.ndarray  # (n, NX) node states
-    th: np.ndarray
-    F: np.ndarray  # (n, 3) model forces at the samples (empty without force channels)
-    Jk: np.ndarray  # (n-1, n_out, nz)
-    J0: np.ndarray  # (3, nz) point forces at sample 0
-
-
-def _evaluate(prob: _Problem, S: np.ndarray, th: np.ndarray) -> _Point:
-    out, J = prob.fn(S[:-1].T, th, prob.U, prob.p0, prob.h)
-    prob.t_wall += float(prob.fn.stats().get("t_wall_total", 0.0))
-    prob.n_eval += 1
-    out = np.array(out).T
-    Jk = np.array(J).reshape(prob.graph.n_out, prob.n - 1, prob.nz).transpose(1, 0, 2)
-    F = np.zeros((prob.n, 3))
-    J0 = np.zeros((3, prob.nz))
-    if prob.graph.point is not None:
-        F0, J0 = prob.graph.point(S[0], th, prob.u0, prob.p0)
-        F[0], J0 = np.array(F0).ravel(), np.array(J0)
-        F[1:] = out[:, NX:]
-    return _Point(S, th, F, Jk, J0)
-
-
-def _model_outputs(prob: _Problem, S: np.ndarray, F: np.ndarray) -> dict[str, np.ndarray]:
-    """The modelled channels from node states ``S`` and model forces ``F``."""
-    out = {"theta": S[:, 0] + prob.bias["theta"], "beta": S[:, 1] + prob.bias["beta"]}
-    for j, ch in enumerate(FORCE_COLUMNS):
-        if ch in prob.channels:
-            out[ch] = F[:, j]
-    return out
-
-
-#: Channel weighting: name -> (1 / sigma_j, rho_j), the marginal sigma and lag-1 correlation.
-Weights = dict[str, tuple[float, float]]
-
-
-def _whiten(v: np.ndarray, rho: float) -> np.ndarray:
-    """AR(1) prewhitening of a residual sequence (rows of ``v``): innovations of unit variance."""
-    if rho == 0.0:
-        return v
-    out = v.copy()
-    out[1:] = (v[1:] - rho * v[:-1]) / math.sqrt(1.0 - rho * rho)
-    return out
-
-
-def _residuals(prob: _Problem, S: np.ndarray, F: np.ndarray, w: Weights) -> np.ndarray:
-    mod = _model_outputs(prob, S, F)
-    return np.concatenate(
-        [_whiten((mod[ch] - prob.y[ch]) * (w[ch][0] * prob.use[ch]), w[ch][1]) for ch in prob.channels]
-    )
-
-
-def _condensed(prob: _Problem, pt: _Point, w: Weights) -> np.ndarray:
-    """The residuals' Jacobian in z = (initial state, unknowns), condensed through the node
-    sensitivities ``dS_k = M_k dz`` (the iterates are rollouts: no continuity defects)."""
-    n, nz = prob.n, prob.nz
-    M = np.zeros((n, NX, nz))
-    M[0, :, :NX] = np.eye(NX)
-    has_f = prob.graph.point is not None
-    JF = np.zeros((n, 3, nz))
-    if has_f:
-        JF[0] = pt.J0
-    for k in range(n - 1):
-        A, B = pt.Jk[k, :NX, :NX], pt.Jk[k, :NX, NX:]
-        M[k + 1] = A @ M[k]
-        M[k + 1, :, NX:] += B
-        if has_f:
-            JF[k + 1] = pt.Jk[k, NX:, :NX] @ M[k]
-            JF[k + 1, :, NX:] += pt.Jk[k, NX:, NX:]
-    rows = []
-    for ch in prob.channels:
-        wk = w[ch][0] * prob.use[ch]
-        sens = M[:, _ANGLES.index(ch), :] if ch in _ANGLES else JF[:, FORCE_COLUMNS.index(ch), :]
-        rows.append(_whiten(wk[:, None] * sens, w[ch][1]))
-    return np.vstack(rows)
-
-
-@lru_cache(maxsize=32)
-def _rollout_fn(fn: ca.Function, n: int) -> ca.Function:
-    return _timed(fn.mapaccum(f"{fn.name()}_roll", n))
-
-
-def _rollout(prob: _Problem, s0: np.ndarray, th: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Node states and model forces of the continuous trajectory from ``s0`` (values only)."""
-    roll = _rollout_fn(prob.graph.advance, prob.n - 1)
-    X, F = roll(s0, th, prob.U, prob.p0, prob.h)
-    prob.t_wall += float(roll.stats().get("t_wall_total", 0.0))
-    prob.n_eval += 1
-    S = np.vstack([s0, np.array(X).T])
-    Fm = np.zeros((prob.n, 3))
-    if prob.graph.point is not None:
-        Fm[0] = np.array(prob.graph.point(s0, th, prob.u0, prob.p0)[0]).ravel()
-        Fm[1:] = np.array(F).T
-    return S, Fm
-
-
-@dataclass
-class _Solution:
-    pt: _Point
-    J: np.ndarray
-    r: np.ndarray
-    iterations: int
-    converged: bool
-
-
-def _lm_step(Js: np.ndarray, r: np.ndarray, scale: np.ndarray, mu: float, nth: int, cap: float) -> np.ndarray:
-    """Damped Gauss-Newton step by least squares on ``[J_s; sqrt(mu) I]`` (no normal equations:
-    the channels' weights differ by many orders, and ``J^T J`` would square the condition)."""
-    A = np.vstack([Js, math.sqrt(mu) * np.eye(Js.shape[1])])
-    b = np.concatenate([-r, np.zeros(Js.shape[1])])
-    dz = np.linalg.lstsq(A, b, rcond=None)[0] / scale
-    big = float(np.max(np.abs(dz[-nth:]))) if nth else 0.0
-    return dz * (cap / big) if big > cap else dz
-
-
-def inverse_normal_matrix(J: np.ndarray) -> np.ndarray:
-    """``(J^T J)^-1`` from the SVD of the column-scaled ``J`` (pseudo-inverse if singular)."""
-    scale = np.linalg.norm(J, axis=0)
-    scale = np.where(scale > 0, scale, 1.0)
-    _, sv, Vt = np.linalg.svd(J / scale, full_matrices=False)
-    inv_sv2 = np.where(sv > sv[0] * 1e-14, 1.0 / np.maximum(sv, 1e-300) ** 2, np.inf)
-    with np.errstate(invalid="ignore"):
-        core = (Vt.T * inv_sv2) @ Vt
-    # a null direction (singular value ~ 0) has unbounded variance: infinite, never a number
-    return core / np.outer(scale, scale)
-
-
-def _start(prob: _Problem, s0: np.ndarray, th: np.ndarray) -> _Point:
-    """The rollout from ``s0`` with its interval Jacobians: a starting point of the fit."""
-    return _evaluate(prob, _rollout(prob, s0, th)[0], th)
-
-
-def _gauss_newton(prob: _Problem, pt: _Point, w: Weights, settings: IdentifySettings) -> _Solution:
-    """Levenberg-Marquardt on the condensed problem, iterates kept continuous.
-
-    Each iteration evaluates the interval Jacobians at the nodes of the current trajectory
-    (in parallel, one ``map`` call), condenses them into the sensitivity of every residual to
-    (initial state, unknowns), and tries the damped Gauss-Newton step on the rollout from the
-    new initial state: a trial is accepted when it lowers the cost.
-    """
-    r = _residuals(prob, pt.S, pt.F, w)
-    phi = float(r @ r)
-    mu, stalls, converged, it = 1e-6, 0, False, 0
-    while it < settings.max_iterations:
-        it += 1
-        J = _condensed(prob, pt, w)[:, prob.cols]
-        scale = np.linalg.norm(J, axis=0)
-        scale = np.where(scale > 0, scale, 1.0)
-        Js = J / scale
-        accepted, rejected = False, 0
-        while rejected < 30:
-            dz = np.zeros(prob.nz)
-            dz[prob.cols] = _lm_step(Js, r, scale, mu, prob.nth, settings.max_log_step)
-            s_new, th_new = pt.S[0] + dz[:NX], pt.th + dz[NX:]
-            S_new, F_new = _rollout(prob, s_new, th_new)
-            r_new = _residuals(prob, S_new, F_new, w)
-            phi_new = float(r_new @ r_new)
-            if np.isfinite(phi_new) and phi_new <= phi:
-                accepted = True
-                break
-            mu *= 10.0
-            rejected += 1
-        if not accepted:
-            break
-        gained = phi - phi_new
-        pt = _evaluate(prob, S_new, th_new)
-        r, phi = _residuals(prob, pt.S, pt.F, w), float(r_new @ r_new)
-        mu = max(mu / 10.0, 1e-12)
-        # the step measured in standard errors: once it is a tiny fraction of the uncertainty,
-        # further digits are noise (and, noise-free, round-off and the contact's kinks)
-        se = np.sqrt(
-            max(phi, 1e-300) / max(r.size - len(prob.cols), 1) * np.abs(np.diag(inverse_normal_matrix(J)))
-        )
-        if float(np.max(np.abs(dz[prob.cols]) / np.maximum(se, 1e-300))) < settings.step_tolerance:
-            converged = True
-            break
-        if gained <= settings.decrease_tolerance * (phi + gained):
-            converged = True  # at the floor of round-off and of the contact law's kinks
-            break
-        # damped steps that gain little: the linearisation no longer predicts the cost, the
-        # non-smooth floor of the hard contact law (reached only far below the sensor noise)
-        stalls = stalls + 1 if rejected > 0 and gained < 1e-3 * (phi + gained) else 0
-        if stalls >= 3:
-            converged = True
-            break
-    return _Solution(pt, _condensed(prob, pt, w)[:, prob.cols], r, it, converged)
+    theta_free = STATE_NAMES.index("theta") in settings.free_states
+    g0 = float(parameter_vector(subject)[PARAM_NAMES.index("g0")])
+    return ("beta",) if theta_free and g0 == 0.0 else ("theta", "beta")
 
 
 # --------------------------------------------------------------------------------------------
@@ -695,6 +262,12 @@ class SwingFit:
     #: per channel, True for the samples the fit uses (False where a quantised angle dwells)
     used_mask: dict[str, np.ndarray] = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
+    covariance_method: str = ""
+    angle_quantiser: str = "unknown"
+    #: angle channels whose zero offset was estimated as a nuisance (not reported as a result)
+    nuisance_offsets: tuple[str, ...] = ()
+    #: adequacy warnings: dicts with at least ``kind``, ``channel`` (or None) and ``message``
+    warnings: tuple[dict, ...] = ()
 
     @property
     def estimates(self) -> dict[str, float | None]:
@@ -732,6 +305,10 @@ class SwingFit:
             "casadi_t_wall_s": self.casadi_t_wall_s,
             "initial_state": self.x0.tolist(),
             "suggestion": self.suggestion,
+            "covariance_method": self.covariance_method,
+            "angle_quantiser": self.angle_quantiser,
+            "nuisance_offsets": list(self.nuisance_offsets),
+            "warnings": [dict(w) for w in self.warnings],
         }
 
 
@@ -816,41 +393,43 @@ def identify_swing(
     settings = load_identify_settings() if settings is None else settings
     t_start = time.perf_counter()
     setup = _log_setup(log, settings)
-    names = settings.params
     paper_model(setup.subject, "identification")
+    names = settings.params
     p0 = parameter_vector(setup.subject)
     th0 = np.log(nominal_unknowns(p0, names) if initial is None else np.array([initial[n] for n in names]))
     t, n = log.t, log.n
     if n < 3:
         raise log.error(LogValueError, "sample_rate_hz", f"only {n} samples: too few to identify anything")
-    graph = _graph(names, settings.substeps, setup.sensor)
-    prob = _Problem(
-        graph=graph, fn=_mapped(graph.interval, n - 1, backend), p0=p0,
-        U=_stage_inputs(t, log["tau1"], settings.substeps, log.tau1_sampling),
-        u0=np.array([log["tau1"][0], 0.0]),
-        h=float(1.0 / (log.sample_rate_hz * settings.substeps)),
-        y={ch: log[ch] for ch in setup.channels}, bias=setup.bias, channels=setup.channels,
-        use={ch: _moving_samples(log[ch]) if setup.bias.get(ch) else np.ones(n) for ch in setup.channels},
-        free_states=settings.free_states, n=n, nth=len(names),
-    )  # fmt: skip
-    s0 = _initial_state(log, setup, settings)
-    prior = setup.prior_sigma if known_sigma is None else known_sigma
-    w = {ch: (1.0 / prior[ch], 0.0) for ch in setup.channels}
-    sol = _gauss_newton(prob, _start(prob, s0, th0), w, settings)
-    iterations = sol.iterations
-    for _ in range(settings.reweight_passes if known_sigma is None else 0):
-        w = _noise_model(prob, sol, settings)
-        sol = _gauss_newton(prob, sol.pt, w, settings)  # already evaluated there
-        iterations += sol.iterations
+    _check_ranges(log, setup, settings)
+    try:
+        prob, sol, w, iterations = _fit(log, setup, settings, backend, th0, known_sigma)
+    except (ZeroDivisionError, FloatingPointError, np.linalg.LinAlgError) as exc:
+        raise log.error(
+            LogValueError, "subject", f"the fit failed numerically ({type(exc).__name__}: {exc}): "
+            f"the model of subject {setup.subject.name!r} cannot follow this log",
+        ) from None  # fmt: skip
     sigma = {ch: 1.0 / w[ch][0] for ch in setup.channels}
     n_res = sol.r.size
     dof = n_res - len(prob.cols)
     s2 = float(sol.r @ sol.r) / dof if known_sigma is None else 1.0
-    cov = s2 * inverse_normal_matrix(sol.J)
-    cov_th = cov[-len(names) :, -len(names) :]
+    fitted = model_outputs(prob, sol.pt.S, sol.pt.F, sol.pt.off)
+    final = noise_model(prob, sol, settings)  # the residual sigmas of the final fit
+    if known_sigma is None:
+        cov = _sandwich(
+            prob, sol, w, setup, fitted, final,
+            settings.whiteness_lags, settings.coloured_lag, settings.whiteness_p,
+        )  # fmt: skip
+        method = SANDWICH
+    else:
+        cov, method = inverse_normal_matrix(sol.J), CRAMER_RAO
+    cov_th = cov[prob.th_cols, prob.th_cols]
     values, se, ci, corr, unident, reasons = _report(names, sol.pt.th, cov_th, dof, settings)
-    fitted = _model_outputs(prob, sol.pt.S, sol.pt.F)
     resid = {ch: prob.y[ch] - fitted[ch] for ch in setup.channels}
+    whiteness = {ch: ljung_box(resid[ch][prob.use[ch] > 0], settings.whiteness_lags) for ch in resid}
+    warnings = []
+    if known_sigma is None:
+        warnings = _adequacy(log, setup, prob, resid, final, whiteness, settings)
+        warnings += _sampling_check(log, setup, settings, prob, sol, w)
     return SwingFit(
         names=names, fit_values=values, std_errors=se, ci95=ci, correlation=corr,
         unidentifiable=unident, reasons=reasons, cost=0.5 * float(sol.r @ sol.r), s2=s2, sigma=sigma,
@@ -859,44 +438,194 @@ def identify_swing(
         casadi_t_wall_s=prob.t_wall, x0=sol.pt.S[0].copy(), t=t.copy(),
         measured={ch: prob.y[ch].copy() for ch in setup.channels},
         fitted={ch: fitted[ch] for ch in setup.channels},
-        whiteness={ch: ljung_box(resid[ch][prob.use[ch] > 0], settings.whiteness_lags) for ch in resid},
+        whiteness=whiteness, warnings=tuple(warnings),
         used_samples={ch: int(prob.use[ch].sum()) for ch in setup.channels},
         used_mask={ch: prob.use[ch] > 0 for ch in setup.channels},
         channels=setup.channels, unused_columns=setup.unused, confidence=settings.confidence,
         suggestion=_suggestion(unident, setup.subject), subject=setup.subject.name,
-        meta={"n_evaluations": prob.n_eval, "backend": backend, "covariance": cov_th},
+        meta={"n_evaluations": prob.n_eval, "backend": backend, "covariance": cov_th,
+              "offsets": dict(zip(setup.offsets, sol.pt.off.tolist(), strict=True))},
+        covariance_method=method, angle_quantiser=log.angle_quantiser, nuisance_offsets=setup.offsets,
     )  # fmt: skip
 
 
-def _noise_model(prob: _Problem, sol: _Solution, settings: IdentifySettings) -> Weights:
-    """Each channel's sigma and lag-1 correlation, from the residuals of a fit.
+def _fit(
+    log: Log, setup: _LogSetup, settings: IdentifySettings, backend: str, th0: np.ndarray,
+    known_sigma: dict[str, float] | None, weights: Weights | None = None,
+) -> tuple[Problem, Solution, Weights, int]:  # fmt: skip
+    """The least-squares fit of a set-up log: its problem, solution, final weights, iterations.
 
-    ``sigma_j^2 = ||e_j||^2 / (N_j - n_z N_j / N)``; ``rho_j`` is the lag-1 autocorrelation of
-    ``e_j`` (clipped to [0, max_rho]): quantisation errors of a slowly moving angle are not white.
+    ``weights`` given: one pass with those weights, none re-estimated (a comparison fit).
     """
-    mod = _model_outputs(prob, sol.pt.S, sol.pt.F)
-    out: Weights = {}
-    n_tot = sum(float(prob.use[ch].sum()) for ch in prob.channels)
-    for ch in prob.channels:
+    names, t, n = settings.params, log.t, log.n
+    p0 = parameter_vector(setup.subject)
+    graph = interval_graph(names, settings.substeps, setup.sensor)
+    prob = Problem(
+        graph=graph, fn=mapped(graph.interval, n - 1, backend), p0=p0,
+        U=stage_inputs(t, log["tau1"], settings.substeps, log.tau1_sampling),
+        u0=np.array([log["tau1"][0], 0.0]),
+        h=float(1.0 / (log.sample_rate_hz * settings.substeps)),
+        y={ch: log[ch] for ch in setup.channels}, bias=setup.bias, channels=setup.channels,
+        use={ch: _moving_samples(log[ch]) if setup.steps.get(ch) else np.ones(n) for ch in setup.channels},
+        free_states=settings.free_states, n=n, nth=len(names), offsets=setup.offsets, backend=backend,
+    )  # fmt: skip
+    s0 = _initial_state(log, setup, settings)
+    prior = setup.prior_sigma if known_sigma is None else known_sigma
+    w = weights or {ch: (1.0 / prior[ch], 0.0) for ch in setup.channels}
+    sol = gauss_newton(prob, start_point(prob, s0, th0, np.zeros(len(setup.offsets))), w, settings)
+    iterations = sol.iterations
+    for _ in range(settings.reweight_passes if known_sigma is None and weights is None else 0):
+        w = noise_model(prob, sol, settings)
+        sol = gauss_newton(prob, sol.pt, w, settings)  # already evaluated there
+        iterations += sol.iterations
+    return prob, sol, w, iterations
+
+
+# --------------------------------------------------------------------------------------------
+# Does the model describe the log? (warnings, and a refusal where it plainly does not)
+# --------------------------------------------------------------------------------------------
+def _adequacy(
+    log: Log, setup: _LogSetup, prob: Problem, resid: dict[str, np.ndarray], final: Weights,
+    whiteness: dict[str, Whiteness], settings: IdentifySettings,
+) -> list[dict]:  # fmt: skip
+    """Warnings on residuals that are far above the sensor noise or not white; an error for an
+    angle channel whose residual is so large that no estimate of this model means anything."""
+    out = []
+    for ch in setup.channels:
+        e = resid[ch][prob.use[ch] > 0]
+        rms = float(np.sqrt(np.mean(e * e)))
+        if ch in ANGLES and rms > settings.max_angle_residual:
+            raise log.error(
+                LogValueError, "subject",
+                f"the model of subject {setup.subject.name!r} does not describe this log: the "
+                f"{ch} residual is {rms:.3g} rad rms (limit {settings.max_angle_residual:g} rad, "
+                "[adequacy] max_angle_residual_rad); is the subject the robot that made the log?",
+            )  # fmt: skip
+        sigma = 1.0 / final[ch][0]
+        stated = setup.stated_sigma.get(ch)
+        floor = settings.noise_floor["angle" if ch in ANGLES else "force"]
+        noise = max(stated if stated is not None else setup.prior_sigma[ch], floor)
+        source = "stated" if stated is not None else "prior (settings [noise])"
+        ratio = sigma / noise
+        lag1 = float(whiteness[ch].autocorr[0]) if whiteness[ch].autocorr.size else 0.0
+        base = {"channel": ch, "sigma": sigma, "noise_sigma": noise, "noise_source": source,
+                "sigma_ratio": ratio, "autocorr_lag1": lag1}  # fmt: skip
+        if ratio > settings.misfit_ratio:
+            out.append(base | {
+                "kind": "model_misfit",
+                "message": f"{ch}: residual sigma {sigma:.3g} is {ratio:.3g}x the {source} noise "
+                f"{noise:.3g}: the model does not describe the log (a wrong subject, a sampling "
+                "convention the log does not state, or an unmodelled effect); the estimates and "
+                "intervals describe the model's best compromise, not the robot",
+            })  # fmt: skip
+        if whiteness[ch].p_value < settings.whiteness_p and sigma > floor:
+            out.append(base | {
+                "kind": "residuals_not_white",
+                "p_value": whiteness[ch].p_value,
+                "message": f"{ch}: residuals not white (Ljung-Box p {whiteness[ch].p_value:.2g}, "
+                f"lag-1 autocorrelation {lag1:.2f}, residual sigma {ratio:.3g}x the {source} "
+                f"noise): a model error, not sensor noise. Its own autocorrelation over "
+                f"{settings.coloured_lag} samples widens the intervals, but an error that "
+                "persists longer than that or lies along the parameters is not covered: read "
+                "the intervals as approximate",
+            })  # fmt: skip
+    return out
+
+
+def _force_residual_sum(prob: Problem, sol: Solution) -> float:
+    fitted = model_outputs(prob, sol.pt.S, sol.pt.F, sol.pt.off)
+    return sum(float(np.sum((prob.y[ch] - fitted[ch]) ** 2)) for ch in prob.channels if ch in FORCE_COLUMNS)
+
+
+def _sampling_check(
+    log: Log, setup: _LogSetup, settings: IdentifySettings, prob: Problem, sol: Solution, w: Weights
+) -> list[dict]:
+    """A log with force channels that does not state ``force_sampling`` is fitted as SPEC 6's
+    default (period means); refit it as point samples and compare the force channels' residual
+    sums of squares. The fit keeps the default (no silent guess) and warns if the other fits
+    far better."""
+    if setup.sensor is None or "force_sampling" in log.meta:
+        return []
+    other = "point" if setup.sensor.force_sampling == "averaged" else "averaged"
+    alt = replace(setup, sensor=replace(setup.sensor, force_sampling=other))
+    # in the VM: a comparison, one pass with the main fit's weights, is not worth a C build
+    alt_prob, alt_sol, _, _ = _fit(log, alt, settings, "vm", sol.pt.th, None, weights=w)
+    base = _force_residual_sum(prob, sol)
+    cost_other = _force_residual_sum(alt_prob, alt_sol)
+    if base <= settings.sampling_cost_ratio * cost_other:
+        return []
+    return [{
+        "kind": "force_sampling",
+        "channel": None,
+        "assumed": setup.sensor.force_sampling,
+        "better": other,
+        "cost_assumed": base,
+        "cost_other": cost_other,
+        "message": f"the log does not state force_sampling; it was read as the default "
+        f"'{setup.sensor.force_sampling}', but as '{other}' the force residuals' sum of squares is "
+        f"{base / cost_other:.3g}x smaller ({cost_other:.4g} against {base:.4g} N^2). If its forces "
+        f"are {other} samples, add '# force_sampling: {other}' to the log and fit again",
+    }]  # fmt: skip
+
+
+#: How the intervals are computed (named in the report and in ``--json``).
+SANDWICH = (
+    "sandwich H^-1 (J^T Omega J) H^-1; Omega: angles the exact covariance of rounding errors of "
+    "unknown sub-count phase, forces white (a coloured channel: its own autocorrelation)"
+)
+CRAMER_RAO = "Cramer-Rao: (J_w^T J_w)^-1 with the given sigmas, white"
+
+
+def _sandwich(
+    prob: Problem, sol: Solution, w: Weights, setup: _LogSetup, fitted: dict[str, np.ndarray],
+    final: Weights, lags: int, lag: int, p_coloured: float,
+) -> np.ndarray:  # fmt: skip
+    """``Cov(z) = J^+ Cov(r) J^+T`` of the free variables, with ``J^+ = (J^T J)^-1 J^T``.
+
+    The estimator weights channel j by ``w_j`` (and AR(1)-prewhitens it if asked); the weighted
+    residuals of an angle channel with a stated count step q have the covariance of rounding
+    errors (:func:`~golfswing_ocp.fit_statistics.rounding_error_covariance`): the errors of
+    samples a whole count apart are equal, and the low-frequency part of that error lies along
+    the Jacobian's columns, which the fit removes from the residuals, so no residual-based
+    estimate can see it. Where a channel's residual sigma exceeds q / sqrt(12), the excess is
+    added as white noise. The force channels (and angles of unknown step) are white with the
+    residual sigma of the final fit (``final``). A channel whose residuals fail the Ljung-Box
+    test (a model error, e.g. a closed loop's torque varying within each logged period) has
+    that white part replaced by its own Bartlett-tapered residual autocorrelation over ``lag``
+    samples (:func:`~golfswing_ocp.fit_statistics.tapered_autocorrelation_form`).
+    """
+    P, null = pseudo_inverse(sol.J)
+    out = np.zeros((P.shape[0], P.shape[0]))
+    for k, ch in enumerate(prob.channels):
+        rows = slice(k * prob.n, (k + 1) * prob.n)
         used = prob.use[ch] > 0
-        e = (mod[ch] - prob.y[ch])[used]
-        dof = used.sum() * (1.0 - len(prob.cols) / n_tot)
-        # a floor far below any sensor keeps a noise-free log's weights finite
-        sigma = max(math.sqrt(float(e @ e) / dof), 1e-14)
-        ec = e - e.mean()
-        rho = float(ec[:-1] @ ec[1:]) / max(float(ec @ ec), 1e-300)
-        out[ch] = (1.0 / sigma, min(max(rho, 0.0), settings.max_rho) if settings.prewhiten else 0.0)
+        # r_j = W D e_j, so P_j Cov(r_j) P_j^T = A^T Cov(e_j) A with A = D W^T P_j^T
+        A = whiten_transpose(P[:, rows].T, w[ch][1]) * (w[ch][0] * prob.use[ch])[:, None]
+        var = (1.0 / final[ch][0]) ** 2
+        e = (prob.y[ch] - fitted[ch])[used]
+        coloured = ljung_box(e, lags).p_value < p_coloured
+        step = setup.steps.get(ch)
+        white = var
+        if step is not None:
+            white = max(var - step * step / 12.0, 0.0)
+            out += quadratic_form_quantised(A[used], fitted[ch][used], step, 0.0 if coloured else white)
+        if coloured:
+            out += white * tapered_autocorrelation_form(A[used], e, lag)
+        elif step is None:
+            out += white * (A[used].T @ A[used])
+    out[null, :] = np.inf
+    out[:, null] = np.inf
     return out
 
 
 def _moving_samples(y: np.ndarray) -> np.ndarray:
     """1.0 where a quantised angle differs from both neighbours, 0.0 where the counter dwells.
 
-    While an angle moves by a count or more per sample, its floor-quantisation error is close
-    to independent and uniform on (-delta, 0]: the measurement model ``angle - delta / 2`` with
-    variance ``delta^2 / 12`` holds. While it dwells on one count (the wrist on the stopper, the
-    arm at rest) the error is a deterministic function of the unknown sub-count position, not
-    noise; those samples are left out of that channel (counted in ``SwingFit.used_samples``).
+    While an angle dwells on one count (the wrist on the stopper, the arm at rest), its samples
+    repeat one error, a deterministic function of the unknown sub-count position: as many
+    samples would weigh one error as many times. They are left out of that channel (counted in
+    ``SwingFit.used_samples``); the moving samples' errors, correlated where they lie a whole
+    count apart, are what the sandwich's quantisation covariance describes.
     """
     same_prev = np.r_[False, y[1:] == y[:-1]]
     same_next = np.r_[y[:-1] == y[1:], False]
@@ -914,156 +643,3 @@ def _initial_state(log: Log, setup: _LogSetup, settings: IdentifySettings) -> np
     beta_free = STATE_NAMES.index("beta") in settings.free_states
     x0[1] = log["beta"][0] - setup.bias["beta"] if beta_free else setup.subject.wrist.beta_s
     return x0
-
-
-# --------------------------------------------------------------------------------------------
-# Synthetic logs (the simulator and the sensor models of golfswing_ocp.sensors) and excitation
-# --------------------------------------------------------------------------------------------
-#: Counts per revolution that make the floor quantiser exact to ~1e-12 rad: a noise-free log.
-NOISE_FREE_COUNTS = 2**40
-
-
-def synthetic_swing_log(
-    subject: Subject,
-    truth: dict[str, float],
-    sensor: SensorConfig,
-    rng: np.random.Generator | None,
-    *,
-    torque: Callable[[np.ndarray], np.ndarray] | None = None,
-    noise_free: bool = False,
-    note: str = "",
-) -> tuple[dict[str, np.ndarray], dict[str, object]]:
-    """Columns and metadata of a simulated, sensed swing (write it with ``logs.write_log``).
-
-    Parameters
-    ----------
-    subject : the robot (its problem file's name goes into the log's ``subject``).
-    truth : values of estimable parameters (see :data:`ESTIMABLE`) that differ from the subject's;
-        they are recorded in the metadata as ``true_<name>``.
-    sensor : the sensor models (``sensors.load_sensor_config('impedance_R')``).
-    rng : noise source of the force channels (None: noise-free forces).
-    torque : shoulder torque tau1(t) (default: the subject's trapezoid).
-    noise_free : also no quantisation (the counters get :data:`NOISE_FREE_COUNTS` counts/rev).
-    """
-    names = tuple(truth)
-    check_params(names, where="truth")
-    paper_model(subject, "synthetic swing logs")
-    p = apply_unknowns(parameter_vector(subject), names, [truth[n] for n in names])
-    result = simulate(subject, torque=torque, p=p)
-    if noise_free:
-        sensor = replace(
-            sensor, resolver_counts_per_rev=NOISE_FREE_COUNTS, encoder_counts_per_rev=NOISE_FREE_COUNTS
-        )
-        rng = None
-    columns = sample_swing(result, sensor, rng)
-    noisy = rng is not None
-    meta: dict[str, object] = {
-        "kind": "swing",
-        "subject": subject.name,
-        "sample_rate_hz": sensor.sample_rate_hz,
-        "b_m": sensor.lever_arm_b_m,
-        "ms_kg": subject.club.ms,
-        "theta_counts_per_rev": sensor.resolver_counts_per_rev,
-        "beta_counts_per_rev": sensor.encoder_counts_per_rev,
-        "force_noise_sigma_N": sensor.force_noise_sigma_n if noisy else 0.0,
-        "load_cell_noise_sigma_N": sensor.load_cell_noise_sigma_n if noisy else 0.0,
-        "force_sampling": sensor.force_sampling,
-    }
-    meta |= {f"true_{n}": float(truth[n]) for n in names}
-    meta["impact_time_s"] = result.impact_time
-    if note:
-        meta["note"] = note
-    return columns, meta
-
-
-def synthetic_log(columns: dict[str, np.ndarray], meta: dict[str, object]) -> Log:
-    """A validated in-memory :class:`~golfswing_ocp.logs.Log` (no file)."""
-    return parse_log(format_log(columns, meta))
-
-
-def sensor_sigmas(sensor: SensorConfig) -> dict[str, float]:
-    """Noise sigmas of the channels: one count / sqrt(12) for the angles, the force sigmas."""
-    return {
-        "theta": 2 * math.pi / sensor.resolver_counts_per_rev / math.sqrt(12.0),
-        "beta": 2 * math.pi / sensor.encoder_counts_per_rev / math.sqrt(12.0),
-        "Fn": sensor.load_cell_noise_sigma_n,
-        "TX": sensor.force_noise_sigma_n,
-        "TY": sensor.force_noise_sigma_n,
-    }
-
-
-def _first_order_hold(grid: np.ndarray, values: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
-    def held(t: np.ndarray) -> np.ndarray:
-        return np.interp(t, grid, values)
-
-    return held
-
-
-def excitation_study(
-    subject: Subject,
-    truth: dict[str, float],
-    sensor: SensorConfig,
-    torques: dict[str, Callable[[np.ndarray], np.ndarray]],
-    settings: IdentifySettings | None = None,
-) -> dict[str, SwingFit]:
-    """Predicted uncertainty of ``settings.params`` for candidate shoulder-torque profiles.
-
-    Each profile (sampled at the sensor rate with first-order hold, which is what a log carries
-    and what the fit reconstructs) is simulated noise-free, fitted from the truth, and its
-    covariance evaluated with the sensor's noise sigmas (:func:`sensor_sigmas`): the
-    Cramer-Rao bound of that experiment. Compare ``fit.ci95`` and ``fit.unidentifiable``.
-    """
-    settings = load_identify_settings() if settings is None else settings
-    start = parameter_vector(subject)
-    full = dict(zip(settings.params, nominal_unknowns(start, settings.params), strict=True)) | truth
-    out = {}
-    grid = np.arange(0.0, subject.swing.t_max + sensor.sample_time, sensor.sample_time)
-    for name, torque in torques.items():
-        # the profile as the log can carry it: samples at the sensor rate, first-order hold
-        held = _first_order_hold(grid, np.asarray(torque(grid), dtype=float))
-        cols, meta = synthetic_swing_log(subject, truth, sensor, None, torque=held, noise_free=True)
-        out[name] = identify_swing(
-            synthetic_log(cols, meta), settings, initial=full, known_sigma=sensor_sigmas(sensor)
-        )
-    return out
-
-
-@dataclass(frozen=True)
-class SyntheticSettings:
-    """The synthetic test logs' truth and noise (``problems/identify_synthetic.toml``)."""
-
-    subject: Subject
-    sensor: SensorConfig
-    swing_truth: dict[str, float]
-    swing_seed: int
-    ringdown: dict
-
-
-def load_synthetic_settings(name_or_path: str | Path = "identify_synthetic") -> SyntheticSettings:
-    """Read the synthetic-log settings (used by data/regenerate.py and the tests)."""
-    from .sensors import load_sensor_config
-
-    path = find_problem(name_or_path)
-    text, data = read_toml(path)
-    top = TableReader(path, text, data)
-    subject = load_subject(top.string("subject"))
-    sensor = load_sensor_config(top.string("sensors"))
-    s, r = top.sub("swing"), top.sub("ringdown")
-    truth = {
-        "c": s.number("true_c_n_m_s_rad", positive=True),
-        "d1": s.number("true_d1_n_s_m", positive=True),
-        "d2": s.number("true_d2_n_s_m", positive=True),
-    }
-    ring = {
-        "d": (r.number("true_d1_n_s_m", positive=True), r.number("true_d2_n_s_m", positive=True)),
-        "q0": r.numbers("q0_m", 2),
-        "duration_s": r.number("duration_s", positive=True),
-        "sample_rate_hz": r.number("sample_rate_hz", positive=True),
-        "substeps": r.integer("substeps"),
-        "noise_sigma": r.number("noise_sigma_m_s2", nonneg=True),
-        "seed": r.integer("seed"),
-    }
-    out = SyntheticSettings(subject, sensor, truth, s.integer("seed"), ring)
-    for reader in (s, r, top):
-        reader.finish()
-    return out
