@@ -1,24 +1,49 @@
 """Regenerate the synthetic logs in data/ through the library (simulator + sensor models).
 
 Run from anywhere: ``python data/regenerate.py`` (writes the logs) or
-``python data/regenerate.py --check`` (exit 1 unless every log in data/ is reproduced byte for
-byte; tests/test_identify.py runs this). The true values and noise settings come from
+``python data/regenerate.py --check`` (exit 1 unless every log in data/ is reproduced within
+round-off; tests/test_identify.py runs this). The true values and noise settings come from
 ``problems/identify_synthetic.toml``; each log records its true parameters in its metadata.
+
+What ``--check`` compares, and why not byte for byte: the logs come out of a 3,000-step RK4
+run and the sensor models, so their last digits depend on the machine's SIMD paths (numpy's
+AVX-512 and AVX2 kernels round differently) and on library versions. On an AVX2-only machine
+the force channels differ from the shipped ones by up to 2.9e-12 N (scale 148 N), the
+ring-down ``tip_accel`` by 4.7e-13 m/s^2 (scale 15 m/s^2): about 2e-14 of each channel's scale.
+So the check parses both logs with the log reader and asks for
+
+- the same metadata keys (a key added to the generator and to the shipped logs passes) and the
+  same column names, in the same order, with the same number of rows;
+- each value of a channel within ``REL_TOL`` (1e-9) times that channel's scale (its largest
+  magnitude in the shipped log): 5e4 times the round-off above. That is at least 1e5 times
+  below the noise the logs state (0.2 N on TX, TY, 0.5 N on Fn, 0.05 m/s^2 on tip_accel) and
+  1e4 times below one count of the angle counters, so a change of seed, noise, truth or model
+  still fails;
+- a numeric metadata value within ``REL_TOL`` of the shipped one (``impact_time_s`` and the
+  ring-down's true frequencies are computed), any other value as the same text.
+
+A quantised angle could in principle flip by one count where the simulated angle lies within
+round-off (about 1e-13 rad) of a count's edge: with 51,200 counts/rev that has a probability of
+about 1e-9 per sample, and the noise-free log's 2**40 counts/rev make one count 5.7e-12 rad,
+inside the tolerance.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from golfswing_ocp.identify import load_synthetic_settings, synthetic_swing_log
-from golfswing_ocp.logs import format_log, parse_log
+from golfswing_ocp.logs import Log, format_log, parse_log, read_log
 from golfswing_ocp.ringdown import synthetic_ringdown_log
 
 HERE = Path(__file__).resolve().parent
+#: --check: allowed difference of a value, as a fraction of its channel's scale (see the docstring)
+REL_TOL = 1e-9
 #: metadata keys that only a log with force channels carries (SPEC 6)
 FORCE_META = ("b_m", "ms_kg", "force_noise_sigma_N", "load_cell_noise_sigma_N", "force_sampling")
 
@@ -52,17 +77,60 @@ def build() -> dict[str, str]:
     return texts
 
 
+def differences(shipped: Log, rebuilt: Log) -> list[str]:
+    """What differs between a shipped log and its regeneration beyond round-off (empty: same).
+
+    The tolerances are those of the module docstring: each value within ``REL_TOL`` times its
+    channel's largest magnitude, numeric metadata within ``REL_TOL`` relative, the rest exact.
+    """
+    out = []
+    if set(shipped.meta) != set(rebuilt.meta):
+        only_s = sorted(set(shipped.meta) - set(rebuilt.meta))
+        only_r = sorted(set(rebuilt.meta) - set(shipped.meta))
+        out.append(f"metadata keys differ: only shipped {only_s}, only regenerated {only_r}")
+    for key in sorted(set(shipped.meta) & set(rebuilt.meta)):
+        a, b = shipped.meta[key], rebuilt.meta[key]
+        try:
+            fa, fb = float(a), float(b)
+        except ValueError:
+            same = a == b
+        else:
+            same = math.isclose(fa, fb, rel_tol=REL_TOL, abs_tol=0.0)
+        if not same:
+            out.append(f"metadata '{key}': shipped {a!r}, regenerated {b!r}")
+    if list(shipped.columns) != list(rebuilt.columns):
+        out.append(f"columns differ: shipped {list(shipped.columns)}, regenerated {list(rebuilt.columns)}")
+        return out
+    for name, a in shipped.columns.items():
+        b = rebuilt.columns[name]
+        if a.shape != b.shape:
+            out.append(f"column '{name}': {a.size} rows shipped, {b.size} regenerated")
+            continue
+        tol = REL_TOL * float(np.max(np.abs(a)))
+        worst = float(np.max(np.abs(a - b)))
+        if not worst <= tol:
+            row = int(np.argmax(np.abs(a - b)))
+            out.append(
+                f"column '{name}': differs by {worst:.3g} at row {row + 1} (tolerance {tol:.3g}, "
+                f"{REL_TOL:g} of the channel's scale)"
+            )
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--check", action="store_true", help="compare with data/ instead of writing")
+    ap.add_argument(
+        "--check", action="store_true", help="compare with data/ (within round-off) instead of writing"
+    )
     args = ap.parse_args(argv)
     bad = 0
     for name, text in build().items():
         path = HERE / name
         if args.check:
-            same = path.is_file() and path.read_text(encoding="utf-8") == text
-            print(f"{'same' if same else 'DIFFERS'}: {path.relative_to(HERE.parent)}")
-            bad += not same
+            rel = path.relative_to(HERE.parent)
+            why = differences(read_log(path), parse_log(text, path)) if path.is_file() else ["missing"]
+            print(f"{'DIFFERS' if why else 'same'}: {rel}" + "".join(f"\n  {w}" for w in why))
+            bad += bool(why)
         else:
             path.write_text(text, encoding="utf-8")
             print(f"wrote {path.relative_to(HERE.parent)}")

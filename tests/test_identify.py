@@ -178,7 +178,9 @@ def test_suggested_excitation_determines_d2(cfg):
         assert f.fit_values["d2"] == pytest.approx(cfg.swing_truth["d2"], rel=1e-6)
 
 
-def test_shipped_logs_are_reproduced_exactly_and_carry_their_truth(cfg):
+def test_shipped_logs_are_reproduced_within_round_off_and_carry_their_truth(cfg):
+    # --check compares each value within 1e-9 of its channel's scale (data/regenerate.py's
+    # docstring), not byte for byte: the logs' last digits depend on the machine's SIMD paths.
     res = subprocess.run(
         [sys.executable, str(DATA / "regenerate.py"), "--check"], capture_output=True, text=True
     )
@@ -190,3 +192,32 @@ def test_shipped_logs_are_reproduced_exactly_and_carry_their_truth(cfg):
         assert {k: float(log.meta[f"true_{k}"]) for k in cfg.swing_truth} == cfg.swing_truth
     ring = read_log(DATA / "ringdown_R_synthetic.csv")
     assert (float(ring.meta["true_d1"]), float(ring.meta["true_d2"])) == cfg.ringdown["d"]
+
+
+def test_data_check_passes_round_off_and_fails_a_real_change():
+    """The comparison of regenerate.py --check: a round-off perturbation of every force value
+    (2e-12 relative, about what an AVX2-only machine gives) and a metadata key added on both
+    sides pass; a change of one force value by 1e-3 of its noise sigma, a changed metadata
+    value, or a key on one side only, fails and names the column or key."""
+    import runpy
+
+    from golfswing_ocp.logs import format_log, parse_log, read_log
+
+    differences = runpy.run_path(str(DATA / "regenerate.py"))["differences"]
+    log = read_log(DATA / "swing_R_noisy.csv")
+
+    def variant(columns=None, **meta):
+        return parse_log(format_log(columns or log.columns, {**log.meta, **meta}))
+
+    assert differences(log, log) == []
+    rounded = {k: v * (1 + 2e-12) if k in ("Fn", "TX", "TY") else v for k, v in log.columns.items()}
+    assert differences(log, variant(rounded)) == []
+    assert differences(variant(angle_quantiser="round"), variant(angle_quantiser="round")) == []
+    tx = log.columns["TX"].copy()
+    tx[100] += 1e-3 * float(log.meta["force_noise_sigma_N"])
+    (why,) = differences(log, variant({**log.columns, "TX": tx}))
+    assert why.startswith("column 'TX': differs by 0.0002 at row 101"), why
+    (why,) = differences(log, variant(true_c=0.0450001))
+    assert why.startswith("metadata 'true_c'"), why
+    (why,) = differences(log, variant(angle_quantiser="round"))
+    assert "only regenerated ['angle_quantiser']" in why, why
