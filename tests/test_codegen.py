@@ -336,7 +336,7 @@ def test_cli_writes_the_project(tmp_path, built, capsys):
     assert main(["codegen", "H1", "--out", str(tmp_path / "c")]) == 0
     out = capsys.readouterr().out
     assert "impedance_H1" in out and "baked in" in out
-    for name in built.code.files:
+    for name in built.code.files:  # bytes: the same generator on the same machine in one process
         assert (tmp_path / "c" / name).read_bytes() == (built.code.directory / name).read_bytes(), name
     header = (tmp_path / "c" / "gs_config.h").read_text()
     assert "codegen_R.toml:" in header and "safety.theta_max_deg" in header  # thresholds cite their source

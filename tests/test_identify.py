@@ -187,6 +187,7 @@ def test_shipped_logs_are_reproduced_within_round_off_and_carry_their_truth(cfg)
     assert res.returncode == 0, res.stdout + res.stderr
     from golfswing_ocp.logs import read_log
 
+    # exact: the truths are inputs written with repr, which round-trips on any machine
     for name in ("swing_R_noise_free.csv", "swing_R_noisy.csv", "swing_R_angles_only.csv"):
         log = read_log(DATA / name)
         assert {k: float(log.meta[f"true_{k}"]) for k in cfg.swing_truth} == cfg.swing_truth

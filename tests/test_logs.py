@@ -45,7 +45,7 @@ def test_round_trip_is_exact(tmp_path):
     log = write_log(tmp_path / "x.csv", cols, {"subject": "R", "sample_rate_hz": 1000.0, "note": "a: b"})
     again = read_log(tmp_path / "x.csv")
     for k, v in cols.items():
-        np.testing.assert_array_equal(again[k], v)  # bit for bit
+        np.testing.assert_array_equal(again[k], v)  # bit for bit: repr round-trips on any IEEE machine
     assert again.meta["note"] == "a: b" and log.meta == again.meta
 
 

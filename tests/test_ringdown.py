@@ -139,7 +139,7 @@ def test_real_recording():
         assert 0 < fit.damping_ratios[0] < 0.01
         assert not fit.whiteness.white  # real residuals are coloured: the intervals say so
         assert np.all(fit.damping_se_hac > fit.damping_se_white)
-        np.testing.assert_array_equal(fit.damping_se, fit.damping_se_hac)
+        np.testing.assert_array_equal(fit.damping_se, fit.damping_se_hac)  # the same array, chosen
     # two recordings of the same beam agree on the frequencies to 0.1 %
     np.testing.assert_allclose(fits[0].frequencies_hz, fits[1].frequencies_hz, rtol=1e-3)
     assert fits[0].t0 > 0.6  # recording 1 is released at ~0.6 s (README)

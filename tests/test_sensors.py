@@ -131,7 +131,7 @@ def test_averaging_window_lies_before_the_sample(config, swing):
     the window's centre t - (T - dt)/2 to second order, and not its value at t."""
     avg = sample_swing(swing, config)
     pt = sample_swing(swing, replace(config, force_sampling="point"))
-    assert avg["TX"][0] == pt["TX"][0]  # no period before the first sample
+    assert avg["TX"][0] == pt["TX"][0]  # no period before the first sample: the same value, copied
     early = slice(1, 150)  # smooth part of the swing, before the release
     dt = swing.meta["dt"]
     idx = np.rint(pt["t"][early] / dt).astype(int) - round(0.45e-3 / dt)
@@ -148,6 +148,8 @@ def test_noise_is_seeded_and_of_the_configured_size(config, swing):
     clean = sample_swing(swing, config)
     a = sample_swing(swing, config, np.random.default_rng(7))
     b = sample_swing(swing, config, np.random.default_rng(7))
+    # bit for bit: the same code, seed and machine in one process (the angles and torque never
+    # draw from the generator)
     for ch in CHANNELS:
         np.testing.assert_array_equal(a[ch], b[ch])
     for ch in ("t", "theta", "beta", "tau1"):

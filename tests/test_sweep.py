@@ -75,7 +75,7 @@ def reference_rows(tmp_path_factory):
 # --------------------------------------------------------------------------------------------
 # The batch is simulate(), lane by lane
 # --------------------------------------------------------------------------------------------
-def test_brentq_lanes_returns_scipys_bits_on_every_lane():
+def test_brentq_lanes_returns_scipys_roots_on_every_lane():
     rng = np.random.default_rng(1)
     c, r0 = rng.normal(size=(200, 3)), rng.uniform(0.05, 0.95, 200)
 
@@ -91,19 +91,26 @@ def test_brentq_lanes_returns_scipys_bits_on_every_lane():
         for i in range(n)
     ]  # fmt: skip
     assert n > 100
-    assert np.array_equal(lanes, np.array(ref))
+    # Not bit for bit: scipy's C brentq is another code, whose build (FMA contraction) and version
+    # may change its last bits. Each root is within scipy's contract, xtol + rtol |x| of the true
+    # root, so the two are within twice that of each other (2e-14 here, ~100 ulp at 0.5).
+    np.testing.assert_allclose(lanes, np.array(ref), rtol=2 * 1e-15, atol=2 * 1e-14)
 
 
-def test_batch_unwrap_reproduces_numpy_bit_for_bit():
+def test_batch_unwrap_reproduces_numpy():
     rng = np.random.default_rng(3)
     polar = np.angle(np.exp(1j * np.cumsum(rng.normal(0, 0.5, (100, 300)), axis=1)))
     polar[::2] = np.linspace(0, 3, 300)  # rows that never wrap
     polar[1, 0], polar[3, 9] = -0.0, -0.0
     a, b = sw._unwrap_rows(polar), np.unwrap(polar, axis=1)
-    assert np.array_equal(a, b) and np.array_equal(np.signbit(a), np.signbit(b))
+    # Not bit for bit (nor the sign of zero): that would test numpy's unwrap internals, which a
+    # numpy version may change. The corrections are multiples of 2 pi summed over 300 steps:
+    # their round-off is below 300 eps times the largest unwrapped angle.
+    np.testing.assert_allclose(a, b, rtol=0, atol=300 * np.finfo(float).eps * np.abs(b).max())
+    assert np.abs(b).max() > 10 and np.abs(a - polar).max() > 6  # rows that wrap are unwrapped
 
 
-def test_vm_batch_is_bit_identical_to_simulate():
+def test_vm_batch_agrees_with_simulate():
     H1 = load_subject("H1")
     subjects = [
         replace(H1.with_arm_mass(3.0), name="light", club=replace(H1.club, EI=3.0)),
@@ -120,7 +127,12 @@ def test_vm_batch_is_bit_identical_to_simulate():
             continue
         for key, value in got.items():
             expected = ref["omega_rad_s"][int(key[5]) - 1] if key.startswith("omega") else ref[key]
-            assert value == expected, (s.name, key)
+            # Not bit for bit: the batch's root finder and unwrap are other code than scipy's and
+            # numpy's. The impact roots agree to 2e-14 s (the brentq test above); times the rates
+            # at impact (<1e3 m/s^2 on the head, <1e4 deg/s on the angles) that is below 1e-11
+            # of each value, or 1e-9 deg on an angle near zero.
+            near_zero = 1e-9 if key.endswith("_deg") else 0.0
+            assert value == pytest.approx(expected, rel=1e-11, abs=near_zero), (s.name, key)
     assert "never reached the ball" in str(out[-1])
 
 
@@ -144,6 +156,7 @@ def test_case_subjects_and_their_parameters(small):
     assert s.arm.J1 == pytest.approx(7.0 * 0.3**2 / 3)  # uniform rod, a1 = 0.3 m
     assert s.club.EI == 9.0 and s.torque.peak == 25.0
     # EI enters K linearly: one mode solve per head mass gives parameter_vector's numbers exactly
+    # (both sides are parameter_vector's code on the same machine in one process)
     assert np.array_equal(sw._case_parameters(s, small.base.club.EI), parameter_vector(s))
 
 
@@ -184,6 +197,8 @@ values = [0.07]
     assert (fast.arm.m1, fast.arm.J1, fast.wrist.c, fast.club.EI, fast.club.mR) == (6.0, 0.2, 0.0, 6.0, 0.07)
     assert (fast.torque.peak, fast.torque.fall_end) == (15.0, 0.25)
     assert h3.torque == load_subject("H3").torque.scaled(0.5 * 17.0)
+    # exact: both sides are parameter_vector's code on the same machine in one process; the modes'
+    # integrals never read EI, which enters p as itself
     assert np.array_equal(sw._case_parameters(fast, sweep.base.club.EI), parameter_vector(fast))
 
 
@@ -196,6 +211,8 @@ def test_a_base_club_file_replaces_the_subjects_club(tmp_path):
     sweep = sw.load_sweep(write(tmp_path, text))
     s = sw.case_subject(sweep, sweep.cases()[0])
     assert sweep.base.club.mR == s.club.mR == 0.09 and s.club.EI == 3.0
+    # exact: both sides are parameter_vector's code on the same machine in one process; the modes'
+    # integrals never read EI, which enters p as itself
     assert np.array_equal(sw._case_parameters(s, sweep.base.club.EI), parameter_vector(s))
 
 
@@ -247,6 +264,7 @@ def test_a_task_raising_loses_only_its_cases_and_resume_redoes_them(
     monkeypatch.setattr(sw, "run_task", real)
     second = sw.run_sweep(small, tmp_path / "out")
     assert second.complete and second.ran == 4  # only the lost task's cases
+    # bit for bit: the same code on the same machine in one process (no other library's internals)
     assert sw.ResultStore(tmp_path / "out", small).rows() == reference_rows
 
 
@@ -273,6 +291,8 @@ def test_killed_sweep_resumes_with_the_same_command(tmp_path):
     report = sw.run_sweep(sweep, out)
     assert report.complete and report.ran == 12 - before
     assert any("torn last line" in w for w in report.warnings)
+    # bit for bit: the same code (run_task) on the same machine; the other processes run the same
+    # interpreter and libraries, and each row is a deterministic function of its case
     assert sw.ResultStore(out, sweep).rows() == sw.ResultStore(tmp_path / "clean", sweep).rows()
 
 
@@ -299,6 +319,8 @@ def cluster():
 def test_dask_local_cluster_gives_the_same_rows(tmp_path, small, reference_rows, cluster):
     report = sw.run_sweep(small, tmp_path / "out", scheduler=cluster.scheduler_address)
     assert report.complete and report.ran == 12
+    # bit for bit: the same code (run_task) on the same machine; the other processes run the same
+    # interpreter and libraries, and each row is a deterministic function of its case
     assert sw.ResultStore(tmp_path / "out", small).rows() == reference_rows
 
 
@@ -320,6 +342,8 @@ def test_dask_worker_raising_then_resume_with_the_same_command(
     assert main([*cmd, "--scheduler", cluster.scheduler_address]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert (doc["cases"], doc["done"], doc["ran"]) == (12, 12, 4)  # only the lost task's cases
+    # bit for bit: the same code (run_task) on the same machine; the other processes run the same
+    # interpreter and libraries, and each row is a deterministic function of its case
     assert sw.ResultStore(tmp_path / "out", small).rows() == reference_rows
 
 
