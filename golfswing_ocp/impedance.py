@@ -236,7 +236,7 @@ def _kalman_bandwidth(A: np.ndarray, C: np.ndarray, M: np.ndarray, Ts: float) ->
 
 def _bandwidth_hz(sys: control.LTI, dt: float) -> float:
     w = np.logspace(-1, math.log10(0.999 * math.pi / dt), 2000)
-    mag = np.abs(np.asarray(sys.frequency_response(w).complex).ravel())
+    mag = np.ravel(sys.frequency_response(w).magnitude)  # not .complex: python-control < 0.10.2 lacks it
     below = np.flatnonzero(mag < mag[0] / math.sqrt(2))
     return float(w[below[0]] / (2 * math.pi)) if below.size else float("inf")
 
@@ -324,7 +324,8 @@ def _margins(L: control.LTI, dt: float) -> tuple[float, float, float]:
     (below it a type-2 loop sits at -180 deg, which is no margin to speak of).
     """
     w = np.logspace(-1, math.log10(0.999 * math.pi / dt), 3000)
-    resp = np.asarray(L.frequency_response(w).complex).ravel()
+    fr = L.frequency_response(w)  # magnitude and phase, not .complex: python-control < 0.10.2 lacks it
+    resp = np.ravel(fr.magnitude * np.exp(1j * fr.phase))
     mag, ph = np.abs(resp), np.unwrap(np.angle(resp))
     cross = np.flatnonzero((mag[:-1] >= 1) & (mag[1:] < 1))
     if cross.size == 0:

@@ -144,10 +144,11 @@ class BufferedFunction:
         self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
         self.res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
         self.shapes = [fn.size_out(i) for i in range(fn.n_out())]
+        # a memoryview, not the array: CasADi 3.6-3.7 accept only that, 3.8 both
         for i, a in enumerate(self.args):
-            self.buf.set_arg(i, a)
+            self.buf.set_arg(i, memoryview(a))
         for i, r in enumerate(self.res):
-            self.buf.set_res(i, r)
+            self.buf.set_res(i, memoryview(r))
 
     def __call__(self, *args: np.ndarray | float | None, copy: bool = True) -> list[np.ndarray]:
         """Outputs as (columns, rows) arrays, i.e. transposed: one row per mapped evaluation.

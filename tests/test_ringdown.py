@@ -21,7 +21,7 @@ from golfswing_ocp.ringdown import (
     synthetic_ringdown_log,
 )
 
-REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "ringdown"
+REAL = Path(__file__).resolve().parents[1] / "data" / "ringdown"  # shipped, MIT (its LICENSE.txt)
 
 
 @pytest.fixture(scope="module")
@@ -121,7 +121,6 @@ def test_a_swing_log_is_refused():
         identify_ringdown(parse_log(text))
 
 
-@pytest.mark.skipif(not REAL.is_dir(), reason="the real ring-down recordings are not present")
 def test_real_recording():
     """The README's rough look: mode 1 near 3.9 Hz, lightly damped; a weak mode 2 near 31 Hz."""
     settings = load_ringdown_settings()
