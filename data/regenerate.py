@@ -5,17 +5,18 @@ Run from anywhere: ``python data/regenerate.py`` (writes the logs) or
 round-off; tests/test_identify.py runs this). The true values and noise settings come from
 ``problems/identify_synthetic.toml``; each log records its true parameters in its metadata.
 
-What ``--check`` compares, and why not byte for byte: the logs come out of a 3,000-step RK4
-run and the sensor models, so their last digits depend on the machine's SIMD paths (numpy's
-AVX-512 and AVX2 kernels round differently) and on library versions. On an AVX2-only machine
-the force channels differ from the shipped ones by up to 2.9e-12 N (scale 148 N), the
+What ``--check`` compares, and why not byte for byte: the logs come out of thousands of RK4
+steps and the sensor models, so their last digits depend on the machine's SIMD paths (numpy's
+AVX-512 and AVX2 kernels round differently) and on library versions. With numpy's AVX-512
+kernels off (``NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR"``, as on an AVX2-only
+machine) the force channels differ from the shipped ones by up to 2.9e-12 N (scale 148 N), the
 ring-down ``tip_accel`` by 4.7e-13 m/s^2 (scale 15 m/s^2): about 2e-14 of each channel's scale.
 So the check parses both logs with the log reader and asks for
 
 - the same metadata keys (a key added to the generator and to the shipped logs passes) and the
   same column names, in the same order, with the same number of rows;
 - each value of a channel within ``REL_TOL`` (1e-9) times that channel's scale (its largest
-  magnitude in the shipped log): 5e4 times the round-off above. That is at least 1e5 times
+  magnitude in the shipped log): 5e4 times the round-off above. That is more than 1e6 times
   below the noise the logs state (0.2 N on TX, TY, 0.5 N on Fn, 0.05 m/s^2 on tip_accel) and
   1e4 times below one count of the angle counters, so a change of seed, noise, truth or model
   still fails;
