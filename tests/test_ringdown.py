@@ -22,7 +22,7 @@ from golfswing_ocp.ringdown import (
     synthetic_ringdown_log,
 )
 
-REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "ringdown"
+REAL = Path(__file__).resolve().parents[1] / "data" / "ringdown"  # shipped, MIT (its LICENSE.txt)
 
 
 @pytest.fixture(scope="module")
@@ -122,7 +122,6 @@ def test_a_swing_log_is_refused():
         identify_ringdown(parse_log(text))
 
 
-@pytest.mark.skipif(not REAL.is_dir(), reason="the real ring-down recordings are not present")
 def test_real_recording():
     """The README's rough look: mode 1 near 3.9 Hz, lightly damped; a weak mode 2 near 31 Hz."""
     settings = load_ringdown_settings()
@@ -140,7 +139,7 @@ def test_real_recording():
         assert 0 < fit.damping_ratios[0] < 0.01
         assert not fit.whiteness.white  # real residuals are coloured: the intervals say so
         assert np.all(fit.damping_se_hac > fit.damping_se_white)
-        np.testing.assert_array_equal(fit.damping_se, fit.damping_se_hac)
+        np.testing.assert_array_equal(fit.damping_se, fit.damping_se_hac)  # the same array, chosen
     # two recordings of the same beam agree on the frequencies to 0.1 %
     np.testing.assert_allclose(fits[0].frequencies_hz, fits[1].frequencies_hz, rtol=1e-3)
     assert fits[0].t0 > 0.6  # recording 1 is released at ~0.6 s (README)
