@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -24,17 +24,23 @@ __all__ = [
     "ERROR_FIGURE_CASES",
     "GOLFERS",
     "SAMPLING_CASES",
+    "STIFFENING_TABLE_COLUMNS",
     "SUBJECTS",
     "EmulationStudy",
+    "StiffeningStudy",
     "StrobeFrames",
     "emulate_cases",
     "fig11_observation",
     "format_emulation_table",
     "format_table",
     "head_speed_history",
+    "format_stiffening_table",
     "simulate_cases",
+    "stiffened",
+    "stiffening_study",
     "strobe_frames",
     "summary_table",
+    "tip_deflection_history",
 ]
 
 GOLFERS = ("H1", "H2", "H3")
@@ -130,10 +136,113 @@ def format_table(rows: list[dict]) -> str:
 
 def head_speed_history(swing: SwingResult) -> np.ndarray:
     """The head's speed (m/s) at every saved time of a swing, from the model's head Function."""
-    n_modes, stiffening = layout_of(swing.p)
-    model = build_model("hard", n_modes=n_modes, stiffening=stiffening)
-    v = np.array(model.head.map(swing.t.size)(swing.x.T, swing.p)[1])
+    v = np.array(_swing_model(swing).head.map(swing.t.size)(swing.x.T, swing.p)[1])
     return np.hypot(v[0], v[1])
+
+
+def tip_deflection_history(swing: SwingResult) -> np.ndarray:
+    """The shaft's tip deflection ``y(L)`` (m, SPEC's sign) at every saved time of a swing."""
+    return np.array(_swing_model(swing).head.map(swing.t.size)(swing.x.T, swing.p)[3]).ravel()
+
+
+def _swing_model(swing: SwingResult):
+    n_modes, stiffening = layout_of(swing.p)
+    return build_model("hard", n_modes=n_modes, stiffening=stiffening)
+
+
+# --------------------------------------------------------------------------------------------
+# Beyond the paper (issue 12): the paper's linear shaft against centrifugal stiffening
+# --------------------------------------------------------------------------------------------
+def stiffened(subject: Subject) -> Subject:
+    """The same subject with its club's shaft stiffened by the centrifugal tension (SPEC 1):
+    ``[shaft] geometric_stiffening = true``, everything else (modes, damping) the file's."""
+    return replace(subject, club=replace(subject.club, geometric_stiffening=True))
+
+
+#: Columns of the paper-vs-stiffened table: (row key, heading, format).
+STIFFENING_TABLE_COLUMNS = (
+    ("subject", "subject", "s"),
+    ("model", "model", "s"),
+    ("head_speed_m_s", "head m/s", ".3f"),
+    ("tip_deflection_impact_mm", "tip@impact mm", ".1f"),
+    ("peak_tip_deflection_mm", "peak |tip| mm", ".1f"),
+    ("beta_impact_deg", "beta@impact deg", ".2f"),
+    ("tip_slope_impact_deg", "slope@impact deg", ".2f"),
+    ("release_time_s", "release s", ".4f"),
+    ("impact_time_s", "impact s", ".4f"),
+    ("ball_speed_m_s", "ball m/s", ".2f"),
+)
+
+
+@dataclass(frozen=True)
+class StiffeningStudy:
+    """Each subject swung twice: the paper's shaft and the same shaft with centrifugal stiffening.
+
+    ``rows``: per subject a ``paper`` row, a ``stiffened`` row and their difference (``change``,
+    stiffened minus paper), keyed as :data:`STIFFENING_TABLE_COLUMNS`. ``curves[name][model]``:
+    ``(t, y_tip)``, the tip deflection over time (s, m). ``results[name][model]``: the swings.
+    """
+
+    rows: list[dict]
+    curves: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]]
+    results: dict[str, dict[str, SwingResult]]
+
+    @property
+    def labels(self) -> dict[str, str]:
+        """Legend text of the two models."""
+        return {"paper": "paper model (linear shaft)", "stiffened": "with centrifugal stiffening"}
+
+
+def _stiffening_row(name: str, model: str, r: SwingResult) -> dict:
+    s = r.summary()
+    return {
+        "subject": name,
+        "model": model,
+        "head_speed_m_s": s["head_speed_m_s"],
+        "tip_deflection_impact_mm": 1e3 * s["tip_deflection_impact_m"],
+        "peak_tip_deflection_mm": 1e3 * s["peak_tip_deflection_m"],
+        "beta_impact_deg": s["beta_impact_deg"],
+        "tip_slope_impact_deg": s["tip_slope_impact_deg"],
+        "release_time_s": s["release_time_s"],
+        "impact_time_s": s["impact_time_s"],
+        "ball_speed_m_s": s["ball_speed_m_s"],
+    }
+
+
+def stiffening_study(
+    names: Sequence[str] = SUBJECTS,
+    paper_results: dict[str, SwingResult] | None = None,
+    backend: str = "vm",
+) -> StiffeningStudy:
+    """Swing the named shipped subjects with the paper's shaft and with :func:`stiffened`.
+
+    ``paper_results`` (e.g. :func:`simulate_cases`'s) are reused where given. The shipped
+    subjects' clubs are the paper's (``geometric_stiffening = false``); a subject whose club is
+    already stiffened is refused, since its "paper" swing would not be the paper's.
+    """
+    rows: list[dict] = []
+    curves: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
+    results: dict[str, dict[str, SwingResult]] = {}
+    for name in names:
+        subject = load_subject(name)
+        if subject.club.geometric_stiffening:
+            raise ValueError(f"{name}: its club is already stiffened; the study needs the paper's shaft")
+        paper_run = (paper_results or {}).get(name) or simulate(subject, backend=backend)
+        runs = {"paper": paper_run, "stiffened": simulate(stiffened(subject), backend=backend)}
+        pair = [_stiffening_row(name, model, r) for model, r in runs.items()]
+        change = {
+            k: None if pair[0][k] is None or pair[1][k] is None else pair[1][k] - pair[0][k]
+            for k, _, fmt in STIFFENING_TABLE_COLUMNS if fmt != "s"
+        }  # fmt: skip
+        rows += [*pair, {"subject": name, "model": "change", **change}]
+        curves[name] = {model: (r.t, tip_deflection_history(r)) for model, r in runs.items()}
+        results[name] = runs
+    return StiffeningStudy(rows=rows, curves=curves, results=results)
+
+
+def format_stiffening_table(rows: list[dict]) -> str:
+    """The paper-vs-stiffened rows as a fixed-width text table."""
+    return _fixed_width(rows, STIFFENING_TABLE_COLUMNS)
 
 
 # --------------------------------------------------------------------------------------------
@@ -249,8 +358,12 @@ def emulate_cases(golfers: Sequence[str] = GOLFERS, robot: str = "R") -> Emulati
 
 def format_emulation_table(rows: list[dict]) -> str:
     """The emulation rows as a fixed-width text table."""
-    cells = [[format(row[key], fmt) for key, _, fmt in EMULATION_TABLE_COLUMNS] for row in rows]
-    heads = [head for _, head, _ in EMULATION_TABLE_COLUMNS]
+    return _fixed_width(rows, EMULATION_TABLE_COLUMNS)
+
+
+def _fixed_width(rows: list[dict], columns: tuple[tuple[str, str, str], ...]) -> str:
+    cells = [["-" if row[key] is None else format(row[key], fmt) for key, _, fmt in columns] for row in rows]
+    heads = [head for _, head, _ in columns]
     widths = [max(len(c) for c in col) for col in zip(heads, *cells, strict=True)]
     return "\n".join(
         "  ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)) for line in [heads, *cells]

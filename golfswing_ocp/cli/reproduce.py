@@ -14,7 +14,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "reproduce",
         help="regenerate the paper's figures and tables",
         description="Simulate R and H1-H3 and write Figs. 10-11, swing pictures and the summary table; "
-        "run the impedance-controlled robot emulating H1-H3 and write Figs. 12-14 and their error table.",
+        "swing them again with centrifugal stiffening (beyond the paper) and write the paper-vs-stiffened "
+        "table and figure; run the impedance-controlled robot emulating H1-H3 and write Figs. 12-14 and "
+        "their error table.",
     )
     p.add_argument(
         "--out", type=Path, default=Path("out"), help="output directory, created if missing (default ./out)"
@@ -32,12 +34,14 @@ def run(args: argparse.Namespace) -> int:
         emulate_cases,
         fig11_observation,
         format_emulation_table,
+        format_stiffening_table,
         format_table,
         simulate_cases,
+        stiffening_study,
         summary_table,
     )
     from ..params import load_subject
-    from ..plots import impedance, swing
+    from ..plots import impedance, shaft, swing
 
     out = output_dir(args.out)
     written: list[Path] = []
@@ -59,6 +63,18 @@ def run(args: argparse.Namespace) -> int:
     (out / "summary.json").write_text(json.dumps({"swings": rows, "fig11": observation}, indent=2))
     written += [out / "summary.txt", out / "summary.json"]
     print(text)
+
+    # beyond the paper (issue 12): the same swings with the shaft's centrifugal stiffening
+    stiff = stiffening_study(SUBJECTS, paper_results=results)
+    save(shaft.stiffening_figure(stiff), "shaft_stiffening.png")
+    stiff_text = (
+        "Paper model vs with centrifugal stiffening ([shaft] geometric_stiffening = true, all else the "
+        "file's; 'change' = stiffened - paper):\n" + format_stiffening_table(stiff.rows)
+    )
+    (out / "shaft_stiffening.txt").write_text(stiff_text + "\n")
+    (out / "shaft_stiffening.json").write_text(json.dumps({"rows": stiff.rows}, indent=2))
+    written += [out / "shaft_stiffening.txt", out / "shaft_stiffening.json"]
+    print(stiff_text + "\n")
 
     study = emulate_cases(GOLFERS)
     for g in GOLFERS:
