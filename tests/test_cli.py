@@ -68,6 +68,10 @@ def test_reproduce_writes_figures_and_tables(tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert [row["subject"] for row in summary["swings"]] == ["R", "H1", "H2", "H3"]
     assert summary["fig11"]["holds"] is True
+    assert (tmp_path / "shaft_stiffening.png").stat().st_size > 10_000  # beyond the paper (issue 12)
+    stiff = json.loads((tmp_path / "shaft_stiffening.json").read_text())["rows"]
+    assert [r["model"] for r in stiff[:3]] == ["paper", "stiffened", "change"]
+    assert [r["subject"] for r in stiff[::3]] == ["R", "H1", "H2", "H3"]
     for number, golfer in ((12, "H1"), (13, "H2"), (14, "H3")):  # the impedance-controlled robot
         assert (tmp_path / f"fig{number}_{golfer}_impedance_errors.png").stat().st_size > 10_000
     table = json.loads((tmp_path / "impedance_table.json").read_text())

@@ -78,7 +78,7 @@ def stiffening_figure(study: StiffeningStudy, path: Path | str | None = None) ->
         ax.set_ylabel("tip deflection $y(L)$ (mm)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, title="dots: impact", title_fontsize=8)
-    for ax in axes[len(names):]:
+    for ax in axes[len(names) :]:
         ax.set_visible(False)
     for ax in axes[-cols:]:
         ax.set_xlabel("time (s)")
