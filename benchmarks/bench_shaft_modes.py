@@ -71,7 +71,7 @@ def main() -> None:
         print(json.dumps(rows, indent=2))
         return
     dt = f"dt = {args.dt:g} s" if args.dt else "the subjects' dt_s"
-    print(f"swing to impact against the number of modes (shaft damping off, {dt}); d = value - value at n = 6")
+    print(f"swing to impact against the number of modes (shaft damping off, {dt}); d = change from n = 6")
     print("| subject | stiffening | n | head m/s | d head | tip@impact mm | d tip | beta@impact deg | d beta "
           "| omega_n rad/s | swing s |")  # fmt: skip
     print("|---|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|")
@@ -79,8 +79,9 @@ def main() -> None:
         warn = " (step warning)" if r["step_warnings"] else ""
         print(
             f"| {r['subject']} | {'on' if r['stiffening'] else 'off'} | {r['n_modes']} | "
-            f"{r['head_speed_m_s']:.4f} | {r['d_head_speed_m_s']:+.4f} | {r['tip_deflection_impact_mm']:.2f} | "
-            f"{r['d_tip_mm']:+.2f} | {r['beta_impact_deg']:.3f} | {r['d_beta_deg']:+.3f} | "
+            f"{r['head_speed_m_s']:.4f} | {r['d_head_speed_m_s']:+.4f} | "
+            f"{r['tip_deflection_impact_mm']:.2f} | {r['d_tip_mm']:+.2f} | "
+            f"{r['beta_impact_deg']:.3f} | {r['d_beta_deg']:+.3f} | "
             f"{r['omega_max_rad_s']:.0f} | {r['swing_s']:.2f}{warn} |"
         )
 
