@@ -165,10 +165,11 @@ def plot_command(command: str, tmp_path: Path) -> tuple[str, ...]:
         "identify": ("identify", str(SWING_LOG), "--params", "c"),
         "ringdown": ("ringdown", str(RINGDOWN_LOG)),
         "optimize": ("optimize", str(ocp_problem(tmp_path)), "--out", "results"),
+        "modes": ("modes", "club_robot"),
     }[command]
 
 
-PLOT_COMMANDS = ["simulate", "emulate", "identify", "ringdown", "optimize"]
+PLOT_COMMANDS = ["simulate", "emulate", "identify", "ringdown", "optimize", "modes"]
 
 
 BAD_PLOTS = {
@@ -317,6 +318,8 @@ WRONG_FILES = [
     (("optimize", str(PROBLEMS / "sweeps" / "demo.toml")), "this is a sweep file, not an OCP problem"),
     (("simulate", str(PROBLEMS / "ocp" / "H1_max_head_speed.toml")), "this is an OCP problem, not a subject"),
     (("simulate", str(PROBLEMS / "club_robot.toml")), "this is a club file, not a subject file"),
+    (("modes", str(REPO / "README.md")), "is not a TOML problem file"),
+    (("modes", str(PROBLEMS / "ocp" / "H1_min_effort.toml")), "an OCP problem, not a club or subject"),
     (("emulate", str(PROBLEMS / "impedance_R.toml")), "this is an impedance settings file, not a subject"),
 ]  # fmt: skip
 

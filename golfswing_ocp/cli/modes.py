@@ -88,13 +88,17 @@ def _text(t: dict[str, Any]) -> str:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from ..params import find_problem, load_club, load_subject, read_toml
+    from ..params import ProblemFileError, find_problem, kind_of, load_club, load_subject, read_toml
 
     if args.modes is not None and not 1 <= args.modes <= _MAX_MODES:
         raise InputError(f"--modes {args.modes}: must lie in 1..{_MAX_MODES}")
     path = find_problem(args.club)
     _, data = read_toml(path)
-    club = load_club(path) if "shaft" in data else load_subject(path).club
+    kind = kind_of(data)
+    if kind not in ("a club file", "a subject file"):
+        what = f"this is {kind}" if kind else "this is no problem file golfswing knows"
+        raise ProblemFileError(path, "", f"{what}, not a club or subject file")
+    club = load_club(path) if kind == "a club file" else load_subject(path).club
     if args.modes is not None:
         club = replace(club, modes=args.modes)  # only the shapes are solved: d is not read
     stem = Path(str(club.source)).stem if club.source else "club"
