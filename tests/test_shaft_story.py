@@ -183,3 +183,31 @@ def test_tapered_example_keeps_the_robot_shafts_means_and_obeys_rayleigh():
     w1 = club_modes(tapered).omega[0]
     assert w1**2 <= num / den
     assert np.sqrt(num / den) == pytest.approx(w1, rel=0.05)  # a near shape gives a near bound
+
+
+def test_codesign_of_a_tapered_shaft_is_verified_by_the_resolved_profile(tmp_path):
+    """The OCP optimises EI in the parameter vector (the profile scaled, the modes of the base
+    EI) and verifies on that vector; the club at the optimum simulated from its own file data
+    has the profile re-solved at the scaled EI(x). The two swings agree: the scaling holds
+    where the co-design uses it.
+
+    Only the paper's shaft options pass the OCP for now (two modes, no stiffening), so the
+    example's profile is taken with ``geometric_stiffening = false``.
+    """
+    from golfswing_ocp import ocp
+
+    text = (problems_dir() / "ocp" / "H1_flex_codesign.toml").read_text(encoding="utf-8")
+    path = tmp_path / "codesign.toml"
+    path.write_text(text.replace("intervals = 40", "intervals = 30"), encoding="utf-8")  # ~5 s
+    club = replace(load_club(TAPERED), geometric_stiffening=False)
+    problem = ocp.load_problem(path).with_subject(replace(load_subject("H1"), club=club))
+    result = ocp.solve(problem)  # raises OcpError if the re-simulation is off by 0.5 %
+    s = result.summary()
+    assert 1.0 < s["EI_n_m2"] < 20.0  # an interior optimum: the EI bounds do not decide it
+    alone = simulate(
+        problem.with_ei(s["EI_n_m2"]).subject, torque=result.torque_function(1),
+        wrist_torque=result.torque_function(2), dt=problem.verify_dt, t_max=result.resim.t[-1] + 0.1,
+    )  # fmt: skip
+    assert alone.head_speed == pytest.approx(result.resim.head_speed, rel=1e-8)
+    assert alone.impact_time == pytest.approx(result.resim.impact_time, rel=1e-8)
+    assert s["resim_relative_error"] < 2e-3
