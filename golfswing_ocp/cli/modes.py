@@ -8,14 +8,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..errors import InputError
+from ..params import MAX_MODES as _MAX_MODES  # params is light: no numerical library
 from ._common import add_plot, emit_json, plot_file, wrote
 
 if TYPE_CHECKING:
     from ..params import Club
-
-#: ``--modes`` accepts what a club file's ``[shaft] modes`` accepts (params.MAX_MODES, kept
-#: literal here so that ``register`` does not import the library)
-_MAX_MODES = 6
 
 
 def register(sub: argparse._SubParsersAction) -> None:
