@@ -61,8 +61,10 @@ def mode_shapes(
 
 
 def stiffening_figure(study: StiffeningStudy, path: Path | str | None = None) -> Figure:
-    """Tip deflection over time, paper model against centrifugal stiffening, one panel per subject."""
+    """Tip deflection over time, paper model against centrifugal stiffening, one panel per subject;
+    each legend entry gives that swing's head speed, tip deflection and beta at impact."""
     names = list(study.curves)
+    at_impact = {(r["subject"], r["model"]): r for r in study.rows}
     cols = 2 if len(names) > 1 else 1
     rows = math.ceil(len(names) / cols)
     fig = Figure(figsize=(5.2 * cols, 3.4 * rows + 0.4), layout="constrained")
@@ -71,7 +73,12 @@ def stiffening_figure(study: StiffeningStudy, path: Path | str | None = None) ->
         color = COLORS.get(name, "k")
         for model, style in (("paper", ":"), ("stiffened", "-")):
             t, y = study.curves[name][model]
-            ax.plot(t, 1e3 * y, style, color=color, label=f"{study.labels[model]}")
+            r = at_impact[name, model]
+            label = (
+                f"{study.labels[model]}\n{r['head_speed_m_s']:.3f} m/s, "
+                f"tip {r['tip_deflection_impact_mm']:+.1f} mm, $\\beta$ {r['beta_impact_deg']:.2f}°"
+            )
+            ax.plot(t, 1e3 * y, style, color=color, label=label)
             ax.plot(t[-1], 1e3 * y[-1], "o", color=color, ms=4, mfc="w" if model == "paper" else color)
         ax.axhline(0.0, color="0.5", lw=0.8)
         ax.set_title(name, fontsize=10)
