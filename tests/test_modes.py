@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
+from scipy.integrate import solve_ivp, trapezoid  # np.trapezoid needs numpy >= 2
 from scipy.optimize import brentq
 
 from golfswing_ocp.model import club_modes
@@ -160,8 +160,8 @@ def test_tapered_modes_are_normalised_and_orthogonal():
     rho = np.interp(x, TAPER["x"], TAPER["rho"])
     for k, s in enumerate((0.1, 0.3)):
         sel = x >= s
-        assert n0[k] == pytest.approx(np.trapezoid(rho[sel], x[sel]), rel=1e-6)
-        assert n1[k] == pytest.approx(np.trapezoid(rho[sel] * x[sel], x[sel]), rel=1e-6)
+        assert n0[k] == pytest.approx(trapezoid(rho[sel], x[sel]), rel=1e-6)
+        assert n1[k] == pytest.approx(trapezoid(rho[sel] * x[sel], x[sel]), rel=1e-6)
 
 
 def test_shortening_matrix_is_the_integral_of_slope_products():
@@ -169,5 +169,5 @@ def test_shortening_matrix_is_the_integral_of_slope_products():
     S = m.shortening(np.array([0.5]))[:, :, 0]
     x = np.linspace(0, 0.5, 40001)
     d = m.shape(x, 1)
-    assert S == pytest.approx(np.trapezoid(d[:, None, :] * d[None, :, :], x, axis=-1), rel=1e-7)
+    assert S == pytest.approx(trapezoid(d[:, None, :] * d[None, :, :], x, axis=-1), rel=1e-7)
     assert shortening_integrals(m, 0.108)["tip"] == pytest.approx(S, rel=1e-12)
