@@ -16,6 +16,7 @@ import pytest
 from golfswing_ocp import ocp
 from golfswing_ocp.cli import main
 from golfswing_ocp.model import build_model, parameter_vector
+from golfswing_ocp.ocp import blocks, solver
 from golfswing_ocp.params import ProblemFileError, load_subject, problems_dir
 from golfswing_ocp.simulate import initial_state, simulate
 
@@ -54,7 +55,7 @@ def test_locked_wrist_torque_matches_the_equations_of_motion():
     x = initial_state(subject)
     x[[0, 2, 3, 4, 6, 7]] = [2.5, 0.01, -0.002, 12.0, 0.3, -0.5]  # arm moving, shaft bent
     u = np.array([18.0, 0.7])
-    xdot, lam = (np.array(v).ravel() for v in ocp._locked_dynamics()(x, u, p))
+    xdot, lam = (np.array(v).ravel() for v in blocks.locked_dynamics()(x, u, p))
     B, h, Kq, G, Dqd, _ = (np.array(v) for v in build_model("hard").terms(x, p))
     # unknowns (theta'', lambda, q1'', q2''), beta'' = 0: B Qdd - e_beta lambda = tau - h - K q - G - D q'
     A = B.copy()
@@ -70,7 +71,7 @@ def test_unwrapped_head_angle_matches_the_simulator():
     """theta + atan2 in arm axes = the simulator's unwrapped polar angle along a whole swing."""
     subject = load_subject("H1")
     swing = simulate(subject, dt=4e-4)  # a coarse step, within the step rule (no AccuracyWarning)
-    phi = np.array(ocp._head_fn().map(swing.t.size)(swing.x.T, swing.p)[0]).ravel()
+    phi = np.array(blocks.head_fn().map(swing.t.size)(swing.x.T, swing.p)[0]).ravel()
     polar = np.unwrap(np.array(build_model("hard").head.map(swing.t.size)(swing.x.T, swing.p)[2]).ravel())
     np.testing.assert_allclose(phi, polar, atol=1e-12)
     assert phi[-1] == pytest.approx(subject.swing.ball_angle, abs=1e-9)
@@ -105,7 +106,7 @@ def test_optimum_beats_the_paper_trapezoid(h1_fast):
 def test_first_order_optimality(h1_fast):
     """KKT conditions recomputed from the NLP's functions: stationarity and multiplier signs."""
     problem, r = h1_fast
-    nlp = ocp._nlp(r.meta["structure"], problem.solver, False)
+    nlp = solver.nlp_for(r.meta["structure"], problem.solver, False)
     P = r.meta["nlp_parameters"]
     lbx, ubx, lbg, ubg = r.meta["bounds"]
     w, lam_x, lam_g = r.warm.w, r.warm.lam_x, r.warm.lam_g
@@ -192,7 +193,7 @@ def test_verification_disagreement_is_an_error(h1_fast):
     problem, r = h1_fast
     off = replace(r, head_speed=1.01 * r.head_speed, resim=None)
     with pytest.raises(ocp.OcpVerificationError, match=r"re-simulation \(dt = 0.0001 s\).*> 0.50 %"):
-        ocp._verify(problem, off, raise_on_failure=True)
+        solver._verify(problem, off, raise_on_failure=True)
     assert not off.success and off.status == "Verification_Failed"
 
 

@@ -1,0 +1,56 @@
+"""Optimal shoulder (and wrist) torques by multiple shooting with IPOPT, verified by re-simulation.
+
+Public entry points (stable; the population sweeps call them):
+
+- :func:`load_problem` reads an OCP problem file (``problems/ocp/*.toml``) into an
+  :class:`OcpProblem`; ``problem.with_subject(subject)``, ``problem.with_torque_limits(...)`` and
+  ``problem.with_ei(EI)``, ``problem.with_grid(...)`` give variants without touching the file.
+- :func:`solve` transcribes, solves and verifies a problem and returns an :class:`OcpResult`
+  (``.status``, ``.success``, ``.objective``, ``.head_speed``, ``.impact_time``,
+  ``.resim_head_speed``, ``.summary()``, ``.save(dir)``). A failed or unverified solve raises
+  :class:`OcpError` (an :class:`~golfswing_ocp.errors.InputError`) naming IPOPT's status, the
+  most violated constraints and a hint.
+- :func:`load_warm_start` reads a saved result for a primal-dual warm start.
+
+The package has one module per job, importing toward the model: :mod:`.problem` (the problem
+file's schema and reader), :mod:`.blocks` (graph pieces from model.py), :mod:`.compiled` (those
+pieces compiled to C once, cached on disk), :mod:`.transcription` (layout, NLP expressions, each
+constraint with its bounds), :mod:`.result` (output, warm start), :mod:`.solver` (build, cache,
+IPOPT call, diagnostics, verification) and :mod:`.codesign` (EI studies).
+"""
+
+from ..errors import InputError
+from .codesign import FlexStudy, codesign_ei, ei_sweep, flex_study
+from .problem import (
+    MAX_RK4_STEPS,
+    InputBounds,
+    Objective,
+    OcpError,
+    OcpProblem,
+    OcpVerificationError,
+    SolverOptions,
+    load_problem,
+)
+from .result import OcpResult, WarmStart, load_warm_start, torque_costs
+from .solver import solve
+
+__all__ = [
+    "MAX_RK4_STEPS",
+    "FlexStudy",
+    "InputBounds",
+    "InputError",
+    "Objective",
+    "OcpError",
+    "OcpProblem",
+    "OcpResult",
+    "OcpVerificationError",
+    "SolverOptions",
+    "WarmStart",
+    "codesign_ei",
+    "ei_sweep",
+    "flex_study",
+    "load_problem",
+    "load_warm_start",
+    "solve",
+    "torque_costs",
+]

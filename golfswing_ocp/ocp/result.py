@@ -1,0 +1,199 @@
+"""The result of a solve: :class:`OcpResult` (summary, CSV/JSON output) and its warm start."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..model import STATE_NAMES
+from ..simulate import SwingResult
+from .blocks import head_fn
+
+__all__ = ["OcpResult", "WarmStart", "load_warm_start", "torque_costs"]
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """A previous solution: primal ``w``, bound multipliers ``lam_x``, constraint multipliers ``lam_g``."""
+
+    structure: dict
+    w: np.ndarray
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+    source: Path | None = None
+
+
+@dataclass
+class OcpResult:
+    """A solved (or failed) OCP. Angles in radians, SI units; node arrays have one row per node."""
+
+    problem: str
+    subject: str
+    status: str
+    success: bool
+    iterations: int
+    solve_time: float
+    setup_time: float
+    objective: float
+    objective_kind: str
+    head_speed: float
+    impact_time: float
+    release_time: float
+    effort: float
+    torque_change: float
+    EI: float
+    t: np.ndarray
+    x: np.ndarray
+    tau1: np.ndarray
+    tau2: np.ndarray | None
+    parameterisation: str
+    trapezoid_head_speed: float
+    required_head_speed: float | None
+    violations: list[tuple[str, float]]
+    warm: WarmStart
+    resim: SwingResult | None = None
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def resim_head_speed(self) -> float | None:
+        return None if self.resim is None else self.resim.head_speed
+
+    @property
+    def resim_error(self) -> float | None:
+        """Relative difference of the re-simulated head speed from the OCP's prediction."""
+        return None if self.resim is None else abs(self.resim.head_speed / self.head_speed - 1)
+
+    def torque_function(self, which: int = 1):
+        """The optimal torque (1: shoulder, 2: wrist) as a vectorised function of time."""
+        values = self.tau1 if which == 1 else self.tau2
+        if values is None:
+            return None
+        return _torque_callable(self.t, values, self.parameterisation)
+
+    def summary(self) -> dict:
+        """JSON-ready numbers of the solution and of its verification."""
+        r = self.resim
+        return {
+            "problem": self.problem,
+            "subject": self.subject,
+            "status": self.status,
+            "success": self.success,
+            "objective": self.objective,
+            "objective_kind": self.objective_kind,
+            "head_speed_m_s": self.head_speed,
+            "impact_time_s": self.impact_time,
+            "release_time_s": self.release_time,
+            "resim_head_speed_m_s": None if r is None else r.head_speed,
+            "resim_impact_time_s": None if r is None else r.impact_time,
+            "resim_release_time_s": None if r is None else r.release_time,
+            "resim_relative_error": self.resim_error,
+            "trapezoid_head_speed_m_s": self.trapezoid_head_speed,
+            "required_head_speed_m_s": self.required_head_speed,
+            "effort_n2_m2_s": self.effort,
+            "torque_change_n2_m2_per_s": self.torque_change,
+            "peak_torque_n_m": float(np.max(np.abs(self.tau1))),
+            "EI_n_m2": self.EI,
+            "iterations": self.iterations,
+            "solve_time_s": self.solve_time,
+            "setup_time_s": self.setup_time,
+            "intervals": [int(self.warm.structure["n1"]), int(self.warm.structure["n2"])],
+            "most_violated": [{"constraint": n, "violation": v} for n, v in self.violations[:5]],
+        }
+
+    def save(self, out_dir: str | Path) -> tuple[Path, Path]:
+        """Write ``<problem>.csv`` (node trajectories) and ``<problem>.json`` (summary + warm start)."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        csv_path, json_path = out / f"{self.problem}.csv", out / f"{self.problem}.json"
+        phi, v2, _ = (np.array(v).ravel() for v in head_fn().map(self.t.size)(self.x.T, self.meta["p"]))
+        speed = np.sqrt(v2)
+        with csv_path.open("w", newline="", encoding="utf-8") as fh:
+            wr = csv.writer(fh)
+            wr.writerow(["t", *STATE_NAMES, "tau1", "tau2", "head_polar_angle", "head_speed"])
+            for k in range(self.t.size):
+                wr.writerow([repr(float(v)) for v in (self.t[k], *self.x[k], _node_value(self.tau1, k),
+                             _node_value(self.tau2, k), phi[k], speed[k])])  # fmt: skip
+        doc = self.summary() | {
+            "format": "golfswing-ocp/1",
+            "parameterisation": self.parameterisation,
+            "warm_start": {
+                "structure": self.warm.structure,
+                "w": self.warm.w.tolist(),
+                "lam_x": self.warm.lam_x.tolist(),
+                "lam_g": self.warm.lam_g.tolist(),
+            },
+        }
+        json_path.write_text(json.dumps(doc, indent=1), encoding="utf-8")
+        return csv_path, json_path
+
+
+def _node_value(values: np.ndarray | None, k: int) -> float:
+    """Torque at node k (piecewise constant: the interval starting there; the last holds)."""
+    if values is None:
+        return 0.0
+    return float(values[min(k, values.size - 1)])
+
+
+def _torque_callable(t_nodes: np.ndarray, values: np.ndarray, parameterisation: str):
+    if parameterisation == "piecewise_linear":
+        return lambda t: np.interp(t, t_nodes, values)
+
+    def pwc(t):
+        k = np.clip(np.searchsorted(t_nodes, t, side="right") - 1, 0, values.size - 1)
+        return values[k]
+
+    return pwc
+
+
+def load_warm_start(path: str | Path) -> WarmStart:
+    """Read the warm-start block of a result JSON written by :meth:`OcpResult.save`."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(f"{path}: cannot read a saved OCP result: {exc}") from exc
+    block = doc.get("warm_start") if isinstance(doc, dict) else None
+    if not isinstance(block, dict) or not {"structure", "w", "lam_x", "lam_g"} <= block.keys():
+        raise InputError(
+            f"{path}: not a saved OCP result (no 'warm_start' block with structure, w, lam_x, lam_g)"
+        )
+    if not isinstance(block["structure"], dict):
+        raise InputError(f"{path}: warm_start.structure must be an object, got {block['structure']!r}")
+    arrays = {key: _finite_list(block[key], path, f"warm_start.{key}") for key in ("w", "lam_x", "lam_g")}
+    return WarmStart(block["structure"], arrays["w"], arrays["lam_x"], arrays["lam_g"], path)
+
+
+def _finite_list(values: Any, path: Path, key: str) -> np.ndarray:
+    """A JSON list of finite numbers as an array; anything else names the file, key and entry."""
+    if not isinstance(values, list):
+        raise InputError(f"{path}: {key} must be a list of finite numbers, got {type(values).__name__}")
+    out = np.empty(len(values))
+    for i, v in enumerate(values):
+        number = not isinstance(v, bool) and isinstance(v, int | float)
+        out[i] = float(v) if number and abs(v) <= sys.float_info.max else math.nan  # ints beyond a double too
+        if not math.isfinite(out[i]):
+            raise InputError(f"{path}: {key}[{i}] must be a finite number, got {v!r}")
+    return out
+
+
+
+
+def torque_costs(t: np.ndarray, tau: np.ndarray) -> tuple[float, float]:
+    """``(int tau^2 dt, int (dtau/dt)^2 dt)`` of a sampled torque (trapezoid rule, finite differences).
+
+    The objectives of ``min_effort`` and ``min_torque_change``, for comparing any torque (e.g. the
+    paper's trapezoid sampled finely) with an optimum's ``effort`` and ``torque_change``.
+    """
+    t, tau = np.asarray(t, dtype=float), np.asarray(tau, dtype=float)
+    dt = np.diff(t)
+    effort = float(np.sum(0.5 * (tau[1:] ** 2 + tau[:-1] ** 2) * dt))
+    change = float(np.sum(np.diff(tau) ** 2 / dt))
+    return effort, change

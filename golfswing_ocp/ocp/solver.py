@@ -1,0 +1,426 @@
+"""Solving: build (and cache) the IPOPT solver of a structure, solve, diagnose failures, verify.
+
+The stopper: a two-phase problem with a free switch time
+---------------------------------------------------------
+The swing starts on the stopper (SPEC 3). Phase 1 holds the wrist locked (``beta = beta_s``,
+``beta' = 0``); the stopper's constraint torque ``lambda`` is solved from the model's own forward
+dynamics (``f`` is affine in the wrist torque, so ``lambda`` makes ``beta'' = 0`` exactly) and
+must stay ``<= 0`` (the stopper can only push). Phase 1 ends at the release, a free time where
+``lambda = 0``; phase 2 is the free wrist (``beta <= beta_s``) integrated with ``model.step``, up
+to impact. Both phases are smooth and exact: there is no residual contact torque at all (the
+smoothed law leaves one), and the stiff contact mode (``sqrt(k_s / I_club)`` ~ 490 rad/s) is
+gone, so RK4 steps of a few milliseconds stay accurate. The smoothed law at widths that keep the
+residual below 1 % of the peak stopper torque (~0.04 N m here) needs sub-millisecond steps:
+with 2 ms steps it misses H1's paper head speed by 9 %. The price is a fixed mode sequence
+(locked, then free, one release); the hard-law re-simulation checks it for every solution.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, replace
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..errors import InputError
+from ..model import NX, parameter_vector, set_parameters
+from ..simulate import NoImpactError, SwingResult, initial_state, simulate
+from .blocks import Pieces, mx_pieces
+from .problem import Objective, OcpError, OcpProblem, OcpVerificationError, SolverOptions, grid_too_big
+from .result import OcpResult, WarmStart
+from .transcription import Constraints, Layout, Structure, bound_values, transcribe
+
+__all__ = ["build_nlp", "failure_message", "nlp_for", "solve"]
+
+
+@dataclass
+class Nlp:
+    """An IPOPT solver of one structure, with the functions that evaluate its parts."""
+
+    solver: ca.Function
+    f_fn: ca.Function
+    g_fn: ca.Function
+    parts_fn: ca.Function
+    constraints: Constraints
+    x_names: list[str]
+    setup_time: float
+    compiled: bool
+
+    @property
+    def g_names(self) -> list[str]:
+        return self.constraints.names
+
+
+def _ipopt_options(opts: SolverOptions, warm: bool) -> dict[str, Any]:
+    ipopt = {"print_level": opts.print_level, "sb": "yes", "max_iter": opts.max_iter,
+             "tol": opts.tol, "hessian_approximation": opts.hessian,
+             "mu_strategy": "adaptive"}  # fmt: skip
+    if warm:
+        ipopt |= {"warm_start_init_point": "yes", "mu_init": 1e-6,
+                  "warm_start_bound_push": 1e-9, "warm_start_bound_frac": 1e-9,
+                  "warm_start_slack_bound_push": 1e-9, "warm_start_slack_bound_frac": 1e-9,
+                  "warm_start_mult_bound_push": 1e-9}  # fmt: skip
+    return ipopt
+
+
+def build_nlp(s: Structure, opts: SolverOptions, warm: bool, pieces: Pieces,
+              block_order: tuple[int, ...] | None = None) -> Nlp:  # fmt: skip
+    """The IPOPT solver of structure ``s``.
+
+    ``block_order`` permutes the constraint blocks (each keeps its bounds and labels); the
+    problem is the same in any order, which the tests check.
+    """
+    t0 = time.perf_counter()
+    tr = transcribe(s, pieces)
+    c = tr.constraints if block_order is None else tr.constraints.reordered(block_order)
+    g = c.g
+    solver = ca.nlpsol("golf_ocp", "ipopt", {"x": tr.w, "p": tr.P, "f": tr.J, "g": g},
+                       {"ipopt": _ipopt_options(opts, warm), "print_time": False,
+                        "record_time": True})  # fmt: skip
+    f_fn = ca.Function("ocp_f", [tr.w, tr.P], [tr.J])
+    g_fn = ca.Function("ocp_g", [tr.w, tr.P], [g])
+    parts = ca.Function("ocp_parts", [tr.w, tr.P], list(tr.parts))
+    return Nlp(solver, f_fn, g_fn, parts, c, tr.x_names, time.perf_counter() - t0, pieces.compiled)
+
+
+#: built solvers kept per process: a population sweep meets a few structures (release nodes)
+NLP_CACHE_SIZE = 8
+_NLP_CACHE: OrderedDict[tuple, Nlp] = OrderedDict()
+
+
+def nlp_for(s: Structure, opts: SolverOptions, warm: bool) -> Nlp:
+    """The cached solver of (structure, solver options, warm flag, pieces); least recently used dropped."""
+    pieces = mx_pieces(s.substeps)
+    key = (s, opts, warm, pieces.compiled)
+    nlp = _NLP_CACHE.pop(key, None)
+    if nlp is None:
+        nlp = build_nlp(s, opts, warm, pieces)
+    _NLP_CACHE[key] = nlp
+    while len(_NLP_CACHE) > NLP_CACHE_SIZE:
+        _NLP_CACHE.popitem(last=False)
+    return nlp
+
+
+def _required_speed(problem: OcpProblem, guess: SwingResult, p: np.ndarray) -> float | None:
+    """The head-speed requirement in m/s; 'paper_swing' is the subject's own trapezoid swing."""
+    v_req = problem.objective.required_head_speed
+    if v_req != "paper_swing":
+        return v_req
+    if problem.subject.torque.peak <= problem.torque.max_torque:
+        return guess.head_speed  # the guess is the paper swing itself
+    return simulate(problem.subject, p=p, dt=problem.verify_dt).head_speed
+
+
+def _guess_swing(problem: OcpProblem, p: np.ndarray) -> SwingResult:
+    """The initial guess: the subject's trapezoid, its peak clipped to the torque bound."""
+    s = problem.subject
+    peak = min(s.torque.peak, problem.torque.max_torque)
+    try:
+        return simulate(s, torque=s.torque.scaled(peak), p=p, dt=problem.verify_dt)
+    except NoImpactError as exc:
+        raise OcpError(f"{problem.name}: the initial-guess trapezoid swing fails: {exc}") from exc
+
+
+def _structure(problem: OcpProblem, guess: SwingResult, warm: WarmStart | None) -> Structure:
+    n = problem.intervals
+    if warm is not None:
+        n1 = int(warm.structure.get("n1", -1))
+    else:
+        release = guess.release_time if guess.release_time is not None else guess.impact_time / 2
+        n1 = round(n * release / guess.impact_time)
+    n1 = min(max(n1, 2), n - 2)
+    s = Structure(
+        n1=n1, n2=n - n1, substeps=problem.substeps,
+        piecewise_linear=problem.parameterisation == "piecewise_linear",
+        wrist=problem.wrist_torque is not None,
+        start0=(problem.torque.start_at_zero,
+                problem.wrist_torque.start_at_zero if problem.wrist_torque else False),
+        design_ei=problem.ei_bounds is not None,
+    )  # fmt: skip
+    if warm is not None and warm.structure != s.key():
+        raise InputError(
+            f"{warm.source}: the warm start does not fit this problem: saved structure "
+            f"{warm.structure}, needed {s.key()} (same intervals, substeps, inputs and design)"
+        )
+    return s
+
+
+def _initial_guess(s: Structure, lay: Layout, guess: SwingResult, problem: OcpProblem) -> np.ndarray:
+    t_rel = guess.release_time if guess.release_time is not None else guess.impact_time / 2
+    T1 = min(max(t_rel, 0.05 * guess.impact_time), 0.95 * guess.impact_time)
+    T2 = guess.impact_time - T1
+    t_nodes = _node_times(s, T1, T2)
+    w = np.zeros(lay.size)
+    w[0], w[1] = T1, T2
+    if s.design_ei:
+        w[2] = problem.subject.club.EI
+    X = np.column_stack([np.interp(t_nodes, guess.t, guess.x[:, i]) for i in range(NX)])
+    X[: s.n1 + 1, 1] = problem.subject.wrist.beta_s
+    X[: s.n1 + 1, 5] = 0.0
+    w[lay.i_x : lay.i_u1] = X.ravel()
+    t_u = t_nodes if s.piecewise_linear else 0.5 * (t_nodes[:-1] + t_nodes[1:])
+    peak = min(problem.subject.torque.peak, problem.torque.max_torque)
+    w[lay.i_u1 : lay.i_u2] = problem.subject.torque.scaled(peak)(t_u)
+    return w
+
+
+def _node_times(s: Structure, T1: float, T2: float) -> np.ndarray:
+    return np.concatenate([T1 * np.arange(s.n1 + 1) / s.n1, T1 + T2 * np.arange(1, s.n2 + 1) / s.n2])
+
+
+def _variable_bounds(s: Structure, lay: Layout, problem: OcpProblem) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds (lbx, ubx) of the decision vector (the constraint bounds travel with their rows)."""
+    sub = problem.subject
+    inf = np.inf
+    lbx, ubx = np.full(lay.size, -inf), np.full(lay.size, inf)
+    lbx[:2], ubx[:2] = 0.0, problem.t_max
+    if s.design_ei:
+        lbx[2], ubx[2] = problem.ei_bounds
+    X_lb = np.full((s.n + 1, NX), -inf)
+    X_ub = np.full((s.n + 1, NX), inf)
+    X_lb[:, 1] = sub.wrist.beta_min
+    X_ub[:, 1] = sub.wrist.beta_s
+    X_lb[: s.n1 + 1, 1] = X_ub[: s.n1 + 1, 1] = sub.wrist.beta_s
+    X_lb[: s.n1 + 1, 5] = X_ub[: s.n1 + 1, 5] = 0.0
+    X_lb[0] = X_ub[0] = initial_state(sub)
+    lbx[lay.i_x : lay.i_u1], ubx[lay.i_x : lay.i_u1] = X_lb.ravel(), X_ub.ravel()
+    for i0, b in ((lay.i_u1, problem.torque), (lay.i_u2, problem.wrist_torque)):
+        if b is None:
+            continue
+        lbx[i0 : i0 + s.n_u], ubx[i0 : i0 + s.n_u] = -b.max_torque, b.max_torque
+        if b.start_at_zero and s.piecewise_linear:
+            lbx[i0] = ubx[i0] = 0.0
+    return lbx, ubx
+
+
+def _nlp_parameters(problem: OcpProblem, p: np.ndarray) -> np.ndarray:
+    o = problem.objective
+    rate2 = problem.wrist_torque.max_rate if problem.wrist_torque else 0.0
+    return np.concatenate([p, [problem.torque.max_rate, rate2, o.w_speed, o.w_effort, o.w_change]])
+
+
+def _violations(
+    names: list[str], values: np.ndarray, lb: np.ndarray, ub: np.ndarray
+) -> list[tuple[str, float]]:
+    v = np.maximum(lb - values, 0) + np.maximum(values - ub, 0)
+    order = np.argsort(-v)
+    return [(names[i], float(v[i])) for i in order[:10] if v[i] > 0]
+
+
+def solve(
+    problem: OcpProblem,
+    warm_start: WarmStart | None = None,
+    *,
+    verify: bool = True,
+    raise_on_failure: bool = True,
+) -> OcpResult:
+    """Transcribe, solve with IPOPT and verify ``problem``.
+
+    Parameters
+    ----------
+    problem : the OCP (see :func:`load_problem`).
+    warm_start : a previous solution of a problem of the same structure (primal and dual).
+    verify : re-simulate the optimal torque with the hard-law simulator (``problem.verify_dt``).
+    raise_on_failure : raise :class:`OcpError` when IPOPT fails or the verification disagrees
+        by more than ``problem.verify_tolerance``, or, before the main solve, when the required
+        head speed exceeds the maximum-head-speed optimum; otherwise return the result with
+        ``success = False``.
+
+    Raises
+    ------
+    OcpError : IPOPT did not converge (status, most violated constraints, a hint).
+    OcpVerificationError : the re-simulated head speed misses the OCP's by more than the tolerance.
+    """
+    too_big = grid_too_big(problem.intervals, problem.substeps, problem.max_rk4_steps)
+    if too_big is not None:  # a variant made in code (with_grid) is checked as a file is
+        raise InputError(f"{problem.name}: {too_big}")
+    p = parameter_vector(problem.subject)
+    guess = _guess_swing(problem, p)
+    v_req = _required_speed(problem, guess, p)
+    s = _structure(problem, guess, warm_start)
+    # a required speed above the fastest swing is an error in seconds, not after max_iter iterations
+    fastest = _check_reachable(problem, v_req, guess) if raise_on_failure else None
+    lay = Layout(s)
+    nlp = nlp_for(s, problem.solver, warm_start is not None)
+    lbx, ubx = _variable_bounds(s, lay, problem)
+    lbg, ubg = nlp.constraints.bounds(bound_values(problem, v_req))
+    P = _nlp_parameters(problem, p)
+    args: dict[str, Any] = {"p": P, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
+    if warm_start is not None:
+        if warm_start.w.size != lay.size or warm_start.lam_g.size != lbg.size:
+            raise InputError(
+                f"{warm_start.source}: warm-start vectors have the wrong length for this problem"
+            )
+        args |= {"x0": warm_start.w, "lam_x0": warm_start.lam_x, "lam_g0": warm_start.lam_g}
+    else:
+        args["x0"] = _initial_guess(s, lay, guess, problem)
+    sol = nlp.solver(**args)
+    stats = nlp.solver.stats()
+    result = _assemble(problem, s, lay, nlp, sol, stats, P, p, lbx, ubx, lbg, ubg, guess, v_req)
+    if not result.success:
+        if raise_on_failure:
+            raise OcpError(failure_message(result, _speed_diagnosis(problem, v_req, fastest)), result)
+        return result
+    if verify:
+        _verify(problem, result, raise_on_failure)
+    return result
+
+
+def _assemble(problem, s, lay, nlp, sol, stats, P, p, lbx, ubx, lbg, ubg, guess, v_req) -> OcpResult:
+    w = np.array(sol["x"]).ravel()
+    v, effort, change = (float(a) for a in nlp.parts_fn(w, P))
+    g = np.array(nlp.g_fn(w, P)).ravel()
+    viol = sorted(_violations(nlp.g_names, g, lbg, ubg) + _violations(nlp.x_names, w, lbx, ubx),
+                  key=lambda nv: -nv[1])  # fmt: skip
+    T1, T2 = float(w[0]), float(w[1])
+    EI = float(w[2]) if s.design_ei else problem.subject.club.EI
+    p_used = set_parameters(p, EI=EI)
+    return OcpResult(
+        problem=problem.name,
+        subject=problem.subject.name,
+        status=str(stats["return_status"]),
+        success=bool(stats["success"]),
+        iterations=int(stats["iter_count"]),
+        solve_time=float(stats["t_wall_total"]),
+        setup_time=nlp.setup_time,
+        objective=float(sol["f"]),
+        objective_kind=problem.objective.kind,
+        head_speed=v,
+        impact_time=T1 + T2,
+        release_time=T1,
+        effort=effort,
+        torque_change=change,
+        EI=EI,
+        t=_node_times(s, T1, T2),
+        x=w[lay.i_x : lay.i_u1].reshape(s.n + 1, NX),
+        tau1=w[lay.i_u1 : lay.i_u2].copy(),
+        tau2=w[lay.i_u2 : lay.size].copy() if s.wrist else None,
+        parameterisation=problem.parameterisation,
+        trapezoid_head_speed=guess.head_speed,
+        required_head_speed=v_req,
+        violations=viol,
+        warm=WarmStart(s.key(), w, np.array(sol["lam_x"]).ravel(), np.array(sol["lam_g"]).ravel()),
+        meta={"p": p_used, "structure": s, "nlp_parameters": P, "bounds": (lbx, ubx, lbg, ubg)},
+    )
+
+
+_HINTS = {
+    "required head speed": "no admissible torque reaches the required head speed: lower "
+    "objective.required_head_speed_m_s or raise torque.max_n_m / max_rate_n_m_s",
+    "terminal head angle": "the head cannot reach the ball within the horizon: raise "
+    "horizon.t_max_s or the torque bounds",
+    "horizon": "the impact time is pinned at a horizon bound: widen horizon.t_min_s / t_max_s",
+    "release": "the stopper never lets go under these bounds: check the torque bounds and the horizon",
+    "torque rate": "the torque-rate bound is too tight for the other constraints: raise max_rate_n_m_s",
+}
+
+
+def _fastest_swing(problem: OcpProblem) -> OcpResult:
+    """The maximum-head-speed optimum of the same subject, bounds and grid (not verified).
+
+    IPOPT rarely proves infeasibility cleanly; the maximum head speed under the same bounds (an
+    unconstrained solve, ~25 iterations for H1) says directly whether a requirement can be met.
+    """
+    # at least the default iteration budget, whatever the problem's own solve has
+    budget = max(problem.solver.max_iter, SolverOptions().max_iter)
+    fastest = replace(
+        problem,
+        objective=Objective("max_head_speed", 1.0, 0.0, 0.0, None),
+        solver=replace(problem.solver, max_iter=budget),
+    )
+    return solve(fastest, verify=False, raise_on_failure=False)
+
+
+_SPEED_REMEDY = "lower objective.required_head_speed_m_s or raise torque.max_n_m / max_rate_n_m_s"
+
+
+def _unreachable(v_req: float, best: OcpResult, how: str = "") -> str:
+    return (
+        f"the required head speed {v_req:.4g} m/s is unreachable: the fastest admissible swing "
+        f"under these bounds{how} reaches {best.head_speed:.4g} m/s"
+    )
+
+
+def _check_reachable(problem: OcpProblem, v_req: float | None, guess: SwingResult) -> OcpResult | None:
+    """Refuse, before the main solve, a required head speed above the problem's fastest swing.
+
+    A requirement the trapezoid guess already meets needs no check. Otherwise the maximum-speed
+    optimum is solved first (seconds): an infeasible requirement would take IPOPT its whole
+    iteration budget (500 iterations, 80 s for H1) to fail. The optimum is a local one, from the
+    same start as the main solve; a requirement below it goes on to the main solve.
+
+    Returns the fastest swing when it was solved (for the diagnosis of a later failure).
+    """
+    if v_req is None or v_req <= guess.head_speed:
+        return None
+    best = _fastest_swing(problem)
+    if best.success and best.head_speed < v_req:
+        how = f" (the maximum-head-speed optimum, solved first in {best.iterations} IPOPT iterations)"
+        raise OcpError(
+            f"{problem.name} ({problem.subject.name}): {_unreachable(v_req, best, how)}. "
+            f"Hint: {_SPEED_REMEDY}.",
+            best,
+        )
+    return best
+
+
+def _speed_diagnosis(problem: OcpProblem, v_req: float | None, best: OcpResult | None = None) -> str | None:
+    """When a required head speed may be the culprit, compare it with the reachable maximum."""
+    if v_req is None:
+        return None
+    best = _fastest_swing(problem) if best is None else best
+    if best.success and best.head_speed < v_req:
+        return f"{_unreachable(v_req, best)}; {_SPEED_REMEDY}"
+    return None
+
+
+def failure_message(r: OcpResult, diagnosis: str | None = None) -> str:
+    worst = r.violations[:5]
+    listed = "; ".join(f"{n} (by {v:.3g})" for n, v in worst) or "none above zero"
+    hint = diagnosis or next((h for key, h in _HINTS.items() for n, _ in worst if n.startswith(key)), None)
+    if hint is None:
+        hint = (
+            "raise solver.max_iter, or start from a nearby solution with --warm-start"
+            if "Maximum" in r.status
+            else "check the bounds for a contradiction; try more intervals"
+        )
+    return (f"{r.problem} ({r.subject}): IPOPT returned {r.status} after {r.iterations} iterations; "
+            f"most violated constraints: {listed}. Hint: {hint}.")  # fmt: skip
+
+
+def _verify(problem: OcpProblem, result: OcpResult, raise_on_failure: bool) -> None:
+    """Re-simulate with the hard contact law at ``verify_dt`` and compare head speeds."""
+    t_max = max(problem.subject.swing.t_max, 1.5 * result.impact_time)
+    try:
+        result.resim = simulate(
+            problem.with_ei(result.EI).subject,  # its club's modes are the optimised shaft's
+            torque=result.torque_function(1),
+            wrist_torque=result.torque_function(2),
+            p=result.meta["p"],
+            dt=problem.verify_dt,
+            t_max=t_max,
+        )
+    except NoImpactError as exc:
+        result.success = False
+        result.status = "Verification_Failed"
+        if raise_on_failure:
+            raise OcpVerificationError(f"{problem.name}: the re-simulated swing misses the ball: {exc}",
+                                       result) from exc  # fmt: skip
+        return
+    err = result.resim_error
+    if err > problem.verify_tolerance:
+        result.success = False
+        result.status = "Verification_Failed"
+        if raise_on_failure:
+            raise OcpVerificationError(
+                f"{problem.name}: the hard-law re-simulation (dt = {problem.verify_dt} s) gives "
+                f"{result.resim.head_speed:.4f} m/s, the OCP predicted {result.head_speed:.4f} m/s "
+                f"({100 * err:.2f} % > {100 * problem.verify_tolerance:.2f} %). Hint: raise "
+                "grid.substeps or grid.intervals.",
+                result,
+            )
+
+
