@@ -1,7 +1,10 @@
-"""Compile casadi.Functions to C shared libraries with -O3, cached by the source's hash.
+"""Compile casadi.Functions to C shared libraries, cached on disk.
 
-The generated C is hashed together with the compiler command; a library with that hash is
-reused, so a Function is compiled once per machine. The cache lives in
+:func:`compile_function` hashes the generated C together with the compiler command; a library
+with that hash is reused, so a Function is compiled once per machine. :func:`compile_library`
+puts several Functions (e.g. one and its derivatives) in one library under a cheap key given
+by the caller (no C is generated to look a library up): the functions' structure, the casadi
+version, :func:`source_hash` of this package and the compiler command. The cache lives in
 ``$GOLFSWING_CACHE`` or ``~/.cache/golfswing_ocp``.
 """
 
@@ -12,11 +15,14 @@ import os
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Sequence
+from functools import lru_cache
 from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["CompilerMissing", "cache_dir", "compile_function", "find_compiler"]
+__all__ = ["CompilerMissing", "cache_dir", "compile_function", "compile_library", "finish_library",
+           "find_compiler", "library_path", "source_hash"]
 
 CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared")
 
@@ -67,3 +73,61 @@ def compile_function(fn: ca.Function, *, extra_flags: tuple[str, ...] = ()) -> c
                 raise RuntimeError(f"compiling {name} failed:\n{res.stderr[-2000:]}")
             os.replace(out, lib)  # atomic: concurrent builders never see a half-written library
     return ca.external(name, str(lib))
+
+
+@lru_cache(maxsize=1)
+def source_hash() -> str:
+    """A hash of this package's Python source: any change to the model rebuilds cached libraries."""
+    h = hashlib.sha256()
+    root = Path(__file__).resolve().parent
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def library_path(name: str, key: Sequence[str], flags: Sequence[str]) -> Path:
+    """Where :func:`compile_library` keeps ``name`` for this key, casadi version, source and flags."""
+    cc = find_compiler() or "none"
+    parts = (*key, ca.__version__, source_hash(), cc, *flags)
+    digest = hashlib.sha256("\0".join(parts).encode()).hexdigest()[:16]
+    return cache_dir() / f"{name}_{digest}.so"
+
+
+def compile_library(
+    name: str, fns: Sequence[ca.Function], key: Sequence[str], flags: Sequence[str]
+) -> tuple[Path, subprocess.Popen | None]:
+    """Start building the library ``name`` holding ``fns`` unless the cache has it.
+
+    Returns ``(path, process)``: ``process`` is None on a cache hit, else the running compiler,
+    which :func:`finish_library` waits for (several libraries then compile in parallel).
+    """
+    cc = find_compiler()
+    if cc is None:
+        raise CompilerMissing("no C compiler found (set $CC or install gcc)")
+    lib = library_path(name, key, flags)
+    if lib.exists():
+        return lib, None
+    tmp = Path(tempfile.mkdtemp(dir=cache_dir()))
+    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+    for fn in fns:
+        cg.add(fn)
+    cg.generate(str(tmp) + os.sep)
+    out = tmp / lib.name
+    cmd = [cc, *flags, "-fPIC", "-shared", str(tmp / f"{name}.c"), "-o", str(out), "-lm"]
+    return lib, subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def finish_library(lib: Path, proc: subprocess.Popen | None) -> Path:
+    """Wait for a build started by :func:`compile_library` and move the library into the cache."""
+    if proc is None:
+        return lib
+    _, err = proc.communicate()
+    src = Path(proc.args[-4])
+    try:
+        if proc.returncode != 0:
+            raise RuntimeError(f"compiling {lib.name} failed:\n{err[-2000:]}")
+        os.replace(src.parent / lib.name, lib)  # atomic: concurrent builders never see a half-written library
+    finally:
+        shutil.rmtree(src.parent, ignore_errors=True)
+    return lib

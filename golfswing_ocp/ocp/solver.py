@@ -28,7 +28,8 @@ import numpy as np
 from ..errors import InputError
 from ..model import NX, parameter_vector, set_parameters
 from ..simulate import NoImpactError, SwingResult, initial_state, simulate
-from .blocks import Pieces, mx_pieces
+from .blocks import Pieces
+from .compiled import pieces_for
 from .problem import Objective, OcpError, OcpProblem, OcpVerificationError, SolverOptions, grid_too_big
 from .result import OcpResult, WarmStart
 from .transcription import Constraints, Layout, Structure, bound_values, transcribe
@@ -93,7 +94,7 @@ _NLP_CACHE: OrderedDict[tuple, Nlp] = OrderedDict()
 
 def nlp_for(s: Structure, opts: SolverOptions, warm: bool) -> Nlp:
     """The cached solver of (structure, solver options, warm flag, pieces); least recently used dropped."""
-    pieces = mx_pieces(s.substeps)
+    pieces = pieces_for(s.substeps)
     key = (s, opts, warm, pieces.compiled)
     nlp = _NLP_CACHE.pop(key, None)
     if nlp is None:

@@ -1,0 +1,98 @@
+"""The transcription's graph pieces compiled to C once per machine, with their derivatives.
+
+What is compiled does not depend on a problem's node counts, substeps, release node or subject:
+one RK4 step of the locked and of the free dynamics, the locked dynamics (for the stopper
+torque) and the head function, each with the derivatives IPOPT's exact Hessian needs. CasADi's
+``external`` finds a derivative in the library by name (``fwd1_F``, ``adj1_F``, ``fwd1_adj1_F``;
+several directions are mapped over the one-direction function), so the MX transcription maps
+and chains these compiled Functions as it would the symbolic ones. An interval of ``m``
+substeps is ``m`` calls of the compiled step (the inputs interpolated as in
+:func:`~golfswing_ocp.ocp.blocks.interval_fn`), so no substep count needs its own build.
+
+The libraries live in cbuild's cache, keyed by the functions' signatures, the casadi version, a
+hash of the package source and the compiler flags. Without a C compiler (or with
+``GOLFSWING_OCP_COMPILE=0``) the symbolic pieces are used, and a message says so.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from functools import lru_cache
+
+import casadi as ca
+
+from ..cbuild import compile_library, find_compiler, finish_library
+from ..model import NX, PARAM_NAMES
+from .blocks import Pieces, head_fn, interval_fn, locked_dynamics, mx_pieces
+
+__all__ = ["COMPILE_ENV", "FLAGS", "pieces_for"]
+
+#: set to 0 to solve with the uncompiled pieces (CasADi's virtual machine)
+COMPILE_ENV = "GOLFSWING_OCP_COMPILE"
+#: -O1: measured on R_max_head_speed, -O3 solves no faster (0.388 s both) and compiles slower
+FLAGS = ("-O1",)
+_NP = len(PARAM_NAMES)
+
+
+def _with_derivatives(fn: ca.Function) -> list[ca.Function]:
+    """``fn`` and the derivatives an exact-Hessian MX NLP asks of it (found by name in the library).
+
+    Gradients and Jacobians use ``fwd1_`` / ``adj1_``; the Hessian is forward over adjoint
+    (``fwd1_adj1_``), which CasADi maps over as many directions as the Hessian's colouring needs.
+    """
+    fwd, adj = fn.forward(1), fn.reverse(1)
+    return [fn, fwd, adj, adj.forward(1)]
+
+
+def _say(message: str) -> None:
+    print(f"golfswing_ocp.ocp: {message}", file=sys.stderr, flush=True)
+
+
+@lru_cache(maxsize=1)
+def _compiled_base() -> dict[str, ca.Function] | None:
+    """The four compiled Functions (built on first use, then loaded from the cache), or None."""
+    if os.environ.get(COMPILE_ENV, "1") == "0":
+        _say(f"{COMPILE_ENV}=0: solving with the uncompiled CasADi functions (about 4x slower)")
+        return None
+    if find_compiler() is None:
+        _say("no C compiler found (set $CC or install gcc): solving with the uncompiled CasADi "
+             "functions (about 4x slower)")  # fmt: skip
+        return None
+    fns = {"step_locked": interval_fn("locked", 1), "step_free": interval_fn("free", 1),
+           "locked": locked_dynamics(), "head": head_fn()}  # fmt: skip
+    t0 = time.perf_counter()
+    jobs = {}
+    for role, fn in fns.items():
+        key = (fn.name(), str(fn), "fwd1 adj1 fwd1_adj1")
+        jobs[role] = compile_library(fn.name(), _with_derivatives(fn), key, FLAGS)
+    building = [lib.name for lib, proc in jobs.values() if proc is not None]
+    if building:
+        _say(f"compiling the OCP's model functions to C once ({len(building)} libraries, "
+             f"{' '.join(FLAGS)}; cached in {next(iter(jobs.values()))[0].parent}) ...")  # fmt: skip
+    libs = {role: finish_library(*job) for role, job in jobs.items()}
+    if building:
+        _say(f"compiled in {time.perf_counter() - t0:.1f} s; later runs load them in milliseconds")
+    return {role: ca.external(fns[role].name(), str(lib)) for role, lib in libs.items()}
+
+
+def _chain(step: ca.Function, m: int, phase: str) -> ca.Function:
+    """An interval of ``m`` calls of a one-step Function, inputs linear in time from ua to ub."""
+    x0, ua, ub = ca.MX.sym("x", NX), ca.MX.sym("ua", 2), ca.MX.sym("ub", 2)
+    p, h = ca.MX.sym("p", _NP), ca.MX.sym("h")
+    x = x0
+    for j in range(m):
+        x = step(x, ua + j / m * (ub - ua), ua + (j + 1) / m * (ub - ua), p, h / m)
+    return ca.Function(f"interval_{phase}_{m}_compiled", [x0, ua, ub, p, h], [x])
+
+
+@lru_cache(maxsize=8)
+def pieces_for(substeps: int) -> Pieces:
+    """The pieces of a transcription with ``substeps`` RK4 steps per interval: compiled if possible."""
+    base = _compiled_base()
+    if base is None:
+        return mx_pieces(substeps)
+    locked = _chain(base["step_locked"], substeps, "locked")
+    free = _chain(base["step_free"], substeps, "free")
+    return Pieces(locked, free, base["locked"], base["head"], compiled=True)
