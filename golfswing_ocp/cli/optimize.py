@@ -39,12 +39,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help=f"directory for <name>.csv and <name>.json (default {DEFAULT_OUT}; created if missing)",
     )  # fmt: skip
     p.add_argument(
+        "--starts", metavar="N", type=_positive, default=1,
+        help="multi-start check: solve from the trapezoid guess and N-1 perturbed guesses, keep the "
+        "best verified optimum and list every start (default 1)",
+    )  # fmt: skip
+    p.add_argument(
         "--flex-study",
         action="store_true",
         help="co-design problems only: sweep EI over design.sweep_ei_n_m2 and co-optimise EI for each "
         "subject of design.compare_subjects; --plot draws head speed against EI",
     )
     p.set_defaults(func=_run)
+
+
+def _positive(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return n
 
 
 def _outputs(args: argparse.Namespace, stem: str) -> Path | None:
@@ -56,19 +71,28 @@ def _outputs(args: argparse.Namespace, stem: str) -> Path | None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..ocp import load_problem, load_warm_start, solve
+    from ..ocp import load_problem, load_warm_start, solve, solve_starts
 
     problem = load_problem(args.problem)
     if args.flex_study:
         return _run_flex_study(problem, args)
+    if args.starts > 1 and args.warm_start:
+        raise InputError("--starts perturbs the trapezoid guess; it cannot be combined with --warm-start")
     warm = load_warm_start(args.warm_start) if args.warm_start else None
     plot = _outputs(args, problem.name)
     with warnings.catch_warnings(record=True) as caught:  # the step rule's, e.g. a coarse dt_s
         warnings.simplefilter("always")
-        result = solve(problem, warm_start=warm)  # raises OcpError (exit 2) on failure
+        if args.starts > 1:
+            result, starts = solve_starts(problem, args.starts)  # start 0 raises OcpError on failure
+        else:
+            result, starts = solve(problem, warm_start=warm), []  # raises OcpError (exit 2) on failure
     notes = _step_warnings(caught)
     csv_path, json_path = result.save(args.out)
     summary = result.summary() | {"csv": str(csv_path), "json": str(json_path), "warnings": notes}
+    if starts:
+        summary["starts"] = [{"start": r.meta["start"], "status": r.status, "objective": r.objective,
+                              "head_speed_m_s": r.head_speed, "iterations": r.iterations,
+                              "best": r is result} for r in starts]  # fmt: skip
     if plot is not None:
         from ..plots.ocp import plot_solution
 
@@ -105,6 +129,10 @@ def _print_text(s: dict) -> None:
     print(f"  paper trapezoid (clipped to the bound): {s['trapezoid_head_speed_m_s']:.4f} m/s; "
           f"release {s['release_time_s']:.4f} s (OCP), {s['resim_release_time_s']:.4f} s (re-sim); "
           f"EI {s['EI_n_m2']:.4g} N m^2")  # fmt: skip
+    for row in s.get("starts", []):
+        mark = "  <- best, saved" if row["best"] else ""
+        print(f"  start {row['start']}: {row['status']}, objective {row['objective']:.6g}, head speed "
+              f"{row['head_speed_m_s']:.4f} m/s, {row['iterations']} iterations{mark}")  # fmt: skip
     print(f"  saved {s['csv']} and {s['json']}")
 
 

@@ -32,7 +32,7 @@ from .problem import (
     load_problem,
 )
 from .result import OcpResult, WarmStart, load_warm_start, torque_costs
-from .solver import solve
+from .solver import solve, solve_starts
 
 __all__ = [
     "MAX_RK4_STEPS",
@@ -52,5 +52,6 @@ __all__ = [
     "load_problem",
     "load_warm_start",
     "solve",
+    "solve_starts",
     "torque_costs",
 ]

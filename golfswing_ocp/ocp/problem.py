@@ -10,7 +10,8 @@ max_rate_n_m_s, start_at_zero; optional ``[wrist_torque]`` (a second input, same
 ``[objective]`` type (max_head_speed, min_effort, min_torque_change, weighted with
 head_speed_weight_s_m, effort_weight, torque_change_weight), required_head_speed_m_s (m/s or
 "paper_swing"); optional ``[design]`` ei_min_n_m2, ei_max_n_m2, sweep_ei_n_m2, compare_subjects;
-optional ``[solver]`` hessian (exact by default), max_iter, tol, print_level, mu_oracle;
+optional ``[solver]`` hessian (exact by default), max_iter, tol, print_level, optional mu_oracle
+(quality-function, probing, loqo) and mumps_pivot_order (0-7, default 5);
 ``[verification]`` dt_s, head_speed_tolerance.
 """
 
@@ -44,6 +45,7 @@ OBJECTIVES = ("max_head_speed", "min_effort", "min_torque_change", "weighted")
 # the module docstring says why two phases and not the smoothed contact law
 STOPPER_HANDLINGS = ("two_phase",)
 TERMINAL_CONDITIONS = ("impact",)
+MU_ORACLES = ("quality-function", "probing", "loqo")  # IPOPT's mu_oracle values
 #: Default bound on intervals x substeps, the RK4 steps of a transcription (``grid.max_rk4_steps``
 #: raises it). The shipped problems use 100-160. Measured on H1's maximum head speed (2 shared
 #: cores): 500 intervals of 2 steps took 48 s and 230 MB, 50 intervals of 40 steps 111 s and
@@ -99,12 +101,17 @@ class Objective:
 
 @dataclass(frozen=True)
 class SolverOptions:
-    """IPOPT settings: Hessian (``'exact'`` or ``'limited-memory'``), iteration cap, tolerance."""
+    """IPOPT settings: Hessian (``'exact'`` or ``'limited-memory'``), iteration cap, tolerance, strategy."""
 
     hessian: str = "exact"
     max_iter: int = 500
     tol: float = 1e-8
     print_level: int = 0
+    #: IPOPT's barrier-parameter oracle (its default, quality-function, unless a problem file says)
+    mu_oracle: str = "quality-function"
+    #: MUMPS fill-reducing ordering; 5 (METIS) measured faster than IPOPT's automatic choice (7) on
+    #: every shipped problem at the same iterations (benchmarks/bench_ocp.py)
+    mumps_pivot_order: int = 5
 
 
 @dataclass(frozen=True)
@@ -343,6 +350,8 @@ def load_problem(path: str | Path) -> OcpProblem:
             max_iter=s.integer("max_iter", minimum=1),
             tol=s.number("tol", positive=True),
             print_level=s.integer("print_level", minimum=0),
+            mu_oracle=s.string("mu_oracle", MU_ORACLES) if s.has("mu_oracle") else SolverOptions.mu_oracle,
+            mumps_pivot_order=_pivot_order(s),
         )
         s.finish()
 
@@ -360,6 +369,16 @@ def load_problem(path: str | Path) -> OcpProblem:
         beta0=beta0, beta_min=beta_min, ball_angle=ball_angle,
         source=path, max_rk4_steps=max_steps,
     )  # fmt: skip
+
+
+def _pivot_order(r: _OcpReader) -> int:
+    """MUMPS's ICNTL(7): 0 AMD, 2 AMF, 3 SCOTCH, 4 PORD, 5 METIS, 6 QAMD, 7 automatic."""
+    if not r.has("mumps_pivot_order"):
+        return SolverOptions.mumps_pivot_order
+    order = r.integer("mumps_pivot_order", minimum=0)
+    if order > 7 or order == 1:
+        raise r.error("mumps_pivot_order", f"must be one of 0, 2-7 (MUMPS ICNTL(7)), got {order}")
+    return order
 
 
 def grid_too_big(intervals: int, substeps: int, max_steps: int) -> str | None:

@@ -34,7 +34,7 @@ from .problem import Objective, OcpError, OcpProblem, OcpVerificationError, Solv
 from .result import OcpResult, WarmStart
 from .transcription import Constraints, Layout, Structure, bound_values, transcribe
 
-__all__ = ["build_nlp", "failure_message", "nlp_for", "solve"]
+__all__ = ["build_nlp", "failure_message", "nlp_for", "solve", "solve_starts"]
 
 
 @dataclass
@@ -58,7 +58,8 @@ class Nlp:
 def _ipopt_options(opts: SolverOptions, warm: bool) -> dict[str, Any]:
     ipopt = {"print_level": opts.print_level, "sb": "yes", "max_iter": opts.max_iter,
              "tol": opts.tol, "hessian_approximation": opts.hessian,
-             "mu_strategy": "adaptive"}  # fmt: skip
+             "mu_strategy": "adaptive", "mu_oracle": opts.mu_oracle,
+             "mumps_pivot_order": opts.mumps_pivot_order}  # fmt: skip
     if warm:
         ipopt |= {"warm_start_init_point": "yes", "mu_init": 1e-6,
                   "warm_start_bound_push": 1e-9, "warm_start_bound_frac": 1e-9,
@@ -168,6 +169,38 @@ def _initial_guess(s: Structure, lay: Layout, guess: SwingResult, problem: OcpPr
     return w
 
 
+def _perturbed(w: np.ndarray, s: Structure, lay: Layout, problem: OcpProblem, start: int) -> np.ndarray:
+    """The guess with each torque node scaled by U(0.5, 1.2) (wrist: U(-0.5, 0.5) of its bound)
+    and the phase durations by U(0.85, 1.15), seeded by ``start``; states are left as they are
+    (multiple shooting closes the gaps)."""
+    rng = np.random.default_rng(start)
+    w = w.copy()
+    w[:2] *= rng.uniform(0.85, 1.15, 2)
+    b = problem.torque.max_torque
+    w[lay.i_u1 : lay.i_u2] = np.clip(w[lay.i_u1 : lay.i_u2] * rng.uniform(0.5, 1.2, s.n_u), -b, b)
+    if s.wrist:
+        w[lay.i_u2 : lay.size] = rng.uniform(-0.5, 0.5, s.n_u) * problem.wrist_torque.max_torque
+    for i0, bounds in ((lay.i_u1, problem.torque), (lay.i_u2, problem.wrist_torque)):
+        if bounds is not None and bounds.start_at_zero and s.piecewise_linear:
+            w[i0] = 0.0
+    return w
+
+
+def solve_starts(problem: OcpProblem, starts: int) -> tuple[OcpResult, list[OcpResult]]:
+    """Multi-start: solve from the trapezoid guess and ``starts - 1`` perturbed guesses.
+
+    The first start is :func:`solve` as usual (it raises on failure, after the reachability
+    check); the others return failed results. Returns ``(best verified result, all results)``,
+    the best by objective.
+    """
+    if starts < 1:
+        raise InputError(f"{problem.name}: the number of starts must be >= 1, got {starts}")
+    results = [solve(problem)]
+    results += [solve(problem, raise_on_failure=False, start=k) for k in range(1, starts)]
+    best = min((r for r in results if r.success), key=lambda r: r.objective)
+    return best, results
+
+
 def _node_times(s: Structure, T1: float, T2: float) -> np.ndarray:
     return np.concatenate([T1 * np.arange(s.n1 + 1) / s.n1, T1 + T2 * np.arange(1, s.n2 + 1) / s.n2])
 
@@ -217,6 +250,7 @@ def solve(
     *,
     verify: bool = True,
     raise_on_failure: bool = True,
+    start: int = 0,
 ) -> OcpResult:
     """Transcribe, solve with IPOPT and verify ``problem``.
 
@@ -233,8 +267,15 @@ def solve(
     Raises
     ------
     OcpError : IPOPT did not converge (status, most violated constraints, a hint).
+    start : 0 starts from the trapezoid guess; ``k > 0`` from that guess with its torques and
+        phase durations perturbed (seeded by ``k``), for a multi-start check (:func:`solve_starts`).
+
+    Raises
+    ------
     OcpVerificationError : the re-simulated head speed misses the OCP's by more than the tolerance.
     """
+    if start and warm_start is not None:
+        raise InputError(f"{problem.name}: a perturbed start and a warm start exclude each other")
     too_big = grid_too_big(problem.intervals, problem.substeps, problem.max_rk4_steps)
     if too_big is not None:  # a variant made in code (with_grid) is checked as a file is
         raise InputError(f"{problem.name}: {too_big}")
@@ -258,9 +299,12 @@ def solve(
         args |= {"x0": warm_start.w, "lam_x0": warm_start.lam_x, "lam_g0": warm_start.lam_g}
     else:
         args["x0"] = _initial_guess(s, lay, guess, problem)
+        if start:
+            args["x0"] = _perturbed(args["x0"], s, lay, problem, start)
     sol = nlp.solver(**args)
     stats = nlp.solver.stats()
     result = _assemble(problem, s, lay, nlp, sol, stats, P, p, lbx, ubx, lbg, ubg, guess, v_req)
+    result.meta["start"] = start
     if not result.success:
         if raise_on_failure:
             raise OcpError(failure_message(result, _speed_diagnosis(problem, v_req, fastest)), result)
