@@ -15,21 +15,31 @@ from .problem import OcpError, OcpProblem
 from .result import OcpResult, WarmStart
 from .solver import failure_message, solve
 
-__all__ = ["FlexStudy", "codesign_ei", "ei_sweep", "flex_study"]
+__all__ = ["CODESIGN_PERTURBED_STARTS", "FlexStudy", "codesign_ei", "ei_sweep", "flex_study"]
+
+#: Extra perturbed starts of each co-design solve. Its optimum depends on the path: rounding-level
+#: differences (compiled vs uncompiled pieces, identical to 1e-16) moved H1's answer between
+#: 23.567 and 23.592 m/s; from perturbed starts 1-4 it reached 23.592-23.594 (issue 14).
+CODESIGN_PERTURBED_STARTS = 4
 
 
 def ei_sweep(problem: OcpProblem, ei_values: np.ndarray) -> list[OcpResult]:
-    """Solve ``problem`` with the shaft stiffness fixed at each ``EI`` (N m^2), warm-started in turn.
+    """Solve ``problem`` with the shaft stiffness fixed at each ``EI`` (N m^2), the faster of two starts.
 
-    Each solve is verified; the structure (intervals) is kept from the first solve so that the
-    previous solution is a valid warm start.
+    Each point is solved warm-started from the previous point's solution (the structure is kept
+    from the first solve, so the warm start stays valid) and from its own trapezoid guess; the
+    faster verified optimum is kept. Either start alone can stop at a slower local optimum: on
+    H1's flex problem the warm-started chain alone reached 23.225 m/s at EI = 4.725, the cold
+    start 23.243 (issue 14).
     """
     out: list[OcpResult] = []
     warm = None
     for EI in np.asarray(ei_values, dtype=float):
-        res = solve(problem.with_ei(float(EI)), warm_start=warm)
-        out.append(res)
-        warm = res.warm
+        fixed = problem.with_ei(float(EI))
+        chained = solve(fixed, warm_start=warm)
+        candidates = [chained] if warm is None else [chained, solve(fixed, raise_on_failure=False)]
+        out.append(max((r for r in candidates if r.success), key=lambda r: r.head_speed))
+        warm = chained.warm
     return out
 
 
@@ -37,8 +47,9 @@ def codesign_ei(problem: OcpProblem, ei_values: np.ndarray) -> tuple[OcpResult, 
     """Club-flex co-design, robust to the local optima of the max-speed problem.
 
     Solves the sweep :func:`ei_sweep` at ``ei_values``, then the co-design problem (EI free
-    within ``problem.ei_bounds``) twice: from the trapezoid guess and from the best point of the
-    sweep. The better verified optimum is returned, so the answer is never worse than the sweep.
+    within ``problem.ei_bounds``) from the trapezoid guess, from the best point of the sweep and
+    from :data:`CODESIGN_PERTURBED_STARTS` perturbed guesses (``solve(..., start=k)``). The best
+    verified optimum is returned, so the answer is never worse than the sweep.
     Returns ``(co-optimised result, sweep results)``.
     """
     if problem.ei_bounds is None:
@@ -48,7 +59,7 @@ def codesign_ei(problem: OcpProblem, ei_values: np.ndarray) -> tuple[OcpResult, 
     candidates = [
         solve(problem, raise_on_failure=False),
         solve(problem, warm_start=_with_free_ei(start.warm, start.EI), raise_on_failure=False),
-    ]
+    ] + [solve(problem, raise_on_failure=False, start=k) for k in range(1, CODESIGN_PERTURBED_STARTS + 1)]
     verified = [r for r in candidates if r.success]
     if not verified:
         raise OcpError(failure_message(candidates[-1]), candidates[-1])
