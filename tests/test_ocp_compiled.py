@@ -85,3 +85,14 @@ def test_a_new_process_loads_the_libraries_from_the_disk_cache():
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
     assert res.returncode == 0, res.stderr
     assert "compiling" not in res.stderr  # a new substep count and process: nothing compiled
+
+
+def test_a_failing_build_falls_back_with_a_message(monkeypatch, capsys):
+    def broken(*args, **kwargs):
+        raise RuntimeError("compiling interval_locked_1 failed: cc1: out of memory")
+
+    monkeypatch.setattr(compiled, "find_compiler", lambda: "gcc")
+    monkeypatch.setattr(compiled, "compile_library", broken)
+    assert compiled._compiled_base.__wrapped__() is None
+    err = capsys.readouterr().err
+    assert "the C build failed" in err and "out of memory" in err

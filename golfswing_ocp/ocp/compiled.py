@@ -63,18 +63,23 @@ def _compiled_base() -> dict[str, ca.Function] | None:
     fns = {"step_locked": interval_fn("locked", 1), "step_free": interval_fn("free", 1),
            "locked": locked_dynamics(), "head": head_fn()}  # fmt: skip
     t0 = time.perf_counter()
-    jobs = {}
-    for role, fn in fns.items():
-        key = (fn.name(), str(fn), "fwd1 adj1 fwd1_adj1")
-        jobs[role] = compile_library(fn.name(), _with_derivatives(fn), key, FLAGS)
-    building = [lib.name for lib, proc in jobs.values() if proc is not None]
-    if building:
-        _say(f"compiling the OCP's model functions to C once ({len(building)} libraries, "
-             f"{' '.join(FLAGS)}; cached in {next(iter(jobs.values()))[0].parent}) ...")  # fmt: skip
-    libs = {role: finish_library(*job) for role, job in jobs.items()}
+    try:
+        jobs = {}
+        for role, fn in fns.items():
+            key = (fn.name(), str(fn), "fwd1 adj1 fwd1_adj1")
+            jobs[role] = compile_library(fn.name(), _with_derivatives(fn), key, FLAGS)
+        building = [lib.name for lib, proc in jobs.values() if proc is not None]
+        if building:
+            _say(f"compiling the OCP's model functions to C once ({len(building)} libraries, "
+                 f"{' '.join(FLAGS)}; cached in {next(iter(jobs.values()))[0].parent}) ...")  # fmt: skip
+        libs = {role: finish_library(*job) for role, job in jobs.items()}
+        loaded = {role: ca.external(fns[role].name(), str(lib)) for role, lib in libs.items()}
+    except (OSError, RuntimeError) as exc:  # a broken compiler or library: still solve, slower
+        _say(f"the C build failed, solving with the uncompiled CasADi functions: {exc}")
+        return None
     if building:
         _say(f"compiled in {time.perf_counter() - t0:.1f} s; later runs load them in milliseconds")
-    return {role: ca.external(fns[role].name(), str(lib)) for role, lib in libs.items()}
+    return loaded
 
 
 def _chain(step: ca.Function, m: int, phase: str) -> ca.Function:
