@@ -10,8 +10,9 @@ max_rate_n_m_s, start_at_zero; optional ``[wrist_torque]`` (a second input, same
 ``[objective]`` type (max_head_speed, min_effort, min_torque_change, weighted with
 head_speed_weight_s_m, effort_weight, torque_change_weight), required_head_speed_m_s (m/s or
 "paper_swing"); optional ``[design]`` ei_min_n_m2, ei_max_n_m2, sweep_ei_n_m2, compare_subjects;
-optional ``[solver]`` hessian (exact by default), max_iter, tol, print_level, optional mu_oracle
-(quality-function, probing, loqo) and mumps_pivot_order (0-7, default 5);
+optional ``[solver]`` hessian (exact by default), max_iter, tol, print_level, and optionally
+IPOPT's mu_oracle, nlp_scaling_method, adaptive_mu_globalization and mumps_pivot_order (0-7,
+default 5, METIS) per problem;
 ``[verification]`` dt_s, head_speed_tolerance.
 """
 
@@ -46,6 +47,8 @@ OBJECTIVES = ("max_head_speed", "min_effort", "min_torque_change", "weighted")
 STOPPER_HANDLINGS = ("two_phase",)
 TERMINAL_CONDITIONS = ("impact",)
 MU_ORACLES = ("quality-function", "probing", "loqo")  # IPOPT's mu_oracle values
+SCALINGS = ("gradient-based", "none")  # IPOPT's nlp_scaling_method values (equilibration needs HSL)
+GLOBALIZATIONS = ("obj-constr-filter", "kkt-error", "never-monotone-mode")
 #: Default bound on intervals x substeps, the RK4 steps of a transcription (``grid.max_rk4_steps``
 #: raises it). The shipped problems use 100-160. Measured on H1's maximum head speed (2 shared
 #: cores): 500 intervals of 2 steps took 48 s and 230 MB, 50 intervals of 40 steps 111 s and
@@ -112,6 +115,10 @@ class SolverOptions:
     #: MUMPS fill-reducing ordering; 5 (METIS) measured faster than IPOPT's automatic choice (7) on
     #: every shipped problem at the same iterations (benchmarks/bench_ocp.py)
     mumps_pivot_order: int = 5
+    #: IPOPT's nlp_scaling_method (gradient-based, its default, or none) and
+    #: adaptive_mu_globalization (obj-constr-filter, its default, kkt-error or never-monotone-mode)
+    nlp_scaling_method: str = "gradient-based"
+    adaptive_mu_globalization: str = "obj-constr-filter"
 
 
 @dataclass(frozen=True)
@@ -350,8 +357,10 @@ def load_problem(path: str | Path) -> OcpProblem:
             max_iter=s.integer("max_iter", minimum=1),
             tol=s.number("tol", positive=True),
             print_level=s.integer("print_level", minimum=0),
-            mu_oracle=s.string("mu_oracle", MU_ORACLES) if s.has("mu_oracle") else SolverOptions.mu_oracle,
+            mu_oracle=_optional_string(s, "mu_oracle", MU_ORACLES),
             mumps_pivot_order=_pivot_order(s),
+            nlp_scaling_method=_optional_string(s, "nlp_scaling_method", SCALINGS),
+            adaptive_mu_globalization=_optional_string(s, "adaptive_mu_globalization", GLOBALIZATIONS),
         )
         s.finish()
 
@@ -369,6 +378,11 @@ def load_problem(path: str | Path) -> OcpProblem:
         beta0=beta0, beta_min=beta_min, ball_angle=ball_angle,
         source=path, max_rk4_steps=max_steps,
     )  # fmt: skip
+
+
+def _optional_string(r: _OcpReader, key: str, choices: tuple[str, ...]) -> str:
+    """An optional [solver] choice; absent, the :class:`SolverOptions` default (IPOPT's own)."""
+    return r.string(key, choices) if r.has(key) else getattr(SolverOptions, key)
 
 
 def _pivot_order(r: _OcpReader) -> int:

@@ -59,7 +59,9 @@ def _ipopt_options(opts: SolverOptions, warm: bool) -> dict[str, Any]:
     ipopt = {"print_level": opts.print_level, "sb": "yes", "max_iter": opts.max_iter,
              "tol": opts.tol, "hessian_approximation": opts.hessian,
              "mu_strategy": "adaptive", "mu_oracle": opts.mu_oracle,
-             "mumps_pivot_order": opts.mumps_pivot_order}  # fmt: skip
+             "mumps_pivot_order": opts.mumps_pivot_order,
+             "nlp_scaling_method": opts.nlp_scaling_method,
+             "adaptive_mu_globalization": opts.adaptive_mu_globalization}  # fmt: skip
     if warm:
         ipopt |= {"warm_start_init_point": "yes", "mu_init": 1e-6,
                   "warm_start_bound_push": 1e-9, "warm_start_bound_frac": 1e-9,
