@@ -33,20 +33,25 @@ def _point(seed: int = 3):
 
 
 @needs_cc
+@pytest.mark.parametrize("p_diff", [False, True])
 @pytest.mark.parametrize("phase", ["locked", "free"])
-def test_a_compiled_interval_and_its_hessian_match_the_symbolic_one(phase):
-    """m = 3 chained compiled steps = the symbolic 3-substep interval; so are second derivatives."""
-    sym, cmp = (getattr(p, f"interval_{phase}") for p in (mx_pieces(3), compiled.pieces_for(3)))
-    assert compiled.pieces_for(3).compiled
+def test_a_compiled_interval_and_its_hessian_match_the_symbolic_one(phase, p_diff):
+    """m = 3 chained compiled steps = the symbolic 3-substep interval; so are second derivatives,
+    in (x, ua, ub, h) and, for the co-design pieces (p differentiable), in p too."""
+    sym = getattr(mx_pieces(3), f"interval_{phase}")
+    pieces = compiled.pieces_for(3, p_diff)
+    assert pieces.compiled
+    cmp = getattr(pieces, f"interval_{phase}")
     args = _point()
     np.testing.assert_allclose(np.array(cmp(*args)), np.array(sym(*args)), rtol=1e-11, atol=1e-12)
-    # the Hessian of a weighted sum of the outputs, in (x, ua, ub, h): forward over adjoint
-    z = ca.MX.sym("z", NX + 5)
+    n_p = args[3].size if p_diff else 0
+    z = ca.MX.sym("z", NX + 5 + n_p)
+    z0 = np.concatenate([args[0], args[1], args[2], [args[4]], args[3][:n_p]])
     lam = np.linspace(-1, 1, NX)
-    z0 = np.concatenate([args[0], args[1], args[2], [args[4]]])
     hess = []
     for f in (sym, cmp):
-        out = f(z[:NX], z[NX : NX + 2], z[NX + 2 : NX + 4], args[3], z[NX + 4])
+        p = z[NX + 5 :] if p_diff else args[3]
+        out = f(z[:NX], z[NX : NX + 2], z[NX + 2 : NX + 4], p, z[NX + 4])
         H, _ = ca.hessian(ca.dot(lam, out), z)
         hess.append(np.array(ca.Function("H", [z], [H])(z0)))
     np.testing.assert_allclose(hess[1], hess[0], rtol=1e-8, atol=1e-8 * np.abs(hess[0]).max())

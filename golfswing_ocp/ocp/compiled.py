@@ -2,7 +2,9 @@
 
 What is compiled does not depend on a problem's node counts, substeps, release node or subject:
 one RK4 step of the locked and of the free dynamics, the locked dynamics (for the stopper
-torque) and the head function, each with the derivatives IPOPT's exact Hessian needs. CasADi's
+torque) and the head function, each with the derivatives IPOPT's exact Hessian needs (a set
+with the model parameters non-differentiable, and one differentiable in them for co-design
+problems, built when first needed). CasADi's
 ``external`` finds a derivative in the library by name (``fwd1_F``, ``adj1_F``, ``fwd1_adj1_F``;
 several directions are mapped over the one-direction function), so the MX transcription maps
 and chains these compiled Functions as it would the symbolic ones. An interval of ``m``
@@ -50,9 +52,12 @@ def _say(message: str) -> None:
     print(f"golfswing_ocp.ocp: {message}", file=sys.stderr, flush=True)
 
 
-@lru_cache(maxsize=1)
-def _compiled_base() -> dict[str, ca.Function] | None:
-    """The four compiled Functions (built on first use, then loaded from the cache), or None."""
+@lru_cache(maxsize=2)
+def _compiled_base(p_diff: bool = False) -> dict[str, ca.Function] | None:
+    """The four compiled Functions (built on first use, then loaded from the cache), or None.
+
+    ``p_diff``: with derivatives in the model parameters too (co-design problems only).
+    """
     if os.environ.get(COMPILE_ENV, "1") == "0":
         _say(f"{COMPILE_ENV}=0: solving with the uncompiled CasADi functions (about 4x slower)")
         return None
@@ -60,8 +65,8 @@ def _compiled_base() -> dict[str, ca.Function] | None:
         _say("no C compiler found (set $CC or install gcc): solving with the uncompiled CasADi "
              "functions (about 4x slower)")  # fmt: skip
         return None
-    fns = {"step_locked": interval_fn("locked", 1), "step_free": interval_fn("free", 1),
-           "locked": locked_dynamics(), "head": head_fn()}  # fmt: skip
+    fns = {"step_locked": interval_fn("locked", 1, p_diff), "step_free": interval_fn("free", 1, p_diff),
+           "locked": locked_dynamics(p_diff), "head": head_fn(p_diff)}  # fmt: skip
     t0 = time.perf_counter()
     try:
         jobs = {}
@@ -82,22 +87,26 @@ def _compiled_base() -> dict[str, ca.Function] | None:
     return loaded
 
 
-def _chain(step: ca.Function, m: int, phase: str) -> ca.Function:
+def _chain(step: ca.Function, m: int, phase: str, p_diff: bool) -> ca.Function:
     """An interval of ``m`` calls of a one-step Function, inputs linear in time from ua to ub."""
     x0, ua, ub = ca.MX.sym("x", NX), ca.MX.sym("ua", 2), ca.MX.sym("ub", 2)
     p, h = ca.MX.sym("p", _NP), ca.MX.sym("h")
     x = x0
     for j in range(m):
         x = step(x, ua + j / m * (ub - ua), ua + (j + 1) / m * (ub - ua), p, h / m)
-    return ca.Function(f"interval_{phase}_{m}_compiled", [x0, ua, ub, p, h], [x])
+    opts = {} if p_diff else {"is_diff_in": [True, True, True, False, True]}
+    return ca.Function(f"interval_{phase}_{m}_compiled", [x0, ua, ub, p, h], [x], opts)
 
 
 @lru_cache(maxsize=8)
-def pieces_for(substeps: int) -> Pieces:
-    """The pieces of a transcription with ``substeps`` RK4 steps per interval: compiled if possible."""
-    base = _compiled_base()
+def pieces_for(substeps: int, p_diff: bool = False) -> Pieces:
+    """The pieces of a transcription with ``substeps`` RK4 steps per interval: compiled if possible.
+
+    ``p_diff``: differentiable in the model parameters (a co-design problem, EI a decision).
+    """
+    base = _compiled_base(p_diff)
     if base is None:
-        return mx_pieces(substeps)
-    locked = _chain(base["step_locked"], substeps, "locked")
-    free = _chain(base["step_free"], substeps, "free")
+        return mx_pieces(substeps, p_diff)
+    locked = _chain(base["step_locked"], substeps, "locked", p_diff)
+    free = _chain(base["step_free"], substeps, "free", p_diff)
     return Pieces(locked, free, base["locked"], base["head"], compiled=True)

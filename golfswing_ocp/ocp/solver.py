@@ -97,7 +97,7 @@ _NLP_CACHE: OrderedDict[tuple, Nlp] = OrderedDict()
 
 def nlp_for(s: Structure, opts: SolverOptions, warm: bool) -> Nlp:
     """The cached solver of (structure, solver options, warm flag, pieces); least recently used dropped."""
-    pieces = pieces_for(s.substeps)
+    pieces = pieces_for(s.substeps, p_diff=s.design_ei)  # EI a decision: derivatives in p needed
     key = (s, opts, warm, pieces.compiled)
     nlp = _NLP_CACHE.pop(key, None)
     if nlp is None:
