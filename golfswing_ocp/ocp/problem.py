@@ -110,7 +110,8 @@ class SolverOptions:
     max_iter: int = 500
     tol: float = 1e-8
     print_level: int = 0
-    #: IPOPT's barrier-parameter oracle (its default, quality-function, unless a problem file says)
+    #: IPOPT's barrier-parameter oracle of cold solves (its default, quality-function, unless a
+    #: problem file says); warm starts always use the default
     mu_oracle: str = "quality-function"
     #: MUMPS fill-reducing ordering; 5 (METIS) measured faster than IPOPT's automatic choice (7) on
     #: every shipped problem at the same iterations (benchmarks/bench_ocp.py)

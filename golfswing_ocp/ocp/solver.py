@@ -62,8 +62,8 @@ def _ipopt_options(opts: SolverOptions, warm: bool) -> dict[str, Any]:
              "mumps_pivot_order": opts.mumps_pivot_order,
              "nlp_scaling_method": opts.nlp_scaling_method,
              "adaptive_mu_globalization": opts.adaptive_mu_globalization}  # fmt: skip
-    if warm:
-        ipopt |= {"warm_start_init_point": "yes", "mu_init": 1e-6,
+    if warm:  # a restart near the optimum: the default oracle (H1_delayed_release: 8 it, loqo 11)
+        ipopt |= {"warm_start_init_point": "yes", "mu_init": 1e-6, "mu_oracle": "quality-function",
                   "warm_start_bound_push": 1e-9, "warm_start_bound_frac": 1e-9,
                   "warm_start_slack_bound_push": 1e-9, "warm_start_slack_bound_frac": 1e-9,
                   "warm_start_mult_bound_push": 1e-9}  # fmt: skip
