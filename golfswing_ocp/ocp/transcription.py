@@ -17,13 +17,16 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
 
 from ..model import NX, PARAM_NAMES, STATE_NAMES
 from .blocks import Pieces
+
+if TYPE_CHECKING:
+    from .problem import OcpProblem
 
 __all__ = ["Constraints", "Layout", "Structure", "Transcription", "transcribe"]
 
@@ -296,7 +299,7 @@ def transcribe(s: Structure, pieces: Pieces) -> Transcription:
     return Transcription(w, P, J, c, (speed, effort, change), lay.names())
 
 
-def bound_values(problem, v_req: float | None) -> dict[str, float]:
+def bound_values(problem: OcpProblem, v_req: float | None) -> dict[str, float]:
     """The problem values the constraint bounds name (:data:`BOUND_VALUES`)."""
     return {
         "ball_angle": problem.subject.swing.ball_angle,
