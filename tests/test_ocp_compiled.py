@@ -16,7 +16,7 @@ import pytest
 
 from golfswing_ocp import ocp
 from golfswing_ocp.cbuild import find_compiler
-from golfswing_ocp.model import NX, parameter_vector
+from golfswing_ocp.model import NX, PARAM_NAMES, parameter_vector
 from golfswing_ocp.ocp import compiled, solver
 from golfswing_ocp.ocp.blocks import mx_pieces
 from golfswing_ocp.params import load_subject, problems_dir
@@ -33,28 +33,44 @@ def _point(seed: int = 3):
 
 
 @needs_cc
-@pytest.mark.parametrize("p_diff", [False, True])
+@pytest.mark.parametrize("design", [False, True])
 @pytest.mark.parametrize("phase", ["locked", "free"])
-def test_a_compiled_interval_and_its_hessian_match_the_symbolic_one(phase, p_diff):
-    """m = 3 chained compiled steps = the symbolic 3-substep interval; so are second derivatives,
-    in (x, ua, ub, h) and, for the co-design pieces (p differentiable), in p too."""
+def test_a_compiled_interval_and_its_hessian_match_the_symbolic_one(phase, design):
+    """m = 3 chained compiled steps = the symbolic 3-substep interval; so are second derivatives in
+    (x, ua, ub, h) and, for the co-design pieces, in EI (the one model parameter a problem can make
+    a decision)."""
     sym = getattr(mx_pieces(3), f"interval_{phase}")
-    pieces = compiled.pieces_for(3, p_diff)
+    pieces = compiled.pieces_for(3, design)
     assert pieces.compiled
     cmp = getattr(pieces, f"interval_{phase}")
     args = _point()
     np.testing.assert_allclose(np.array(cmp(*args)), np.array(sym(*args)), rtol=1e-11, atol=1e-12)
-    n_p = args[3].size if p_diff else 0
-    z = ca.MX.sym("z", NX + 5 + n_p)
-    z0 = np.concatenate([args[0], args[1], args[2], [args[4]], args[3][:n_p]])
+    i_ei = PARAM_NAMES.index("EI")
+    z = ca.MX.sym("z", NX + 5 + design)
+    z0 = np.concatenate([args[0], args[1], args[2], [args[4]], [args[3][i_ei]][:design]])
+    p = ca.vertcat(args[3][:i_ei], z[NX + 5], args[3][i_ei + 1 :]) if design else args[3]
     lam = np.linspace(-1, 1, NX)
     hess = []
     for f in (sym, cmp):
-        p = z[NX + 5 :] if p_diff else args[3]
         out = f(z[:NX], z[NX : NX + 2], z[NX + 2 : NX + 4], p, z[NX + 4])
         H, _ = ca.hessian(ca.dot(lam, out), z)
         hess.append(np.array(ca.Function("H", [z], [H])(z0)))
+    assert not design or np.abs(hess[0][-1]).max() > 0  # EI's row is not empty in co-design
     np.testing.assert_allclose(hess[1], hess[0], rtol=1e-8, atol=1e-8 * np.abs(hess[0]).max())
+
+
+@needs_cc
+def test_the_compiled_head_and_stopper_torque_match_in_value_and_ei_derivative():
+    x, ua, _, p, _ = _point()
+    i_ei = PARAM_NAMES.index("EI")
+    for name, extra in (("head", ()), ("locked", (ua,))):
+        sym, cmp = getattr(mx_pieces(2), name), getattr(compiled.pieces_for(2, True), name)
+        ei = ca.MX.sym("ei")
+        pe = ca.vertcat(p[:i_ei], ei, p[i_ei + 1 :])
+        for f_out in zip(*(f(x, *extra, pe) for f in (sym, cmp)), strict=True):
+            d = [ca.Function("d", [ei], [v, ca.jacobian(v, ei)])(p[i_ei]) for v in f_out]
+            for a, b in zip(*d, strict=True):
+                np.testing.assert_allclose(np.array(b), np.array(a), rtol=1e-10, atol=1e-12)
 
 
 @needs_cc
