@@ -1,0 +1,213 @@
+"""The simulator's lean RK4 step: the model's dynamics with its structure put to use.
+
+:func:`golfswing_ocp.model.build_model` differentiates ``T`` and ``V`` as written and lets
+common-subexpression elimination find the savings; its RK4 step is 1,124 operations for the
+paper's shaft. CSE cannot see three things, which this module builds in:
+
+* *Parameter-only work.* ``derive : p -> pd`` evaluates everything that depends only on the
+  parameters once per swing: the inverse of the constant flexible mass block ``E = B_qq``, the
+  products ``E^-1 s``, ``E^-1 r``, ``s^T E^-1 s``, ``s^T E^-1 r``, ``r^T E^-1 r``, the stiffness
+  ``EI k``, the gravity moments. The step takes ``pd`` instead of ``p``.
+* *Coordinates.* In ``(theta, psi, q)`` with ``psi = theta - beta`` the mass matrix depends on
+  ``beta`` only through ``cos beta`` and ``sin beta`` and its first row couples to ``q`` through
+  ``a1 (cos beta s + sin beta Sa q)``, so the 2x2 Schur complement
+  ``S = A - C E^-1 C^T`` is a few products of the constants above. ``cos psi`` and ``sin psi``
+  (gravity) come from those of ``theta`` and ``beta`` by the angle-sum identities: four sin/cos
+  calls per stage instead of five.
+* *The solve.* ``B`` = [[A, C], [C^T, E]] with ``E`` constant: ``Q''`` by block elimination
+  with ``E^-1`` from ``pd``.
+
+The kinetic energy is the model's (module docstring of :mod:`golfswing_ocp.model`) rewritten in
+those coordinates,
+
+    T = 1/2 A0 theta'^2 + b12 theta' psi' + 1/2 Ic(q) psi'^2 + theta' c_theta . q' + psi' r . q'
+        + 1/2 q'^T E q',   b12 = a1 (Su(q) cos beta + a1 s.q sin beta),
+
+and its Coriolis and centrifugal terms ``h = d/dt(dT/dQ') - dT/dQ`` are worked out by hand
+(:func:`_dynamics`): with ``X = d b12 / d beta`` they are ``h_theta = 2 Y psi' - X psi'^2``,
+``h_psi = X theta'^2 + Ic' psi'`` and ``h_q = theta'^2 d c_theta/d beta - psi'^2 N q``. With
+geometric stiffening ``B_qq`` stays constant (``T`` has no other ``q' q'`` term); what is no
+longer constant is the coupling ``c_theta`` (``Sa q``) and ``Su(q)``, ``Ic(q)``. The state,
+input and results are the model's. Being written by hand, the step is held against the graph:
+``tests/test_leanstep.py`` checks :attr:`LeanStep.f` and :attr:`LeanStep.step` against
+``Model.f`` and ``Model.step`` to 1e-12 on random states and parameters, for 1-3 modes, with
+and without stiffening, gravity and the smooth stopper law. It is a second route to the model's
+numbers, checked, never a second physics: a change to :func:`~golfswing_ocp.model.build_model`
+that is not mirrored here fails that test.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from .model import NU, Model, _inv2, _sym, param_names, rk4, stopper_torque
+
+__all__ = ["LeanStep", "derive_for", "lean_step"]
+
+
+@dataclass(frozen=True)
+class LeanStep:
+    """The lean dynamics of one model graph.
+
+    Attributes
+    ----------
+    derive : ``p -> pd``, the parameter-only quantities, once per swing.
+    f : ``(x, u, pd) -> xdot``, the forward dynamics of :attr:`Model.f`.
+    step : ``(x, U, pd, h) -> x_next``, one RK4 step, as :attr:`Model.step` with ``pd``.
+    """
+
+    derive: ca.Function
+    f: ca.Function
+    step: ca.Function
+    gravity: bool = True
+
+    @property
+    def n_pd(self) -> int:
+        return self.derive.nnz_out(0)
+
+
+@lru_cache(maxsize=32)
+def lean_step(model: Model, gravity: bool = True) -> LeanStep:
+    """The lean step of ``model`` (hard or smooth stopper law, any modes, stiffening or not).
+
+    ``gravity=False`` drops the gravity terms: exact for the swings whose in-plane gravity
+    ``g0`` is zero (the paper's horizontal plane), whose step then needs no sin/cos of theta.
+    :func:`derive_for` picks the variant from ``p``.
+    """
+    n, stiff = model.n_modes, model.stiffening
+    names = param_names(n, stiff)
+    p = ca.SX.sym("p", len(names))
+    P = {name: p[i] for i, name in enumerate(names)}
+    s = ca.vertcat(*(P[f"s{i}"] for i in range(1, n + 1)))
+    r = ca.vertcat(*(P[f"r{i}"] for i in range(1, n + 1)))
+    E = _sym(P, "Bq", n)
+    Ei = 1.0 / E if n == 1 else (_inv2(E) if n == 2 else ca.inv(E))
+    Es, Er = Ei @ s, Ei @ r
+    a1, g0 = P["a1"], P["g0"]
+    Mq = _sym(P, "M", n)
+    # name -> expression in p; the step reads them back by name, with their shapes
+    terms: dict[str, ca.SX] = {
+        "A0": P["J1"] + P["Mc"] * a1**2,
+        "a1Su": a1 * P["Su"],
+        "Ic": P["Ic"],
+        "rEr": ca.dot(r, Er),
+        "a1sEs": a1 * a1 * ca.dot(s, Es),
+        "a1sEr": a1 * ca.dot(s, Er),
+        "c": P["c"], "k_s": P["k_s"], "c_s": P["c_s"], "beta_s": P["beta_s"],
+        "eps_gap": P["eps_gap"], "eps_force": P["eps_force"],
+        "a1s": a1 * s, "r": r, "d": ca.vertcat(*(P[f"d{i}"] for i in range(1, n + 1))),
+        "Er": Er, "a1Es": a1 * Es,
+        "Ei": Ei, "K": P["EI"] * _sym(P, "k", n),
+        "N": Mq - _sym(P, "sc", n) if stiff else Mq,
+    }  # fmt: skip
+    if stiff:
+        Sa = _sym(P, "sa", n)
+        terms |= {"a1Sa": a1 * Sa, "a1EiSa": a1 * (Ei @ Sa), "a1SaEr": a1 * (Sa @ Er)}
+    if gravity:
+        terms |= {"g_arm": g0 * (P["m1l1"] + P["Mc"] * a1), "g0Su": g0 * P["Su"], "g0_a1": g0 / a1,
+                  "g0s": g0 * s}  # fmt: skip
+        if stiff:
+            terms |= {"g0Sa": g0 * _sym(P, "sa", n)}
+    flat = ca.vertcat(*(ca.vec(v) for v in terms.values()))
+    derive = ca.Function("swing_derive", [p], [flat], ["p"], ["pd"], {"cse": True})
+
+    pd = ca.SX.sym("pd", flat.numel())
+    D, k = {}, 0
+    for key, v in terms.items():
+        D[key] = ca.reshape(pd[k : k + v.numel()], *v.shape)
+        k += v.numel()
+    x, u = ca.SX.sym("x", 2 * (2 + n)), ca.SX.sym("u", NU)
+    f_expr = _dynamics(x, u, D, n, stiff, gravity, model.contact)
+    f = ca.Function("swing_lean_f", [x, u, pd], [f_expr], ["x", "u", "pd"], ["xdot"], {"cse": True})
+    U, h = ca.SX.sym("U", NU, 3), ca.SX.sym("h")
+    step = ca.Function(
+        "swing_lean_rk4", [x, U, pd, h], [rk4(f, x, U, pd, h)], ["x", "U", "pd", "h"], ["x_next"],
+        {"cse": True},
+    )  # fmt: skip
+    return LeanStep(derive, f, step, gravity)
+
+
+def _dynamics(x: ca.SX, u: ca.SX, D: dict, n: int, stiff: bool, gravity: bool, contact: str) -> ca.SX:
+    """``xdot`` in the model's state (theta, beta, q, rates), solved in (theta, psi, q)."""
+    be, q = x[1], x[2 : 2 + n]
+    thd, bed, qd = x[2 + n], x[3 + n], x[4 + n :]
+    psid = thd - bed
+    cb, sb = ca.cos(be), ca.sin(be)
+
+    # B Q'' + h: B from T in these coordinates (module docstring); h = d/dt(dT/dQ') - dT/dQ
+    # worked out by hand, with X = d b12 / d beta
+    a1s = D["a1s"]
+    Sv1, Svd1 = ca.dot(a1s, q), ca.dot(a1s, qd)  # a1 s.q, a1 s.q'
+    Nq = D["N"] @ q
+    if stiff:
+        a1Su = D["a1Su"] - 0.5 * ca.dot(q, D["a1Sa"] @ q)
+        Y = sb * Svd1 - cb * ca.dot(D["a1Sa"] @ q, qd)
+        h_q_arm = cb * (D["a1Sa"] @ q) - sb * a1s
+    else:
+        a1Su = D["a1Su"]
+        Y = sb * Svd1
+        h_q_arm = -sb * a1s
+    Ic = D["Ic"] + ca.dot(q, Nq)
+    b12 = a1Su * cb + Sv1 * sb
+    X = Sv1 * cb - a1Su * sb
+    vt2, vp2 = thd * thd, psid * psid
+    h_t = 2 * Y * psid - X * vp2
+    if stiff:
+        h_t = h_t + sb * ca.bilin(D["a1Sa"], qd, qd)
+    h_p = X * vt2 + 2 * ca.dot(Nq, qd) * psid
+    h_q = vt2 * h_q_arm - vp2 * Nq
+
+    # generalised forces in (theta, psi, q): the wrist's torques act on beta = theta - psi
+    tau_stop = stopper_torque(
+        be - D["beta_s"], bed, D["k_s"], D["c_s"],
+        smooth=contact == "smooth", eps_gap=D["eps_gap"], eps_force=D["eps_force"],
+    )  # fmt: skip
+    F_be = u[1] + tau_stop - D["c"] * bed
+    rhs_t = u[0] + F_be - h_t
+    rhs_p = -F_be - h_p
+    rhs_q = -h_q - D["K"] @ q - D["d"] * qd
+    if gravity:
+        cth, sth = ca.cos(x[0]), ca.sin(x[0])
+        cps, sps = cth * cb + sth * sb, sth * cb - cth * sb  # psi = theta - beta
+        g_Su = D["g0Su"]  # g0 Su(q)
+        rhs_q = rhs_q - D["g0s"] * cps
+        if stiff:
+            gw = D["g0Sa"] @ q
+            g_Su = g_Su - 0.5 * ca.dot(q, gw)
+            rhs_q = rhs_q + gw * sps
+        rhs_t = rhs_t - D["g_arm"] * cth
+        rhs_p = rhs_p - (g_Su * cps - D["g0_a1"] * Sv1 * sps)
+
+    # block solve with E^-1 constant: the Schur complement of E in (theta, psi)
+    if stiff:
+        Ei_c = cb * D["a1Es"] + sb * (D["a1EiSa"] @ q)  # E^-1 c_theta
+        c_th = cb * a1s + sb * (D["a1Sa"] @ q)
+        S00 = D["A0"] - ca.dot(c_th, Ei_c)
+        S01 = b12 - cb * D["a1sEr"] - sb * ca.dot(D["a1SaEr"], q)
+    else:
+        Ei_c = cb * D["a1Es"]
+        S00 = D["A0"] - D["a1sEs"] * cb**2
+        S01 = b12 - D["a1sEr"] * cb
+    S11 = Ic - D["rEr"]
+    r_t = rhs_t - ca.dot(Ei_c, rhs_q)
+    r_p = rhs_p - ca.dot(D["Er"], rhs_q)
+    det = S00 * S11 - S01 * S01
+    thdd = (S11 * r_t - S01 * r_p) / det
+    psdd = (S00 * r_p - S01 * r_t) / det
+    qdd = D["Ei"] @ rhs_q - Ei_c * thdd - D["Er"] * psdd
+    return ca.vertcat(thd, bed, qd, thdd, thdd - psdd, qdd)
+
+
+def derive_for(model: Model, p: np.ndarray) -> tuple[LeanStep, np.ndarray]:
+    """The lean step for the parameters ``p`` and their derived vector ``pd``.
+
+    The gravity-free variant is taken exactly when ``g0`` is zero, where its dropped terms are.
+    """
+    p = np.asarray(p, dtype=float)
+    g0 = p[..., param_names(model.n_modes, model.stiffening).index("g0")]
+    lean = lean_step(model, bool(np.any(g0 != 0.0)))
+    return lean, np.asarray(lean.derive(p if p.ndim == 1 else p.T)).reshape(lean.n_pd, -1).squeeze()
