@@ -35,13 +35,12 @@ from pathlib import Path
 import casadi as ca
 import control
 import numpy as np
-from scipy.optimize import brentq
 
 from .errors import InputError
 from .model import NX, PARAM_NAMES, Model, build_model, paper_model, parameter_vector, set_parameters
 from .params import ProblemFileError, Subject, TableReader, find_problem, read_toml
 from .sensors import SensorConfig, force_noise, read_sensor_table, sensor_functions
-from .simulate import NoImpactError, crossing_step, initial_state, simulate
+from .simulate import NoImpactError, crossing_step, initial_state, locate_impact, simulate
 
 __all__ = [
     "CONTROLLER_STATE",
@@ -692,7 +691,10 @@ def emulate(
     ball = robot.swing.ball_angle
     X, tau, log, polar = _run_to_ball(tick, golfer, robot, acc, noise, p, Ts)
     k_hit = int(crossing_step(np.asarray(polar), ball))
-    t_hit, x_hit = _locate_impact(model, X[k_hit], tau[k_hit], p, h, polar[k_hit], ball)
+    held = float(tau[k_hit])  # the motor torque is held over the plant step (zero-order hold)
+    t_hit, x_hit = locate_impact(
+        model, X[k_hit], k_hit, polar[k_hit], p, lambda t: np.full(np.shape(t), held), h, ball
+    )
     t = np.append(h * np.arange(k_hit + 1), k_hit * h + t_hit)
     x = np.vstack([X[: k_hit + 1], x_hit])
     n_log = min(log.shape[1], int(math.floor(t[-1] / Ts + 1e-9)) + 1)
@@ -763,23 +765,6 @@ def _loop_functions(
     """The controller and its tick, built once per golfer, robot and configuration."""
     controller = build_controller(golfer, robot, config)
     return controller, tick_function(controller, config, robot)
-
-
-def _locate_impact(
-    model: Model, x_k: np.ndarray, tau_k: float, p: np.ndarray, h: float, polar_k: float, ball: float
-) -> tuple[float, np.ndarray]:
-    """Time into the step and state at which the head reaches the ball (held torque)."""
-    U = np.tile(np.array([[tau_k], [0.0]]), (1, 3))
-
-    def state(s: float) -> np.ndarray:
-        return np.array(model.step(x_k, U, p, s)).ravel()
-
-    def gap(s: float) -> float:
-        a = float(model.head(state(s), p)[2])
-        return a + 2 * math.pi * round((polar_k - a) / (2 * math.pi)) - ball
-
-    s_hit = brentq(gap, 0.0, h, xtol=1e-15, rtol=1e-14)
-    return s_hit, state(s_hit)
 
 
 # --------------------------------------------------------------------------------------------

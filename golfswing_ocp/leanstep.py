@@ -203,11 +203,15 @@ def _dynamics(x: ca.SX, u: ca.SX, D: dict, n: int, stiff: bool, gravity: bool, c
 
 
 def derive_for(model: Model, p: np.ndarray) -> tuple[LeanStep, np.ndarray]:
-    """The lean step for the parameters ``p`` and their derived vector ``pd``.
+    """The lean step for the parameters ``p`` and their derived vectors ``pd``.
 
-    The gravity-free variant is taken exactly when ``g0`` is zero, where its dropped terms are.
+    ``p`` is one parameter vector or a matrix of them (one column a lane; ``pd`` alike). The
+    gravity-free variant is taken exactly when every ``g0`` is zero, where its dropped terms are.
     """
     p = np.asarray(p, dtype=float)
-    g0 = p[..., param_names(model.n_modes, model.stiffening).index("g0")]
-    lean = lean_step(model, bool(np.any(g0 != 0.0)))
-    return lean, np.asarray(lean.derive(p if p.ndim == 1 else p.T)).reshape(lean.n_pd, -1).squeeze()
+    names = param_names(model.n_modes, model.stiffening)
+    P = p.reshape(len(names), -1)
+    lean = lean_step(model, bool(np.any(P[names.index("g0")] != 0.0)))
+    derive = lean.derive if P.shape[1] == 1 else lean.derive.map(P.shape[1])
+    pd = np.asarray(derive(P)).reshape(lean.n_pd, P.shape[1])
+    return lean, pd[:, 0] if p.ndim == 1 else pd

@@ -64,6 +64,7 @@ __all__ = [
     "club_modes",
     "club_moments",
     "layout_of",
+    "mass_margin_error",
     "model_for",
     "paper_model",
     "param_names",
@@ -371,12 +372,17 @@ def check_mass_matrix(
     bad = np.flatnonzero(margin < MASS_MARGIN_MIN)
     if bad.size:
         k = int(bad[0])
-        raise ModelValidityError(
-            f"{name}: the shaft bends beyond the second-order stiffening model at t = "
-            f"{t0 + k * dt:.4f} s (mass-matrix margin {margin[k]:.3f} < {MASS_MARGIN_MIN}; tip "
-            f"deflection {float(model.head(X[k], p)[3]):.3g} m): the bent shaft's inertia terms "
-            f"are no longer a small correction"
-        )
+        raise mass_margin_error(name, t0 + k * dt, margin[k], float(model.head(X[k], p)[3]))
+
+
+def mass_margin_error(name: str, t: float, margin: float, y_tip: float) -> ModelValidityError:
+    """The refusal of a stiffened swing whose mass-matrix margin fell to ``margin`` at ``t``
+    (tip deflection ``y_tip``); see :func:`check_mass_matrix`."""
+    return ModelValidityError(
+        f"{name}: the shaft bends beyond the second-order stiffening model at t = "
+        f"{t:.4f} s (mass-matrix margin {margin:.3f} < {MASS_MARGIN_MIN}; tip "
+        f"deflection {y_tip:.3g} m): the bent shaft's inertia terms are no longer a small correction"
+    )
 
 
 def paper_model(club: Club | Subject, what: str, contact: str = "hard") -> Model:

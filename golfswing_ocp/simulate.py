@@ -1,21 +1,27 @@
-"""Fixed-step RK4 simulation of a swing to impact, on the model graph.
+"""Fixed-step RK4 simulation of swings to impact, on the model graph: one batch engine.
 
-The integrator is the model's RK4 step wrapped in ``Function.mapaccum``: a chunk of steps is
-one call into CasADi (its virtual machine, or compiled C), never a Python loop per step.
-Chunks are evaluated until the head passes the ball; the impact (SPEC section 4) and the
-wrist release (SPEC section 3) are then located *inside* their steps by root finding on a
+The integrator is the lean RK4 step of :mod:`golfswing_ocp.leanstep` (the model's dynamics,
+held against :attr:`Model.f` by a test) wrapped in ``Function.mapaccum``: a chunk of steps is
+one call into CasADi (its virtual machine, or compiled C), mapped over the *lanes* of a batch
+(subjects, parameter vectors, torques), never a Python loop per step or per lane-step. The
+chunk carries each lane's events in the graph (:class:`Layout`): the first step whose end is
+at or past the ball angle, the last state in contact with the stopper, the peaks before impact
+and, for a stiffened shaft, the first state beyond its validity. Chunks are evaluated until
+every lane has hit or failed; Python then locates only the impact (SPEC section 4) and the wrist
+release (SPEC section 3) *inside* their steps, for all lanes at once, by root finding on a
 partial RK4 step from the step's start, so both are as accurate as the integration itself.
-The event helpers (``crossing_step``, ``impact_in_step``, ``last_contact``, ``release_times``,
-``brentq_lanes``) work on arrays of lanes: one swing here is a batch of one, and the sweep's
-batch (``golfswing_ocp.sweep``) locates the events of many swings with the same code.
+
+:func:`run_lanes` is that engine; :func:`simulate` is its batch of one, the sweep's
+``simulate_batch`` its batch of many, and the impedance plant's impact uses its in-step
+location (:func:`locate_impact`). What a swing's result holds is :class:`SwingResult`.
 """
 
 from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
 import casadi as ca
@@ -24,7 +30,8 @@ from scipy.optimize import brentq
 
 from .errors import InputError
 from .impact import ball_speed, tip_slope
-from .model import NU, Model, check_mass_matrix, club_modes, model_for, parameter_vector
+from .leanstep import derive_for, lean_step
+from .model import MASS_MARGIN_MIN, NU, Model, club_modes, mass_margin_error, model_for, parameter_vector
 from .params import Subject
 from .stepsize import (
     MAX_STEPS,
@@ -45,11 +52,14 @@ __all__ = [
     "brentq_lanes",
     "check_step",
     "chunk_function",
+    "Layout",
+    "LaneInputs",
     "crossing_step",
     "impact_in_step",
     "initial_state",
     "integrate",
-    "last_contact",
+    "locate_impact",
+    "run_lanes",
     "linear_rates",
     "no_impact_error",
     "non_finite_error",
@@ -229,24 +239,109 @@ def stage_inputs(
     return u
 
 
+
+# --------------------------------------------------------------------------------------------
+# The chunk Function: RK4 steps with the events tracked inside the graph
+# --------------------------------------------------------------------------------------------
+class Layout:
+    """The per-lane accumulator ``z`` that the chunk Function carries from step to step.
+
+    ``x`` the state at step ``k``; ``polar``, ``wraps`` the head's polar angle (wrapped) and the
+    multiple of 2 pi that unwraps it; ``k_hit`` the step that crosses the ball angle (-1 before),
+    with ``phi_k`` and ``x_k`` the unwrapped angle and state at its start; ``last`` and
+    ``x_last`` the last state in contact with the stopper before it (-1: none); ``peak_y``,
+    ``peak_tau`` the largest |tip deflection| and |stopper torque| before it; ``reached`` the
+    furthest unwrapped angle; with stiffening ``k_bad``, ``margin_bad``, ``y_bad``: the first
+    state whose mass-matrix margin is below :data:`~golfswing_ocp.model.MASS_MARGIN_MIN`.
+    """
+
+    def __init__(self, nx: int, stiffening: bool):
+        sizes = {"x": nx, "polar": 1, "wraps": 1, "k": 1, "k_hit": 1, "phi_k": 1, "x_k": nx,
+                 "last": 1, "x_last": nx, "peak_y": 1, "peak_tau": 1, "reached": 1}  # fmt: skip
+        if stiffening:
+            sizes |= {"k_bad": 1, "margin_bad": 1, "y_bad": 1}
+        self.slices, k = {}, 0
+        for key, size in sizes.items():
+            self.slices[key] = slice(k, k + size) if size > 1 or key.startswith("x") else k
+            k += size
+        self.nz, self.stiffening = k, stiffening
+
+    def __getitem__(self, key: str) -> slice | int:
+        return self.slices[key]
+
+
 @lru_cache(maxsize=16)
-def chunk_function(model: Model, n: int, backend: str) -> ca.Function:
-    """``n`` RK4 steps (mapaccum) followed by the monitor of every state they reach."""
-    steps = model.step.mapaccum(f"swing_steps_{model.contact}_{n}", n)
-    # p and h are declared once per chunk, not stacked per step as mapaccum's own inputs are
-    x0, p, h = ca.MX.sym("x0", model.nx), ca.MX.sym("p", model.step.size_in(2)), ca.MX.sym("h")
-    U = ca.MX.sym("U", *steps.size_in(1))
-    X = steps(x0, U, p, h)
-    _, _, polar, y_tip = model.head.map(n)(X, p)
-    tau_stop, margin = model.stopper.map(n)(X, p)
-    fn = ca.Function(
-        f"swing_chunk_{model.contact}_{n}",
-        [x0, U, p, h],
-        [X, ca.vertcat(polar, y_tip, tau_stop, margin)],
-        ["x0", "U", "p", "h"],
-        ["X", "monitor"],
-    )
-    return on_backend(fn, backend)
+def _event_step(model: Model, gravity: bool) -> ca.Function:
+    """``(z, U, p, pd, h, ball) -> z_next``: one lean RK4 step and the event bookkeeping."""
+    lean = lean_step(model, gravity)
+    L = Layout(model.nx, model.stiffening)
+    z, U = ca.SX.sym("z", L.nz), ca.SX.sym("U", NU, 3)
+    p, pd = ca.SX.sym("p", model.step.size_in(2)), ca.SX.sym("pd", lean.n_pd)
+    h, ball = ca.SX.sym("h"), ca.SX.sym("ball")
+    x, k = z[L["x"]], z[L["k"]]
+    x1 = lean.step(x, U, pd, h)
+    _, _, polar1, y1 = model.head(x1, p)
+    tau1, margin1 = model.stopper(x1, p)
+    dd = polar1 - z[L["polar"]]  # atan2 jumps by 2 pi where the head passes the -x axis
+    wraps1 = z[L["wraps"]] + 2 * math.pi * ((dd < -math.pi) - (dd > math.pi))
+    phi, phi1 = z[L["polar"]] + z[L["wraps"]], polar1 + wraps1
+    running = z[L["k_hit"]] < 0
+    if model.stiffening:
+        running = ca.logic_and(running, z[L["k_bad"]] < 0)
+    hit = ca.logic_and(running, phi1 >= ball)
+    pre = ca.logic_and(running, ca.logic_not(hit))  # x1 is a state before the impact
+    contact = ca.logic_and(pre, margin1 > 0)
+    new = {
+        "x": ca.if_else(running, x1, x), "polar": polar1, "wraps": wraps1, "k": k + 1,
+        "k_hit": ca.if_else(hit, k, z[L["k_hit"]]), "phi_k": ca.if_else(hit, phi, z[L["phi_k"]]),
+        "x_k": ca.if_else(hit, x, z[L["x_k"]]),
+        "last": ca.if_else(contact, k + 1, z[L["last"]]),
+        "x_last": ca.if_else(contact, x1, z[L["x_last"]]),
+        "peak_y": ca.if_else(pre, ca.fmax(z[L["peak_y"]], ca.fabs(y1)), z[L["peak_y"]]),
+        "peak_tau": ca.if_else(pre, ca.fmax(z[L["peak_tau"]], ca.fabs(tau1)), z[L["peak_tau"]]),
+        "reached": ca.if_else(running, ca.fmax(z[L["reached"]], phi1), z[L["reached"]]),
+    }  # fmt: skip
+    if model.stiffening:
+        margin = model.mass_margin(x1, p)
+        bad = ca.logic_and(pre, margin < MASS_MARGIN_MIN)
+        new |= {"k_bad": ca.if_else(bad, k + 1, z[L["k_bad"]]),
+                "margin_bad": ca.if_else(bad, margin, z[L["margin_bad"]]),
+                "y_bad": ca.if_else(bad, y1, z[L["y_bad"]])}  # fmt: skip
+    z1 = ca.vertcat(*new.values())
+    return ca.Function("swing_event_step", [z, U, p, pd, h, ball], [z1], {"cse": True})
+
+
+#: steps per inner mapaccum of a chunk that returns only its end (the sweep's lanes): the
+#: trajectory of CHUNK steps is never stored, only every TRACE_STRIDE-th accumulator
+TRACE_STRIDE = 50
+
+
+@lru_cache(maxsize=32)
+def chunk_function(
+    model: Model, n: int, backend: str, trace: bool = True, gravity: bool = True
+) -> ca.Function:
+    """``n`` RK4 steps of one lane with its events: ``(z0, U, p, pd, h, ball) -> Z``.
+
+    ``Z`` holds the accumulator (:class:`Layout`) after each step (``trace``), or after every
+    :data:`TRACE_STRIDE`-th one (``n`` a multiple of it); its last column is the chunk's end.
+    """
+    step = _event_step(model, gravity)
+    name = f"swing_chunk_{model.contact}_{model.n_modes}{'s' if model.stiffening else ''}_{n}"
+    name += f"{'_t' if trace else ''}{'_g' if gravity else ''}"
+    if trace or n % TRACE_STRIDE:
+        fn = step.mapaccum(name, n)
+    else:
+        inner = step.mapaccum(f"{name}_in", TRACE_STRIDE)
+        args = inner.mx_in()
+        last = ca.Function(f"{name}_end", args, [inner.call(args)[0][:, -1]])
+        fn = last.mapaccum(name, n // TRACE_STRIDE)
+    # p, pd, h and ball are declared once per chunk, not stacked per step as mapaccum's are
+    z0, p = ca.MX.sym("z0", step.size_in(0)), ca.MX.sym("p", step.size_in(2))
+    pd, h, ball = ca.MX.sym("pd", step.size_in(3)), ca.MX.sym("h"), ca.MX.sym("ball")
+    U = ca.MX.sym("U", *fn.size_in(1))
+    out = ca.Function(name, [z0, U, p, pd, h, ball], [fn(z0, U, p, pd, h, ball)],
+                      ["z0", "U", "p", "pd", "h", "ball"], ["Z"])  # fmt: skip
+    return on_backend(out, backend)
 
 
 def on_backend(fn: ca.Function, backend: str) -> ca.Function:
@@ -265,7 +360,7 @@ class BufferedFunction:
 
     SWIG's conversion of numpy arguments costs more than the compiled integration itself, so the
     inputs and outputs are bound once as contiguous arrays (CasADi reads them column-major).
-    One instance per simulate() call: the bound arrays are its state, so it is never shared.
+    One instance per run: the bound arrays are its state, so it is never shared.
     """
 
     def __init__(self, fn: ca.Function):
@@ -292,40 +387,36 @@ class BufferedFunction:
         return [o.copy() for o in out] if copy else out
 
 
-@lru_cache(maxsize=8)
-def probe_function(model: Model, backend: str = "vm") -> ca.Function:
-    """A partial RK4 step and the event functions at its end, in one call."""
+@lru_cache(maxsize=16)
+def probe_function(model: Model, backend: str = "vm", gravity: bool = True) -> ca.Function:
+    """A partial lean RK4 step and the event functions at its end, in one call:
+    ``(x, U, p, pd, h) -> (x_next, events)``, events = (polar angle, stopper margin, |head
+    velocity|, tip deflection, stopper torque)."""
+    lean = lean_step(model, gravity)
     x, p, h = ca.MX.sym("x", model.nx), ca.MX.sym("p", model.step.size_in(2)), ca.MX.sym("h")
-    U = ca.MX.sym("U", NU, 3)
-    x_next = model.step(x, U, p, h)
-    polar = model.head(x_next, p)[2]
-    margin = model.stopper(x_next, p)[1]
-    return on_backend(ca.Function("swing_probe", [x, U, p, h], [x_next, ca.vertcat(polar, margin)]), backend)
+    pd, U = ca.MX.sym("pd", lean.n_pd), ca.MX.sym("U", NU, 3)
+    x_next = lean.step(x, U, pd, h)
+    _, v_head, polar, y_tip = model.head(x_next, p)
+    tau_stop, margin = model.stopper(x_next, p)
+    events = ca.vertcat(polar, margin, ca.norm_2(v_head), y_tip, tau_stop)
+    name = f"swing_probe_{model.n_modes}{'s' if model.stiffening else ''}{'_g' if gravity else ''}"
+    return on_backend(ca.Function(name, [x, U, p, pd, h], [x_next, events]), backend)
 
 
-def integrate(
-    model: Model,
-    x0: np.ndarray,
-    p: np.ndarray,
-    tau1: TorqueFn,
-    dt: float,
-    n_steps: int,
-    tau2: TorqueFn | None = None,
-    t0: float = 0.0,
-    backend: str = "vm",
-) -> np.ndarray:
-    """States after each of ``n_steps`` RK4 steps from ``x0``: an (n_steps + 1, model.nx) array."""
-    out = [np.asarray(x0, dtype=float)[None, :]]
-    runners: dict[int, BufferedFunction] = {}
-    done = 0
-    while done < n_steps:
-        n = min(CHUNK, n_steps - done)
-        if n not in runners:
-            runners[n] = BufferedFunction(chunk_function(model, n, backend))
-        U = stage_inputs(tau1, tau2, t0 + done * dt, dt, n)
-        out.append(runners[n](out[-1][-1], U, p, dt)[0])
-        done += n
-    return np.vstack(out)
+@lru_cache(maxsize=16)
+def _start_function(model: Model) -> ca.Function:
+    """``(x0, p) -> (polar angle, tip deflection, stopper torque, stopper margin)`` at the start."""
+    x, p = ca.SX.sym("x", model.nx), ca.SX.sym("p", model.step.size_in(2))
+    _, _, polar, y_tip = model.head(x, p)
+    tau_stop, margin = model.stopper(x, p)
+    return ca.Function("swing_start", [x, p], [ca.vertcat(polar, y_tip, tau_stop, margin)])
+
+
+@lru_cache(maxsize=64)
+def _mapped(fn: ca.Function, lanes: int, threads: int) -> ca.Function:
+    if lanes == 1:
+        return fn
+    return fn.map(lanes, "thread", threads) if threads > 1 else fn.map(lanes)
 
 
 @dataclass(frozen=True)
@@ -490,14 +581,6 @@ def impact_in_step(
     return brentq_lanes(gap, np.zeros(n), np.full(n, dt), xtol=1e-14 * max(dt, 1.0), rtol=1e-15)
 
 
-def last_contact(margin: np.ndarray) -> np.ndarray:
-    """Per row of stopper margins (states 0, 1, ...): the index of the last state in contact
-    (margin > 0), or -1 where the wrist never touches the stopper."""
-    in_contact = margin > 0
-    last = in_contact.shape[-1] - 1 - np.argmax(in_contact[..., ::-1], axis=-1)
-    return np.where(in_contact.any(axis=-1), last, -1)
-
-
 def release_times(
     last: np.ndarray,
     k_hit: np.ndarray,
@@ -524,6 +607,280 @@ def release_times(
     return out
 
 
+
+# --------------------------------------------------------------------------------------------
+# The batch engine: lanes of swings through the chunk Function; simulate() is a batch of one
+# --------------------------------------------------------------------------------------------
+class LaneInputs:
+    """The torques of a batch's lanes, each distinct pair evaluated once on the shared times."""
+
+    def __init__(self, torques: Sequence[TorqueFn], wrist_torques: Sequence[TorqueFn | None]):
+        groups: dict[tuple, list[int]] = {}
+        for lane, key in enumerate(zip(torques, wrist_torques, strict=True)):
+            groups.setdefault(key, []).append(lane)
+        self.groups = [(key, np.array(rows)) for key, rows in groups.items()]
+        self.of_lane = {lane: key for key, rows in self.groups for lane in rows}
+        self.group = np.zeros(len(self.of_lane), dtype=int)
+        for g, (_, rows) in enumerate(self.groups):
+            self.group[rows] = g
+
+    def chunk(self, t0: float, dt: float, n: int, idx: np.ndarray, out: np.ndarray) -> None:
+        """stage_inputs of lanes ``idx`` for ``n`` steps from ``t0``, written lane after lane into
+        ``out``, the (2, 3 n lanes) input buffer in CasADi's column-major order."""
+        U = out.reshape(idx.size, 3 * n, 2)
+        done: dict[tuple, np.ndarray] = {}
+        for row, lane in enumerate(idx):
+            key = self.of_lane[int(lane)]
+            if key not in done:
+                done[key] = stage_inputs(key[0], key[1], t0, dt, n).T
+            U[row] = done[key]
+
+    def partial(self, lanes: np.ndarray, k: np.ndarray, h: np.ndarray, dt: float) -> np.ndarray:
+        """Inputs of partial steps of lengths ``h`` from steps ``k`` of ``lanes``: (lanes, 3, 2).
+
+        The stage times are stage_inputs' for one step of length h from k dt, operation for
+        operation."""
+        ts = stage_times(k * dt, dt, 1, h)
+        U = np.zeros((lanes.size, 3, 2))
+        group = self.group[lanes]
+        for g in range(len(self.groups)) if len(self.groups) > 1 else (0,):
+            sel = np.flatnonzero(group == g) if len(self.groups) > 1 else slice(None)
+            tau1, tau2 = self.groups[g][0]
+            U[sel, :, 0] = tau1(ts[sel])
+            if tau2 is not None:
+                U[sel, :, 1] = tau2(ts[sel])
+        return U
+
+
+#: map widths of a batch's running lanes: at most LANE_STEP - 1 padding lanes per chunk
+LANE_STEP = 16
+
+
+@dataclass
+class _Run:
+    """What stepping a batch leaves: the accumulators, the traces and the failures."""
+
+    Z: np.ndarray
+    traces: list[list[np.ndarray]] | None
+    non_finite: dict[int, tuple[float, float]]
+
+
+def _advance(
+    model: Model, x0: np.ndarray, P: np.ndarray, PD: np.ndarray, gravity: bool, inputs: LaneInputs,
+    dt: float, n_max: int, ball: float, *, backend: str, threads: int, trace: bool, t0: float = 0.0,
+) -> _Run:  # fmt: skip
+    """The only simulation loop: chunks of all running lanes until each hits, fails or times out."""
+    L, lanes = Layout(model.nx, model.stiffening), x0.shape[0]
+    Z = np.zeros((lanes, L.nz))
+    polar0, y0, tau0, margin0 = np.asarray(_mapped(_start_function(model), lanes, 1)(x0.T, P))
+    Z[:, L["x"]], Z[:, L["x_last"]] = x0, x0
+    Z[:, L["polar"]], Z[:, L["reached"]], Z[:, L["k"]] = polar0, polar0, round(t0 / dt)
+    Z[:, L["k_hit"]], Z[:, L["last"]] = -1, np.where(margin0 > 0, 0, -1)
+    Z[:, L["peak_y"]], Z[:, L["peak_tau"]] = np.abs(y0), np.abs(tau0)
+    if model.stiffening:
+        Z[:, L["k_bad"]] = -1
+    traces = [[] for _ in range(lanes)] if trace else None
+    non_finite: dict[int, tuple[float, float]] = {}
+    running = np.ones(lanes, dtype=bool)
+    runners: dict[tuple[int, int], BufferedFunction] = {}
+    done = 0
+    while done < n_max and running.any():
+        n = min(CHUNK, n_max - done)
+        idx = np.flatnonzero(running)  # lanes that hit drop out: no work after impact
+        # each map width is built once per process (~40 ms compiled): widths in LANE_STEPs
+        width = lanes if lanes <= LANE_STEP else LANE_STEP * math.ceil(idx.size / LANE_STEP)
+        padded = np.concatenate([idx, np.full(width - idx.size, idx[-1])])
+        if (n, width) not in runners:
+            fn = chunk_function(model, n, backend, trace, gravity)
+            runners[n, width] = BufferedFunction(_mapped(fn, width, min(threads, width)))
+        run = runners[n, width]
+        inputs.chunk(t0 + done * dt, dt, n, padded, out=run.args[1])
+        (out,) = run(Z[padded].T, None, P[:, padded], PD[:, padded], np.full(width, dt),
+                     np.full(width, ball), copy=False)  # fmt: skip
+        out = out.reshape(width, -1, L.nz)[: idx.size]
+        end = out[:, -1]
+        if traces is not None:
+            for m, i in enumerate(idx):
+                traces[i].append(out[m, :, L["x"]].copy())
+        Z[idx] = end
+        ok = np.isfinite(end[:, L["x"]]).all(axis=1)
+        U = run.args[1].reshape(width, -1)[: idx.size]
+        for m in np.flatnonzero(~ok):
+            non_finite[int(idx[m])] = (t0 + done * dt, float(np.abs(U[m]).max()))
+        go = ok & (end[:, L["k_hit"]] < 0)
+        if model.stiffening:
+            go &= end[:, L["k_bad"]] < 0
+        running[idx] = go
+        done += n
+    return _Run(Z, traces, non_finite)
+
+
+def run_lanes(
+    model: Model,
+    subjects: Sequence[Subject],
+    P: np.ndarray,
+    *,
+    torques: Sequence[TorqueFn] | None = None,
+    wrist_torques: Sequence[TorqueFn | None] | None = None,
+    dt: float,
+    t_max: float,
+    backend: str = "vm",
+    threads: int = 1,
+    trace: bool = False,
+    modes: bool = True,
+) -> list[SwingResult | Exception]:
+    """Simulate the lanes ``subjects`` (parameters ``P``, one column each) to impact, together.
+
+    All lanes share the start state's layout, ``dt``, ``t_max`` and the ball angle of
+    ``subjects[0].swing``. Each chunk of steps of all running lanes is one call of the chunk
+    Function mapped over them (``threads`` CasADi threads); the chunk tracks each lane's events
+    in the graph, so Python only locates the impact and the release inside their steps, for
+    all lanes at once.
+
+    Parameters
+    ----------
+    torques, wrist_torques : per lane; default each subject's torque and no wrist torque.
+    trace : keep each lane's states (``SwingResult.t``, ``x``, ``u`` from the start); without
+        it they hold only the impact instant.
+    modes : also report the natural frequencies and the tip slope at impact (a mode solve per
+        distinct club, ~50 ms each, more than its swing).
+
+    Returns
+    -------
+    Per lane, its :class:`SwingResult` or the exception :func:`simulate` raises for it
+    (:class:`NoImpactError`, :class:`NonFiniteStateError`, ``ModelValidityError``).
+    """
+    ball, lanes = subjects[0].swing.ball_angle, len(subjects)
+    torques = [s.torque for s in subjects] if torques is None else list(torques)
+    wrist_torques = [None] * lanes if wrist_torques is None else list(wrist_torques)
+    inputs = LaneInputs(torques, wrist_torques)
+    lean, PD = derive_for(model, P)
+    PD = PD.reshape(lean.n_pd, lanes)
+    x0 = np.stack([initial_state(s) for s in subjects])
+    n_max = int(math.ceil(t_max / dt - 1e-9))
+    run = _advance(model, x0, P, PD, lean.gravity, inputs, dt, n_max, ball,
+                   backend=backend, threads=threads, trace=trace)  # fmt: skip
+    L, Z = Layout(model.nx, model.stiffening), run.Z
+    out: list[SwingResult | Exception | None] = [None] * lanes
+    for i, s in enumerate(subjects):
+        if model.stiffening and Z[i, L["k_bad"]] >= 0:
+            out[i] = mass_margin_error(s.name, Z[i, L["k_bad"]] * dt, Z[i, L["margin_bad"]], Z[i, L["y_bad"]])
+        elif i in run.non_finite:
+            t_fail, peak = run.non_finite[i]
+            out[i] = non_finite_error(s.name, t_fail, dt=dt, peak_torque=peak)
+        elif Z[i, L["k_hit"]] < 0:
+            out[i] = no_impact_error(s.name, ball, t_max, Z[i, L["reached"]])
+    hit = np.array([i for i in range(lanes) if out[i] is None], dtype=int)
+    if hit.size:
+        finished = _impacts(model, subjects, P, PD, lean.gravity, inputs, run, hit, dt, ball,
+                            backend=backend, threads=threads, modes=modes)  # fmt: skip
+        for i, result in zip(hit, finished, strict=True):
+            out[i] = result
+    return out  # type: ignore[return-value]
+
+
+def _impacts(model, subjects, P, PD, gravity, inputs, run: _Run, hit, dt, ball, *, backend, threads, modes):
+    """The impact and the release inside their steps, for all lanes that hit; their results."""
+    L, Z, nh = Layout(model.nx, model.stiffening), run.Z[hit], hit.size
+    probe = BufferedFunction(_mapped(probe_function(model, backend, gravity), nh, min(threads, nh)))
+    Ph, PDh = P[:, hit], PD[:, hit]
+
+    def partial(sel: np.ndarray, X: np.ndarray, k: np.ndarray, h: np.ndarray):
+        """Partial steps of lengths h from the states X at steps k, for the lanes sel of hit;
+        the other lanes compute a throw-away step from the zero state."""
+        Xf, kf, hf = np.zeros((nh, model.nx)), np.zeros(nh, dtype=int), np.zeros(nh)
+        Xf[sel], kf[sel], hf[sel] = X, k, h
+        U = inputs.partial(hit, kf, hf, dt)
+        x_next, events = probe(Xf.T, U.reshape(-1, 2).T, Ph, PDh, hf)
+        return x_next[sel], events[sel]
+
+    every = np.arange(nh)
+    k_hit, x_k = Z[:, L["k_hit"]].astype(int), Z[:, L["x_k"]]
+    h_hit = impact_in_step(lambda h: partial(every, x_k, k_hit, h)[1][:, 0], Z[:, L["phi_k"]], ball, dt)
+    x_hit, at_hit = partial(every, x_k, k_hit, h_hit)
+    t_hit = k_hit * dt + h_hit
+    _, margin_hit, speed_hit, y_hit, tau_hit = at_hit.T
+    last = np.where(margin_hit > 0, k_hit + 1, Z[:, L["last"]].astype(int))
+    x_last = Z[:, L["x_last"]]
+
+    def margin_after(sel: np.ndarray, h: np.ndarray) -> np.ndarray:
+        return partial(sel, x_last[sel], last[sel], h)[1][:, 1]
+
+    release = release_times(last, k_hit, t_hit, margin_after, dt)
+    for m, i in enumerate(hit):
+        s = subjects[i]
+        tau1, tau2 = inputs.of_lane[int(i)]
+        if run.traces is not None:
+            X = np.vstack([initial_state(s)[None, :], *run.traces[i]])[: k_hit[m] + 1]
+            t = np.append(dt * np.arange(k_hit[m] + 1), t_hit[m])
+            x = np.vstack([X, x_hit[m]])
+        else:
+            t, x = np.array([t_hit[m]]), x_hit[m][None, :]
+        u = np.zeros((t.size, 2))
+        u[:, 0] = tau1(t)
+        if tau2 is not None:
+            u[:, 1] = tau2(t)
+        speed = float(speed_hit[m])
+        yield SwingResult(
+            subject=s.name,
+            t=t,
+            x=x,
+            u=u,
+            p=P[:, i].copy(),
+            impact_time=float(t_hit[m]),
+            head_speed=speed,
+            release_time=None if math.isnan(release[m]) else float(release[m]),
+            peak_tip_deflection=float(max(Z[m, L["peak_y"]], abs(y_hit[m]))),
+            omega=club_modes(s.club).omega if modes else np.array([]),
+            peak_stopper_torque=float(max(Z[m, L["peak_tau"]], abs(tau_hit[m]))),
+            meta={"dt": dt, "backend": backend, "contact": model.contact},
+            tip_deflection_impact=float(y_hit[m]),
+            tip_slope_impact=tip_slope(s.club, x_hit[m]) if modes else math.nan,
+            ball_speed=ball_speed(speed, s.club),
+        )
+
+
+def locate_impact(
+    model: Model, x_k: np.ndarray, k: int, polar_k: float, p: np.ndarray, torque: TorqueFn,
+    dt: float, ball: float, backend: str = "vm",
+) -> tuple[float, np.ndarray]:  # fmt: skip
+    """The impact inside the step ``k`` from the state ``x_k`` (unwrapped head angle
+    ``polar_k``) under ``torque``: the engine's in-step location for a trajectory computed
+    elsewhere (the impedance plant). Returns the time into the step and the impact state."""
+    lean, pd = derive_for(model, p)
+    inputs = LaneInputs([torque], [None])
+    probe = BufferedFunction(probe_function(model, backend, lean.gravity))
+    lane, kk = np.array([0]), np.array([k])
+
+    def step(h: np.ndarray):
+        U = inputs.partial(lane, kk, h, dt)
+        return probe(x_k, U.reshape(-1, 2).T, p, pd, h)
+
+    h_hit = impact_in_step(lambda h: step(h)[1][:, 0], np.array([polar_k]), ball, dt)
+    return float(h_hit[0]), step(h_hit)[0].ravel()
+
+
+def integrate(
+    model: Model,
+    x0: np.ndarray,
+    p: np.ndarray,
+    tau1: TorqueFn,
+    dt: float,
+    n_steps: int,
+    tau2: TorqueFn | None = None,
+    t0: float = 0.0,
+    backend: str = "vm",
+) -> np.ndarray:
+    """States after each of ``n_steps`` RK4 steps from ``x0``: an (n_steps + 1, model.nx) array
+    (the engine's loop with no ball to stop at)."""
+    p = np.asarray(p, dtype=float)
+    lean, pd = derive_for(model, p)
+    run = _advance(model, np.asarray(x0, dtype=float)[None, :], p[:, None], pd.reshape(-1, 1),
+                   lean.gravity, LaneInputs([tau1], [tau2]), dt, n_steps, math.inf,
+                   backend=backend, threads=1, trace=True, t0=t0)  # fmt: skip
+    return np.vstack([np.asarray(x0, dtype=float)[None, :], *run.traces[0]])
+
+
 def simulate(
     subject: Subject,
     *,
@@ -536,7 +893,7 @@ def simulate(
     backend: str = "vm",
     max_steps: int = MAX_STEPS,
 ) -> SwingResult:
-    """Simulate ``subject`` from the start of the downswing to impact.
+    """Simulate ``subject`` from the start of the downswing to impact: a batch of one lane.
 
     Parameters
     ----------
@@ -559,93 +916,19 @@ def simulate(
     StepSizeError : a step RK4 cannot take (see :func:`check_step`).
     NoImpactError : the head does not reach the ball angle within ``t_max``.
     NonFiniteStateError : the state overflowed (inputs far beyond the model's range).
+    ModelValidityError : a stiffened shaft bent beyond its second-order model.
     """
     model = model_for(subject.club) if model is None else model
     p = parameter_vector(subject) if p is None else np.asarray(p, dtype=float)
-    tau1 = subject.torque if torque is None else torque
     dt = subject.swing.dt if dt is None else dt
     t_max = subject.swing.t_max if t_max is None else t_max
-    ball = subject.swing.ball_angle
     step_warnings = check_step(subject, p, model, dt, t_max, max_steps=max_steps)
     for text in step_warnings:
         warnings.warn(text, AccuracyWarning, stacklevel=2)
-    n_max = int(math.ceil(t_max / dt - 1e-9))
-
-    x0 = initial_state(subject)
-    _, _, polar0, y0 = model.head(x0, p)
-    tau0, margin0 = (float(v) for v in model.stopper(x0, p))
-    chunks, monitors = [x0[None, :]], [np.array([[float(polar0)], [float(y0)], [tau0], [margin0]])]
-    runners: dict[int, BufferedFunction] = {}
-    done, hit = 0, False
-    while done < n_max and not hit:
-        n = min(CHUNK, n_max - done)
-        if n not in runners:
-            runners[n] = BufferedFunction(chunk_function(model, n, backend))
-        U = stage_inputs(tau1, wrist_torque, done * dt, dt, n)
-        X, mon = runners[n](chunks[-1][-1], U, p, dt)
-        mon = mon.T
-        check_mass_matrix(model, X[np.all(np.isfinite(X), axis=1)], p, subject.name, (done + 1) * dt, dt)
-        if not np.all(np.isfinite(X)):
-            raise non_finite_error(subject.name, done * dt, dt=dt, peak_torque=float(np.abs(U).max()))
-        mon[0] = np.unwrap(np.concatenate([[monitors[-1][0, -1]], mon[0]]))[1:]
-        chunks.append(X)
-        monitors.append(mon)
-        done += n
-        hit = mon[0, -1] >= ball
-    polar, y_tip, tau_stop, margin = np.hstack(monitors)
-    if not hit:
-        raise no_impact_error(subject.name, ball, t_max, polar.max())
-    k_hit = int(crossing_step(polar, ball))
-    X = np.vstack(chunks)[: k_hit + 1]
-
-    probe = BufferedFunction(probe_function(model, backend))
-
-    def partial(k: int, h: float) -> tuple[np.ndarray, np.ndarray]:
-        """State after a step of length h from X[k], and (polar angle, stopper margin) there."""
-        x_next, events = probe(X[k], stage_inputs(tau1, wrist_torque, k * dt, dt, 1, h=h), p, h)
-        return x_next.ravel(), events.ravel()
-
-    def polar_after(h: np.ndarray) -> np.ndarray:
-        return partial(k_hit, float(h[0]))[1][:1]
-
-    h_hit = float(impact_in_step(polar_after, polar[k_hit : k_hit + 1], ball, dt)[0])
-    x_hit = partial(k_hit, h_hit)[0]
-    t_hit = k_hit * dt + h_hit
-    t = np.append(dt * np.arange(k_hit + 1), t_hit)
-    x = np.vstack([X, x_hit])
-    u = np.zeros((t.size, 2))
-    u[:, 0] = tau1(t)
-    if wrist_torque is not None:
-        u[:, 1] = wrist_torque(t)
-
-    _, v_hit, _, y_hit = model.head(x_hit, p)
-    tau_hit, margin_hit = (float(v) for v in model.stopper(x_hit, p))
-    margin = np.append(margin[: k_hit + 1], margin_hit)
-    last = last_contact(margin)
-    release = float(
-        release_times(
-            np.array([last]),
-            np.array([k_hit]),
-            np.array([t_hit]),
-            lambda lanes, h: partial(int(last), float(h[0]))[1][1:],
-            dt,
-        )[0]
-    )
-    return SwingResult(
-        subject=subject.name,
-        t=t,
-        x=x,
-        u=u,
-        p=p,
-        impact_time=float(t_hit),
-        head_speed=float(np.linalg.norm(np.array(v_hit))),
-        release_time=None if math.isnan(release) else release,
-        peak_tip_deflection=float(max(np.abs(y_tip[: k_hit + 1]).max(), abs(float(y_hit)))),
-        omega=club_modes(subject.club).omega,
-        peak_stopper_torque=float(max(np.abs(tau_stop[: k_hit + 1]).max(), abs(tau_hit))),
-        meta={"dt": dt, "backend": backend, "contact": model.contact},
-        warnings=tuple(step_warnings),
-        tip_deflection_impact=float(y_hit),
-        tip_slope_impact=tip_slope(subject.club, x_hit),
-        ball_speed=ball_speed(float(np.linalg.norm(np.array(v_hit))), subject.club),
-    )
+    (result,) = run_lanes(
+        model, [subject], p[:, None], torques=[subject.torque if torque is None else torque],
+        wrist_torques=[wrist_torque], dt=dt, t_max=t_max, backend=backend, trace=True,
+    )  # fmt: skip
+    if isinstance(result, Exception):
+        raise result
+    return replace(result, warnings=tuple(step_warnings))

@@ -7,13 +7,11 @@ simulation with the subject's torque, or an OCP problem file) and the outputs to
 :func:`load_sweep` reads it strictly (file, line and key in every error); :meth:`Sweep.cases`
 expands it into numbered cases.
 
-Execution (:func:`run_sweep`): simulation cases run in *blocks*; a block is one batch through
-the model's RK4 chunk Function mapped over its cases with ``Function.map(..., "thread", n)``
-(compiled C by default), and the impact and release are located inside their steps for all
-lanes at once with simulate's own event functions (:func:`~golfswing_ocp.simulate.crossing_step`,
-:func:`~golfswing_ocp.simulate.impact_in_step`, :func:`~golfswing_ocp.simulate.release_times`),
-so a batch row is :func:`~golfswing_ocp.simulate.simulate` of that case: bit for bit on the
-virtual machine, to ~1e-15 relative compiled (the event probe is compiled too). OCP cases run
+Execution (:func:`run_sweep`): simulation cases run in *blocks*; a block is one batch of the
+simulator's own engine (:func:`~golfswing_ocp.simulate.run_lanes`: the RK4 chunk Function with
+its events, mapped over the cases with ``Function.map(..., "thread", n)``, compiled C by
+default), so a batch row is :func:`~golfswing_ocp.simulate.simulate`'s summary of that case
+because it is the same code (bit for bit on the virtual machine). OCP cases run
 one per process in a process pool. With a scheduler address the same tasks go to a Dask
 distributed cluster; a task is a block, so the rows do not depend on where it ran.
 
@@ -43,15 +41,11 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, TextIO
 
-import casadi as ca
 import numpy as np
 
 from .errors import InputError
 from .model import (
     Model,
-    ModelValidityError,
-    check_mass_matrix,
-    club_modes,
     model_for,
     parameter_vector,
     set_parameters,
@@ -67,20 +61,7 @@ from .params import (
     problems_dir,
     read_toml,
 )
-from .simulate import (
-    CHUNK,
-    BufferedFunction,
-    chunk_function,
-    crossing_step,
-    impact_in_step,
-    initial_state,
-    last_contact,
-    no_impact_error,
-    non_finite_error,
-    probe_function,
-    release_times,
-    stage_times,
-)
+from .simulate import SwingResult, run_lanes
 
 __all__ = [
     "AXES",
@@ -95,6 +76,7 @@ __all__ = [
     "run_sweep",
     "run_task",
     "simulate_batch",
+    "sweep_row",
     "summarize",
 ]
 
@@ -122,7 +104,6 @@ OCP_OUTPUTS = (
 #: machinery (a killed worker, a bug): the task's cases stay missing and are redone on resume.
 CASE_ERRORS = (InputError, FloatingPointError)
 DEFAULT_BLOCK = 128  # cases per batch call: amortises Python's per-chunk work, bounds memory
-LANE_STEP = 16  # the map widths of a block's running lanes: at most 15 padding lanes per chunk
 RESULTS, MANIFEST = "results.csv", "sweep.json"
 
 
@@ -491,59 +472,14 @@ def _case_parameters(subject: Subject, base_ei: float) -> np.ndarray:
 
 
 # ============================================================================================
-# Batch simulation: one mapped chunk call per 50 ms of swing for a whole block of cases
+# Batch simulation: the simulator's batch engine over a block of cases
 # ============================================================================================
-@lru_cache(maxsize=64)
-def _mapped_chunk(model: Model, n: int, lanes: int, threads: int, backend: str) -> ca.Function:
-    fn = chunk_function(model, n, backend)
-    return fn.map(lanes, "thread", threads) if threads > 1 else fn.map(lanes)
-
-
-@lru_cache(maxsize=8)
-def _mapped_probe(model: Model, lanes: int, threads: int, backend: str) -> ca.Function:
-    fn = probe_function(model, backend)
-    return fn.map(lanes, "thread", threads) if threads > 1 else fn.map(lanes)
-
-
-class _Lanes:
-    """Per-lane inputs of a block: the torques, the parameters, the mapped probe."""
-
-    def __init__(self, subjects: Sequence[Subject], ps: np.ndarray, model: Model, backend: str, threads: int):
-        self.subjects, self.P, self.n = subjects, ps, len(subjects)
-        self.probe = BufferedFunction(_mapped_probe(model, self.n, threads, backend))
-        # lanes grouped by torque profile: one vectorised call of each distinct profile
-        groups: dict[TorqueProfile, list[int]] = {}
-        for lane, s in enumerate(subjects):
-            groups.setdefault(s.torque, []).append(lane)
-        self.groups = [(q, np.array(rows)) for q, rows in groups.items()]
-
-    def chunk_inputs(self, t0: float, dt: float, n: int, idx: np.ndarray, out: np.ndarray) -> None:
-        """stage_inputs of lanes ``idx`` for n steps from t0, written lane after lane into
-        ``out``, the (2, 3 n lanes) input buffer in CasADi's column-major order."""
-        ts = stage_times(t0, dt, n)  # simulate's stage times, exactly
-        U = out.reshape(idx.size, 3 * n, 2)  # U[..., 1], the wrist torque, stays zero
-        done: dict[TorqueProfile, np.ndarray] = {}
-        for row, lane in enumerate(idx):  # one np.interp per distinct profile: the shared times
-            q = self.subjects[lane].torque
-            U[row, :, 0] = done[q] if q in done else done.setdefault(q, q(ts))
-
-    def partial(
-        self, lanes: np.ndarray, X: np.ndarray, k: np.ndarray, h: np.ndarray, dt: float
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Partial steps of lengths ``h`` from states ``X`` at steps ``k``, for the given lanes.
-
-        Returns (x_next, events) of those lanes, events = (polar angle, stopper margin). The
-        stage times are stage_inputs' for one step of length h from k dt, operation for
-        operation; idle lanes compute a throw-away step from the zero state.
-        """
-        Xf, kf, hf = np.zeros((self.n, X.shape[1])), np.zeros(self.n, dtype=int), np.zeros(self.n)
-        Xf[lanes], kf[lanes], hf[lanes] = X, k, h
-        ts = stage_times(kf * dt, dt, 1, hf)
-        U = np.zeros((self.n, 3, 2))
-        for q, rows in self.groups:  # the profile's own __call__: its bits, as in simulate()
-            U[rows, :, 0] = q(ts[rows])
-        x_next, events = self.probe(Xf.T, U.reshape(-1, 2).T, self.P, hf)
-        return x_next[lanes], events[lanes]
+def sweep_row(result: SwingResult) -> dict[str, Any]:
+    """A simulation case's outputs: :meth:`SwingResult.summary` with the first two natural
+    frequencies as columns (None where they were not computed)."""
+    summary = result.summary()
+    w = [*summary.pop("omega_rad_s"), None, None]
+    return summary | {"omega1_rad_s": w[0], "omega2_rad_s": w[1]}
 
 
 def simulate_batch(
@@ -556,12 +492,12 @@ def simulate_batch(
     threads: int = 2,
     omega: bool = True,
 ) -> list[dict[str, Any] | Exception]:
-    """Simulate many subjects to impact in one batch: the result of ``simulate`` for each.
+    """Simulate many subjects to impact in one batch: ``simulate(subject).summary()`` of each.
 
     All subjects share the start state, step, horizon and ball of ``subjects[0].swing`` (a
-    sweep varies arm, wrist, club and torque, never the swing table). Every 50 ms chunk of all
-    swings is one call of the RK4 chunk Function mapped over the lanes with ``threads`` CasADi
-    threads; the events are then located for all lanes at once.
+    sweep varies arm, wrist, club and torque, never the swing table). The batch is the
+    simulator's own engine (:func:`~golfswing_ocp.simulate.run_lanes`), so a row is simulate()'s
+    summary of that case by construction.
 
     Parameters
     ----------
@@ -570,13 +506,14 @@ def simulate_batch(
     t_max : horizon in s (default: the swing table's).
     model, backend : the model graph (default: hard stopper law) and 'compiled' or 'vm'.
     threads : CasADi map threads.
-    omega : also report the natural frequencies (``omega1_rad_s``, ``omega2_rad_s``); False
-        skips them, since each new EI costs a mode solve (~50 ms), far more than its swing.
+    omega : also report the natural frequencies (``omega1_rad_s``, ``omega2_rad_s``) and the
+        tip slope; False skips them, since each new EI costs a mode solve (~50 ms), far more
+        than its swing.
 
     Returns
     -------
-    Per subject, either ``simulate(subject).summary()``'s numbers or the exception that
-    ``simulate`` would raise (:class:`NoImpactError`, ``FloatingPointError``).
+    Per subject, either :func:`sweep_row` of its result or the exception that ``simulate``
+    would raise (:class:`NoImpactError`, ``FloatingPointError``, ``ModelValidityError``).
     """
     model = model_for(subjects[0]) if model is None else model
     swing = subjects[0].swing
@@ -586,160 +523,11 @@ def simulate_batch(
         if (s.club.modes, s.club.geometric_stiffening) != (model.n_modes, model.stiffening):
             raise InputError(f"{s.name}: a batch needs one shaft model (modes, geometric_stiffening)")
     P = np.stack([parameter_vector(s) if ps is None else ps[i] for i, s in enumerate(subjects)], 1)
-    lanes = _Lanes(subjects, P, model, backend, threads)
-    dt, ball = swing.dt, swing.ball_angle
-    t_max = swing.t_max if t_max is None else t_max
-    track = _Track(model, np.stack([initial_state(s) for s in subjects]), P)
-    done = 0
-    n_max = int(math.ceil(t_max / dt - 1e-9))
-    runners: dict[tuple[int, int], BufferedFunction] = {}
-    while done < n_max and track.running.any():
-        n = min(CHUNK, n_max - done)
-        idx = np.flatnonzero(track.running)  # lanes that hit drop out: no work after impact
-        # Mapping the compiled chunk costs ~40 ms, so the map widths come in steps of LANE_STEP
-        # (each made once per process); the padding lanes repeat the last running lane.
-        width = LANE_STEP * math.ceil(idx.size / LANE_STEP)
-        padded = np.concatenate([idx, np.full(width - idx.size, idx[-1])])
-        if (n, width) not in runners:
-            runners[n, width] = BufferedFunction(_mapped_chunk(model, n, width, min(threads, width), backend))
-        run = runners[n, width]
-        lanes.chunk_inputs(done * dt, dt, n, padded, out=run.args[1])
-        # views, valid until the next call: the bookkeeping copies what it keeps
-        X, mon = run(track.x_start[padded].T, None, P[:, padded], np.full(width, dt), copy=False)
-        X, mon = X.reshape(width, n, -1)[: idx.size], mon.reshape(width, n, -1)[: idx.size]
-        track.advance(idx, X, mon, done, dt, ball)
-        track.check_validity(model, idx, X, P, subjects, done, dt)
-        done += n
-    out: list[dict[str, Any] | Exception] = list(track.errors(subjects, ball, t_max))
-    hit = np.flatnonzero(track.k_hit >= 0)
-    if hit.size:
-        rows = _impact_rows(model, lanes, track, hit, subjects, dt, ball, omega)
-        for i, row in zip(hit, rows, strict=True):
-            out[i] = row
-    return out
-
-
-class _Track:
-    """Running per-lane bookkeeping over the chunks: what simulate() keeps for one swing."""
-
-    def __init__(self, model: Model, x0: np.ndarray, P: np.ndarray):
-        n = x0.shape[0]
-        _, _, polar0, y0 = (np.array(v).ravel() for v in model.head.map(n)(x0.T, P))
-        tau0, margin0 = (np.array(v).ravel() for v in model.stopper.map(n)(x0.T, P))
-        self.x_start, self.polar = x0.copy(), polar0
-        self.reached = polar0.copy()
-        self.peak_y, self.peak_tau = np.abs(y0), np.abs(tau0)
-        self.last = np.where(margin0 > 0, 0, -1)
-        self.x_last = x0.copy()
-        self.k_hit = np.full(n, -1)
-        self.x_k, self.polar_k = np.zeros_like(x0), np.zeros(n)
-        self.failed: dict[int, Exception] = {}
-        self.running = np.ones(n, dtype=bool)
-        self.t_fail = np.zeros(n)
-
-    def advance(
-        self, idx: np.ndarray, X: np.ndarray, mon: np.ndarray, done: int, dt: float, ball: float
-    ) -> None:
-        """Take in one chunk of the running lanes ``idx``: X (lanes, n, NX), monitor (lanes, n, 4)."""
-        n = X.shape[1]
-        # x_next = x + h (...) carries a NaN or inf of any state of the chunk into its last one
-        ok = np.isfinite(X[:, -1]).all(axis=1)
-        self.t_fail[idx[~ok]] = done * dt
-        self.running[idx[~ok]] = False
-        mon = np.ascontiguousarray(mon.transpose(2, 0, 1))  # (4, lanes, n): one monitor a block
-        polar = _unwrap_rows(np.concatenate([self.polar[idx, None], mon[0]], axis=1))
-        furthest = polar[:, 1:].max(axis=1)
-        hit = ok & (furthest >= ball)
-        k_local = np.where(hit, crossing_step(np.where(hit[:, None], polar, ball), ball), n)
-        # the chunk's states before impact: chunk index j < k_local (global state done + j + 1);
-        # all of them for the lanes that do not hit, a masked prefix for the few that do
-        peaks = np.abs(mon[1:3]).max(axis=2).T
-        j = last_contact(mon[3])
-        for m in np.flatnonzero(hit):
-            k = int(k_local[m])
-            peaks[m] = np.abs(mon[1:3, m, :k]).max(axis=1) if k else 0.0
-            j[m] = last_contact(mon[3, m, :k]) if k else -1
-        self.peak_y[idx[ok]] = np.maximum(self.peak_y[idx[ok]], peaks[ok, 0])
-        self.peak_tau[idx[ok]] = np.maximum(self.peak_tau[idx[ok]], peaks[ok, 1])
-        c = np.flatnonzero(ok & (j >= 0))
-        self.last[idx[c]] = done + j[c] + 1
-        self.x_last[idx[c]] = X[c, j[c]]
-        self.reached[idx[ok]] = np.maximum(self.reached[idx[ok]], furthest[ok])
-        for m in np.flatnonzero(hit):
-            i, k = idx[m], int(k_local[m])
-            self.k_hit[i] = done + k
-            self.x_k[i] = self.x_start[i] if k == 0 else X[m, k - 1]
-            self.polar_k[i] = polar[m, k]
-        self.running[idx[hit]] = False
-        self.x_start[idx], self.polar[idx] = X[:, -1], polar[:, -1]
-
-    def check_validity(self, model: Model, idx, X, P, subjects, done: int, dt: float) -> None:
-        """simulate()'s refusal of a shaft bent beyond the stiffened model (before impact)."""
-        if not model.stiffening:
-            return
-        for m, i in enumerate(idx):
-            k = self.k_hit[i] - done if self.k_hit[i] >= done else X.shape[1]
-            states = X[m, :k][np.isfinite(X[m, :k]).all(axis=1)]
-            try:
-                check_mass_matrix(model, states, P[:, i], subjects[i].name, (done + 1) * dt, dt)
-            except ModelValidityError as exc:
-                self.failed[i], self.running[i], self.k_hit[i] = exc, False, -1
-
-    def errors(self, subjects: Sequence[Subject], ball: float, t_max: float) -> Iterable[Any]:
-        """What simulate() raises for the lanes that did not hit (None for those that did)."""
-        for i, s in enumerate(subjects):
-            if i in self.failed:
-                yield self.failed[i]
-            elif self.k_hit[i] >= 0:
-                yield None
-            elif self.running[i]:
-                yield no_impact_error(s.name, ball, t_max, self.reached[i])
-            else:
-                yield non_finite_error(s.name, self.t_fail[i])
-
-
-def _unwrap_rows(polar: np.ndarray) -> np.ndarray:
-    """``np.unwrap(polar, axis=1)``, bit for bit, paying for it only on rows that wrap: where
-    no step jumps by pi or more, np.unwrap adds a cumulative sum of zeros, i.e. nothing."""
-    wraps = (np.abs(np.diff(polar, axis=1)) >= np.pi).any(axis=1)
-    out = polar.copy()
-    out[:, 1:] += 0.0  # np.unwrap's p + cumsum(0): it turns -0.0 into 0.0 after the first column
-    if wraps.any():
-        out[wraps] = np.unwrap(polar[wraps], axis=1)
-    return out
-
-
-def _impact_rows(model, lanes: _Lanes, tr: _Track, hit, subjects, dt: float, ball: float, omega: bool):
-    k_hit = tr.k_hit[hit]
-
-    def polar_after(h: np.ndarray) -> np.ndarray:
-        return lanes.partial(hit, tr.x_k[hit], k_hit, h, dt)[1][:, 0]
-
-    h_hit = impact_in_step(polar_after, tr.polar_k[hit], ball, dt)
-    x_hit = lanes.partial(hit, tr.x_k[hit], k_hit, h_hit, dt)[0]
-    t_hit = k_hit * dt + h_hit
-    P = lanes.P[:, hit]
-    _, v_hit, _, y_hit = (np.array(v) for v in model.head.map(hit.size)(x_hit.T, P))
-    tau_hit, margin_hit = (np.array(v).ravel() for v in model.stopper.map(hit.size)(x_hit.T, P))
-    last = np.where(margin_hit > 0, k_hit + 1, tr.last[hit])
-
-    def margin_after(sel: np.ndarray, h: np.ndarray) -> np.ndarray:
-        return lanes.partial(hit[sel], tr.x_last[hit][sel], last[sel], h, dt)[1][:, 1]
-
-    release = release_times(last, k_hit, t_hit, margin_after, dt)
-    for m, i in enumerate(hit):
-        w = (*club_modes(subjects[i].club).omega, None) if omega else (None, None)
-        yield {
-            "impact_time_s": float(t_hit[m]),
-            "head_speed_m_s": float(np.linalg.norm(v_hit[:, m])),
-            "theta_impact_deg": math.degrees(x_hit[m, 0]),
-            "beta_impact_deg": math.degrees(x_hit[m, 1]),
-            "release_time_s": None if math.isnan(release[m]) else float(release[m]),
-            "peak_tip_deflection_m": float(max(tr.peak_y[i], abs(float(y_hit.ravel()[m])))),
-            "peak_stopper_torque_n_m": float(max(tr.peak_tau[i], abs(float(tau_hit[m])))),
-            "omega1_rad_s": None if w[0] is None else float(w[0]),
-            "omega2_rad_s": None if w[1] is None else float(w[1]),
-        }
+    results = run_lanes(
+        model, subjects, P, dt=swing.dt, t_max=swing.t_max if t_max is None else t_max,
+        backend=backend, threads=threads, modes=omega,
+    )  # fmt: skip
+    return [r if isinstance(r, Exception) else sweep_row(r) for r in results]
 
 
 # ============================================================================================

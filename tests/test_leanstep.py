@@ -15,9 +15,7 @@ SHAFTS = [(2, False), (2, True), (3, False), (3, True), (1, False)]
 def subject(n, stiff):
     s = load_subject("R")
     d = (s.club.d + (0.0,) * n)[:n]
-    return dataclasses.replace(
-        s, club=dataclasses.replace(s.club, modes=n, geometric_stiffening=stiff, d=d)
-    )
+    return dataclasses.replace(s, club=dataclasses.replace(s.club, modes=n, geometric_stiffening=stiff, d=d))
 
 
 def random_cases(n, stiff, gravity, rng, count=40):

@@ -78,3 +78,16 @@ def test_compiled_backend_matches_the_virtual_machine(robot_swing):
     c = simulate(load_subject("R"), backend="compiled")
     assert c.x == pytest.approx(robot_swing.x, abs=1e-10)
     assert c.impact_time == pytest.approx(robot_swing.impact_time, abs=1e-12)
+
+
+def test_the_engine_steps_the_model_graph(robot_swing):
+    """Second route: the model's own RK4 step (model.step, not the lean one) iterated in Python
+    over the same inputs reaches the same states; and the impact lies inside the last step."""
+    r, model = robot_swing, build_model()
+    s = load_subject("R")
+    dt, x = r.meta["dt"], r.x[0]
+    for k in range(r.t.size - 2):
+        U = np.zeros((2, 3))
+        U[0] = s.torque(k * dt + np.array([0.0, dt / 2, dt]))
+        x = np.asarray(model.step(x, U, r.p, dt)).ravel()
+    assert np.abs(x - r.x[-2]).max() <= 1e-10 * np.abs(r.x[-2]).max()

@@ -94,15 +94,6 @@ def test_brentq_lanes_returns_scipys_bits_on_every_lane():
     assert np.array_equal(lanes, np.array(ref))
 
 
-def test_batch_unwrap_reproduces_numpy_bit_for_bit():
-    rng = np.random.default_rng(3)
-    polar = np.angle(np.exp(1j * np.cumsum(rng.normal(0, 0.5, (100, 300)), axis=1)))
-    polar[::2] = np.linspace(0, 3, 300)  # rows that never wrap
-    polar[1, 0], polar[3, 9] = -0.0, -0.0
-    a, b = sw._unwrap_rows(polar), np.unwrap(polar, axis=1)
-    assert np.array_equal(a, b) and np.array_equal(np.signbit(a), np.signbit(b))
-
-
 def test_vm_batch_is_bit_identical_to_simulate():
     H1 = load_subject("H1")
     subjects = [
