@@ -31,10 +31,11 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from golfswing_ocp.leanstep import derive_for
 from golfswing_ocp.model import build_model, parameter_vector
 from golfswing_ocp.params import load_subject
-from golfswing_ocp.simulate import CHUNK, initial_state, simulate, stage_inputs
-from golfswing_ocp.sweep import _case_parameters, _mapped_chunk, load_sweep, run_sweep, simulate_batch
+from golfswing_ocp.simulate import CHUNK, Layout, _mapped, chunk_function, initial_state, simulate, stage_inputs
+from golfswing_ocp.sweep import _case_parameters, load_sweep, run_sweep, simulate_batch
 
 SWEEP = """
 name = "bench"
@@ -115,15 +116,20 @@ def casadi_t_wall(lanes: int, threads: int, repeats: int = 5) -> float:
     """CasADi's own t_wall of one mapped 500-step chunk call, per step and lane (microseconds)."""
     H1 = load_subject("H1")
     model, p = build_model(), parameter_vector(H1)
-    fn = _mapped_chunk(model, CHUNK, lanes, threads, "compiled")
+    lean, pd = derive_for(model, p)
+    fn = _mapped(chunk_function(model, CHUNK, "compiled", False, lean.gravity), lanes, threads)
     args = fn.mx_in()
     timed = ca.Function("timed", args, fn.call(args), {"record_time": True})
-    X0 = np.tile(initial_state(H1)[:, None], (1, lanes))
+    layout = Layout(model.nx, model.stiffening)
+    z0 = np.zeros(layout.nz)
+    z0[layout["x"]], z0[layout["k_hit"]], z0[layout["last"]] = initial_state(H1), -1, -1
+    Z0 = np.tile(z0[:, None], (1, lanes))
     U = np.tile(stage_inputs(H1.torque, None, 0.0, 1e-4, CHUNK), (1, lanes))
-    P, h = np.tile(p[:, None], (1, lanes)), np.full((1, lanes), 1e-4)
+    P, PD = np.tile(p[:, None], (1, lanes)), np.tile(pd[:, None], (1, lanes))
+    h, ball = np.full((1, lanes), 1e-4), np.full((1, lanes), H1.swing.ball_angle)
     walls = []
     for _ in range(repeats + 1):
-        timed(X0, U, P, h)
+        timed(Z0, U, P, PD, h, ball)
         walls.append(timed.stats()["t_wall_total"])
     return 1e6 * statistics.median(walls[1:]) / (CHUNK * lanes)
 

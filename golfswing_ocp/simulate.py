@@ -23,6 +23,7 @@ import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -32,7 +33,7 @@ from .errors import InputError
 from .impact import ball_speed, tip_slope
 from .leanstep import derive_for, lean_step
 from .model import MASS_MARGIN_MIN, NU, Model, club_modes, mass_margin_error, model_for, parameter_vector
-from .params import Subject
+from .params import Subject, TorqueProfile
 from .stepsize import (
     MAX_STEPS,
     RK4_REAL_STABILITY,
@@ -612,28 +613,52 @@ def release_times(
 # The batch engine: lanes of swings through the chunk Function; simulate() is a batch of one
 # --------------------------------------------------------------------------------------------
 class LaneInputs:
-    """The torques of a batch's lanes, each distinct pair evaluated once on the shared times."""
+    """The torques of a batch's lanes.
+
+    Lanes whose shoulder torque is a :class:`~golfswing_ocp.params.TorqueProfile` (and no wrist
+    torque) are evaluated together: one unit trapezoid per distinct shape on the shared times,
+    scaled by each lane's peak (the trapezoid is linear in its peak). Any other torque callable
+    is evaluated on its own, once per distinct pair.
+    """
 
     def __init__(self, torques: Sequence[TorqueFn], wrist_torques: Sequence[TorqueFn | None]):
-        groups: dict[tuple, list[int]] = {}
-        for lane, key in enumerate(zip(torques, wrist_torques, strict=True)):
+        self.pairs = list(zip(torques, wrist_torques, strict=True))
+        self.peak = np.ones(len(self.pairs))
+        groups: dict[Any, list[int]] = {}
+        for lane, (tau1, tau2) in enumerate(self.pairs):
+            if isinstance(tau1, TorqueProfile) and tau2 is None:
+                key: Any = tau1.scaled(1.0)  # the shape; the lane's peak scales it
+                self.peak[lane] = tau1.peak
+            else:
+                key = (tau1, tau2)
             groups.setdefault(key, []).append(lane)
         self.groups = [(key, np.array(rows)) for key, rows in groups.items()]
-        self.of_lane = {lane: key for key, rows in self.groups for lane in rows}
-        self.group = np.zeros(len(self.of_lane), dtype=int)
+        self.group = np.zeros(len(self.pairs), dtype=int)
         for g, (_, rows) in enumerate(self.groups):
             self.group[rows] = g
+
+    @staticmethod
+    def _eval(key: Any, ts: np.ndarray, out: np.ndarray, peak: np.ndarray) -> None:
+        """Write (tau1, tau2) of one group at the times ``ts`` into ``out[..., 0:2]``."""
+        if isinstance(key, TorqueProfile):
+            out[..., 0] = peak[:, None] * key(ts)
+            return
+        tau1, tau2 = key
+        out[..., 0] = tau1(ts)
+        if tau2 is not None:
+            out[..., 1] = tau2(ts)
 
     def chunk(self, t0: float, dt: float, n: int, idx: np.ndarray, out: np.ndarray) -> None:
         """stage_inputs of lanes ``idx`` for ``n`` steps from ``t0``, written lane after lane into
         ``out``, the (2, 3 n lanes) input buffer in CasADi's column-major order."""
+        ts = stage_times(t0, dt, n)  # simulate's stage times, exactly
         U = out.reshape(idx.size, 3 * n, 2)
-        done: dict[tuple, np.ndarray] = {}
-        for row, lane in enumerate(idx):
-            key = self.of_lane[int(lane)]
-            if key not in done:
-                done[key] = stage_inputs(key[0], key[1], t0, dt, n).T
-            U[row] = done[key]
+        group = self.group[idx]
+        for g in np.unique(group):
+            rows = np.flatnonzero(group == g)
+            block = np.zeros((rows.size, 3 * n, 2))
+            self._eval(self.groups[g][0], ts[None, :], block, self.peak[idx[rows]])
+            U[rows] = block
 
     def partial(self, lanes: np.ndarray, k: np.ndarray, h: np.ndarray, dt: float) -> np.ndarray:
         """Inputs of partial steps of lengths ``h`` from steps ``k`` of ``lanes``: (lanes, 3, 2).
@@ -643,13 +668,18 @@ class LaneInputs:
         ts = stage_times(k * dt, dt, 1, h)
         U = np.zeros((lanes.size, 3, 2))
         group = self.group[lanes]
-        for g in range(len(self.groups)) if len(self.groups) > 1 else (0,):
-            sel = np.flatnonzero(group == g) if len(self.groups) > 1 else slice(None)
-            tau1, tau2 = self.groups[g][0]
-            U[sel, :, 0] = tau1(ts[sel])
-            if tau2 is not None:
-                U[sel, :, 1] = tau2(ts[sel])
+        for g in np.unique(group):
+            rows = np.flatnonzero(group == g)
+            block = np.zeros((rows.size, 3, 2))
+            self._eval(self.groups[g][0], ts[rows], block, self.peak[lanes[rows]])
+            U[rows] = block
         return U
+
+    def at(self, lane: int, t: np.ndarray) -> np.ndarray:
+        """(tau1, tau2) of one lane at the times ``t``: a (len(t), 2) array."""
+        out = np.zeros((1, np.size(t), 2))
+        self._eval(self.groups[self.group[lane]][0], np.atleast_1d(t)[None, :], out, self.peak[[lane]])
+        return out[0]
 
 
 #: map widths of a batch's running lanes: at most LANE_STEP - 1 padding lanes per chunk
@@ -809,17 +839,13 @@ def _impacts(model, subjects, P, PD, gravity, inputs, run: _Run, hit, dt, ball, 
     release = release_times(last, k_hit, t_hit, margin_after, dt)
     for m, i in enumerate(hit):
         s = subjects[i]
-        tau1, tau2 = inputs.of_lane[int(i)]
         if run.traces is not None:
             X = np.vstack([initial_state(s)[None, :], *run.traces[i]])[: k_hit[m] + 1]
             t = np.append(dt * np.arange(k_hit[m] + 1), t_hit[m])
             x = np.vstack([X, x_hit[m]])
         else:
             t, x = np.array([t_hit[m]]), x_hit[m][None, :]
-        u = np.zeros((t.size, 2))
-        u[:, 0] = tau1(t)
-        if tau2 is not None:
-            u[:, 1] = tau2(t)
+        u = inputs.at(int(i), t)
         speed = float(speed_hit[m])
         yield SwingResult(
             subject=s.name,
