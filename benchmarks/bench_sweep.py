@@ -34,7 +34,15 @@ import numpy as np
 from golfswing_ocp.leanstep import derive_for
 from golfswing_ocp.model import build_model, parameter_vector
 from golfswing_ocp.params import load_subject
-from golfswing_ocp.simulate import CHUNK, Layout, _mapped, chunk_function, initial_state, simulate, stage_inputs
+from golfswing_ocp.simulate import (
+    CHUNK,
+    Layout,
+    _mapped,
+    chunk_function,
+    initial_state,
+    simulate,
+    stage_inputs,
+)  # fmt: skip
 from golfswing_ocp.sweep import _case_parameters, load_sweep, run_sweep, simulate_batch
 
 SWEEP = """

@@ -1,13 +1,22 @@
 """Timing of one H1 swing to impact at dt = 1e-4 s (``golfswing bench``).
 
-Three routes through the same model Function: the CasADi virtual machine, C generated from it
-(-O3, cached build), and a plain Python loop calling the RK4 step once per step. Besides Python's
-wall time of a whole ``simulate()`` call, CasADi's own ``t_wall`` of the integration calls is
-reported, and the graph's size in operations.
+Routes through the same model: ``simulate()`` on the CasADi virtual machine and on C generated
+from it (-O3, cached build), for the paper's shaft and the centrifugally stiffened one; besides
+Python's wall time of a whole ``simulate()`` call, CasADi's own ``t_wall`` of the chunk calls
+of one swing, and the step's size in operations (the lean step of :mod:`.leanstep` and, for
+comparison, the model's own). The machine's speed is measured in the same run by two
+yardsticks that do not depend on this package's engine: a plain numpy RK4 loop over the swing's
+steps whose stages call ``Model.f`` (``numpy_rk4_loop_ms``), and a Python loop calling the
+model's RK4 step Function once per step. Ratios to the first carry across machines; absolute
+times do not (machines differ by 2-3x, and a shared machine's load shifts them: the load
+average is reported).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import os
+import platform
 import statistics
 import time
 
@@ -15,11 +24,24 @@ import casadi as ca
 import numpy as np
 
 from .cbuild import find_compiler
+from .leanstep import derive_for
 from .model import model_for, parameter_vector
-from .params import load_subject
-from .simulate import CHUNK, chunk_function, initial_state, simulate, stage_inputs
+from .params import Subject, load_subject
+from .simulate import CHUNK, Layout, chunk_function, initial_state, simulate, stage_inputs
 
-__all__ = ["format_report", "run_benchmark"]
+__all__ = ["cpu_name", "format_report", "run_benchmark"]
+
+
+def cpu_name() -> str:
+    """The CPU's model name (from /proc/cpuinfo where there is one)."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 def _median_ms(fn, repeats: int) -> float:
@@ -32,63 +54,96 @@ def _median_ms(fn, repeats: int) -> float:
     return 1e3 * statistics.median(times)
 
 
-def _casadi_wall_ms(backend: str, n_steps: int, repeats: int) -> float:
-    """Median over repeats of the summed CasADi t_wall of the chunk calls of one swing."""
-    subject = load_subject("H1")
+def _casadi_wall_ms(subject: Subject, backend: str, n_steps: int, repeats: int) -> float:
+    """Median over repeats of the summed CasADi t_wall of the chunk calls of ``n_steps`` steps."""
     model, p = model_for(subject), parameter_vector(subject)
-    fn = chunk_function(model, CHUNK, backend)
+    lean, pd = derive_for(model, p)
+    fn = chunk_function(model, CHUNK, backend, True, lean.gravity)
     args = fn.mx_in()
     timed = ca.Function("timed", args, fn.call(args), {"record_time": True})
     U = stage_inputs(subject.torque, None, 0.0, 1e-4, n_steps)
+    L = Layout(model.nx, model.stiffening)
     walls = []
     for _ in range(repeats + 1):
-        x, total = initial_state(subject), 0.0
+        z = np.zeros(L.nz)
+        z[L["x"]], z[L["k_hit"]], z[L["last"]] = initial_state(subject), -1, -1
+        total = 0.0
         for k in range(0, n_steps - CHUNK + 1, CHUNK):
-            x = np.array(timed(x, U[:, 3 * k : 3 * (k + CHUNK)], p, 1e-4)[0])[:, -1]
+            Z = timed(z, U[:, 3 * k : 3 * (k + CHUNK)], p, pd, 1e-4, np.inf)
+            z = np.array(Z)[:, -1]
             total += timed.stats()["t_wall_total"]
         walls.append(total)
     return 1e3 * statistics.median(walls[1:])
 
 
+def _numpy_rk4_ms(subject: Subject, n_steps: int, repeats: int) -> float:
+    """The yardstick: classical RK4 in numpy, each stage one call of ``Model.f``."""
+    model, p = model_for(subject), parameter_vector(subject)
+    U = stage_inputs(subject.torque, None, 0.0, 1e-4, n_steps)
+    f, h = model.f, 1e-4
+
+    def loop() -> None:
+        x = initial_state(subject)
+        for k in range(n_steps):
+            u0, u1, u2 = U[:, 3 * k], U[:, 3 * k + 1], U[:, 3 * k + 2]
+            k1 = np.asarray(f(x, u0, p)).ravel()
+            k2 = np.asarray(f(x + h / 2 * k1, u1, p)).ravel()
+            k3 = np.asarray(f(x + h / 2 * k2, u1, p)).ravel()
+            k4 = np.asarray(f(x + h * k3, u2, p)).ravel()
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    return _median_ms(loop, repeats)
+
+
+def stiffened(subject: Subject) -> Subject:
+    """The subject with its club's centrifugal stiffening switched on."""
+    return dataclasses.replace(subject, club=dataclasses.replace(subject.club, geometric_stiffening=True))
+
+
 def run_benchmark(repeats: int = 20) -> dict:
-    """Time the three routes; returns the figures and ratios as a dict (milliseconds)."""
+    """Time the routes; returns the figures and ratios as a dict (milliseconds)."""
+    load0 = os.getloadavg()[0]
     subject = load_subject("H1")
-    model = model_for(subject)
-    p = parameter_vector(subject)
+    shafts = {"paper": subject, "stiffened": stiffened(subject)}
+    has_cc = find_compiler() is not None
+    out: dict = {"subject": "H1", "cpu": cpu_name(), "dt_s": 1e-4, "repeats": repeats}
     ref = simulate(subject)
     n_steps = int(ref.impact_time / 1e-4) + 1
-    has_cc = find_compiler() is not None
-
-    vm_ms = _median_ms(lambda: simulate(subject, backend="vm"), repeats)
-    cc_ms = _median_ms(lambda: simulate(subject, backend="compiled"), repeats) if has_cc else None
-
+    out["steps_to_impact"] = n_steps
+    out["numpy_rk4_loop_ms"] = _numpy_rk4_ms(subject, n_steps, max(1, repeats // 10))
+    for key, s in shafts.items():
+        suffix = "" if key == "paper" else "_stiffened"
+        model = model_for(s)
+        lean, _ = derive_for(model, parameter_vector(s))
+        out[f"step_ops{suffix}"] = lean.step.n_instructions()
+        out[f"model_step_ops{suffix}"] = model.step.n_instructions()
+        out[f"swing_vm_ms{suffix}"] = _median_ms(lambda s=s: simulate(s, backend="vm"), repeats)
+        out[f"swing_compiled_ms{suffix}"] = (
+            _median_ms(lambda s=s: simulate(s, backend="compiled"), repeats) if has_cc else None
+        )
+        full = (n_steps // CHUNK) * CHUNK
+        out[f"casadi_t_wall_vm_ms{suffix}"] = _casadi_wall_ms(s, "vm", full, repeats) * n_steps / full
+        out[f"casadi_t_wall_compiled_ms{suffix}"] = (
+            _casadi_wall_ms(s, "compiled", full, repeats) * n_steps / full if has_cc else None
+        )
+    model, p = model_for(subject), parameter_vector(subject)
     U = stage_inputs(subject.torque, None, 0.0, 1e-4, n_steps)
-    step = model.step
 
     def python_loop() -> None:
         x = initial_state(subject)
         for k in range(n_steps):
-            x = step(x, U[:, 3 * k : 3 * k + 3], p, 1e-4)
+            x = model.step(x, U[:, 3 * k : 3 * k + 3], p, 1e-4)
 
-    loop_ms = _median_ms(python_loop, max(3, repeats // 5))
-    full = (n_steps // CHUNK) * CHUNK
-    out = {
-        "subject": "H1",
-        "steps_to_impact": n_steps,
-        "dt_s": 1e-4,
-        "swing_vm_ms": vm_ms,
-        "swing_compiled_ms": cc_ms,
-        "swing_python_loop_ms": loop_ms,
-        "casadi_t_wall_vm_ms": _casadi_wall_ms("vm", full, repeats) * n_steps / full,
-        "casadi_t_wall_compiled_ms": (
-            _casadi_wall_ms("compiled", full, repeats) * n_steps / full if has_cc else None
-        ),
-        "n_instructions_f": model.f.n_instructions(),
-        "n_instructions_rk4_step": model.step.n_instructions(),
-        "ratio_python_loop_over_vm": loop_ms / vm_ms,
-        "ratio_vm_over_compiled": vm_ms / cc_ms if cc_ms else None,
-        "repeats": repeats,
-    }
+    out["swing_python_loop_ms"] = _median_ms(python_loop, max(3, repeats // 5))
+    base = out["numpy_rk4_loop_ms"]
+    out["ratio_numpy_loop_over_vm"] = base / out["swing_vm_ms"]
+    out["ratio_numpy_loop_over_compiled"] = base / out["swing_compiled_ms"] if has_cc else None
+    out["ratio_vm_over_compiled"] = out["swing_vm_ms"] / out["swing_compiled_ms"] if has_cc else None
+    out["ratio_stiffened_over_paper_compiled"] = (
+        out["swing_compiled_ms_stiffened"] / out["swing_compiled_ms"] if has_cc else None
+    )
+    out["ratio_stiffened_over_paper_vm"] = out["swing_vm_ms_stiffened"] / out["swing_vm_ms"]
+    out["loadavg_before_after"] = [load0, os.getloadavg()[0]]
     return out
 
 
@@ -100,13 +155,30 @@ def format_report(r: dict) -> str:
 
     lines = [
         f"One H1 swing to impact: {r['steps_to_impact']} RK4 steps of {r['dt_s']:g} s "
-        f"(median of {r['repeats']} runs, graph built beforehand)",
-        f"  graph size: f {r['n_instructions_f']} ops, one RK4 step {r['n_instructions_rk4_step']} ops",
-        "                         Python wall (simulate)   CasADi t_wall (integration)",
-        f"  CasADi VM            {ms(r['swing_vm_ms'])}          {ms(r['casadi_t_wall_vm_ms'])}",
-        f"  compiled C (-O3)     {ms(r['swing_compiled_ms'])}          {ms(r['casadi_t_wall_compiled_ms'])}",
-        f"  Python loop of steps {ms(r['swing_python_loop_ms'])}",
-        f"  ratios: Python loop / VM = {r['ratio_python_loop_over_vm']:.1f}x"
-        + (f", VM / compiled = {r['ratio_vm_over_compiled']:.1f}x" if r["ratio_vm_over_compiled"] else ""),
+        f"(median of {r['repeats']} runs, graph built beforehand) on {r['cpu']}, load average "
+        f"{r['loadavg_before_after'][0]:.2f} -> {r['loadavg_before_after'][1]:.2f}",
+        f"  one RK4 step: {r['step_ops']} ops (the model's own {r['model_step_ops']}); stiffened "
+        f"{r['step_ops_stiffened']} ({r['model_step_ops_stiffened']})",
+        "                          Python wall (simulate)   CasADi t_wall (integration)",
+    ]
+    for suffix, label in (("", "paper's shaft"), ("_stiffened", "stiffened shaft")):
+        lines += [
+            f"  {label}",
+            f"    CasADi VM           {ms(r['swing_vm_ms' + suffix])}          "
+            f"{ms(r['casadi_t_wall_vm_ms' + suffix])}",
+            f"    compiled C (-O3)    {ms(r['swing_compiled_ms' + suffix])}          "
+            f"{ms(r['casadi_t_wall_compiled_ms' + suffix])}",
+        ]
+    lines += [
+        f"  yardsticks: numpy RK4 loop over Model.f {ms(r['numpy_rk4_loop_ms'])}, "
+        f"Python loop of RK4 step calls {ms(r['swing_python_loop_ms'])}",
+        f"  ratios: numpy loop / VM = {r['ratio_numpy_loop_over_vm']:.0f}x"
+        + (
+            f", numpy loop / compiled = {r['ratio_numpy_loop_over_compiled']:.0f}x, VM / compiled = "
+            f"{r['ratio_vm_over_compiled']:.1f}x, stiffened / paper compiled = "
+            f"{r['ratio_stiffened_over_paper_compiled']:.2f}x"
+            if r["ratio_vm_over_compiled"]
+            else ""
+        ),
     ]
     return "\n".join(lines)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["CompilerMissing", "cache_dir", "compile_function", "find_compiler"]
+__all__ = ["CompilerMissing", "cache_dir", "compile_function", "compile_source", "find_compiler"]
 
 CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared")
 
@@ -54,16 +54,28 @@ def compile_function(fn: ca.Function, *, extra_flags: tuple[str, ...] = ()) -> c
         src_path = Path(tmp) / f"{name}.c"
         cg.generate(str(Path(tmp)) + os.sep)
         source = src_path.read_bytes()
+    return ca.external(name, str(compile_source(name, source.decode(), extra_flags)))
+
+
+def compile_source(
+    name: str, source: str, extra_flags: tuple[str, ...] = (), libs: tuple[str, ...] = ()
+) -> Path:
+    """Compile C ``source`` to a shared library (or reuse the cached build); its path."""
+    cc = find_compiler()
+    if cc is None:
+        raise CompilerMissing("no C compiler found (set $CC or install gcc)")
     cmd = (cc, *CFLAGS, *extra_flags)
-    digest = hashlib.sha256(source + " ".join(cmd).encode()).hexdigest()[:16]
+    digest = hashlib.sha256(source.encode() + " ".join((*cmd, *libs)).encode()).hexdigest()[:16]
     lib = cache_dir() / f"{name}_{digest}.so"
     if not lib.exists():
         with tempfile.TemporaryDirectory(dir=cache_dir()) as tmp:
             src = Path(tmp) / f"{name}.c"
-            src.write_bytes(source)
+            src.write_text(source, encoding="utf-8")
             out = Path(tmp) / lib.name
-            res = subprocess.run([*cmd, str(src), "-o", str(out), "-lm"], capture_output=True, text=True)
+            argv = [*cmd, str(src), "-o", str(out), "-lm", *libs]
+            res = subprocess.run(argv, capture_output=True, text=True)
             if res.returncode != 0:
                 raise RuntimeError(f"compiling {name} failed:\n{res.stderr[-2000:]}")
             os.replace(out, lib)  # atomic: concurrent builders never see a half-written library
-    return ca.external(name, str(lib))
+    return lib
+

@@ -413,6 +413,13 @@ def _start_function(model: Model) -> ca.Function:
     return ca.Function("swing_start", [x, p], [ca.vertcat(polar, y_tip, tau_stop, margin)])
 
 
+def _kernel(model: Model, gravity: bool):
+    """The compiled lane kernel of the event step, or None without a C compiler."""
+    from .lanekernel import available, lane_kernel
+
+    return lane_kernel(_event_step(model, gravity)) if available() else None
+
+
 @lru_cache(maxsize=64)
 def _mapped(fn: ca.Function, lanes: int, threads: int) -> ca.Function:
     if lanes == 1:
@@ -660,6 +667,17 @@ class LaneInputs:
             self._eval(self.groups[g][0], ts[None, :], block, self.peak[idx[rows]])
             U[rows] = block
 
+    def table(self, t0: float, dt: float, n: int, idx: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The inputs of ``n`` steps from ``t0`` of lanes ``idx`` for the lane kernel: the table
+        ``(groups, n, 6)`` of each torque group's U per step (2 x 3, column-major), each lane's
+        row in it and its shoulder-torque scale (its peak for a trapezoid, else 1)."""
+        ts = stage_times(t0, dt, n)
+        present, lane_group = np.unique(self.group[idx], return_inverse=True)
+        table = np.zeros((present.size, 3 * n, 2))
+        for row, g in enumerate(present):
+            self._eval(self.groups[g][0], ts[None, :], table[row : row + 1], np.ones(1))
+        return table.reshape(present.size, n, 6), lane_group, self.peak[idx]
+
     def partial(self, lanes: np.ndarray, k: np.ndarray, h: np.ndarray, dt: float) -> np.ndarray:
         """Inputs of partial steps of lengths ``h`` from steps ``k`` of ``lanes``: (lanes, 3, 2).
 
@@ -714,29 +732,38 @@ def _advance(
     running = np.ones(lanes, dtype=bool)
     runners: dict[tuple[int, int], BufferedFunction] = {}
     done = 0
+    kernel = _kernel(model, gravity) if backend == "compiled" and not trace and lanes > 1 else None
     while done < n_max and running.any():
         n = min(CHUNK, n_max - done)
         idx = np.flatnonzero(running)  # lanes that hit drop out: no work after impact
-        # each map width is built once per process (~40 ms compiled): widths in LANE_STEPs
-        width = lanes if lanes <= LANE_STEP else LANE_STEP * math.ceil(idx.size / LANE_STEP)
-        padded = np.concatenate([idx, np.full(width - idx.size, idx[-1])])
-        if (n, width) not in runners:
-            fn = chunk_function(model, n, backend, trace, gravity)
-            runners[n, width] = BufferedFunction(_mapped(fn, width, min(threads, width)))
-        run = runners[n, width]
-        inputs.chunk(t0 + done * dt, dt, n, padded, out=run.args[1])
-        (out,) = run(Z[padded].T, None, P[:, padded], PD[:, padded], np.full(width, dt),
-                     np.full(width, ball), copy=False)  # fmt: skip
-        out = out.reshape(width, -1, L.nz)[: idx.size]
-        end = out[:, -1]
-        if traces is not None:
-            for m, i in enumerate(idx):
-                traces[i].append(out[m, :, L["x"]].copy())
+        if kernel is not None:  # the compiled batch: lanes as the inner, vectorised loop
+            table, lane_group, scale = inputs.table(t0 + done * dt, dt, n, idx)
+            end = np.ascontiguousarray(Z[idx].T)
+            rest = [P[:, idx], PD[:, idx], np.full((1, idx.size), dt), np.full((1, idx.size), ball)]
+            kernel.run(end, table, lane_group, scale, rest, threads)
+            end = end.T
+            peak_u = np.abs(table).max(axis=(1, 2))[lane_group] * np.maximum(np.abs(scale), 1.0)
+        else:
+            # each map width is built once per process (~40 ms compiled): widths in LANE_STEPs
+            width = lanes if lanes <= LANE_STEP else LANE_STEP * math.ceil(idx.size / LANE_STEP)
+            padded = np.concatenate([idx, np.full(width - idx.size, idx[-1])])
+            if (n, width) not in runners:
+                fn = chunk_function(model, n, backend, trace, gravity)
+                runners[n, width] = BufferedFunction(_mapped(fn, width, min(threads, width)))
+            run = runners[n, width]
+            inputs.chunk(t0 + done * dt, dt, n, padded, out=run.args[1])
+            (out,) = run(Z[padded].T, None, P[:, padded], PD[:, padded], np.full(width, dt),
+                         np.full(width, ball), copy=False)  # fmt: skip
+            out = out.reshape(width, -1, L.nz)[: idx.size]
+            end = out[:, -1]
+            if traces is not None:
+                for m, i in enumerate(idx):
+                    traces[i].append(out[m, :, L["x"]].copy())
+            peak_u = np.abs(run.args[1].reshape(width, -1)[: idx.size]).max(axis=1)
         Z[idx] = end
         ok = np.isfinite(end[:, L["x"]]).all(axis=1)
-        U = run.args[1].reshape(width, -1)[: idx.size]
         for m in np.flatnonzero(~ok):
-            non_finite[int(idx[m])] = (t0 + done * dt, float(np.abs(U[m]).max()))
+            non_finite[int(idx[m])] = (t0 + done * dt, float(peak_u[m]))
         go = ok & (end[:, L["k_hit"]] < 0)
         if model.stiffening:
             go &= end[:, L["k_bad"]] < 0

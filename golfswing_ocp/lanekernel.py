@@ -1,0 +1,202 @@
+"""The compiled batch: the chunk's event step in C with the lanes as the inner loop.
+
+CasADi's ``map`` runs one lane's whole chunk after the other: each lane is scalar code. Here
+the C that CasADi generates for the event step (``golfswing_ocp.simulate._event_step``,
+the lean RK4 step and its event bookkeeping: straight-line code on local scalars) is wrapped as
+an inline function whose inputs and outputs are addressed with a lane stride, and called in a
+``#pragma omp simd`` loop over a block of lanes, once per step. gcc then evaluates several
+lanes per instruction (AVX2: 4, AVX-512: 8 doubles), sin, cos and atan2 included through
+glibc's vector math library (libmvec), and POSIX threads take blocks of lanes. Nothing of the
+model is written here: the body is CasADi's code of the graph, only its addressing changes.
+
+The vector sin/cos/atan2 of libmvec are accurate to a few ulp rather than correctly rounded, so
+a lane here agrees with the same swing through :func:`~golfswing_ocp.simulate.simulate` to
+~1e-13 relative, not bit for bit (``tests/test_sweep.py``); no ``-ffast-math``: the arithmetic
+is otherwise the graph's, in its order.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import re
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from .cbuild import compile_source, find_compiler
+
+__all__ = ["LaneKernel", "lane_kernel", "available"]
+
+#: lanes per block: a block's accumulators (nz x BLOCK doubles, twice) stay in the L1/L2 cache
+BLOCK = 64
+FLAGS = (
+    "-fopenmp-simd", "-pthread", "-fno-math-errno", "-fno-trapping-math",
+    "-fno-builtin-sin", "-fno-builtin-cos",  # else sin and cos fuse into sincos: no vector variant
+    "-fno-tree-loop-distribute-patterns",  # else copies become memcpy calls inside the lane loop
+    "-mprefer-vector-width=512",  # AVX-512 where the machine has it: 8 lanes per instruction
+)  # fmt: skip
+
+_PRELUDE = r"""
+#include <math.h>
+#include <string.h>
+#include <pthread.h>
+/* the vector variants of libmvec (glibc's math.h declares them only under -ffast-math); with
+   the builtins off gcc does not fuse sin and cos into sincos, which has no vector variant */
+extern double sin(double) __attribute__((const, simd("notinbranch")));
+extern double cos(double) __attribute__((const, simd("notinbranch")));
+extern double atan2(double, double) __attribute__((const, simd("notinbranch")));
+#define casadi_real double
+#define casadi_sq(x) ((x)*(x))
+#define casadi_fmax(x, y) ((x) > (y) ? (x) : (y))
+#define casadi_fmin(x, y) ((x) < (y) ? (x) : (y))
+#define casadi_fabs(x) fabs(x)
+"""
+
+
+def available() -> bool:
+    """Whether a C compiler is there to build the kernel."""
+    return find_compiler() is not None
+
+
+def _body(fn: ca.Function) -> str:
+    """The statements of the generated C of ``fn``, with lane-strided inputs and outputs."""
+    cg = ca.CodeGenerator("k.c", {"with_header": False})
+    cg.add(fn)
+    src = cg.dump()
+    start = src.index("static int casadi_f0(")
+    body = src[src.index("{", start) + 1 : src.index("  return 0;\n}", start)]
+    body = re.sub(r"arg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0", r"in\1[\2*s\1]", body)
+    body = re.sub(r"if \(res\[0\]!=0\) res\[0\]\[(\d+)\]=", r"out0[\1*sr]=", body)
+    # CasADi's truth values are doubles 0 and 1; written as arithmetic on them, every lane's
+    # condition is a mask of doubles, which gcc vectorises (its bool patterns it does not)
+    body = re.sub(r"\((a\d+)&&(a\d+)\)", r"(\1*\2)", body)
+    body = re.sub(r"\((a\d+)\|\|(a\d+)\)", r"((\1+\2)!=0.)", body)
+    body = re.sub(r"\(!(a\d+)\)", r"(\1==0.)", body)
+    body = re.sub(r"\((a\d+)\?(a\d+):0\)", r"(\1!=0. ? \2 : 0.)", body)
+    if re.search(r"\barg\[|\bres\[|\bw\[|\biw\[", body):
+        raise RuntimeError(f"{fn.name()}: generated code outside the lane kernel's pattern")
+    return body
+
+
+def _source(fn: ca.Function, name: str) -> str:
+    n_in = fn.n_in()
+    params = ", ".join(f"const double* restrict in{i}" for i in range(n_in))
+    body = _body(fn)
+    for i in range(n_in):  # every block-local array has the stride BLOCK: affine for gcc
+        body = body.replace(f"*s{i}]", "*BLOCK]")
+    body = body.replace("*sr]", "*BLOCK]")
+    rest = ", ".join(f"const double* A{i}" for i in range(2, n_in))
+    sizes = "".join(f"#define N{i} {fn.nnz_in(i)}\n" for i in range(n_in))
+    local = "\n".join(
+        f"  double b{i}[N{i} * BLOCK];\n  for (long i = 0; i < N{i} * BLOCK; i++) b{i}[i] = 0.0;\n"
+        f"  for (long i = 0; i < N{i}; i++)\n"
+        f"    for (long l = 0; l < m; l++) b{i}[i * BLOCK + l] = A{i}[i * L + b + l];"
+        for i in range(2, n_in)
+    )
+    call = ", ".join(["zc + l", "u + l", *(f"b{i} + l" for i in range(2, n_in))])
+    return (
+        _PRELUDE
+        + f"#define BLOCK {BLOCK}\n{sizes}"
+        + f"static inline void step({params}, double* restrict out0) {{\n{body}}}\n"
+        + f"""
+/* n steps of the lanes b .. b + BLOCK - 1 of L: Z (N0 x L, lanes inner) in and out; the inputs of
+   step s of lane l are row s of the torque table S[g[l]] (groups x n x N1), its shoulder torques
+   (even rows) scaled by sc[l]; the other inputs (rows x L). One step of all the block's lanes at
+   once, in the vectorised loop. */
+static void run_block(long L, long n, long b, double* Z, const double* S, const long* g,
+                      const double* sc, {rest}) {{
+  long m = L - b < BLOCK ? L - b : BLOCK;
+  double zc[N0 * BLOCK], zn[N0 * BLOCK], u[N1 * BLOCK];
+  for (long i = 0; i < N0 * BLOCK; i++) zc[i] = 0.0;  /* unused lanes: zeros, thrown away */
+  for (long i = 0; i < N1 * BLOCK; i++) u[i] = 0.0;
+  for (long i = 0; i < N0; i++)
+    for (long l = 0; l < m; l++) zc[i * BLOCK + l] = Z[i * L + b + l];
+{local}
+  for (long s = 0; s < n; s++) {{
+    for (long i = 0; i < N1; i++)
+      for (long l = 0; l < m; l++)
+        u[i * BLOCK + l] = S[(g[b + l] * n + s) * N1 + i] * (i % 2 ? 1.0 : sc[b + l]);
+    #pragma omp simd
+    for (long l = 0; l < BLOCK; l++)
+      step({call}, zn + l);
+    for (long i = 0; i < N0 * BLOCK; i++) zc[i] = zn[i];
+  }}
+  for (long i = 0; i < N0; i++)
+    for (long l = 0; l < m; l++) Z[i * L + b + l] = zc[i * BLOCK + l];
+}}
+
+typedef struct {{ long L, n, blocks; long* next; double* Z; const double* S; const long* g;
+                 const double* sc; {"; ".join(f"const double* A{i}" for i in range(2, n_in))}; }} job_t;
+
+static void* work(void* arg) {{
+  job_t* j = (job_t*) arg;
+  /* one block at a time: a thread slowed by the machine's other work takes fewer */
+  for (long k; (k = __atomic_fetch_add(j->next, 1, __ATOMIC_RELAXED)) < j->blocks;)
+    run_block(j->L, j->n, k * BLOCK, j->Z, j->S, j->g, j->sc,
+              {", ".join(f"j->A{i}" for i in range(2, n_in))});
+  return 0;
+}}
+
+/* Blocks of lanes are split between `threads` POSIX threads (no runtime that spins between calls). */
+int {name}(long L, long n, double* Z, const double* S, const long* g, const double* sc, {rest},
+           int threads) {{
+  long blocks = (L + BLOCK - 1) / BLOCK;
+  if (threads > blocks) threads = (int) blocks;
+  if (threads < 1) threads = 1;
+  job_t jobs[64];
+  pthread_t tid[64];
+  long next = 0;
+  if (threads > 64) threads = 64;
+  for (int t = 0; t < threads; t++) {{
+    job_t j = {{L, n, blocks, &next, Z, S, g, sc,
+               {", ".join(f"A{i}" for i in range(2, n_in))}}};
+    jobs[t] = j;
+  }}
+  for (int t = 1; t < threads; t++)
+    if (pthread_create(&tid[t], 0, work, &jobs[t]) != 0) return 1;
+  work(&jobs[0]);
+  for (int t = 1; t < threads; t++) pthread_join(tid[t], 0);
+  return 0;
+}}
+"""
+    )
+
+
+class LaneKernel:
+    """The compiled kernel of one event-step Function: :meth:`run` steps all lanes in place."""
+
+    def __init__(self, fn: ca.Function):
+        self.fn = fn
+        self.name = f"{fn.name()}_lanes"
+        lib = ctypes.CDLL(str(compile_source(self.name, _source(fn, self.name), FLAGS, ("-lmvec",))))
+        self._run = getattr(lib, self.name)
+        self._lib = lib
+        self.nz, self.nu = fn.nnz_in(0), fn.nnz_in(1)
+
+    def run(
+        self, Z: np.ndarray, S: np.ndarray, group: np.ndarray, scale: np.ndarray, rest: list[np.ndarray],
+        threads: int,
+    ) -> None:  # fmt: skip
+        """``S.shape[1]`` steps of all lanes, in place on ``Z`` (nz, L), C-contiguous.
+
+        ``S`` (groups, n, nu): the inputs of each torque group per step; lane ``l`` takes
+        ``S[group[l]]`` with its shoulder torques scaled by ``scale[l]``; ``rest`` (rows, L).
+        """
+        L, n = Z.shape[1], S.shape[1]
+        ptr = ctypes.c_void_p
+        S = np.ascontiguousarray(S, dtype=float)
+        group = np.ascontiguousarray(group, dtype=np.int64)
+        scale = np.ascontiguousarray(scale, dtype=float)
+        arrays = [np.ascontiguousarray(a, dtype=float) for a in rest]
+        self._run(
+            ctypes.c_long(L), ctypes.c_long(n), Z.ctypes.data_as(ptr), S.ctypes.data_as(ptr),
+            group.ctypes.data_as(ptr), scale.ctypes.data_as(ptr),
+            *(a.ctypes.data_as(ptr) for a in arrays), ctypes.c_int(threads),
+        )  # fmt: skip
+
+
+@lru_cache(maxsize=16)
+def lane_kernel(fn: ca.Function) -> LaneKernel:
+    """The compiled lane kernel of an event-step Function (cached build, see :mod:`.cbuild`)."""
+    return LaneKernel(fn)
