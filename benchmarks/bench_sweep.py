@@ -2,18 +2,18 @@
 
 Routes, all through the same model graph:
 
-- the batch engine (``sweep.simulate_batch``): the compiled RK4 chunk mapped over a block of
-  cases with ``Function.map(..., "thread", n)`` on 1 and 2 threads, events located for all
-  lanes at once;
+- the batch engine (``sweep.simulate_batch``, i.e. ``simulate.run_lanes``): compiled, the lane
+  kernel (the event step's C in a vectorised loop over lanes, on 1 and 2 POSIX threads), events
+  located for all lanes at once; at 64, 256, 1,024 and 4,096 lanes for the cost growth;
 - a Python loop over the cases calling ``simulate()`` (compiled and virtual-machine backends);
 - whole sweeps through ``run_sweep`` (CSV rows written as blocks finish): locally, and on a Dask
   LocalCluster of 2 single-threaded worker processes; the difference is Dask's cost per case.
 
-Beside Python's wall time, CasADi's own ``t_wall`` of one mapped chunk call is reported, per
-RK4 step and lane, and from it the time the batch spends outside CasADi per swing. The
-machine is shared: the load average is printed before and after.
+Beside Python's wall time, CasADi's own ``t_wall`` of one call of its mapped chunk Function
+(the virtual machine's route, compiled here) is reported per RK4 step and lane. The machine is
+shared: the load average is printed before and after; compare runs by their ratios.
 
-Run: ``python benchmarks/bench_sweep.py [--cases 1024] [--json]``.
+Run: ``python benchmarks/bench_sweep.py [--cases 1024] [--block 512] [--no-dask] [--json]``.
 """
 
 from __future__ import annotations
@@ -86,8 +86,9 @@ def h1_like(n: int, seed: int = 0) -> list:
     return out
 
 
-RATE_GOAL = 1000.0  # swings/s on this 2-core machine (issue 6)
-SPEEDUP_GOAL = 1.8  # "near-linear" on 2 threads (issue 6 asks near-linear; 1.8x is our reading)
+RATE_GOAL = 4000.0  # swings/s of a 1,024-swing sweep on 2 cores (issue 13)
+SPEEDUP_GOAL = 1.8  # 2 threads against 1 (issue 13)
+LANES = (64, 256, 1024, 4096)  # the cost growth with the batch size (issue 13)
 CPU: dict[str, float] = {}  # process CPU seconds of the last best_of, all threads
 
 
@@ -116,6 +117,20 @@ def batch_rate(subjects: list, threads: int, block: int, repeats: int) -> float:
     return len(subjects) / best_of(run, repeats)
 
 
+def lane_rates(repeats: int) -> dict:
+    """Swings/s of one batch of L lanes (one block), 1 and 2 threads, for L in LANES."""
+    out: dict = {}
+    for lanes in LANES:
+        subjects = h1_like(lanes, seed=lanes)
+        for threads in (1, 2):
+            out[f"batch_{lanes}_lanes_{threads}_threads_swings_per_s"] = batch_rate(
+                subjects, threads, lanes, repeats
+            )
+        one, two = (out[f"batch_{lanes}_lanes_{t}_threads_swings_per_s"] for t in (1, 2))
+        out[f"batch_{lanes}_lanes_thread_speedup"] = two / one
+    return out
+
+
 def loop_rate(subjects: list, backend: str) -> float:
     return len(subjects) / best_of(lambda: [simulate(s, backend=backend) for s in subjects], 1)
 
@@ -142,7 +157,7 @@ def casadi_t_wall(lanes: int, threads: int, repeats: int = 5) -> float:
     return 1e6 * statistics.median(walls[1:]) / (CHUNK * lanes)
 
 
-def sweep_rates(n: int, block: int) -> dict:
+def sweep_rates(n: int, block: int, dask: bool = True) -> dict:
     """Whole sweeps (rows written) locally on 2 threads and on a 2-worker Dask LocalCluster."""
     out: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -152,6 +167,10 @@ def sweep_rates(n: int, block: int) -> dict:
         run_sweep(load_sweep(_small(path, tmp)), Path(tmp) / "warm")  # compile/load outside timing
         local = run_sweep(sweep, Path(tmp) / "local", workers=2)
         out["sweep_local_2_threads_swings_per_s"] = local.swings_per_s
+        one = run_sweep(sweep, Path(tmp) / "local1", workers=1)
+        out["sweep_local_1_thread_swings_per_s"] = one.swings_per_s
+        if not dask:
+            return out
         try:
             from distributed import LocalCluster
         except ImportError:
@@ -203,7 +222,8 @@ def _rows(out: Path, sweep) -> list:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", type=int, default=1024)
-    ap.add_argument("--block", type=int, default=256)
+    ap.add_argument("--block", type=int, default=512)
+    ap.add_argument("--no-dask", action="store_true", help="skip the Dask LocalCluster runs")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     load0 = os.getloadavg()
@@ -215,19 +235,21 @@ def main() -> None:
     r["batch_1_thread_cpu_ms_per_swing"] = 1e3 * CPU["last"] / args.cases
     r["batch_2_threads_swings_per_s"] = batch_rate(subjects, 2, args.block, 2)
     r["batch_2_threads_cpu_ms_per_swing"] = 1e3 * CPU["last"] / args.cases
+    # CPU seconds over wall seconds of the 2-thread batch: 2 where both cores were free for it,
+    # less on a machine shared with other work (then the thread speed-up cannot reach 2 either)
+    r["batch_2_threads_cpu_over_wall"] = CPU["last"] * r["batch_2_threads_swings_per_s"] / args.cases
     r["thread_speedup"] = r["batch_2_threads_swings_per_s"] / r["batch_1_thread_swings_per_s"]
-    r["casadi_t_wall_us_per_step_lane_1_thread"] = casadi_t_wall(args.block, 1)
-    r["casadi_t_wall_us_per_step_lane_2_threads"] = casadi_t_wall(args.block, 2)
-    # what the batch spends outside its mapped chunk calls (inputs, events, bookkeeping)
-    casadi_ms = 1e-3 * r["casadi_t_wall_us_per_step_lane_1_thread"] * r["steps_to_impact_first_case"]
-    r["batch_1_thread_outside_casadi_ms_per_swing"] = 1e3 / r["batch_1_thread_swings_per_s"] - casadi_ms
+    r |= lane_rates(2)
+    # CasADi's own map of the chunk Function (the VM-side route; the compiled batch is the lane kernel)
+    r["casadi_map_t_wall_us_per_step_lane_1_thread"] = casadi_t_wall(args.block, 1)
+    r["casadi_map_t_wall_us_per_step_lane_2_threads"] = casadi_t_wall(args.block, 2)
     r["loop_simulate_compiled_swings_per_s"] = loop_rate(subjects[:64], "compiled")
     r["loop_simulate_compiled_cpu_ms_per_swing"] = 1e3 * CPU["last"] / 64
     r["loop_simulate_vm_swings_per_s"] = loop_rate(subjects[:16], "vm")
     r["batch_vs_loop_compiled"] = r["batch_2_threads_swings_per_s"] / r["loop_simulate_compiled_swings_per_s"]
-    r |= sweep_rates(args.cases, args.block)
+    r |= sweep_rates(args.cases, args.block, dask=not args.no_dask)
     r["loadavg_before_after"] = [load0[0], os.getloadavg()[0]]
-    rate, speedup = r["batch_2_threads_swings_per_s"], r["thread_speedup"]
+    rate, speedup = r["sweep_local_2_threads_swings_per_s"], r["thread_speedup"]
     r["goal_rate_met"] = rate >= RATE_GOAL
     r["goal_speedup_met"] = speedup >= SPEEDUP_GOAL
     if args.json:
@@ -235,13 +257,10 @@ def main() -> None:
         return
     for k, v in r.items():
         print(f"{k:45s} {v:.4g}" if isinstance(v, float) else f"{k:45s} {v}")
-    casadi_speedup = (r["casadi_t_wall_us_per_step_lane_1_thread"]
-                      / r["casadi_t_wall_us_per_step_lane_2_threads"])  # fmt: skip
-    print(f"goal: >= {RATE_GOAL:.0f} swings/s, compiled batch on 2 threads: "
+    print(f"goal: >= {RATE_GOAL:.0f} swings/s, a {args.cases}-swing sweep on 2 threads: "
           f"{'met' if r['goal_rate_met'] else 'NOT MET'} ({rate:.0f} swings/s)")  # fmt: skip
-    print(f"goal: near-linear thread speed-up (>= {SPEEDUP_GOAL}x on 2 threads): "
-          f"{'met' if r['goal_speedup_met'] else 'NOT MET'} ({speedup:.2f}x whole batch, "
-          f"{casadi_speedup:.2f}x CasADi t_wall of the mapped chunk)")  # fmt: skip
+    print(f"goal: >= {SPEEDUP_GOAL}x on 2 threads: {'met' if r['goal_speedup_met'] else 'NOT MET'} "
+          f"({speedup:.2f}x whole batch; load average {r['loadavg_before_after']})")  # fmt: skip
 
 
 if __name__ == "__main__":

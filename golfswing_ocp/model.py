@@ -82,6 +82,7 @@ def state_names(n_modes: int = 2) -> tuple[str, ...]:
     return ("theta", "beta", *q, "theta_dot", "beta_dot", *(f"{v}_dot" for v in q))
 
 
+@lru_cache(maxsize=64)
 def param_names(n_modes: int = 2, stiffening: bool = False) -> tuple[str, ...]:
     """Layout of the parameter vector ``p``. Club moments are about the wrist, in the grip frame.
 

@@ -660,6 +660,9 @@ class LaneInputs:
         ``out``, the (2, 3 n lanes) input buffer in CasADi's column-major order."""
         ts = stage_times(t0, dt, n)  # simulate's stage times, exactly
         U = out.reshape(idx.size, 3 * n, 2)
+        if len(self.groups) == 1:
+            self._eval(self.groups[0][0], ts[None, :], U, self.peak[idx])
+            return
         group = self.group[idx]
         for g in np.unique(group):
             rows = np.flatnonzero(group == g)
@@ -685,6 +688,9 @@ class LaneInputs:
         operation."""
         ts = stage_times(k * dt, dt, 1, h)
         U = np.zeros((lanes.size, 3, 2))
+        if len(self.groups) == 1:  # one torque for every lane (every single swing): no grouping
+            self._eval(self.groups[0][0], ts, U, self.peak[lanes])
+            return U
         group = self.group[lanes]
         for g in np.unique(group):
             rows = np.flatnonzero(group == g)

@@ -103,7 +103,7 @@ OCP_OUTPUTS = (
 #: Errors that belong to a case (recorded in its row). Anything else is a failure of the
 #: machinery (a killed worker, a bug): the task's cases stay missing and are redone on resume.
 CASE_ERRORS = (InputError, FloatingPointError)
-DEFAULT_BLOCK = 128  # cases per batch call: amortises Python's per-chunk work, bounds memory
+DEFAULT_BLOCK = 512  # cases per batch call: amortises Python's per-chunk work, bounds memory
 RESULTS, MANIFEST = "results.csv", "sweep.json"
 
 
