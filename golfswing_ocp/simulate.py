@@ -845,20 +845,25 @@ def run_lanes(
 def _impacts(model, subjects, P, PD, gravity, inputs, run: _Run, hit, dt, ball, *, backend, threads, modes):
     """The impact and the release inside their steps, for all lanes that hit; their results."""
     L, Z, nh = Layout(model.nx, model.stiffening), run.Z[hit], hit.size
-    probe = BufferedFunction(_mapped(probe_function(model, backend, gravity), nh, min(threads, nh)))
-    Ph, PDh = P[:, hit], PD[:, hit]
+    k_hit, x_k = Z[:, L["k_hit"]].astype(int), Z[:, L["x_k"]]
+    # the probe is mapped over all the batch's lanes, whichever hit: one map width per batch
+    # size (mapping a compiled Function costs ~40 ms), the others compute throw-away steps
+    width = len(subjects)
+    lanes = np.concatenate([hit, np.full(width - nh, hit[0])])
+    # serial: CasADi's thread map costs ~5 us a lane per call here, ten times the probe itself
+    probe = BufferedFunction(_mapped(probe_function(model, backend, gravity), width, 1))
+    Pw, PDw = P[:, lanes], PD[:, lanes]
 
     def partial(sel: np.ndarray, X: np.ndarray, k: np.ndarray, h: np.ndarray):
         """Partial steps of lengths h from the states X at steps k, for the lanes sel of hit;
-        the other lanes compute a throw-away step from the zero state."""
-        Xf, kf, hf = np.zeros((nh, model.nx)), np.zeros(nh, dtype=int), np.zeros(nh)
+        the other lanes compute a throw-away step from the start state of the first."""
+        Xf, kf, hf = np.tile(x_k[:1], (width, 1)), np.zeros(width, dtype=int), np.zeros(width)
         Xf[sel], kf[sel], hf[sel] = X, k, h
-        U = inputs.partial(hit, kf, hf, dt)
-        x_next, events = probe(Xf.T, U.reshape(-1, 2).T, Ph, PDh, hf)
+        U = inputs.partial(lanes, kf, hf, dt)
+        x_next, events = probe(Xf.T, U.reshape(-1, 2).T, Pw, PDw, hf)
         return x_next[sel], events[sel]
 
     every = np.arange(nh)
-    k_hit, x_k = Z[:, L["k_hit"]].astype(int), Z[:, L["x_k"]]
     h_hit = impact_in_step(lambda h: partial(every, x_k, k_hit, h)[1][:, 0], Z[:, L["phi_k"]], ball, dt)
     x_hit, at_hit = partial(every, x_k, k_hit, h_hit)
     t_hit = k_hit * dt + h_hit
