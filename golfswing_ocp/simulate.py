@@ -413,11 +413,20 @@ def _start_function(model: Model) -> ca.Function:
     return ca.Function("swing_start", [x, p], [ca.vertcat(polar, y_tip, tau_stop, margin)])
 
 
+@lru_cache(maxsize=16)
 def _kernel(model: Model, gravity: bool):
-    """The compiled lane kernel of the event step, or None without a C compiler."""
+    """The compiled lane kernel of the event step; None without a C compiler, or where it does
+    not build (no vector math library): the batch then maps the compiled chunk Function."""
     from .lanekernel import available, lane_kernel
 
-    return lane_kernel(_event_step(model, gravity)) if available() else None
+    if not available():
+        return None
+    try:
+        return lane_kernel(_event_step(model, gravity))
+    except (RuntimeError, OSError) as exc:
+        warnings.warn(f"the vectorised lane kernel does not build here ({exc}); batches run "
+                      "through CasADi's map instead (slower, same numbers)", stacklevel=3)  # fmt: skip
+        return None
 
 
 @lru_cache(maxsize=64)

@@ -91,3 +91,25 @@ def test_the_engine_steps_the_model_graph(robot_swing):
         U[0] = s.torque(k * dt + np.array([0.0, dt / 2, dt]))
         x = np.asarray(model.step(x, U, r.p, dt)).ravel()
     assert np.abs(x - r.x[-2]).max() <= 1e-10 * np.abs(r.x[-2]).max()
+
+
+@pytest.mark.skipif(find_compiler() is None, reason="no C compiler on this machine")
+def test_the_compiled_lane_kernel_is_simulate_lane_by_lane():
+    """More lanes than a kernel block (two blocks, two threads), trapezoids of several peaks and
+    a torque that is no trapezoid (its own group): each lane is simulate() of its case."""
+    from golfswing_ocp.model import model_for, parameter_vector
+    from golfswing_ocp.simulate import run_lanes
+
+    s = load_subject("H1")
+    torques = [s.torque.scaled(22.0 + 0.1 * i) for i in range(66)]
+    torques[1] = lambda t: 24.0 * np.clip(t / 0.12, 0.0, 1.0) * (t < 0.29)  # noqa: E731
+    model = model_for(s)
+    p = parameter_vector(s)
+    out = run_lanes(model, [s] * 66, np.tile(p[:, None], (1, 66)), torques=torques, dt=s.swing.dt,
+                    t_max=s.swing.t_max, backend="compiled", threads=2, modes=False)  # fmt: skip
+    for i in (0, 1, 64, 65):
+        ref = simulate(s, torque=torques[i])
+        assert out[i].impact_time == pytest.approx(ref.impact_time, rel=1e-12)
+        assert out[i].head_speed == pytest.approx(ref.head_speed, rel=1e-12)
+        assert out[i].release_time == pytest.approx(ref.release_time, rel=1e-12)
+        assert out[i].peak_tip_deflection == pytest.approx(ref.peak_tip_deflection, rel=1e-12)
