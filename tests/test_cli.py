@@ -77,6 +77,7 @@ def test_reproduce_writes_figures_and_tables(tmp_path):
 def test_bench_json_keys(capsys):
     assert main(["bench", "--repeats", "1", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
-    for key in ("swing_vm_ms", "swing_compiled_ms", "swing_python_loop_ms", "n_instructions_rk4_step"):
+    for key in ("swing_vm_ms", "swing_compiled_ms", "swing_python_loop_ms", "step_ops", "step_ops_stiffened",
+                "swing_compiled_ms_stiffened", "numpy_rk4_loop_ms", "cpu"):
         assert key in d
     assert d["swing_vm_ms"] > 0
