@@ -58,7 +58,7 @@ def _casadi_wall_ms(subject: Subject, backend: str, n_steps: int, repeats: int) 
     """Median over repeats of the summed CasADi t_wall of the chunk calls of ``n_steps`` steps."""
     model, p = model_for(subject), parameter_vector(subject)
     lean, pd = derive_for(model, p)
-    fn = chunk_function(model, CHUNK, backend, True, lean.gravity)
+    fn = chunk_function(model, CHUNK, backend, True, lean)
     args = fn.mx_in()
     timed = ca.Function("timed", args, fn.call(args), {"record_time": True})
     U = stage_inputs(subject.torque, None, 0.0, 1e-4, n_steps)

@@ -31,7 +31,7 @@ from scipy.optimize import brentq
 
 from .errors import InputError
 from .impact import ball_speed, tip_slope
-from .leanstep import derive_for, lean_step
+from .leanstep import LeanStep, derive_for, lean_step
 from .model import MASS_MARGIN_MIN, NU, Model, club_modes, mass_margin_error, model_for, parameter_vector
 from .params import Subject, TorqueProfile
 from .stepsize import (
@@ -272,9 +272,8 @@ class Layout:
 
 
 @lru_cache(maxsize=16)
-def _event_step(model: Model, gravity: bool) -> ca.Function:
+def _event_step(model: Model, lean: LeanStep) -> ca.Function:
     """``(z, U, p, pd, h, ball) -> z_next``: one lean RK4 step and the event bookkeeping."""
-    lean = lean_step(model, gravity)
     L = Layout(model.nx, model.stiffening)
     z, U = ca.SX.sym("z", L.nz), ca.SX.sym("U", NU, 3)
     p, pd = ca.SX.sym("p", model.step.size_in(2)), ca.SX.sym("pd", lean.n_pd)
@@ -312,6 +311,11 @@ def _event_step(model: Model, gravity: bool) -> ca.Function:
     return ca.Function("swing_event_step", [z, U, p, pd, h, ball], [z1], {"cse": True})
 
 
+def _variant(lean: LeanStep) -> str:
+    """The lean step's variant in a Function's name: with gravity or without."""
+    return "_g" if lean.gravity else ""
+
+
 #: steps per inner mapaccum of a chunk that returns only its end (the sweep's lanes): the
 #: trajectory of CHUNK steps is never stored, only every TRACE_STRIDE-th accumulator
 TRACE_STRIDE = 50
@@ -319,16 +323,17 @@ TRACE_STRIDE = 50
 
 @lru_cache(maxsize=32)
 def chunk_function(
-    model: Model, n: int, backend: str, trace: bool = True, gravity: bool = True
+    model: Model, n: int, backend: str, trace: bool = True, lean: LeanStep | None = None
 ) -> ca.Function:
     """``n`` RK4 steps of one lane with its events: ``(z0, U, p, pd, h, ball) -> Z``.
 
     ``Z`` holds the accumulator (:class:`Layout`) after each step (``trace``), or after every
     :data:`TRACE_STRIDE`-th one (``n`` a multiple of it); its last column is the chunk's end.
     """
-    step = _event_step(model, gravity)
+    lean = lean_step(model) if lean is None else lean
+    step = _event_step(model, lean)
     name = f"swing_chunk_{model.contact}_{model.n_modes}{'s' if model.stiffening else ''}_{n}"
-    name += f"{'_t' if trace else ''}{'_g' if gravity else ''}"
+    name += f"{'_t' if trace else ''}{_variant(lean)}"
     if trace or n % TRACE_STRIDE:
         fn = step.mapaccum(name, n)
     else:
@@ -389,18 +394,18 @@ class BufferedFunction:
 
 
 @lru_cache(maxsize=16)
-def probe_function(model: Model, backend: str = "vm", gravity: bool = True) -> ca.Function:
+def probe_function(model: Model, backend: str = "vm", lean: LeanStep | None = None) -> ca.Function:
     """A partial lean RK4 step and the event functions at its end, in one call:
     ``(x, U, p, pd, h) -> (x_next, events)``, events = (polar angle, stopper margin, |head
     velocity|, tip deflection, stopper torque)."""
-    lean = lean_step(model, gravity)
+    lean = lean_step(model) if lean is None else lean
     x, p, h = ca.MX.sym("x", model.nx), ca.MX.sym("p", model.step.size_in(2)), ca.MX.sym("h")
     pd, U = ca.MX.sym("pd", lean.n_pd), ca.MX.sym("U", NU, 3)
     x_next = lean.step(x, U, pd, h)
     _, v_head, polar, y_tip = model.head(x_next, p)
     tau_stop, margin = model.stopper(x_next, p)
     events = ca.vertcat(polar, margin, ca.norm_2(v_head), y_tip, tau_stop)
-    name = f"swing_probe_{model.n_modes}{'s' if model.stiffening else ''}{'_g' if gravity else ''}"
+    name = f"swing_probe_{model.n_modes}{'s' if model.stiffening else ''}{_variant(lean)}"
     return on_backend(ca.Function(name, [x, U, p, pd, h], [x_next, events]), backend)
 
 
@@ -414,7 +419,7 @@ def _start_function(model: Model) -> ca.Function:
 
 
 @lru_cache(maxsize=16)
-def _kernel(model: Model, gravity: bool):
+def _kernel(model: Model, lean: LeanStep):
     """The compiled lane kernel of the event step; None without a C compiler, or where it does
     not build (no vector math library): the batch then maps the compiled chunk Function."""
     from .lanekernel import available, lane_kernel
@@ -422,7 +427,7 @@ def _kernel(model: Model, gravity: bool):
     if not available():
         return None
     try:
-        return lane_kernel(_event_step(model, gravity))
+        return lane_kernel(_event_step(model, lean))
     except (RuntimeError, OSError) as exc:
         warnings.warn(f"the vectorised lane kernel does not build here ({exc}); batches run "
                       "through CasADi's map instead (slower, same numbers)", stacklevel=3)  # fmt: skip
@@ -729,7 +734,7 @@ class _Run:
 
 
 def _advance(
-    model: Model, x0: np.ndarray, P: np.ndarray, PD: np.ndarray, gravity: bool, inputs: LaneInputs,
+    model: Model, x0: np.ndarray, P: np.ndarray, PD: np.ndarray, lean: LeanStep, inputs: LaneInputs,
     dt: float, n_max: int, ball: float, *, backend: str, threads: int, trace: bool, t0: float = 0.0,
 ) -> _Run:  # fmt: skip
     """The only simulation loop: chunks of all running lanes until each hits, fails or times out."""
@@ -747,7 +752,7 @@ def _advance(
     running = np.ones(lanes, dtype=bool)
     runners: dict[tuple[int, int], BufferedFunction] = {}
     done = 0
-    kernel = _kernel(model, gravity) if backend == "compiled" and not trace and lanes > 1 else None
+    kernel = _kernel(model, lean) if backend == "compiled" and not trace and lanes > 1 else None
     while done < n_max and running.any():
         n = min(CHUNK, n_max - done)
         idx = np.flatnonzero(running)  # lanes that hit drop out: no work after impact
@@ -763,7 +768,7 @@ def _advance(
             width = lanes if lanes <= LANE_STEP else LANE_STEP * math.ceil(idx.size / LANE_STEP)
             padded = np.concatenate([idx, np.full(width - idx.size, idx[-1])])
             if (n, width) not in runners:
-                fn = chunk_function(model, n, backend, trace, gravity)
+                fn = chunk_function(model, n, backend, trace, lean)
                 runners[n, width] = BufferedFunction(_mapped(fn, width, min(threads, width)))
             run = runners[n, width]
             inputs.chunk(t0 + done * dt, dt, n, padded, out=run.args[1])
@@ -830,7 +835,7 @@ def run_lanes(
     PD = PD.reshape(lean.n_pd, lanes)
     x0 = np.stack([initial_state(s) for s in subjects])
     n_max = int(math.ceil(t_max / dt - 1e-9))
-    run = _advance(model, x0, P, PD, lean.gravity, inputs, dt, n_max, ball,
+    run = _advance(model, x0, P, PD, lean, inputs, dt, n_max, ball,
                    backend=backend, threads=threads, trace=trace)  # fmt: skip
     L, Z = Layout(model.nx, model.stiffening), run.Z
     out: list[SwingResult | Exception | None] = [None] * lanes
@@ -844,14 +849,14 @@ def run_lanes(
             out[i] = no_impact_error(s.name, ball, t_max, Z[i, L["reached"]])
     hit = np.array([i for i in range(lanes) if out[i] is None], dtype=int)
     if hit.size:
-        finished = _impacts(model, subjects, P, PD, lean.gravity, inputs, run, hit, dt, ball,
+        finished = _impacts(model, subjects, P, PD, lean, inputs, run, hit, dt, ball,
                             backend=backend, threads=threads, modes=modes)  # fmt: skip
         for i, result in zip(hit, finished, strict=True):
             out[i] = result
     return out  # type: ignore[return-value]
 
 
-def _impacts(model, subjects, P, PD, gravity, inputs, run: _Run, hit, dt, ball, *, backend, threads, modes):
+def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, backend, threads, modes):
     """The impact and the release inside their steps, for all lanes that hit; their results."""
     L, Z, nh = Layout(model.nx, model.stiffening), run.Z[hit], hit.size
     k_hit, x_k = Z[:, L["k_hit"]].astype(int), Z[:, L["x_k"]]
@@ -860,7 +865,7 @@ def _impacts(model, subjects, P, PD, gravity, inputs, run: _Run, hit, dt, ball, 
     width = len(subjects)
     lanes = np.concatenate([hit, np.full(width - nh, hit[0])])
     # serial: CasADi's thread map costs ~5 us a lane per call here, ten times the probe itself
-    probe = BufferedFunction(_mapped(probe_function(model, backend, gravity), width, 1))
+    probe = BufferedFunction(_mapped(probe_function(model, backend, lean), width, 1))
     Pw, PDw = P[:, lanes], PD[:, lanes]
 
     def partial(sel: np.ndarray, X: np.ndarray, k: np.ndarray, h: np.ndarray):
@@ -922,7 +927,7 @@ def locate_impact(
     elsewhere (the impedance plant). Returns the time into the step and the impact state."""
     lean, pd = derive_for(model, p)
     inputs = LaneInputs([torque], [None])
-    probe = BufferedFunction(probe_function(model, backend, lean.gravity))
+    probe = BufferedFunction(probe_function(model, backend, lean))
     lane, kk = np.array([0]), np.array([k])
 
     def step(h: np.ndarray):
@@ -949,7 +954,7 @@ def integrate(
     p = np.asarray(p, dtype=float)
     lean, pd = derive_for(model, p)
     run = _advance(model, np.asarray(x0, dtype=float)[None, :], p[:, None], pd.reshape(-1, 1),
-                   lean.gravity, LaneInputs([tau1], [tau2]), dt, n_steps, math.inf,
+                   lean, LaneInputs([tau1], [tau2]), dt, n_steps, math.inf,
                    backend=backend, threads=1, trace=True, t0=t0)  # fmt: skip
     return np.vstack([np.asarray(x0, dtype=float)[None, :], *run.traces[0]])
 
