@@ -29,7 +29,7 @@ from .model import model_for, parameter_vector
 from .params import Subject, load_subject
 from .simulate import CHUNK, Layout, chunk_function, initial_state, simulate, stage_inputs
 
-__all__ = ["cpu_name", "format_report", "run_benchmark"]
+__all__ = ["cpu_name", "cpu_vector_isa", "format_report", "run_benchmark"]
 
 
 def cpu_name() -> str:
@@ -42,6 +42,16 @@ def cpu_name() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine()
+
+
+def cpu_vector_isa() -> str:
+    """The widest x86 vector extension the CPU reports (what the lane kernel can use)."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            flags = next((line.split(":", 1)[1].split() for line in fh if line.startswith("flags")), [])
+    except OSError:
+        return "unknown"
+    return next((isa for isa in ("avx512f", "avx2", "avx", "sse2") if isa in flags), "none")
 
 
 def _median_ms(fn, repeats: int) -> float:
@@ -106,7 +116,8 @@ def run_benchmark(repeats: int = 20) -> dict:
     subject = load_subject("H1")
     shafts = {"paper": subject, "stiffened": stiffened(subject)}
     has_cc = find_compiler() is not None
-    out: dict = {"subject": "H1", "cpu": cpu_name(), "dt_s": 1e-4, "repeats": repeats}
+    out: dict = {"subject": "H1", "cpu": cpu_name(), "cpu_vector_isa": cpu_vector_isa(),
+                 "cpu_count": os.cpu_count(), "dt_s": 1e-4, "repeats": repeats}  # fmt: skip
     ref = simulate(subject)
     n_steps = int(ref.impact_time / 1e-4) + 1
     out["steps_to_impact"] = n_steps
@@ -155,7 +166,8 @@ def format_report(r: dict) -> str:
 
     lines = [
         f"One H1 swing to impact: {r['steps_to_impact']} RK4 steps of {r['dt_s']:g} s "
-        f"(median of {r['repeats']} runs, graph built beforehand) on {r['cpu']}, load average "
+        f"(median of {r['repeats']} runs, graph built beforehand) on {r['cpu']} "
+        f"({r['cpu_count']} CPUs, {r['cpu_vector_isa']}), load average "
         f"{r['loadavg_before_after'][0]:.2f} -> {r['loadavg_before_after'][1]:.2f}",
         f"  one RK4 step: {r['step_ops']} ops (the model's own {r['model_step_ops']}); stiffened "
         f"{r['step_ops_stiffened']} ({r['model_step_ops_stiffened']})",
