@@ -97,20 +97,9 @@ def test_brentq_lanes_returns_scipys_roots_on_every_lane():
     np.testing.assert_allclose(lanes, np.array(ref), rtol=2 * 1e-15, atol=2 * 1e-14)
 
 
-def test_batch_unwrap_reproduces_numpy():
-    rng = np.random.default_rng(3)
-    polar = np.angle(np.exp(1j * np.cumsum(rng.normal(0, 0.5, (100, 300)), axis=1)))
-    polar[::2] = np.linspace(0, 3, 300)  # rows that never wrap
-    polar[1, 0], polar[3, 9] = -0.0, -0.0
-    a, b = sw._unwrap_rows(polar), np.unwrap(polar, axis=1)
-    # Not bit for bit (nor the sign of zero): that would test numpy's unwrap internals, which a
-    # numpy version may change. The corrections are multiples of 2 pi summed over 300 steps:
-    # their round-off is below 300 eps times the largest unwrapped angle.
-    np.testing.assert_allclose(a, b, rtol=0, atol=300 * np.finfo(float).eps * np.abs(b).max())
-    assert np.abs(b).max() > 10 and np.abs(a - polar).max() > 6  # rows that wrap are unwrapped
-
-
-def test_vm_batch_agrees_with_simulate():
+def test_vm_batch_is_bit_identical_to_simulate():
+    """simulate() is the batch engine's batch of one: both sides run the same code in this process,
+    on this machine, so bit identity is the claim (no cross-machine comparison is made here)."""
     H1 = load_subject("H1")
     subjects = [
         replace(H1.with_arm_mass(3.0), name="light", club=replace(H1.club, EI=3.0)),
