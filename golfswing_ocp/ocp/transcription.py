@@ -216,22 +216,6 @@ def _rate_rows(u: ca.MX, h: ca.MX, rate: ca.MX, start0: bool, linear: bool):
     return du - rate * hk, du + rate * hk
 
 
-def _replace_entries(p: ca.MX, values: dict[int, Any]) -> ca.MX:
-    return ca.vertcat(*(values.get(i, p[i]) for i in range(p.shape[0])))
-
-
-def _rate_rows(u: ca.MX, h: ca.MX, rate: ca.MX, start0: bool, linear: bool):
-    """Rows ``du - rate h`` (<= 0) and ``du + rate h`` (>= 0) for each step of the torque."""
-    du = u[1:] - u[:-1]
-    if linear:
-        hk = h
-    else:  # jumps between intervals, and from zero into the first when it starts at zero
-        hk = h[:-1]
-        if start0:
-            du, hk = ca.vertcat(u[0], du), ca.vertcat(h[0], hk)
-    return du - rate * hk, du + rate * hk
-
-
 def transcribe(s: Structure, pieces: Pieces) -> Transcription:
     """The NLP expressions of structure ``s``, with the graph pieces ``pieces`` mapped over its nodes."""
     inf = np.inf
