@@ -15,6 +15,8 @@ impact's.) The restitution ``e`` and the ball's mass are the club file's ``[impa
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from .model import club_modes
@@ -37,5 +39,7 @@ def ball_speed(head_speed: float, club: Club) -> float:
 def tip_slope(club: Club, x: np.ndarray) -> float:
     """The shaft's slope at the head, ``y'(L) = sum_i phi_i'(L) q_i`` (rad), at the state ``x``:
     the head's rotation from the shaft's bend (on loft or face, depending on the swing plane)."""
-    modes = club_modes(club)
+    # The normalised shapes do not depend on EI (a uniform scale of the stiffness, the profile's
+    # included, only scales the frequencies), so one mode solve serves every EI of a sweep.
+    modes = club_modes(replace(club, EI=1.0))
     return float(modes.tip_slope @ np.asarray(x)[2 : 2 + modes.n])

@@ -914,7 +914,7 @@ def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, 
             peak_stopper_torque=float(max(Z[m, L["peak_tau"]], abs(tau_hit[m]))),
             meta={"dt": dt, "backend": backend, "contact": model.contact},
             tip_deflection_impact=float(y_hit[m]),
-            tip_slope_impact=tip_slope(s.club, x_hit[m]) if modes else math.nan,
+            tip_slope_impact=tip_slope(s.club, x_hit[m]),
             ball_speed=ball_speed(speed, s.club),
         )
 

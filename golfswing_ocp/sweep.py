@@ -97,6 +97,9 @@ AXES: dict[str, tuple[str, str]] = {
 SIM_OUTPUTS = (
     "head_speed_m_s", "impact_time_s", "theta_impact_deg", "beta_impact_deg", "release_time_s",
     "peak_tip_deflection_m", "peak_stopper_torque_n_m", "omega1_rad_s", "omega2_rad_s",
+    # the head at impact (issue 12): which shaft suits which golfer by ball speed and head
+    # orientation, not by head speed alone
+    "tip_deflection_impact_m", "tip_slope_impact_deg", "ball_speed_m_s",
 )  # fmt: skip
 OCP_OUTPUTS = (
     "head_speed_m_s", "impact_time_s", "release_time_s", "objective", "resim_head_speed_m_s",

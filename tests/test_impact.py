@@ -57,3 +57,21 @@ def test_impact_keys_are_checked(tmp_path):
     path.write_text(text.split("[impact]")[0], encoding="utf-8")
     club = load_club(path)  # the table is optional: the Rules' limits
     assert (club.ball_mass, club.restitution) == (0.04593, 0.83)
+
+
+@pytest.mark.parametrize("club_file", ["club_robot.toml", "club_tapered_example.toml"])
+def test_tip_slope_is_the_club_modes_slope_at_any_stiffness(club_file):
+    """tip_slope solves the shapes once at EI = 1: the normalised shapes must not depend on EI
+    (checked against the shapes solved at the club's own and a scaled EI)."""
+    from golfswing_ocp.model import club_modes
+
+    club = load_club(problems_dir() / club_file)
+    x = np.zeros(4 + 2 * club.modes)
+    x[2 : 2 + club.modes] = np.linspace(0.01, -0.004, club.modes)
+    for scale in (1.0, 0.37, 2.5):
+        c = dataclasses.replace(club, EI=scale * club.EI)
+        expected = float(club_modes(c).tip_slope @ x[2 : 2 + c.modes])
+        # 1e-6: the tapered shaft's shapes come from an iterative (shift-invert) eigen-solve whose
+        # results at two stiffness scales differ by ~1e-7 relative; the uniform shaft's closed
+        # form agrees to round-off
+        assert tip_slope(c, x) == pytest.approx(expected, rel=1e-6, abs=1e-15)

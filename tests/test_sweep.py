@@ -34,7 +34,8 @@ kind = "simulate"
 t_max_s = 0.45
 
 [outputs]
-collect = ["head_speed_m_s", "impact_time_s", "release_time_s", "peak_stopper_torque_n_m"]
+collect = ["head_speed_m_s", "impact_time_s", "release_time_s", "peak_stopper_torque_n_m",
+           "ball_speed_m_s", "tip_deflection_impact_m", "tip_slope_impact_deg"]
 
 [axes.arm_mass_kg]
 values = [3.0, 7.0]
@@ -217,13 +218,15 @@ def test_every_case_has_a_row_and_failures_carry_their_error(reference_rows, sma
     ok = [r for r in reference_rows if r["status"] == "ok"]
     r = ok[0]
     s = sw.case_subject(small, small.cases()[r["case_id"]])
-    assert r["head_speed_m_s"] == pytest.approx(simulate(s, t_max=0.45).head_speed, rel=1e-12)
+    ref = simulate(s, t_max=0.45).summary()
+    for key in ("head_speed_m_s", "ball_speed_m_s", "tip_deflection_impact_m", "tip_slope_impact_deg"):
+        assert r[key] == pytest.approx(ref[key], rel=1e-12), key  # the summary is defined once
 
 
 def test_cases_beyond_the_shaft_models_validity_fail_with_their_numbers(tmp_path):
     text = (
         SMALL.format(block=4, backend="compiled")
-        .replace('"peak_stopper_torque_n_m"]', '"peak_tip_deflection_m"]\nmax_tip_deflection_m = 0.1')
+        .replace('"tip_slope_impact_deg"]', '"peak_tip_deflection_m"]\nmax_tip_deflection_m = 0.1')
         .replace("[0.2, 1.0]", "[1.0]")
     )
     sweep = sw.load_sweep(write(tmp_path, text))
