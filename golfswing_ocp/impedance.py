@@ -40,7 +40,7 @@ from .errors import InputError
 from .model import NX, PARAM_NAMES, Model, build_model, paper_model, parameter_vector, set_parameters
 from .params import ProblemFileError, Subject, TableReader, find_problem, read_toml
 from .sensors import SensorConfig, force_noise, read_sensor_table, sensor_functions
-from .simulate import NoImpactError, crossing_step, initial_state, locate_impact, simulate
+from .simulate import NoImpactError, crossing_step, initial_state, locate_impact, non_finite_error, simulate
 
 __all__ = [
     "CONTROLLER_STATE",
@@ -741,9 +741,8 @@ def _run_to_ball(
             np.array(a) for a in _chunk(tick, n)(acc, tau1h, noise[:, done : done + n], p)
         )
         if not np.all(np.isfinite(xf)):
-            raise FloatingPointError(
-                f"emulating {golfer.name}: the robot's state became non-finite near t = {done * Ts:.3f} s"
-            )
+            raise non_finite_error(f"emulating {golfer.name} on {robot.name}", done * Ts,
+                                   peak_torque=float(np.abs(tau1h).max()))  # fmt: skip
         acc = acc_all[:, -1]
         xs.append(xf)
         taus.append(tf)

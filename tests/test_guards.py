@@ -162,6 +162,16 @@ def test_cli_simulate_overflowing_torque_is_a_clear_error(tmp_path, workdir):
     assert isinstance(info.value, InputError) and isinstance(info.value, FloatingPointError)
 
 
+def test_cli_emulate_overflowing_torque_is_a_clear_error(tmp_path, workdir):
+    """An overflowing golfer is one line and exit 2 in emulate too (the golfer's own swing, which
+    emulate simulates first, overflows; the closed loop raises the same NonFiniteStateError)."""
+    path = _subject_file(tmp_path, "H1", ("peak_n_m = 25.0", "peak_n_m = 1e300"))
+    before = snapshot(tmp_path)
+    err = assert_clean_failure(run_cli("emulate", str(path), "--no-noise", cwd=workdir), match="non-finite")
+    assert "H1" in err and "peak_n_m" in err
+    assert changed(before, snapshot(tmp_path)) == []
+
+
 # --------------------------------------------------------------------------------------------
 # 4. OCP guards
 # --------------------------------------------------------------------------------------------
