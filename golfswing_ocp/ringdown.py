@@ -60,6 +60,7 @@ __all__ = [
     "RingdownFit",
     "RingdownSettings",
     "UniformSignal",
+    "amplitude_spectrum",
     "clamped_club_response",
     "fit_damped_sinusoids",
     "identify_ringdown",
@@ -291,15 +292,25 @@ def _model_and_jacobian(beta: np.ndarray, t: np.ndarray, n_modes: int, n_drift: 
     return y, J
 
 
+def amplitude_spectrum(t: np.ndarray, y: np.ndarray, *, pad: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Hann-windowed amplitude spectrum of ``y(t)``: ``(frequencies_hz, amplitude)``.
+
+    Scaled so that a steady sinusoid of amplitude A shows a peak of height A (a decaying mode
+    shows less: its mean amplitude). The FFT needs a uniform grid: ``y`` is interpolated onto
+    the median step, which bridges gaps (fine for a look or a starting guess, not for the fit).
+    ``pad`` > 1 zero-pads to the next power of two of ``pad`` times the length, for finer peaks.
+    """
+    T = float(np.median(np.diff(t)))
+    yy = np.interp(np.arange(t[0], t[-1], T), t, y)
+    window = np.hanning(yy.size)
+    n_fft = yy.size if pad <= 1 else 1 << int(math.ceil(math.log2(pad * yy.size)))
+    spec = 2.0 * np.abs(np.fft.rfft((yy - yy.mean()) * window, n_fft)) / window.sum()
+    return np.fft.rfftfreq(n_fft, T), spec
+
+
 def _spectral_peaks(t: np.ndarray, y: np.ndarray, settings: RingdownSettings) -> np.ndarray:
     """The ``n_modes`` largest periodogram peaks in the band (angular frequencies, ascending)."""
-    T = float(np.median(np.diff(t)))
-    # the periodogram needs a uniform grid: gaps are bridged here, for the starting guess only
-    t_u = np.arange(t[0], t[-1], T)
-    y = np.interp(t_u, t, y)
-    n_fft = 1 << int(math.ceil(math.log2(8 * y.size)))
-    spec = np.abs(np.fft.rfft((y - y.mean()) * np.hanning(y.size), n_fft))
-    freq = np.fft.rfftfreq(n_fft, T)
+    freq, spec = amplitude_spectrum(t, y, pad=8)
     lo, hi = settings.band_hz
     inband = (freq >= lo) & (freq <= hi)
     is_peak = np.zeros_like(inband)

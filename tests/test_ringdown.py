@@ -189,3 +189,15 @@ def test_a_frequency_far_from_the_model_gives_no_modal_damping(cfg, settings, tm
     fit = identify_ringdown(parse_log(format_log(cols, meta)), settings)
     ok = modal_damping(fit, cfg.subject.club, max_frequency_ratio=settings.max_frequency_ratio)
     assert ok["warnings"] == [] and None not in ok["d_n_s_m"]
+
+
+def test_amplitude_spectrum_peak_is_the_sinusoids_amplitude():
+    """The scaling the ring-down figure states: a steady sinusoid of amplitude A on an FFT bin
+    peaks at A (Hann window, coherent gain removed), at its own frequency."""
+    from golfswing_ocp.ringdown import amplitude_spectrum
+
+    t = np.arange(4000) / 1000.0  # 4 s at 1 kHz: 0.25 Hz bins
+    f, a = amplitude_spectrum(t, 0.7 * np.sin(2 * np.pi * 31.25 * t) + 5.0)
+    k = int(np.argmax(a))
+    assert f[k] == pytest.approx(31.25, abs=0.25)
+    assert a[k] == pytest.approx(0.7, rel=2e-3)  # the window's leakage at the end sample only

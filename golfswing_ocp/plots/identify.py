@@ -10,7 +10,7 @@ from matplotlib.figure import Figure
 
 from ..identify import SwingFit
 from ..logs import COLUMN_UNITS
-from ..ringdown import RingdownFit
+from ..ringdown import RingdownFit, amplitude_spectrum
 
 __all__ = ["ringdown_figure", "swing_fit_figure"]
 
@@ -106,12 +106,7 @@ def ringdown_figure(
         ylabel=f"residual ({unit})",
         title=f"residual (Ljung-Box p = {fit.whiteness.p_value:.2g})",
     )
-    dt = float(np.median(np.diff(t[m])))
-    tt = np.arange(t[m][0], t[m][-1], dt)
-    yy = np.interp(tt, t[m], y[m])
-    window = np.hanning(yy.size)
-    spec = 2.0 * np.abs(np.fft.rfft((yy - yy.mean()) * window)) / window.sum()
-    f = np.fft.rfftfreq(yy.size, dt)
+    f, spec = amplitude_spectrum(t[m], y[m])
     ax[1, 1].semilogy(f, spec + 1e-300, lw=0.6, color="0.3")
     for fi, zi in zip(fit.frequencies_hz, fit.damping_ratios, strict=True):
         ax[1, 1].axvline(fi, color="tab:red", lw=0.8, ls=":")
