@@ -117,12 +117,7 @@ def test_vm_batch_is_bit_identical_to_simulate():
             continue
         for key, value in got.items():
             expected = ref["omega_rad_s"][int(key[5]) - 1] if key.startswith("omega") else ref[key]
-            # Not bit for bit: the batch's root finder and unwrap are other code than scipy's and
-            # numpy's. The impact roots agree to 2e-14 s (the brentq test above); times the rates
-            # at impact (<1e3 m/s^2 on the head, <1e4 deg/s on the angles) that is below 1e-11
-            # of each value, or 1e-9 deg on an angle near zero.
-            near_zero = 1e-9 if key.endswith("_deg") else 0.0
-            assert value == pytest.approx(expected, rel=1e-11, abs=near_zero), (s.name, key)
+            assert value == expected, (s.name, key)
     assert "never reached the ball" in str(out[-1])
 
 
