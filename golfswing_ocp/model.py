@@ -41,7 +41,8 @@ is inverted, explicitly. With common-subexpression elimination that is the whole
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import casadi as ca
@@ -67,6 +68,7 @@ __all__ = [
     "mass_margin_error",
     "model_for",
     "paper_model",
+    "second_order_tip_limit",
     "param_names",
     "parameter_vector",
     "rk4",
@@ -384,6 +386,44 @@ def mass_margin_error(name: str, t: float, margin: float, y_tip: float) -> Model
         f"{t:.4f} s (mass-matrix margin {margin:.3f} < {MASS_MARGIN_MIN}; tip "
         f"deflection {y_tip:.3g} m): the bent shaft's inertia terms are no longer a small correction"
     )
+
+
+#: Wrist angles (rad) over which :func:`second_order_tip_limit` takes its minimum: the mass
+#: margin depends on beta (and on q), not on theta.
+_LIMIT_BETAS = np.linspace(-np.pi / 2, np.pi / 2, 13)
+
+
+@lru_cache(maxsize=64)
+def second_order_tip_limit(subject: Subject) -> float:
+    """The tip deflection (m) along the first mode at which the second-order shaft's mass margin
+    falls to :data:`MASS_MARGIN_MIN`, the least over the wrist angles of :data:`_LIMIT_BETAS`.
+
+    The stiffened model refuses swings beyond it (:func:`check_mass_matrix`); the paper's linear
+    shaft has no such bound of its own, and this is where it has certainly left its range: the
+    shortening it neglects is then no longer a small correction even to second order. ``inf``
+    where the margin stays above the limit up to a tip deflection of the shaft's length. The
+    margin involves the masses and the mode shapes only, not EI.
+    """
+    from scipy.optimize import brentq  # a one-off per subject: keep the module's import light
+
+    club = replace(subject.club, geometric_stiffening=True)
+    stiff = replace(subject, club=club)
+    model, p = model_for(stiff), parameter_vector(stiff)
+    tip = float(club_modes(club).tip[0])
+    q_max = club.a3 / abs(tip)  # a tip deflection of the shaft's length
+
+    def excess(q1: float, beta: float, sign: float) -> float:
+        x = np.zeros(model.nx)
+        x[1], x[2] = beta, sign * q1
+        return float(model.mass_margin(x, p)) - MASS_MARGIN_MIN
+
+    limits = [
+        brentq(excess, 0.0, q_max, args=(beta, sign), xtol=1e-6)
+        for beta in _LIMIT_BETAS
+        for sign in (1.0, -1.0)
+        if excess(q_max, beta, sign) < 0
+    ]
+    return min(limits) * abs(tip) if limits else math.inf
 
 
 def paper_model(club: Club | Subject, what: str, contact: str = "hard") -> Model:

@@ -284,3 +284,37 @@ def test_modules_written_for_the_papers_layout_refuse_other_shafts():
             arm_inertia(other, "locked")
         with pytest.raises(InputError, match="club_robot.toml"):
             paper_model(other, "optimal control")
+
+
+def test_second_order_tip_limit_is_where_the_margin_reaches_its_bound():
+    """The limit the paper's linear shaft is warned at: below it every wrist angle keeps the
+    second-order margin above MASS_MARGIN_MIN, at it one angle reaches it; EI plays no part."""
+    from golfswing_ocp.model import (
+        _LIMIT_BETAS,
+        MASS_MARGIN_MIN,
+        club_modes,
+        model_for,
+        parameter_vector,
+        second_order_tip_limit,
+    )
+
+    R = load_subject("R")
+    limit = second_order_tip_limit(R)
+    assert 0.1 < limit < R.club.a3  # of the order the stiffening tests find (~0.19 m on one axis)
+    stiff = dataclasses.replace(R, club=dataclasses.replace(R.club, geometric_stiffening=True))
+    model, p = model_for(stiff), parameter_vector(stiff)
+    tip = club_modes(stiff.club).tip[0]
+
+    def margins(y_tip: float) -> list[float]:
+        out = []
+        for beta in _LIMIT_BETAS:
+            for sign in (1.0, -1.0):
+                x = np.zeros(model.nx)
+                x[1], x[2] = beta, sign * y_tip / tip
+                out.append(float(model.mass_margin(x, p)))
+        return out
+
+    assert min(margins(0.99 * limit)) > MASS_MARGIN_MIN
+    assert min(margins(limit)) == pytest.approx(MASS_MARGIN_MIN, abs=1e-4)
+    softer = dataclasses.replace(R, club=dataclasses.replace(R.club, EI=0.5 * R.club.EI))
+    assert second_order_tip_limit(softer) == pytest.approx(limit, rel=1e-9)
