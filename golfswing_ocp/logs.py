@@ -329,23 +329,17 @@ def _check_keys(meta: dict[str, str], where: dict[str, int], path: Path | None) 
     for key in REQUIRED_KEYS:
         if key not in meta:
             raise LogKeyError(path, "missing required metadata key", key=key)
+    for key, default, choices in (
+        ("kind", "swing", KINDS),
+        ("tau1_sampling", "point", TAU1_SAMPLINGS),
+        ("angle_quantiser", "unknown", ANGLE_QUANTISERS),
+    ):
+        value = meta.get(key, default)
+        if value not in choices:
+            raise LogValueError(
+                path, f"{key} must be one of {list(choices)}, got {value!r}", line=where[key], key=key
+            )
     kind = meta.get("kind", "swing")
-    if kind not in KINDS:
-        raise LogValueError(
-            path, f"kind must be one of {list(KINDS)}, got {kind!r}", line=where["kind"], key="kind"
-        )
-    sampling = meta.get("tau1_sampling", "point")
-    if sampling not in TAU1_SAMPLINGS:
-        raise LogValueError(
-            path, f"tau1_sampling must be one of {list(TAU1_SAMPLINGS)}, got {sampling!r}",
-            line=where["tau1_sampling"], key="tau1_sampling",
-        )  # fmt: skip
-    quantiser = meta.get("angle_quantiser", "unknown")
-    if quantiser not in ANGLE_QUANTISERS:
-        raise LogValueError(
-            path, f"angle_quantiser must be one of {list(ANGLE_QUANTISERS)}, got {quantiser!r}",
-            line=where["angle_quantiser"], key="angle_quantiser",
-        )  # fmt: skip
     rate_text = meta["sample_rate_hz"]
     if rate_text == "nonuniform":
         if kind != "ringdown":

@@ -29,6 +29,16 @@ def run_cli(*args: str, cwd: Path | str | None = None, timeout: float = 600) -> 
     )  # fmt: skip
 
 
+def edited_copy(src: Path, dest: Path, *edits: tuple[str, str]) -> Path:
+    """``src``'s text with textual edits ``(old, new)`` (each must apply, once) written to ``dest``."""
+    text = Path(src).read_text()
+    for old, new in edits:
+        assert old in text, old
+        text = text.replace(old, new, 1)
+    dest.write_text(text)
+    return dest
+
+
 def snapshot(root: Path | str) -> dict[str, str]:
     """Relative path -> sha256 of every file below ``root`` (a missing root is an empty tree)."""
     root = Path(root)

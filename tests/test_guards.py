@@ -16,7 +16,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
-from conftest import assert_clean_failure, changed, run_cli, snapshot
+from conftest import assert_clean_failure, changed, edited_copy, run_cli, snapshot
 
 from golfswing_ocp import ocp, stepsize
 from golfswing_ocp.errors import InputError
@@ -31,14 +31,8 @@ PROBLEMS = problems_dir()
 
 def _subject_file(tmp_path: Path, name: str, *edits: tuple[str, str]) -> Path:
     """A copy of a shipped subject file (its club by absolute path) with textual edits."""
-    text = (PROBLEMS / f"{name}.toml").read_text()
-    text = text.replace('club = "club_robot.toml"', f'club = "{PROBLEMS / "club_robot.toml"}"')
-    for old, new in edits:
-        assert old in text, old
-        text = text.replace(old, new, 1)
-    path = tmp_path / f"{name}_edited.toml"
-    path.write_text(text)
-    return path
+    club = ('club = "club_robot.toml"', f'club = "{PROBLEMS / "club_robot.toml"}"')
+    return edited_copy(PROBLEMS / f"{name}.toml", tmp_path / f"{name}_edited.toml", club, *edits)
 
 
 # --------------------------------------------------------------------------------------------
@@ -176,13 +170,7 @@ def test_cli_emulate_overflowing_torque_is_a_clear_error(tmp_path, workdir):
 # 4. OCP guards
 # --------------------------------------------------------------------------------------------
 def _ocp_variant(tmp_path: Path, name: str, *edits: tuple[str, str]) -> Path:
-    text = (PROBLEMS / "ocp" / f"{name}.toml").read_text()
-    for old, new in edits:
-        assert old in text, old
-        text = text.replace(old, new, 1)
-    path = tmp_path / f"{name}.toml"
-    path.write_text(text)
-    return path
+    return edited_copy(PROBLEMS / "ocp" / f"{name}.toml", tmp_path / f"{name}.toml", *edits)
 
 
 def test_warm_start_with_strings_names_the_file_and_entry(tmp_path, workdir):

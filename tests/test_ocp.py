@@ -12,6 +12,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
+from conftest import edited_copy
 
 from golfswing_ocp import ocp
 from golfswing_ocp.cli import main
@@ -25,13 +26,7 @@ SHIPPED = problems_dir() / "ocp"
 
 def _variant(tmp_path: Path, name: str, *edits: tuple[str, str], out: str | None = None) -> Path:
     """A copy of a shipped problem file with textual edits (each must apply)."""
-    text = (SHIPPED / f"{name}.toml").read_text()
-    for old, new in edits:
-        assert old in text, old
-        text = text.replace(old, new, 1)
-    path = tmp_path / f"{out or name}.toml"
-    path.write_text(text)
-    return path
+    return edited_copy(SHIPPED / f"{name}.toml", tmp_path / f"{out or name}.toml", *edits)
 
 
 COARSE = ("intervals = 50", "intervals = 30")
