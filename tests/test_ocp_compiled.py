@@ -53,7 +53,9 @@ def test_a_compiled_interval_and_its_hessian_match_the_symbolic_one(phase, desig
     hess = []
     for f in (sym, cmp):
         out = f(z[:NX], z[NX : NX + 2], z[NX + 2 : NX + 4], p, z[NX + 4])
-        H, _ = ca.hessian(ca.dot(lam, out), z)
+        # the Jacobian of the gradient, not ca.hessian: the latter trips an index assertion of
+        # casadi 3.6.1 (our declared lower bound) on the symbolic interval; same matrix
+        H = ca.jacobian(ca.gradient(ca.dot(lam, out), z), z)
         hess.append(np.array(ca.Function("H", [z], [H])(z0)))
     assert not design or np.abs(hess[0][-1]).max() > 0  # EI's row is not empty in co-design
     np.testing.assert_allclose(hess[1], hess[0], rtol=1e-8, atol=1e-8 * np.abs(hess[0]).max())
