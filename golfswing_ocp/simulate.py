@@ -19,6 +19,7 @@ location (:func:`locate_impact`). What a swing's result holds is :class:`SwingRe
 from __future__ import annotations
 
 import math
+import threading
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -215,6 +216,10 @@ def check_step(
     return out
 
 
+#: the RK4 stage times' offsets in units of the step: t, t + h/2, t + h
+_STAGE_FRACTIONS = np.array([0.0, 0.5, 1.0])
+
+
 def stage_times(t0: float | np.ndarray, dt: float, n: int, h: float | np.ndarray | None = None) -> np.ndarray:
     """The RK4 stage times t, t+h/2, t+h of ``n`` steps of ``dt`` from ``t0`` (h defaults to dt).
 
@@ -223,7 +228,7 @@ def stage_times(t0: float | np.ndarray, dt: float, n: int, h: float | np.ndarray
     """
     h = dt if h is None else np.asarray(h)
     starts = np.asarray(t0)[..., None] + dt * np.arange(n)
-    offsets = np.stack([np.zeros_like(h), 0.5 * h, h], axis=-1)
+    offsets = np.multiply.outer(h, _STAGE_FRACTIONS)  # 0 h, 0.5 h, 1 h: h's zero, half and itself
     ts = starts[..., :, None] + offsets[..., None, :]
     return ts.reshape(*np.shape(t0), 3 * n)
 
@@ -366,7 +371,7 @@ class BufferedFunction:
 
     SWIG's conversion of numpy arguments costs more than the compiled integration itself, so the
     inputs and outputs are bound once as contiguous arrays (CasADi reads them column-major).
-    One instance per run: the bound arrays are its state, so it is never shared.
+    The bound arrays are its state: one instance per thread (:func:`buffered`), never shared.
     """
 
     def __init__(self, fn: ca.Function):
@@ -392,6 +397,20 @@ class BufferedFunction:
         self._eval()
         out = [r.reshape(c, rw) for r, (rw, c) in zip(self.res, self.shapes, strict=True)]
         return [o.copy() for o in out] if copy else out
+
+
+_BUFFERS = threading.local()
+
+
+def buffered(fn: ca.Function) -> BufferedFunction:
+    """The calling thread's :class:`BufferedFunction` of ``fn``, bound once (20-50 us a build,
+    as much as a swing's event location): a thread's runs take turns, they never nest."""
+    cache = _BUFFERS.__dict__.setdefault("cache", {})
+    if fn not in cache:
+        if len(cache) >= 64:  # as many as the Function caches above hold alive
+            cache.clear()
+        cache[fn] = BufferedFunction(fn)
+    return cache[fn]
 
 
 @lru_cache(maxsize=16)
@@ -701,7 +720,8 @@ class LaneInputs:
 
         The stage times are stage_inputs' for one step of length h from k dt, operation for
         operation."""
-        ts = stage_times(k * dt, dt, 1, h)
+        # stage_times(k dt, dt, 1, h) without its generality: the same sums, bit for bit
+        ts = (k * dt)[:, None] + np.multiply.outer(h, _STAGE_FRACTIONS)
         U = np.zeros((lanes.size, 3, 2))
         if len(self.groups) == 1:  # one torque for every lane (every single swing): no grouping
             self._eval(self.groups[0][0], ts, U, self.peak[lanes])
@@ -770,7 +790,7 @@ def _advance(
             padded = np.concatenate([idx, np.full(width - idx.size, idx[-1])])
             if (n, width) not in runners:
                 fn = chunk_function(model, n, backend, trace, lean)
-                runners[n, width] = BufferedFunction(_mapped(fn, width, min(threads, width)))
+                runners[n, width] = buffered(_mapped(fn, width, min(threads, width)))
             run = runners[n, width]
             inputs.chunk(t0 + done * dt, dt, n, padded, out=run.args[1])
             (out,) = run(Z[padded].T, None, P[:, padded], PD[:, padded], np.full(width, dt),
@@ -866,16 +886,19 @@ def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, 
     width = len(subjects)
     lanes = np.concatenate([hit, np.full(width - nh, hit[0])])
     # serial: CasADi's thread map costs ~5 us a lane per call here, ten times the probe itself
-    probe = BufferedFunction(_mapped(probe_function(model, backend, lean), width, 1))
-    Pw, PDw = P[:, lanes], PD[:, lanes]
+    probe = buffered(_mapped(probe_function(model, backend, lean), width, 1))
+    probe.args[2][:], probe.args[3][:] = P[:, lanes].ravel(order="F"), PD[:, lanes].ravel(order="F")
 
     def partial(sel: np.ndarray, X: np.ndarray, k: np.ndarray, h: np.ndarray):
         """Partial steps of lengths h from the states X at steps k, for the lanes sel of hit;
         the other lanes compute a throw-away step from the start state of the first."""
-        Xf, kf, hf = np.tile(x_k[:1], (width, 1)), np.zeros(width, dtype=int), np.zeros(width)
-        Xf[sel], kf[sel], hf[sel] = X, k, h
+        if sel.size == width:  # every lane, in order (each single swing): nothing to pad
+            Xf, kf, hf = X, k, h
+        else:
+            Xf, kf, hf = np.tile(x_k[:1], (width, 1)), np.zeros(width, dtype=int), np.zeros(width)
+            Xf[sel], kf[sel], hf[sel] = X, k, h
         U = inputs.partial(lanes, kf, hf, dt)
-        x_next, events = probe(Xf.T, U.reshape(-1, 2).T, Pw, PDw, hf)
+        x_next, events = probe(Xf.T, U.reshape(-1, 2).T, None, None, hf)
         return x_next[sel], events[sel]
 
     every = np.arange(nh)
@@ -928,7 +951,7 @@ def locate_impact(
     elsewhere (the impedance plant). Returns the time into the step and the impact state."""
     lean, pd = derive_for(model, p)
     inputs = LaneInputs([torque], [None])
-    probe = BufferedFunction(probe_function(model, backend, lean))
+    probe = buffered(probe_function(model, backend, lean))
     lane, kk = np.array([0]), np.array([k])
 
     def step(h: np.ndarray):
