@@ -211,7 +211,17 @@ def derive_for(model: Model, p: np.ndarray) -> tuple[LeanStep, np.ndarray]:
     p = np.asarray(p, dtype=float)
     names = param_names(model.n_modes, model.stiffening)
     P = p.reshape(len(names), -1)
+    if P.shape[1] == 1:  # one swing: its p is derived once, not per call (~40 us of SWIG each)
+        lean, pd = _derive_one(model, P.tobytes())
+        pd = pd.copy()
+        return lean, pd if p.ndim == 1 else pd[:, None]
     lean = lean_step(model, bool(np.any(P[names.index("g0")] != 0.0)))
-    derive = lean.derive if P.shape[1] == 1 else lean.derive.map(P.shape[1])
-    pd = np.asarray(derive(P)).reshape(lean.n_pd, P.shape[1])
-    return lean, pd[:, 0] if p.ndim == 1 else pd
+    pd = np.asarray(lean.derive.map(P.shape[1])(P)).reshape(lean.n_pd, P.shape[1])
+    return lean, pd
+
+
+@lru_cache(maxsize=64)
+def _derive_one(model: Model, p_bytes: bytes) -> tuple[LeanStep, np.ndarray]:
+    p = np.frombuffer(p_bytes)
+    lean = lean_step(model, bool(p[param_names(model.n_modes, model.stiffening).index("g0")] != 0.0))
+    return lean, np.asarray(lean.derive(p)).ravel()

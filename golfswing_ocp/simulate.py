@@ -761,7 +761,7 @@ def _advance(
     """The only simulation loop: chunks of all running lanes until each hits, fails or times out."""
     L, lanes = Layout(model.nx, model.stiffening), x0.shape[0]
     Z = np.zeros((lanes, L.nz))
-    polar0, y0, tau0, margin0 = np.asarray(_mapped(_start_function(model), lanes, 1)(x0.T, P))
+    polar0, y0, tau0, margin0 = buffered(_mapped(_start_function(model), lanes, 1))(x0.T, P)[0].T
     Z[:, L["x"]], Z[:, L["x_last"]] = x0, x0
     Z[:, L["polar"]], Z[:, L["reached"]], Z[:, L["k"]] = polar0, polar0, round(t0 / dt)
     Z[:, L["k_hit"]], Z[:, L["last"]] = -1, np.where(margin0 > 0, 0, -1)
