@@ -682,12 +682,11 @@ class LaneInputs:
     def _eval(key: Any, ts: np.ndarray, out: np.ndarray, peak: np.ndarray) -> None:
         """Write (tau1, tau2) of one group at the times ``ts`` into ``out[..., 0:2]``."""
         if isinstance(key, TorqueProfile):
-            out[..., 0] = peak[:, None] * key(ts)
+            out[..., 0], out[..., 1] = peak[:, None] * key(ts), 0.0  # a bound buffer keeps old inputs
             return
         tau1, tau2 = key
         out[..., 0] = tau1(ts)
-        if tau2 is not None:
-            out[..., 1] = tau2(ts)
+        out[..., 1] = 0.0 if tau2 is None else tau2(ts)
 
     def chunk(self, t0: float, dt: float, n: int, idx: np.ndarray, out: np.ndarray) -> None:
         """stage_inputs of lanes ``idx`` for ``n`` steps from ``t0``, written lane after lane into

@@ -113,3 +113,13 @@ def test_the_compiled_lane_kernel_is_simulate_lane_by_lane():
         assert out[i].head_speed == pytest.approx(ref.head_speed, rel=1e-12)
         assert out[i].release_time == pytest.approx(ref.release_time, rel=1e-12)
         assert out[i].peak_tip_deflection == pytest.approx(ref.peak_tip_deflection, rel=1e-12)
+
+
+def test_a_swing_does_not_inherit_the_inputs_of_the_one_before(robot_swing):
+    """The engine's bound buffers outlive a swing: a wrist torque of one swing must not leak into
+    the next swing that has none (nor its parameters into one of another club)."""
+    s = load_subject("R")
+    wrist = simulate(s, wrist_torque=lambda t: 0.5 + 0.0 * t)
+    assert abs(wrist.impact_time - robot_swing.impact_time) > 1e-4  # the wrist torque matters
+    simulate(load_subject("H3"))
+    assert simulate(s).summary() == robot_swing.summary()
