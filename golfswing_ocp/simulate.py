@@ -220,15 +220,25 @@ def check_step(
 _STAGE_FRACTIONS = np.array([0.0, 0.5, 1.0])
 
 
+@lru_cache(maxsize=16)
+def _step_grid(dt: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``dt k`` for k < n and the stage offsets 0 dt, 0.5 dt, 1 dt (0, half and dt itself)."""
+    steps, offsets = dt * np.arange(n), np.multiply.outer(dt, _STAGE_FRACTIONS)
+    steps.flags.writeable = offsets.flags.writeable = False  # shared by every chunk of this size
+    return steps, offsets
+
+
 def stage_times(t0: float | np.ndarray, dt: float, n: int, h: float | np.ndarray | None = None) -> np.ndarray:
     """The RK4 stage times t, t+h/2, t+h of ``n`` steps of ``dt`` from ``t0`` (h defaults to dt).
 
     Scalars give the 3n times of one swing; arrays ``t0`` and ``h`` of one entry per lane (with
     ``n = 1``) give one row of 3 times per lane, computed by the same operations.
     """
-    h = dt if h is None else np.asarray(h)
-    starts = np.asarray(t0)[..., None] + dt * np.arange(n)
-    offsets = np.multiply.outer(h, _STAGE_FRACTIONS)  # 0 h, 0.5 h, 1 h: h's zero, half and itself
+    if h is None:
+        steps, offsets = _step_grid(dt, n)
+    else:
+        steps, offsets = dt * np.arange(n), np.multiply.outer(np.asarray(h), _STAGE_FRACTIONS)
+    starts = np.asarray(t0)[..., None] + steps
     ts = starts[..., :, None] + offsets[..., None, :]
     return ts.reshape(*np.shape(t0), 3 * n)
 
@@ -886,7 +896,8 @@ def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, 
     lanes = np.concatenate([hit, np.full(width - nh, hit[0])])
     # serial: CasADi's thread map costs ~5 us a lane per call here, ten times the probe itself
     probe = buffered(_mapped(probe_function(model, backend, lean), width, 1))
-    probe.args[2][:], probe.args[3][:] = P[:, lanes].ravel(order="F"), PD[:, lanes].ravel(order="F")
+    args = probe.args
+    args[2][:], args[3][:] = P[:, lanes].ravel(order="F"), PD[:, lanes].ravel(order="F")
 
     def partial(sel: np.ndarray, X: np.ndarray, k: np.ndarray, h: np.ndarray):
         """Partial steps of lengths h from the states X at steps k, for the lanes sel of hit;
@@ -896,8 +907,9 @@ def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, 
         else:
             Xf, kf, hf = np.tile(x_k[:1], (width, 1)), np.zeros(width, dtype=int), np.zeros(width)
             Xf[sel], kf[sel], hf[sel] = X, k, h
-        U = inputs.partial(lanes, kf, hf, dt)
-        x_next, events = probe(Xf.T, U.reshape(-1, 2).T, None, None, hf)
+        # straight into the bound buffers: C order of (lanes, ...) is CasADi's column-major
+        args[0][:], args[1][:], args[4][:] = Xf.ravel(), inputs.partial(lanes, kf, hf, dt).ravel(), hf
+        x_next, events = probe(None, None, None, None, None, copy=False)
         return x_next[sel], events[sel]
 
     every = np.arange(nh)
