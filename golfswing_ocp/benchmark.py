@@ -2,8 +2,9 @@
 
 Routes through the same model: ``simulate()`` on the CasADi virtual machine and on C generated
 from it (-O3, cached build), for the paper's shaft and the centrifugally stiffened one; besides
-Python's wall time of a whole ``simulate()`` call, CasADi's own ``t_wall`` of the chunk calls
-of one swing, and the step's size in operations (the lean step of :mod:`.leanstep` and, for
+Python's wall time of a whole ``simulate()`` call (and its CPU time, ``*_cpu_ms``, which the
+machine's other work inflates less), CasADi's own ``t_wall`` of the chunk calls of one swing,
+and the step's size in operations (the lean step of :mod:`.leanstep` and, for
 comparison, the model's own). The machine's speed is measured in the same run by two
 yardsticks that do not depend on this package's engine: a plain numpy RK4 loop over the swing's
 steps whose stages call ``Model.f`` (``numpy_rk4_loop_ms``), and a Python loop calling the
@@ -55,13 +56,20 @@ def cpu_vector_isa() -> str:
 
 
 def _median_ms(fn, repeats: int) -> float:
+    return _medians_ms(fn, repeats)[0]
+
+
+def _medians_ms(fn, repeats: int) -> tuple[float, float]:
+    """Median wall time and median CPU time of this thread (which the machine's other work
+    inflates far less than the wall time), in ms."""
     fn()  # warm-up: builds, compiles or loads what is cached
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
+    return 1e3 * statistics.median(wall), 1e3 * statistics.median(cpu)
 
 
 def _casadi_wall_ms(subject: Subject, backend: str, n_steps: int, repeats: int) -> float:
@@ -128,10 +136,12 @@ def run_benchmark(repeats: int = 20) -> dict:
         lean, _ = derive_for(model, parameter_vector(s))
         out[f"step_ops{suffix}"] = lean.step.n_instructions()
         out[f"model_step_ops{suffix}"] = model.step.n_instructions()
-        out[f"swing_vm_ms{suffix}"] = _median_ms(lambda s=s: simulate(s, backend="vm"), repeats)
-        out[f"swing_compiled_ms{suffix}"] = (
-            _median_ms(lambda s=s: simulate(s, backend="compiled"), repeats) if has_cc else None
-        )
+        vm = _medians_ms(lambda s=s: simulate(s, backend="vm"), repeats)
+        out[f"swing_vm_ms{suffix}"], out[f"swing_vm_cpu_ms{suffix}"] = vm
+        compiled = (None, None)
+        if has_cc:
+            compiled = _medians_ms(lambda s=s: simulate(s, backend="compiled"), repeats)
+        out[f"swing_compiled_ms{suffix}"], out[f"swing_compiled_cpu_ms{suffix}"] = compiled
         full = (n_steps // CHUNK) * CHUNK
         out[f"casadi_t_wall_vm_ms{suffix}"] = _casadi_wall_ms(s, "vm", full, repeats) * n_steps / full
         out[f"casadi_t_wall_compiled_ms{suffix}"] = (
@@ -171,15 +181,15 @@ def format_report(r: dict) -> str:
         f"{r['loadavg_before_after'][0]:.2f} -> {r['loadavg_before_after'][1]:.2f}",
         f"  one RK4 step: {r['step_ops']} ops (the model's own {r['model_step_ops']}); stiffened "
         f"{r['step_ops_stiffened']} ({r['model_step_ops_stiffened']})",
-        "                          Python wall (simulate)   CasADi t_wall (integration)",
+        "                          Python wall (simulate)   its CPU time    CasADi t_wall (integration)",
     ]
     for suffix, label in (("", "paper's shaft"), ("_stiffened", "stiffened shaft")):
         lines += [
             f"  {label}",
             f"    CasADi VM           {ms(r['swing_vm_ms' + suffix])}          "
-            f"{ms(r['casadi_t_wall_vm_ms' + suffix])}",
+            f"{ms(r['swing_vm_cpu_ms' + suffix])}  {ms(r['casadi_t_wall_vm_ms' + suffix])}",
             f"    compiled C (-O3)    {ms(r['swing_compiled_ms' + suffix])}          "
-            f"{ms(r['casadi_t_wall_compiled_ms' + suffix])}",
+            f"{ms(r['swing_compiled_cpu_ms' + suffix])}  {ms(r['casadi_t_wall_compiled_ms' + suffix])}",
         ]
     lines += [
         f"  yardsticks: numpy RK4 loop over Model.f {ms(r['numpy_rk4_loop_ms'])}, "
