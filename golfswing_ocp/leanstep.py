@@ -46,7 +46,7 @@ import numpy as np
 
 from .model import NU, Model, _inv2, _sym, param_names, rk4, stopper_torque
 
-__all__ = ["LeanStep", "derive_for", "lean_step"]
+__all__ = ["ORTHOGONAL_RTOL", "LeanStep", "derive_for", "lean_step", "orthogonal_modes"]
 
 
 @dataclass(frozen=True)
@@ -64,19 +64,29 @@ class LeanStep:
     f: ca.Function
     step: ca.Function
     gravity: bool = True
+    diagonal: bool = False
 
     @property
     def n_pd(self) -> int:
         return self.derive.nnz_out(0)
 
 
+#: off-diagonal entries of the flexible mass block and the stiffness, relative to the geometric
+#: mean of their diagonal entries, below which the modes count as orthogonal (the assumed modes
+#: are eigenmodes of the shaft with its head: their off-diagonal entries are quadrature rounding,
+#: ~1e-15; dropping them changes a swing by as little)
+ORTHOGONAL_RTOL = 1e-12
+
+
 @lru_cache(maxsize=32)
-def lean_step(model: Model, gravity: bool = True) -> LeanStep:
+def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> LeanStep:
     """The lean step of ``model`` (hard or smooth stopper law, any modes, stiffening or not).
 
     ``gravity=False`` drops the gravity terms: exact for the swings whose in-plane gravity
     ``g0`` is zero (the paper's horizontal plane), whose step then needs no sin/cos of theta.
-    :func:`derive_for` picks the variant from ``p``.
+    ``diagonal=True`` takes the flexible mass block ``Bq`` and the stiffness ``k`` as diagonal
+    (their off-diagonal parameters are ignored): for modes orthogonal under both, as the
+    eigenmodes are. :func:`derive_for` picks the variant from ``p``.
     """
     n, stiff = model.n_modes, model.stiffening
     names = param_names(n, stiff)
@@ -85,7 +95,11 @@ def lean_step(model: Model, gravity: bool = True) -> LeanStep:
     s = ca.vertcat(*(P[f"s{i}"] for i in range(1, n + 1)))
     r = ca.vertcat(*(P[f"r{i}"] for i in range(1, n + 1)))
     E = _sym(P, "Bq", n)
-    Ei = 1.0 / E if n == 1 else (_inv2(E) if n == 2 else ca.inv(E))
+    if diagonal:
+        E = ca.diag(ca.diag(E))
+        Ei = ca.diag(1.0 / ca.diag(E))
+    else:
+        Ei = 1.0 / E if n == 1 else (_inv2(E) if n == 2 else ca.inv(E))
     Es, Er = Ei @ s, Ei @ r
     a1, g0 = P["a1"], P["g0"]
     Mq = _sym(P, "M", n)
@@ -101,7 +115,9 @@ def lean_step(model: Model, gravity: bool = True) -> LeanStep:
         "eps_gap": P["eps_gap"], "eps_force": P["eps_force"],
         "a1s": a1 * s, "r": r, "d": ca.vertcat(*(P[f"d{i}"] for i in range(1, n + 1))),
         "Er": Er, "a1Es": a1 * Es,
-        "Ei": Ei, "K": P["EI"] * _sym(P, "k", n),
+        # diagonal: E^-1 and K as their diagonals, applied elementwise in the step
+        "Ei": ca.diag(Ei) if diagonal else Ei,
+        "K": P["EI"] * (ca.diag(_sym(P, "k", n)) if diagonal else _sym(P, "k", n)),
         "N": Mq - _sym(P, "sc", n) if stiff else Mq,
     }  # fmt: skip
     if stiff:
@@ -121,17 +137,19 @@ def lean_step(model: Model, gravity: bool = True) -> LeanStep:
         D[key] = ca.reshape(pd[k : k + v.numel()], *v.shape)
         k += v.numel()
     x, u = ca.SX.sym("x", 2 * (2 + n)), ca.SX.sym("u", NU)
-    f_expr = _dynamics(x, u, D, n, stiff, gravity, model.contact)
+    f_expr = _dynamics(x, u, D, n, stiff, gravity, model.contact, diagonal)
     f = ca.Function("swing_lean_f", [x, u, pd], [f_expr], ["x", "u", "pd"], ["xdot"], {"cse": True})
     U, h = ca.SX.sym("U", NU, 3), ca.SX.sym("h")
     step = ca.Function(
         "swing_lean_rk4", [x, U, pd, h], [rk4(f, x, U, pd, h)], ["x", "U", "pd", "h"], ["x_next"],
         {"cse": True},
     )  # fmt: skip
-    return LeanStep(derive, f, step, gravity)
+    return LeanStep(derive, f, step, gravity, diagonal)
 
 
-def _dynamics(x: ca.SX, u: ca.SX, D: dict, n: int, stiff: bool, gravity: bool, contact: str) -> ca.SX:
+def _dynamics(
+    x: ca.SX, u: ca.SX, D: dict, n: int, stiff: bool, gravity: bool, contact: str, diagonal: bool = False
+) -> ca.SX:
     """``xdot`` in the model's state (theta, beta, q, rates), solved in (theta, psi, q)."""
     be, q = x[1], x[2 : 2 + n]
     thd, bed, qd = x[2 + n], x[3 + n], x[4 + n :]
@@ -169,7 +187,7 @@ def _dynamics(x: ca.SX, u: ca.SX, D: dict, n: int, stiff: bool, gravity: bool, c
     F_be = u[1] + tau_stop - D["c"] * bed
     rhs_t = u[0] + F_be - h_t
     rhs_p = -F_be - h_p
-    rhs_q = -h_q - D["K"] @ q - D["d"] * qd
+    rhs_q = -h_q - (D["K"] * q if diagonal else D["K"] @ q) - D["d"] * qd
     if gravity:
         cth, sth = ca.cos(x[0]), ca.sin(x[0])
         cps, sps = cth * cb + sth * sb, sth * cb - cth * sb  # psi = theta - beta
@@ -198,7 +216,7 @@ def _dynamics(x: ca.SX, u: ca.SX, D: dict, n: int, stiff: bool, gravity: bool, c
     det = S00 * S11 - S01 * S01
     thdd = (S11 * r_t - S01 * r_p) / det
     psdd = (S00 * r_p - S01 * r_t) / det
-    qdd = D["Ei"] @ rhs_q - Ei_c * thdd - D["Er"] * psdd
+    qdd = (D["Ei"] * rhs_q if diagonal else D["Ei"] @ rhs_q) - Ei_c * thdd - D["Er"] * psdd
     return ca.vertcat(thd, bed, qd, thdd, thdd - psdd, qdd)
 
 
@@ -215,13 +233,33 @@ def derive_for(model: Model, p: np.ndarray) -> tuple[LeanStep, np.ndarray]:
         lean, pd = _derive_one(model, P.tobytes())
         pd = pd.copy()
         return lean, pd if p.ndim == 1 else pd[:, None]
-    lean = lean_step(model, bool(np.any(P[names.index("g0")] != 0.0)))
+    lean = _variant_for(model, P)
     pd = np.asarray(lean.derive.map(P.shape[1])(P)).reshape(lean.n_pd, P.shape[1])
     return lean, pd
 
 
+def orthogonal_modes(model: Model, P: np.ndarray) -> bool:
+    """Whether the flexible mass block and the stiffness are diagonal (to :data:`ORTHOGONAL_RTOL`)
+    for every column of the parameter matrix ``P``."""
+    n = model.n_modes
+    idx = {name: i for i, name in enumerate(param_names(n, model.stiffening))}
+    for prefix in ("Bq", "k"):
+        diag = [P[idx[f"{prefix}{i}{i}"]] for i in range(1, n + 1)]
+        for i in range(n):
+            for j in range(i + 1, n):
+                off = np.abs(P[idx[f"{prefix}{i + 1}{j + 1}"]])
+                if np.any(~(off <= ORTHOGONAL_RTOL * np.sqrt(np.abs(diag[i] * diag[j])))):
+                    return False
+    return True
+
+
+def _variant_for(model: Model, P: np.ndarray) -> LeanStep:
+    g0 = P[param_names(model.n_modes, model.stiffening).index("g0")]
+    return lean_step(model, bool(np.any(g0 != 0.0)), orthogonal_modes(model, P))
+
+
 @lru_cache(maxsize=64)
 def _derive_one(model: Model, p_bytes: bytes) -> tuple[LeanStep, np.ndarray]:
-    p = np.frombuffer(p_bytes)
-    lean = lean_step(model, bool(p[param_names(model.n_modes, model.stiffening).index("g0")] != 0.0))
-    return lean, np.asarray(lean.derive(p)).ravel()
+    P = np.frombuffer(p_bytes).reshape(-1, 1)
+    lean = _variant_for(model, P)
+    return lean, np.asarray(lean.derive(P)).ravel()

@@ -327,8 +327,8 @@ def _event_step(model: Model, lean: LeanStep) -> ca.Function:
 
 
 def _variant(lean: LeanStep) -> str:
-    """The lean step's variant in a Function's name: with gravity or without."""
-    return "_g" if lean.gravity else ""
+    """The lean step's variant in a Function's name: with gravity or without, diagonal or not."""
+    return ("_g" if lean.gravity else "") + ("_d" if lean.diagonal else "")
 
 
 #: steps per inner mapaccum of a chunk that returns only its end (the sweep's lanes): the

@@ -75,3 +75,53 @@ def test_the_lean_step_is_leaner():
     for n, stiff in SHAFTS[:2]:
         model = build_model(n_modes=n, stiffening=stiff)
         assert lean_step(model, True).step.n_instructions() < 0.7 * model.step.n_instructions()
+
+
+@pytest.mark.parametrize("name", ["R", "H1", "H2", "H3"])
+@pytest.mark.parametrize("n, stiff", SHAFTS)
+def test_the_diagonal_step_on_the_real_clubs_equals_the_model_graph(name, n, stiff):
+    """The shipped clubs' modes are orthogonal under Bq and k: derive_for takes the diagonal step.
+    It equals the graph to 1e-12 with the off-diagonal entries (rounding, <= 2e-13 of the
+    diagonal) set to zero, and the graph of the clubs' own parameters to 1e-10 (what dropping
+    them costs at these states, whose deflections and rates exceed any swing's)."""
+    s = load_subject(name)
+    d = (s.club.d + (0.0,) * n)[:n]
+    s = dataclasses.replace(s, club=dataclasses.replace(s.club, modes=n, geometric_stiffening=stiff, d=d))
+    p0, g = parameter_vector(s), param_names(n, stiff).index("g0")
+    model = build_model(n_modes=n, stiffening=stiff)
+    rng = np.random.default_rng(len(name) + 5 * n + stiff)
+    for g0 in (0.0, 4.0):
+        p = p0.copy()
+        p[g] = g0
+        lean, pd = derive_for(model, p)
+        assert lean.diagonal
+        p_orth = p.copy()
+        for i in range(1, n + 1):
+            for j in range(i + 1, n + 1):
+                p_orth[[param_names(n, stiff).index(f"{pre}{i}{j}") for pre in ("Bq", "k")]] = 0.0
+        for x, u, _ in random_cases(n, stiff, False, rng, count=10):
+            got = np.asarray(lean.f(x, u, pd)).ravel()
+            ref = np.asarray(model.f(x, u, p_orth)).ravel()
+            assert np.abs(got - ref).max() <= 1e-12 * np.abs(ref).max()
+            ref = np.asarray(model.f(x, u, p)).ravel()
+            assert np.abs(got - ref).max() <= 1e-10 * np.abs(ref).max()
+
+
+def test_coupled_modes_take_the_general_step():
+    """An off-diagonal mass or stiffness entry that is not rounding: the general step, and it
+    still equals the graph (the diagonal one would not)."""
+    names = param_names(2, False)
+    p = parameter_vector(load_subject("H1"))
+    model = build_model()
+    assert derive_for(model, p)[0].diagonal
+    for key, diag in (("Bq12", ("Bq11", "Bq22")), ("k12", ("k11", "k22"))):
+        q = p.copy()
+        q[names.index(key)] = 0.05 * np.sqrt(q[names.index(diag[0])] * q[names.index(diag[1])])
+        lean, pd = derive_for(model, q)
+        assert not lean.diagonal
+        x, u = np.array([0.3, -0.2, 0.01, -0.004, 8.0, 3.0, 0.5, -2.0]), np.array([20.0, 1.0])
+        ref = np.asarray(model.f(x, u, q)).ravel()
+        assert np.abs(np.asarray(lean.f(x, u, pd)).ravel() - ref).max() <= 1e-12 * np.abs(ref).max()
+        diag_lean = lean_step(model, False, True)
+        wrong = np.asarray(diag_lean.f(x, u, np.asarray(diag_lean.derive(q)).ravel())).ravel()
+        assert np.abs(wrong - ref).max() > 1e-6 * np.abs(ref).max()
