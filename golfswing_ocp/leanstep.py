@@ -16,6 +16,11 @@ paper's shaft. CSE cannot see three things, which this module builds in:
   calls per stage instead of five.
 * *The solve.* ``B`` = [[A, C], [C^T, E]] with ``E`` constant: ``Q''`` by block elimination
   with ``E^-1`` from ``pd``.
+* *Orthogonal modes.* The assumed modes are eigenmodes of the shaft with its head, so ``E`` and
+  the stiffness ``k`` are diagonal up to quadrature rounding (~1e-14 of their diagonal).
+  :func:`derive_for` detects that from ``p`` (:func:`orthogonal_modes`) and takes the variant
+  that applies ``E^-1`` and ``EI k`` elementwise (580 instead of 616 operations for the paper's
+  shaft); modes that are coupled take the general step.
 
 The kinetic energy is the model's (module docstring of :mod:`golfswing_ocp.model`) rewritten in
 those coordinates,
