@@ -19,6 +19,7 @@ location (:func:`locate_impact`). What a swing's result holds is :class:`SwingRe
 from __future__ import annotations
 
 import math
+import threading
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -215,15 +216,29 @@ def check_step(
     return out
 
 
+#: the RK4 stage times' offsets in units of the step: t, t + h/2, t + h
+_STAGE_FRACTIONS = np.array([0.0, 0.5, 1.0])
+
+
+@lru_cache(maxsize=16)
+def _step_grid(dt: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``dt k`` for k < n and the stage offsets 0 dt, 0.5 dt, 1 dt (0, half and dt itself)."""
+    steps, offsets = dt * np.arange(n), np.multiply.outer(dt, _STAGE_FRACTIONS)
+    steps.flags.writeable = offsets.flags.writeable = False  # shared by every chunk of this size
+    return steps, offsets
+
+
 def stage_times(t0: float | np.ndarray, dt: float, n: int, h: float | np.ndarray | None = None) -> np.ndarray:
     """The RK4 stage times t, t+h/2, t+h of ``n`` steps of ``dt`` from ``t0`` (h defaults to dt).
 
     Scalars give the 3n times of one swing; arrays ``t0`` and ``h`` of one entry per lane (with
     ``n = 1``) give one row of 3 times per lane, computed by the same operations.
     """
-    h = dt if h is None else np.asarray(h)
-    starts = np.asarray(t0)[..., None] + dt * np.arange(n)
-    offsets = np.stack([np.zeros_like(h), 0.5 * h, h], axis=-1)
+    if h is None:
+        steps, offsets = _step_grid(dt, n)
+    else:
+        steps, offsets = dt * np.arange(n), np.multiply.outer(np.asarray(h), _STAGE_FRACTIONS)
+    starts = np.asarray(t0)[..., None] + steps
     ts = starts[..., :, None] + offsets[..., None, :]
     return ts.reshape(*np.shape(t0), 3 * n)
 
@@ -312,8 +327,8 @@ def _event_step(model: Model, lean: LeanStep) -> ca.Function:
 
 
 def _variant(lean: LeanStep) -> str:
-    """The lean step's variant in a Function's name: with gravity or without."""
-    return "_g" if lean.gravity else ""
+    """The lean step's variant in a Function's name: with gravity or without, diagonal or not."""
+    return ("_g" if lean.gravity else "") + ("_d" if lean.diagonal else "")
 
 
 #: steps per inner mapaccum of a chunk that returns only its end (the sweep's lanes): the
@@ -366,7 +381,7 @@ class BufferedFunction:
 
     SWIG's conversion of numpy arguments costs more than the compiled integration itself, so the
     inputs and outputs are bound once as contiguous arrays (CasADi reads them column-major).
-    One instance per run: the bound arrays are its state, so it is never shared.
+    The bound arrays are its state: one instance per thread (:func:`buffered`), never shared.
     """
 
     def __init__(self, fn: ca.Function):
@@ -392,6 +407,20 @@ class BufferedFunction:
         self._eval()
         out = [r.reshape(c, rw) for r, (rw, c) in zip(self.res, self.shapes, strict=True)]
         return [o.copy() for o in out] if copy else out
+
+
+_BUFFERS = threading.local()
+
+
+def buffered(fn: ca.Function) -> BufferedFunction:
+    """The calling thread's :class:`BufferedFunction` of ``fn``, bound once (20-50 us a build,
+    as much as a swing's event location): a thread's runs take turns, they never nest."""
+    cache = _BUFFERS.__dict__.setdefault("cache", {})
+    if fn not in cache:
+        if len(cache) >= 64:  # as many as the Function caches above hold alive
+            cache.clear()
+        cache[fn] = BufferedFunction(fn)
+    return cache[fn]
 
 
 @lru_cache(maxsize=16)
@@ -663,12 +692,11 @@ class LaneInputs:
     def _eval(key: Any, ts: np.ndarray, out: np.ndarray, peak: np.ndarray) -> None:
         """Write (tau1, tau2) of one group at the times ``ts`` into ``out[..., 0:2]``."""
         if isinstance(key, TorqueProfile):
-            out[..., 0] = peak[:, None] * key(ts)
+            out[..., 0], out[..., 1] = peak[:, None] * key(ts), 0.0  # a bound buffer keeps old inputs
             return
         tau1, tau2 = key
         out[..., 0] = tau1(ts)
-        if tau2 is not None:
-            out[..., 1] = tau2(ts)
+        out[..., 1] = 0.0 if tau2 is None else tau2(ts)
 
     def chunk(self, t0: float, dt: float, n: int, idx: np.ndarray, out: np.ndarray) -> None:
         """stage_inputs of lanes ``idx`` for ``n`` steps from ``t0``, written lane after lane into
@@ -701,7 +729,8 @@ class LaneInputs:
 
         The stage times are stage_inputs' for one step of length h from k dt, operation for
         operation."""
-        ts = stage_times(k * dt, dt, 1, h)
+        # stage_times(k dt, dt, 1, h) without its generality: the same sums, bit for bit
+        ts = (k * dt)[:, None] + np.multiply.outer(h, _STAGE_FRACTIONS)
         U = np.zeros((lanes.size, 3, 2))
         if len(self.groups) == 1:  # one torque for every lane (every single swing): no grouping
             self._eval(self.groups[0][0], ts, U, self.peak[lanes])
@@ -741,7 +770,7 @@ def _advance(
     """The only simulation loop: chunks of all running lanes until each hits, fails or times out."""
     L, lanes = Layout(model.nx, model.stiffening), x0.shape[0]
     Z = np.zeros((lanes, L.nz))
-    polar0, y0, tau0, margin0 = np.asarray(_mapped(_start_function(model), lanes, 1)(x0.T, P))
+    polar0, y0, tau0, margin0 = buffered(_mapped(_start_function(model), lanes, 1))(x0.T, P)[0].T
     Z[:, L["x"]], Z[:, L["x_last"]] = x0, x0
     Z[:, L["polar"]], Z[:, L["reached"]], Z[:, L["k"]] = polar0, polar0, round(t0 / dt)
     Z[:, L["k_hit"]], Z[:, L["last"]] = -1, np.where(margin0 > 0, 0, -1)
@@ -770,7 +799,7 @@ def _advance(
             padded = np.concatenate([idx, np.full(width - idx.size, idx[-1])])
             if (n, width) not in runners:
                 fn = chunk_function(model, n, backend, trace, lean)
-                runners[n, width] = BufferedFunction(_mapped(fn, width, min(threads, width)))
+                runners[n, width] = buffered(_mapped(fn, width, min(threads, width)))
             run = runners[n, width]
             inputs.chunk(t0 + done * dt, dt, n, padded, out=run.args[1])
             (out,) = run(Z[padded].T, None, P[:, padded], PD[:, padded], np.full(width, dt),
@@ -866,16 +895,21 @@ def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, 
     width = len(subjects)
     lanes = np.concatenate([hit, np.full(width - nh, hit[0])])
     # serial: CasADi's thread map costs ~5 us a lane per call here, ten times the probe itself
-    probe = BufferedFunction(_mapped(probe_function(model, backend, lean), width, 1))
-    Pw, PDw = P[:, lanes], PD[:, lanes]
+    probe = buffered(_mapped(probe_function(model, backend, lean), width, 1))
+    args = probe.args
+    args[2][:], args[3][:] = P[:, lanes].ravel(order="F"), PD[:, lanes].ravel(order="F")
 
     def partial(sel: np.ndarray, X: np.ndarray, k: np.ndarray, h: np.ndarray):
         """Partial steps of lengths h from the states X at steps k, for the lanes sel of hit;
         the other lanes compute a throw-away step from the start state of the first."""
-        Xf, kf, hf = np.tile(x_k[:1], (width, 1)), np.zeros(width, dtype=int), np.zeros(width)
-        Xf[sel], kf[sel], hf[sel] = X, k, h
-        U = inputs.partial(lanes, kf, hf, dt)
-        x_next, events = probe(Xf.T, U.reshape(-1, 2).T, Pw, PDw, hf)
+        if sel.size == width:  # every lane, in order (each single swing): nothing to pad
+            Xf, kf, hf = X, k, h
+        else:
+            Xf, kf, hf = np.tile(x_k[:1], (width, 1)), np.zeros(width, dtype=int), np.zeros(width)
+            Xf[sel], kf[sel], hf[sel] = X, k, h
+        # straight into the bound buffers: C order of (lanes, ...) is CasADi's column-major
+        args[0][:], args[1][:], args[4][:] = Xf.ravel(), inputs.partial(lanes, kf, hf, dt).ravel(), hf
+        x_next, events = probe(None, None, None, None, None, copy=False)
         return x_next[sel], events[sel]
 
     every = np.arange(nh)
@@ -928,7 +962,7 @@ def locate_impact(
     elsewhere (the impedance plant). Returns the time into the step and the impact state."""
     lean, pd = derive_for(model, p)
     inputs = LaneInputs([torque], [None])
-    probe = BufferedFunction(probe_function(model, backend, lean))
+    probe = buffered(probe_function(model, backend, lean))
     lane, kk = np.array([0]), np.array([k])
 
     def step(h: np.ndarray):
