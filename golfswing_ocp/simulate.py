@@ -33,7 +33,16 @@ from scipy.optimize import brentq
 from .errors import InputError
 from .impact import ball_speed, tip_slope
 from .leanstep import LeanStep, derive_for, lean_step
-from .model import MASS_MARGIN_MIN, NU, Model, club_modes, mass_margin_error, model_for, parameter_vector
+from .model import (
+    MASS_MARGIN_MIN,
+    NU,
+    Model,
+    club_modes,
+    mass_margin_error,
+    model_for,
+    parameter_vector,
+    second_order_tip_limit,
+)
 from .params import Subject, TorqueProfile
 from .stepsize import (
     MAX_STEPS,
@@ -50,6 +59,7 @@ __all__ = [
     "BufferedFunction",
     "LaneInputs",
     "Layout",
+    "ModelRangeWarning",
     "NoImpactError",
     "NonFiniteStateError",
     "SwingResult",
@@ -1023,6 +1033,8 @@ def simulate(
     -----
     AccuracyWarning : the step resolves the club's vibration or the stopper contact poorly
         (also in ``result.warnings``).
+    ModelRangeWarning : the paper's linear shaft bent beyond the range of any shaft model here
+        (also in ``result.warnings``).
 
     Raises
     ------
@@ -1044,4 +1056,29 @@ def simulate(
     )  # fmt: skip
     if isinstance(result, Exception):
         raise result
-    return replace(result, warnings=tuple(step_warnings))
+    notes = [*step_warnings, *_linear_range_warnings(subject, model, result)]
+    for text in notes[len(step_warnings) :]:
+        warnings.warn(text, ModelRangeWarning, stacklevel=2)
+    return replace(result, warnings=tuple(notes))
+
+
+class ModelRangeWarning(AccuracyWarning):
+    """The paper's linear shaft bent beyond any range it can describe (see
+    :func:`~golfswing_ocp.model.second_order_tip_limit`): its numbers are not physical."""
+
+
+def _linear_range_warnings(subject: Subject, model: Model, result: SwingResult) -> list[str]:
+    """The linear shaft has no guard of its own (the stiffened one refuses such swings): warn where
+    its peak tip deflection passes the bound of the second-order model of the same club."""
+    if model.stiffening:
+        return []
+    limit = second_order_tip_limit(subject)
+    if not result.peak_tip_deflection > limit:
+        return []
+    return [
+        f"{subject.name}: the paper's linear shaft bends to a tip deflection of "
+        f"{result.peak_tip_deflection:.3g} m ({100 * result.peak_tip_deflection / subject.club.a3:.0f} % "
+        f"of the shaft's length), beyond {limit:.3g} m, where even the second-order shaft with "
+        "centrifugal stiffening stops being valid: the linear beam's head speed, deflection and "
+        "slope here are not physical (geometric_stiffening = true refuses such a swing)"
+    ]

@@ -143,8 +143,12 @@ def test_a_swing_beyond_the_truncation_is_refused():
     soft = with_shaft(s, EI=0.15 * s.club.EI)
     with pytest.raises(ModelValidityError, match="second-order stiffening model"):
         simulate(soft)
-    # the same soft shaft in the paper's model is not checked: its B has no such terms
-    assert simulate(with_shaft(s, stiffening=False, EI=0.3 * s.club.EI)).head_speed > 0
+    # the same soft shaft in the paper's model runs (its B has no such terms), but not silently:
+    # bent beyond the second-order bound, it comes with a warning that its numbers are not physical
+    from golfswing_ocp.simulate import ModelRangeWarning
+
+    with pytest.warns(ModelRangeWarning):
+        assert simulate(with_shaft(s, stiffening=False, EI=0.3 * s.club.EI)).head_speed > 0
 
 
 # --------------------------------------------------------------------------------------------
@@ -318,3 +322,28 @@ def test_second_order_tip_limit_is_where_the_margin_reaches_its_bound():
     assert min(margins(limit)) == pytest.approx(MASS_MARGIN_MIN, abs=1e-4)
     softer = dataclasses.replace(R, club=dataclasses.replace(R.club, EI=0.5 * R.club.EI))
     assert second_order_tip_limit(softer) == pytest.approx(limit, rel=1e-9)
+
+
+def test_a_linear_shaft_bent_beyond_the_second_order_limit_warns():
+    """No confident wrong answer: H1 with a 3 kg arm and EI = 3 N m^2 bends the paper's linear
+    shaft to ~0.31 m at impact (62 % of its length). That swing runs, with a warning naming the
+    limit; the shipped swings stay far below it and carry none. With the centrifugal tension the
+    same club holds the shaft to ~0.1 m, inside its own range: the linear model's missing
+    stiffness is the very reason it left its range."""
+    from golfswing_ocp.model import second_order_tip_limit
+    from golfswing_ocp.simulate import ModelRangeWarning
+
+    h = load_subject("H1").with_arm_mass(3.0)
+    soft = dataclasses.replace(h, club=dataclasses.replace(h.club, EI=3.0))
+    with pytest.warns(ModelRangeWarning, match="not physical"):
+        result = simulate(soft, t_max=0.45)
+    assert result.peak_tip_deflection > second_order_tip_limit(soft)
+    assert len(result.warnings) == 1 and "paper's linear shaft" in result.warnings[0]
+    for name in ("R", "H1"):
+        subject = load_subject(name)
+        swing = simulate(subject)
+        assert swing.warnings == ()
+        assert swing.peak_tip_deflection < 0.5 * second_order_tip_limit(subject), name
+    stiff = dataclasses.replace(soft, club=dataclasses.replace(soft.club, geometric_stiffening=True))
+    held = simulate(stiff, t_max=0.45)
+    assert held.warnings == () and held.peak_tip_deflection < 0.5 * result.peak_tip_deflection
