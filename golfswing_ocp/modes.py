@@ -74,8 +74,57 @@ def wavenumbers(mu: float, eta: float, n: int = 2) -> np.ndarray:
     raise RuntimeError(f"found only {len(roots)} roots below z = {grid[-1]:.1f}")
 
 
+class _ModeIntegrals:
+    """The integrals the Lagrangian needs, by quadrature of a mode set's shapes.
+
+    A mode set supplies ``z``, ``EI``, ``tip_mass``, ``tip_inertia``, ``shape(x, derivative)``,
+    ``_quad()`` (points and weights over the shaft), ``rho_at(x)``, ``ei_at(x)``, ``tip`` and
+    ``tip_slope``; the uniform and the tapered shaft share everything below.
+    """
+
+    @property
+    def n(self) -> int:
+        return len(self.z)
+
+    @property
+    def int_rho_phi(self) -> np.ndarray:
+        """int_0^L rho phi_i dx (kg)."""
+        x, w = self._quad()
+        return self.shape(x) @ (w * self.rho_at(x))
+
+    @property
+    def int_rho_x_phi(self) -> np.ndarray:
+        """int_0^L rho x phi_i dx (kg m)."""
+        x, w = self._quad()
+        return self.shape(x) @ (w * self.rho_at(x) * x)
+
+    @property
+    def int_rho_phi_phi(self) -> np.ndarray:
+        """int_0^L rho phi_i phi_j dx (kg): the shaft-only mass matrix (not diagonal)."""
+        x, w = self._quad()
+        p = self.shape(x)
+        return (p * (w * self.rho_at(x))) @ p.T
+
+    @property
+    def int_ddphi_ddphi(self) -> np.ndarray:
+        """``int (EI(x) / EI) phi_i'' phi_j'' dx`` (1/m^3): the stiffness matrix per unit EI."""
+        x, w = self._quad()
+        p = self.shape(x, 2)
+        return (p * (w * self.ei_at(x) / self.EI)) @ p.T
+
+    @property
+    def modal_mass(self) -> np.ndarray:
+        """The full mass operator: shaft + tip mass + tip inertia terms (diagonal, kg)."""
+        t, ts = self.tip, self.tip_slope
+        return self.int_rho_phi_phi + self.tip_mass * np.outer(t, t) + self.tip_inertia * np.outer(ts, ts)
+
+    def shortening(self, x: np.ndarray) -> np.ndarray:
+        """``S_ij(x) = int_0^x phi_i' phi_j' ds`` (1/m) at positions ``x``: an (n, n, len(x)) array."""
+        return _shortening(self, x)
+
+
 @dataclass(frozen=True)
-class ModeSet:
+class ModeSet(_ModeIntegrals):
     """Normalised assumed modes of one shaft and the integrals the Lagrangian needs.
 
     Attributes
@@ -94,10 +143,6 @@ class ModeSet:
     EI: float
     tip_mass: float
     tip_inertia: float
-
-    @property
-    def n(self) -> int:
-        return len(self.z)
 
     def shape(self, x: np.ndarray, derivative: int = 0) -> np.ndarray:
         """``d^k phi_i / dx^k`` at positions ``x`` (m); returns an (n, len(x)) array."""
@@ -125,41 +170,11 @@ class ModeSet:
         """phi_i'(L)."""
         return self.shape(self.length, 1)[:, 0]
 
-    @property
-    def int_rho_phi(self) -> np.ndarray:
-        """int_0^L rho phi_i dx (kg)."""
-        x, w = self._quad()
-        return self.rho * self.shape(x) @ w
+    def rho_at(self, x: np.ndarray) -> np.ndarray:
+        return np.full(np.shape(x), self.rho)
 
-    @property
-    def int_rho_x_phi(self) -> np.ndarray:
-        """int_0^L rho x phi_i dx (kg m)."""
-        x, w = self._quad()
-        return self.rho * self.shape(x) @ (w * x)
-
-    @property
-    def int_rho_phi_phi(self) -> np.ndarray:
-        """int_0^L rho phi_i phi_j dx (kg): the shaft-only mass matrix (not diagonal)."""
-        x, w = self._quad()
-        p = self.shape(x)
-        return self.rho * (p * w) @ p.T
-
-    @property
-    def int_ddphi_ddphi(self) -> np.ndarray:
-        """int_0^L phi_i'' phi_j'' dx (1/m^3): the stiffness matrix per unit EI."""
-        x, w = self._quad()
-        p = self.shape(x, 2)
-        return (p * w) @ p.T
-
-    @property
-    def modal_mass(self) -> np.ndarray:
-        """The full mass operator: shaft + tip mass + tip inertia terms (diagonal, kg)."""
-        t, ts = self.tip, self.tip_slope
-        return self.int_rho_phi_phi + self.tip_mass * np.outer(t, t) + self.tip_inertia * np.outer(ts, ts)
-
-    def shortening(self, x: np.ndarray) -> np.ndarray:
-        """``S_ij(x) = int_0^x phi_i' phi_j' ds`` (1/m) at positions ``x``: an (n, n, len(x)) array."""
-        return _shortening(self, x)
+    def ei_at(self, x: np.ndarray) -> np.ndarray:
+        return np.full(np.shape(x), self.EI)
 
     def _tension(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``int_x^L rho ds`` and ``int_x^L rho s ds``: the shaft beyond x, per unit spin."""
@@ -260,7 +275,7 @@ def _hermite(s: np.ndarray, h: np.ndarray, derivative: int) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class ProfileModeSet:
+class ProfileModeSet(_ModeIntegrals):
     """Assumed modes of a shaft with piecewise-linear ``EI(x)`` and ``rho(x)`` (Hermite cubics).
 
     Attributes
@@ -287,10 +302,6 @@ class ProfileModeSet:
     EI: float
     tip_mass: float
     tip_inertia: float
-
-    @property
-    def n(self) -> int:
-        return len(self.z)
 
     def shape(self, x: np.ndarray, derivative: int = 0) -> np.ndarray:
         """``d^k phi_i / dx^k`` at positions ``x`` (m); returns an (n, len(x)) array."""
@@ -344,38 +355,6 @@ class ProfileModeSet:
     @property
     def tip_slope(self) -> np.ndarray:
         return self.dofs[:, -1].copy()
-
-    @property
-    def int_rho_phi(self) -> np.ndarray:
-        x, w = self._quad()
-        return self.shape(x) @ (w * self.rho_at(x))
-
-    @property
-    def int_rho_x_phi(self) -> np.ndarray:
-        x, w = self._quad()
-        return self.shape(x) @ (w * self.rho_at(x) * x)
-
-    @property
-    def int_rho_phi_phi(self) -> np.ndarray:
-        x, w = self._quad()
-        p = self.shape(x)
-        return (p * (w * self.rho_at(x))) @ p.T
-
-    @property
-    def int_ddphi_ddphi(self) -> np.ndarray:
-        """``int (EI(x) / EI) phi_i'' phi_j'' dx`` (1/m^3)."""
-        x, w = self._quad()
-        p = self.shape(x, 2)
-        return (p * (w * self.ei_at(x) / self.EI)) @ p.T
-
-    @property
-    def modal_mass(self) -> np.ndarray:
-        t, ts = self.tip, self.tip_slope
-        return self.int_rho_phi_phi + self.tip_mass * np.outer(t, t) + self.tip_inertia * np.outer(ts, ts)
-
-    def shortening(self, x: np.ndarray) -> np.ndarray:
-        """``S_ij(x) = int_0^x phi_i' phi_j' ds`` (1/m) at positions ``x``: an (n, n, len(x)) array."""
-        return _shortening(self, x)
 
 
 def solve_profile_modes(
