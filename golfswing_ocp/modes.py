@@ -413,7 +413,11 @@ def solve_profile_modes(
     # its largest eigenvalues, so K's condition number (~ (L/h)^4) does not spoil them; the
     # banded matrices make it a sparse solve
     if 2 * ne > 6 * n:
-        lam, vec = eigsh(csc_matrix(K[2:, 2:]), k=n, M=csc_matrix(M[2:, 2:]), sigma=0.0, which="LM", tol=0.0)
+        # a fixed start vector: ARPACK's random one made two solves of one club differ by ~3e-11
+        start = np.ones(K.shape[0] - 2)
+        lam, vec = eigsh(
+            csc_matrix(K[2:, 2:]), k=n, M=csc_matrix(M[2:, 2:]), sigma=0.0, which="LM", tol=0.0, v0=start
+        )
     else:
         lam, vec = eigh(K[2:, 2:], M[2:, 2:], subset_by_index=[0, n - 1])
     order = np.argsort(lam)

@@ -171,3 +171,11 @@ def test_shortening_matrix_is_the_integral_of_slope_products():
     d = m.shape(x, 1)
     assert S == pytest.approx(trapezoid(d[:, None, :] * d[None, :, :], x, axis=-1), rel=1e-7)
     assert shortening_integrals(m, 0.108)["tip"] == pytest.approx(S, rel=1e-12)
+
+
+def test_a_profile_solve_is_repeatable():
+    """Two solves of one tapered shaft give the same modes to the bit (same code, same process):
+    the sparse eigen-solve starts from a fixed vector, not ARPACK's random one."""
+    args = (np.array([0.0, 0.5]), np.array([8.0, 3.0]), np.array([0.3, 0.2]), 0.06, 6.89e-6, 3)
+    a, b = solve_profile_modes(*args), solve_profile_modes(*args)
+    assert np.array_equal(a.dofs, b.dofs) and np.array_equal(a.omega, b.omega)
