@@ -78,8 +78,9 @@ class _ModeIntegrals:
     """The integrals the Lagrangian needs, by quadrature of a mode set's shapes.
 
     A mode set supplies ``z``, ``EI``, ``tip_mass``, ``tip_inertia``, ``shape(x, derivative)``,
-    ``_quad()`` (points and weights over the shaft), ``rho_at(x)``, ``ei_at(x)``, ``tip`` and
-    ``tip_slope``; the uniform and the tapered shaft share everything below.
+    ``_quad()`` (points and weights over the shaft), ``rho_at(x)``, ``_relative_stiffness(x)``
+    (``EI(x) / EI``), ``tip`` and ``tip_slope``; the uniform and the tapered shaft share
+    everything below.
     """
 
     @property
@@ -110,7 +111,7 @@ class _ModeIntegrals:
         """``int (EI(x) / EI) phi_i'' phi_j'' dx`` (1/m^3): the stiffness matrix per unit EI."""
         x, w = self._quad()
         p = self.shape(x, 2)
-        return (p * (w * self.ei_at(x) / self.EI)) @ p.T
+        return (p * (w * self._relative_stiffness(x))) @ p.T
 
     @property
     def modal_mass(self) -> np.ndarray:
@@ -173,8 +174,9 @@ class ModeSet(_ModeIntegrals):
     def rho_at(self, x: np.ndarray) -> np.ndarray:
         return np.full(np.shape(x), self.rho)
 
-    def ei_at(self, x: np.ndarray) -> np.ndarray:
-        return np.full(np.shape(x), self.EI)
+    def _relative_stiffness(self, x: np.ndarray) -> np.ndarray:
+        # exactly 1: the stiffness integrals of a uniform shaft never read EI (sweeps rely on it)
+        return np.ones(np.shape(x))
 
     def _tension(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``int_x^L rho ds`` and ``int_x^L rho s ds``: the shaft beyond x, per unit spin."""
@@ -321,6 +323,9 @@ class ProfileModeSet(_ModeIntegrals):
 
     def ei_at(self, x: np.ndarray) -> np.ndarray:
         return np.interp(x, self.profile_x, self.profile_ei)
+
+    def _relative_stiffness(self, x: np.ndarray) -> np.ndarray:
+        return self.ei_at(x) / self.EI
 
     def rigid_moment(self, offset: float, power: int) -> float:
         """``int_0^L rho (offset + x)^power dx`` (exact: polynomial on each element)."""
