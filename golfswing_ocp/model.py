@@ -30,7 +30,8 @@ definite only while the deflection is moderate. The equations of motion are ther
 to first order in q: the linear beam with its geometric stiffness. Rather than keep the
 fourth-order terms (tensors of n^4 slope-product integrals, and no more accurate than the
 second-order u they would square), a stiffened swing is refused where B's Schur complement has
-lost half its determinant (:func:`check_mass_matrix`): for the robot's club at a tip deflection
+lost half its determinant (:data:`MASS_MARGIN_MIN`, checked on every step inside the
+simulator's chunk graph, :mod:`golfswing_ocp.simulate`): for the robot's club at a tip deflection
 of about 0.19 m, three times the paper's swings, where the linear beam itself no longer holds.
 
 ``B``, ``h``, ``K q``, ``G`` and ``D q'`` are obtained from ``T``, ``V`` and the Rayleigh function
@@ -61,7 +62,6 @@ __all__ = [
     "Model",
     "ModelValidityError",
     "build_model",
-    "check_mass_matrix",
     "club_modes",
     "club_moments",
     "layout_of",
@@ -312,7 +312,7 @@ class Model:
     mass_margin : ``(x, p) -> margin``, ``det S(x) / det S(x with q = 0)`` for the 2x2 Schur
         complement ``S`` of ``B`` in (theta, beta): 1 for a straight shaft, and ``B`` is positive
         definite exactly while it is positive (``B_qq`` is constant and positive definite). It
-        stays 1 without stiffening; with it see :func:`check_mass_matrix`.
+        stays 1 without stiffening; with it see :data:`MASS_MARGIN_MIN`.
     """
 
     contact: str
@@ -354,33 +354,9 @@ class ModelValidityError(InputError):
 MASS_MARGIN_MIN = 0.5
 
 
-@lru_cache(maxsize=32)
-def _mapped_margin(model: Model, n: int) -> ca.Function:
-    return model.mass_margin.map(n)
-
-
-def check_mass_matrix(
-    model: Model, X: np.ndarray, p: np.ndarray, name: str, t0: float = 0.0, dt: float = 0.0
-) -> None:
-    """Refuse states ``X`` (one per row, at ``t0 + k dt``) beyond the validity of a stiffened model.
-
-    Without stiffening ``B`` is positive definite at any state and nothing is checked. With it,
-    ``T`` is truncated at second order in q and :attr:`Model.mass_margin` falls as the shaft
-    bends; any finite state with a margin below :data:`MASS_MARGIN_MIN` raises
-    :class:`ModelValidityError`.
-    """
-    if not model.stiffening or X.shape[0] == 0:
-        return
-    margin = np.asarray(_mapped_margin(model, X.shape[0])(X.T, p)).ravel()
-    bad = np.flatnonzero(margin < MASS_MARGIN_MIN)
-    if bad.size:
-        k = int(bad[0])
-        raise mass_margin_error(name, t0 + k * dt, margin[k], float(model.head(X[k], p)[3]))
-
-
 def mass_margin_error(name: str, t: float, margin: float, y_tip: float) -> ModelValidityError:
     """The refusal of a stiffened swing whose mass-matrix margin fell to ``margin`` at ``t``
-    (tip deflection ``y_tip``); see :func:`check_mass_matrix`."""
+    (tip deflection ``y_tip``), below :data:`MASS_MARGIN_MIN`."""
     return ModelValidityError(
         f"{name}: the shaft bends beyond the second-order stiffening model at t = "
         f"{t:.4f} s (mass-matrix margin {margin:.3f} < {MASS_MARGIN_MIN}; tip "
@@ -398,7 +374,7 @@ def second_order_tip_limit(subject: Subject) -> float:
     """The tip deflection (m) along the first mode at which the second-order shaft's mass margin
     falls to :data:`MASS_MARGIN_MIN`, the least over the wrist angles of :data:`_LIMIT_BETAS`.
 
-    The stiffened model refuses swings beyond it (:func:`check_mass_matrix`); the paper's linear
+    The stiffened model refuses swings beyond it (:func:`mass_margin_error`); the paper's linear
     shaft has no such bound of its own, and this is where it has certainly left its range: the
     shortening it neglects is then no longer a small correction even to second order. ``inf``
     where the margin stays above the limit up to a tip deflection of the shaft's length. The
