@@ -369,7 +369,6 @@ def mass_margin_error(name: str, t: float, margin: float, y_tip: float) -> Model
 _LIMIT_BETAS = np.linspace(-np.pi / 2, np.pi / 2, 13)
 
 
-@lru_cache(maxsize=64)
 def second_order_tip_limit(subject: Subject) -> float:
     """The tip deflection (m) along the first mode at which the second-order shaft's mass margin
     falls to :data:`MASS_MARGIN_MIN`, the least over the wrist angles of :data:`_LIMIT_BETAS`.
@@ -380,6 +379,12 @@ def second_order_tip_limit(subject: Subject) -> float:
     where the margin stays above the limit up to a tip deflection of the shaft's length. The
     margin involves the masses and the mode shapes only, not EI.
     """
+    # one solve serves every stiffness of a club (an EI sweep re-simulates the same masses)
+    return _tip_limit(replace(subject, club=replace(subject.club, EI=1.0)))
+
+
+@lru_cache(maxsize=64)
+def _tip_limit(subject: Subject) -> float:
     from scipy.optimize import brentq  # a one-off per subject: keep the module's import light
 
     club = replace(subject.club, geometric_stiffening=True)
