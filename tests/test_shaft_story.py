@@ -201,7 +201,10 @@ def test_codesign_of_a_tapered_shaft_is_verified_by_the_resolved_profile(tmp_pat
     path.write_text(text.replace("intervals = 40", "intervals = 30"), encoding="utf-8")  # ~5 s
     club = replace(load_club(TAPERED), geometric_stiffening=False)
     problem = ocp.load_problem(path).with_subject(replace(load_subject("H1"), club=club))
-    result = ocp.solve(problem)  # raises OcpError if the re-simulation is off by 0.5 %
+    # the best of three starts: the co-design has local optima, and casadi 3.6.1's IPOPT (our
+    # lower bound) stops from the trapezoid guess at a worse one (22.17 m/s, re-simulation off
+    # by 0.41 %) where today's reaches 23.78 m/s; every start is verified (0.5 %) by solve
+    result, _ = ocp.solve_starts(problem, 3)
     s = result.summary()
     assert 1.0 < s["EI_n_m2"] < 20.0  # an interior optimum: the EI bounds do not decide it
     alone = simulate(
