@@ -70,10 +70,20 @@ class LeanStep:
     step: ca.Function
     gravity: bool = True
     diagonal: bool = False
+    #: ``(name, start, stop)`` of each derived quantity in ``pd`` (e.g. ``"K"``, the stiffness
+    #: ``EI k``, which a co-design transcription rescales by its EI decision)
+    pd_layout: tuple[tuple[str, int, int], ...] = ()
 
     @property
     def n_pd(self) -> int:
         return self.derive.nnz_out(0)
+
+    def pd_slice(self, name: str) -> slice:
+        """Where the derived quantity ``name`` sits in ``pd``."""
+        for key, start, stop in self.pd_layout:
+            if key == name:
+                return slice(start, stop)
+        raise KeyError(f"{name!r} is not a derived quantity of this step")
 
 
 #: off-diagonal entries of the flexible mass block and the stiffness, relative to the geometric
@@ -137,9 +147,10 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
     derive = ca.Function("swing_derive", [p], [flat], ["p"], ["pd"], {"cse": True})
 
     pd = ca.SX.sym("pd", flat.numel())
-    D, k = {}, 0
+    D, k, layout = {}, 0, []
     for key, v in terms.items():
         D[key] = ca.reshape(pd[k : k + v.numel()], *v.shape)
+        layout.append((key, k, k + v.numel()))
         k += v.numel()
     x, u = ca.SX.sym("x", 2 * (2 + n)), ca.SX.sym("u", NU)
     f_expr = _dynamics(x, u, D, n, stiff, gravity, model.contact, diagonal)
@@ -149,7 +160,7 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
         "swing_lean_rk4", [x, U, pd, h], [rk4(f, x, U, pd, h)], ["x", "U", "pd", "h"], ["x_next"],
         {"cse": True},
     )  # fmt: skip
-    return LeanStep(derive, f, step, gravity, diagonal)
+    return LeanStep(derive, f, step, gravity, diagonal, tuple(layout))
 
 
 def _dynamics(
