@@ -70,13 +70,14 @@ def main() -> None:
         os.environ["GOLFSWING_OCP_COMPILE"] = "0"
 
     from golfswing_ocp.ocp import OcpError, load_problem, solve, solver
+    from golfswing_ocp.ocp.blocks import Variant
     from golfswing_ocp.ocp.compiled import pieces_for
     from golfswing_ocp.params import problems_dir
 
     print(f"CPU: {cpu_name()}; Python {sys.version.split()[0]}")
     print(f"numpy RK4 loop of an H1 swing (dt = 1e-4 s, the model's f per stage): {numpy_rk4_swing():.2f} s")
     t0 = time.perf_counter()
-    compiled = pieces_for(2).compiled
+    compiled = pieces_for(2, Variant(gravity=False, diagonal=True)).compiled  # the shipped problems'
     how = "compiled C pieces" if compiled else "uncompiled pieces (fallback)"
     print(f"{how}: ready in {time.perf_counter() - t0:.3f} s (a first run compiles, later ones load)\n")
 

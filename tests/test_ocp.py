@@ -50,7 +50,9 @@ def test_locked_wrist_torque_matches_the_equations_of_motion():
     x = initial_state(subject)
     x[[0, 2, 3, 4, 6, 7]] = [2.5, 0.01, -0.002, 12.0, 0.3, -0.5]  # arm moving, shaft bent
     u = np.array([18.0, 0.7])
-    xdot, lam = (np.array(v).ravel() for v in blocks.locked_dynamics()(x, u, p))
+    v = blocks.variant_of(p, False)
+    pd = blocks.dynamics_args(v, ca.DM(p))[0]
+    xdot, lam = (np.array(o).ravel() for o in blocks.locked_dynamics(v)(x, u, ca.evalf(pd)))
     B, h, Kq, G, Dqd, _ = (np.array(v) for v in build_model("hard").terms(x, p))
     # unknowns (theta'', lambda, q1'', q2''), beta'' = 0: B Qdd - e_beta lambda = tau - h - K q - G - D q'
     A = B.copy()

@@ -50,7 +50,7 @@ def test_reordered_constraint_blocks_give_the_same_problem(tmp_path):
     lbx, ubx = solver._variable_bounds(s, lay, problem)
     x0 = solver._initial_guess(s, lay, guess, problem)
     values = bound_values(problem, None)
-    pieces = mx_pieces(s.substeps)
+    pieces = mx_pieces(s.substeps, s.variant)
     plain = solver.build_nlp(s, problem.solver, False, pieces)
     n = plain.constraints.n_blocks
     order = tuple(np.random.default_rng(14).permutation(n))

@@ -1,4 +1,18 @@
-"""Graph pieces of the transcription, built from model.py's functions.
+"""Graph pieces of the transcription: the model's lean RK4 step, its locked phase and the head.
+
+The dynamics are :mod:`golfswing_ocp.leanstep`'s: the model graph's ``f`` with its structure
+put to use (checked against :attr:`Model.f` to 1e-12 by ``tests/test_leanstep.py``), about
+half the operations of the graph as differentiated, and so about half the cost of every
+derivative IPOPT asks for. The step takes the derived parameters ``pd = derive(p)``, which
+the transcription evaluates once in its graph, not in every RK4 stage of every interval.
+
+Which lean step a problem uses, its :class:`Variant`, is fixed by the parameters: without
+gravity in the swing plane (``g0 = 0``, the paper's plane) the step needs no sin/cos of
+theta, and with orthogonal modes (the eigenmodes are) ``E`` and ``K`` are applied
+elementwise. A co-design problem (EI a decision) derives ``pd`` with EI = 1, so its
+stiffness entry ``K`` is ``k``, and the pieces take the decision ``ei`` as an input that
+scales it: ``pd`` stays an NLP parameter, non-differentiable, and only ``ei`` is
+differentiated.
 
 The interval, locked-dynamics and head Functions do not depend on a problem's node counts; the
 transcription maps them over its nodes.
@@ -10,44 +24,80 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import casadi as ca
+import numpy as np
 
+from ..leanstep import LeanStep, lean_step, orthogonal_modes
 from ..model import NX, PARAM_NAMES, build_model, rk4
 
-__all__ = ["Pieces", "head_fn", "interval_fn", "locked_dynamics", "mx_pieces"]
+__all__ = ["Pieces", "Variant", "dynamics_args", "head_fn", "interval_fn", "lean_for", "locked_dynamics",
+           "mx_pieces", "variant_of"]  # fmt: skip
 
 _NP = len(PARAM_NAMES)
+_I_G0 = PARAM_NAMES.index("g0")
 
 
-def _options(diff_in: list[bool]) -> dict:
-    """CSE, and the inputs marked non-differentiable where ``diff_in`` is False.
+@dataclass(frozen=True)
+class Variant:
+    """Which lean step a problem's parameters allow (see the module docstring).
 
-    With ``p_diff = False`` the model parameters ``p`` are declared non-differentiable: a problem
-    whose parameters are all NLP parameters never needs their derivatives, and every derivative
-    Function drops them (30 % fewer operations in a Hessian's forward-over-adjoint step). A
-    co-design problem (EI a decision variable) uses the differentiable pieces.
+    ``design``: EI is a decision, passed to the pieces as the input ``ei`` after ``pd``.
     """
-    return {"cse": True} if all(diff_in) else {"cse": True, "is_diff_in": diff_in}
+
+    gravity: bool = True
+    diagonal: bool = False
+    design: bool = False
+
+    @property
+    def suffix(self) -> str:
+        return f"_g{int(self.gravity)}d{int(self.diagonal)}{'_ei' if self.design else ''}"
 
 
-def _suffix(p_diff: bool) -> str:
-    return "" if p_diff else "_pconst"
+def variant_of(p: np.ndarray, design: bool) -> Variant:
+    """The variant for the model parameters ``p``: gravity exactly when ``g0 != 0``, diagonal
+    when the modes are orthogonal (:func:`golfswing_ocp.leanstep.orthogonal_modes`)."""
+    P = np.asarray(p, dtype=float).reshape(_NP, 1)
+    return Variant(bool(P[_I_G0, 0] != 0.0), orthogonal_modes(build_model("hard"), P), design)
 
 
-@lru_cache(maxsize=2)
-def locked_dynamics(p_diff: bool = True) -> ca.Function:
-    """``(x, u, p) -> (xdot, lambda)`` with the wrist held on the stopper.
+def lean_for(v: Variant) -> LeanStep:
+    """The simulator's lean step of the paper's model (hard stopper law) for variant ``v``."""
+    return lean_step(build_model("hard"), v.gravity, v.diagonal)
+
+
+def _options(n_in: int, pd_input: int) -> dict:
+    """CSE, with ``pd`` (input ``pd_input``) declared non-differentiable: it is derived from the
+    NLP parameters only, so no derivative Function needs its seeds (30 % fewer operations in a
+    Hessian's forward-over-adjoint step)."""
+    return {"cse": True, "is_diff_in": [i != pd_input for i in range(n_in)]}
+
+
+def _dyn_inputs(v: Variant) -> tuple[list[ca.SX], ca.SX]:
+    """The symbols ``[pd]`` or ``[pd, ei]`` and the ``pd`` the lean step sees (K scaled by ei)."""
+    lean = lean_for(v)
+    pd = ca.SX.sym("pd", lean.n_pd)
+    if not v.design:
+        return [pd], pd
+    ei = ca.SX.sym("ei")
+    k = lean.pd_slice("K")
+    return [pd, ei], ca.vertcat(pd[: k.start], ei * pd[k], pd[k.stop :])
+
+
+@lru_cache(maxsize=8)
+def locked_dynamics(v: Variant) -> ca.Function:
+    """``(x, u, pd[, ei]) -> (xdot, lambda)`` with the wrist held on the stopper.
 
     ``f`` is affine in the wrist torque ``u[1]``, so the constraint torque that makes
     ``beta'' = 0`` is ``lambda = -beta''(u) / (d beta'' / d u[1])``; it is the stopper's torque.
-    ``p_diff = False``: ``p`` is not differentiable (see :func:`_options`).
     """
-    f = build_model("hard").f
-    x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", 2), ca.SX.sym("p", _NP)
-    bdd = f(x, u, p)[5]
+    f = lean_for(v).f
+    x, u = ca.SX.sym("x", NX), ca.SX.sym("u", 2)
+    ins, pd = _dyn_inputs(v)
+    bdd = f(x, u, pd)[5]
     lam = -bdd / ca.jacobian(bdd, u[1])
-    xdot = f(x, u + ca.vertcat(0, lam), p)
-    return ca.Function(f"locked_f{_suffix(p_diff)}", [x, u, p], [xdot, lam], ["x", "u", "p"],
-                       ["xdot", "lambda"], _options([True, True, p_diff]))  # fmt: skip
+    xdot = f(x, u + ca.vertcat(0, lam), pd)
+    names = ["x", "u", "pd", "ei"][: 2 + len(ins)]
+    return ca.Function(f"locked_f{v.suffix}", [x, u, *ins], [xdot, lam], names, ["xdot", "lambda"],
+                       _options(2 + len(ins), 2))  # fmt: skip
 
 
 def _input_stages(ua: ca.SX, ub: ca.SX, j: int, m: int) -> ca.SX:
@@ -56,23 +106,23 @@ def _input_stages(ua: ca.SX, ub: ca.SX, j: int, m: int) -> ca.SX:
 
 
 @lru_cache(maxsize=16)
-def interval_fn(phase: str, m: int, p_diff: bool = True) -> ca.Function:
-    """One shooting interval, ``m`` RK4 substeps: ``(x, ua, ub, p, h) -> x_end``."""
-    x0, ua, ub = ca.SX.sym("x", NX), ca.SX.sym("ua", 2), ca.SX.sym("ub", 2)
-    p, h = ca.SX.sym("p", _NP), ca.SX.sym("h")
-    hs, x = h / m, x0
+def interval_fn(phase: str, m: int, v: Variant) -> ca.Function:
+    """One shooting interval, ``m`` RK4 substeps: ``(x, ua, ub, pd[, ei], h) -> x_end``."""
+    x0, ua, ub, h = ca.SX.sym("x", NX), ca.SX.sym("ua", 2), ca.SX.sym("ub", 2), ca.SX.sym("h")
+    ins, pd = _dyn_inputs(v)
     if phase == "free":
-        dyn = build_model("hard").f
+        dyn = lean_for(v).f
     else:
-        locked = locked_dynamics()
+        locked = locked_dynamics(v)
 
-        def dyn(x, u, p):
-            return locked(x, u, p)[0]
+        def dyn(x, u, q):
+            return locked(x, u, *ins)[0]
 
+    hs, x = h / m, x0
     for j in range(m):
-        x = rk4(dyn, x, _input_stages(ua, ub, j, m), p, hs)
-    name = f"interval_{phase}_{m}{_suffix(p_diff)}"
-    return ca.Function(name, [x0, ua, ub, p, h], [x], _options([True, True, True, p_diff, True]))
+        x = rk4(dyn, x, _input_stages(ua, ub, j, m), pd, hs)
+    inputs = [x0, ua, ub, *ins, h]
+    return ca.Function(f"interval_{phase}_{m}{v.suffix}", inputs, [x], _options(len(inputs), 3))
 
 
 @lru_cache(maxsize=2)
@@ -81,6 +131,8 @@ def head_fn(p_diff: bool = True) -> ca.Function:
 
     The polar angle is ``theta`` plus the head's angle in arm axes, an atan2 that never wraps
     while the head is in front of the wrist's normal; this is the unwrapped angle of SPEC 4.
+    ``p_diff = False`` declares ``p`` non-differentiable (the head does not depend on EI, the
+    one parameter a transcription makes a decision, so the transcription never needs it).
     """
     head = build_model("hard").head
     x, p = ca.SX.sym("x", NX), ca.SX.sym("p", _NP)
@@ -90,23 +142,43 @@ def head_fn(p_diff: bool = True) -> ca.Function:
     rel_y = -ca.sin(th) * r[0] + ca.cos(th) * r[1]
     phi = th + ca.atan2(rel_y, rel_x)
     # the squared speed: sqrt has no derivative at rest, which poisons mapped sensitivities
-    return ca.Function(f"head_phi_speed2{_suffix(p_diff)}", [x, p], [phi, ca.sumsqr(v), y_tip],
-                       _options([True, p_diff]))  # fmt: skip
-
+    opts = {"cse": True} if p_diff else _options(2, 1)
+    return ca.Function(f"head_phi_speed2{'' if p_diff else '_pconst'}", [x, p], [phi, ca.sumsqr(v), y_tip],
+                       opts)  # fmt: skip
 
 
 @dataclass(frozen=True)
 class Pieces:
-    """The Functions a transcription maps over its nodes (symbolic, or compiled C with derivatives)."""
+    """The Functions a transcription maps over its nodes (symbolic, or compiled C with derivatives).
+
+    ``interval_*``: ``(x, ua, ub, pd[, ei], h) -> x_end``; ``locked``: ``(x, u, pd[, ei]) ->
+    (xdot, lambda)``; ``head``: ``(x, p) -> (phi, v^2, y_tip)``; ``pd`` and ``ei`` from
+    :func:`dynamics_args`.
+    """
 
     interval_locked: ca.Function
     interval_free: ca.Function
     locked: ca.Function
     head: ca.Function
+    variant: Variant
     compiled: bool = False
 
 
-def mx_pieces(substeps: int, p_diff: bool = True) -> Pieces:
+
+def dynamics_args(v: Variant, p: ca.MX | ca.DM, ei: ca.MX | ca.DM | None = None) -> list:
+    """``[pd]`` or, for co-design, ``[pd, ei]``: the pieces' inputs between ``u`` and ``h``.
+
+    ``p`` holds the model parameters (SX, MX or numbers); co-design derives ``pd`` with EI = 1
+    (its ``K`` is then ``k``, which ``ei`` scales).
+    """
+    derive = lean_for(v).derive
+    if not v.design:
+        return [derive(p)]
+    i_ei = PARAM_NAMES.index("EI")
+    return [derive(ca.vertcat(p[:i_ei], 1.0, p[i_ei + 1 :])), ei]
+
+
+def mx_pieces(substeps: int, v: Variant) -> Pieces:
     """The uncompiled pieces (CasADi's virtual machine): no compiler needed."""
-    locked, free = interval_fn("locked", substeps, p_diff), interval_fn("free", substeps, p_diff)
-    return Pieces(locked, free, locked_dynamics(p_diff), head_fn(p_diff))
+    return Pieces(interval_fn("locked", substeps, v), interval_fn("free", substeps, v), locked_dynamics(v),
+                  head_fn(False), v)  # fmt: skip

@@ -28,7 +28,7 @@ import numpy as np
 from ..errors import InputError
 from ..model import NX, parameter_vector, set_parameters
 from ..simulate import NoImpactError, SwingResult, initial_state, simulate
-from .blocks import Pieces
+from .blocks import Pieces, variant_of
 from .compiled import pieces_for
 from .problem import Objective, OcpError, OcpProblem, OcpVerificationError, SolverOptions, grid_too_big
 from .result import OcpResult, WarmStart
@@ -97,7 +97,7 @@ _NLP_CACHE: OrderedDict[tuple, Nlp] = OrderedDict()
 
 def nlp_for(s: Structure, opts: SolverOptions, warm: bool) -> Nlp:
     """The cached solver of (structure, solver options, warm flag, pieces); least recently used dropped."""
-    pieces = pieces_for(s.substeps, p_diff=s.design_ei)  # EI a decision: derivatives in p needed
+    pieces = pieces_for(s.substeps, s.variant)
     key = (s, opts, warm, pieces.compiled)
     nlp = _NLP_CACHE.pop(key, None)
     if nlp is None:
@@ -143,6 +143,7 @@ def _structure(problem: OcpProblem, guess: SwingResult, warm: WarmStart | None) 
         start0=(problem.torque.start_at_zero,
                 problem.wrist_torque.start_at_zero if problem.wrist_torque else False),
         design_ei=problem.ei_bounds is not None,
+        variant=variant_of(guess.p, problem.ei_bounds is not None),
     )  # fmt: skip
     if warm is not None and warm.structure != s.key():
         raise InputError(

@@ -23,7 +23,7 @@ import casadi as ca
 import numpy as np
 
 from ..model import NX, PARAM_NAMES, STATE_NAMES
-from .blocks import Pieces
+from .blocks import Pieces, Variant, dynamics_args
 
 if TYPE_CHECKING:
     from .problem import OcpProblem
@@ -53,6 +53,8 @@ class Structure:
     wrist: bool
     start0: tuple[bool, bool]
     design_ei: bool
+    #: the lean step the parameters allow; not part of :meth:`key` (a saved result's layout)
+    variant: Variant = Variant()
 
     @property
     def n(self) -> int:
@@ -240,8 +242,10 @@ def transcribe(s: Structure, pieces: Pieces) -> Transcription:
     # shooting gaps; beta and beta_dot are fixed in phase 1, so their rows are dropped there
     lock = pieces.interval_locked.map(s.n1)
     free = pieces.interval_free.map(s.n2)
-    X1 = lock(X[:, : s.n1], Ua[:, : s.n1], Ub[:, : s.n1], p_dyn, h1)
-    X2 = free(X[:, s.n1 : s.n], Ua[:, s.n1 :], Ub[:, s.n1 :], p_dyn, h2)
+    # the derived parameters once here, not in every stage of every interval
+    dyn = dynamics_args(pieces.variant, p_dyn, w[2] if s.design_ei else None)
+    X1 = lock(X[:, : s.n1], Ua[:, : s.n1], Ub[:, : s.n1], *dyn, h1)
+    X2 = free(X[:, s.n1 : s.n], Ua[:, s.n1 :], Ub[:, s.n1 :], *dyn, h2)
     kept = [i for i in range(NX) if i not in LOCKED_STATES]
     def gap(k: int, i: int) -> str:
         return f"shooting gap {STATE_NAMES[i]}, interval {k}"
@@ -251,7 +255,7 @@ def transcribe(s: Structure, pieces: Pieces) -> Transcription:
 
     # the stopper pushes (lambda <= 0) while locked and lets go (lambda = 0) at the release
     u_left = Ub[:, : s.n1] if s.piecewise_linear else Ua[:, : s.n1]  # input arriving at node k+1
-    lam = pieces.locked.map(s.n1)(X[:, 1 : s.n1 + 1], u_left, p_dyn)[1]
+    lam = pieces.locked.map(s.n1)(X[:, 1 : s.n1 + 1], u_left, *dyn)[1]
     pushing = [f"stopper torque <= 0 (wrist locked), node {k}" for k in range(1, s.n1)]
     c.add(lam[: s.n1 - 1].T, -inf, 0.0, pushing)
     c.add(lam[s.n1 - 1], 0.0, 0.0, "release: stopper torque = 0 at the switch")
