@@ -114,9 +114,10 @@ class SolverOptions:
     #: IPOPT's barrier-parameter oracle of cold solves (its default, quality-function, unless a
     #: problem file says); warm starts always use the default
     mu_oracle: str = "quality-function"
-    #: MUMPS fill-reducing ordering; 5 (METIS) measured faster than IPOPT's automatic choice (7) on
-    #: every shipped problem at the same iterations (benchmarks/bench_ocp.py)
-    mumps_pivot_order: int = 5
+    #: MUMPS fill-reducing ordering; 6 (QAMD) measured 5-10 % faster than 5 (METIS) and IPOPT's
+    #: automatic choice (7) on the shipped problems, at the same iterations and optima, once the
+    #: function evaluations had become cheap (benchmarks/bench_ocp.py)
+    mumps_pivot_order: int = 6
     #: IPOPT's nlp_scaling_method (gradient-based, its default, or none) and
     #: adaptive_mu_globalization (obj-constr-filter, its default, kkt-error or never-monotone-mode)
     nlp_scaling_method: str = "gradient-based"
