@@ -116,18 +116,30 @@ def test_a_compiled_interval_and_its_hessian_match_the_symbolic_one(phase, desig
 
 
 @needs_cc
-def test_the_compiled_stopper_torque_and_head_match_in_value_and_ei_derivative():
+def test_the_compiled_stopper_torque_and_head_match_in_value_and_second_derivatives():
+    """Values, and the Hessians of a weighted sum of the outputs in (x, u, EI) for the stopper
+    torque and in x for the head: the compiled second derivatives are built from a symmetric
+    Hessian (compiled._jacobian_of_adjoint), not CasADi's own Jacobian of the adjoint."""
     x, ua, _, p, _ = _point()
     v = Variant(False, True, True)
     pd, ei0 = _dyn_args(v, p)
     sym, cmp = mx_pieces(2, v), compiled.pieces_for(2, v)
-    ei = ca.MX.sym("ei")
-    for f_out in zip(sym.locked(x, ua, pd, ei), cmp.locked(x, ua, pd, ei), strict=True):
-        d = [ca.Function("d", [ei], [o, ca.jacobian(o, ei)])(ei0) for o in f_out]
-        for a, b in zip(*d, strict=True):
-            np.testing.assert_allclose(np.array(b), np.array(a), rtol=1e-10, atol=1e-12)
-    for a, b in zip(sym.head(x, p), cmp.head(x, p), strict=True):
-        np.testing.assert_allclose(np.array(b), np.array(a), rtol=1e-10, atol=1e-12)
+    z = ca.MX.sym("z", NX + 3)
+    z0 = np.concatenate([x, ua, ei0])
+    for name in ("locked", "head"):
+        hess = []
+        for pieces in (sym, cmp):
+            if name == "locked":
+                outs = pieces.locked(z[:NX], z[NX : NX + 2], pd, z[NX + 2])
+            else:
+                outs = pieces.head(z[:NX], p)
+            weights = np.linspace(0.5, 2.0, len(outs))
+            lag = sum(w * ca.sum1(o) for w, o in zip(weights, outs, strict=True))
+            H = ca.jacobian(ca.gradient(lag, z), z)
+            hess.append([np.array(v) for v in ca.Function("H", [z], [H, *outs])(z0)])
+        for a, b in zip(*hess, strict=True):
+            np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-10 * max(np.abs(a).max(), 1.0))
+        assert np.abs(hess[0][0]).max() > 0
 
 
 @needs_cc

@@ -5,10 +5,10 @@ one lean RK4 step of the locked and of the free dynamics, the locked dynamics (f
 torque) and the head function, each with the derivatives IPOPT's exact Hessian needs and with
 the derived parameters ``pd`` declared non-differentiable; each :class:`~.blocks.Variant`
 (gravity or not, orthogonal modes or not, EI a decision or not) is a set of its own, built
-when first needed. CasADi's
-``external`` finds a derivative in the library by name (``fwd1_F``, ``adj1_F``, ``fwd1_adj1_F``;
-several directions are mapped over the one-direction function), so the MX transcription maps
-and chains these compiled Functions as it would the symbolic ones. An interval of ``m``
+when first needed. CasADi's ``external`` finds a derivative in the library by name
+(``adj1_F``, ``jac_F``, ``jac_adj1_F``; with forward mode switched off it forms every forward
+derivative, for any number of directions, as the dense Jacobian times the seeds), so the MX
+transcription maps and chains these compiled Functions as it would the symbolic ones. An interval of ``m``
 substeps is ``m`` calls of the compiled step (the inputs interpolated as in
 :func:`~golfswing_ocp.ocp.blocks.interval_fn`), so no substep count needs its own build.
 
@@ -25,6 +25,7 @@ import time
 from functools import lru_cache
 
 import casadi as ca
+import numpy as np
 
 from ..cbuild import compile_library, find_compiler, finish_library
 from ..model import NX
@@ -49,7 +50,44 @@ def _with_derivatives(fn: ca.Function) -> list[ca.Function]:
     Jacobian of the adjoint (all second derivatives) 25,113 against 45,565.
     """
     adj = fn.reverse(1)
-    return [fn, adj, fn.jacobian(), adj.jacobian()]
+    return [fn, adj, fn.jacobian(), _jacobian_of_adjoint(fn, adj)]
+
+
+def _jacobian_of_adjoint(fn: ca.Function, adj: ca.Function) -> ca.Function:
+    """``jac_adj1_`` of ``fn``, built from the symmetric Hessian of ``lambda . fn``.
+
+    CasADi's own Jacobian of the adjoint differentiates the adjoint sweep again, blind to the
+    symmetry of the second derivatives it holds; ``casadi.hessian`` colours symmetrically:
+    18,672 operations instead of 25,113 for the paper's free step (22,184 against 31,752
+    locked). The blocks are those of ``adj.jacobian()`` (same names and sparsity, so CasADi
+    uses it wherever it would use its own): ``d adj_a / d b`` is the Hessian block of inputs
+    ``a`` and ``b``, ``d adj_a / d lambda`` is ``(d fn / d a)^T``, and every block of a
+    non-differentiable input or of the nominal outputs is zero.
+    """
+    ref = adj.jacobian()
+    ins = [ca.SX.sym(ref.name_in(i), ref.sparsity_in(i)) for i in range(ref.n_in())]
+    n, m = fn.n_in(), fn.n_out()  # adj's inputs: fn's inputs, fn's outputs, one seed per output
+    outs, seeds = fn.call(ins[:n]), ins[n + m : n + 2 * m]
+    diff = [i for i in range(n) if fn.is_diff_in(i)]
+    lagrangian = sum(ca.dot(w, ca.vec(o)) for w, o in zip(seeds, outs, strict=True))
+    H = ca.hessian(lagrangian, ca.vertcat(*(ca.vec(ins[i]) for i in diff)))[0]
+    start = dict(zip(diff, np.cumsum([0] + [fn.nnz_in(i) for i in diff]), strict=False))
+    blocks = []
+    for a in range(adj.n_out()):
+        for b in range(adj.n_in()):
+            sp = ref.sparsity_out(len(blocks))
+            if a in diff and b in diff:
+                blk = H[start[a] : start[a] + fn.nnz_in(a), start[b] : start[b] + fn.nnz_in(b)]
+            elif a in diff and b >= n + m:
+                blk = ca.jacobian(ca.vec(outs[b - n - m]), ca.vec(ins[a])).T
+            else:
+                blk = ca.SX(*sp.shape)
+            if not blk.sparsity().is_subset(sp):  # would be cut by project: never silently
+                raise RuntimeError(f"{ref.name()}: block {ref.name_out(len(blocks))} has a wider sparsity")
+            blocks.append(ca.project(blk, sp))
+    names_in = [ref.name_in(i) for i in range(ref.n_in())]
+    names_out = [ref.name_out(i) for i in range(ref.n_out())]
+    return ca.Function(ref.name(), ins, blocks, names_in, names_out, {"cse": True})
 
 
 #: casadi then forms forward derivatives of the loaded Functions (and of their adjoints) as the
@@ -78,7 +116,7 @@ def _compiled_base(v: Variant) -> dict[str, ca.Function] | None:
     try:
         jobs = {}
         for role, fn in fns.items():
-            key = (fn.name(), str(fn), "adj1 jac jac_adj1")
+            key = (fn.name(), str(fn), "adj1 jac jac_adj1 (symmetric Hessian)")
             jobs[role] = compile_library(fn.name(), _with_derivatives(fn), key, FLAGS)
         building = [lib.name for lib, proc in jobs.values() if proc is not None]
         if building:
