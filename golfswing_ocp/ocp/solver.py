@@ -18,6 +18,7 @@ with 2 ms steps it misses H1's paper head speed by 9 %. The price is a fixed mod
 from __future__ import annotations
 
 import time
+import warnings
 from collections import OrderedDict
 from dataclasses import dataclass, replace
 from typing import Any
@@ -27,7 +28,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..model import NX, parameter_vector, set_parameters
-from ..simulate import NoImpactError, SwingResult, initial_state, simulate
+from ..simulate import ModelRangeWarning, NoImpactError, SwingResult, initial_state, simulate
 from .blocks import Pieces, variant_of
 from .compiled import pieces_for
 from .problem import Objective, OcpError, OcpProblem, OcpVerificationError, SolverOptions, grid_too_big
@@ -123,7 +124,11 @@ def _guess_swing(problem: OcpProblem, p: np.ndarray) -> SwingResult:
     s = problem.subject
     peak = min(s.torque.peak, problem.torque.max_torque)
     try:
-        return simulate(s, torque=s.torque.scaled(peak), p=p, dt=problem.verify_dt)
+        # the guess only starts IPOPT: a trapezoid that bends a soft co-design shaft beyond the
+        # linear beam's range says nothing of the optimum, whose re-simulation warns for itself
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ModelRangeWarning)
+            return simulate(s, torque=s.torque.scaled(peak), p=p, dt=problem.verify_dt)
     except NoImpactError as exc:
         raise OcpError(f"{problem.name}: the initial-guess trapezoid swing fails: {exc}") from exc
 
