@@ -3,10 +3,12 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
-from golfswing_ocp.cli import main
+from golfswing_ocp import paper
+from golfswing_ocp.cli import main, reproduce
 
 
 def run(*args):
@@ -76,6 +78,10 @@ def test_reproduce_writes_figures_and_tables(tmp_path):
         assert (tmp_path / f"fig{number}_{golfer}_impedance_errors.png").stat().st_size > 10_000
     table = json.loads((tmp_path / "impedance_table.json").read_text())
     assert table  # the emulation error table, written beside the figures
+    # what the guard against replacing a user's files checks before the work is what was written
+    planned = reproduce.planned_files(paper.SUBJECTS, paper.GOLFERS, paper.ERROR_FIGURES)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([*planned, reproduce.MARKER])
+    assert sorted(Path(f).name for f in table["files"]) == sorted(planned)
 
 
 def test_bench_json_keys(capsys):

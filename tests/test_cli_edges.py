@@ -147,6 +147,19 @@ def test_out_that_is_a_file_is_refused_before_work(tmp_path, workdir, watch, com
     check()
 
 
+def test_reproduce_does_not_replace_a_users_file_of_its_names(workdir, watch):
+    """A folder that reproduce did not write (no marker) keeps the user's summary.txt: exit 2 before
+    any work; reproduce's own folders (the marker) are rewritten, which test_cli runs."""
+    theirs = workdir / "paper"
+    theirs.mkdir()
+    (theirs / "summary.txt").write_text("the user's notes\n")
+    check = watch()
+    proc = run_cli("reproduce", "--out", theirs, cwd=workdir)
+    assert_clean_failure(proc, match="summary.txt")
+    assert "--force" in proc.stderr and proc.stdout == ""
+    check()
+
+
 def test_sweep_does_not_write_into_a_folder_of_other_files(tmp_path, workdir, watch):
     theirs = workdir / "figures"
     theirs.mkdir()

@@ -6,7 +6,11 @@ import argparse
 import json
 from pathlib import Path
 
+from ..errors import InputError
 from ._common import output_dir
+
+#: written into --out: the files there of reproduce's names are its own and may be replaced
+MARKER = ".golfswing_reproduce"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -21,7 +25,32 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--out", type=Path, default=Path("out"), help="output directory, created if missing (default ./out)"
     )
+    p.add_argument("--force", action="store_true",
+                   help="replace files of reproduce's names in a folder it did not write")  # fmt: skip
     p.set_defaults(func=run)
+
+
+def planned_files(subjects: tuple[str, ...], golfers: tuple[str, ...], figures: dict[str, int]) -> list[str]:
+    """Every file name ``reproduce`` writes, known before any work (``run`` writes no other)."""
+    names = ["fig10_torques.png", "fig11_swing_motions.png", *(f"swing_{n}.png" for n in subjects)]
+    names += ["summary.txt", "summary.json", "shaft_stiffening.png", "shaft_stiffening.txt",
+              "shaft_stiffening.json"]  # fmt: skip
+    for g in golfers:
+        names += [f"fig{figures[g]}_{g}_impedance_errors.png", f"impedance_sampling_{g}.png",
+                  f"impedance_motion_{g}.png"]  # fmt: skip
+    return [*names, "impedance_table.txt", "impedance_table.json"]
+
+
+def check_out(out: Path, names: list[str], force: bool) -> None:
+    """Refuse, before the work, to replace files of ``names`` in a folder reproduce did not write
+    (it holds no :data:`MARKER`) unless ``force``."""
+    if force or (out / MARKER).is_file():
+        return
+    clash = [n for n in names if (out / n).exists()]
+    if clash:
+        shown = ", ".join(clash[:4]) + (", ..." if len(clash) > 4 else "")
+        raise InputError(f"--out {out}: would replace {shown}, which golfswing reproduce did not write "
+                         f"there (no {MARKER}); give --force or another --out")  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
@@ -44,6 +73,10 @@ def run(args: argparse.Namespace) -> int:
     from ..plots import impedance, shaft, swing
 
     out = output_dir(args.out)
+    planned = planned_files(SUBJECTS, GOLFERS, ERROR_FIGURES)
+    check_out(out, planned, args.force)
+    (out / MARKER).write_text("# golfswing reproduce wrote the paper's figures and tables here; "
+                              "running it again replaces them.\n")  # fmt: skip
     written: list[Path] = []
 
     def save(fig, name: str) -> None:
