@@ -104,11 +104,11 @@ def _compiled_base(v: Variant) -> dict[str, ca.Function] | None:
     """The four compiled Functions of variant ``v`` (built on first use, then loaded from the
     cache), or None."""
     if os.environ.get(COMPILE_ENV, "1") == "0":
-        _say(f"{COMPILE_ENV}=0: solving with the uncompiled CasADi functions (about 4x slower)")
+        _say(f"{COMPILE_ENV}=0: solving with the uncompiled CasADi functions (about 3x slower)")
         return None
     if find_compiler() is None:
         _say("no C compiler found (set $CC or install gcc): solving with the uncompiled CasADi "
-             "functions (about 4x slower)")  # fmt: skip
+             "functions (about 3x slower)")  # fmt: skip
         return None
     fns = {"step_locked": interval_fn("locked", 1, v), "step_free": interval_fn("free", 1, v),
            "locked": locked_dynamics(v), "head": head_fn(False)}  # fmt: skip
