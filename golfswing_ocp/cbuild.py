@@ -5,13 +5,16 @@ with that hash is reused, so a Function is compiled once per machine. :func:`com
 puts several Functions (e.g. one and its derivatives) in one library under a cheap key given
 by the caller (no C is generated to look a library up): the functions' structure, the casadi
 version, :func:`source_hash` of this package and the compiler command. The cache lives in
-``$GOLFSWING_CACHE`` or ``~/.cache/golfswing_ocp``.
+``$GOLFSWING_CACHE`` or ``~/.cache/golfswing_ocp``. A command with ``-march=native`` also keys
+on the CPU's instruction sets (:func:`cpu_isa`): sessions on different machines may share one
+cache directory, and a library built for AVX-512 dies of an illegal instruction on an AVX2 CPU.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -27,6 +30,7 @@ __all__ = [
     "compile_function",
     "compile_library",
     "compile_source",
+    "cpu_isa",
     "finish_library",
     "find_compiler",
     "library_path",
@@ -46,6 +50,35 @@ def find_compiler() -> str | None:
         if cand and shutil.which(cand):
             return cand
     return None
+
+
+@lru_cache(maxsize=1)
+def cpu_isa() -> str:
+    """What ``-march=native`` compiles for on this CPU, as a short hash: its instruction-set flags.
+
+    From ``/proc/cpuinfo`` where there is one (the flags the compiler's native detection reads);
+    else the compiler's own answer (``-march=native -Q --help=target``), else the machine name.
+    """
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            found = [line.split(":", 1)[1] for line in fh if line.startswith(("flags", "Features"))]
+        if found:
+            text = " ".join(sorted(set(found[0].split())))
+            return hashlib.sha256(text.encode()).hexdigest()[:16]
+    except OSError:
+        pass
+    cc = find_compiler()
+    if cc is not None:
+        res = subprocess.run([cc, "-march=native", "-Q", "--help=target"], capture_output=True, text=True)
+        if res.returncode == 0:
+            return hashlib.sha256(res.stdout.encode()).hexdigest()[:16]
+    return platform.machine() or "unknown"
+
+
+def _isa_key(flags: Sequence[str]) -> tuple[str, ...]:
+    """The CPU's ISA where ``flags`` compile for this CPU's own instruction sets, else nothing."""
+    native = any(f.startswith(("-march=native", "-mcpu=native")) for f in flags)
+    return (f"isa={cpu_isa()}",) if native else ()
 
 
 def cache_dir() -> Path:
@@ -80,7 +113,8 @@ def compile_source(
     if cc is None:
         raise CompilerMissing("no C compiler found (set $CC or install gcc)")
     cmd = (cc, *CFLAGS, *extra_flags)
-    digest = hashlib.sha256(source.encode() + " ".join((*cmd, *libs)).encode()).hexdigest()[:16]
+    key = " ".join((*cmd, *libs, *_isa_key(cmd)))
+    digest = hashlib.sha256(source.encode() + key.encode()).hexdigest()[:16]
     lib = cache_dir() / f"{name}_{digest}.so"
     if not lib.exists():
         with tempfile.TemporaryDirectory(dir=cache_dir()) as tmp:
@@ -109,7 +143,7 @@ def source_hash() -> str:
 def library_path(name: str, key: Sequence[str], flags: Sequence[str]) -> Path:
     """Where :func:`compile_library` keeps ``name`` for this key, casadi version, source and flags."""
     cc = find_compiler() or "none"
-    parts = (*key, ca.__version__, source_hash(), cc, *flags)
+    parts = (*key, ca.__version__, source_hash(), cc, *flags, *_isa_key(flags))
     digest = hashlib.sha256("\0".join(parts).encode()).hexdigest()[:16]
     return cache_dir() / f"{name}_{digest}.so"
 

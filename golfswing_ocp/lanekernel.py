@@ -1,4 +1,4 @@
-"""The compiled batch: the chunk's event step in C with the lanes as the inner loop.
+"""The compiled engine: the chunk's event step in C with the lanes as the inner loop.
 
 CasADi's ``map`` runs one lane's whole chunk after the other: each lane is scalar code. Here
 the C that CasADi generates for the event step (``golfswing_ocp.simulate._event_step``,
@@ -9,10 +9,16 @@ lanes per instruction (AVX2: 4, AVX-512: 8 doubles), sin, cos and atan2 included
 glibc's vector math library (libmvec), and POSIX threads take blocks of lanes. Nothing of the
 model is written here: the body is CasADi's code of the graph, only its addressing changes.
 
+A block stops at the step where each of its lanes has had its event (the accumulator entries
+``stop``: the impact, a stiffened shaft's validity), so one call can cover the whole horizon
+without stepping past the impact; it can also keep the states of every step (``trace``). A
+block of one lane is the *scalar* kernel, which single swings and small batches take: plain
+libm calls (sin and cos fused into sincos) and no vector math library.
+
 The vector sin/cos/atan2 of libmvec are accurate to a few ulp rather than correctly rounded, so
 a lane here agrees with the same swing through :func:`~golfswing_ocp.simulate.simulate` to
 ~1e-13 relative, not bit for bit (``tests/test_sweep.py``); no ``-ffast-math``: the arithmetic
-is otherwise the graph's, in its order.
+is otherwise the graph's, in its order (gcc may contract a product and a sum into an FMA).
 """
 
 from __future__ import annotations
@@ -28,24 +34,33 @@ from .cbuild import compile_source, find_compiler
 
 __all__ = ["LaneKernel", "lane_kernel", "available"]
 
-#: lanes per block: a block's accumulators (nz x BLOCK doubles, twice) stay in the L1/L2 cache
+#: lanes per block of the vector kernel: a block's accumulators (nz x BLOCK doubles, twice) stay
+#: in the L1/L2 cache
 BLOCK = 64
+#: the flags of both kernels: no errno or traps to keep (the graph's arithmetic is unchanged)
+_COMMON = (
+    "-pthread", "-fno-math-errno", "-fno-trapping-math",
+    "-fno-tree-loop-distribute-patterns",  # else copies become memcpy calls in the step loop
+)  # fmt: skip
 FLAGS = (
-    "-fopenmp-simd", "-pthread", "-fno-math-errno", "-fno-trapping-math",
+    *_COMMON, "-fopenmp-simd",
     "-fno-builtin-sin", "-fno-builtin-cos",  # else sin and cos fuse into sincos: no vector variant
-    "-fno-tree-loop-distribute-patterns",  # else copies become memcpy calls inside the lane loop
     "-mprefer-vector-width=512",  # AVX-512 where the machine has it: 8 lanes per instruction
 )  # fmt: skip
+#: the scalar kernel (a block of one lane) calls libm's sin and cos, which gcc fuses into sincos
+SCALAR_FLAGS = _COMMON
 
 _PRELUDE = r"""
 #include <math.h>
 #include <string.h>
 #include <pthread.h>
+#if BLOCK > 1
 /* the vector variants of libmvec (glibc's math.h declares them only under -ffast-math); with
    the builtins off gcc does not fuse sin and cos into sincos, which has no vector variant */
 extern double sin(double) __attribute__((const, simd("notinbranch")));
 extern double cos(double) __attribute__((const, simd("notinbranch")));
 extern double atan2(double, double) __attribute__((const, simd("notinbranch")));
+#endif
 #define casadi_real double
 #define casadi_sq(x) ((x)*(x))
 #define casadi_fmax(x, y) ((x) > (y) ? (x) : (y))
@@ -79,7 +94,7 @@ def _body(fn: ca.Function) -> str:
     return body
 
 
-def _source(fn: ca.Function, name: str) -> str:
+def _source(fn: ca.Function, name: str, block: int, stop: tuple[int, ...], n_trace: int) -> str:
     n_in = fn.n_in()
     params = ", ".join(f"const double* restrict in{i}" for i in range(n_in))
     body = _body(fn)
@@ -94,17 +109,22 @@ def _source(fn: ca.Function, name: str) -> str:
         f"    for (long l = 0; l < m; l++) b{i}[i * BLOCK + l] = A{i}[i * L + b + l];"
         for i in range(2, n_in)
     )
+    running = " && ".join(f"zc[{i} * BLOCK + l] < 0" for i in stop) or "1"
     call = ", ".join(["zc + l", "u + l", *(f"b{i} + l" for i in range(2, n_in))])
     return (
-        _PRELUDE
-        + f"#define BLOCK {BLOCK}\n{sizes}"
+        f"#define BLOCK {block}\n"
+        + _PRELUDE
+        + f"{sizes}#define NT {n_trace}\n"
         + f"static inline void step({params}, double* restrict out0) {{\n{body}}}\n"
         + f"""
 /* n steps of the lanes b .. b + BLOCK - 1 of L: Z (N0 x L, lanes inner) in and out; the inputs of
    step s of lane l are row s of the torque table S[g[l]] (groups x n x N1), its shoulder torques
    (even rows) scaled by sc[l]; the other inputs (rows x L). One step of all the block's lanes at
-   once, in the vectorised loop. */
-static void run_block(long L, long n, long b, double* Z, const double* S, const long* g,
+   once, in the vectorised loop. T (n x NT x L), unless null, receives the first NT entries of each
+   lane's accumulator after each step. The block stops once every lane has an event (one of the
+   entries `stop` of its accumulator is >= 0): the steps after it would change nothing a caller
+   reads, and T's rows after the stop are left as they were. */
+static void run_block(long L, long n, long b, double* Z, double* T, const double* S, const long* g,
                       const double* sc, {rest}) {{
   long m = L - b < BLOCK ? L - b : BLOCK;
   double zc[N0 * BLOCK], zn[N0 * BLOCK], u[N1 * BLOCK];
@@ -121,26 +141,32 @@ static void run_block(long L, long n, long b, double* Z, const double* S, const 
     for (long l = 0; l < BLOCK; l++)
       step({call}, zn + l);
     for (long i = 0; i < N0 * BLOCK; i++) zc[i] = zn[i];
+    if (T)
+      for (long i = 0; i < NT; i++)
+        for (long l = 0; l < m; l++) T[(s * NT + i) * L + b + l] = zc[i * BLOCK + l];
+    int running = 0;
+    for (long l = 0; l < m; l++) running |= {running};
+    if (!running) break;
   }}
   for (long i = 0; i < N0; i++)
     for (long l = 0; l < m; l++) Z[i * L + b + l] = zc[i * BLOCK + l];
 }}
 
-typedef struct {{ long L, n, blocks; long* next; double* Z; const double* S; const long* g;
+typedef struct {{ long L, n, blocks; long* next; double* Z; double* T; const double* S; const long* g;
                  const double* sc; {"; ".join(f"const double* A{i}" for i in range(2, n_in))}; }} job_t;
 
 static void* work(void* arg) {{
   job_t* j = (job_t*) arg;
   /* one block at a time: a thread slowed by the machine's other work takes fewer */
   for (long k; (k = __atomic_fetch_add(j->next, 1, __ATOMIC_RELAXED)) < j->blocks;)
-    run_block(j->L, j->n, k * BLOCK, j->Z, j->S, j->g, j->sc,
+    run_block(j->L, j->n, k * BLOCK, j->Z, j->T, j->S, j->g, j->sc,
               {", ".join(f"j->A{i}" for i in range(2, n_in))});
   return 0;
 }}
 
 /* Blocks of lanes are split between `threads` POSIX threads (no runtime that spins between calls). */
-int {name}(long L, long n, double* Z, const double* S, const long* g, const double* sc, {rest},
-           int threads) {{
+int {name}(long L, long n, double* Z, double* T, const double* S, const long* g, const double* sc,
+           {rest}, int threads) {{
   long blocks = (L + BLOCK - 1) / BLOCK;
   if (threads > blocks) threads = (int) blocks;
   if (threads < 1) threads = 1;
@@ -149,7 +175,7 @@ int {name}(long L, long n, double* Z, const double* S, const long* g, const doub
   long next = 0;
   if (threads > 64) threads = 64;
   for (int t = 0; t < threads; t++) {{
-    job_t j = {{L, n, blocks, &next, Z, S, g, sc,
+    job_t j = {{L, n, blocks, &next, Z, T, S, g, sc,
                {", ".join(f"A{i}" for i in range(2, n_in))}}};
     jobs[t] = j;
   }}
@@ -164,39 +190,54 @@ int {name}(long L, long n, double* Z, const double* S, const long* g, const doub
 
 
 class LaneKernel:
-    """The compiled kernel of one event-step Function: :meth:`run` steps all lanes in place."""
+    """The compiled kernel of one event-step Function: :meth:`run` steps all lanes in place.
 
-    def __init__(self, fn: ca.Function):
+    ``block`` lanes share one vectorised loop (``block=1``: the scalar kernel, for a few lanes);
+    a block stops once each of its lanes has an event in one of the accumulator entries ``stop``.
+    """
+
+    def __init__(self, fn: ca.Function, block: int = BLOCK, stop: tuple[int, ...] = (), n_trace: int = 0):
         self.fn = fn
-        self.name = f"{fn.name()}_lanes"
-        lib = ctypes.CDLL(str(compile_source(self.name, _source(fn, self.name), FLAGS, ("-lmvec",))))
+        self.name = f"{fn.name()}_lanes{block}"
+        vector = block > 1
+        source = _source(fn, self.name, block, stop, n_trace)
+        flags, libs = (FLAGS, ("-lmvec",)) if vector else (SCALAR_FLAGS, ())
+        path = compile_source(self.name, source, flags, libs)
+        lib = ctypes.CDLL(str(path))
         self._run = getattr(lib, self.name)
         self._lib = lib
-        self.nz, self.nu = fn.nnz_in(0), fn.nnz_in(1)
+        self.nz, self.nu, self.block, self.n_trace = fn.nnz_in(0), fn.nnz_in(1), block, n_trace
 
     def run(
         self, Z: np.ndarray, S: np.ndarray, group: np.ndarray, scale: np.ndarray, rest: list[np.ndarray],
-        threads: int,
+        threads: int, trace: np.ndarray | None = None,
     ) -> None:  # fmt: skip
         """``S.shape[1]`` steps of all lanes, in place on ``Z`` (nz, L), C-contiguous.
 
         ``S`` (groups, n, nu): the inputs of each torque group per step; lane ``l`` takes
         ``S[group[l]]`` with its shoulder torques scaled by ``scale[l]``; ``rest`` (rows, L).
+        ``trace`` (n, n_trace, L), C-contiguous, receives the leading accumulator entries after
+        each step, up to the step where the lane's block stopped.
         """
         L, n = Z.shape[1], S.shape[1]
         ptr = ctypes.c_void_p
+        if trace is not None and (trace.shape != (n, self.n_trace, L) or not trace.flags.c_contiguous):
+            raise ValueError(f"trace must be a C-contiguous ({n}, {self.n_trace}, {L}) array")
         S = np.ascontiguousarray(S, dtype=float)
         group = np.ascontiguousarray(group, dtype=np.int64)
         scale = np.ascontiguousarray(scale, dtype=float)
         arrays = [np.ascontiguousarray(a, dtype=float) for a in rest]
         self._run(
-            ctypes.c_long(L), ctypes.c_long(n), Z.ctypes.data_as(ptr), S.ctypes.data_as(ptr),
+            ctypes.c_long(L), ctypes.c_long(n), Z.ctypes.data_as(ptr),
+            None if trace is None else trace.ctypes.data_as(ptr), S.ctypes.data_as(ptr),
             group.ctypes.data_as(ptr), scale.ctypes.data_as(ptr),
             *(a.ctypes.data_as(ptr) for a in arrays), ctypes.c_int(threads),
         )  # fmt: skip
 
 
 @lru_cache(maxsize=16)
-def lane_kernel(fn: ca.Function) -> LaneKernel:
+def lane_kernel(
+    fn: ca.Function, block: int = BLOCK, stop: tuple[int, ...] = (), n_trace: int = 0
+) -> LaneKernel:
     """The compiled lane kernel of an event-step Function (cached build, see :mod:`.cbuild`)."""
-    return LaneKernel(fn)
+    return LaneKernel(fn, block, stop, n_trace)

@@ -265,7 +265,6 @@ def stage_inputs(
     return u
 
 
-
 # --------------------------------------------------------------------------------------------
 # The chunk Function: RK4 steps with the events tracked inside the graph
 # --------------------------------------------------------------------------------------------
@@ -458,18 +457,29 @@ def _start_function(model: Model) -> ca.Function:
     return ca.Function("swing_start", [x, p], [ca.vertcat(polar, y_tip, tau_stop, margin)])
 
 
+#: steps per call of the lane kernel: a block stops at its lanes' events, so a long call wastes
+#: no steps; what it costs is the torque table of steps that may not be taken (~5 ns a step)
+KERNEL_SPAN = 2000
+#: below this many lanes the scalar kernel (a block of one lane, libm's sincos) runs them: a
+#: vector block of 64 lanes costs as much as ~20 scalar lanes
+SCALAR_LANES = 16
+
+
 @lru_cache(maxsize=16)
-def _kernel(model: Model, lean: LeanStep):
-    """The compiled lane kernel of the event step; None without a C compiler, or where it does
-    not build (no vector math library): the batch then maps the compiled chunk Function."""
-    from .lanekernel import available, lane_kernel
+def _kernel(model: Model, lean: LeanStep, lanes: int):
+    """The compiled lane kernel of the event step for a batch of ``lanes``; None without a C
+    compiler, or where it does not build (no vector math library): the batch then maps the
+    compiled chunk Function."""
+    from .lanekernel import BLOCK, available, lane_kernel
 
     if not available():
         return None
+    L = Layout(model.nx, model.stiffening)
+    stop = (L["k_hit"], L["k_bad"]) if model.stiffening else (L["k_hit"],)
     try:
-        return lane_kernel(_event_step(model, lean))
+        return lane_kernel(_event_step(model, lean), 1 if lanes < SCALAR_LANES else BLOCK, stop, model.nx)
     except (RuntimeError, OSError) as exc:
-        warnings.warn(f"the vectorised lane kernel does not build here ({exc}); batches run "
+        warnings.warn(f"the compiled lane kernel does not build here ({exc}); swings run "
                       "through CasADi's map instead (slower, same numbers)", stacklevel=3)  # fmt: skip
         return None
 
@@ -669,7 +679,6 @@ def release_times(
     return out
 
 
-
 # --------------------------------------------------------------------------------------------
 # The batch engine: lanes of swings through the chunk Function; simulate() is a batch of one
 # --------------------------------------------------------------------------------------------
@@ -792,16 +801,20 @@ def _advance(
     running = np.ones(lanes, dtype=bool)
     runners: dict[tuple[int, int], BufferedFunction] = {}
     done = 0
-    kernel = _kernel(model, lean) if backend == "compiled" and not trace and lanes > 1 else None
+    kernel = _kernel(model, lean, lanes) if backend == "compiled" else None
     while done < n_max and running.any():
-        n = min(CHUNK, n_max - done)
+        n = min(CHUNK if kernel is None else KERNEL_SPAN, n_max - done)
         idx = np.flatnonzero(running)  # lanes that hit drop out: no work after impact
-        if kernel is not None:  # the compiled batch: lanes as the inner, vectorised loop
+        if kernel is not None:  # compiled: lanes as the inner, vectorised loop, stopping at events
             table, lane_group, scale = inputs.table(t0 + done * dt, dt, n, idx)
             end = np.ascontiguousarray(Z[idx].T)
             rest = [P[:, idx], PD[:, idx], np.full((1, idx.size), dt), np.full((1, idx.size), ball)]
-            kernel.run(end, table, lane_group, scale, rest, threads)
+            states = np.empty((n, model.nx, idx.size)) if traces is not None else None
+            kernel.run(end, table, lane_group, scale, rest, threads, states)
             end = end.T
+            if traces is not None:
+                for m, i in enumerate(idx):
+                    traces[i].append(states[:, :, m])
             peak_u = np.abs(table).max(axis=(1, 2))[lane_group] * np.maximum(np.abs(scale), 1.0)
         else:
             # each map width is built once per process (~40 ms compiled): widths in LANE_STEPs

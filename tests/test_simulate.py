@@ -123,3 +123,20 @@ def test_a_swing_does_not_inherit_the_inputs_of_the_one_before(robot_swing):
     assert abs(wrist.impact_time - robot_swing.impact_time) > 1e-4  # the wrist torque matters
     simulate(load_subject("H3"))
     assert simulate(s).summary() == robot_swing.summary()
+
+
+@pytest.mark.skipif(find_compiler() is None, reason="no C compiler on this machine")
+def test_a_library_for_the_native_cpu_is_cached_per_instruction_set(tmp_path, monkeypatch):
+    """Sessions on different CPUs may share a cache directory: a -march=native build made on an
+    AVX-512 machine must not be loaded on an AVX2 one, so the key holds the CPU's ISA."""
+    from golfswing_ocp import cbuild
+
+    monkeypatch.setenv("GOLFSWING_CACHE", str(tmp_path))
+    source = "int one(void) { return 1; }\n"
+    here = cbuild.compile_source("one", source)
+    portable = cbuild.library_path("one", ("k",), ("-O1",))
+    native = cbuild.library_path("one", ("k",), ("-O3", "-march=native"))
+    monkeypatch.setattr(cbuild, "cpu_isa", lambda: "another-cpu")
+    assert cbuild.compile_source("one", source) != here  # CFLAGS hold -march=native
+    assert cbuild.library_path("one", ("k",), ("-O3", "-march=native")) != native
+    assert cbuild.library_path("one", ("k",), ("-O1",)) == portable
