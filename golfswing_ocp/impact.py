@@ -16,6 +16,7 @@ impact's.) The restitution ``e`` and the ball's mass are the club file's ``[impa
 from __future__ import annotations
 
 from dataclasses import replace
+from functools import lru_cache
 
 import numpy as np
 
@@ -39,7 +40,16 @@ def ball_speed(head_speed: float, club: Club) -> float:
 def tip_slope(club: Club, x: np.ndarray) -> float:
     """The shaft's slope at the head, ``y'(L) = sum_i phi_i'(L) q_i`` (rad), at the state ``x``:
     the head's rotation from the shaft's bend (on loft or face, depending on the swing plane)."""
+    slopes = _tip_slopes(club)
+    return float(slopes @ np.asarray(x)[2 : 2 + slopes.size])
+
+
+@lru_cache(maxsize=256)
+def _tip_slopes(club: Club) -> np.ndarray:
+    """``phi_i'(L)`` of the club's modes (read-only): ~45 us to find through the mode cache, as
+    much as a tenth of a compiled swing, so kept per club."""
     # The normalised shapes do not depend on EI (a uniform scale of the stiffness, the profile's
     # included, only scales the frequencies), so one mode solve serves every EI of a sweep.
-    modes = club_modes(replace(club, EI=1.0))
-    return float(modes.tip_slope @ np.asarray(x)[2 : 2 + modes.n])
+    slopes = club_modes(replace(club, EI=1.0)).tip_slope
+    slopes.flags.writeable = False
+    return slopes

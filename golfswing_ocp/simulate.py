@@ -28,7 +28,6 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-from scipy.optimize import brentq
 
 from .errors import InputError
 from .impact import ball_speed, tip_slope
@@ -63,7 +62,6 @@ __all__ = [
     "NoImpactError",
     "NonFiniteStateError",
     "SwingResult",
-    "brentq_lanes",
     "check_step",
     "chunk_function",
     "crossing_step",
@@ -72,6 +70,7 @@ __all__ = [
     "integrate",
     "linear_rates",
     "locate_impact",
+    "newton_lanes",
     "no_impact_error",
     "non_finite_error",
     "on_backend",
@@ -231,11 +230,12 @@ _STAGE_FRACTIONS = np.array([0.0, 0.5, 1.0])
 
 
 @lru_cache(maxsize=16)
-def _step_grid(dt: float, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """``dt k`` for k < n and the stage offsets 0 dt, 0.5 dt, 1 dt (0, half and dt itself)."""
-    steps, offsets = dt * np.arange(n), np.multiply.outer(dt, _STAGE_FRACTIONS)
-    steps.flags.writeable = offsets.flags.writeable = False  # shared by every chunk of this size
-    return steps, offsets
+def _step_grid(dt: float, n: int) -> np.ndarray:
+    """The 3n stage times of n steps of dt from 0: dt k + (0, dt/2, dt) for k < n."""
+    grid = (dt * np.arange(n))[:, None] + np.multiply.outer(dt, _STAGE_FRACTIONS)[None, :]
+    grid = grid.ravel()
+    grid.flags.writeable = False  # shared by every chunk of this size
+    return grid
 
 
 def stage_times(t0: float | np.ndarray, dt: float, n: int, h: float | np.ndarray | None = None) -> np.ndarray:
@@ -244,10 +244,10 @@ def stage_times(t0: float | np.ndarray, dt: float, n: int, h: float | np.ndarray
     Scalars give the 3n times of one swing; arrays ``t0`` and ``h`` of one entry per lane (with
     ``n = 1``) give one row of 3 times per lane, computed by the same operations.
     """
-    if h is None:
-        steps, offsets = _step_grid(dt, n)
-    else:
-        steps, offsets = dt * np.arange(n), np.multiply.outer(np.asarray(h), _STAGE_FRACTIONS)
+    if h is None and np.ndim(t0) == 0:  # a chunk of one swing: one sum on the cached grid
+        return t0 + _step_grid(dt, n)
+    steps = dt * np.arange(n)
+    offsets = np.multiply.outer(dt if h is None else np.asarray(h), _STAGE_FRACTIONS)
     starts = np.asarray(t0)[..., None] + steps
     ts = starts[..., :, None] + offsets[..., None, :]
     return ts.reshape(*np.shape(t0), 3 * n)
@@ -273,16 +273,19 @@ class Layout:
 
     ``x`` the state at step ``k``; ``polar``, ``wraps`` the head's polar angle (wrapped) and the
     multiple of 2 pi that unwraps it; ``k_hit`` the step that crosses the ball angle (-1 before),
-    with ``phi_k`` and ``x_k`` the unwrapped angle and state at its start; ``last`` and
-    ``x_last`` the last state in contact with the stopper before it (-1: none); ``peak_y``,
+    with ``phi_k`` and ``x_k`` the unwrapped angle and state at its start and ``phi_1`` the angle
+    at its end; ``last`` and ``x_last`` the last state in contact with the stopper before it
+    (-1: none), ``m_last`` its stopper margin and ``m_next`` the margin of the state after it
+    (the in-step root finds start from these ends' values); ``peak_y``,
     ``peak_tau`` the largest |tip deflection| and |stopper torque| before it; ``reached`` the
     furthest unwrapped angle; with stiffening ``k_bad``, ``margin_bad``, ``y_bad``: the first
     state whose mass-matrix margin is below :data:`~golfswing_ocp.model.MASS_MARGIN_MIN`.
     """
 
     def __init__(self, nx: int, stiffening: bool):
-        sizes = {"x": nx, "polar": 1, "wraps": 1, "k": 1, "k_hit": 1, "phi_k": 1, "x_k": nx,
-                 "last": 1, "x_last": nx, "peak_y": 1, "peak_tau": 1, "reached": 1}  # fmt: skip
+        sizes = {"x": nx, "polar": 1, "wraps": 1, "k": 1, "k_hit": 1, "phi_k": 1, "phi_1": 1,
+                 "x_k": nx, "last": 1, "x_last": nx, "m_last": 1, "m_next": 1, "peak_y": 1,
+                 "peak_tau": 1, "reached": 1}  # fmt: skip
         if stiffening:
             sizes |= {"k_bad": 1, "margin_bad": 1, "y_bad": 1}
         self.slices, k = {}, 0
@@ -315,12 +318,15 @@ def _event_step(model: Model, lean: LeanStep) -> ca.Function:
     hit = ca.logic_and(running, phi1 >= ball)
     pre = ca.logic_and(running, ca.logic_not(hit))  # x1 is a state before the impact
     contact = ca.logic_and(pre, margin1 > 0)
+    left = ca.logic_and(ca.logic_and(pre, margin1 <= 0), z[L["last"]] == k)  # x is x_last
     new = {
         "x": ca.if_else(running, x1, x), "polar": polar1, "wraps": wraps1, "k": k + 1,
         "k_hit": ca.if_else(hit, k, z[L["k_hit"]]), "phi_k": ca.if_else(hit, phi, z[L["phi_k"]]),
-        "x_k": ca.if_else(hit, x, z[L["x_k"]]),
+        "phi_1": ca.if_else(hit, phi1, z[L["phi_1"]]), "x_k": ca.if_else(hit, x, z[L["x_k"]]),
         "last": ca.if_else(contact, k + 1, z[L["last"]]),
         "x_last": ca.if_else(contact, x1, z[L["x_last"]]),
+        "m_last": ca.if_else(contact, margin1, z[L["m_last"]]),
+        "m_next": ca.if_else(left, margin1, z[L["m_next"]]),
         "peak_y": ca.if_else(pre, ca.fmax(z[L["peak_y"]], ca.fabs(y1)), z[L["peak_y"]]),
         "peak_tau": ca.if_else(pre, ca.fmax(z[L["peak_tau"]], ca.fabs(tau1)), z[L["peak_tau"]]),
         "reached": ca.if_else(running, ca.fmax(z[L["reached"]], phi1), z[L["reached"]]),
@@ -433,17 +439,30 @@ def buffered(fn: ca.Function) -> BufferedFunction:
 
 
 @lru_cache(maxsize=16)
+def _event_rates(model: Model, lean: LeanStep) -> ca.Function:
+    """``(x, u, p, pd) -> (d polar / dt, d margin / dt)`` along the dynamics at the state ``x``."""
+    x, u = ca.SX.sym("x", model.nx), ca.SX.sym("u", NU)
+    p, pd = ca.SX.sym("p", model.step.size_in(2)), ca.SX.sym("pd", lean.n_pd)
+    _, _, polar, _ = model.head(x, p)
+    _, margin = model.stopper(x, p)
+    rates = ca.jtimes(ca.vertcat(polar, margin), x, lean.f(x, u, pd))
+    return ca.Function("swing_event_rates", [x, u, p, pd], [rates], {"cse": True})
+
+
+@lru_cache(maxsize=16)
 def probe_function(model: Model, backend: str = "vm", lean: LeanStep | None = None) -> ca.Function:
     """A partial lean RK4 step and the event functions at its end, in one call:
     ``(x, U, p, pd, h) -> (x_next, events)``, events = (polar angle, stopper margin, |head
-    velocity|, tip deflection, stopper torque)."""
+    velocity|, tip deflection, stopper torque, and the rates of the polar angle and the margin
+    along the dynamics, the Newton slopes of the in-step root finds)."""
     lean = lean_step(model) if lean is None else lean
     x, p, h = ca.MX.sym("x", model.nx), ca.MX.sym("p", model.step.size_in(2)), ca.MX.sym("h")
     pd, U = ca.MX.sym("pd", lean.n_pd), ca.MX.sym("U", NU, 3)
     x_next = lean.step(x, U, pd, h)
     _, v_head, polar, y_tip = model.head(x_next, p)
     tau_stop, margin = model.stopper(x_next, p)
-    events = ca.vertcat(polar, margin, ca.norm_2(v_head), y_tip, tau_stop)
+    rates = _event_rates(model, lean)(x_next, U[:, 2], p, pd)
+    events = ca.vertcat(polar, margin, ca.norm_2(v_head), y_tip, tau_stop, rates)
     name = f"swing_probe_{model.n_modes}{'s' if model.stiffening else ''}{_variant(lean)}"
     return on_backend(ca.Function(name, [x, U, p, pd, h], [x_next, events]), backend)
 
@@ -554,79 +573,87 @@ def _unwrap_near(angle: np.ndarray, reference: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 # Event location, lane by lane: one swing is a batch of one, a sweep's block a batch of many
 # --------------------------------------------------------------------------------------------
-def brentq_lanes(
-    f: Callable[[np.ndarray], np.ndarray],
-    a: np.ndarray,
-    b: np.ndarray,
+class _Floats:
+    """The array operations :func:`newton_lanes` uses, on Python floats: a single swing's root
+    find in ~1 us a step instead of numpy's ~20 us on arrays of one element."""
+
+    where = staticmethod(lambda c, a, b: a if c else b)
+    abs, minimum, maximum, all = staticmethod(abs), staticmethod(min), staticmethod(max), staticmethod(bool)
+    isfinite, logical_not = staticmethod(math.isfinite), staticmethod(lambda c: not c)
+
+    @staticmethod
+    def divide(a: float, b: float) -> float:
+        return a / b if b else math.copysign(math.inf, a) if a else math.nan
+
+
+def newton_lanes(
+    f: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    neg: np.ndarray,
+    pos: np.ndarray,
+    x0: np.ndarray,
     *,
     xtol: float,
     rtol: float,
     maxiter: int = 100,
 ) -> np.ndarray:
-    """Roots of ``f`` in the brackets ``[a_i, b_i]``, all lanes at once.
+    """Roots of ``f`` between ``neg_i`` (where f <= 0) and ``pos_i`` (f >= 0), all lanes at once.
 
-    The algorithm is scipy's ``brentq`` (Brent 1973 as written in scipy/optimize/Zeros/brentq.c)
-    operation for operation, so each lane returns the bit pattern scipy returns for it; a lane
-    that has converged is frozen while the others continue.
+    Newton's method from ``x0`` with the slope ``f`` gives, then secant steps (the slope given
+    may be approximate: the rate along the dynamics is not exactly the slope of a partial RK4
+    step), kept inside the bracket: a step that leaves it, has no finite slope, or shrinks less
+    than half the step before (rounding noise near the root) bisects instead, and every value
+    narrows the bracket. A lane is done where ``f`` is zero, where the bracket is narrower than
+    ``xtol + rtol |x|`` (scipy's ``brentq`` criterion, and contract), or where a step that is
+    no bisection is within half that; it then stays at its root while the others go on.
 
     Parameters
     ----------
-    f : maps an array of abscissae (one per lane) to an array of values. It is always called
-        on every lane, so it can be one mapped CasADi call.
-    a, b : the brackets; ``f(a)`` and ``f(b)`` must differ in sign on every lane.
-    xtol, rtol, maxiter : as for ``scipy.optimize.brentq``.
+    f : maps an array of abscissae (one per lane) to the values and slopes there. It is always
+        called on every lane (one mapped CasADi call); the last call is at the returned roots.
+    neg, pos : the bracket ends; ``x0`` the first guess, inside.
 
     Returns
     -------
     The roots, one per lane.
     """
-    if np.size(a) == 1:
-        # One lane (every single swing): scipy's C loop gives the same bits without the ~50 us
-        # of numpy bookkeeping per iteration that the lane-wise form costs.
-        def f1(v: float) -> float:
-            return float(np.asarray(f(np.array([v])), dtype=float)[0])
+    if np.size(x0) == 1:  # one lane (every single swing): the same steps on floats
 
-        a1, b1 = float(np.ravel(a)[0]), float(np.ravel(b)[0])
-        return np.array([brentq(f1, a1, b1, xtol=xtol, rtol=rtol, maxiter=maxiter)])
-    xpre, xcur = np.array(a, dtype=float), np.array(b, dtype=float)
-    fpre, fcur = np.array(f(xpre), dtype=float), np.array(f(xcur), dtype=float)
-    if np.isnan(fpre).any() or np.isnan(fcur).any():
-        raise ValueError("brentq_lanes: the function is NaN at a bracket end")
-    root = np.where(fpre == 0, xpre, np.where(fcur == 0, xcur, np.nan))
-    done = (fpre == 0) | (fcur == 0)
-    if np.any(~done & (np.signbit(fpre) == np.signbit(fcur))):
-        raise ValueError("brentq_lanes: f(a) and f(b) must have different signs")
-    xblk, fblk, spre, scur = (np.zeros_like(xpre) for _ in range(4))
+        def f1(v: float) -> tuple[float, float]:
+            fx, slope = f(np.array([v]))
+            return float(np.ravel(fx)[0]), float(np.ravel(slope)[0])
+
+        args = (float(np.ravel(neg)[0]), float(np.ravel(pos)[0]), float(np.ravel(x0)[0]), False)
+        return np.array([_newton(f1, *args, xtol=xtol, rtol=rtol, maxiter=maxiter, xp=_Floats)])
+    neg, pos, x = (np.array(v, dtype=float) for v in (neg, pos, x0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return _newton(f, neg, pos, x, np.zeros(x.shape, dtype=bool), xtol=xtol, rtol=rtol,
+                       maxiter=maxiter, xp=np)  # fmt: skip
+
+
+def _newton(f, neg, pos, x, done, *, xtol: float, rtol: float, maxiter: int, xp):
+    """:func:`newton_lanes` on arrays (``xp`` numpy) or on the floats of one lane (``_Floats``)."""
+    x_pre = f_pre = step_pre = None
+    where, absolute = xp.where, xp.abs
     for _ in range(maxiter):
-        if done.all():
-            return root
-        act = ~done
-        flip = act & (fpre != 0) & (fcur != 0) & (np.signbit(fpre) != np.signbit(fcur))
-        xblk, fblk = np.where(flip, xpre, xblk), np.where(flip, fpre, fblk)
-        spre, scur = np.where(flip, xcur - xpre, spre), np.where(flip, xcur - xpre, scur)
-        swap = act & (np.abs(fblk) < np.abs(fcur))
-        xpre, xcur, xblk = (np.where(swap, u, v) for u, v in ((xcur, xpre), (xblk, xcur), (xcur, xblk)))
-        fpre, fcur, fblk = (np.where(swap, u, v) for u, v in ((fcur, fpre), (fblk, fcur), (fcur, fblk)))
-        delta = (xtol + rtol * np.abs(xcur)) / 2
-        sbis = (xblk - xcur) / 2
-        converged = act & ((fcur == 0) | (np.abs(sbis) < delta))
-        root, done = np.where(converged, xcur, root), done | converged
-        act = ~done
-        with np.errstate(divide="ignore", invalid="ignore"):  # lanes that bisect discard these
-            interpolate = -fcur * (xcur - xpre) / (fcur - fpre)
-            dpre, dblk = (fpre - fcur) / (xpre - xcur), (fblk - fcur) / (xblk - xcur)
-            extrapolate = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
-        stry = np.where(xpre == xblk, interpolate, extrapolate)
-        short = (np.abs(spre) > delta) & (np.abs(fcur) < np.abs(fpre))
-        short &= 2 * np.abs(stry) < np.minimum(np.abs(spre), 3 * np.abs(sbis) - delta)
-        spre = np.where(act, np.where(short, scur, sbis), spre)
-        scur = np.where(act, np.where(short, stry, sbis), scur)
-        xpre, fpre = np.where(act, xcur, xpre), np.where(act, fcur, fpre)
-        step = np.where(np.abs(scur) > delta, scur, np.where(sbis > 0, delta, -delta))
-        xcur = np.where(act, xcur + step, xcur)
-        if act.any():
-            fcur = np.where(act, np.asarray(f(xcur), dtype=float), fcur)
-    raise RuntimeError(f"brentq_lanes: no convergence in {maxiter} iterations")
+        fx, slope = f(x)
+        act = xp.logical_not(done)
+        neg, pos = where(act & (fx < 0), x, neg), where(act & (fx > 0), x, pos)
+        if x_pre is not None:
+            secant = xp.divide(fx - f_pre, x - x_pre)
+            slope = where(xp.isfinite(secant) & (secant != 0), secant, slope)
+        step = xp.divide(fx, slope)
+        tol = (xtol + rtol * absolute(x)) / 2
+        done = done | (fx == 0) | (absolute(pos - neg) <= 2 * tol)
+        x_new = x - step
+        bisect = xp.logical_not((x_new > xp.minimum(neg, pos)) & (x_new < xp.maximum(neg, pos)))  # NaN too
+        if step_pre is not None:
+            bisect = bisect | (absolute(step) > absolute(step_pre) / 2)
+        done = done | (xp.logical_not(bisect) & (absolute(step) <= tol))
+        if xp.all(done):
+            return x
+        x_pre, f_pre, step_pre = x, fx, where(bisect, math.inf, step)
+        x = where(done, x, where(bisect, (neg + pos) / 2, x_new))
+    raise RuntimeError(f"newton_lanes: no convergence in {maxiter} iterations")
 
 
 def crossing_step(polar: np.ndarray, ball: float) -> np.ndarray:
@@ -637,34 +664,44 @@ def crossing_step(polar: np.ndarray, ball: float) -> np.ndarray:
 
 
 def impact_in_step(
-    polar_after: Callable[[np.ndarray], np.ndarray], polar_k: np.ndarray, ball: float, dt: float
+    polar_after: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    polar_k: np.ndarray,
+    polar_k1: np.ndarray,
+    ball: float,
+    dt: float,
 ) -> np.ndarray:
     """Length of the partial step from each lane's crossing step start to the ball angle.
 
-    ``polar_after(h)`` is the (wrapped) polar angle of the head after partial steps of lengths
-    ``h`` (one per lane) from the crossing steps' start states, whose unwrapped angles are
-    ``polar_k``.
+    ``polar_after(h)`` is the (wrapped) polar angle of the head and its rate after partial steps
+    of lengths ``h`` (one per lane) from the crossing steps' start states, whose unwrapped angles
+    are ``polar_k``; ``polar_k1``, at the steps' ends, give the first guess.
     """
 
-    def gap(h: np.ndarray) -> np.ndarray:
-        return _unwrap_near(polar_after(h), polar_k) - ball
+    def gap(h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        polar, rate = polar_after(h)
+        return _unwrap_near(polar, polar_k) - ball, rate
 
     n = np.shape(polar_k)
-    return brentq_lanes(gap, np.zeros(n), np.full(n, dt), xtol=1e-14 * max(dt, 1.0), rtol=1e-15)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        guess = dt * (ball - polar_k) / (polar_k1 - polar_k)
+    guess = np.where((guess > 0) & (guess < dt), guess, dt / 2)
+    return newton_lanes(gap, np.zeros(n), np.full(n, dt), guess, xtol=1e-14 * max(dt, 1.0), rtol=1e-15)
 
 
 def release_times(
     last: np.ndarray,
     k_hit: np.ndarray,
     t_hit: np.ndarray,
-    margin_after: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    margin_after: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]],
+    margins: tuple[np.ndarray, np.ndarray],
     dt: float,
 ) -> np.ndarray:
     """End of the last contact interval before impact, per lane (SPEC 3); NaN for never.
 
     ``last`` indexes the last state in contact among the grid states 0..k_hit and the impact
-    state (index k_hit + 1). ``margin_after(lanes, h)`` is the stopper margin after partial
-    steps of lengths ``h`` from the states ``last`` of those lanes.
+    state (index k_hit + 1). ``margin_after(lanes, h)`` is the stopper margin and its rate after
+    partial steps of lengths ``h`` from the states ``last`` of those lanes; ``margins`` are the
+    margins of those states and of the states after them (the first guess).
     """
     out = np.full(np.shape(last), np.nan)
     out = np.where(last >= k_hit + 1, t_hit, out)  # still on the stopper at impact: never let go
@@ -672,9 +709,12 @@ def release_times(
     lanes = np.flatnonzero((last >= 0) & (last < k_hit))
     if lanes.size:
         n = lanes.size
-        h = brentq_lanes(
-            lambda h: margin_after(lanes, h), np.zeros(n), np.full(n, dt), xtol=1e-15, rtol=1e-14
-        )
+        m0, m1 = margins[0][lanes], margins[1][lanes]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            guess = dt * m0 / (m0 - m1)
+        guess = np.where((guess > 0) & (guess < dt), guess, dt / 2)
+        h = newton_lanes(lambda h: margin_after(lanes, h), np.full(n, dt), np.zeros(n), guess,
+                         xtol=1e-15, rtol=1e-14)  # fmt: skip
         out[lanes] = dt * last[lanes] + h
     return out
 
@@ -708,10 +748,11 @@ class LaneInputs:
             self.group[rows] = g
 
     @staticmethod
-    def _eval(key: Any, ts: np.ndarray, out: np.ndarray, peak: np.ndarray) -> None:
-        """Write (tau1, tau2) of one group at the times ``ts`` into ``out[..., 0:2]``."""
+    def _eval(key: Any, ts: np.ndarray, out: np.ndarray, peak: np.ndarray | None) -> None:
+        """Write (tau1, tau2) of one group at the times ``ts`` into ``out[..., 0:2]`` (the shoulder
+        torque of a trapezoid times each lane's ``peak``; None: the unit trapezoid)."""
         if isinstance(key, TorqueProfile):
-            out[..., 0], out[..., 1] = peak[:, None] * key(ts), 0.0  # a bound buffer keeps old inputs
+            out[..., 0], out[..., 1] = key(ts) if peak is None else peak[:, None] * key(ts), 0.0
             return
         tau1, tau2 = key
         out[..., 0] = tau1(ts)
@@ -737,10 +778,13 @@ class LaneInputs:
         ``(groups, n, 6)`` of each torque group's U per step (2 x 3, column-major), each lane's
         row in it and its shoulder-torque scale (its peak for a trapezoid, else 1)."""
         ts = stage_times(t0, dt, n)
-        present, lane_group = np.unique(self.group[idx], return_inverse=True)
-        table = np.zeros((present.size, 3 * n, 2))
+        if len(self.groups) == 1:
+            present, lane_group = np.zeros(1, dtype=int), np.zeros(idx.size, dtype=int)
+        else:
+            present, lane_group = np.unique(self.group[idx], return_inverse=True)
+        table = np.empty((present.size, 3 * n, 2))
         for row, g in enumerate(present):
-            self._eval(self.groups[g][0], ts[None, :], table[row : row + 1], np.ones(1))
+            self._eval(self.groups[g][0], ts[None, :], table[row : row + 1], None)
         return table.reshape(present.size, n, 6), lane_group, self.peak[idx]
 
     def partial(self, lanes: np.ndarray, k: np.ndarray, h: np.ndarray, dt: float) -> np.ndarray:
@@ -792,7 +836,7 @@ def _advance(
     polar0, y0, tau0, margin0 = buffered(_mapped(_start_function(model), lanes, 1))(x0.T, P)[0].T
     Z[:, L["x"]], Z[:, L["x_last"]] = x0, x0
     Z[:, L["polar"]], Z[:, L["reached"]], Z[:, L["k"]] = polar0, polar0, round(t0 / dt)
-    Z[:, L["k_hit"]], Z[:, L["last"]] = -1, np.where(margin0 > 0, 0, -1)
+    Z[:, L["k_hit"]], Z[:, L["last"]], Z[:, L["m_last"]] = -1, np.where(margin0 > 0, 0, -1), margin0
     Z[:, L["peak_y"]], Z[:, L["peak_tau"]] = np.abs(y0), np.abs(tau0)
     if model.stiffening:
         Z[:, L["k_bad"]] = -1
@@ -935,24 +979,34 @@ def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, 
         x_next, events = probe(None, None, None, None, None, copy=False)
         return x_next[sel], events[sel]
 
-    every = np.arange(nh)
-    h_hit = impact_in_step(lambda h: partial(every, x_k, k_hit, h)[1][:, 0], Z[:, L["phi_k"]], ball, dt)
-    x_hit, at_hit = partial(every, x_k, k_hit, h_hit)
+    every, seen = np.arange(nh), {}
+
+    def impact_after(h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        seen["x"], seen["events"] = partial(every, x_k, k_hit, h)
+        return seen["events"][:, 0], seen["events"][:, 5]
+
+    h_hit = impact_in_step(impact_after, Z[:, L["phi_k"]], Z[:, L["phi_1"]], ball, dt)
+    x_hit, at_hit = seen["x"].copy(), seen["events"].copy()  # newton_lanes ends at its roots
     t_hit = k_hit * dt + h_hit
-    _, margin_hit, speed_hit, y_hit, tau_hit = at_hit.T
+    margin_hit, speed_hit, y_hit, tau_hit = at_hit[:, 1:5].T
     last = np.where(margin_hit > 0, k_hit + 1, Z[:, L["last"]].astype(int))
     x_last = Z[:, L["x_last"]]
 
-    def margin_after(sel: np.ndarray, h: np.ndarray) -> np.ndarray:
-        return partial(sel, x_last[sel], last[sel], h)[1][:, 1]
+    def margin_after(sel: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        events = partial(sel, x_last[sel], last[sel], h)[1]
+        return events[:, 1], events[:, 6]
 
-    release = release_times(last, k_hit, t_hit, margin_after, dt)
+    release = release_times(last, k_hit, t_hit, margin_after, (Z[:, L["m_last"]], Z[:, L["m_next"]]), dt)
     for m, i in enumerate(hit):
         s = subjects[i]
-        if run.traces is not None:
-            X = np.vstack([initial_state(s)[None, :], *run.traces[i]])[: k_hit[m] + 1]
-            t = np.append(dt * np.arange(k_hit[m] + 1), t_hit[m])
-            x = np.vstack([X, x_hit[m]])
+        if run.traces is not None:  # the grid states 0..k_hit, then the impact state
+            n = k_hit[m] + 1
+            t, x = np.empty(n + 1), np.empty((n + 1, model.nx))
+            t[:n], t[n] = dt * np.arange(n), t_hit[m]
+            x[0], x[n], rows = initial_state(s), x_hit[m], 1
+            for piece in run.traces[i]:
+                take = min(len(piece), n - rows)
+                x[rows : rows + take], rows = piece[:take], rows + take
         else:
             t, x = np.array([t_hit[m]]), x_hit[m][None, :]
         u = inputs.at(int(i), t)
@@ -992,7 +1046,9 @@ def locate_impact(
         U = inputs.partial(lane, kk, h, dt)
         return probe(x_k, U.reshape(-1, 2).T, p, pd, h)
 
-    h_hit = impact_in_step(lambda h: step(h)[1][:, 0], np.array([polar_k]), ball, dt)
+    end = step(np.array([dt]))[1][0, 0]  # the step's end: the first guess
+    h_hit = impact_in_step(lambda h: tuple(step(h)[1][:, [0, 5]].T), np.array([polar_k]),
+                           np.array([_unwrap_near(end, polar_k)]), ball, dt)  # fmt: skip
     return float(h_hit[0]), step(h_hit)[0].ravel()
 
 

@@ -19,7 +19,7 @@ from golfswing_ocp import sweep as sw
 from golfswing_ocp.cli import main
 from golfswing_ocp.model import parameter_vector
 from golfswing_ocp.params import ProblemFileError, load_subject
-from golfswing_ocp.simulate import brentq_lanes, simulate
+from golfswing_ocp.simulate import newton_lanes, simulate
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -76,26 +76,37 @@ def reference_rows(tmp_path_factory):
 # --------------------------------------------------------------------------------------------
 # The batch is simulate(), lane by lane
 # --------------------------------------------------------------------------------------------
-def test_brentq_lanes_returns_scipys_roots_on_every_lane():
+def test_newton_lanes_finds_scipys_roots_on_every_lane_and_alone():
+    """Newton/secant in a bracket against scipy's brentq; with an approximate slope (as the
+    in-step root finds give), and one lane alone (the floats path) as in the batch, bit for bit."""
     rng = np.random.default_rng(1)
     c, r0 = rng.normal(size=(200, 3)), rng.uniform(0.05, 0.95, 200)
 
     def g(x, c=c, r0=r0):
         return (x - r0) * (1 + c[:, 0] * x + c[:, 1] * x**2) + c[:, 2] * np.sin(7 * x) * (x - r0) ** 2
 
-    ok = np.sign(g(np.zeros(200))) != np.sign(g(np.ones(200)))
-    c, r0, n = c[ok], r0[ok], int(ok.sum())
-    lanes = brentq_lanes(lambda x: g(x, c, r0), np.zeros(n), np.ones(n), xtol=1e-14, rtol=1e-15)
+    def g_slope(x, c=c, r0=r0):  # 10 % off, as the rate along the dynamics is off a partial step's
+        h = 1e-7
+        return g(x, c, r0), 1.1 * (g(x + h, c, r0) - g(x - h, c, r0)) / (2 * h)
+
+    lo, hi = g(np.zeros(200)), g(np.ones(200))
+    ok = np.sign(lo) != np.sign(hi)
+    c, r0, n, rising = c[ok], r0[ok], int(ok.sum()), hi[ok] > 0
+    neg, pos = np.where(rising, 0.0, 1.0), np.where(rising, 1.0, 0.0)
+    lanes = newton_lanes(lambda x: g_slope(x, c, r0), neg, pos, np.full(n, 0.5), xtol=1e-14, rtol=1e-15)
     ref = [
         brentq(lambda x, i=i: float(g(np.array([x]), c[i : i + 1], r0[i : i + 1])[0]), 0.0, 1.0,
                xtol=1e-14, rtol=1e-15)
         for i in range(n)
     ]  # fmt: skip
     assert n > 100
-    # Not bit for bit: scipy's C brentq is another code, whose build (FMA contraction) and version
-    # may change its last bits. Each root is within scipy's contract, xtol + rtol |x| of the true
-    # root, so the two are within twice that of each other (2e-14 here, ~100 ulp at 0.5).
+    # Each root is within scipy's contract, xtol + rtol |x| of the true root, so the two are
+    # within twice that of each other (2e-14 here, ~100 ulp at 0.5).
     np.testing.assert_allclose(lanes, np.array(ref), rtol=2 * 1e-15, atol=2 * 1e-14)
+    for i in (0, 7, n - 1):
+        alone = newton_lanes(lambda x, i=i: g_slope(x, c[i : i + 1], r0[i : i + 1]), neg[i : i + 1],
+                             pos[i : i + 1], np.full(1, 0.5), xtol=1e-14, rtol=1e-15)  # fmt: skip
+        assert alone[0] == lanes[i]
 
 
 def test_vm_batch_is_bit_identical_to_simulate():
