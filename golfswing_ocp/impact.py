@@ -46,10 +46,15 @@ def tip_slope(club: Club, x: np.ndarray) -> float:
 
 @lru_cache(maxsize=256)
 def _tip_slopes(club: Club) -> np.ndarray:
-    """``phi_i'(L)`` of the club's modes (read-only): ~45 us to find through the mode cache, as
-    much as a tenth of a compiled swing, so kept per club."""
+    """``phi_i'(L)`` of the club's modes (read-only), kept per club: finding them through the
+    mode cache costs ~45 us, a tenth of a compiled swing."""
     # The normalised shapes do not depend on EI (a uniform scale of the stiffness, the profile's
     # included, only scales the frequencies), so one mode solve serves every EI of a sweep.
-    slopes = club_modes(replace(club, EI=1.0)).tip_slope
+    return _unit_stiffness_tip_slopes(replace(club, EI=1.0))
+
+
+@lru_cache(maxsize=64)
+def _unit_stiffness_tip_slopes(club: Club) -> np.ndarray:
+    slopes = club_modes(club).tip_slope
     slopes.flags.writeable = False
     return slopes

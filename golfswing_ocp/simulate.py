@@ -22,6 +22,7 @@ import math
 import threading
 import warnings
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import Any
@@ -479,15 +480,17 @@ def _start_function(model: Model) -> ca.Function:
 #: steps per call of the lane kernel: a block stops at its lanes' events, so a long call wastes
 #: no steps; what it costs is the torque table of steps that may not be taken (~5 ns a step)
 KERNEL_SPAN = 2000
+#: a compiled batch on several threads splits into parts of at least this many lanes
+SPLIT_LANES = 64
 #: below this many lanes the scalar kernel (a block of one lane, libm's sincos) runs them: a
 #: vector block of 64 lanes costs as much as ~20 scalar lanes
 SCALAR_LANES = 16
 
 
 @lru_cache(maxsize=16)
-def _kernel(model: Model, lean: LeanStep, lanes: int):
-    """The compiled lane kernel of the event step for a batch of ``lanes``; None without a C
-    compiler, or where it does not build (no vector math library): the batch then maps the
+def _kernel(model: Model, lean: LeanStep, scalar: bool):
+    """The compiled lane kernel of the event step (``scalar``: blocks of one lane); None without
+    a C compiler, or where it does not build (no vector math library): the batch then maps the
     compiled chunk Function."""
     from .lanekernel import BLOCK, available, lane_kernel
 
@@ -496,7 +499,7 @@ def _kernel(model: Model, lean: LeanStep, lanes: int):
     L = Layout(model.nx, model.stiffening)
     stop = (L["k_hit"], L["k_bad"]) if model.stiffening else (L["k_hit"],)
     try:
-        return lane_kernel(_event_step(model, lean), 1 if lanes < SCALAR_LANES else BLOCK, stop, model.nx)
+        return lane_kernel(_event_step(model, lean), 1 if scalar else BLOCK, stop, model.nx)
     except (RuntimeError, OSError) as exc:
         warnings.warn(f"the compiled lane kernel does not build here ({exc}); swings run "
                       "through CasADi's map instead (slower, same numbers)", stacklevel=3)  # fmt: skip
@@ -845,7 +848,7 @@ def _advance(
     running = np.ones(lanes, dtype=bool)
     runners: dict[tuple[int, int], BufferedFunction] = {}
     done = 0
-    kernel = _kernel(model, lean, lanes) if backend == "compiled" else None
+    kernel = _kernel(model, lean, lanes < SCALAR_LANES) if backend == "compiled" else None
     while done < n_max and running.any():
         n = min(CHUNK if kernel is None else KERNEL_SPAN, n_max - done)
         idx = np.flatnonzero(running)  # lanes that hit drop out: no work after impact
@@ -907,9 +910,10 @@ def run_lanes(
 
     All lanes share the start state's layout, ``dt``, ``t_max`` and the ball angle of
     ``subjects[0].swing``. Each chunk of steps of all running lanes is one call of the chunk
-    Function mapped over them (``threads`` CasADi threads); the chunk tracks each lane's events
-    in the graph, so Python only locates the impact and the release inside their steps, for
-    all lanes at once.
+    Function mapped over them (``threads`` CasADi threads), or compiled, of the lane kernel
+    (a batch of ``threads * SPLIT_LANES`` lanes or more splits into one part per thread); the
+    chunk tracks each lane's events in the graph, so Python only locates the impact and the
+    release inside their steps, for all lanes at once.
 
     Parameters
     ----------
@@ -927,6 +931,17 @@ def run_lanes(
     ball, lanes = subjects[0].swing.ball_angle, len(subjects)
     torques = [s.torque for s in subjects] if torques is None else list(torques)
     wrist_torques = [None] * lanes if wrist_torques is None else list(wrist_torques)
+    if backend == "compiled" and threads > 1 and lanes >= threads * SPLIT_LANES:
+        # one part of the lanes per thread, each the whole engine on one kernel thread: the
+        # kernel releases the GIL, so one part's Python (inputs, root finds, results) runs
+        # while the other's kernel steps, instead of after both
+        def part(idx: np.ndarray) -> list[SwingResult | Exception]:
+            return run_lanes(model, [subjects[i] for i in idx], P[:, idx], torques=[torques[i] for i in idx],
+                             wrist_torques=[wrist_torques[i] for i in idx], dt=dt, t_max=t_max,
+                             backend=backend, threads=1, trace=trace, modes=modes)  # fmt: skip
+
+        with ThreadPoolExecutor(threads) as pool:
+            return [r for rows in pool.map(part, np.array_split(np.arange(lanes), threads)) for r in rows]
     inputs = LaneInputs(torques, wrist_torques)
     lean, PD = derive_for(model, P)
     PD = PD.reshape(lean.n_pd, lanes)

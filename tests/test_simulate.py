@@ -95,19 +95,22 @@ def test_the_engine_steps_the_model_graph(robot_swing):
 
 @pytest.mark.skipif(find_compiler() is None, reason="no C compiler on this machine")
 def test_the_compiled_lane_kernel_is_simulate_lane_by_lane():
-    """More lanes than a kernel block (two blocks, two threads), trapezoids of several peaks and
-    a torque that is no trapezoid (its own group): each lane is simulate() of its case."""
+    """A batch split between two threads (two parts of 65 lanes), each part more lanes than a
+    kernel block, trapezoids of several peaks and a torque that is no trapezoid (its own group):
+    each lane is simulate() of its case."""
     from golfswing_ocp.model import model_for, parameter_vector
-    from golfswing_ocp.simulate import run_lanes
+    from golfswing_ocp.lanekernel import BLOCK
+    from golfswing_ocp.simulate import SPLIT_LANES, run_lanes
 
+    assert 65 >= max(SPLIT_LANES, BLOCK + 1)  # two parts, each of two blocks
     s = load_subject("H1")
-    torques = [s.torque.scaled(22.0 + 0.1 * i) for i in range(66)]
+    torques = [s.torque.scaled(22.0 + 0.05 * i) for i in range(130)]
     torques[1] = lambda t: 24.0 * np.clip(t / 0.12, 0.0, 1.0) * (t < 0.29)  # noqa: E731
     model = model_for(s)
     p = parameter_vector(s)
-    out = run_lanes(model, [s] * 66, np.tile(p[:, None], (1, 66)), torques=torques, dt=s.swing.dt,
+    out = run_lanes(model, [s] * 130, np.tile(p[:, None], (1, 130)), torques=torques, dt=s.swing.dt,
                     t_max=s.swing.t_max, backend="compiled", threads=2, modes=False)  # fmt: skip
-    for i in (0, 1, 64, 65):
+    for i in (0, 1, 64, 65, 66, 129):
         ref = simulate(s, torque=torques[i])
         assert out[i].impact_time == pytest.approx(ref.impact_time, rel=1e-12)
         assert out[i].head_speed == pytest.approx(ref.head_speed, rel=1e-12)
