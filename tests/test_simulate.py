@@ -98,8 +98,8 @@ def test_the_compiled_lane_kernel_is_simulate_lane_by_lane():
     """A batch split between two threads (two parts of 65 lanes), each part more lanes than a
     kernel block, trapezoids of several peaks and a torque that is no trapezoid (its own group):
     each lane is simulate() of its case."""
-    from golfswing_ocp.model import model_for, parameter_vector
     from golfswing_ocp.lanekernel import BLOCK
+    from golfswing_ocp.model import model_for, parameter_vector
     from golfswing_ocp.simulate import SPLIT_LANES, run_lanes
 
     assert 65 >= max(SPLIT_LANES, BLOCK + 1)  # two parts, each of two blocks
