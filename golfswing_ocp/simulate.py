@@ -272,12 +272,12 @@ def stage_inputs(
 class Layout:
     """The per-lane accumulator ``z`` that the chunk Function carries from step to step.
 
-    ``x`` the state at step ``k``; ``polar``, ``wraps`` the head's polar angle (wrapped) and the
-    multiple of 2 pi that unwraps it; ``k_hit`` the step that crosses the ball angle (-1 before),
-    with ``phi_k`` and ``x_k`` the unwrapped angle and state at its start and ``phi_1`` the angle
-    at its end; ``last`` and ``x_last`` the last state in contact with the stopper before it
-    (-1: none), ``m_last`` its stopper margin and ``m_next`` the margin of the state after it
-    (the in-step root finds start from these ends' values); ``peak_y``,
+    ``x`` the state at step ``k``, held from the start of the step that crosses the ball angle
+    (``k_hit``, -1 before); ``polar``, ``wraps`` the head's polar angle (wrapped) and the
+    multiple of 2 pi that unwraps it; ``phi_k`` and ``phi_1`` the unwrapped angle at the start
+    and the end of step ``k_hit``; ``last`` and ``x_last`` the last state in contact with the
+    stopper before it (-1: none), ``m_last`` its stopper margin and ``m_next`` the margin of the
+    state after it (the in-step root finds start from these ends' values); ``peak_y``,
     ``peak_tau`` the largest |tip deflection| and |stopper torque| before it; ``reached`` the
     furthest unwrapped angle; with stiffening ``k_bad``, ``margin_bad``, ``y_bad``: the first
     state whose mass-matrix margin is below :data:`~golfswing_ocp.model.MASS_MARGIN_MIN`.
@@ -285,8 +285,8 @@ class Layout:
 
     def __init__(self, nx: int, stiffening: bool):
         sizes = {"x": nx, "polar": 1, "wraps": 1, "k": 1, "k_hit": 1, "phi_k": 1, "phi_1": 1,
-                 "x_k": nx, "last": 1, "x_last": nx, "m_last": 1, "m_next": 1, "peak_y": 1,
-                 "peak_tau": 1, "reached": 1}  # fmt: skip
+                 "last": 1, "x_last": nx, "m_last": 1, "m_next": 1, "peak_y": 1, "peak_tau": 1,
+                 "reached": 1}  # fmt: skip
         if stiffening:
             sizes |= {"k_bad": 1, "margin_bad": 1, "y_bad": 1}
         self.slices, k = {}, 0
@@ -321,16 +321,17 @@ def _event_step(model: Model, lean: LeanStep) -> ca.Function:
     contact = ca.logic_and(pre, margin1 > 0)
     left = ca.logic_and(ca.logic_and(pre, margin1 <= 0), z[L["last"]] == k)  # x is x_last
     new = {
-        "x": ca.if_else(running, x1, x), "polar": polar1, "wraps": wraps1, "k": k + 1,
+        # x stays at the start of the crossing step, where the in-step root find starts
+        "x": ca.if_else(pre, x1, x), "polar": polar1, "wraps": wraps1, "k": k + 1,
         "k_hit": ca.if_else(hit, k, z[L["k_hit"]]), "phi_k": ca.if_else(hit, phi, z[L["phi_k"]]),
-        "phi_1": ca.if_else(hit, phi1, z[L["phi_1"]]), "x_k": ca.if_else(hit, x, z[L["x_k"]]),
+        "phi_1": ca.if_else(hit, phi1, z[L["phi_1"]]),
         "last": ca.if_else(contact, k + 1, z[L["last"]]),
         "x_last": ca.if_else(contact, x1, z[L["x_last"]]),
         "m_last": ca.if_else(contact, margin1, z[L["m_last"]]),
         "m_next": ca.if_else(left, margin1, z[L["m_next"]]),
         "peak_y": ca.if_else(pre, ca.fmax(z[L["peak_y"]], ca.fabs(y1)), z[L["peak_y"]]),
         "peak_tau": ca.if_else(pre, ca.fmax(z[L["peak_tau"]], ca.fabs(tau1)), z[L["peak_tau"]]),
-        "reached": ca.if_else(running, ca.fmax(z[L["reached"]], phi1), z[L["reached"]]),
+        "reached": ca.fmax(z[L["reached"]], phi1),  # read only where there was no impact
     }  # fmt: skip
     if model.stiffening:
         margin = model.mass_margin(x1, p)
@@ -971,7 +972,7 @@ def run_lanes(
 def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, backend, threads, modes):
     """The impact and the release inside their steps, for all lanes that hit; their results."""
     L, Z, nh = Layout(model.nx, model.stiffening), run.Z[hit], hit.size
-    k_hit, x_k = Z[:, L["k_hit"]].astype(int), Z[:, L["x_k"]]
+    k_hit, x_k = Z[:, L["k_hit"]].astype(int), Z[:, L["x"]]
     # the probe is mapped over all the batch's lanes, whichever hit: one map width per batch
     # size (mapping a compiled Function costs ~40 ms), the others compute throw-away steps
     width = len(subjects)
