@@ -3,8 +3,10 @@
 Routes through the same model: ``simulate()`` on the CasADi virtual machine and on C generated
 from it (-O3, cached build), for the paper's shaft and the centrifugally stiffened one; besides
 Python's wall time of a whole ``simulate()`` call (and its CPU time, ``*_cpu_ms``, which the
-machine's other work inflates less), CasADi's own ``t_wall`` of the chunk calls of one swing,
-and the step's size in operations (the lean step of :mod:`.leanstep` and, for
+machine's other work inflates less), CasADi's own ``t_wall`` of the chunk calls of one swing
+(the virtual machine's route; compiled, the CasADi chunk is the route where the lane kernel does
+not build), the C time of the scalar lane kernel that the compiled route steps in
+(``kernel_c_ms``), and the step's size in operations (the lean step of :mod:`.leanstep` and, for
 comparison, the model's own). The machine's speed is measured in the same run by two
 yardsticks that do not depend on this package's engine: a plain numpy RK4 loop over the swing's
 steps whose stages call ``Model.f`` (``numpy_rk4_loop_ms``), and a Python loop calling the
@@ -28,7 +30,17 @@ from .cbuild import find_compiler
 from .leanstep import derive_for
 from .model import model_for, parameter_vector
 from .params import Subject, load_subject
-from .simulate import CHUNK, Layout, chunk_function, initial_state, simulate, stage_inputs
+from .simulate import (
+    CHUNK,
+    SCALAR_LANES,
+    LaneInputs,
+    Layout,
+    _kernel,
+    chunk_function,
+    initial_state,
+    simulate,
+    stage_inputs,
+)
 
 __all__ = ["cpu_name", "cpu_vector_isa", "format_report", "run_benchmark"]
 
@@ -94,6 +106,31 @@ def _casadi_wall_ms(subject: Subject, backend: str, n_steps: int, repeats: int) 
     return 1e3 * statistics.median(walls[1:])
 
 
+def _kernel_ms(subject: Subject, n_steps: int, repeats: int) -> float | None:
+    """Median C time of the compiled route's stepping: ``n_steps`` steps of one lane in the
+    scalar lane kernel (what ``simulate(backend='compiled')`` calls; its torque table built
+    beforehand). None where the kernel does not build."""
+    model, p = model_for(subject), parameter_vector(subject)
+    lean, pd = derive_for(model, p)
+    kernel = _kernel(model, lean, 1 < SCALAR_LANES)
+    if kernel is None:
+        return None
+    table, group, scale = LaneInputs([subject.torque], [None]).table(0.0, 1e-4, n_steps, np.array([0]))
+    L = Layout(model.nx, model.stiffening)
+    z = np.zeros(L.nz)
+    z[L["x"]], z[L["k_hit"]], z[L["last"]] = initial_state(subject), -1, -1
+    if model.stiffening:
+        z[L["k_bad"]] = -1
+    rest = [p[:, None], pd[:, None], np.full((1, 1), 1e-4), np.full((1, 1), np.inf)]  # no ball: all steps
+    walls = []
+    for _ in range(repeats + 1):
+        Z = z[:, None].copy()
+        t0 = time.perf_counter()
+        kernel.run(Z, table, group, scale, rest, 1)
+        walls.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(walls[1:])
+
+
 def _numpy_rk4_ms(subject: Subject, n_steps: int, repeats: int) -> float:
     """The yardstick: classical RK4 in numpy, each stage one call of ``Model.f``."""
     model, p = model_for(subject), parameter_vector(subject)
@@ -147,6 +184,7 @@ def run_benchmark(repeats: int = 20) -> dict:
         out[f"casadi_t_wall_compiled_ms{suffix}"] = (
             _casadi_wall_ms(s, "compiled", full, repeats) * n_steps / full if has_cc else None
         )
+        out[f"kernel_c_ms{suffix}"] = _kernel_ms(s, n_steps, repeats) if has_cc else None
     model, p = model_for(subject), parameter_vector(subject)
     U = stage_inputs(subject.torque, None, 0.0, 1e-4, n_steps)
 
@@ -181,7 +219,8 @@ def format_report(r: dict) -> str:
         f"{r['loadavg_before_after'][0]:.2f} -> {r['loadavg_before_after'][1]:.2f}",
         f"  one RK4 step: {r['step_ops']} ops (the model's own {r['model_step_ops']}); stiffened "
         f"{r['step_ops_stiffened']} ({r['model_step_ops_stiffened']})",
-        "                          Python wall (simulate)   its CPU time    CasADi t_wall (integration)",
+        "                          Python wall (simulate)   its CPU time    CasADi t_wall (integration)"
+        "   lane kernel C",
     ]
     for suffix, label in (("", "paper's shaft"), ("_stiffened", "stiffened shaft")):
         lines += [
@@ -189,7 +228,8 @@ def format_report(r: dict) -> str:
             f"    CasADi VM           {ms(r['swing_vm_ms' + suffix])}          "
             f"{ms(r['swing_vm_cpu_ms' + suffix])}  {ms(r['casadi_t_wall_vm_ms' + suffix])}",
             f"    compiled C (-O3)    {ms(r['swing_compiled_ms' + suffix])}          "
-            f"{ms(r['swing_compiled_cpu_ms' + suffix])}  {ms(r['casadi_t_wall_compiled_ms' + suffix])}",
+            f"{ms(r['swing_compiled_cpu_ms' + suffix])}  {ms(r['casadi_t_wall_compiled_ms' + suffix])}"
+            f"  {ms(r['kernel_c_ms' + suffix])}",
         ]
     lines += [
         f"  yardsticks: numpy RK4 loop over Model.f {ms(r['numpy_rk4_loop_ms'])}, "
