@@ -49,7 +49,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .model import NU, Model, _inv2, _sym, param_names, rk4, stopper_torque
+from .model import NU, Model, _inv2, _sym, param_names, stopper_torque
 
 __all__ = ["ORTHOGONAL_RTOL", "LeanStep", "derive_for", "lean_step", "orthogonal_modes"]
 
@@ -134,6 +134,8 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
         "Ei": ca.diag(Ei) if diagonal else Ei,
         "K": P["EI"] * (ca.diag(_sym(P, "k", n)) if diagonal else _sym(P, "k", n)),
         "N": Mq - _sym(P, "sc", n) if stiff else Mq,
+        # the constant parts of S01 (without stiffening) and of S11, summed once
+        "a1Su_sEr": a1 * P["Su"] - a1 * ca.dot(s, Er), "Ic_rEr": P["Ic"] - ca.dot(r, Er),
     }  # fmt: skip
     if stiff:
         Sa = _sym(P, "sa", n)
@@ -157,10 +159,20 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
     f = ca.Function("swing_lean_f", [x, u, pd], [f_expr], ["x", "u", "pd"], ["xdot"], {"cse": True})
     U, h = ca.SX.sym("U", NU, 3), ca.SX.sym("h")
     step = ca.Function(
-        "swing_lean_rk4", [x, U, pd, h], [rk4(f, x, U, pd, h)], ["x", "U", "pd", "h"], ["x_next"],
+        "swing_lean_rk4", [x, U, pd, h], [_rk4(f, x, U, pd, h)], ["x", "U", "pd", "h"], ["x_next"],
         {"cse": True},
     )  # fmt: skip
     return LeanStep(derive, f, step, gravity, diagonal, tuple(layout))
+
+
+def _rk4(dyn, x, U, p, h):
+    """:func:`~golfswing_ocp.model.rk4` with its weights summed as ``(k1 + k4) + 2 (k2 + k3)``:
+    one operation fewer per state (the same step to rounding)."""
+    k1 = dyn(x, U[:, 0], p)
+    k2 = dyn(x + h / 2 * k1, U[:, 1], p)
+    k3 = dyn(x + h / 2 * k2, U[:, 1], p)
+    k4 = dyn(x + h * k3, U[:, 2], p)
+    return x + h / 6 * ((k1 + k4) + 2 * (k2 + k3))
 
 
 def _dynamics(
@@ -177,23 +189,21 @@ def _dynamics(
     a1s = D["a1s"]
     Sv1, Svd1 = ca.dot(a1s, q), ca.dot(a1s, qd)  # a1 s.q, a1 s.q'
     Nq = D["N"] @ q
+    vt2, vp2, psid2 = thd * thd, psid * psid, 2 * psid
     if stiff:
         a1Su = D["a1Su"] - 0.5 * ca.dot(q, D["a1Sa"] @ q)
         Y = sb * Svd1 - cb * ca.dot(D["a1Sa"] @ q, qd)
-        h_q_arm = cb * (D["a1Sa"] @ q) - sb * a1s
+        h_q_arm = vt2 * (cb * (D["a1Sa"] @ q) - sb * a1s)
     else:
         a1Su = D["a1Su"]
         Y = sb * Svd1
-        h_q_arm = -sb * a1s
-    Ic = D["Ic"] + ca.dot(q, Nq)
-    b12 = a1Su * cb + Sv1 * sb
+        h_q_arm = -(vt2 * sb) * a1s  # theta'^2 (-sb a1 s), one product fewer per mode
     X = Sv1 * cb - a1Su * sb
-    vt2, vp2 = thd * thd, psid * psid
-    h_t = 2 * Y * psid - X * vp2
+    h_t = Y * psid2 - X * vp2
     if stiff:
         h_t = h_t + sb * ca.bilin(D["a1Sa"], qd, qd)
-    h_p = X * vt2 + 2 * ca.dot(Nq, qd) * psid
-    h_q = vt2 * h_q_arm - vp2 * Nq
+    h_p = X * vt2 + ca.dot(Nq, qd) * psid2
+    h_q = h_q_arm - vp2 * Nq
 
     # generalised forces in (theta, psi, q): the wrist's torques act on beta = theta - psi
     tau_stop = stopper_torque(
@@ -221,12 +231,12 @@ def _dynamics(
         Ei_c = cb * D["a1Es"] + sb * (D["a1EiSa"] @ q)  # E^-1 c_theta
         c_th = cb * a1s + sb * (D["a1Sa"] @ q)
         S00 = D["A0"] - ca.dot(c_th, Ei_c)
-        S01 = b12 - cb * D["a1sEr"] - sb * ca.dot(D["a1SaEr"], q)
+        S01 = a1Su * cb + Sv1 * sb - cb * D["a1sEr"] - sb * ca.dot(D["a1SaEr"], q)  # b12 - ...
     else:
         Ei_c = cb * D["a1Es"]
         S00 = D["A0"] - D["a1sEs"] * cb**2
-        S01 = b12 - D["a1sEr"] * cb
-    S11 = Ic - D["rEr"]
+        S01 = D["a1Su_sEr"] * cb + Sv1 * sb  # b12 - a1 s.E^-1 r cos beta, the constants summed
+    S11 = D["Ic_rEr"] + ca.dot(q, Nq)  # Ic(q) - r.E^-1 r
     r_t = rhs_t - ca.dot(Ei_c, rhs_q)
     r_p = rhs_p - ca.dot(D["Er"], rhs_q)
     det = S00 * S11 - S01 * S01

@@ -686,8 +686,7 @@ def impact_in_step(
         return _unwrap_near(polar, polar_k) - ball, rate
 
     n = np.shape(polar_k)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        guess = dt * (ball - polar_k) / (polar_k1 - polar_k)
+    guess = dt * (ball - polar_k) / (polar_k1 - polar_k)  # polar_k < ball <= polar_k1
     guess = np.where((guess > 0) & (guess < dt), guess, dt / 2)
     return newton_lanes(gap, np.zeros(n), np.full(n, dt), guess, xtol=1e-14 * max(dt, 1.0), rtol=1e-15)
 
@@ -714,8 +713,7 @@ def release_times(
     if lanes.size:
         n = lanes.size
         m0, m1 = margins[0][lanes], margins[1][lanes]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            guess = dt * m0 / (m0 - m1)
+        guess = dt * m0 / (m0 - m1)  # m1 <= 0 < m0
         guess = np.where((guess > 0) & (guess < dt), guess, dt / 2)
         h = newton_lanes(lambda h: margin_after(lanes, h), np.full(n, dt), np.zeros(n), guess,
                          xtol=1e-15, rtol=1e-14)  # fmt: skip
@@ -797,7 +795,7 @@ class LaneInputs:
         The stage times are stage_inputs' for one step of length h from k dt, operation for
         operation."""
         # stage_times(k dt, dt, 1, h) without its generality: the same sums, bit for bit
-        ts = (k * dt)[:, None] + np.multiply.outer(h, _STAGE_FRACTIONS)
+        ts = (k * dt)[:, None] + h[:, None] * _STAGE_FRACTIONS  # the outer product, elementwise
         U = np.zeros((lanes.size, 3, 2))
         if len(self.groups) == 1:  # one torque for every lane (every single swing): no grouping
             self._eval(self.groups[0][0], ts, U, self.peak[lanes])
@@ -863,7 +861,6 @@ def _advance(
             if traces is not None:
                 for m, i in enumerate(idx):
                     traces[i].append(states[:, :, m])
-            peak_u = np.abs(table).max(axis=(1, 2))[lane_group] * np.maximum(np.abs(scale), 1.0)
         else:
             # each map width is built once per process (~40 ms compiled): widths in LANE_STEPs
             width = lanes if lanes <= LANE_STEP else LANE_STEP * math.ceil(idx.size / LANE_STEP)
@@ -880,11 +877,15 @@ def _advance(
             if traces is not None:
                 for m, i in enumerate(idx):
                     traces[i].append(out[m, :, L["x"]].copy())
-            peak_u = np.abs(run.args[1].reshape(width, -1)[: idx.size]).max(axis=1)
         Z[idx] = end
         ok = np.isfinite(end[:, L["x"]]).all(axis=1)
-        for m in np.flatnonzero(~ok):
-            non_finite[int(idx[m])] = (t0 + done * dt, float(peak_u[m]))
+        if not ok.all():  # the largest |input| of the chunk, for the message
+            if kernel is not None:
+                peak_u = np.abs(table).max(axis=(1, 2))[lane_group] * np.maximum(np.abs(scale), 1.0)
+            else:
+                peak_u = np.abs(run.args[1].reshape(width, -1)[: idx.size]).max(axis=1)
+            for m in np.flatnonzero(~ok):
+                non_finite[int(idx[m])] = (t0 + done * dt, float(peak_u[m]))
         go = ok & (end[:, L["k_hit"]] < 0)
         if model.stiffening:
             go &= end[:, L["k_bad"]] < 0
@@ -993,7 +994,7 @@ def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, 
         # straight into the bound buffers: C order of (lanes, ...) is CasADi's column-major
         args[0][:], args[1][:], args[4][:] = Xf.ravel(), inputs.partial(lanes, kf, hf, dt).ravel(), hf
         x_next, events = probe(None, None, None, None, None, copy=False)
-        return x_next[sel], events[sel]
+        return (x_next, events) if sel.size == width else (x_next[sel], events[sel])
 
     every, seen = np.arange(nh), {}
 
