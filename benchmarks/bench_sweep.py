@@ -3,8 +3,11 @@
 Routes, all through the same model graph:
 
 - the batch engine (``sweep.simulate_batch``, i.e. ``simulate.run_lanes``): compiled, the lane
-  kernel (the event step's C in a vectorised loop over lanes, on 1 and 2 POSIX threads), events
-  located for all lanes at once; at 64, 256, 1,024 and 4,096 lanes for the cost growth;
+  kernel (the event step's C in a vectorised loop over lanes, each block stopping at its lanes'
+  impacts), events located for all lanes at once; on 2 threads a batch of 128 lanes or more runs
+  as two halves, each the whole engine on its own thread (the kernel releases the GIL, so one
+  half's Python overlaps the other's stepping), smaller ones on 2 kernel threads; at 64, 256,
+  1,024 and 4,096 lanes for the cost growth;
 - a Python loop over the cases calling ``simulate()`` (compiled and virtual-machine backends);
 - whole sweeps through ``run_sweep`` (CSV rows written as blocks finish): locally, and on a Dask
   LocalCluster of 2 single-threaded worker processes; the difference is Dask's cost per case.

@@ -452,22 +452,22 @@ def _draw(axis: Axis, u: float) -> float:
 # ============================================================================================
 def case_subject(sweep: Sweep, case: Case) -> Subject:
     """The base subject with the case's axis values applied (named ``<sweep>#<case_id>``)."""
-    s = sweep.base
+    s, get = sweep.base, dict(case.params).get  # one dict, not one per Case.get
     arm, wrist, club = s.arm, s.wrist, s.club
-    m1 = case.get("arm_mass_kg")
-    J1 = case.get("arm_inertia_kg_m2")
+    m1 = get("arm_mass_kg")
+    J1 = get("arm_inertia_kg_m2")
     if m1 is not None:
         arm = s.with_arm_mass(m1, inertia=J1).arm  # uniform rod (sweep's arm_inertia_rule) if J1 is None
     elif J1 is not None:
         arm = replace(arm, J1=J1)
-    if case.get("wrist_damping_n_m_s_rad") is not None:
-        wrist = replace(wrist, c=case.get("wrist_damping_n_m_s_rad"))
-    if case.get("shaft_ei_n_m2") is not None:
-        club = replace(club, EI=case.get("shaft_ei_n_m2"))
-    if case.get("head_mass_kg") is not None:
-        club = replace(club, mR=case.get("head_mass_kg"))
-    profile = sweep.profile(case.get("torque_profile", "subject"))
-    torque = profile.scaled(profile.peak * case.get("torque_scale", 1.0))
+    if get("wrist_damping_n_m_s_rad") is not None:
+        wrist = replace(wrist, c=get("wrist_damping_n_m_s_rad"))
+    if get("shaft_ei_n_m2") is not None:
+        club = replace(club, EI=get("shaft_ei_n_m2"))
+    if get("head_mass_kg") is not None:
+        club = replace(club, mR=get("head_mass_kg"))
+    profile = sweep.profile(get("torque_profile", "subject"))
+    torque = profile.scaled(profile.peak * get("torque_scale", 1.0))
     return replace(s, name=f"{sweep.name}#{case.case_id}", arm=arm, wrist=wrist, club=club, torque=torque)
 
 
