@@ -478,9 +478,10 @@ def _start_function(model: Model) -> ca.Function:
     return ca.Function("swing_start", [x, p], [ca.vertcat(polar, y_tip, tau_stop, margin)])
 
 
-#: steps per call of the lane kernel: a block stops at its lanes' events, so a long call wastes
-#: no steps; what it costs is the torque table of steps that may not be taken (~5 ns a step)
-KERNEL_SPAN = 2000
+#: steps per call of the lane kernel (0.41 s at the paper's dt: most swings reach the ball in
+#: one): a block stops at its lanes' events, so a long call wastes no steps; what it costs is
+#: the torque table of steps that may not be taken (~20 ns a step)
+KERNEL_SPAN = 4096
 #: a compiled batch on several threads splits into parts of at least this many lanes
 SPLIT_LANES = 64
 #: below this many lanes the scalar kernel (a block of one lane, libm's sincos) runs them: a
