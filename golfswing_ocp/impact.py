@@ -49,12 +49,16 @@ def _tip_slopes(club: Club) -> np.ndarray:
     """``phi_i'(L)`` of the club's modes (read-only), kept per club: finding them through the
     mode cache costs ~45 us, a tenth of a compiled swing."""
     # The normalised shapes do not depend on EI (a uniform scale of the stiffness, the profile's
-    # included, only scales the frequencies), so one mode solve serves every EI of a sweep.
-    return _unit_stiffness_tip_slopes(replace(club, EI=1.0))
+    # included, only scales the frequencies), so one mode solve serves every EI of a sweep: the
+    # clubs that differ only in EI share an entry (found without building a club, ~7 us).
+    key = tuple(v for k, v in vars(club).items() if k != "EI")
+    if key not in _UNIT_STIFFNESS_SLOPES:
+        slopes = club_modes(replace(club, EI=1.0)).tip_slope
+        slopes.flags.writeable = False
+        if len(_UNIT_STIFFNESS_SLOPES) >= 64:
+            _UNIT_STIFFNESS_SLOPES.clear()
+        _UNIT_STIFFNESS_SLOPES[key] = slopes
+    return _UNIT_STIFFNESS_SLOPES[key]
 
 
-@lru_cache(maxsize=64)
-def _unit_stiffness_tip_slopes(club: Club) -> np.ndarray:
-    slopes = club_modes(club).tip_slope
-    slopes.flags.writeable = False
-    return slopes
+_UNIT_STIFFNESS_SLOPES: dict[tuple, np.ndarray] = {}

@@ -738,14 +738,17 @@ class LaneInputs:
         self.pairs = list(zip(torques, wrist_torques, strict=True))
         self.peak = np.ones(len(self.pairs))
         groups: dict[Any, list[int]] = {}
+        unit: dict[Any, TorqueProfile] = {}  # the shape; the lane's peak scales it
         for lane, (tau1, tau2) in enumerate(self.pairs):
             if isinstance(tau1, TorqueProfile) and tau2 is None:
-                key: Any = tau1.scaled(1.0)  # the shape; the lane's peak scales it
+                key: Any = (tau1.rise_end, tau1.hold_end, tau1.fall_end)  # a trapezoid's shape
+                if key not in unit:
+                    unit[key] = tau1.scaled(1.0)  # once per shape: ~7 us a profile
                 self.peak[lane] = tau1.peak
             else:
                 key = (tau1, tau2)
             groups.setdefault(key, []).append(lane)
-        self.groups = [(key, np.array(rows)) for key, rows in groups.items()]
+        self.groups = [(unit.get(key, key), np.array(rows)) for key, rows in groups.items()]
         self.group = np.zeros(len(self.pairs), dtype=int)
         for g, (_, rows) in enumerate(self.groups):
             self.group[rows] = g
