@@ -1,15 +1,18 @@
 """Fixed-step RK4 simulation of swings to impact, on the model graph: one batch engine.
 
 The integrator is the lean RK4 step of :mod:`golfswing_ocp.leanstep` (the model's dynamics,
-held against :attr:`Model.f` by a test) wrapped in ``Function.mapaccum``: a chunk of steps is
-one call into CasADi (its virtual machine, or compiled C), mapped over the *lanes* of a batch
-(subjects, parameter vectors, torques), never a Python loop per step or per lane-step. The
-chunk carries each lane's events in the graph (:class:`Layout`): the first step whose end is
-at or past the ball angle, the last state in contact with the stopper, the peaks before impact
-and, for a stiffened shaft, the first state beyond its validity. Chunks are evaluated until
-every lane has hit or failed; Python then locates only the impact (SPEC section 4) and the wrist
-release (SPEC section 3) *inside* their steps, for all lanes at once, by root finding on a
-partial RK4 step from the step's start, so both are as accurate as the integration itself.
+held against :attr:`Model.f` by a test) in an event step that carries each lane's events in
+the graph (:class:`Layout`): the first step whose end is at or past the ball angle, the last
+state in contact with the stopper, the peaks before impact and, for a stiffened shaft, the
+first state beyond its validity. A chunk of steps is one call, over the *lanes* of a batch
+(subjects, parameter vectors, torques), never a Python loop per step or per lane-step: into
+CasADi's virtual machine (``Function.mapaccum``, mapped), or compiled, into the lane kernel
+(:mod:`.lanekernel`: the event step's generated C in a loop over lanes that stops at each
+block's events). Chunks are evaluated until every lane has hit or failed; Python then locates
+only the impact (SPEC section 4) and the wrist release (SPEC section 3) *inside* their steps,
+for all lanes at once, by root finding on a partial RK4 step from the step's start (Newton and
+secant steps from the step's end values, :func:`newton_lanes`), so both are as accurate as the
+integration itself.
 
 :func:`run_lanes` is that engine; :func:`simulate` is its batch of one, the sweep's
 ``simulate_batch`` its batch of many, and the impedance plant's impact uses its in-step
