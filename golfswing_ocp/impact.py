@@ -16,6 +16,7 @@ impact's.) The restitution ``e`` and the ball's mass are the club file's ``[impa
 from __future__ import annotations
 
 from dataclasses import replace
+from functools import lru_cache
 
 import numpy as np
 
@@ -39,7 +40,25 @@ def ball_speed(head_speed: float, club: Club) -> float:
 def tip_slope(club: Club, x: np.ndarray) -> float:
     """The shaft's slope at the head, ``y'(L) = sum_i phi_i'(L) q_i`` (rad), at the state ``x``:
     the head's rotation from the shaft's bend (on loft or face, depending on the swing plane)."""
+    slopes = _tip_slopes(club)
+    return float(slopes @ np.asarray(x)[2 : 2 + slopes.size])
+
+
+@lru_cache(maxsize=256)
+def _tip_slopes(club: Club) -> np.ndarray:
+    """``phi_i'(L)`` of the club's modes (read-only), kept per club: finding them through the
+    mode cache costs ~45 us, a tenth of a compiled swing."""
     # The normalised shapes do not depend on EI (a uniform scale of the stiffness, the profile's
-    # included, only scales the frequencies), so one mode solve serves every EI of a sweep.
-    modes = club_modes(replace(club, EI=1.0))
-    return float(modes.tip_slope @ np.asarray(x)[2 : 2 + modes.n])
+    # included, only scales the frequencies), so one mode solve serves every EI of a sweep: the
+    # clubs that differ only in EI share an entry (found without building a club, ~7 us).
+    key = tuple(v for k, v in vars(club).items() if k != "EI")
+    if key not in _UNIT_STIFFNESS_SLOPES:
+        slopes = club_modes(replace(club, EI=1.0)).tip_slope
+        slopes.flags.writeable = False
+        if len(_UNIT_STIFFNESS_SLOPES) >= 64:
+            _UNIT_STIFFNESS_SLOPES.clear()
+        _UNIT_STIFFNESS_SLOPES[key] = slopes
+    return _UNIT_STIFFNESS_SLOPES[key]
+
+
+_UNIT_STIFFNESS_SLOPES: dict[tuple, np.ndarray] = {}
