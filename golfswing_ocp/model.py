@@ -632,15 +632,13 @@ def rk4(dyn, x, U, p, h):
     """One classical RK4 step of ``xdot = dyn(x, u, p)``; ``U`` (2x3) holds u at t, t+h/2, t+h.
 
     ``dyn`` is any callable of that signature (a casadi.Function, or a lambda that picks one of
-    its outputs); called on SX it is inlined, so CSE sees all four stages. The weights are
-    summed as ``(k1 + k4) + 2 (k2 + k3)``: one operation fewer per state than
-    ``k1 + 2 k2 + 2 k3 + k4``, the same step to rounding.
+    its outputs); called on SX it is inlined, so CSE sees all four stages.
     """
     k1 = dyn(x, U[:, 0], p)
     k2 = dyn(x + h / 2 * k1, U[:, 1], p)
     k3 = dyn(x + h / 2 * k2, U[:, 1], p)
     k4 = dyn(x + h * k3, U[:, 2], p)
-    return x + h / 6 * ((k1 + k4) + 2 * (k2 + k3))
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
 def _inv2(M):
