@@ -49,7 +49,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .model import NU, Model, _inv2, _sym, param_names, stopper_torque
+from .model import NU, Model, _inv2, _sym, param_names, rk4, stopper_torque
 
 __all__ = ["ORTHOGONAL_RTOL", "LeanStep", "derive_for", "lean_step", "orthogonal_modes"]
 
@@ -158,21 +158,10 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
     f_expr = _dynamics(x, u, D, n, stiff, gravity, model.contact, diagonal)
     f = ca.Function("swing_lean_f", [x, u, pd], [f_expr], ["x", "u", "pd"], ["xdot"], {"cse": True})
     U, h = ca.SX.sym("U", NU, 3), ca.SX.sym("h")
-    step = ca.Function(
-        "swing_lean_rk4", [x, U, pd, h], [_rk4(f, x, U, pd, h)], ["x", "U", "pd", "h"], ["x_next"],
-        {"cse": True},
-    )  # fmt: skip
+    x_next = rk4(f, x, U, pd, h, paired=True)
+    names = ["x", "U", "pd", "h"]
+    step = ca.Function("swing_lean_rk4", [x, U, pd, h], [x_next], names, ["x_next"], {"cse": True})
     return LeanStep(derive, f, step, gravity, diagonal, tuple(layout))
-
-
-def _rk4(dyn, x, U, p, h):
-    """:func:`~golfswing_ocp.model.rk4` with its weights summed as ``(k1 + k4) + 2 (k2 + k3)``:
-    one operation fewer per state (the same step to rounding)."""
-    k1 = dyn(x, U[:, 0], p)
-    k2 = dyn(x + h / 2 * k1, U[:, 1], p)
-    k3 = dyn(x + h / 2 * k2, U[:, 1], p)
-    k4 = dyn(x + h * k3, U[:, 2], p)
-    return x + h / 6 * ((k1 + k4) + 2 * (k2 + k3))
 
 
 def _dynamics(

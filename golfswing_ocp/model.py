@@ -628,16 +628,21 @@ def build_model(contact: str = "hard", *, n_modes: int = 2, stiffening: bool = F
     )
 
 
-def rk4(dyn, x, U, p, h):
+def rk4(dyn, x, U, p, h, *, paired: bool = False):
     """One classical RK4 step of ``xdot = dyn(x, u, p)``; ``U`` (2x3) holds u at t, t+h/2, t+h.
 
     ``dyn`` is any callable of that signature (a casadi.Function, or a lambda that picks one of
-    its outputs); called on SX it is inlined, so CSE sees all four stages.
+    its outputs); called on SX it is inlined, so CSE sees all four stages. ``paired`` sums the
+    weights as ``(k1 + k4) + 2 (k2 + k3)``, one operation fewer per state and the same step to
+    rounding: the simulator's lean step takes it; the OCP's intervals keep the plain sum, whose
+    compiled derivatives measured 5 % faster (benchmarks/bench_ocp.py, same machine, alternated).
     """
     k1 = dyn(x, U[:, 0], p)
     k2 = dyn(x + h / 2 * k1, U[:, 1], p)
     k3 = dyn(x + h / 2 * k2, U[:, 1], p)
     k4 = dyn(x + h * k3, U[:, 2], p)
+    if paired:
+        return x + h / 6 * ((k1 + k4) + 2 * (k2 + k3))
     return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
