@@ -46,8 +46,8 @@ def _with_derivatives(fn: ca.Function) -> list[ca.Function]:
     ``jac_adj1_``; loaded with forward mode off, :data:`_LOAD_OPTIONS`): the colourings of
     ``jac_g`` and of the Hessian ask for 11-21 directions, which a one-direction ``fwd1_``
     would be mapped over, repeating the nominal and adjoint sweeps in each. One dense
-    Jacobian of the step costs 6,310 operations against 18,278 for 13 mapped directions; the
-    Jacobian of the adjoint (all second derivatives) 25,113 against 45,565.
+    Jacobian of the paper's free step costs 6,135 operations against 17,745 for 13 mapped
+    directions; the second derivatives (:func:`_jacobian_of_adjoint`) 17,993 against 44,031.
     """
     adj = fn.reverse(1)
     return [fn, adj, fn.jacobian(), _jacobian_of_adjoint(fn, adj)]
@@ -58,7 +58,7 @@ def _jacobian_of_adjoint(fn: ca.Function, adj: ca.Function) -> ca.Function:
 
     CasADi's own Jacobian of the adjoint differentiates the adjoint sweep again, blind to the
     symmetry of the second derivatives it holds; ``casadi.hessian`` colours symmetrically:
-    18,672 operations instead of 25,113 for the paper's free step (22,184 against 31,752
+    17,993 operations instead of 24,258 for the paper's free step (21,591 against 30,977
     locked). The blocks are those of ``adj.jacobian()`` (same names and sparsity, so CasADi
     uses it wherever it would use its own): ``d adj_a / d b`` is the Hessian block of inputs
     ``a`` and ``b``, ``d adj_a / d lambda`` is ``(d fn / d a)^T``, and every block of a
