@@ -122,8 +122,6 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
     terms: dict[str, ca.SX] = {
         "A0": P["J1"] + P["Mc"] * a1**2,
         "a1Su": a1 * P["Su"],
-        "Ic": P["Ic"],
-        "rEr": ca.dot(r, Er),
         "a1sEs": a1 * a1 * ca.dot(s, Es),
         "a1sEr": a1 * ca.dot(s, Er),
         "c": P["c"], "k_s": P["k_s"], "c_s": P["c_s"], "beta_s": P["beta_s"],
@@ -134,7 +132,7 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
         "Ei": ca.diag(Ei) if diagonal else Ei,
         "K": P["EI"] * (ca.diag(_sym(P, "k", n)) if diagonal else _sym(P, "k", n)),
         "N": Mq - _sym(P, "sc", n) if stiff else Mq,
-        # the constant parts of S01 (without stiffening) and of S11, summed once
+        # the constant parts of S01 (without stiffening) and of S11 = Ic(q) - r.E^-1 r, summed once
         "a1Su_sEr": a1 * P["Su"] - a1 * ca.dot(s, Er), "Ic_rEr": P["Ic"] - ca.dot(r, Er),
     }  # fmt: skip
     if stiff:
