@@ -54,7 +54,7 @@ from .model import NU, Model, _inv2, _sym, param_names, rk4, stopper_torque
 __all__ = ["ORTHOGONAL_RTOL", "LeanStep", "derive_for", "lean_step", "orthogonal_modes"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # identity hash, as Model's: built only by the cached lean_step
 class LeanStep:
     """The lean dynamics of one model graph.
 

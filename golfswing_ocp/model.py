@@ -286,7 +286,10 @@ def _cross(a, b):
     return a[0] * b[1] - a[1] * b[0]
 
 
-@dataclass(frozen=True)
+# eq=False: identity hash and equality. A Model is built only by the cached build_model, so an
+# equal one is the same object; hashing its casadi Functions field by field cost ~4.5 us on
+# every cache lookup keyed by it (several per simulate()).
+@dataclass(frozen=True, eq=False)
 class Model:
     """The casadi.Functions of the swing model. All take the parameter vector ``p``.
 
