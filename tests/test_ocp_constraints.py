@@ -17,7 +17,7 @@ import pytest
 from golfswing_ocp import ocp
 from golfswing_ocp.model import parameter_vector
 from golfswing_ocp.ocp import solver
-from golfswing_ocp.ocp.blocks import mx_pieces
+from golfswing_ocp.ocp.blocks import mx_pieces, variant_of
 from golfswing_ocp.ocp.transcription import Constraints, Layout, bound_values
 from golfswing_ocp.params import problems_dir
 
@@ -93,7 +93,8 @@ def test_the_solver_cache_is_bounded(monkeypatch, tmp_path):
     monkeypatch.setattr(solver, "build_nlp", lambda s, *a, **k: built.append(s) or object())
     monkeypatch.setattr(solver, "_NLP_CACHE", type(solver._NLP_CACHE)())
     problem = _coarse(tmp_path)
-    s0 = solver.Structure(10, 14, 3, True, False, (True, False), False)
+    v = variant_of(parameter_vector(problem.subject), False)  # the shipped pieces: no extra build
+    s0 = solver.Structure(10, 14, 3, True, False, (True, False), False, v)
     structures = [replace(s0, n1=n1, n2=24 - n1) for n1 in range(2, 2 + 3 * solver.NLP_CACHE_SIZE)]
     for s in structures:
         solver.nlp_for(s, problem.solver, False)
