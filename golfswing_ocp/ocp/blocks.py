@@ -115,7 +115,7 @@ def interval_fn(phase: str, m: int, v: Variant) -> ca.Function:
     else:
         locked = locked_dynamics(v)
 
-        def dyn(x, u, q):
+        def dyn(x, u, _pd):  # locked scales K by ei itself: it takes the raw inputs
             return locked(x, u, *ins)[0]
 
     hs, x = h / m, x0
@@ -125,14 +125,14 @@ def interval_fn(phase: str, m: int, v: Variant) -> ca.Function:
     return ca.Function(f"interval_{phase}_{m}{v.suffix}", inputs, [x], _options(len(inputs), 3))
 
 
-@lru_cache(maxsize=2)
-def head_fn(p_diff: bool = True) -> ca.Function:
+@lru_cache(maxsize=1)
+def head_fn() -> ca.Function:
     """``(x, p) -> (unwrapped polar angle, squared speed, tip deflection)`` of the club head.
 
     The polar angle is ``theta`` plus the head's angle in arm axes, an atan2 that never wraps
     while the head is in front of the wrist's normal; this is the unwrapped angle of SPEC 4.
-    ``p_diff = False`` declares ``p`` non-differentiable (the head does not depend on EI, the
-    one parameter a transcription makes a decision, so the transcription never needs it).
+    ``p`` is non-differentiable: the head does not depend on EI, the one parameter a
+    transcription makes a decision.
     """
     head = build_model("hard").head
     x, p = ca.SX.sym("x", NX), ca.SX.sym("p", _NP)
@@ -142,9 +142,7 @@ def head_fn(p_diff: bool = True) -> ca.Function:
     rel_y = -ca.sin(th) * r[0] + ca.cos(th) * r[1]
     phi = th + ca.atan2(rel_y, rel_x)
     # the squared speed: sqrt has no derivative at rest, which poisons mapped sensitivities
-    opts = {"cse": True} if p_diff else _options(2, 1)
-    return ca.Function(f"head_phi_speed2{'' if p_diff else '_pconst'}", [x, p], [phi, ca.sumsqr(v), y_tip],
-                       opts)  # fmt: skip
+    return ca.Function("head_phi_speed2_pconst", [x, p], [phi, ca.sumsqr(v), y_tip], _options(2, 1))
 
 
 @dataclass(frozen=True)
@@ -164,7 +162,6 @@ class Pieces:
     compiled: bool = False
 
 
-
 def dynamics_args(v: Variant, p: ca.MX | ca.DM, ei: ca.MX | ca.DM | None = None) -> list:
     """``[pd]`` or, for co-design, ``[pd, ei]``: the pieces' inputs between ``u`` and ``h``.
 
@@ -181,4 +178,4 @@ def dynamics_args(v: Variant, p: ca.MX | ca.DM, ei: ca.MX | ca.DM | None = None)
 def mx_pieces(substeps: int, v: Variant) -> Pieces:
     """The uncompiled pieces (CasADi's virtual machine): no compiler needed."""
     return Pieces(interval_fn("locked", substeps, v), interval_fn("free", substeps, v), locked_dynamics(v),
-                  head_fn(False), v)  # fmt: skip
+                  head_fn(), v)  # fmt: skip

@@ -8,8 +8,8 @@ the derived parameters ``pd`` declared non-differentiable; each :class:`~.blocks
 when first needed. CasADi's ``external`` finds a derivative in the library by name
 (``adj1_F``, ``jac_F``, ``jac_adj1_F``; with forward mode switched off it forms every forward
 derivative, for any number of directions, as the dense Jacobian times the seeds), so the MX
-transcription maps and chains these compiled Functions as it would the symbolic ones. An interval of ``m``
-substeps is ``m`` calls of the compiled step (the inputs interpolated as in
+transcription maps and chains these compiled Functions as it would the symbolic ones. An
+interval of ``m`` substeps is ``m`` calls of the compiled step (the inputs interpolated as in
 :func:`~golfswing_ocp.ocp.blocks.interval_fn`), so no substep count needs its own build.
 
 The libraries live in cbuild's cache, keyed by the functions' signatures, the casadi version, a
@@ -111,7 +111,7 @@ def _compiled_base(v: Variant) -> dict[str, ca.Function] | None:
              "functions (about 3x slower)")  # fmt: skip
         return None
     fns = {"step_locked": interval_fn("locked", 1, v), "step_free": interval_fn("free", 1, v),
-           "locked": locked_dynamics(v), "head": head_fn(False)}  # fmt: skip
+           "locked": locked_dynamics(v), "head": head_fn()}  # fmt: skip
     t0 = time.perf_counter()
     try:
         jobs = {}
