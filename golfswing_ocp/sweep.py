@@ -8,9 +8,11 @@ simulation with the subject's torque, or an OCP problem file) and the outputs to
 expands it into numbered cases.
 
 Execution (:func:`run_sweep`): simulation cases run in *blocks*; a block is one batch of the
-simulator's own engine (:func:`~golfswing_ocp.simulate.run_lanes`: the RK4 chunk Function with
-its events, mapped over the cases with ``Function.map(..., "thread", n)``, compiled C by
-default), so a batch row is :func:`~golfswing_ocp.simulate.simulate`'s summary of that case
+simulator's own engine (:func:`~golfswing_ocp.simulate.run_lanes`). Compiled (the default), a
+block runs in the lane kernel (:mod:`golfswing_ocp.lanekernel`: CasADi's C of the RK4 step with
+its events in a loop over the lanes; a batch of at least 64 lanes per thread is split into one
+part per kernel thread); on the virtual machine (``backend = "vm"``) it is the RK4 chunk Function mapped over
+the lanes. A batch row is :func:`~golfswing_ocp.simulate.simulate`'s summary of that case
 because it is the same code (bit for bit on the virtual machine). OCP cases run
 one per process in a process pool. With a scheduler address the same tasks go to a Dask
 distributed cluster; a task is a block, so the rows do not depend on where it ran.
@@ -28,12 +30,15 @@ of the pictures in :mod:`golfswing_ocp.plots.sweep`.
 from __future__ import annotations
 
 import csv
+import fcntl
 import hashlib
+import importlib.metadata
 import io
 import itertools
 import json
 import math
 import os
+import signal
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
@@ -41,6 +46,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, TextIO
 
+import casadi
 import numpy as np
 
 from .errors import InputError
@@ -72,6 +78,8 @@ __all__ = [
     "Sweep",
     "SweepReport",
     "case_subject",
+    "code_version",
+    "dask_client",
     "load_sweep",
     "run_sweep",
     "run_task",
@@ -110,7 +118,16 @@ OCP_OUTPUTS = (
 #: machinery (a killed worker, a bug): the task's cases stay missing and are redone on resume.
 CASE_ERRORS = (InputError, FloatingPointError)
 DEFAULT_BLOCK = 512  # cases per batch call: amortises Python's per-chunk work, bounds memory
-RESULTS, MANIFEST = "results.csv", "sweep.json"
+#: Default bound on a sweep's case count ([execution] max_cases raises it). The case list, the
+#: fingerprint and the resume bookkeeping hold every case in memory (about 1 KB each), and a row
+#: costs ~0.25 ms of CPU (simulation) or ~5 s (OCP): 1e6 cases are ~1 GB and ~2 min to hours.
+MAX_CASES = 1_000_000
+#: Measured costs the bound's message states (docs/sweep.md: bench_sweep, ocp_flex.toml).
+BYTES_PER_CASE, SWINGS_PER_S, S_PER_SOLVE = 1_000, 4_000.0, 5.0
+#: Test hook (docs/sweep.md): the process kills itself (SIGKILL) once this many tasks' rows are
+#: written, a crash at a known point that a resume test can replay deterministically.
+KILL_AFTER_ENV = "GOLFSWING_SWEEP_KILL_AFTER_TASKS"
+RESULTS, MANIFEST, LOCK = "results.csv", "sweep.json", "sweep.lock"
 
 
 # ============================================================================================
@@ -200,12 +217,14 @@ class Sweep:
         return Case(case_id, tuple((n, values[n]) for n in self.axis_names))
 
     def fingerprint(self) -> str:
-        """A hash of everything that determines the rows (not of file paths or formatting)."""
+        """A hash of everything in the sweep that determines the rows (not of file paths or
+        formatting). The cases follow from the axes, seed and samples by the code, which
+        :func:`code_version` covers; so the case list is not expanded here."""
         base = replace(self.base, source=None, club=replace(self.base.club, source=None))
         job = replace(self.job, problem=None if self.job.problem is None else self.job.problem.name)
         ocp_text = self.job.problem.read_bytes() if self.job.problem is not None else b""
         key = repr((base, job, self.outputs, self.profiles, self.inertia_rule, self.backend,
-                    self.max_tip_deflection, [c.params for c in self.cases()]))  # fmt: skip
+                    self.max_tip_deflection, self.axes, self.seed, self.samples))  # fmt: skip
         return hashlib.sha256(key.encode() + ocp_text).hexdigest()[:20]
 
 
@@ -273,7 +292,7 @@ def _resolve(path: Path, ref: str, r: TableReader, key: str) -> Path:
         raise r.error(key, str(exc)) from exc
 
 
-def _read_axis(r: _SweepReader, name: str) -> Axis:
+def _read_axis(r: _SweepReader, name: str, max_cases: int, kind: str) -> Axis:
     if name not in AXES:
         raise r.header_error(f"unknown axis '{name}'; known axes: {', '.join(AXES)}")
     rule = AXES[name][1]
@@ -294,6 +313,8 @@ def _read_axis(r: _SweepReader, name: str) -> Axis:
             raise r.error("linspace", f"must be [start, stop, count], got {v!r}")
         if v[2] < 1:
             raise r.error("linspace", f"is empty: count must be >= 1, got {v[2]}")
+        if v[2] > max_cases:  # before np.linspace allocates it
+            raise r.error("linspace", _too_many(v[2], f"count {v[2]:,}", max_cases, kind))
         for end in v[:2]:
             _check_rule(r, "linspace", float(end), rule)
         axis = Axis(name, values=tuple(float(x) for x in np.linspace(v[0], v[1], v[2])))
@@ -342,6 +363,18 @@ def _read_job(top: _SweepReader, path: Path) -> Job:
     return Job(kind, problem, t_max)
 
 
+def _check_problem(top: _SweepReader, problem: Path, base: Subject) -> None:
+    """Read the OCP problem file once, before any case: a defect in it is one file error (its
+    file, line and key), not a failed row per case."""
+    from .ocp import load_problem
+
+    loaded = load_problem(problem)
+    try:
+        loaded.with_subject(base)
+    except InputError as exc:
+        raise top.error("subject", f"cannot be the subject of the OCP problem {problem}: {exc}") from exc
+
+
 def load_sweep(path: str | Path) -> Sweep:
     """Read a sweep file. Every defect raises :class:`ProblemFileError` naming file, line, key."""
     path = Path(path)
@@ -355,10 +388,20 @@ def load_sweep(path: str | Path) -> Sweep:
         club = load_club(_resolve(path, top.string("club"), top, "club"))
         base = replace(base, club=club)
     job = _read_job(top, path)
+    if job.kind == "ocp":
+        _check_problem(top, job.problem, base)
     profiles = {"subject": base.torque} | _read_profiles(top)
 
+    block, backend, max_cases = DEFAULT_BLOCK, "compiled", MAX_CASES
+    if top.has("execution"):  # first: max_cases bounds the axes before they are built
+        e = top.sub("execution")
+        block = e.integer("block_cases", minimum=1) if e.has("block_cases") else block
+        backend = e.string("backend", ("compiled", "vm")) if e.has("backend") else backend
+        max_cases = e.integer("max_cases", minimum=1) if e.has("max_cases") else max_cases
+        e.finish()
+
     ax = top.sub("axes")
-    axes = tuple(_read_axis(ax.sub(n), n) for n in sorted(ax.data, key=_axis_rank))
+    axes = tuple(_read_axis(ax.sub(n), n, max_cases, job.kind) for n in sorted(ax.data, key=_axis_rank))
     ax.finish()
     if not axes:
         raise ax.header_error("a sweep needs at least one axis")
@@ -383,6 +426,17 @@ def load_sweep(path: str | Path) -> Sweep:
         s.finish()
         if not random_axes:
             raise s.error("samples", "there is no random axis to sample")
+    sizes = [(a.name, len(a.values)) for a in axes if a.values is not None]
+    if samples is not None:
+        sizes.append(("samples", samples))
+    n_cases = math.prod(n for _, n in sizes)  # counted from the sizes: nothing is expanded yet
+    if n_cases > max_cases:
+        product = " x ".join(f"{n:,} ({name})" for name, n in sizes)
+        message = _too_many(n_cases, product, max_cases, job.kind)
+        largest = max(sizes, key=lambda kv: kv[1])[0]  # the key to blame, with its line
+        if largest == "samples":
+            raise s.error("samples", message)
+        raise ax.sub(largest).header_error(message)
 
     o = top.sub("outputs")
     allowed = SIM_OUTPUTS if job.kind == "simulate" else OCP_OUTPUTS
@@ -399,15 +453,20 @@ def load_sweep(path: str | Path) -> Sweep:
             raise o.error("max_tip_deflection_m", "applies to simulation jobs only")
     o.finish()
 
-    block, backend = DEFAULT_BLOCK, "compiled"
-    if top.has("execution"):
-        e = top.sub("execution")
-        block = e.integer("block_cases", minimum=1) if e.has("block_cases") else block
-        backend = e.string("backend", ("compiled", "vm")) if e.has("backend") else backend
-        e.finish()
     top.finish()
     return Sweep(name, base, job, axes, outputs, tuple(profiles.items()), inertia_rule, seed,
                  samples, block, backend, limit, source=path)  # fmt: skip
+
+
+def _too_many(n_cases: int, product: str, max_cases: int, kind: str) -> str:
+    """The case-count bound's message: what the sweep would cost and how to raise the bound."""
+    gb = n_cases * BYTES_PER_CASE / 1e9
+    work = (f"~{n_cases / SWINGS_PER_S / 3600:,.3g} h of swings on 2 cores at {SWINGS_PER_S:,.0f} swings/s"
+            if kind == "simulate" else
+            f"~{n_cases * S_PER_SOLVE / 3600:,.3g} h of IPOPT solves at ~{S_PER_SOLVE:g} s each")  # fmt: skip
+    return (f"{product} = {n_cases:,} cases exceeds max_cases = {max_cases:,}: the case list alone "
+            f"needs about {gb:,.3g} GB of memory, then {work}; to run it anyway, raise max_cases "
+            f"in the sweep file's [execution] table")  # fmt: skip
 
 
 def _axis_rank(name: str) -> int:
@@ -511,7 +570,7 @@ def simulate_batch(
     ps : their parameter vectors, if already known (default: ``parameter_vector`` of each).
     t_max : horizon in s (default: the swing table's).
     model, backend : the model graph (default: hard stopper law) and 'compiled' or 'vm'.
-    threads : CasADi map threads.
+    threads : the lane kernel's threads (compiled) or CasADi's map threads (vm).
     omega : also report the natural frequencies (``omega1_rad_s``, ``omega2_rad_s``) and the
         tip slope; False skips them, since each new EI costs a mode solve (~50 ms), far more
         than its swing.
@@ -601,22 +660,83 @@ def _solve_ocp(sweep: Sweep, case: Case) -> dict[str, Any] | Exception:
 # ============================================================================================
 # The results on disk: one CSV row per case, appended as tasks finish
 # ============================================================================================
+@lru_cache(maxsize=1)
+def code_version() -> tuple[str, str]:
+    """(package version, hash of what determines a row): the package's modules except the
+    command line and the plots, and the CasADi and numpy versions (the compiled kernel is
+    CasADi's C). A resume refuses rows written by another pair (:meth:`ResultStore.open`)."""
+    try:
+        version = importlib.metadata.version("golfswing_ocp")
+    except importlib.metadata.PackageNotFoundError:
+        version = "(not installed)"
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256(f"casadi {casadi.__version__}, numpy {np.__version__}".encode())
+    for f in sorted(root.rglob("*.py")):
+        rel = f.relative_to(root)
+        if rel.parts[0] not in ("cli", "plots"):  # they draw and print rows, they do not make them
+            h.update(rel.as_posix().encode() + b"\0" + f.read_bytes())
+    return version, h.hexdigest()[:16]
+
+
 class ResultStore:
-    """``results.csv`` (one row per case) and ``sweep.json`` (which sweep they belong to)."""
+    """``results.csv`` (one row per case), ``sweep.json`` (which sweep and which code they
+    belong to) and ``sweep.lock`` (held by the one run writing into the folder)."""
 
     def __init__(self, out: str | Path, sweep: Sweep):
         self.dir = Path(out)
-        self.path, self.manifest = self.dir / RESULTS, self.dir / MANIFEST
+        self.path, self.manifest, self.lock = self.dir / RESULTS, self.dir / MANIFEST, self.dir / LOCK
         self.sweep = sweep
         self.columns = ["case_id", *sweep.axis_names, "status", *sweep.outputs, "error"]
         self.warnings: list[str] = []
+        self._lock_fd: int | None = None
 
     def open(self) -> dict[int, dict[str, Any]]:
-        """Create the directory or check that it holds this sweep; the rows already there."""
+        """Create the directory or check that it holds this sweep; the rows already there.
+
+        Takes the folder's lock until :meth:`close`: a second run into the same folder would
+        run every case again and write each row twice, so it is refused while this one runs."""
         self.dir.mkdir(parents=True, exist_ok=True)
+        self._acquire()
+        try:
+            return self._open()
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        """Release the folder's lock (the kernel releases it too when the process dies)."""
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+    def _acquire(self) -> None:
+        fd = os.open(self.lock, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 64).decode("ascii", "replace").strip() or "unknown"
+            os.close(fd)
+            raise InputError(
+                f"{self.dir}: another sweep is writing into it (process {holder} holds {self.lock}); "
+                "two sweeps into one folder would run every case twice. Wait for it to finish "
+                "(then rerun to resume), or choose another --out"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self._lock_fd = fd
+
+    def _open(self) -> dict[int, dict[str, Any]]:
         fp = self.sweep.fingerprint()
+        version, code = code_version()
         if self.manifest.exists():
             doc = json.loads(self.manifest.read_text(encoding="utf-8"))
+            if (doc.get("version"), doc.get("code")) != (version, code):
+                raise InputError(
+                    f"{self.dir}: its rows were written by golfswing_ocp "
+                    f"{doc.get('version', '(an older version)')} (code {doc.get('code', 'unrecorded')}), "
+                    f"this is golfswing_ocp {version} (code {code}); a resume would mix rows of two "
+                    f"versions. Start afresh: remove {self.dir} (or choose another --out) and rerun"
+                )
             if doc.get("fingerprint") != fp:
                 raise InputError(
                     f"{self.dir}: holds results of another sweep ('{doc.get('name')}', fingerprint "
@@ -626,7 +746,8 @@ class ResultStore:
             raise InputError(f"{self.path}: results without {MANIFEST}; choose another --out")
         else:
             doc = {"format": "golfswing-sweep/1", "name": self.sweep.name, "fingerprint": fp,
-                   "cases": self.sweep.n_cases, "columns": self.columns}  # fmt: skip
+                   "version": version, "code": code, "cases": self.sweep.n_cases,
+                   "columns": self.columns}  # fmt: skip
             self.manifest.write_text(json.dumps(doc, indent=1), encoding="utf-8")
         if not self.path.exists():
             self._write(",".join(self.columns) + "\n")
@@ -789,12 +910,53 @@ def run_sweep(
     ----------
     scheduler : a Dask scheduler address (``tcp://host:8786``) or a ``distributed.Client``;
         None runs locally.
-    workers : locally, the CasADi map threads of a simulation block (default 2, the cores) or
-        the processes of the OCP pool; on Dask, the map threads inside each task (default 1:
+    workers : locally, the threads of a simulation block (lane kernel threads compiled, CasADi
+        map threads on the VM; default 2, the cores) or the processes of the OCP pool; on Dask,
+        the threads inside each task (default 1:
         Dask's workers are the parallelism).
     progress : stream for the progress line (stderr in the CLI), None for silence.
+
+    Everything that can refuse the run (Dask missing or unreachable, a folder of another sweep,
+    version or run) does so before a file is written. With :data:`KILL_AFTER_ENV` set to k, the
+    process kills itself after the k-th task's rows are written (a test hook).
     """
+    kill_after = _kill_after()
+    client = None if scheduler is None else dask_client(scheduler)  # before anything is written
     store = ResultStore(out, sweep)
+    try:
+        return _run(sweep, store, client, workers, progress, kill_after)
+    finally:
+        store.close()
+        if client is not None and client is not scheduler:
+            client.close()
+
+
+def dask_client(scheduler: str | Any) -> Any:
+    """A ``distributed.Client`` for ``scheduler`` (an address, or a client, returned as is);
+    InputError if Dask is not installed or the scheduler cannot be reached."""
+    try:
+        from distributed import Client
+    except ImportError as exc:
+        raise InputError("--scheduler needs Dask: pip install '.[cluster]'") from exc
+    if isinstance(scheduler, Client):
+        return scheduler
+    try:
+        return Client(scheduler, timeout="10s")
+    except OSError as exc:
+        raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from exc
+
+
+def _kill_after() -> int | None:
+    text = os.environ.get(KILL_AFTER_ENV, "")
+    if not text:
+        return None
+    if not text.isdigit() or int(text) < 1:
+        raise InputError(f"{KILL_AFTER_ENV} = {text!r}: must be a positive number of tasks")
+    return int(text)
+
+
+def _run(sweep: Sweep, store: ResultStore, client: Any, workers: int | None,
+         progress: TextIO | None, kill_after: int | None) -> SweepReport:  # fmt: skip
     existing = store.open()
     cases = sweep.cases()
     pending = [c.case_id for c in cases if c.case_id not in existing]
@@ -806,13 +968,19 @@ def run_sweep(
     lost: list[str] = []
     t0 = time.perf_counter()
 
+    written = 0
+
     def take(rows: Sequence[dict[str, Any]]) -> None:
+        nonlocal written
         store.append(rows)
         bar.update(rows)
+        written += 1
+        if written == kill_after:
+            os.kill(os.getpid(), signal.SIGKILL)
 
     try:
-        if scheduler is not None:
-            _run_dask(sweep, tasks, scheduler, workers or 1, take, lost)
+        if client is not None:
+            _run_dask(sweep, tasks, client, workers or 1, take, lost)
         elif sweep.job.kind == "ocp":
             _run_pool(sweep, tasks, workers or 2, take, lost)
         else:
@@ -855,28 +1023,16 @@ def _run_pool(sweep: Sweep, tasks, processes: int, take, lost: list[str]) -> Non
                 lost.append(_lost(futures[fut], exc))
 
 
-def _run_dask(sweep: Sweep, tasks, scheduler: str | Any, threads: int, take, lost: list[str]) -> None:
-    try:
-        from distributed import Client, as_completed
-    except ImportError as exc:
-        raise InputError("--scheduler needs Dask: pip install '.[cluster]'") from exc
-    client = scheduler if isinstance(scheduler, Client) else None
-    try:
-        if client is None:
-            try:
-                client = Client(scheduler, timeout="10s")
-            except OSError as exc:
-                raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from exc
-        remote = client.scatter(sweep, broadcast=True)
-        futures = {client.submit(run_task, remote, task, threads, pure=False): task for task in tasks}
-        for fut in as_completed(futures):
-            try:
-                take(fut.result())
-            except Exception as exc:  # a lost worker costs only its task
-                lost.append(_lost(futures[fut], exc))
-    finally:
-        if client is not None and client is not scheduler:
-            client.close()
+def _run_dask(sweep: Sweep, tasks, client: Any, threads: int, take, lost: list[str]) -> None:
+    from distributed import as_completed
+
+    remote = client.scatter(sweep, broadcast=True)
+    futures = {client.submit(run_task, remote, task, threads, pure=False): task for task in tasks}
+    for fut in as_completed(futures):
+        try:
+            take(fut.result())
+        except Exception as exc:  # a lost worker costs only its task
+            lost.append(_lost(futures[fut], exc))
 
 
 # ============================================================================================
