@@ -292,7 +292,7 @@ def _resolve(path: Path, ref: str, r: TableReader, key: str) -> Path:
         raise r.error(key, str(exc)) from exc
 
 
-def _read_axis(r: _SweepReader, name: str, max_cases: int, kind: str) -> Axis:
+def _read_axis(r: _SweepReader, name: str, max_cases: int, job_kind: str) -> Axis:
     if name not in AXES:
         raise r.header_error(f"unknown axis '{name}'; known axes: {', '.join(AXES)}")
     rule = AXES[name][1]
@@ -314,7 +314,7 @@ def _read_axis(r: _SweepReader, name: str, max_cases: int, kind: str) -> Axis:
         if v[2] < 1:
             raise r.error("linspace", f"is empty: count must be >= 1, got {v[2]}")
         if v[2] > max_cases:  # before np.linspace allocates it
-            raise r.error("linspace", _too_many(v[2], f"count {v[2]:,}", max_cases, kind))
+            raise r.error("linspace", _too_many(v[2], f"count {v[2]:,}", max_cases, job_kind))
         for end in v[:2]:
             _check_rule(r, "linspace", float(end), rule)
         axis = Axis(name, values=tuple(float(x) for x in np.linspace(v[0], v[1], v[2])))

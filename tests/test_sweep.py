@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -267,26 +266,23 @@ def test_a_task_raising_loses_only_its_cases_and_resume_redoes_them(
 
 
 def test_killed_sweep_resumes_with_the_same_command(tmp_path):
-    path = write(tmp_path, SMALL.format(block=1, backend="vm"))  # vm: slow enough to be caught midway
+    """A real SIGKILL at a known point: the sweep's test hook kills the process right after the
+    third task's rows are written (no polling, no timing: the same rows on any machine)."""
+    path = write(tmp_path, SMALL.format(block=1, backend="compiled"))  # 12 tasks of one case
     clean = sw.run_sweep(sw.load_sweep(path), tmp_path / "clean")
     assert clean.complete
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "golfswing_ocp.cli", "sweep", str(path), "--out", str(out), "--no-plots"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    results = out / "results.csv"
-    deadline = time.time() + 120
-    while time.time() < deadline and proc.poll() is None:
-        if results.exists() and results.read_text().count("\n") >= 3:  # header + 2 rows
-            break
-        time.sleep(0.01)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    env = os.environ | {sw.KILL_AFTER_ENV: "3"}
+    proc = subprocess.run(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=300)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr.decode()
     sweep = sw.load_sweep(path)
     before = len(sw.ResultStore(out, sweep).rows())
-    assert 2 <= before < 12
+    assert before == 3
+    results = out / "results.csv"
     with results.open("a") as fh:  # a torn write: half a row without its newline
         fh.write("11,7.0,1.0,9.0,o")
-    report = sw.run_sweep(sweep, out)
+    report = sw.run_sweep(sweep, out)  # the dead process's lock went with it
     assert report.complete and report.ran == 12 - before
     assert any("torn last line" in w for w in report.warnings)
     # bit for bit: the same code (run_task) on the same machine; the other processes run the same
