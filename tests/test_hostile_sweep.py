@@ -106,8 +106,7 @@ def test_a_second_sweep_into_a_locked_folder_is_refused(tmp_path, tiny):
         assert (out / sw.RESULTS).read_text().count("\n") == 1  # the header alone
     finally:
         holder.close()
-    again = cli(str(tiny.source), "--out", str(out), "--no-plots")  # the lock is free again
-    assert again.returncode == 0, again.stderr
+    assert main(["sweep", str(tiny.source), "--out", str(out), "--no-plots"]) == 0  # free again
     ids = [line.split(",")[0] for line in (out / sw.RESULTS).read_text().splitlines()[1:]]
     assert sorted(ids) == ["0", "1", "2", "3"]  # each case once
 
