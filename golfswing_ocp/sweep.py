@@ -8,13 +8,13 @@ simulation with the subject's torque, or an OCP problem file) and the outputs to
 expands it into numbered cases.
 
 Execution (:func:`run_sweep`): simulation cases run in *blocks*; a block is one batch of the
-simulator's own engine (:func:`~golfswing_ocp.simulate.run_lanes`). Compiled (the default), a
-block runs in the lane kernel (:mod:`golfswing_ocp.lanekernel`: CasADi's C of the RK4 step with
-its events in a loop over the lanes; a batch of at least 64 lanes per thread is split into one
-part per kernel thread); on the virtual machine (``backend = "vm"``) it is the RK4 chunk Function mapped over
-the lanes. A batch row is :func:`~golfswing_ocp.simulate.simulate`'s summary of that case
-because it is the same code (bit for bit on the virtual machine). OCP cases run
-one per process in a process pool. With a scheduler address the same tasks go to a Dask
+simulator's own engine (:func:`~golfswing_ocp.simulate.run_lanes`). Compiled (the default),
+a block runs in the lane kernel (:mod:`golfswing_ocp.lanekernel`: CasADi's C of the RK4 step
+with its events in a loop over the lanes; a batch of at least 64 lanes per thread is split
+into one part per kernel thread); on the virtual machine (``backend = "vm"``) it is the RK4
+chunk Function mapped over the lanes. A batch row is :func:`~golfswing_ocp.simulate.simulate`'s
+summary of that case because it is the same code (bit for bit on the virtual machine). OCP
+cases run one per process in a process pool. With a scheduler address the same tasks go to a Dask
 distributed cluster; a task is a block, so the rows do not depend on where it ran.
 
 Results (:class:`ResultStore`) are appended to ``results.csv`` as each task finishes, one row per
@@ -78,6 +78,7 @@ __all__ = [
     "Sweep",
     "SweepReport",
     "case_subject",
+    "check_workers",
     "code_version",
     "dask_client",
     "load_sweep",
@@ -912,18 +913,20 @@ def run_sweep(
         None runs locally.
     workers : locally, the threads of a simulation block (lane kernel threads compiled, CasADi
         map threads on the VM; default 2, the cores) or the processes of the OCP pool; on Dask,
-        the threads inside each task (default 1:
-        Dask's workers are the parallelism).
+        the threads inside each task (default 1: Dask's workers are the parallelism).
     progress : stream for the progress line (stderr in the CLI), None for silence.
 
-    Everything that can refuse the run (Dask missing or unreachable, a folder of another sweep,
-    version or run) does so before a file is written. With :data:`KILL_AFTER_ENV` set to k, the
-    process kills itself after the k-th task's rows are written (a test hook).
+    Everything that can refuse the run (Dask missing or unreachable, Dask workers of another
+    code version, a folder of another sweep, version or run) does so before a file is written.
+    With :data:`KILL_AFTER_ENV` set to k, the process kills itself after the k-th task's rows
+    are written (a test hook).
     """
     kill_after = _kill_after()
     client = None if scheduler is None else dask_client(scheduler)  # before anything is written
     store = ResultStore(out, sweep)
     try:
+        if client is not None:
+            check_workers(client)
         return _run(sweep, store, client, workers, progress, kill_after)
     finally:
         store.close()
@@ -944,6 +947,23 @@ def dask_client(scheduler: str | Any) -> Any:
         return Client(scheduler, timeout="10s")
     except OSError as exc:
         raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from exc
+
+
+def check_workers(client: Any) -> None:
+    """Refuse a cluster whose workers run another code version than this process: their rows
+    would mix two versions in one results.csv (the resume check cannot see them)."""
+    here = code_version()
+    try:
+        theirs = client.run(code_version)
+    except Exception as exc:  # e.g. a worker without the package: nothing of it would run
+        raise InputError(f"the Dask workers cannot run golfswing_ocp: {_error_text(exc)}") from exc
+    for worker, there in sorted(theirs.items()):
+        if tuple(there) != here:
+            raise InputError(
+                f"Dask worker {worker} runs golfswing_ocp {there[0]} (code {there[1]}), this is "
+                f"{here[0]} (code {here[1]}); its rows would mix two versions. Install the same "
+                "version on every worker"
+            )
 
 
 def _kill_after() -> int | None:

@@ -257,3 +257,24 @@ def test_the_documented_ocp_flex_head_speed_is_what_the_sweep_gives():
 def test_the_sweep_docstring_names_the_lane_kernel():
     assert 'Function.map(..., "thread"' not in sw.__doc__
     assert "lane kernel" in sw.__doc__ and "lanekernel" in sw.__doc__
+
+
+class FakeCluster:
+    """A distributed.Client's ``run`` (one call per worker), without a cluster."""
+
+    def __init__(self, versions: dict[str, tuple[str, str]]):
+        self.versions = versions
+
+    def run(self, fn):
+        assert fn is sw.code_version
+        return self.versions
+
+
+def test_dask_workers_of_another_version_are_refused():
+    here = sw.code_version()
+    sw.check_workers(FakeCluster({"tcp://a:1": here, "tcp://b:2": list(here)}))  # msgpack: a list
+    with pytest.raises(sw.InputError) as err:
+        sw.check_workers(FakeCluster({"tcp://a:1": here, "tcp://b:2": ("0.0.9", "0123456789abcdef")}))
+    message = str(err.value)
+    assert "worker tcp://b:2 runs golfswing_ocp 0.0.9 (code 0123456789abcdef)" in message
+    assert f"this is {here[0]} (code {here[1]})" in message
