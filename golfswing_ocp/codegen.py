@@ -76,7 +76,7 @@ from .impedance import (
     plant_period_function,
 )
 from .model import NX, PARAM_NAMES, paper_model, parameter_vector
-from .params import ProblemFileError, Subject, TableReader, find_problem, line_of, read_toml
+from .params import ProblemFileError, Subject, TableReader, find_problem, line_of, problems_dir, read_toml
 from .sensors import SensorConfig, sensor_functions
 from .simulate import initial_state
 
@@ -105,6 +105,7 @@ __all__ = [
     "emulation_log_columns",
     "generate",
     "load_codegen_config",
+    "robot_codegen_config",
 ]
 
 #: The hand-written C harness shipped as package data (golfswing_ocp/csrc).
@@ -149,6 +150,9 @@ SANITIZED_PRODUCTS = ("gs_sil_san",)
 #: The longest run ``gs_sil`` takes: an hour's real-time check at the loop's rate. Each tick
 #: costs 24 bytes of timing arrays (86 MB at 1 kHz); the log rows are the swing's only.
 MAX_RUN_S = 3600.0
+# What a swing costs a tick: its torque-table entry (a double), its log row (gs_row: the tick and
+# 7 doubles) and the table entry's text in gs_tables.c (a round-trip double and ", ").
+_TABLE_BYTES_PER_TICK, _ROW_BYTES, _TABLE_TEXT_PER_TICK = 8, 64, 24
 #: The file by which ``generate`` knows a folder as its own: the files it wrote there, one a line.
 MARKER = ".golfswing_codegen"
 _MARKER_HEAD = "# golfswing codegen project: the files it wrote here. Regenerating replaces them."
@@ -237,13 +241,27 @@ def _notes(path: Path, text: str) -> dict[str, tuple[int | None, str]]:
     return out
 
 
+def _swing_cost(duration_s: float, rate_hz: float) -> str:
+    """Why a swing of ``duration_s`` is refused: what its tables would take, and the bound."""
+    ticks = duration_s * rate_hz
+    need = ticks * (_TABLE_BYTES_PER_TICK + _ROW_BYTES)
+    return (
+        f"{duration_s:g} s is {ticks:.3g} ticks at {rate_hz:g} Hz: the torque table and the log rows "
+        f"would take {need / 2**30:.3g} GiB of memory ({_TABLE_BYTES_PER_TICK} + {_ROW_BYTES} bytes a "
+        f"tick) and gs_tables.c about {ticks * _TABLE_TEXT_PER_TICK / 2**30:.3g} GiB of C; the swing "
+        f"must fit in the longest run gs_sil takes, codegen.MAX_RUN_S = {MAX_RUN_S:g} s (raise that "
+        "constant for a longer one)"
+    )
+
+
 def load_codegen_config(path_or_name: str | Path) -> CodegenConfig:
     """Read a real-time target file by name (``'codegen_R'``) or path, strictly.
 
     Raises
     ------
     ProblemFileError : a missing, unknown or malformed key, an empty range, a deadline beyond
-        the period, or a torque-monitor range that the driver's own limit would trip.
+        the period, a torque-monitor range that the driver's own limit would trip, or a swing
+        (``run.duration_s``) longer than the longest run, :data:`MAX_RUN_S`.
     """
     path = find_problem(path_or_name)
     text, data = read_toml(path)
@@ -254,6 +272,8 @@ def load_codegen_config(path_or_name: str | Path) -> CodegenConfig:
         raise top.error("impedance", f"that file is for robot {impedance.robot!r}, this one for {robot!r}")
     run = top.sub("run")
     duration = run.number("duration_s", positive=True)
+    if duration > MAX_RUN_S:
+        raise run.error("duration_s", _swing_cost(duration, impedance.sensors.sample_rate_hz))
     dl = top.sub("deadline")
     deadline = dl.number("deadline_us", positive=True) * 1e-6
     if deadline > impedance.sensors.sample_time:
@@ -272,6 +292,25 @@ def load_codegen_config(path_or_name: str | Path) -> CodegenConfig:
     for r in (run, dl, top):
         r.finish()
     return CodegenConfig(robot, impedance, duration, deadline, streak, safety, path, _notes(path, text))
+
+
+def robot_codegen_config(robot: Subject) -> CodegenConfig:
+    """The shipped real-time target of ``robot``: ``problems/codegen_<robot>.toml``.
+
+    Raises
+    ------
+    InputError : ``robot`` is no robot, or has no shipped target file (then the message lists
+        the shipped ones and says to give a file).
+    """
+    _check_kinds(None, robot)
+    name = f"codegen_{robot.name}"
+    if not (problems_dir() / f"{name}.toml").is_file():
+        shipped = sorted(q.stem for q in problems_dir().glob("codegen_*.toml"))
+        raise InputError(
+            f"robot {robot.name} has no real-time target file {name}.toml (shipped: {', '.join(shipped)}); "
+            "give one (the CLI's --config FILE, generate(..., config=))"
+        )
+    return load_codegen_config(name)
 
 
 # --------------------------------------------------------------------------------------------
@@ -767,6 +806,20 @@ def _remove_stale(out: Path, previous: Sequence[str], current: Sequence[str]) ->
             path.unlink()
 
 
+def _check_kinds(golfer: Subject | None, robot: Subject) -> None:
+    """The golfer is a golfer and the robot a robot: swapped or doubled subjects are bad input, named
+    as such (not a missing ``codegen_<golfer>.toml``, nor a project for a robot emulating a robot)."""
+    if robot.kind != "robot":
+        raise InputError(
+            f"{robot.name} is a {robot.kind}, not a robot: give a robot as the robot (the CLI's --robot, "
+            "default R), the golfer it emulates as the golfer"
+        )
+    if golfer is not None and golfer.kind != "golfer":
+        raise InputError(
+            f"{golfer.name} is a {golfer.kind}, not a golfer: give a golfer (H1, H2, H3) to emulate"
+        )
+
+
 def generate(
     golfer: Subject,
     robot: Subject,
@@ -792,12 +845,18 @@ def generate(
     Raises
     ------
     InputError : ``out_dir`` is a file or a foreign non-empty folder (without ``force``), a
-        config for another robot, unstable driver gains, a golfer the controller refuses (see
+        golfer as the robot or a robot as the golfer, a config for another robot, a swing longer
+        than :data:`MAX_RUN_S`, unstable driver gains, a golfer the controller refuses (see
         :func:`~golfswing_ocp.impedance.build_controller`).
     """
     out = Path(out_dir)
     previous = check_project_dir(out, force=force)
-    cfg = load_codegen_config(f"codegen_{robot.name}") if config is None else config
+    _check_kinds(golfer, robot)
+    cfg = robot_codegen_config(robot) if config is None else config
+    if cfg.duration_s > MAX_RUN_S:
+        line = cfg.notes.get("run.duration_s", (None, ""))[0]
+        why = _swing_cost(cfg.duration_s, cfg.impedance.sensors.sample_rate_hz)
+        raise ProblemFileError(cfg.source, "run.duration_s", why, line)
     paper_model(robot, "code generation")
     if cfg.robot != robot.name:
         raise ProblemFileError(
@@ -965,6 +1024,8 @@ class Fault:
             raise InputError(f"fault kind must be one of {list(FAULT_KINDS)}, got {self.kind!r}")
         if self.channel not in CHANNELS:
             raise InputError(f"fault channel must be one of {list(CHANNELS)}, got {self.channel!r}")
+        if isinstance(self.tick, bool) or not isinstance(self.tick, int | np.integer) or self.tick < 0:
+            raise InputError(f"fault tick must be a whole number >= 0, got {self.tick!r}")
 
 
 @dataclass(frozen=True)
@@ -1061,7 +1122,8 @@ class SilLibrary:
         realtime : sleep on CLOCK_MONOTONIC (default: the virtual clock, no sleeping).
         noise : (3, n) noise of (Fn, TX, TY), as :func:`~golfswing_ocp.sensors.force_noise`.
         late_ns : virtual clock: how long each tick's work takes until its command (ns).
-        faults : sensor faults to inject.
+        faults : sensor faults to inject, each at a tick the envelope checks (below
+            ``min(n_ticks, run_ticks)``; a later one is refused, as it would never happen).
         limits : thresholds replacing the problem file's (names of :meth:`default_limits`).
         p : the plant's model parameter vector (default: the robot's).
         log_path : where the C loop writes its golfswing-log/1 file.
@@ -1071,6 +1133,15 @@ class SilLibrary:
                 f"n_ticks must be in 1..{self.max_ticks} (GS_MAX_TICKS, {MAX_RUN_S:g} s at the loop's rate), "
                 f"got {n_ticks}"
             )
+        # the envelope checks the controller's ticks only: a later fault would silently not happen
+        checked = min(n_ticks, self.build.code.run_ticks)
+        for f in faults:
+            if f.tick >= checked:
+                raise InputError(
+                    f"fault {f.kind}:{f.channel}:{f.tick}: tick {f.tick} is beyond the run: the envelope "
+                    f"checks ticks 0..{checked - 1} (the swing is {self.build.code.run_ticks} ticks, "
+                    f"GS_RUN_TICKS; this run {n_ticks}, n_ticks)"
+                )
         lim = _Limits()
         self._lib.gs_limits_default(ctypes.byref(lim))
         for name, value in (limits or {}).items():

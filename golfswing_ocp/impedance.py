@@ -28,7 +28,7 @@ that make the loop unstable are refused with an :class:`~golfswing_ocp.errors.In
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from functools import lru_cache
 from pathlib import Path
 
@@ -38,7 +38,7 @@ import numpy as np
 
 from .errors import InputError
 from .model import NX, PARAM_NAMES, Model, build_model, paper_model, parameter_vector, set_parameters
-from .params import ProblemFileError, Subject, TableReader, find_problem, read_toml
+from .params import Club, ProblemFileError, ShaftProfile, Subject, TableReader, find_problem, read_toml
 from .sensors import SensorConfig, force_noise, read_sensor_table, sensor_functions
 from .simulate import NoImpactError, crossing_step, initial_state, locate_impact, non_finite_error, simulate
 
@@ -52,6 +52,7 @@ __all__ = [
     "KalmanConfig",
     "KalmanDesign",
     "LoopAnalysis",
+    "MAX_SEED",
     "analyse_velocity_loop",
     "arm_inertia",
     "build_controller",
@@ -73,6 +74,9 @@ __all__ = [
 CONTROLLER_STATE = ("omega_ref", "theta_hat", "omega_hat", "beta_prev", "arm_torque_prev")
 OPERATING_POINTS = ("locked", "free")  # wrist on the stopper / wrist free (club straight)
 TICK_CHUNK = 50  # controller ticks per mapaccum call: 50 ms of swing
+#: The largest noise seed: a seed is a whole number 0..2**32-1, as the CLI's --seed takes it
+#: (numpy's generators take any non-negative integer; one range keeps runs reproducible by name).
+MAX_SEED = 2**32 - 1
 
 
 # --------------------------------------------------------------------------------------------
@@ -449,6 +453,43 @@ def _golfer_arm_functions(golfer: Subject) -> tuple[ca.Function, ca.Function]:
     return f_gh, friction
 
 
+#: The club file's key of each :class:`~golfswing_ocp.params.Club` field, for messages.
+_CLUB_KEYS = {
+    "m2": "grip.mass_kg", "J2": "grip.inertia_kg_m2", "a2": "grip.length_m",
+    "grip_com_fraction": "grip.com_fraction", "rho": "shaft.mass_per_length_kg_m", "a3": "shaft.length_m",
+    "EI": "shaft EI (area_moment_m4 * youngs_modulus_pa)", "d": "shaft.mode_damping_n_s_m",
+    "mR": "head.mass_kg", "JR": "head.inertia_kg_m2", "R": "head.radius_m", "ms": "sensor.mass_kg",
+    "profile": "shaft.profile", "modes": "shaft.modes", "geometric_stiffening": "shaft.geometric_stiffening",
+    "ball_mass": "impact.ball_mass_kg", "restitution": "impact.restitution",
+}  # fmt: skip
+
+
+def _club_differences(golfer_club: Club, robot_club: Club) -> list[tuple[str, str, str]]:
+    """``(key, golfer's value, robot's value)`` of every club field that differs (name and
+    file aside), values as the club file writes them."""
+
+    def text(v: object) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, tuple):
+            return "[" + ", ".join(text(x) for x in v) + "]"
+        if isinstance(v, ShaftProfile):
+            return f"a profile of {len(v.x)} stations"
+        return "none (uniform)" if v is None else repr(v)
+
+    out = []
+    for f in fields(golfer_club):
+        if f.name in ("name", "source"):  # labels, not the club's physics
+            continue
+        g, r = getattr(golfer_club, f.name), getattr(robot_club, f.name)
+        if g != r:
+            gt, rt = text(g), text(r)
+            if gt == rt:  # two profiles of as many stations: their values differ
+                gt, rt = f"{gt} (other values)", f"{rt} (other values)"
+            out.append((_CLUB_KEYS.get(f.name, f.name), gt, rt))
+    return out
+
+
 def build_controller(
     golfer: Subject, robot: Subject, config: ImpedanceConfig, kalman: KalmanDesign | None = None
 ) -> Controller:
@@ -467,11 +508,17 @@ def build_controller(
             f"golfer {golfer.name} has arm length {golfer.arm.a1} m, robot {robot.name} "
             f"{robot.arm.a1} m: the method needs L1h = L1r (paper Sec. 3)"
         )
-    if replace(golfer.club, source=None) != replace(robot.club, source=None):
+    differ = _club_differences(golfer.club, robot.club)
+    if differ:
+        # the names alone may agree (one club file edited, or a field replaced in Python): the
+        # fields that differ are the cause
+        theirs = "; ".join(f"{k} = {g}" for k, g, _ in differ)
+        ours = "; ".join(f"{k} = {r}" for k, _, r in differ)
         raise InputError(
-            f"golfer {golfer.name} holds club {golfer.club.name!r}, robot {robot.name} "
-            f"{robot.club.name!r}: Eq. 41 hands the virtual golfer the reaction of the club the robot "
-            "swings, so both must hold the same club (paper Sec. 3, SPEC 4)"
+            f"golfer {golfer.name} and robot {robot.name} hold different clubs: club of {robot.name} "
+            f"({robot.club.name!r}): {ours}; club of {golfer.name} ({golfer.club.name!r}): {theirs}. "
+            "Eq. 41 hands the virtual golfer the reaction of the club the robot swings, so both must "
+            "hold the same club (paper Sec. 3, SPEC 4)"
         )
     kalman = design_kalman(config.sensors, config.kalman) if kalman is None else kalman
     sf = sensor_functions(config.sensors)
@@ -811,7 +858,13 @@ def emulation_report(
 
     Returns ``(summary, curves)``; ``summary`` is JSON-ready (the CLI's ``--json``), ``curves``
     holds the error time series of the emulation and of the replay and the runs themselves.
+
+    Raises
+    ------
+    InputError : ``seed`` is not a whole number in 0..:data:`MAX_SEED`.
     """
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed <= MAX_SEED:
+        raise InputError(f"seed {seed!r}: a noise seed is a whole number in 0..{MAX_SEED} (2**32-1)")
     golfer_run = simulate(golfer)
     rng = np.random.default_rng(seed) if noise else None
     robot_run = emulate(golfer, robot, config, rng)

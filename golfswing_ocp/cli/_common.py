@@ -50,7 +50,10 @@ def load_robot(name: str) -> Subject:
     """The subject named by ``--robot``; a golfer there is bad input, not a silent mix-up."""
     robot = load_subject(name)
     if robot.kind != "robot":
-        raise InputError(f"--robot {name}: {robot.name} is a {robot.kind}, not a robot")
+        raise InputError(
+            f"--robot {name}: {robot.name} is a {robot.kind}, not a robot; give a robot, e.g. --robot R "
+            "(the default)"
+        )
     return robot
 
 

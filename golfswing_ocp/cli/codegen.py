@@ -43,15 +43,19 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     # imported here: casadi is heavy, and `golfswing --help` should not wait for it
-    from ..codegen import build, check_project_dir, generate, load_codegen_config
+    from ..codegen import build, check_project_dir, generate, load_codegen_config, robot_codegen_config
 
-    out = output_dir(args.out)
-    check_project_dir(out, force=args.force)  # before any work; generate checks again
     golfer = load_subject(args.golfer)
-    robot = load_robot(args.robot)
     if golfer.kind != "golfer":
-        raise InputError(f"GOLFER {args.golfer}: {golfer.name} is a {golfer.kind}, not a golfer")
-    config = load_codegen_config(args.config or f"codegen_{robot.name}")
+        raise InputError(
+            f"GOLFER {args.golfer}: {golfer.name} is a {golfer.kind}, not a golfer (the robot is --robot, "
+            "default R)"
+        )
+    robot = load_robot(args.robot)
+    config = load_codegen_config(args.config) if args.config else robot_codegen_config(robot)
+    # the folder last of the cheap checks: a refused subject or target file leaves no folder behind
+    out = output_dir(args.out)
+    check_project_dir(out, force=args.force)  # before the generation's work; generate checks again
     code = generate(golfer, robot, out, config, force=args.force)
     print(f"wrote {len(code.files)} files to {code.directory} ({robot.name} emulating {golfer.name})")
     print(f"  controller: {code.step_name} (+ {code.init_name}); plant period: {code.plant_name}")

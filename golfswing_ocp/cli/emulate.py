@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..errors import InputError
 from ..params import load_subject
 from ._common import add_plot, emit_json, load_robot, plot_file, wrote
 
@@ -27,6 +28,22 @@ TEXT_KEYS = (
 )
 
 
+#: impedance.MAX_SEED, kept here so that --help answers without importing the library (a test
+#: checks that the two agree).
+SEED_MAX = 2**32 - 1
+
+
+def seed(text: str) -> int:
+    """argparse type: a noise seed, a whole number in 0..2**32-1."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if not 0 <= v <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"a seed is a whole number in 0..{SEED_MAX} (2**32-1), got {v}")
+    return v
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "emulate",
@@ -45,7 +62,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="add the modelled wrist friction to Eq. 35 (default: the impedance file's setting, on)",
     )
-    p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    p.add_argument("--seed", type=seed, default=0, help=f"noise seed, 0..{SEED_MAX} (default 0)")
     p.add_argument("--json", action="store_true", help="print the comparison as JSON")
     add_plot(p, "the error curves (Figs. 12-14 style)")
     p.set_defaults(func=run)
@@ -55,10 +72,16 @@ def run(args: argparse.Namespace) -> int:
     golfer = load_subject(args.golfer)
     robot = load_robot(args.robot)
     from ..impedance import emulation_report, load_impedance_config, with_options  # after the cheap checks
+    from ..params import problems_dir
 
-    config = with_options(
-        load_impedance_config(f"impedance_{robot.name}"), friction_compensation=args.friction_comp
-    )
+    name_of_file = f"impedance_{robot.name}"
+    if not (problems_dir() / f"{name_of_file}.toml").is_file():  # not "no such problem file; subjects ..."
+        shipped = ", ".join(sorted(q.stem for q in problems_dir().glob("impedance_*.toml")))
+        raise InputError(
+            f"--robot {robot.name}: the robot has no impedance settings file {name_of_file}.toml "
+            f"(shipped: {shipped})"
+        )
+    config = with_options(load_impedance_config(name_of_file), friction_compensation=args.friction_comp)
     name = Path(golfer.source or golfer.name).stem
     plot = plot_file(args.plot, default_name=f"impedance_errors_{name}.png", force=args.force)
     summary, curves = emulation_report(golfer, robot, config, noise=args.noise, seed=args.seed)

@@ -204,6 +204,7 @@ static int check_output(const char *opt, const char *path, int force)
 typedef struct {
     gs_sil_options opt;
     gs_fault faults[GS_MAX_FAULTS];
+    const char *fault_text[GS_MAX_FAULTS];
     const char *log_path, *timing_path;
     int force, lock, help;
     long long fifo, cpu;
@@ -257,7 +258,7 @@ static int parse_args(int argc, char **argv, cli_args *a)
                     return -1;
                 }
                 if (parse_fault(v, &a->faults[a->opt.n_faults]) != 0) return -1;
-                ++a->opt.n_faults;
+                a->fault_text[a->opt.n_faults++] = v;
             }
         } else {
             fprintf(stderr, "gs_sil: unknown argument '%s'\n%s", o, usage);
@@ -275,6 +276,19 @@ static int parse_args(int argc, char **argv, cli_args *a)
             return -1;
         }
         if (check_output("--timing", a->timing_path, a->force) != 0) return -1;
+    }
+    /* a fault at a tick whose sample the envelope never checks would silently not happen: the
+     * envelope checks the controller's ticks only (the swing, and no more than the run's) */
+    const int64_t checked = a->opt.n_ticks < GS_RUN_TICKS ? a->opt.n_ticks : GS_RUN_TICKS;
+    for (int64_t i = 0; i < a->opt.n_faults; ++i) {
+        if (a->faults[i].tick >= checked) {
+            fprintf(stderr,
+                    "gs_sil: --fault '%s': tick %lld is beyond the run: the envelope checks ticks 0..%lld "
+                    "(the swing is %d ticks, GS_RUN_TICKS; this run %lld, --ticks)\n",
+                    a->fault_text[i], (long long)a->faults[i].tick, (long long)(checked - 1), GS_RUN_TICKS,
+                    (long long)a->opt.n_ticks);
+            return -1;
+        }
     }
     a->opt.faults = a->faults;
     a->opt.log_path = a->log_path;

@@ -56,7 +56,7 @@ static void apply_faults(sil_state *S, gs_sensors *s)
 {
     for (int64_t i = 0; i < S->opt->n_faults; ++i) {
         const gs_fault *f = &S->opt->faults[i];
-        if (f->channel < 0 || f->channel >= GS_NCH || S->period < f->tick) continue;
+        if (S->period < f->tick) continue; /* kind, channel and tick checked by gs_sil_run */
         double *v = &s->v[f->channel];
         if (f->kind == GS_FAULT_NAN && S->period == f->tick) {
             *v = NAN;
@@ -150,6 +150,16 @@ int gs_sil_run(const gs_sil_options *opt, gs_report *rep)
     if (opt->n_ticks < 1 || opt->n_ticks > GS_MAX_TICKS) { /* checked before anything is allocated */
         errno = EINVAL;
         return -1;
+    }
+    /* a fault the envelope would never see (beyond the controller's ticks) is refused, not ignored */
+    const int64_t checked = opt->n_ticks < GS_RUN_TICKS ? opt->n_ticks : GS_RUN_TICKS;
+    for (int64_t i = 0; i < opt->n_faults; ++i) {
+        const gs_fault *f = &opt->faults[i];
+        if (f->kind < GS_FAULT_NAN || f->kind > GS_FAULT_IO || f->channel < 0 || f->channel >= GS_NCH ||
+            f->tick < 0 || f->tick >= checked) {
+            errno = EINVAL;
+            return -1;
+        }
     }
     memset(&S, 0, sizeof S);
     S.opt = opt;

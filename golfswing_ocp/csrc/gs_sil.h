@@ -43,7 +43,8 @@ typedef struct {
 } gs_sil_options;
 
 /* Run the loop on the plant. Returns 0 (swing complete, or a short run), 1 (safe stop), -1 (n_ticks
- * outside 1..GS_MAX_TICKS, no memory, or the log's I/O; errno set). */
+ * outside 1..GS_MAX_TICKS, a fault of no known kind or channel or at a tick beyond the controller's
+ * min(n_ticks, GS_RUN_TICKS), no memory, or the log's I/O; errno set). */
 int gs_sil_run(const gs_sil_options *opt, gs_report *rep);
 /* Sizes the Python loader checks against its own view of the build. */
 int64_t gs_sil_abi(int64_t what);
