@@ -17,9 +17,10 @@
   ``make sanitize``: ``gs_sil_san`` under AddressSanitizer and UndefinedBehaviorSanitizer);
 - a ``README.md``: the files, how to build and run, what is baked in and what is passed as a
   parameter vector (and why), what a robot's hardware interface implements, the stop reasons;
-- a marker (:data:`MARKER`) listing those files: :func:`generate` writes only into a new or
-  empty folder or one it wrote (unless forced), and regenerating removes the earlier files,
-  programs and objects.
+- a marker (:data:`MARKER`) listing those files with their hashes: :func:`generate` writes only
+  into a new or empty folder or one it wrote (unless forced), regenerating removes the earlier
+  files, programs and objects, and a file edited since it was written is kept and the
+  generation refused (unless forced).
 
 What is baked in, and what is a parameter vector:
 
@@ -153,9 +154,14 @@ MAX_RUN_S = 3600.0
 # What a swing costs a tick: its torque-table entry (a double), its log row (gs_row: the tick and
 # 7 doubles) and the table entry's text in gs_tables.c (a round-trip double and ", ").
 _TABLE_BYTES_PER_TICK, _ROW_BYTES, _TABLE_TEXT_PER_TICK = 8, 64, 24
-#: The file by which ``generate`` knows a folder as its own: the files it wrote there, one a line.
+#: The file by which ``generate`` knows a folder as its own: the files it wrote there, one a line,
+#: each after the SHA-256 of what it wrote (``sha256sum`` format), so that a file edited since is
+#: kept and named instead of replaced.
 MARKER = ".golfswing_codegen"
 _MARKER_HEAD = "# golfswing codegen project: the files it wrote here. Regenerating replaces them."
+#: Every file ``generate`` writes besides its marker, in the marker's order.
+_GENERATED = ("gs_generated.c", "gs_generated.h", "gs_config.h", "gs_tables.c", "Makefile", "README.md",
+              *HARNESS_FILES)  # fmt: skip
 
 
 # --------------------------------------------------------------------------------------------
@@ -244,13 +250,16 @@ def _notes(path: Path, text: str) -> dict[str, tuple[int | None, str]]:
 def _swing_cost(duration_s: float, rate_hz: float) -> str:
     """Why a swing of ``duration_s`` is refused: what its tables would take, and the bound."""
     ticks = duration_s * rate_hz
-    need = ticks * (_TABLE_BYTES_PER_TICK + _ROW_BYTES)
+
+    def size(n: float) -> str:
+        return f"{n / 2**40:.3g} TiB" if n >= 2**40 else f"{n / 2**30:.3g} GiB"
+
     return (
-        f"{duration_s:g} s is {ticks:.3g} ticks at {rate_hz:g} Hz: the torque table and the log rows "
-        f"would take {need / 2**30:.3g} GiB of memory ({_TABLE_BYTES_PER_TICK} + {_ROW_BYTES} bytes a "
-        f"tick) and gs_tables.c about {ticks * _TABLE_TEXT_PER_TICK / 2**30:.3g} GiB of C; the swing "
-        f"must fit in the longest run gs_sil takes, codegen.MAX_RUN_S = {MAX_RUN_S:g} s (raise that "
-        "constant for a longer one)"
+        f"{duration_s:g} s is {ticks:.3g} ticks at {rate_hz:g} Hz: its torque table would take "
+        f"{size(ticks * _TABLE_BYTES_PER_TICK)} of memory ({_TABLE_BYTES_PER_TICK} bytes a tick) and "
+        f"{size(ticks * _TABLE_TEXT_PER_TICK)} of C in gs_tables.c, gs_sil's log rows "
+        f"{size(ticks * _ROW_BYTES)} ({_ROW_BYTES} bytes a tick); the swing must fit in the longest run "
+        f"gs_sil takes, codegen.MAX_RUN_S = {MAX_RUN_S:g} s (raise that constant for a longer one)"
     )
 
 
@@ -701,9 +710,10 @@ measures the timing. `--log FILE` is required (nothing is written where you did 
 an existing `--log` or `--timing` file is replaced only with `--force`. `gs_sil` exits 0 when
 the run ended without a fault (`swing_complete`, or `short_run` if `--ticks` ends before the
 swing), 1 after a safe stop, 2 on bad usage or a failed set-up, with a message on stderr.
-`{MARKER}` lists the files `golfswing codegen` wrote here: it regenerates into this folder
-(removing the built programs and objects first) and refuses a non-empty folder without it
-unless given `--force`.
+`{MARKER}` lists the files `golfswing codegen` wrote here with their SHA-256: it regenerates
+into this folder (removing the built programs and objects first), but refuses, naming them,
+files edited since (keep your changes elsewhere, or give `--force`), and refuses a non-empty
+folder without it unless given `--force`.
 
 ## Baked in, and passed as a parameter vector
 
@@ -742,24 +752,64 @@ every tick whose command was sent (its metadata: `stop_reason`, `stop_code`, `st
 """
 
 
-def _marked_files(out: Path) -> tuple[str, ...] | None:
-    """The files an earlier :func:`generate` wrote into ``out`` (its marker), or None if none did."""
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _read_marker(out: Path) -> dict[str, set[str | None]] | None:
+    """What an earlier :func:`generate` recorded in ``out``'s marker: each file's name and the
+    hashes of what it wrote (None for a line of an older marker, which recorded names only), or
+    None if no generation marked the folder."""
     try:
         lines = (out / MARKER).read_text(encoding="utf-8").splitlines()
     except (OSError, UnicodeDecodeError):
         return None
     if not lines or lines[0] != _MARKER_HEAD:
         return None
-    # plain names only: a marker cannot make generate remove anything outside its folder
-    return tuple(n for n in lines[1:] if n and n not in (".", "..") and "/" not in n and os.sep not in n)
+    marked: dict[str, set[str | None]] = {}
+    for line in lines[1:]:
+        m = re.fullmatch(r"([0-9a-f]{64})  (.+)", line)
+        digest, name = (m.group(1), m.group(2)) if m else (None, line)
+        # plain names only: a marker cannot make generate remove anything outside its folder
+        if name and name not in (".", "..") and "/" not in name and os.sep not in name:
+            marked.setdefault(name, set()).add(digest)
+    return marked
+
+
+def _marker_text(entries: Sequence[tuple[str, str]]) -> bytes:
+    return ("\n".join((_MARKER_HEAD, *(f"{digest}  {name}" for name, digest in entries))) + "\n").encode()
+
+
+def _edited(out: Path, marked: Mapping[str, set[str | None]]) -> tuple[list[str], list[str]]:
+    """The files of ``out`` that regenerating would replace but codegen did not write as they are:
+    ``(edited, unverifiable)``. Edited: a marked file whose content matches none of its recorded
+    hashes, or a file of a generated name that the marker does not list (a user's). Unverifiable:
+    a marked file that an older marker recorded without a hash."""
+    edited, unverifiable = [], []
+    for name in sorted({*marked, *_GENERATED}):
+        path = out / name
+        if name == MARKER or not (path.is_file() or path.is_symlink()):
+            continue  # a missing file loses nothing; regenerating writes it again
+        digests = marked.get(name, set())
+        if None in digests:
+            unverifiable.append(name)
+            continue
+        try:
+            digest = _sha256(path.read_bytes())
+        except OSError:
+            digest = ""  # unreadable (a dangling symlink): not what codegen wrote
+        if digest not in digests:
+            edited.append(name)
+    return edited, unverifiable
 
 
 def check_project_dir(out_dir: str | Path, *, force: bool = False) -> tuple[str, ...]:
     """Check, before any work, that :func:`generate` may write into ``out_dir``.
 
-    A missing or empty folder, or one that ``generate`` wrote (it holds :data:`MARKER`), may be
-    written; any other non-empty folder only with ``force`` (its files of the generated names
-    are then replaced, the others kept).
+    A missing or empty folder, or one that ``generate`` wrote (it holds :data:`MARKER`) and whose
+    files are still what it wrote, may be written; any other non-empty folder, and a folder of
+    codegen's whose files were edited since, only with ``force`` (its files of the generated
+    names are then replaced, the others kept).
 
     Returns
     -------
@@ -767,8 +817,9 @@ def check_project_dir(out_dir: str | Path, *, force: bool = False) -> tuple[str,
 
     Raises
     ------
-    InputError : ``out_dir`` is a file or under one, or a non-empty folder that codegen did not
-        write.
+    InputError : ``out_dir`` is a file or under one, a non-empty folder that codegen did not
+        write, or a folder of codegen's whose files it would replace were edited since (each
+        named; their hashes are in the marker).
     """
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
@@ -778,9 +829,22 @@ def check_project_dir(out_dir: str | Path, *, force: bool = False) -> tuple[str,
         if not ancestor.is_dir():
             raise InputError(f"{out}: cannot be created ({ancestor} is not a directory)")
         return ()
-    marked = _marked_files(out)
+    marked = _read_marker(out)
     if marked is not None:
-        return marked
+        edited, unverifiable = _edited(out, marked)
+        if (edited or unverifiable) and not force:
+            why = []
+            if edited:
+                why.append(f"{', '.join(edited)} changed since codegen wrote them (their content matches "
+                           f"no hash in {MARKER}; edited, or not codegen's)")  # fmt: skip
+            if unverifiable:
+                why.append(f"{', '.join(unverifiable)} may have been edited ({MARKER} of an older codegen "
+                           "records no hashes)")  # fmt: skip
+            raise InputError(
+                f"{out}: {'; '.join(why)}: regenerating would replace them, so they are kept and "
+                "nothing is written; copy your changes elsewhere, or give --force to replace them"
+            )
+        return tuple(marked)
     foreign = sorted(p.name for p in out.iterdir())
     if foreign and not force:
         shown = ", ".join(foreign[:4]) + (", ..." if len(foreign) > 4 else "")
@@ -790,6 +854,17 @@ def check_project_dir(out_dir: str | Path, *, force: bool = False) -> tuple[str,
             "names are replaced)"
         )
     return ()
+
+
+def _casadi_sources(fns: Mapping[str, ca.Function]) -> dict[str, bytes]:
+    """CasADi's C of the Functions (``gs_generated.c/.h``), generated aside and read back, so that
+    the marker can record their hashes before anything in the project folder changes."""
+    cg = ca.CodeGenerator("gs_generated.c", {"with_header": True})
+    for fn in fns.values():
+        cg.add(fn)
+    with tempfile.TemporaryDirectory() as tmp:
+        cg.generate(tmp + os.sep)
+        return {name: (Path(tmp) / name).read_bytes() for name in ("gs_generated.c", "gs_generated.h")}
 
 
 def _remove_stale(out: Path, previous: Sequence[str], current: Sequence[str]) -> None:
@@ -830,21 +905,24 @@ def generate(
 ) -> GeneratedCode:
     """Write the C project of ``robot`` emulating ``golfer`` into ``out_dir`` (created).
 
-    The folder gets a marker (:data:`MARKER`, the list of the files written), by which a later
-    generation knows it as its own; regenerating there first removes the earlier files, the
-    built programs and the objects.
+    The folder gets a marker (:data:`MARKER`: the files written and the hash of each), by which
+    a later generation knows it as its own; regenerating there first removes the earlier files,
+    the built programs and the objects, but refuses (unless ``force``) when a file it would
+    replace is no longer what it wrote (a user's edited Makefile or gs_hw.h is kept and named).
 
     Parameters
     ----------
     golfer, robot : the subjects (``robot`` is the plant of the software in the loop).
     out_dir : a new or empty folder, or one that ``generate`` wrote (see :func:`check_project_dir`).
     config : the real-time target; default ``problems/codegen_<robot>.toml``.
-    force : also write into a non-empty folder that codegen did not write (files of the
-        generated names are replaced, the stale build products removed, the rest kept).
+    force : also write into a non-empty folder that codegen did not write, or over files of its
+        own edited since (files of the generated names are replaced, the stale build products
+        removed, the rest kept).
 
     Raises
     ------
-    InputError : ``out_dir`` is a file or a foreign non-empty folder (without ``force``), a
+    InputError : ``out_dir`` is a file, a foreign non-empty folder or one whose generated files
+        were edited (without ``force``), a
         golfer as the robot or a robot as the golfer, a config for another robot, a swing longer
         than :data:`MAX_RUN_S`, unstable driver gains, a golfer the controller refuses (see
         :func:`~golfswing_ocp.impedance.build_controller`).
@@ -875,17 +953,23 @@ def generate(
     src = resources.files("golfswing_ocp") / "csrc"
     for name in HARNESS_FILES:
         texts[name] = (src / name).read_text(encoding="utf-8")
-    files = ("gs_generated.c", "gs_generated.h", *texts)
+    parts = {**_casadi_sources(fns), **{name: text.encode() for name, text in texts.items()}}
+    contents = {name: parts[name] for name in _GENERATED}  # the names the check knew before the work
+    files = tuple(contents)
+    entries = [(name, _sha256(data)) for name, data in contents.items()]
     out.mkdir(parents=True, exist_ok=True)
+    # The marker first, with the hashes of the earlier generation's files and of this one's: a
+    # generation that fails half-way leaves a folder still known as its own, each file either
+    # the earlier one or this one's (a user's edit, kept under --force, is still detected).
+    earlier = [(n, d) for n, ds in (_read_marker(out) or {}).items() for d in sorted(ds - {None})]
+    (out / MARKER).write_bytes(_marker_text([*earlier, *entries]))
     _remove_stale(out, previous, files)
-    # the marker first: a generation that fails half-way leaves a folder still known as its own
-    (out / MARKER).write_text("\n".join((_MARKER_HEAD, *files)) + "\n", encoding="utf-8")
-    cg = ca.CodeGenerator("gs_generated.c", {"with_header": True})
-    for fn in fns.values():
-        cg.add(fn)
-    cg.generate(str(out) + os.sep)
-    for name, text in texts.items():
-        (out / name).write_text(text, encoding="utf-8")
+    for name, data in contents.items():
+        path = out / name
+        if path.is_symlink():  # a link (forced over a user's) is replaced, never written through
+            path.unlink()
+        path.write_bytes(data)
+    (out / MARKER).write_bytes(_marker_text(entries))
     return GeneratedCode(
         directory=out,
         files=(*files, MARKER),

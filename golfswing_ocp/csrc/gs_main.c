@@ -248,9 +248,14 @@ static int parse_args(int argc, char **argv, cli_args *a)
                 if (parse_int(o, v, lo, hi, &n) != 0) return -1; /* the message names the range */
                 a->fifo = n;
             } else if (!strcmp(o, "--cpu")) {
-                const long online = sysconf(_SC_NPROCESSORS_CONF);
-                const long long hi = (online > 0 && online <= CPU_SETSIZE ? online : CPU_SETSIZE) - 1;
-                if (parse_int(o, v, 0, hi, &n) != 0) return -1;
+                const long conf = sysconf(_SC_NPROCESSORS_CONF);
+                const long long hi = (conf > 0 && conf <= CPU_SETSIZE ? conf : CPU_SETSIZE) - 1;
+                const int r = parse_int(o, v, 0, hi, &n);
+                if (r == -2 && v[0] != '-') /* a CPU this machine does not have: say which it has */
+                    fprintf(stderr, "gs_sil: --cpu %s: no such CPU: this machine has %lld (0..%lld); pin to one "
+                                    "of them, e.g. the last, --cpu %lld, or leave --cpu out (the scheduler "
+                                    "chooses)\n", v, hi + 1, hi, hi);
+                if (r != 0) return -1;
                 a->cpu = n;
             } else {
                 if (a->opt.n_faults >= GS_MAX_FAULTS) {
@@ -318,7 +323,10 @@ static int setup_realtime(int realtime, int lock, int fifo, int cpu)
         CPU_ZERO(&set);
         CPU_SET(cpu, &set);
         if (sched_setaffinity(0, sizeof set, &set) != 0) {
-            fprintf(stderr, "gs_sil: --cpu %d: sched_setaffinity: %s\n", cpu, strerror(errno));
+            const int err = errno;
+            fprintf(stderr, "gs_sil: --cpu %d: sched_setaffinity: %s%s\n", cpu, strerror(err),
+                    err == EINVAL ? " (the CPU is offline or outside this process's allowed set: its cpuset, "
+                                    "container limit or taskset; `taskset -pc $$` lists the allowed ones)" : "");
             return -1;
         }
     }
