@@ -247,19 +247,24 @@ def _notes(path: Path, text: str) -> dict[str, tuple[int | None, str]]:
     return out
 
 
-def _swing_cost(duration_s: float, rate_hz: float) -> str:
-    """Why a swing of ``duration_s`` is refused: what its tables would take, and the bound."""
+def _swing_cost(duration_s: float, rate_hz: float, *, rows: bool = True) -> str:
+    """Why a swing (or a torque table, without ``rows``) of ``duration_s`` is refused: what its
+    tables would take, and the bound."""
     ticks = duration_s * rate_hz
 
     def size(n: float) -> str:
         return f"{n / 2**40:.3g} TiB" if n >= 2**40 else f"{n / 2**30:.3g} GiB"
 
+    cost = [
+        f"its torque table would take {size(ticks * _TABLE_BYTES_PER_TICK)} of memory "
+        f"({_TABLE_BYTES_PER_TICK} bytes a tick) and {size(ticks * _TABLE_TEXT_PER_TICK)} of C in gs_tables.c"
+    ]
+    if rows:
+        cost.append(f"gs_sil's log rows {size(ticks * _ROW_BYTES)} ({_ROW_BYTES} bytes a tick)")
     return (
-        f"{duration_s:g} s is {ticks:.3g} ticks at {rate_hz:g} Hz: its torque table would take "
-        f"{size(ticks * _TABLE_BYTES_PER_TICK)} of memory ({_TABLE_BYTES_PER_TICK} bytes a tick) and "
-        f"{size(ticks * _TABLE_TEXT_PER_TICK)} of C in gs_tables.c, gs_sil's log rows "
-        f"{size(ticks * _ROW_BYTES)} ({_ROW_BYTES} bytes a tick); the swing must fit in the longest run "
-        f"gs_sil takes, codegen.MAX_RUN_S = {MAX_RUN_S:g} s (raise that constant for a longer one)"
+        f"{duration_s:g} s is {ticks:.3g} ticks at {rate_hz:g} Hz: {', '.join(cost)}; it must fit in "
+        f"the longest run gs_sil takes, codegen.MAX_RUN_S = {MAX_RUN_S:g} s (raise that constant for a "
+        "longer one)"
     )
 
 
@@ -514,6 +519,21 @@ def angle_quantiser(sensors: SensorConfig) -> str:
 def _torque_ticks(golfer: Subject, Ts: float, run_ticks: int) -> int:
     """Ticks of the torque table: the run, or to the profile's end if that is later."""
     return max(run_ticks, int(math.ceil(golfer.torque.fall_end / Ts)) + 1)
+
+
+def _check_torque_table(golfer: Subject, cfg: CodegenConfig) -> None:
+    """A torque profile that ends after the longest run would make a table of that length (a
+    golfer's ``fall_end_s = 1e7`` is 1e10 ticks): refuse it before any work, with its cost."""
+    rate = cfg.impedance.sensors.sample_rate_hz
+    if _torque_ticks(golfer, 1.0 / rate, cfg.run_ticks) > math.floor(MAX_RUN_S * rate) + 1:
+        where = golfer.source or golfer.name
+        try:
+            line = line_of(Path(where).read_text(encoding="utf-8"), "torque", "fall_end_s")
+        except OSError:  # a subject built in Python, or its file gone: the key still says where
+            line = None
+        end = golfer.torque.fall_end
+        why = f"golfer {golfer.name}'s torque profile ends at {end:g} s; codegen tables it to its end: "
+        raise ProblemFileError(where, "torque.fall_end_s", why + _swing_cost(end, rate, rows=False), line)
 
 
 def _tables_source(golfer: Subject, robot: Subject, cfg: CodegenConfig) -> str:
@@ -935,6 +955,7 @@ def generate(
         line = cfg.notes.get("run.duration_s", (None, ""))[0]
         why = _swing_cost(cfg.duration_s, cfg.impedance.sensors.sample_rate_hz)
         raise ProblemFileError(cfg.source, "run.duration_s", why, line)
+    _check_torque_table(golfer, cfg)
     paper_model(robot, "code generation")
     if cfg.robot != robot.name:
         raise ProblemFileError(

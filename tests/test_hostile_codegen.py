@@ -179,6 +179,19 @@ def test_swing_longer_than_the_longest_run_is_refused_with_its_cost(tmp_path, su
     assert float(duration) > MAX_RUN_S
 
 
+def test_torque_profile_past_the_longest_run_is_refused_with_its_cost(tmp_path, subjects):
+    text = find_problem("H1").read_text()
+    assert "fall_end_s = 0.29" in text
+    (tmp_path / "H1.toml").write_text(text.replace("fall_end_s = 0.29", "fall_end_s = 1.0e7"))
+    (tmp_path / "club_robot.toml").write_text(find_problem("club_robot").read_text())
+    golfer = load_subject(tmp_path / "H1.toml")  # a valid subject: simulate stops at t_max
+    line = next(i for i, t in enumerate(text.splitlines(), 1) if t.startswith("fall_end_s"))
+    where = rf"line {line}, key 'torque.fall_end_s'.*1e\+10 ticks.*74.5 GiB of memory.*gs_tables.c; it must"
+    with pytest.raises(ProblemFileError, match=where):  # main: allocated the 1e10-tick table
+        generate(golfer, subjects[1], tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
 # --------------------------------------------------------------------------------------------
 # 35: messages that named the wrong cause
 # --------------------------------------------------------------------------------------------
