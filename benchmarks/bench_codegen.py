@@ -10,7 +10,8 @@ Reported:
 - the loop's timing in real time (``gs_sil --realtime``, 2000 ticks = 2 s at 1 kHz):
   wake-up latency (wake - release) p50/p99/max in us, period jitter (|interval - 1 ms|),
   the work per tick (command written - wake), deadline misses. Run once as a normal process
-  and, where permitted, once with ``--mlock --fifo 80 --cpu 1`` (mlockall, SCHED_FIFO, pinned).
+  and, where permitted, once with ``--mlock --fifo 80 --cpu LAST`` (mlockall, SCHED_FIFO, pinned to
+  the last CPU this process may run on: CPU 1 of a 2-core machine, one that exists on any).
 
 The loop runs 2 s; the controller runs the 0.45 s swing of ``codegen_R.toml`` (``swing_complete``)
 and the loop then keeps its period, braking, to the end. A run that ends in a safe stop instead
@@ -125,14 +126,20 @@ def run_benchmark(repeats: int, ticks: int) -> dict:
     z = ctrl.init(log["theta_counts"][0], log["beta_counts"][0])
     samples = tuple(log[name][k] for name in ("theta_counts", "beta_counts", "Fn", "TX", "TY"))
     args = (config.sensors.sample_time, *samples, golfer.torque(run.t_ticks[k]), z)
+    cpu = str(max(os.sched_getaffinity(0)))  # the last CPU this process may use: one that exists here
     report = {
-        "machine": {"cpus": os.cpu_count(), "kernel": os.uname().release, "load_before": load_before},
+        "machine": {
+            "cpus": os.cpu_count(),
+            "kernel": os.uname().release,
+            "load_before": load_before,
+            "cpu": cpu,
+        },  # fmt: skip
         "build_or_cache_s": build_s,
         "c_step": c_step_timing(built.bench, repeats),
         "python_vm_step": python_call_timing(ctrl.step, args, 2000),
         "python_external_step": python_call_timing(compiled_controller(built), args, 2000),
         "loop_normal": loop_timing(built.sil, ticks, []),
-        "loop_fifo_pinned_mlock": loop_timing(built.sil, ticks, ["--mlock", "--fifo", "80", "--cpu", "1"]),
+        "loop_fifo_pinned_mlock": loop_timing(built.sil, ticks, ["--mlock", "--fifo", "80", "--cpu", cpu]),
     }
     report["machine"]["load_after"] = os.getloadavg()
     report["step_goal_met"] = report["c_step"]["step_p99_ns"] <= STEP_GOAL_NS
@@ -154,7 +161,7 @@ def format_report(r: dict) -> str:
                      f"casadi t_wall {v['casadi_t_wall_us']:.2f} us")  # fmt: skip
     for key, label in (
         ("loop_normal", "normal process"),
-        ("loop_fifo_pinned_mlock", "SCHED_FIFO 80, CPU 1, mlockall"),
+        ("loop_fifo_pinned_mlock", f"SCHED_FIFO 80, CPU {r['machine']['cpu']}, mlockall"),
     ):
         v = r[key]
         if "refused" in v:
