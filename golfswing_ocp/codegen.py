@@ -718,7 +718,8 @@ program `gs_sil` |
 
     make             # gs_sil, gs_bench, libgs_sil.so: -O3, -Wall -Wextra ..., -Werror on the harness
     ./gs_sil --log swing_log.csv     # virtual clock: the {cfg.run_ticks}-tick swing as fast as it computes
-    ./gs_sil --realtime --ticks 2000 --log rt_log.csv --timing timing.csv --mlock --fifo 80 --cpu 1
+    ./gs_sil --realtime --ticks 2000 --log rt_log.csv --timing timing.csv --mlock --fifo 80 \\
+        --cpu $(( $(nproc --all) - 1 ))   # the last CPU: one that exists; gs_sil names those it has
     ./gs_sil --log fault.csv --fault nan:TX:200     # a sensor fault of the SIL backend: a safe stop
     ./gs_bench 2000
     make sanitize    # gs_sil_san: gs_sil under AddressSanitizer and UndefinedBehaviorSanitizer

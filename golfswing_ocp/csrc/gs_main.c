@@ -12,7 +12,8 @@
  * Linux (default: virtual clock, as fast as it computes). --mlock locks all memory (mlockall),
  * --fifo runs under SCHED_FIFO at PRIO, --cpu pins the process to one CPU: what a robot's run
  * needs (the last two usually need root or CAP_SYS_NICE). --fault injects a sensor fault of the
- * SIL backend (gs_sil.h): KIND nan, offset (VALUE: counts, N or N m added), stuck or io_error.
+ * SIL backend (gs_sil.h): KIND nan, offset (VALUE: counts, N or N m added), stuck or io_error,
+ * at a TICK the envelope checks (below both --ticks and GS_RUN_TICKS; a later one is refused).
  *
  * Every option is checked in full before anything is allocated or written. Exit status: 0 the
  * run ended without a fault (swing_complete, or short_run when --ticks ends before the swing),
