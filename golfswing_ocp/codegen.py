@@ -526,11 +526,12 @@ def _check_torque_table(golfer: Subject, cfg: CodegenConfig) -> None:
     golfer's ``fall_end_s = 1e7`` is 1e10 ticks): refuse it before any work, with its cost."""
     rate = cfg.impedance.sensors.sample_rate_hz
     if _torque_ticks(golfer, 1.0 / rate, cfg.run_ticks) > math.floor(MAX_RUN_S * rate) + 1:
-        where = golfer.source or golfer.name
-        try:
-            line = line_of(Path(where).read_text(encoding="utf-8"), "torque", "fall_end_s")
-        except OSError:  # a subject built in Python, or its file gone: the key still says where
-            line = None
+        where, line = golfer.source or golfer.name, None
+        if golfer.source is not None:
+            try:
+                line = line_of(Path(golfer.source).read_text(encoding="utf-8"), "torque", "fall_end_s")
+            except (OSError, UnicodeDecodeError):  # its file gone since: the key still says where
+                pass
         end = golfer.torque.fall_end
         why = f"golfer {golfer.name}'s torque profile ends at {end:g} s; codegen tables it to its end: "
         raise ProblemFileError(where, "torque.fall_end_s", why + _swing_cost(end, rate, rows=False), line)
@@ -943,9 +944,9 @@ def generate(
     Raises
     ------
     InputError : ``out_dir`` is a file, a foreign non-empty folder or one whose generated files
-        were edited (without ``force``), a
-        golfer as the robot or a robot as the golfer, a config for another robot, a swing longer
-        than :data:`MAX_RUN_S`, unstable driver gains, a golfer the controller refuses (see
+        were edited (without ``force``), a golfer as the robot or a robot as the golfer, a config
+        for another robot, a swing or a torque profile longer than :data:`MAX_RUN_S`, unstable
+        driver gains, a golfer the controller refuses (see
         :func:`~golfswing_ocp.impedance.build_controller`).
     """
     out = Path(out_dir)
