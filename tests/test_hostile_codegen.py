@@ -265,6 +265,9 @@ def test_gs_sil_names_the_cpus_a_machine_has(built, workdir):
     proc = gs_sil(built, "--log", "swing_log.csv", "--cpu", n, cwd=workdir)
     assert_clean_failure(proc, match=f"--cpu {n}: no such CPU: this machine has {n} (0..{n - 1})")
     assert f"--cpu {n - 1}" in proc.stderr and "leave --cpu out" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1  # one message, not a bare range and then the why
+    negative = gs_sil(built, "--log", "swing_log.csv", "--cpu", -1, cwd=workdir)
+    assert_clean_failure(negative, match="--cpu -1: no such CPU")
     assert snapshot(workdir) == {}
 
 

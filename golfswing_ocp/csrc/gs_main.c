@@ -251,12 +251,13 @@ static int parse_args(int argc, char **argv, cli_args *a)
             } else if (!strcmp(o, "--cpu")) {
                 const long conf = sysconf(_SC_NPROCESSORS_CONF);
                 const long long hi = (conf > 0 && conf <= CPU_SETSIZE ? conf : CPU_SETSIZE) - 1;
-                const int r = parse_int(o, v, 0, hi, &n);
-                if (r == -2 && v[0] != '-') /* a CPU this machine does not have: say which it has */
+                if (parse_int(o, v, LLONG_MIN, LLONG_MAX, &n) != 0) return -1;
+                if (n < 0 || n > hi) { /* a CPU this machine does not have: say which it has */
                     fprintf(stderr, "gs_sil: --cpu %s: no such CPU: this machine has %lld (0..%lld); pin to one "
                                     "of them, e.g. the last, --cpu %lld, or leave --cpu out (the scheduler "
                                     "chooses)\n", v, hi + 1, hi, hi);
-                if (r != 0) return -1;
+                    return -1;
+                }
                 a->cpu = n;
             } else {
                 if (a->opt.n_faults >= GS_MAX_FAULTS) {
