@@ -12,7 +12,8 @@
  * Linux (default: virtual clock, as fast as it computes). --mlock locks all memory (mlockall),
  * --fifo runs under SCHED_FIFO at PRIO, --cpu pins the process to one CPU: what a robot's run
  * needs (the last two usually need root or CAP_SYS_NICE). --fault injects a sensor fault of the
- * SIL backend (gs_sil.h): KIND nan, offset (VALUE: counts, N or N m added), stuck or io_error.
+ * SIL backend (gs_sil.h): KIND nan, offset (VALUE: counts, N or N m added), stuck or io_error,
+ * at a TICK the envelope checks (below both --ticks and GS_RUN_TICKS; a later one is refused).
  *
  * Every option is checked in full before anything is allocated or written. Exit status: 0 the
  * run ended without a fault (swing_complete, or short_run when --ticks ends before the swing),
@@ -204,6 +205,7 @@ static int check_output(const char *opt, const char *path, int force)
 typedef struct {
     gs_sil_options opt;
     gs_fault faults[GS_MAX_FAULTS];
+    const char *fault_text[GS_MAX_FAULTS];
     const char *log_path, *timing_path;
     int force, lock, help;
     long long fifo, cpu;
@@ -247,9 +249,15 @@ static int parse_args(int argc, char **argv, cli_args *a)
                 if (parse_int(o, v, lo, hi, &n) != 0) return -1; /* the message names the range */
                 a->fifo = n;
             } else if (!strcmp(o, "--cpu")) {
-                const long online = sysconf(_SC_NPROCESSORS_CONF);
-                const long long hi = (online > 0 && online <= CPU_SETSIZE ? online : CPU_SETSIZE) - 1;
-                if (parse_int(o, v, 0, hi, &n) != 0) return -1;
+                const long conf = sysconf(_SC_NPROCESSORS_CONF);
+                const long long hi = (conf > 0 && conf <= CPU_SETSIZE ? conf : CPU_SETSIZE) - 1;
+                if (parse_int(o, v, LLONG_MIN, LLONG_MAX, &n) != 0) return -1;
+                if (n < 0 || n > hi) { /* a CPU this machine does not have: say which it has */
+                    fprintf(stderr, "gs_sil: --cpu %s: no such CPU: this machine has %lld (0..%lld); pin to one "
+                                    "of them, e.g. the last, --cpu %lld, or leave --cpu out (the scheduler "
+                                    "chooses)\n", v, hi + 1, hi, hi);
+                    return -1;
+                }
                 a->cpu = n;
             } else {
                 if (a->opt.n_faults >= GS_MAX_FAULTS) {
@@ -257,7 +265,7 @@ static int parse_args(int argc, char **argv, cli_args *a)
                     return -1;
                 }
                 if (parse_fault(v, &a->faults[a->opt.n_faults]) != 0) return -1;
-                ++a->opt.n_faults;
+                a->fault_text[a->opt.n_faults++] = v;
             }
         } else {
             fprintf(stderr, "gs_sil: unknown argument '%s'\n%s", o, usage);
@@ -275,6 +283,19 @@ static int parse_args(int argc, char **argv, cli_args *a)
             return -1;
         }
         if (check_output("--timing", a->timing_path, a->force) != 0) return -1;
+    }
+    /* a fault at a tick whose sample the envelope never checks would silently not happen: the
+     * envelope checks the controller's ticks only (the swing, and no more than the run's) */
+    const int64_t checked = a->opt.n_ticks < GS_RUN_TICKS ? a->opt.n_ticks : GS_RUN_TICKS;
+    for (int64_t i = 0; i < a->opt.n_faults; ++i) {
+        if (a->faults[i].tick >= checked) {
+            fprintf(stderr,
+                    "gs_sil: --fault '%s': tick %lld is beyond the run: the envelope checks ticks 0..%lld "
+                    "(the swing is %d ticks, GS_RUN_TICKS; this run %lld, --ticks)\n",
+                    a->fault_text[i], (long long)a->faults[i].tick, (long long)(checked - 1), GS_RUN_TICKS,
+                    (long long)a->opt.n_ticks);
+            return -1;
+        }
     }
     a->opt.faults = a->faults;
     a->opt.log_path = a->log_path;
@@ -304,7 +325,10 @@ static int setup_realtime(int realtime, int lock, int fifo, int cpu)
         CPU_ZERO(&set);
         CPU_SET(cpu, &set);
         if (sched_setaffinity(0, sizeof set, &set) != 0) {
-            fprintf(stderr, "gs_sil: --cpu %d: sched_setaffinity: %s\n", cpu, strerror(errno));
+            const int err = errno;
+            fprintf(stderr, "gs_sil: --cpu %d: sched_setaffinity: %s%s\n", cpu, strerror(err),
+                    err == EINVAL ? " (the CPU is offline or outside this process's allowed set: its cpuset, "
+                                    "container limit or taskset; `taskset -pc $$` lists the allowed ones)" : "");
             return -1;
         }
     }
