@@ -64,7 +64,15 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .cbuild import CFLAGS, CompilerMissing, cache_dir, find_compiler
+from .cbuild import (
+    CFLAGS,
+    CompilerMissing,
+    cache_dir,
+    entry_valid,
+    find_compiler,
+    record_entry,
+    toolchain_key,
+)
 from .errors import InputError
 from .impedance import (
     CONTROLLER_STATE,
@@ -876,24 +884,31 @@ def build(code: GeneratedCode, *, jobs: int = 2) -> Build:
 
 
 def cached_build(golfer: Subject, robot: Subject, config: CodegenConfig | None = None) -> Build:
-    """Generate and build, reusing an earlier build of the very same sources (hashed).
+    """Generate and build, reusing an earlier build of the very same sources and toolchain.
 
-    The build lives in ``cache_dir()/codegen/<golfer>_<robot>_<hash>``; the compiler's output
-    of the first build is kept beside it (``build.log``).
+    The build lives in ``cache_dir()/codegen/<golfer>_<robot>_<hash>``; the hash covers the
+    generated files (the Makefile holds the compiler's name and flags) and
+    :func:`~golfswing_ocp.cbuild.toolchain_key`: the compiler's version, the architecture, the
+    casadi version and, as the Makefile compiles with ``-march=native``, the CPU's instruction
+    sets. The compiler's output of the first build is kept beside it (``build.log``); the
+    library's size and sha256 are checked before reuse, and a damaged build is rebuilt.
     """
-    if find_compiler() is None:
+    cc = find_compiler()
+    if cc is None:
         raise CompilerMissing("no C compiler found (set $CC or install gcc)")
     root = cache_dir() / "codegen"
     root.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=root) as tmp:
         code = generate(golfer, robot, tmp, config)
-        digest = hashlib.sha256()
+        digest = hashlib.sha256("\0".join(toolchain_key(cc, CFLAGS)).encode())
         for name in sorted(code.files):
             digest.update(name.encode() + b"\0" + (Path(tmp) / name).read_bytes())
         target = root / f"{golfer.name}_{robot.name}_{digest.hexdigest()[:16]}"
-        if not (target / "build.log").exists():
+        if not (target / "build.log").exists() or not entry_valid(target / "libgs_sil.so"):
+            shutil.rmtree(target, ignore_errors=True)  # a damaged build, or none
             built = build(code)
             (Path(tmp) / "build.log").write_text(built.compiler_output, encoding="utf-8")
+            record_entry(built.library)
             try:
                 os.replace(tmp, target)  # atomic: a concurrent builder's copy wins or this one does
             except OSError:

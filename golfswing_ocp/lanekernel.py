@@ -24,13 +24,16 @@ is otherwise the graph's, in its order (gcc may contract a product and a sum int
 from __future__ import annotations
 
 import ctypes
+import errno
+import os
 import re
 from functools import lru_cache
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from .cbuild import compile_source, find_compiler
+from .cbuild import compile_source, find_compiler, load
 
 __all__ = ["LaneKernel", "lane_kernel", "available"]
 
@@ -164,7 +167,8 @@ static void* work(void* arg) {{
   return 0;
 }}
 
-/* Blocks of lanes are split between `threads` POSIX threads (no runtime that spins between calls). */
+/* Blocks of lanes are split between `threads` POSIX threads (no runtime that spins between calls).
+   0, or (a thread failed to start) its pthread_create error * 100 + the threads running. */
 int {name}(long L, long n, double* Z, double* T, const double* S, const long* g, const double* sc,
            {rest}, int threads) {{
   long blocks = (L + BLOCK - 1) / BLOCK;
@@ -179,11 +183,14 @@ int {name}(long L, long n, double* Z, double* T, const double* S, const long* g,
                {", ".join(f"A{i}" for i in range(2, n_in))}}};
     jobs[t] = j;
   }}
-  for (int t = 1; t < threads; t++)
-    if (pthread_create(&tid[t], 0, work, &jobs[t]) != 0) return 1;
+  /* a thread that cannot be started leaves its blocks to the others; the caller still hears of
+     it: the pthread_create error, times 100, plus the number of threads started */
+  int started = 1, err = 0;
+  for (; started < threads; started++)
+    if ((err = pthread_create(&tid[started], 0, work, &jobs[started])) != 0) break;
   work(&jobs[0]);
-  for (int t = 1; t < threads; t++) pthread_join(tid[t], 0);
-  return 0;
+  for (int t = 1; t < started; t++) pthread_join(tid[t], 0);
+  return err ? err * 100 + started : 0;
 }}
 """
     )
@@ -202,9 +209,13 @@ class LaneKernel:
         vector = block > 1
         source = _source(fn, self.name, block, stop, n_trace)
         flags, libs = (FLAGS, ("-lmvec",)) if vector else (SCALAR_FLAGS, ())
-        path = compile_source(self.name, source, flags, libs)
-        lib = ctypes.CDLL(str(path))
+
+        def build() -> Path:
+            return compile_source(self.name, source, flags, libs)
+
+        lib = load(build(), lambda path: ctypes.CDLL(str(path)), build)
         self._run = getattr(lib, self.name)
+        self._run.restype = ctypes.c_int
         self._lib = lib
         self.nz, self.nu, self.block, self.n_trace = fn.nnz_in(0), fn.nnz_in(1), block, n_trace
 
@@ -227,12 +238,18 @@ class LaneKernel:
         group = np.ascontiguousarray(group, dtype=np.int64)
         scale = np.ascontiguousarray(scale, dtype=float)
         arrays = [np.ascontiguousarray(a, dtype=float) for a in rest]
-        self._run(
+        code = self._run(
             ctypes.c_long(L), ctypes.c_long(n), Z.ctypes.data_as(ptr),
             None if trace is None else trace.ctypes.data_as(ptr), S.ctypes.data_as(ptr),
             group.ctypes.data_as(ptr), scale.ctypes.data_as(ptr),
             *(a.ctypes.data_as(ptr) for a in arrays), ctypes.c_int(threads),
         )  # fmt: skip
+        if code != 0:  # every lane was still stepped (the running threads took the blocks)
+            err, started = divmod(code, 100)
+            raise RuntimeError(
+                f"{self.name}: starting thread {started + 1} of {threads} failed "
+                f"({errno.errorcode.get(err, err)}: {os.strerror(err)}); use fewer threads"
+            )
 
 
 @lru_cache(maxsize=16)

@@ -163,7 +163,8 @@ def test_without_a_compiler_the_uncompiled_pieces_are_used_and_it_says_so(monkey
     assert compiled._compiled_base.__wrapped__(PAPER) is None
     assert "no C compiler found" in capsys.readouterr().err
     monkeypatch.setenv(compiled.COMPILE_ENV, "0")
-    assert compiled._compiled_base.__wrapped__(PAPER) is None
+    compiled._say_once.cache_clear()
+    assert not compiled.pieces_for(2, PAPER).compiled
     assert "GOLFSWING_OCP_COMPILE=0" in capsys.readouterr().err
 
 

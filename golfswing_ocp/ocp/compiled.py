@@ -12,22 +12,28 @@ transcription maps and chains these compiled Functions as it would the symbolic 
 interval of ``m`` substeps is ``m`` calls of the compiled step (the inputs interpolated as in
 :func:`~golfswing_ocp.ocp.blocks.interval_fn`), so no substep count needs its own build.
 
-The libraries live in cbuild's cache, keyed by the functions' signatures, the casadi version, a
-hash of the package source and the compiler flags. Without a C compiler (or with
-``GOLFSWING_OCP_COMPILE=0``) the symbolic pieces are used, and a message says so.
+The libraries live in cbuild's cache, keyed by what their C is generated from: each Function's
+serialised graph (``Function.serialize``: every operation and constant of the model, so an edit
+of model, leanstep or blocks that changes the graph rebuilds, and an edit elsewhere, a plot,
+does not) and the source of the derivative recipe here (:func:`_derivative_recipe`); cbuild
+adds the compiler and its version, the flags, the architecture and the casadi version. Without
+a C compiler (or with ``GOLFSWING_OCP_COMPILE=0``, read at each :func:`pieces_for`, so a
+process may change it between solves) the symbolic pieces are used, and a message says so.
 """
 
 from __future__ import annotations
 
+import hashlib
+import inspect
 import os
 import sys
-import time
 from functools import lru_cache
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from ..cbuild import compile_library, find_compiler, finish_library
+from ..cbuild import announce, compile_library, estimate_s, find_compiler, load
 from ..model import NX
 from .blocks import Pieces, Variant, head_fn, interval_fn, locked_dynamics, mx_pieces
 
@@ -99,37 +105,67 @@ def _say(message: str) -> None:
     print(f"golfswing_ocp.ocp: {message}", file=sys.stderr, flush=True)
 
 
+@lru_cache(maxsize=4)
+def _say_once(message: str) -> None:
+    _say(message)
+
+
+@lru_cache(maxsize=1)
+def _derivative_recipe() -> str:
+    """A hash of the code that derives the compiled derivatives from a Function: with the
+    Function's graph, it determines the library's generated C."""
+    text = "".join(inspect.getsource(f) for f in (_with_derivatives, _jacobian_of_adjoint))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _key(fn: ca.Function) -> tuple[str, ...]:
+    """What the library of ``fn`` is generated from (5 ms for the four; generating C takes s)."""
+    return (fn.name(), hashlib.sha256(fn.serialize().encode()).hexdigest(), _derivative_recipe())
+
+
 @lru_cache(maxsize=8)
 def _compiled_base(v: Variant) -> dict[str, ca.Function] | None:
     """The four compiled Functions of variant ``v`` (built on first use, then loaded from the
     cache), or None."""
-    if os.environ.get(COMPILE_ENV, "1") == "0":
-        _say(f"{COMPILE_ENV}=0: solving with the uncompiled CasADi functions (about 3x slower)")
-        return None
     if find_compiler() is None:
         _say("no C compiler found (set $CC or install gcc): solving with the uncompiled CasADi "
              "functions (about 3x slower)")  # fmt: skip
         return None
     fns = {"step_locked": interval_fn("locked", 1, v), "step_free": interval_fn("free", 1, v),
            "locked": locked_dynamics(v), "head": head_fn()}  # fmt: skip
-    t0 = time.perf_counter()
     try:
-        jobs = {}
-        for role, fn in fns.items():
-            key = (fn.name(), str(fn), "adj1 jac jac_adj1 (symmetric Hessian)")
-            jobs[role] = compile_library(fn.name(), _with_derivatives(fn), key, FLAGS)
-        building = [lib.name for lib, proc in jobs.values() if proc is not None]
-        if building:
-            _say(f"compiling the OCP's model functions to C once ({len(building)} libraries, "
-                 f"{' '.join(FLAGS)}; cached in {next(iter(jobs.values()))[0].parent}) ...")  # fmt: skip
-        libs = {role: finish_library(*job) for role, job in jobs.items()}
-        loaded = {role: ca.external(fns[role].name(), str(lib), _LOAD_OPTIONS) for role, lib in libs.items()}
+        return _build(fns)
     except (OSError, RuntimeError) as exc:  # a broken compiler or library: still solve, slower
         _say(f"the C build failed, solving with the uncompiled CasADi functions: {exc}")
         return None
-    if building:
-        _say(f"compiled in {time.perf_counter() - t0:.1f} s; later runs load them in milliseconds")
-    return loaded
+
+
+def _build(fns: dict[str, ca.Function]) -> dict[str, ca.Function]:
+    """Compile (in parallel) the libraries the cache lacks, then load all; one that does not
+    load is rebuilt. The compilers are killed and their directories removed if anything fails."""
+    jobs = {}
+    try:
+        for role, fn in fns.items():
+            jobs[role] = compile_library(fn.name(), _with_derivatives(fn), _key(fn), FLAGS)
+        building = [job for job in jobs.values() if job.building]
+        if building:
+            what = f"the OCP's model functions ({len(building)} libraries, {' '.join(FLAGS)})"
+            c_bytes = sum(job.c_bytes for job in building)
+            seconds = estimate_s(c_bytes, FLAGS) / min(len(building), os.cpu_count() or 1)
+            with announce(what, seconds, building[0].lib.parent):
+                for job in building:
+                    job.finish()
+    finally:
+        for job in jobs.values():
+            job.cancel()
+    return {role: _load(fn, jobs[role].lib) for role, fn in fns.items()}
+
+
+def _load(fn: ca.Function, lib: Path) -> ca.Function:
+    def rebuild() -> Path:
+        return compile_library(fn.name(), _with_derivatives(fn), _key(fn), FLAGS).finish()
+
+    return load(lib, lambda path: ca.external(fn.name(), str(path), _LOAD_OPTIONS), rebuild)
 
 
 def _chain(step: ca.Function, m: int, phase: str, v: Variant) -> ca.Function:
@@ -146,10 +182,18 @@ def _chain(step: ca.Function, m: int, phase: str, v: Variant) -> ca.Function:
     return ca.Function(f"interval_{phase}_{m}{v.suffix}_compiled", inputs, [x], {"is_diff_in": diff})
 
 
-@lru_cache(maxsize=16)
 def pieces_for(substeps: int, v: Variant) -> Pieces:
-    """The pieces of a transcription with ``substeps`` RK4 steps per interval: compiled if possible."""
-    base = _compiled_base(v)
+    """The pieces of a transcription with ``substeps`` RK4 steps per interval: compiled if
+    possible and not switched off by ``GOLFSWING_OCP_COMPILE=0`` (read at each call)."""
+    if os.environ.get(COMPILE_ENV, "1") == "0":
+        _say_once(f"{COMPILE_ENV}=0: solving with the uncompiled CasADi functions (about 3x slower)")
+        return _pieces(substeps, v, False)
+    return _pieces(substeps, v, True)
+
+
+@lru_cache(maxsize=16)
+def _pieces(substeps: int, v: Variant, compiled: bool) -> Pieces:
+    base = _compiled_base(v) if compiled else None
     if base is None:
         return mx_pieces(substeps, v)
     locked = _chain(base["step_locked"], substeps, "locked", v)
