@@ -65,10 +65,11 @@ __all__ = [
 CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared")
 #: the environment variable naming the cache directory
 CACHE_ENV = "GOLFSWING_CACHE"
-#: bytes of generated C a second, to say roughly how long a first build takes: measured here
-#: (gcc 12, one core at load 1) on the identification interval (-O3: 1.6 MB in 68 s) and the
-#: OCP's four libraries (-O1: 2.9 MB in 13 s); a guess of the order of magnitude, not a promise
-_C_BYTES_PER_S = {"-O3": 24_000, "-O1": 220_000}
+#: bytes of generated C compiled a second on an idle core, to say roughly how long a first build
+#: takes: the identification interval, 5.35 MB at -O3, in 70 s (issue 18's report); the OCP's
+#: largest library, 0.67 MB at -O1, in 6.7 s (docs/optimize.md). On this 2-core machine shared by
+#: 8 sessions the same builds took 232 s and 33 s: the message says "on an idle core"
+_C_BYTES_PER_S = {"-O3": 76_000, "-O1": 100_000}
 
 T = TypeVar("T")
 
@@ -197,7 +198,7 @@ def _rough(seconds: float) -> str:
 @contextmanager
 def announce(what: str, seconds: float, where: Path) -> Iterator[None]:
     """Say on stderr that ``what`` is compiled now (roughly ``seconds``), then how long it took."""
-    _say(f"compiling {what} to C once ({_rough(seconds)} on one core; cached in {where}) ...")
+    _say(f"compiling {what} to C once ({_rough(seconds)} on an idle core; cached in {where}) ...")
     t0 = time.perf_counter()
     yield
     _say(f"compiled {what} in {time.perf_counter() - t0:.1f} s; later runs load it from the cache")

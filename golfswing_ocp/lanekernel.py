@@ -244,11 +244,12 @@ class LaneKernel:
             group.ctypes.data_as(ptr), scale.ctypes.data_as(ptr),
             *(a.ctypes.data_as(ptr) for a in arrays), ctypes.c_int(threads),
         )  # fmt: skip
-        if code != 0:  # every lane was still stepped (the running threads took the blocks)
+        if code != 0:  # the running threads took every block, but the request was not met
             err, started = divmod(code, 100)
             raise RuntimeError(
-                f"{self.name}: starting thread {started + 1} of {threads} failed "
-                f"({errno.errorcode.get(err, err)}: {os.strerror(err)}); use fewer threads"
+                f"{self.name}: the system refused thread {started + 1} of {threads} "
+                f"({errno.errorcode.get(err, err)}: {os.strerror(err)}); run with fewer threads, "
+                f"or raise the process limits (ulimit -u, ulimit -s)"
             )
 
 

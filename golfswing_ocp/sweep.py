@@ -43,6 +43,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from .cbuild import CacheError
 from .errors import InputError
 from .model import (
     Model,
@@ -837,6 +838,8 @@ def _run_local(sweep: Sweep, tasks, threads: int, take, lost: list[str]) -> None
     for task in tasks:
         try:
             rows = run_task(sweep, task, threads)
+        except CacheError:
+            raise  # an unusable build cache fails every task alike: one error, not N lost tasks
         except Exception as exc:  # a broken task must not stop the others
             lost.append(_lost(task, exc))
             continue
@@ -851,6 +854,8 @@ def _run_pool(sweep: Sweep, tasks, processes: int, take, lost: list[str]) -> Non
         for fut in as_completed(futures):
             try:
                 take(fut.result())
+            except CacheError:
+                raise  # an unusable build cache fails every task alike: one error, not N lost tasks
             except Exception as exc:  # a lost worker costs only its task
                 lost.append(_lost(futures[fut], exc))
 
