@@ -90,17 +90,20 @@ def find_compiler() -> str | None:
     return None
 
 
-@lru_cache(maxsize=8)
 def compiler_id(cc: str) -> str:
-    """The compiler ``cc`` as a key: its resolved path and the first line of ``cc --version``
-    (asked once per process and compiler)."""
-    path = shutil.which(cc) or cc
+    """The compiler ``cc`` as a key: its resolved path and the first line of its ``--version``."""
+    return _compiler_version(os.path.realpath(shutil.which(cc) or cc))
+
+
+@lru_cache(maxsize=8)
+def _compiler_version(path: str) -> str:
+    """``path`` and its ``--version``'s first line, asked once per process and compiler path."""
     try:
         res = subprocess.run([path, "--version"], capture_output=True, text=True, timeout=60)
         version = res.stdout.splitlines()[0] if res.returncode == 0 and res.stdout else "no --version"
     except (OSError, subprocess.TimeoutExpired):
         version = "no --version"
-    return f"{os.path.realpath(path)} {version}"
+    return f"{path} {version}"
 
 
 @lru_cache(maxsize=1)

@@ -118,11 +118,12 @@ def test_an_entry_of_another_toolchain_is_rebuilt_not_loaded(cache, monkeypatch,
     assert (cbuild.library_path("one", ("k",), ("-O1",)) == portable) == (change == "isa")
 
 
-def test_the_compiler_version_is_asked_once_per_compiler():
-    cbuild.compiler_id.cache_clear()
+def test_the_compiler_version_is_asked_once_per_compiler_path():
+    cbuild._compiler_version.cache_clear()
     ident = cbuild.compiler_id(sys.executable)
     assert ident.startswith(os.path.realpath(sys.executable)) and "Python 3" in ident
-    assert cbuild.compiler_id(sys.executable) is ident
+    assert cbuild.compiler_id(os.path.realpath(sys.executable)) is ident  # the same path: asked once
+    assert cbuild._compiler_version.cache_info().misses == 1
 
 
 def _fake_build(calls: list[Path]):
@@ -320,7 +321,7 @@ def test_a_thread_the_system_refuses_is_an_error_after_every_lane_ran(tmp_path):
     assert ok.returncode == 0 and ok.stdout.split() == ["6.0", "6.0"], ok.stderr
     res = subprocess.run([sys.executable, "-c", _LANES], env=env, capture_output=True, text=True, timeout=120,
                          preexec_fn=_huge_stack)  # fmt: skip
-    if res.returncode == 0:
+    if res.returncode == 0 and res.stdout.split() == ["6.0", "6.0"] and not res.stderr:
         pytest.skip("this system starts threads with a 2 TiB stack")
     assert "the system refused thread 2 of 4" in res.stderr and "fewer threads" in res.stderr, res.stderr
     assert res.stdout.split() == ["6.0", "6.0"]  # joined: the threads that ran finished every lane
