@@ -53,6 +53,7 @@ __all__ = [
     "compile_source",
     "compiler_id",
     "cpu_isa",
+    "entry_lock",
     "entry_valid",
     "estimate_s",
     "find_compiler",
@@ -185,7 +186,7 @@ def _say(message: str) -> None:
 
 
 def estimate_s(c_bytes: int, flags: Sequence[str]) -> float:
-    """Roughly how long compiling ``c_bytes`` of generated C takes with ``flags``."""
+    """Roughly how long compiling ``c_bytes`` of generated C takes with ``flags`` on an idle core."""
     level = next((f for f in reversed(flags) if f.startswith("-O")), "-O0")
     return c_bytes / _C_BYTES_PER_S.get(level, _C_BYTES_PER_S["-O1"])
 
@@ -261,6 +262,16 @@ class _Lock:
         if self.fd is not None:
             os.close(self.fd)  # closing releases the flock
             self.fd = None
+
+
+@contextmanager
+def entry_lock(entry: Path) -> Iterator[None]:
+    """Hold the lock file of the cache entry ``entry`` (a library or a directory) while building it."""
+    lock = _Lock(entry)
+    try:
+        yield
+    finally:
+        lock.release()
 
 
 class PendingBuild:
@@ -355,7 +366,9 @@ def compile_source(
             src.write_text(source, encoding="utf-8")
             out = Path(tmp) / lib.name
             argv = [cc, *flags, str(src), "-o", str(out), "-lm", *libs]
-            with announce(name, estimate_s(len(source), flags), root):
+            level = next((f for f in reversed(flags) if f.startswith("-O")), "-O0")
+            what = f"{name} ({len(source) / 1e6:.2g} MB of C, {level})"
+            with announce(what, estimate_s(len(source), flags), root):
                 # run() kills the compiler if this process is interrupted while it waits
                 res = subprocess.run(argv, capture_output=True, text=True)
                 if res.returncode != 0:

@@ -67,8 +67,11 @@ import numpy as np
 from .cbuild import (
     CFLAGS,
     CompilerMissing,
+    announce,
     cache_dir,
+    entry_lock,
     entry_valid,
+    estimate_s,
     find_compiler,
     record_entry,
     toolchain_key,
@@ -904,19 +907,26 @@ def cached_build(golfer: Subject, robot: Subject, config: CodegenConfig | None =
         for name in sorted(code.files):
             digest.update(name.encode() + b"\0" + (Path(tmp) / name).read_bytes())
         target = root / f"{golfer.name}_{robot.name}_{digest.hexdigest()[:16]}"
-        if not (target / "build.log").exists() or not entry_valid(target / "libgs_sil.so"):
-            shutil.rmtree(target, ignore_errors=True)  # a damaged build, or none
-            built = build(code)
-            (Path(tmp) / "build.log").write_text(built.compiler_output, encoding="utf-8")
-            record_entry(built.library)
-            try:
-                os.replace(tmp, target)  # atomic: a concurrent builder's copy wins or this one does
-            except OSError:
-                pass  # another process installed the same build meanwhile
-            Path(tmp).mkdir(exist_ok=True)  # for TemporaryDirectory's cleanup
+        if not _built(target):
+            with entry_lock(target):  # concurrent processes: one builds, the others wait for it
+                if not _built(target):
+                    shutil.rmtree(target, ignore_errors=True)  # a damaged build, or none
+                    c_bytes = sum((Path(tmp) / f).stat().st_size for f in code.files if f.endswith(".c"))
+                    what = f"the C project of {golfer.name} and {robot.name} (make)"
+                    with announce(what, estimate_s(c_bytes, CFLAGS), root):
+                        built = build(code)
+                    (Path(tmp) / "build.log").write_text(built.compiler_output, encoding="utf-8")
+                    record_entry(built.library)
+                    os.replace(tmp, target)  # atomic: a reader sees no half-installed build
+                    Path(tmp).mkdir(exist_ok=True)  # for TemporaryDirectory's cleanup
     code = GeneratedCode(**{**vars(code), "directory": target})
     log = (target / "build.log").read_text(encoding="utf-8")
     return Build(code, target / "libgs_sil.so", target / "gs_sil", target / "gs_bench", log)
+
+
+def _built(target: Path) -> bool:
+    """Whether ``target`` holds a finished build whose library is the one recorded."""
+    return (target / "build.log").exists() and entry_valid(target / "libgs_sil.so")
 
 
 def compiled_controller(built: Build) -> ca.Function:

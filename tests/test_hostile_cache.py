@@ -335,7 +335,8 @@ def test_a_first_build_says_what_it_compiles_and_roughly_how_long(cache, capsys)
     x = ca.SX.sym("x")
     f = cbuild.compile_function(ca.Function("ident_toy", [x], [ca.sin(x)]))
     err = capsys.readouterr().err
-    assert "compiling ident_toy to C once (a second or two" in err and "compiled ident_toy in" in err
+    assert "compiling ident_toy (" in err and "MB of C, -O3) to C once (a second or two" in err
+    assert "compiled ident_toy (" in err
     assert float(f(0.0)) == 0.0
     cbuild.compile_function(ca.Function("ident_toy", [x], [ca.sin(x)]))
     assert capsys.readouterr().err == ""  # a cache hit is silent
@@ -394,6 +395,18 @@ def test_a_damaged_entry_is_rebuilt(cache, tmp_path, damage):
     assert not cbuild.entry_valid(lib) or damage == "does not load"
     assert float(cbuild.compile_function(fn)(4.0)) == 8.0
     assert _runs(log) == 2 and cbuild.entry_valid(lib)
+
+
+@needs_cc
+def test_an_ocp_library_that_does_not_load_is_rebuilt_not_skipped(cache, capsys):
+    root, log = cache
+    fn = head_fn()
+    lib = compiled.compile_library(fn.name(), compiled._with_derivatives(fn), compiled._key(fn),
+                                   compiled.FLAGS).finish()  # fmt: skip
+    _loads_badly(lib)  # e.g. built for another architecture by a toolchain the key did not tell
+    loaded = compiled._load(fn, lib)
+    assert "does not load" in capsys.readouterr().err and _runs(log) == 2
+    assert cbuild.entry_valid(lib) and loaded.name() == fn.name()
 
 
 @needs_cc
