@@ -1,7 +1,7 @@
 """Compile casadi.Functions to C shared libraries, cached on disk.
 
 The cache lives in ``$GOLFSWING_CACHE`` or ``~/.cache/golfswing_ocp`` (:func:`cache_dir`; a
-variable that is empty, names a file or a directory this process cannot write is an
+variable that is empty, names a file or a directory this process cannot write is a
 :class:`CacheError`, never a library written somewhere else). Every entry's key holds
 everything that changes its binary: :func:`compile_source` (and :func:`compile_function`, which
 feeds it the generated C) hashes the C text itself, :func:`compile_library` a cheap key given by
@@ -69,7 +69,7 @@ CACHE_ENV = "GOLFSWING_CACHE"
 #: bytes of generated C compiled a second on an idle core, to say roughly how long a first build
 #: takes: the identification interval, 5.35 MB at -O3, in 70 s (issue 18's report); the OCP's
 #: largest library, 0.67 MB at -O1, in 6.7 s (docs/optimize.md). On this 2-core machine shared by
-#: 8 sessions the same builds took 232 s and 33 s: the message says "on an idle core"
+#: 8 sessions the same builds took 232 s and 33 s: the message says "on an idle machine"
 _C_BYTES_PER_S = {"-O3": 76_000, "-O1": 100_000}
 
 T = TypeVar("T")
@@ -194,15 +194,17 @@ def estimate_s(c_bytes: int, flags: Sequence[str]) -> float:
 def _rough(seconds: float) -> str:
     if seconds < 2:
         return "a second or two"
+    if seconds < 10:
+        return f"about {seconds:.0f} s"
     if seconds < 90:
-        return f"about {max(5, round(seconds / 5) * 5):.0f} s"
+        return f"about {round(seconds / 5) * 5:.0f} s"
     return f"about {seconds / 60:.0f} min"
 
 
 @contextmanager
 def announce(what: str, seconds: float, where: Path) -> Iterator[None]:
     """Say on stderr that ``what`` is compiled now (roughly ``seconds``), then how long it took."""
-    _say(f"compiling {what} to C once ({_rough(seconds)} on an idle core; cached in {where}) ...")
+    _say(f"compiling {what} once ({_rough(seconds)} on an idle machine; cached in {where}) ...")
     t0 = time.perf_counter()
     yield
     _say(f"compiled {what} in {time.perf_counter() - t0:.1f} s; later runs load it from the cache")

@@ -183,7 +183,7 @@ def test_two_processes_on_an_empty_cache_build_once_and_both_succeed(tmp_path):
     errs = [p.communicate(timeout=120)[1] for p in procs]
     assert [p.returncode for p in procs] == [0, 0], errs
     assert _runs(log) == 1
-    assert sum("compiling twice_x to C once" in e for e in errs) == 1
+    assert sum("compiling twice_x (" in e for e in errs) == 1
     assert sum("waiting for another process that is compiling twice_x" in e for e in errs) == 1
     assert _leftovers(root) == []
     assert [p.name for p in root.glob("*.so")] and all(cbuild.entry_valid(p) for p in root.glob("*.so"))
@@ -335,7 +335,7 @@ def test_a_first_build_says_what_it_compiles_and_roughly_how_long(cache, capsys)
     x = ca.SX.sym("x")
     f = cbuild.compile_function(ca.Function("ident_toy", [x], [ca.sin(x)]))
     err = capsys.readouterr().err
-    assert "compiling ident_toy (" in err and "MB of C, -O3) to C once (a second or two" in err
+    assert "compiling ident_toy (" in err and "MB of C, -O3) once (a second or two" in err
     assert "compiled ident_toy (" in err
     assert float(f(0.0)) == 0.0
     cbuild.compile_function(ca.Function("ident_toy", [x], [ca.sin(x)]))

@@ -149,7 +149,7 @@ def _build(fns: dict[str, ca.Function]) -> dict[str, ca.Function]:
             jobs[role] = compile_library(fn.name(), _with_derivatives(fn), _key(fn), FLAGS)
         building = [job for job in jobs.values() if job.building]
         if building:
-            what = f"the OCP's model functions ({len(building)} libraries, {' '.join(FLAGS)})"
+            what = f"the OCP's model functions to C ({len(building)} libraries, {' '.join(FLAGS)})"
             c_bytes = sum(job.c_bytes for job in building)
             seconds = estimate_s(c_bytes, FLAGS) / min(len(building), os.cpu_count() or 1)
             with announce(what, seconds, building[0].lib.parent):
