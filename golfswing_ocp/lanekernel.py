@@ -184,7 +184,7 @@ int {name}(long L, long n, double* Z, double* T, const double* S, const long* g,
     jobs[t] = j;
   }}
   /* a thread that cannot be started leaves its blocks to the others; the caller still hears of
-     it: the pthread_create error, times 100, plus the number of threads started */
+     it: the pthread_create error, times 100, plus the number of threads started (at most 64) */
   int started = 1, err = 0;
   for (; started < threads; started++)
     if ((err = pthread_create(&tid[started], 0, work, &jobs[started])) != 0) break;
