@@ -65,7 +65,18 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .cbuild import CFLAGS, CompilerMissing, cache_dir, find_compiler
+from .cbuild import (
+    CFLAGS,
+    CompilerMissing,
+    announce,
+    cache_dir,
+    entry_lock,
+    entry_valid,
+    estimate_s,
+    find_compiler,
+    record_entry,
+    toolchain_key,
+)
 from .errors import InputError
 from .impedance import (
     CONTROLLER_STATE,
@@ -1042,32 +1053,46 @@ def build(code: GeneratedCode, *, jobs: int = 2) -> Build:
 
 
 def cached_build(golfer: Subject, robot: Subject, config: CodegenConfig | None = None) -> Build:
-    """Generate and build, reusing an earlier build of the very same sources (hashed).
+    """Generate and build, reusing an earlier build of the very same sources and toolchain.
 
-    The build lives in ``cache_dir()/codegen/<golfer>_<robot>_<hash>``; the compiler's output
-    of the first build is kept beside it (``build.log``).
+    The build lives in ``cache_dir()/codegen/<golfer>_<robot>_<hash>``; the hash covers the
+    generated files (the Makefile holds the compiler's name and flags) and
+    :func:`~golfswing_ocp.cbuild.toolchain_key`: the compiler's version, the architecture, the
+    casadi version and, as the Makefile compiles with ``-march=native``, the CPU's instruction
+    sets. The compiler's output of the first build is kept beside it (``build.log``); the
+    library's size and sha256 are checked before reuse, and a damaged build is rebuilt.
     """
-    if find_compiler() is None:
+    cc = find_compiler()
+    if cc is None:
         raise CompilerMissing("no C compiler found (set $CC or install gcc)")
     root = cache_dir() / "codegen"
     root.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=root) as tmp:
         code = generate(golfer, robot, tmp, config)
-        digest = hashlib.sha256()
+        digest = hashlib.sha256("\0".join(toolchain_key(cc, CFLAGS)).encode())
         for name in sorted(code.files):
             digest.update(name.encode() + b"\0" + (Path(tmp) / name).read_bytes())
         target = root / f"{golfer.name}_{robot.name}_{digest.hexdigest()[:16]}"
-        if not (target / "build.log").exists():
-            built = build(code)
-            (Path(tmp) / "build.log").write_text(built.compiler_output, encoding="utf-8")
-            try:
-                os.replace(tmp, target)  # atomic: a concurrent builder's copy wins or this one does
-            except OSError:
-                pass  # another process installed the same build meanwhile
-            Path(tmp).mkdir(exist_ok=True)  # for TemporaryDirectory's cleanup
+        if not _built(target):
+            with entry_lock(target):  # concurrent processes: one builds, the others wait for it
+                if not _built(target):
+                    shutil.rmtree(target, ignore_errors=True)  # a damaged build, or none
+                    c_bytes = sum((Path(tmp) / f).stat().st_size for f in code.files if f.endswith(".c"))
+                    what = f"the C project of {golfer.name} and {robot.name} (make)"
+                    with announce(what, estimate_s(c_bytes, CFLAGS), root):
+                        built = build(code)
+                    (Path(tmp) / "build.log").write_text(built.compiler_output, encoding="utf-8")
+                    record_entry(built.library)
+                    os.replace(tmp, target)  # atomic: a reader sees no half-installed build
+                    Path(tmp).mkdir(exist_ok=True)  # for TemporaryDirectory's cleanup
     code = GeneratedCode(**{**vars(code), "directory": target})
     log = (target / "build.log").read_text(encoding="utf-8")
     return Build(code, target / "libgs_sil.so", target / "gs_sil", target / "gs_bench", log)
+
+
+def _built(target: Path) -> bool:
+    """Whether ``target`` holds a finished build whose library is the one recorded."""
+    return (target / "build.log").exists() and entry_valid(target / "libgs_sil.so")
 
 
 def compiled_controller(built: Build) -> ca.Function:
