@@ -7,18 +7,30 @@ means adding a file. ``register`` stays import-light (argparse and ``_common`` o
 is imported inside ``func``), so that ``--help`` and usage errors answer at once.
 
 Bad input (:class:`~golfswing_ocp.errors.InputError`) goes to stderr with exit code 2; argparse's
-own usage errors exit 2 as well. With ``--json``, either error is also one JSON object on stdout,
-``{"error": MESSAGE, "kind": CLASS}``, so that a script reading stdout sees it.
+own usage errors exit 2 as well. With ``--json``, stdout is exactly one JSON document whatever
+happens: the command's own, or on any error only ``{"error": MESSAGE, "kind": CLASS}`` (an
+unexpected exception also prints its traceback on stderr and exits 1). To keep it so, the command
+runs with file descriptor 1 pointed at stderr (C and Fortran libraries print there, e.g. LAPACK's
+``DLASCL`` notes) and with Python's ``sys.stdout`` captured, and its document is written at the end.
+
+A reader that closes stdout early (``golfswing ... | head``) ends the command quietly, as the
+Python docs' note on SIGPIPE prescribes.
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import importlib
+import io
 import json
+import os
 import pkgutil
+import select
 import sys
-from collections.abc import Sequence
+import traceback
+from collections.abc import Callable, Sequence
+from importlib.metadata import PackageNotFoundError, version
 
 from ..errors import InputError
 
@@ -38,11 +50,19 @@ class _Parser(argparse.ArgumentParser):
         raise _UsageError(self, message)
 
 
+def _version() -> str:
+    try:
+        return version("golfswing_ocp")
+    except PackageNotFoundError:  # a source tree on PYTHONPATH that was never installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="golfswing",
         description="Flexible-club golf swing robot toolkit (Chen, Inoue & Shibata 2008).",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for mod in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
         if not mod.name.startswith("_"):
@@ -57,17 +77,105 @@ def _fail(prefix: str, message: str, kind: str, json_mode: bool) -> int:
     return 2
 
 
+def _flush_c_stdio() -> None:
+    """Flush C's stdio buffers, so that what a C library printed leaves while fd 1 is redirected."""
+    try:
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):  # no C library to reach (not on a POSIX libc)
+        pass
+
+
+def _run_json(command: str, func: Callable[[], int]) -> int:
+    """Run ``func`` so that stdout receives exactly one JSON document.
+
+    While it runs, fd 1 is a duplicate of stderr and ``sys.stdout`` a buffer. Its buffer is
+    written only if it is one JSON document; otherwise (an error, an exception, or output that is
+    not one document) only the error object is, and the cause goes to stderr.
+    """
+    sys.stdout.flush()
+    _flush_c_stdio()
+    real_stdout, saved_fd = sys.stdout, os.dup(1)
+    buffer = io.StringIO()
+    os.dup2(2, 1)
+    sys.stdout = buffer
+    error: tuple[str, str] | None = None
+    code = 0
+    try:
+        code = int(func() or 0)
+    except InputError as exc:
+        print(f"golfswing {command}: error: {exc}", file=sys.stderr)
+        error, code = (str(exc), type(exc).__name__), 2
+    except KeyboardInterrupt:
+        error, code = ("interrupted", "KeyboardInterrupt"), 130
+    except SystemExit as exc:  # a command that exits itself: keep its code, check its output below
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    except Exception as exc:  # noqa: BLE001 - a bug: its traceback on stderr, still one document
+        traceback.print_exc()
+        error, code = (f"internal error: {type(exc).__name__}: {exc}", type(exc).__name__), 1
+    finally:
+        _flush_c_stdio()
+        sys.stdout = real_stdout
+        os.dup2(saved_fd, 1)
+        os.close(saved_fd)
+    text = buffer.getvalue()
+    if error is None:
+        try:
+            json.loads(text)
+        except ValueError:
+            if text:
+                sys.stderr.write(text)
+            what = f"{len(text)} characters that are not one JSON document" if text.strip() else "no output"
+            print(f"golfswing {command}: error: with --json it wrote {what} (a bug)", file=sys.stderr)
+            error, code = (f"internal error: the command wrote {what}", "OutputError"), code or 1
+    if error is not None:
+        text = json.dumps({"error": error[0], "kind": error[1]}) + "\n"
+    real_stdout.write(text)
+    real_stdout.flush()
+    return code
+
+
+def _stdout_reader_gone() -> bool:
+    """Whether stdout is a pipe whose reader has closed it (its write end then polls as an error)."""
+    try:
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(events & select.POLLERR for _, events in poller.poll(0))
+    except (AttributeError, OSError, ValueError):
+        return False
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        try:
+            code = _main(argv)
+        except SystemExit:  # --help and --version print, then exit
+            sys.stdout.flush()
+            raise
+        sys.stdout.flush()  # here, not at exit, so that a closed pipe is caught below
+        return code
+    except BrokenPipeError:
+        if not _stdout_reader_gone():
+            raise
+        # Python docs, "Note on SIGPIPE": point stdout at devnull so that the flush at exit is quiet
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return 1
+
+
+def _main(argv: Sequence[str] | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         args = build_parser().parse_args(argv)
     except _UsageError as exc:
         exc.parser.print_usage(sys.stderr)
         return _fail(exc.parser.prog, str(exc), "UsageError", "--json" in argv)
+    if getattr(args, "json", False):
+        return _run_json(args.command, lambda: args.func(args))
     try:
         return int(args.func(args) or 0)
     except InputError as exc:
-        return _fail(f"golfswing {args.command}", str(exc), type(exc).__name__, getattr(args, "json", False))
+        return _fail(f"golfswing {args.command}", str(exc), type(exc).__name__, False)
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ from ..params import Subject, load_subject
 __all__ = [
     "add_force",
     "add_plot",
+    "check_link",
     "emit_json",
     "load_robot",
     "output_dir",
@@ -58,9 +59,15 @@ def output_dir(path: str | Path, *, option: str = "--out") -> Path:
     """Check, before any long work, that ``path`` is a directory we can write into; create it.
 
     An existing file, a parent that is a file, or a folder we may not write is bad input
-    (InputError naming ``option``), not a traceback after the work is done.
+    (InputError naming ``option``), not a traceback after the work is done. A symlink to an
+    existing folder is that folder (the user named it); a dangling one is refused, since creating
+    the folder would create its target wherever it points. The files written into the folder are
+    checked by :func:`output_file` (or :func:`check_link`), which refuse links that lead out of it.
     """
     out = Path(path)
+    if out.is_symlink() and not out.exists():
+        raise InputError(f"{option} {out}: is a dangling symlink to {os.readlink(out)}; "
+                         "give the folder it should name, or remove the link")  # fmt: skip
     if out.exists() and not out.is_dir():
         raise InputError(f"{option} {out}: exists and is not a directory")
     try:
@@ -76,7 +83,8 @@ def output_file(path: str | Path, *, option: str, force: bool = False) -> Path:
     """Check, before any long work, that a file may be written at ``path``.
 
     Its folder must exist (nothing is created where the user did not ask), and an existing file
-    is replaced only with ``force``.
+    is replaced only with ``force``. A symlink there is followed only if it resolves inside that
+    folder, so that nothing lands elsewhere (:func:`check_link`).
     """
     out = Path(path)
     if out.is_dir():
@@ -84,11 +92,32 @@ def output_file(path: str | Path, *, option: str, force: bool = False) -> Path:
     parent = out.parent if str(out.parent) else Path(".")
     if not parent.is_dir():
         raise InputError(f"{option} {out}: the folder {parent} does not exist")
+    check_link(out, option=option)
     if not os.access(parent, os.W_OK | os.X_OK):
         raise InputError(f"{option} {out}: the folder {parent} is not writable")
     if out.exists() and not force:
         raise InputError(f"{option} {out}: the file exists (give --force to replace it)")
     return out
+
+
+def check_link(path: Path, *, option: str) -> None:
+    """Refuse a symlink at ``path`` unless it resolves to a file inside ``path``'s folder.
+
+    Writing follows a link, so a link to elsewhere (or a dangling one, which writing would
+    create at its target) would put the output outside the folder the user chose.
+    """
+    if not path.is_symlink():
+        return
+    folder = path.parent.resolve()
+    target = path.resolve()
+    if not path.exists():
+        raise InputError(
+            f"{option} {path}: is a dangling symlink to {os.readlink(path)}; writing through it would "
+            "create the file it names, not this one (remove the link or give another name)"
+        )
+    if not target.is_relative_to(folder):
+        raise InputError(f"{option} {path}: is a symlink to {target}, outside the folder {folder}; "
+                         "remove the link or give another name")  # fmt: skip
 
 
 def add_plot(parser: argparse.ArgumentParser, what: str) -> None:
@@ -115,6 +144,8 @@ def plot_file(arg: str | None, *, default_name: str, force: bool = False) -> Pat
         return None
     path = Path(arg)
     if arg.endswith(("/", os.sep)) or path.is_dir():
+        if path.is_symlink() and not path.exists():
+            raise InputError(f"--plot {arg}: is a dangling symlink to {os.readlink(path)}, not a folder")
         if not path.is_dir():
             raise InputError(f"--plot {arg}: the folder {path} does not exist")
         path = path / default_name

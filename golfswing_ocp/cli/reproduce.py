@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from ..errors import InputError
-from ._common import output_dir
+from ._common import check_link, output_dir
 
 #: written into --out: the files there of reproduce's names are its own and may be replaced
 MARKER = ".golfswing_reproduce"
@@ -43,7 +43,10 @@ def planned_files(subjects: tuple[str, ...], golfers: tuple[str, ...], figures: 
 
 def check_out(out: Path, names: list[str], force: bool) -> None:
     """Refuse, before the work, to replace files of ``names`` in a folder reproduce did not write
-    (it holds no :data:`MARKER`) unless ``force``."""
+    (it holds no :data:`MARKER`) unless ``force``, and to write through a symlink that leads
+    outside ``out`` whatever ``force``."""
+    for n in (*names, MARKER):
+        check_link(out / n, option="--out")
     if force or (out / MARKER).is_file():
         return
     clash = [n for n in names if (out / n).exists()]
