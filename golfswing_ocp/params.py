@@ -14,6 +14,7 @@ file, the line and the key.
 from __future__ import annotations
 
 import math
+import os
 import re
 import tomllib
 from collections.abc import Callable
@@ -47,6 +48,7 @@ __all__ = [
     "line_of",
     "load_club",
     "load_subject",
+    "not_a_file",
     "problems_dir",
     "read_toml",
 ]
@@ -75,6 +77,23 @@ def problems_dir() -> Path:
     raise FileNotFoundError(f"no problems/ directory next to {here}")
 
 
+def not_a_file(path: Path) -> str | None:
+    """Why ``path`` cannot be read as a file (``"does not exist"``, ``"is a directory"`` ...), or None.
+
+    Every reader of problem files asks this first, so that a folder or a device (``/dev/zero``,
+    which would be read for ever) is named for what it is rather than reported as missing.
+    """
+    if path.is_symlink() and not path.exists():
+        return f"is a dangling symlink to {os.readlink(path)}"
+    if not path.exists():
+        return "does not exist"
+    if path.is_dir():
+        return "is a directory, not a problem file (give a .toml file in it)"
+    if not path.is_file():
+        return "is not a regular file (a device, pipe or socket), so not a problem file"
+    return None
+
+
 def find_problem(name_or_path: str | Path) -> Path:
     """Resolve ``'H1'``, ``'H1.toml'`` or a path to an existing problem file."""
     p = Path(name_or_path)
@@ -84,8 +103,8 @@ def find_problem(name_or_path: str | Path) -> Path:
     candidate = problems_dir() / stem
     if candidate.is_file():
         return candidate
-    if p.is_dir():
-        raise ProblemFileError(p, "", "is a directory, not a problem file (give a .toml file in it)")
+    if p.exists() and (reason := not_a_file(p)):
+        raise ProblemFileError(p, "", reason)
     if p.is_file():
         raise ProblemFileError(p, "", "is not a TOML problem file (problem files end in .toml)")
     known = sorted(q.stem for q in problems_dir().glob("*.toml") if _is_subject_file(q))
@@ -269,8 +288,8 @@ def read_toml(path: Path) -> tuple[str, dict[str, Any]]:
 
     The file is UTF-8 (TOML's encoding); a byte-order mark, which some editors write, is skipped.
     """
-    if path.is_dir():
-        raise ProblemFileError(path, "", "is a directory, not a problem file (give a .toml file in it)")
+    if (reason := not_a_file(path)) and reason != "does not exist":  # that one: cannot read, below
+        raise ProblemFileError(path, "", reason)
     try:
         raw = path.read_bytes()
     except OSError as exc:
@@ -530,8 +549,8 @@ def load_subject(name_or_path: str | Path) -> Subject:
     kind = top.string("kind", ("robot", "golfer"))
     club_ref = top.string("club")
     club_path = (path.parent / club_ref) if not Path(club_ref).is_absolute() else Path(club_ref)
-    if not club_path.is_file():
-        raise top.error("club", f"club file {club_path} does not exist")
+    if reason := not_a_file(club_path):
+        raise top.error("club", f"club file {club_path} {reason}")
     club = load_club(club_path)
 
     a = top.sub("arm")
