@@ -2,8 +2,16 @@
 
 A *subject* is a robot or a golfer: an arm, a wrist, a club, the start of the swing and the
 shoulder-torque profile. Every number the paper does not give (SPEC marks them "assumption")
-is a key of a problem file with its source in a comment; nothing here supplies a default for
-physics.
+is a key of a problem file with its source in a comment. A club file may leave out four keys,
+which then take these defaults (the shipped clubs give all but ``[impact]``):
+
+- ``[shaft] modes``: 2, the paper's two assumed modes (Eqs. 13-23);
+- ``[shaft] geometric_stiffening``: true, the physics (SPEC 1: the shaft's axial shortening and
+  its centrifugal stiffening; the paper's model, and its shipped clubs, say false);
+- ``[impact] ball_mass_kg``: :data:`BALL_MASS_KG`, 45.93 g, the Rules of Golf's limit;
+- ``[impact] restitution``: :data:`RESTITUTION`, 0.830, the USGA/R&A limit.
+
+Nothing else has a default.
 
 All values are stored in SI units (angles in radians); the TOML keys carry their units
 (``_kg``, ``_deg`` ...). Validation is strict: an unknown key, a missing key, a non-positive
@@ -31,11 +39,18 @@ MAX_MODES = 6
 #: (the USGA/R&A spring-like-effect limit, measured as a characteristic time of 239 us).
 BALL_MASS_KG = 0.04593
 RESTITUTION = 0.83
+#: The most stations a ``[shaft.profile]`` may list. The finite-element mode solve
+#: (:func:`~golfswing_ocp.modes.solve_profile_modes`) puts every station on its mesh of 200
+#: elements and holds three dense matrices of ``2 (stations + 200)`` rows: at 1,000 stations
+#: about 0.14 GB and 1.5 s (measured), growing as the square in memory; 20,001 stations would
+#: need ~39 GB. A measured profile has tens of stations; a finer one is resampled, or this raised.
+MAX_PROFILE_STATIONS = 1000
 
 __all__ = [
     "Arm",
     "Club",
     "MAX_MODES",
+    "MAX_PROFILE_STATIONS",
     "ProblemFileError",
     "ShaftProfile",
     "Subject",
@@ -525,6 +540,12 @@ def _shaft_profile(s: TableReader, length: float) -> ShaftProfile:
     pr = s.sub("profile")
     raw = pr.data.get("x_m")
     count = len(raw) if isinstance(raw, list) and len(raw) >= 2 else 2
+    if count > MAX_PROFILE_STATIONS:
+        gb = 3 * 8 * (2 * (count + 200)) ** 2 / 1e9  # the mode solve's three dense matrices
+        raise pr.error("x_m", f"{count:,} stations is more than {MAX_PROFILE_STATIONS:,}: the shaft's "
+                       f"finite-element mode solve would need about {gb:,.1f} GB of memory (it grows as "
+                       "the square of the count); resample the profile to fewer stations, or raise "
+                       "golfswing_ocp.params.MAX_PROFILE_STATIONS")  # fmt: skip
     x = pr.numbers("x_m", count, nonneg=True)
     ei = pr.numbers("ei_n_m2", count)
     rho = pr.numbers("mass_per_length_kg_m", count)
