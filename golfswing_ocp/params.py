@@ -3,7 +3,7 @@
 A *subject* is a robot or a golfer: an arm, a wrist, a club, the start of the swing and the
 shoulder-torque profile. Every number the paper does not give (SPEC marks them "assumption")
 is a key of a problem file with its source in a comment. A club file may leave out four keys,
-which then take these defaults (the shipped clubs give all but ``[impact]``):
+which then take these defaults (the shipped clubs give all four):
 
 - ``[shaft] modes``: 2, the paper's two assumed modes (Eqs. 13-23);
 - ``[shaft] geometric_stiffening``: true, the physics (SPEC 1: the shaft's axial shortening and
