@@ -145,7 +145,7 @@ def _observation_text(obs: dict) -> str:
     pr = obs["pairs"]
     verdict = "holds" if obs["holds"] else "does NOT hold"
     return (
-        f"Fig. 11 observation {verdict} (max |club angle difference| over 0-{obs['window_s'][1]:.3f} s): "
+        f"Fig. 11 observation {verdict} (max |wrist cock difference| over 0-{obs['window_s'][1]:.3f} s): "
         f"H1-H2 {pr['H1-H2']['club_max_deg']:.2f} deg, H1-H3 {pr['H1-H3']['club_max_deg']:.2f} deg, "
         f"H2-H3 {pr['H2-H3']['club_max_deg']:.2f} deg; arm angles differ by up to "
         f"{max(v['arm_max_deg'] for v in pr.values()):.2f} deg."

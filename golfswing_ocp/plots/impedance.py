@@ -16,9 +16,9 @@ __all__ = ["error_figure", "motion_figure"]
 
 PANELS = (
     ("theta", "(a) arm angle error (deg)"),
-    ("beta", "(b) club angle error (deg)"),
+    ("beta", "(b) wrist cock $\\beta$ error (deg)"),
     ("theta_dot", "(c) arm rate error (deg/s)"),
-    ("beta_dot", "(d) club rate error (deg/s)"),
+    ("beta_dot", "(d) wrist-cock rate error (deg/s)"),
 )
 
 
@@ -31,7 +31,7 @@ def error_figure(
     number: int | None = None,
     subject: str = "errors robot - golfer",
 ) -> Figure:
-    """Robot-minus-golfer errors of arm/club angle and rate against time, one curve per run.
+    """Robot-minus-golfer errors of arm angle, wrist cock and their rates, one curve per run.
 
     ``runs`` maps a label to :func:`~golfswing_ocp.impedance.compare_swings` errors. ``number``
     is the paper's figure this one reproduces (12-14), stated in the title; ``subject`` is the
@@ -60,7 +60,7 @@ def motion_figure(
     robot: str = "R",
     number: int | None = None,
 ) -> Figure:
-    """Arm and club angle of the golfer, the emulating robot and the replay baseline.
+    """Arm angle and wrist cock of the golfer, the emulating robot and the replay baseline.
 
     ``curves`` is :func:`~golfswing_ocp.impedance.emulation_report`'s second result. Not a
     figure of the paper; ``number`` names the paper figure of the same golfer's errors.
@@ -69,7 +69,8 @@ def motion_figure(
     axes = fig.subplots(1, 2, sharex=True)
     runs = (("golfer", curves["golfer"], "k-"), (f"robot {robot}, impedance control", curves["robot"], "r--"),
             (f"robot {robot}, golfer's torque replayed", curves["replay"], "b:"))  # fmt: skip
-    for ax, (col, label) in zip(axes, ((0, "arm angle (deg)"), (1, "club angle (deg)")), strict=True):
+    panels = ((0, "arm angle (deg)"), (1, "wrist cock $\\beta$ (deg)"))
+    for ax, (col, label) in zip(axes, panels, strict=True):
         for name, run, style in runs:
             ax.plot(run.t, np.degrees(run.x[:, col]), style, lw=1.2, label=name)
         ax.set(xlabel="time (s)", ylabel=label)

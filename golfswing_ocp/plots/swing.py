@@ -36,14 +36,18 @@ def fig10_torques(subjects: Sequence[Subject], path: Path | str | None = None, t
 
 
 def fig11_motions(results: Mapping[str, SwingResult], path: Path | str | None = None) -> Figure:
-    """Arm angle, club angle, arm rate and club rate against time (paper Fig. 11)."""
+    """Arm angle, wrist cock, and their rates against time (paper Fig. 11).
+
+    The paper calls its second panel the club angle; here, as in the README and SPEC, ``beta`` is
+    the wrist cock (how far the grip lags the arm; the grip's absolute angle is ``theta - beta``).
+    """
     fig = Figure(figsize=(10, 7), layout="constrained")
     axes = fig.subplots(2, 2, sharex=True)
     panels = [
         (0, "(a) arm angle $\\theta$ (deg)"),
-        (1, "(b) club angle $\\beta$ (deg)"),
+        (1, "(b) wrist cock $\\beta$ (deg)"),
         (4, "(c) arm rate $\\dot\\theta$ (deg/s)"),
-        (5, "(d) club rate $\\dot\\beta$ (deg/s)"),
+        (5, "(d) wrist-cock rate $\\dot\\beta$ (deg/s)"),
     ]
     for ax, (col, label) in zip(axes.flat, panels, strict=True):
         for name, r in results.items():
