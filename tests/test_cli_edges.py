@@ -267,13 +267,17 @@ def test_a_file_that_is_not_utf8_text_is_one_line(tmp_path, workdir, watch, comm
 
 
 def test_a_utf8_bom_problem_file_is_read(tmp_path, workdir, watch):
-    subject = tmp_path / "H1.toml"
-    subject.write_bytes(b"\xef\xbb\xbf" + (PROBLEMS / "H1.toml").read_bytes().replace(
+    subject = tmp_path / "R.toml"
+    subject.write_bytes(b"\xef\xbb\xbf" + (PROBLEMS / "R.toml").read_bytes().replace(
         b'club = "club_robot.toml"', f'club = "{PROBLEMS / "club_robot.toml"}"'.encode()))  # fmt: skip
     check = watch()
     proc = run_cli("simulate", subject, "--json", cwd=workdir)
     assert proc.returncode == 0, proc.stderr
-    assert json.loads(proc.stdout)["head_speed_m_s"] == pytest.approx(16.191, abs=1e-3)  # README's H1 row
+    # SPEC 4's check value from an independent derivation (R driven by H1's 25 N m trapezoid:
+    # 0.30869 s, 22.516 m/s), to half a unit of its last digit
+    out = json.loads(proc.stdout)
+    assert out["head_speed_m_s"] == pytest.approx(22.516, abs=0.5e-3)
+    assert out["impact_time_s"] == pytest.approx(0.30869, abs=0.5e-5)
     check()
 
 

@@ -15,6 +15,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from conftest import REPO, assert_clean_failure, run_cli, snapshot
+from scipy.optimize import brentq
 
 from golfswing_ocp.model import club_modes
 from golfswing_ocp.params import load_club
@@ -68,12 +69,42 @@ def test_tapered_club_prints_the_library_modes():
     assert out["modal_mass_max_offdiagonal_kg"] < 1e-8 * min(out["modal_mass_kg"])
 
 
+def tip_mass_roots(mu: float, eta: float, n: int) -> list[float]:
+    """The first ``n`` roots z = lam L of the clamped beam with a tip mass and rotary inertia.
+
+    The textbook frequency equation (Laura, Pombo & Susemihl, J. Sound Vib. 37, 1974), written
+    here apart from the library: ``mu = mR / (rho L)``, ``eta = JR / (rho L^3)``; at
+    ``mu = eta = 0`` it is the cantilever's ``1 + cos z cosh z = 0`` (z1 = 1.8751040687).
+    """
+
+    def f(z: float) -> float:
+        s, c, sh, ch = math.sin(z), math.cos(z), math.sinh(z), math.cosh(z)
+        return (1 + c * ch + mu * z * (c * sh - s * ch) - eta * z**3 * (ch * s + sh * c)
+                + mu * eta * z**4 * (1 - c * ch))  # fmt: skip
+
+    grid = np.linspace(0.05, 3.2 * (n + 1), 4000)
+    values = [f(z) for z in grid]
+    brackets = zip(grid[:-1], grid[1:], values[:-1], values[1:], strict=True)
+    roots = [brentq(f, a, b, xtol=1e-14) for a, b, fa, fb in brackets if fa * fb < 0]
+    return roots[:n]
+
+
+def test_the_cantilever_roots_are_the_textbook_ones():
+    assert tip_mass_roots(0.0, 0.0, 2) == pytest.approx([1.8751040687, 4.6940911330], abs=1e-9)
+
+
 def test_text_output_has_one_row_per_mode():
     proc = run_cli("modes", "H1", "--modes", "3")
     assert proc.returncode == 0, proc.stderr
     rows = [ln for ln in proc.stdout.splitlines() if ln.strip()[:1].isdigit()]
     assert [r.split()[0] for r in rows] == ["1", "2", "3"]
-    assert "35.7257" in rows[0]
+    # H1 holds the robot's club (Table 1): omega from the frequency equation, not from the code
+    rho, L, EI, mR, JR = 0.242, 0.5, 6.75e-11 * 7.00e10, 0.06, 6.89e-6
+    z = tip_mass_roots(mR / (rho * L), JR / (rho * L**3), 3)
+    omega = [zi**2 / L**2 * math.sqrt(EI / rho) for zi in z]
+    # the table prints omega to 4 decimals and z to 5: half a unit of the last digit
+    assert [float(r.split()[1]) for r in rows] == pytest.approx(omega, abs=0.5e-4 + 1e-12)
+    assert [float(r.split()[3]) for r in rows] == pytest.approx(z, abs=0.5e-5 + 1e-12)
 
 
 @pytest.mark.parametrize("n", ["0", "7", "-1"])

@@ -18,3 +18,6 @@ def test_notebook_runs(path, tmp_path, monkeypatch):
     monkeypatch.setenv("MPLBACKEND", "Agg")
     monkeypatch.chdir(tmp_path)
     nbclient.NotebookClient(nb, timeout=300, kernel_name="python3").execute()
+    # run in place (jupyter execute's working folder is the notebook's), what it writes into its
+    # working folder would be left in notebooks/ (issue 18, item 21)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [], f"{path.name} wrote into its working folder"
