@@ -57,6 +57,7 @@ def check_out(out: Path, names: list[str], force: bool) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    out = output_dir(args.out)  # before the imports, which take seconds
     from ..paper import (
         ERROR_FIGURE_CASES,
         ERROR_FIGURES,
@@ -75,7 +76,6 @@ def run(args: argparse.Namespace) -> int:
     from ..params import load_subject
     from ..plots import impedance, shaft, swing
 
-    out = output_dir(args.out)
     planned = planned_files(SUBJECTS, GOLFERS, ERROR_FIGURES)
     check_out(out, planned, args.force)
     (out / MARKER).write_text("# golfswing reproduce wrote the paper's figures and tables here; "
