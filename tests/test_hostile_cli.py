@@ -66,6 +66,9 @@ FAKE_COMMAND = textwrap.dedent(
         if BEHAVIOUR == "exit_3_with_document":
             emit_json({"failed": 1})
             sys.exit(3)
+        if BEHAVIOUR == "interrupted_without_document":
+            print("interrupted; rerun to resume", file=sys.stderr)
+            return 130
         return 0
 
     original = cli.build_parser
@@ -106,6 +109,7 @@ def fake(behaviour: str) -> subprocess.CompletedProcess:
         ("two_documents", 1, None, "not one JSON document"),
         ("nothing", 1, None, "no output"),
         ("exit_3_with_document", 3, {"failed": 1}, ""),
+        ("interrupted_without_document", 130, None, "rerun to resume"),
     ],
 )  # fmt: skip
 def test_json_stdout_is_one_document_whatever_the_command_does(behaviour, code, document, on_stderr):

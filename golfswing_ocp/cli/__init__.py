@@ -108,6 +108,8 @@ def _run_json(command: str, func: Callable[[], int]) -> int:
     except KeyboardInterrupt:
         error, code = ("interrupted", "KeyboardInterrupt"), 130
     except SystemExit as exc:  # a command that exits itself: keep its code, check its output below
+        if isinstance(exc.code, str):
+            print(exc.code, file=sys.stderr)
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
     except Exception as exc:  # noqa: BLE001 - a bug: its traceback on stderr, still one document
         traceback.print_exc()
@@ -122,11 +124,17 @@ def _run_json(command: str, func: Callable[[], int]) -> int:
         try:
             json.loads(text)
         except ValueError:
-            if text:
-                sys.stderr.write(text)
-            what = f"{len(text)} characters that are not one JSON document" if text.strip() else "no output"
-            print(f"golfswing {command}: error: with --json it wrote {what} (a bug)", file=sys.stderr)
-            error, code = (f"internal error: the command wrote {what}", "OutputError"), code or 1
+            if text.strip():  # shown, not lost: it is the command's only output
+                sys.stderr.write(text if text.endswith("\n") else text + "\n")
+                what = f"{len(text)} characters that are not one JSON document"
+            else:
+                what = "no output"
+            if code == 0:
+                print(f"golfswing {command}: error: with --json it wrote {what} (a bug)", file=sys.stderr)
+                error, code = (f"internal error: the command wrote {what}", "OutputError"), 1
+            else:  # it failed and said why on stderr (an interrupted sweep, say)
+                error = (f"the command ended with exit code {code} and {what} (its messages are on stderr)",
+                         "CommandFailed")  # fmt: skip
     if error is not None:
         text = json.dumps({"error": error[0], "kind": error[1]}) + "\n"
     real_stdout.write(text)
