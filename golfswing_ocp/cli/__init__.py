@@ -70,10 +70,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _fail(prefix: str, message: str, kind: str, json_mode: bool) -> int:
+def _usage_error(prefix: str, message: str, json_mode: bool) -> int:
     print(f"{prefix}: error: {message}", file=sys.stderr)
     if json_mode:
-        print(json.dumps({"error": message, "kind": kind}))
+        print(json.dumps({"error": message, "kind": "UsageError"}))
     return 2
 
 
@@ -106,6 +106,7 @@ def _run_json(command: str, func: Callable[[], int]) -> int:
         print(f"golfswing {command}: error: {exc}", file=sys.stderr)
         error, code = (str(exc), type(exc).__name__), 2
     except KeyboardInterrupt:
+        print(f"golfswing {command}: interrupted", file=sys.stderr)
         error, code = ("interrupted", "KeyboardInterrupt"), 130
     except SystemExit as exc:  # a command that exits itself: keep its code, check its output below
         if isinstance(exc.code, str):
@@ -177,13 +178,14 @@ def _main(argv: Sequence[str] | None) -> int:
         args = build_parser().parse_args(argv)
     except _UsageError as exc:
         exc.parser.print_usage(sys.stderr)
-        return _fail(exc.parser.prog, str(exc), "UsageError", "--json" in argv)
+        return _usage_error(exc.parser.prog, str(exc), "--json" in argv)
     if getattr(args, "json", False):
         return _run_json(args.command, lambda: args.func(args))
     try:
         return int(args.func(args) or 0)
     except InputError as exc:
-        return _fail(f"golfswing {args.command}", str(exc), type(exc).__name__, False)
+        print(f"golfswing {args.command}: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
