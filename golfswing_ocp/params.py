@@ -2,8 +2,16 @@
 
 A *subject* is a robot or a golfer: an arm, a wrist, a club, the start of the swing and the
 shoulder-torque profile. Every number the paper does not give (SPEC marks them "assumption")
-is a key of a problem file with its source in a comment; nothing here supplies a default for
-physics.
+is a key of a problem file with its source in a comment. A club file may leave out four keys,
+which then take these defaults (the shipped clubs give all four):
+
+- ``[shaft] modes``: 2, the paper's two assumed modes (Eqs. 13-23);
+- ``[shaft] geometric_stiffening``: true, the physics (SPEC 1: the shaft's axial shortening and
+  its centrifugal stiffening; the paper's model, and its shipped clubs, say false);
+- ``[impact] ball_mass_kg``: :data:`BALL_MASS_KG`, 45.93 g, the Rules of Golf's limit;
+- ``[impact] restitution``: :data:`RESTITUTION`, 0.830, the USGA/R&A limit.
+
+Nothing else has a default.
 
 All values are stored in SI units (angles in radians); the TOML keys carry their units
 (``_kg``, ``_deg`` ...). Validation is strict: an unknown key, a missing key, a non-positive
@@ -14,6 +22,7 @@ file, the line and the key.
 from __future__ import annotations
 
 import math
+import os
 import re
 import tomllib
 from collections.abc import Callable
@@ -30,11 +39,18 @@ MAX_MODES = 6
 #: (the USGA/R&A spring-like-effect limit, measured as a characteristic time of 239 us).
 BALL_MASS_KG = 0.04593
 RESTITUTION = 0.83
+#: The most stations a ``[shaft.profile]`` may list. The finite-element mode solve
+#: (:func:`~golfswing_ocp.modes.solve_profile_modes`) puts every station on its mesh of 200
+#: elements and holds three dense matrices of ``2 (stations + 200)`` rows: at 1,000 stations
+#: about 0.14 GB and 1.5 s (measured), growing as the square in memory; 20,001 stations would
+#: need ~39 GB. A measured profile has tens of stations; a finer one is resampled, or this raised.
+MAX_PROFILE_STATIONS = 1000
 
 __all__ = [
     "Arm",
     "Club",
     "MAX_MODES",
+    "MAX_PROFILE_STATIONS",
     "ProblemFileError",
     "ShaftProfile",
     "Subject",
@@ -47,6 +63,7 @@ __all__ = [
     "line_of",
     "load_club",
     "load_subject",
+    "not_a_file",
     "problems_dir",
     "read_toml",
 ]
@@ -75,6 +92,23 @@ def problems_dir() -> Path:
     raise FileNotFoundError(f"no problems/ directory next to {here}")
 
 
+def not_a_file(path: Path) -> str | None:
+    """Why ``path`` cannot be read as a file (``"does not exist"``, ``"is a directory"`` ...), or None.
+
+    Every reader of problem files asks this first, so that a folder or a device (``/dev/zero``,
+    which would be read for ever) is named for what it is rather than reported as missing.
+    """
+    if path.is_symlink() and not path.exists():
+        return f"is a dangling symlink to {os.readlink(path)}"
+    if not path.exists():
+        return "does not exist"
+    if path.is_dir():
+        return "is a directory, not a problem file (give a .toml file in it)"
+    if not path.is_file():
+        return "is not a regular file (a device, pipe or socket), so not a problem file"
+    return None
+
+
 def find_problem(name_or_path: str | Path) -> Path:
     """Resolve ``'H1'``, ``'H1.toml'`` or a path to an existing problem file."""
     p = Path(name_or_path)
@@ -84,8 +118,8 @@ def find_problem(name_or_path: str | Path) -> Path:
     candidate = problems_dir() / stem
     if candidate.is_file():
         return candidate
-    if p.is_dir():
-        raise ProblemFileError(p, "", "is a directory, not a problem file (give a .toml file in it)")
+    if p.exists() and (reason := not_a_file(p)):
+        raise ProblemFileError(p, "", reason)
     if p.is_file():
         raise ProblemFileError(p, "", "is not a TOML problem file (problem files end in .toml)")
     known = sorted(q.stem for q in problems_dir().glob("*.toml") if _is_subject_file(q))
@@ -269,8 +303,8 @@ def read_toml(path: Path) -> tuple[str, dict[str, Any]]:
 
     The file is UTF-8 (TOML's encoding); a byte-order mark, which some editors write, is skipped.
     """
-    if path.is_dir():
-        raise ProblemFileError(path, "", "is a directory, not a problem file (give a .toml file in it)")
+    if (reason := not_a_file(path)) and reason != "does not exist":  # that one: cannot read, below
+        raise ProblemFileError(path, "", reason)
     try:
         raw = path.read_bytes()
     except OSError as exc:
@@ -506,6 +540,12 @@ def _shaft_profile(s: TableReader, length: float) -> ShaftProfile:
     pr = s.sub("profile")
     raw = pr.data.get("x_m")
     count = len(raw) if isinstance(raw, list) and len(raw) >= 2 else 2
+    if count > MAX_PROFILE_STATIONS:
+        gb = 3 * 8 * (2 * (count + 200)) ** 2 / 1e9  # the mode solve's three dense matrices
+        raise pr.error("x_m", f"{count:,} stations is more than {MAX_PROFILE_STATIONS:,}: the shaft's "
+                       f"finite-element mode solve would need about {gb:,.1f} GB of memory (it grows as "
+                       "the square of the count); resample the profile to fewer stations, or raise "
+                       "golfswing_ocp.params.MAX_PROFILE_STATIONS")  # fmt: skip
     x = pr.numbers("x_m", count, nonneg=True)
     ei = pr.numbers("ei_n_m2", count)
     rho = pr.numbers("mass_per_length_kg_m", count)
@@ -530,8 +570,8 @@ def load_subject(name_or_path: str | Path) -> Subject:
     kind = top.string("kind", ("robot", "golfer"))
     club_ref = top.string("club")
     club_path = (path.parent / club_ref) if not Path(club_ref).is_absolute() else Path(club_ref)
-    if not club_path.is_file():
-        raise top.error("club", f"club file {club_path} does not exist")
+    if reason := not_a_file(club_path):
+        raise top.error("club", f"club file {club_path} {reason}")
     club = load_club(club_path)
 
     a = top.sub("arm")

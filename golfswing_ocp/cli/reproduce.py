@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from ..errors import InputError
-from ._common import output_dir
+from ._common import check_link, output_dir
 
 #: written into --out: the files there of reproduce's names are its own and may be replaced
 MARKER = ".golfswing_reproduce"
@@ -43,7 +43,10 @@ def planned_files(subjects: tuple[str, ...], golfers: tuple[str, ...], figures: 
 
 def check_out(out: Path, names: list[str], force: bool) -> None:
     """Refuse, before the work, to replace files of ``names`` in a folder reproduce did not write
-    (it holds no :data:`MARKER`) unless ``force``."""
+    (it holds no :data:`MARKER`) unless ``force``, and to write through a symlink that leads
+    outside ``out`` whatever ``force``."""
+    for n in (*names, MARKER):
+        check_link(out / n, option="--out")
     if force or (out / MARKER).is_file():
         return
     clash = [n for n in names if (out / n).exists()]
@@ -54,6 +57,7 @@ def check_out(out: Path, names: list[str], force: bool) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    out = output_dir(args.out)  # before the imports, which take seconds
     from ..paper import (
         ERROR_FIGURE_CASES,
         ERROR_FIGURES,
@@ -72,7 +76,6 @@ def run(args: argparse.Namespace) -> int:
     from ..params import load_subject
     from ..plots import impedance, shaft, swing
 
-    out = output_dir(args.out)
     planned = planned_files(SUBJECTS, GOLFERS, ERROR_FIGURES)
     check_out(out, planned, args.force)
     (out / MARKER).write_text("# golfswing reproduce wrote the paper's figures and tables here; "
@@ -142,7 +145,7 @@ def _observation_text(obs: dict) -> str:
     pr = obs["pairs"]
     verdict = "holds" if obs["holds"] else "does NOT hold"
     return (
-        f"Fig. 11 observation {verdict} (max |club angle difference| over 0-{obs['window_s'][1]:.3f} s): "
+        f"Fig. 11 observation {verdict} (max |wrist cock difference| over 0-{obs['window_s'][1]:.3f} s): "
         f"H1-H2 {pr['H1-H2']['club_max_deg']:.2f} deg, H1-H3 {pr['H1-H3']['club_max_deg']:.2f} deg, "
         f"H2-H3 {pr['H2-H3']['club_max_deg']:.2f} deg; arm angles differ by up to "
         f"{max(v['arm_max_deg'] for v in pr.values()):.2f} deg."
