@@ -1,8 +1,10 @@
 """Regenerate the synthetic logs in data/ through the library (simulator + sensor models).
 
-Run from anywhere: ``python data/regenerate.py`` (writes the logs) or
-``python data/regenerate.py --check`` (exit 1 unless every log in data/ is reproduced within
-round-off; tests/test_identify.py runs this). The true values and noise settings come from
+Run from anywhere: ``python data/regenerate.py`` (writes the logs that differ beyond round-off)
+or ``python data/regenerate.py --check`` (exit 1 unless every log in data/ is reproduced within
+round-off; tests/test_identify.py runs this). Writing leaves a log that ``--check`` finds the
+same untouched, so that regenerating on another CPU, whose last digits differ, changes no
+tracked file; a log that differs beyond the tolerance, or is missing, is written whole. The true values and noise settings come from
 ``problems/identify_synthetic.toml``; each log records its true parameters in its metadata.
 
 What ``--check`` compares, and why not byte for byte: the logs come out of thousands of RK4
@@ -39,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from golfswing_ocp.identify_synthetic import load_synthetic_settings, synthetic_swing_log
-from golfswing_ocp.logs import Log, format_log, parse_log, read_log
+from golfswing_ocp.logs import Log, LogError, format_log, parse_log, read_log
 from golfswing_ocp.ringdown import synthetic_ringdown_log
 
 HERE = Path(__file__).resolve().parent
@@ -118,7 +120,19 @@ def differences(shipped: Log, rebuilt: Log) -> list[str]:
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
+def _why_different(path: Path, text: str) -> list[str]:
+    """What differs between the log at ``path`` and ``text`` beyond round-off (empty: same)."""
+    if not path.is_file():
+        return ["missing"]
+    try:
+        shipped = read_log(path)
+    except LogError as exc:
+        return [f"unreadable: {exc}"]
+    return differences(shipped, parse_log(text, path))
+
+
+def main(argv: list[str] | None = None, directory: Path = HERE) -> int:
+    """The command line; ``directory`` holds the logs (``data/``; another one for tests)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
         "--check", action="store_true", help="compare with data/ (within round-off) instead of writing"
@@ -126,15 +140,17 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     bad = 0
     for name, text in build().items():
-        path = HERE / name
+        path = directory / name
+        shown = path.relative_to(directory.parent)
+        why = _why_different(path, text)
         if args.check:
-            rel = path.relative_to(HERE.parent)
-            why = differences(read_log(path), parse_log(text, path)) if path.is_file() else ["missing"]
-            print(f"{'DIFFERS' if why else 'same'}: {rel}" + "".join(f"\n  {w}" for w in why))
+            print(f"{'DIFFERS' if why else 'same'}: {shown}" + "".join(f"\n  {w}" for w in why))
             bad += bool(why)
-        else:
+        elif why:
             path.write_text(text, encoding="utf-8")
-            print(f"wrote {path.relative_to(HERE.parent)}")
+            print(f"wrote {shown} ({why[0]})")
+        else:
+            print(f"unchanged: {shown} (the same within round-off, REL_TOL {REL_TOL:g})")
     return 1 if bad else 0
 
 

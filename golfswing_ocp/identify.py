@@ -86,7 +86,7 @@ from .identify_engine import (
     start_point,
     whiten_transpose,
 )
-from .identify_settings import IdentifySettings, load_identify_settings
+from .identify_settings import IdentifySettings, fit_cost_text, load_identify_settings
 from .logs import FORCE_COLUMNS, Log, LogValueError
 from .model import NX, PARAM_NAMES, STATE_NAMES, paper_model, parameter_vector
 from .params import ProblemFileError, Subject, load_subject
@@ -208,6 +208,86 @@ def _check_ranges(log: Log, setup: _LogSetup, settings: IdentifySettings) -> Non
                 log.path, f"{float(log[col][k])!r} is beyond any {col} a swing logs (|value| <= {limit:g}, "
                 "settings [adequacy])", line=log.header_line + 1 + k, column=col,
             )  # fmt: skip
+
+
+def _check_size(log: Log, settings: IdentifySettings) -> None:
+    """Refuse, before any work, a log whose fit would run for many minutes ([fit] max_samples)."""
+    if log.n > settings.max_samples:
+        raise LogValueError(
+            log.path, f"the log has {log.n:,} samples, more than [fit] max_samples = "
+            f"{settings.max_samples:,} of {settings.source}: the fit would take "
+            f"{fit_cost_text(log.n, settings.substeps)}; cut the log to the swing, or raise "
+            "max_samples in a copy of the settings file (--settings)",
+            line=log.header_line + 1 + settings.max_samples, column="t",
+        )  # fmt: skip
+
+
+def _check_excitation(log: Log, setup: _LogSetup) -> None:
+    """Refuse a log that carries nothing to identify, naming the real cause, before the fit.
+
+    On such a log the least squares are singular (LAPACK's DLASCL complains on the terminal)
+    or the model cannot follow the log, and the error would blame the subject.
+    """
+    first = log.header_line + 1
+    g0 = float(parameter_vector(setup.subject)[PARAM_NAMES.index("g0")])
+    # with in-plane gravity a zero torque is a drop test, which moves the model too
+    if g0 == 0.0 and not np.any(log["tau1"]):
+        raise LogValueError(
+            log.path, f"the torque column is all zero (lines {first}-{first + log.n - 1}): the "
+            f"log has no excitation (and subject {setup.subject.name!r} has no in-plane gravity), "
+            "so there is nothing to identify; is the shoulder torque logged?", line=first, column="tau1",
+        )  # fmt: skip
+    for ch in setup.channels:
+        y = log[ch]
+        if np.all(y == y[0]):
+            cause = {
+                "theta": "the arm never moved (or its resolver is not read)",
+                "beta": "the club never left its stopper (or its encoder is not counting)",
+            }.get(ch, "a sensor that is not connected; remove the column to fit without it")
+            raise LogValueError(
+                log.path, f"every row reads {float(y[0])!r} (lines {first}-{first + log.n - 1}): "
+                f"a constant {ch} carries nothing to fit: {cause}", line=first, column=ch,
+            )  # fmt: skip
+
+
+#: How far (in counts) an angle step may lie from a whole number of the stated counts: the
+#: angles are whole counts times the count, and a log written with 6 decimals is off by 0.01
+#: count at 51,200 counts/rev; a resolution that contradicts the data is off by far more.
+COUNT_TOLERANCE = 0.25
+
+
+def _check_resolution(log: Log, setup: _LogSetup) -> None:
+    """Refuse a stated count per revolution that the angle data contradict.
+
+    Every step of a quantised angle is a whole number of counts; a stated count far coarser
+    than the data's own steps (``theta_counts_per_rev: 0.5`` on a 51,200-count log) would make
+    every parameter unidentifiable, with no word about the contradiction.
+    """
+    first = log.header_line + 1
+    for ch, key in (("theta", "theta_counts_per_rev"), ("beta", "beta_counts_per_rev")):
+        step = setup.steps.get(ch)
+        if step is None:
+            continue
+        y = log[ch]
+        d = np.abs(np.diff(y))
+        k_moving = np.flatnonzero(d > 0.0)
+        if k_moving.size == 0:
+            continue
+        counts = d[k_moving] / step
+        bad = np.flatnonzero(
+            (np.abs(counts - np.round(counts)) > COUNT_TOLERANCE) | (counts < 1.0 - COUNT_TOLERANCE)
+        )
+        if bad.size == 0:
+            continue
+        k, finest = int(k_moving[bad[0]]), float(d[k_moving].min())
+        raise log.error(
+            LogValueError, key,
+            f"{log.meta[key]} counts/rev is a count of {step:.6g} rad, but {ch} moves by "
+            f"{d[k]:.6g} rad ({counts[bad[0]]:.4g} counts) from line {first + k} to "
+            f"{first + k + 1}; its steps are as fine as {finest:.6g} rad, about "
+            f"{2 * math.pi / finest:,.0f} counts/rev. Correct the key (or remove it: then the "
+            "fit takes the angle noise from settings [noise])",
+        )  # fmt: skip
 
 
 def _offset_channels(subject: Subject, settings: IdentifySettings) -> tuple[str, ...]:
@@ -392,6 +472,7 @@ def identify_swing(
     """
     settings = load_identify_settings() if settings is None else settings
     t_start = time.perf_counter()
+    _check_size(log, settings)
     setup = _log_setup(log, settings)
     paper_model(setup.subject, "identification")
     names = settings.params
@@ -401,6 +482,8 @@ def identify_swing(
     if n < 3:
         raise log.error(LogValueError, "sample_rate_hz", f"only {n} samples: too few to identify anything")
     _check_ranges(log, setup, settings)
+    _check_excitation(log, setup)
+    _check_resolution(log, setup)
     try:
         prob, sol, w, iterations = _fit(log, setup, settings, backend, th0, known_sigma)
     except (ZeroDivisionError, FloatingPointError, np.linalg.LinAlgError) as exc:

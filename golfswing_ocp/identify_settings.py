@@ -10,9 +10,27 @@ from .errors import InputError
 from .model import STATE_NAMES
 from .params import TableReader, find_problem, read_toml
 
-__all__ = ["ESTIMABLE", "IdentifySettings", "check_params", "load_identify_settings"]
+__all__ = [
+    "ESTIMABLE",
+    "FIT_SECONDS_PER_STEP",
+    "IdentifySettings",
+    "check_params",
+    "fit_cost_text",
+    "load_identify_settings",
+]
 
 ESTIMABLE = ("c", "d1", "d2", "J1", "EI", "f1", "f2")
+#: What a fit costs per logged sample and RK4 substep (s), for the messages of the size guards:
+#: measured on a 2-core VM, 1.3 ms (6,200 rows at 10 substeps in 78 s, issue 18) to 3.6 ms
+#: (the 326-row shipped log in 11.7 s with other jobs running); times vary 2-3x between machines.
+FIT_SECONDS_PER_STEP = 2e-3
+
+
+def fit_cost_text(samples: int, substeps: int) -> str:
+    """The fit's rough time for ``samples`` rows at ``substeps`` per sample, in words."""
+    seconds = FIT_SECONDS_PER_STEP * samples * substeps
+    when = f"{seconds / 3600:.3g} h" if seconds > 3600 else f"{seconds:.3g} s"
+    return f"about {when} (~{FIT_SECONDS_PER_STEP * 1e3:g} ms per sample and substep on a 2-core machine)"
 
 
 @dataclass(frozen=True)
@@ -21,6 +39,8 @@ class IdentifySettings:
 
     params: tuple[str, ...]
     substeps: int
+    max_substeps: int
+    max_samples: int
     max_iterations: int
     step_tolerance: float
     decrease_tolerance: float
@@ -91,9 +111,21 @@ def load_identify_settings(name_or_path: str | Path = "identify_swing") -> Ident
     conf = r.number("confidence", positive=True)
     if conf >= 1:
         raise r.error("confidence", f"must lie in (0, 1), got {conf}")
+    substeps, max_substeps = f.integer("substeps_per_sample"), f.integer("max_substeps_per_sample")
+    if substeps > max_substeps:
+        # the interval graph unrolls every substep, and each sample's interval evaluates them all
+        raise f.error(
+            "substeps_per_sample",
+            f"{substeps:,} substeps per sample is more than max_substeps_per_sample = "
+            f"{max_substeps}: the interval graph would unroll {substeps:,} RK4 steps, and a "
+            f"1 s log at 1 kHz would take {fit_cost_text(1000, substeps)}; raise [fit] "
+            "max_substeps_per_sample in a copy of this file (--settings) to allow it",
+        )
     settings = IdentifySettings(
         params=params,
-        substeps=f.integer("substeps_per_sample"),
+        substeps=substeps,
+        max_substeps=max_substeps,
+        max_samples=f.integer("max_samples"),
         max_iterations=f.integer("max_iterations"),
         step_tolerance=f.number("step_tolerance", positive=True),
         decrease_tolerance=f.number("decrease_tolerance", positive=True),

@@ -50,6 +50,8 @@ __all__ = [
     "ANGLE_QUANTISERS",
     "MAX_LOG_BYTES",
     "TAU1_SAMPLINGS",
+    "format_log",
+    "parse_log",
     "read_log",
     "write_log",
 ]

@@ -29,7 +29,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import InputError
-from .model import NX, build_model
+from .model import NX, PARAM_NAMES, build_model, layout_of
 from .params import TableReader, find_problem, read_toml
 from .simulate import SwingResult
 
@@ -215,6 +215,28 @@ def _samples_per_period(result: SwingResult, config: SensorConfig) -> int:
     return round(ratio)
 
 
+def _layout_text(n_states: int, n_params: int) -> str:
+    """A layout in words, e.g. ``8 states (3 modes, stiffened)``."""
+    try:
+        n_modes, stiffening = layout_of(np.zeros(n_params))
+    except ValueError:
+        return f"{n_states} states and {n_params} parameters (no model layout)"
+    return f"{n_states} states ({n_modes} modes, {'stiffened' if stiffening else 'not stiffened'})"
+
+
+def _check_layout(result: SwingResult) -> None:
+    """The sensor laws are built on the paper's graph: refuse another layout by name, not by a
+    casadi shape error deep inside the mapped call."""
+    n_states = result.x.shape[1] if result.x.ndim == 2 else -1
+    if n_states != NX or np.size(result.p) != len(PARAM_NAMES):
+        raise InputError(
+            "the sensor model is built for the paper's layout, "
+            f"{_layout_text(NX, len(PARAM_NAMES))}; this swing has "
+            f"{_layout_text(n_states, int(np.size(result.p)))}: simulate it with the paper's "
+            "shaft ([shaft] modes = 2, geometric_stiffening = false)"
+        )
+
+
 def sample_swing(
     result: SwingResult, config: SensorConfig, rng: np.random.Generator | None = None
 ) -> dict[str, np.ndarray]:
@@ -233,7 +255,13 @@ def sample_swing(
     ``TY`` (N). Samples are taken at ``k / sample_rate_hz`` up to the impact. The force sample at
     ``k >= 1`` is the mean of the fine-grid values in ``(t_k - T, t_k]`` (``'averaged'``) or
     the value at ``t_k`` (``'point'``); the first sample, with no period before it, is a point.
+
+    Raises
+    ------
+    InputError : the swing is not of the paper's layout (2 modes, no stiffening), or the
+        sensor period is not a whole multiple of its step.
     """
+    _check_layout(result)
     m = _samples_per_period(result, config)
     n_fine = result.t.size - 1  # the last row is the impact instant, off the grid
     ks = np.arange(0, n_fine, m)
