@@ -16,8 +16,13 @@ unknown``). Cases:
 
 For each case it prints the hits per parameter (the truth inside the 95 % interval), the
 unidentifiable verdicts, the rms of (estimate - truth) / se, the median interval width and the
-fit time. After the closed-loop case it fits the closed loop's own log once (zero offsets,
-``angle_quantiser: floor`` stated, as its harness knows them).
+fit time. After the closed-loop case it fits two single logs with zero offsets and
+``angle_quantiser: floor`` stated, as the C harness knows them: the README's log (``golfswing
+codegen H1 --out gs --build; gs/gs_sil --log sil.csv``, the C loop's 450 ticks to 0.45 s, which
+run on past the ball; a cached build of the same sources, so it needs a C compiler), the one whose
+numbers README.md and docs/identify.md quote; and the Python closed loop's log, which ends at the
+ball (387 rows, the same rows as the first 387 of sil.csv), the closed-loop case's log without
+the offsets.
 Goal (issue 11): c and d1 covered in >= 90 % of the logs of every case, d2 too or
 flagged unidentifiable.
 
@@ -30,15 +35,20 @@ from __future__ import annotations
 import argparse
 import math
 import statistics
+import subprocess
+import tempfile
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
-from golfswing_ocp.codegen import emulation_log_columns
+from golfswing_ocp.cbuild import CompilerMissing
+from golfswing_ocp.codegen import cached_build, emulation_log_columns
 from golfswing_ocp.identify import identify_swing, load_identify_settings
 from golfswing_ocp.identify_synthetic import load_synthetic_settings, synthetic_log, synthetic_swing_log
 from golfswing_ocp.impedance import emulate, load_impedance_config
+from golfswing_ocp.logs import Log, read_log
 from golfswing_ocp.params import load_subject
 
 PARAMS = ("c", "d1", "d2")
@@ -145,20 +155,44 @@ def main() -> None:
         )
     print(f"goal (>= {GOAL:.0%} per parameter and case): {'met' if all_met else 'NOT met'}")
     if "closed-loop" in args.cases:
-        # one log, not a case: the C loop's own, as its harness writes it (floor counters, zero
-        # offsets known), where the error that remains is the model's, not the counters'
+        # single logs, not cases: the C loop's own, as its harness writes it (floor counters,
+        # zero offsets known), where the error that remains is the model's, not the counters'
         golfer, robot, config = load_subject("H1"), load_subject("R"), load_impedance_config("impedance_R")
-        log, truth = closed_loop_log(None, golfer, robot, config)
-        fit = identify_swing(log, settings, backend=args.backend)
-        print("the closed loop's own log (angle_quantiser: floor, zero offsets):")
-        for k in PARAMS:
-            lo, hi = fit.ci95[k]
-            z = math.log(fit.fit_values[k] / truth[k]) / (fit.std_errors[k] / fit.fit_values[k])
-            print(
-                f"  {k:<3} {fit.fit_values[k]:.5g} [{lo:.5g}, {hi:.5g}] truth {truth[k]:.5g}: "
-                f"z {z:+.2f}, {'covered' if lo <= truth[k] <= hi else 'MISSED'}"
-            )
-        print(f"  warnings: {', '.join(sorted({w['kind'] + ' ' + str(w['channel']) for w in fit.warnings}))}")
+        truth = {"c": robot.wrist.c, "d1": robot.club.d[0], "d2": robot.club.d[1]}
+        with tempfile.TemporaryDirectory() as tmp:
+            try:
+                log = readme_log(golfer, robot, Path(tmp))
+            except CompilerMissing as exc:
+                print(f"the README's log (gs/gs_sil --log sil.csv): not made, {exc}")
+            else:
+                title = "the README's log (gs/gs_sil --log sil.csv, 450 ticks)"
+                print_fit(title, log, truth, settings, args.backend)
+        log, _ = closed_loop_log(None, golfer, robot, config)
+        title = f"the Python closed loop's log, to the ball ({log.n} rows)"
+        print_fit(title, log, truth, settings, args.backend)
+
+
+def readme_log(golfer, robot, directory: Path) -> Log:
+    """The log of the README's command (``golfswing codegen H1 --out gs --build; gs/gs_sil --log
+    sil.csv``), from a cached build of the same generated sources."""
+    built = cached_build(golfer, robot)
+    path = directory / "sil.csv"
+    subprocess.run([str(built.sil), "--log", str(path)], cwd=directory, check=True, capture_output=True)
+    return read_log(path)
+
+
+def print_fit(title: str, log: Log, truth: dict[str, float], settings, backend: str) -> None:
+    """One log's fit: each estimate, its interval and its z against the truth."""
+    fit = identify_swing(log, settings, backend=backend)
+    print(f"{title}, angle_quantiser: {log.angle_quantiser}, zero offsets:")
+    for k in PARAMS:
+        lo, hi = fit.ci95[k]
+        z = math.log(fit.fit_values[k] / truth[k]) / (fit.std_errors[k] / fit.fit_values[k])
+        print(
+            f"  {k:<3} {fit.fit_values[k]:.6g} [{lo:.6g}, {hi:.6g}] truth {truth[k]:.5g}: "
+            f"z {z:+.2f}, {'covered' if lo <= truth[k] <= hi else 'MISSED'}"
+        )
+    print(f"  warnings: {', '.join(sorted({w['kind'] + ' ' + str(w['channel']) for w in fit.warnings}))}")
 
 
 if __name__ == "__main__":

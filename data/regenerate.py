@@ -4,8 +4,9 @@ Run from anywhere: ``python data/regenerate.py`` (writes the logs that differ be
 or ``python data/regenerate.py --check`` (exit 1 unless every log in data/ is reproduced within
 round-off; tests/test_identify.py runs this). Writing leaves a log that ``--check`` finds the
 same untouched, so that regenerating on another CPU, whose last digits differ, changes no
-tracked file; a log that differs beyond the tolerance, or is missing, is written whole. The true values and noise settings come from
-``problems/identify_synthetic.toml``; each log records its true parameters in its metadata.
+tracked file; a log that differs beyond the tolerance, or is missing, is written whole. The
+true values and noise settings come from ``problems/identify_synthetic.toml``; each log records
+its true parameters in its metadata.
 
 What ``--check`` compares, and why not byte for byte: the logs come out of thousands of RK4
 steps and the sensor models, so their last digits depend on the machine's SIMD paths (numpy's

@@ -1,0 +1,174 @@
+"""Hostile inputs of the identification, its logs and sensors (issue 18, items 13, 14, 17, 20,
+28, 30, 34, 35): each is refused before any work with a message that names the real cause, the
+file, and the line and column or key; the shipped logs are rewritten only where they change."""
+
+import dataclasses
+import json
+import os
+import re
+import runpy
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import edited_copy, run_cli
+
+from golfswing_ocp import logs
+from golfswing_ocp.cli import main
+from golfswing_ocp.errors import InputError
+from golfswing_ocp.identify import identify_swing, load_identify_settings
+from golfswing_ocp.logs import LogValueError, format_log, read_log
+from golfswing_ocp.params import ProblemFileError, load_subject, problems_dir
+from golfswing_ocp.sensors import load_sensor_config, sample_swing
+from golfswing_ocp.simulate import simulate
+
+REPO = Path(__file__).resolve().parents[1]
+DATA = REPO / "data"
+NOISY = DATA / "swing_R_noisy.csv"
+
+
+def variant(tmp_path: Path, name: str, columns=None, meta=None) -> Path:
+    """The shipped noisy log with some columns or metadata values replaced, written as ``name``."""
+    log = read_log(NOISY)
+    cols = {k: v.copy() for k, v in log.columns.items()} | (columns or {})
+    path = tmp_path / f"{name}.csv"
+    path.write_text(format_log(cols, {**log.meta, **(meta or {})}), encoding="utf-8")
+    return path
+
+
+# --------------------------------------------------------------------------------------------
+# 14: the public names of logs
+# --------------------------------------------------------------------------------------------
+def test_logs_all_lists_every_public_function():
+    assert {"parse_log", "format_log", "read_log", "write_log"} <= set(logs.__all__)
+    assert all(hasattr(logs, name) for name in logs.__all__)
+
+
+# --------------------------------------------------------------------------------------------
+# 13: a swing of another layout at the sensors
+# --------------------------------------------------------------------------------------------
+def test_sampling_a_stiffened_swing_names_both_layouts():
+    subject = load_subject("R")
+    club = dataclasses.replace(subject.club, geometric_stiffening=True)
+    swing = simulate(dataclasses.replace(subject, club=club))
+    with pytest.raises(InputError) as err:
+        sample_swing(swing, load_sensor_config("impedance_R"))
+    message = str(err.value)
+    assert "paper's layout, 8 states (2 modes, not stiffened)" in message, message
+    assert "this swing has 8 states (2 modes, stiffened)" in message, message
+
+
+# --------------------------------------------------------------------------------------------
+# 28, 34, 35: logs with nothing to identify, or a resolution the data contradict
+# --------------------------------------------------------------------------------------------
+N_ROWS = read_log(NOISY).n
+HOSTILE_LOGS = {
+    # name: (columns replaced, metadata replaced, column or key named, words of the message)
+    "constant": (
+        {k: np.full(N_ROWS, read_log(NOISY)[k][0]) for k in ("theta", "beta", "tau1", "Fn", "TX", "TY")},
+        {}, "column 'tau1'", "torque column is all zero",
+    ),
+    "zero_torque": ({"tau1": np.zeros(N_ROWS)}, {}, "column 'tau1'", "no excitation"),
+    "arm_never_moves": (
+        {"theta": np.full(N_ROWS, 2.0), "tau1": np.ones(N_ROWS)}, {}, "column 'theta'", "arm never moved",
+    ),
+    "club_on_stopper": ({"beta": np.full(N_ROWS, np.pi / 2)}, {}, "column 'beta'", "never left its stopper"),
+    "dead_force_sensor": ({"TX": np.zeros(N_ROWS)}, {}, "column 'TX'", "not connected"),
+    "coarse_theta_count": (
+        {}, {"theta_counts_per_rev": "0.5"}, "line 7, key 'theta_counts_per_rev'", "about 51,200 counts/rev",
+    ),
+    "coarse_beta_count": (
+        {}, {"beta_counts_per_rev": "0.5"}, "line 8, key 'beta_counts_per_rev'", "about 9,000 counts/rev",
+    ),
+    "wrong_theta_count": (
+        {}, {"theta_counts_per_rev": "40000"}, "key 'theta_counts_per_rev'", "about 51,200 counts/rev",
+    ),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("name", list(HOSTILE_LOGS))
+def test_log_with_nothing_to_identify_is_refused_before_the_fit(tmp_path, name):
+    columns, meta, where, words = HOSTILE_LOGS[name]
+    path = variant(tmp_path, name, columns, meta)
+    with pytest.raises(LogValueError) as err:
+        identify_swing(read_log(path), load_identify_settings())
+    message = str(err.value)
+    assert message.startswith(str(path)) and where in message and words in message, message
+    assert "subject" not in message.split(":", 1)[0], message  # not blamed on the subject
+
+
+def test_constant_log_json_is_one_document_with_no_lapack_lines(tmp_path):
+    """The constant log once made LAPACK print DLASCL errors on stdout ahead of the JSON."""
+    columns, meta, _, words = HOSTILE_LOGS["constant"]
+    proc = run_cli("identify", variant(tmp_path, "constant", columns, meta), "--json", cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert words in json.loads(proc.stdout)["error"]
+    assert "DLASCL" not in proc.stdout + proc.stderr and "Traceback" not in proc.stderr
+
+
+# --------------------------------------------------------------------------------------------
+# 30: size guards
+# --------------------------------------------------------------------------------------------
+def test_log_beyond_max_samples_is_refused_with_its_cost(tmp_path):
+    settings = load_identify_settings()
+    n = settings.max_samples + 1
+    log = read_log(NOISY)
+    t = np.arange(n) / log.sample_rate_hz
+    reps = -(-n // log.n)
+    columns = {k: np.tile(v, reps)[:n] for k, v in log.columns.items()} | {"t": t}
+    path = tmp_path / "long.csv"
+    path.write_text(format_log(columns, dict(log.meta)), encoding="utf-8")
+    with pytest.raises(LogValueError) as err:
+        identify_swing(read_log(path), settings)
+    message = str(err.value)
+    assert f"line {read_log(path).header_line + 1 + settings.max_samples}, column 't'" in message
+    assert f"{n:,} samples, more than [fit] max_samples" in message and "about" in message, message
+
+
+def test_absurd_substeps_are_refused_with_the_key_and_how_to_raise_the_bound(tmp_path, capsys):
+    path = edited_copy(
+        problems_dir() / "identify_swing.toml", tmp_path / "fine.toml",
+        ("substeps_per_sample = 10 ", "substeps_per_sample = 100000 "),
+    )  # fmt: skip
+    with pytest.raises(ProblemFileError) as err:
+        load_identify_settings(path)
+    message = str(err.value)
+    assert "substeps_per_sample" in message and "max_substeps_per_sample" in message, message
+    assert re.search(r"line \d+", message), message
+    assert main(["identify", str(NOISY), "--settings", str(path), "--json"]) == 2
+    assert "max_substeps_per_sample" in json.loads(capsys.readouterr().out)["error"]
+
+
+# --------------------------------------------------------------------------------------------
+# 20: regenerating the shipped logs
+# --------------------------------------------------------------------------------------------
+def test_regenerate_writes_only_logs_that_differ_beyond_round_off(tmp_path, capsys):
+    """Another CPU's last digits (here 2e-14 relative on every force value) leave a log
+    untouched; a missing log, or one changed beyond the tolerance, is written."""
+    data = tmp_path / "data"
+    data.mkdir()
+    exact = data / "swing_R_noise_free.csv"
+    shutil.copy(DATA / exact.name, exact)
+    noisy = read_log(NOISY)
+    roundoff = {k: v * (1 + 2e-14) if k in ("Fn", "TX", "TY") else v for k, v in noisy.columns.items()}
+    other_cpu = data / NOISY.name
+    other_cpu.write_text(format_log(roundoff, dict(noisy.meta)), encoding="utf-8")
+    angles = read_log(DATA / "swing_R_angles_only.csv")
+    tau = angles.columns["tau1"].copy()
+    tau[50] += 1e-3
+    changed = data / "swing_R_angles_only.csv"
+    changed.write_text(format_log(angles.columns | {"tau1": tau}, dict(angles.meta)), encoding="utf-8")
+    before = {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in data.iterdir()}
+    for p in data.iterdir():  # an mtime in the past, so a rewrite shows whatever the clock's grain
+        os.utime(p, ns=(before[p.name][1] - 10**9, before[p.name][1] - 10**9))
+    script = runpy.run_path(str(DATA / "regenerate.py"))
+    assert script["main"]([], directory=data) == 0
+    out = capsys.readouterr().out
+    for p in (exact, other_cpu):
+        assert p.read_bytes() == before[p.name][0] and p.stat().st_mtime_ns == before[p.name][1] - 10**9
+        assert f"unchanged: data/{p.name}" in out
+    for name in (changed.name, "ringdown_R_synthetic.csv"):  # rewritten: the shipped log again
+        assert script["differences"](read_log(DATA / name), read_log(data / name)) == []
+    assert "wrote data/swing_R_angles_only.csv (column 'tau1'" in out
+    assert "wrote data/ringdown_R_synthetic.csv (missing)" in out
