@@ -172,3 +172,44 @@ def test_regenerate_writes_only_logs_that_differ_beyond_round_off(tmp_path, caps
         assert script["differences"](read_log(DATA / name), read_log(data / name)) == []
     assert "wrote data/swing_R_angles_only.csv (column 'tau1'" in out
     assert "wrote data/ringdown_R_synthetic.csv (missing)" in out
+
+
+# --------------------------------------------------------------------------------------------
+# 17: the README's SIL identification is what its command prints
+# --------------------------------------------------------------------------------------------
+SIL_COMMAND = "`golfswing codegen H1 --out gs --build; gs/gs_sil --log sil.csv; golfswing identify sil.csv`"
+QUOTED = re.compile(
+    r"c (\S+) \[(\S+),\s+(\S+)\], d1 (\S+)\s+\[(\S+),\s+(\S+)\] and d2 (\S+) \[(\S+),\s+(\S+)\]", re.S
+)
+
+
+def quoted_sil_fit(path: Path) -> list[float]:
+    """c, d1, d2 and their intervals as ``path`` quotes them for the README's SIL command."""
+    text = path.read_text(encoding="utf-8")
+    after = text[text.index(SIL_COMMAND) :]
+    assert "angle_quantiser: floor" in after[:400], f"{path.name} must say the log states floor"
+    return [float(v) for v in QUOTED.search(after[:800]).groups()]
+
+
+def test_readme_and_docs_quote_what_the_sil_command_prints(tmp_path):
+    """One log (the C loop's 450 ticks), one command, one set of numbers in every document.
+    Needs a C compiler; the build is the cached one of the codegen tests."""
+    import subprocess
+
+    from golfswing_ocp.cbuild import CompilerMissing
+    from golfswing_ocp.codegen import cached_build
+
+    readme, docs = quoted_sil_fit(REPO / "README.md"), quoted_sil_fit(REPO / "docs" / "identify.md")
+    assert readme == docs
+    try:
+        built = cached_build(load_subject("H1"), load_subject("R"))
+    except CompilerMissing as exc:
+        pytest.skip(str(exc))
+    log_path = tmp_path / "sil.csv"
+    subprocess.run([str(built.sil), "--log", str(log_path)], cwd=tmp_path, check=True, capture_output=True)
+    log = read_log(log_path)
+    assert log.angle_quantiser == "floor" and log.n == 450
+    fit = identify_swing(log, load_identify_settings())
+    got = [v for k in ("c", "d1", "d2") for v in (fit.fit_values[k], *fit.ci95[k])]
+    # the documents print 6 significant digits; 1e-4 leaves room for another CPU's round-off
+    np.testing.assert_allclose(got, readme, rtol=1e-4)
