@@ -50,7 +50,10 @@ or whose residuals are not white, is named with its lag-1 autocorrelation and si
 log with force channels that does not state ``force_sampling`` is refitted with the other
 convention and a warning names the key to add when that fits far better. An angle residual
 beyond ``max_angle_residual_rad`` (the log of another robot) and a value no sensor gives are
-refused (:class:`~golfswing_ocp.logs.LogValueError`).
+refused (:class:`~golfswing_ocp.logs.LogValueError`). So are, before any work, a log of more
+than ``[fit] max_samples`` rows, a log with nothing to identify (an all-zero torque in a plane
+without gravity, a channel that never changes) and a stated count per revolution that the
+angles' steps contradict.
 """
 
 from __future__ import annotations
