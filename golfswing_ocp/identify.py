@@ -65,6 +65,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .errors import InputError
 from .fit_statistics import (
     Whiteness,
     inverse_normal_matrix,
@@ -214,11 +215,19 @@ def _check_ranges(log: Log, setup: _LogSetup, settings: IdentifySettings) -> Non
 
 
 def _check_size(log: Log, settings: IdentifySettings) -> None:
-    """Refuse, before any work, a log whose fit would run for many minutes ([fit] max_samples)."""
+    """Refuse, before any work, a fit that would run for many minutes ([fit] max_samples, and
+    max_substeps_per_sample for settings made in code rather than read from a file)."""
+    source = settings.source or "the settings"
+    if settings.substeps > settings.max_substeps:
+        raise InputError(
+            f"{source}: [fit] substeps_per_sample = {settings.substeps:,} is more than "
+            f"max_substeps_per_sample = {settings.max_substeps}: a 1 s log would take "
+            f"{fit_cost_text(1000, settings.substeps)}; raise max_substeps_per_sample to allow it"
+        )
     if log.n > settings.max_samples:
         raise LogValueError(
             log.path, f"the log has {log.n:,} samples, more than [fit] max_samples = "
-            f"{settings.max_samples:,} of {settings.source}: the fit would take "
+            f"{settings.max_samples:,} of {source}: the fit would take "
             f"{fit_cost_text(log.n, settings.substeps)}; cut the log to the swing, or raise "
             "max_samples in a copy of the settings file (--settings)",
             line=log.header_line + 1 + settings.max_samples, column="t",

@@ -136,6 +136,9 @@ def test_absurd_substeps_are_refused_with_the_key_and_how_to_raise_the_bound(tmp
     message = str(err.value)
     assert "substeps_per_sample" in message and "max_substeps_per_sample" in message, message
     assert re.search(r"line \d+", message), message
+    in_code = dataclasses.replace(load_identify_settings(), substeps=100000)
+    with pytest.raises(InputError, match="max_substeps_per_sample"):
+        identify_swing(read_log(NOISY), in_code)
     assert main(["identify", str(NOISY), "--settings", str(path), "--json"]) == 2
     assert "max_substeps_per_sample" in json.loads(capsys.readouterr().out)["error"]
 
