@@ -345,6 +345,14 @@ class Solution:
     converged: bool
 
 
+def _require_finite(J: np.ndarray, r: np.ndarray) -> None:
+    """A non-finite sensitivity or residual stops the fit here, as a FloatingPointError that
+    :func:`~golfswing_ocp.identify.identify_swing` reports: handed on to LAPACK it would make
+    DLASCL print its own errors on the terminal (the process's stdout) ahead of any result."""
+    if not (np.all(np.isfinite(J)) and np.all(np.isfinite(r))):
+        raise FloatingPointError("a sensitivity or residual of the fit is not finite")
+
+
 def _lm_step(
     Js: np.ndarray, r: np.ndarray, scale: np.ndarray, mu: float, th: slice, cap: float
 ) -> np.ndarray:
@@ -376,6 +384,7 @@ def gauss_newton(prob: Problem, pt: Point, w: Weights, settings: IdentifySetting
     while it < settings.max_iterations:
         it += 1
         J = condensed(prob, pt, w)[:, prob.cols]
+        _require_finite(J, r)
         scale = np.linalg.norm(J, axis=0)
         scale = np.where(scale > 0, scale, 1.0)
         Js = J / scale
@@ -416,7 +425,9 @@ def gauss_newton(prob: Problem, pt: Point, w: Weights, settings: IdentifySetting
         if stalls >= 3:
             converged = True
             break
-    return Solution(pt, condensed(prob, pt, w)[:, prob.cols], r, it, converged)
+    J = condensed(prob, pt, w)[:, prob.cols]
+    _require_finite(J, r)
+    return Solution(pt, J, r, it, converged)
 
 
 def noise_model(prob: Problem, sol: Solution, settings: IdentifySettings) -> Weights:

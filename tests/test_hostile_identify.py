@@ -216,3 +216,17 @@ def test_readme_and_docs_quote_what_the_sil_command_prints(tmp_path):
     got = [v for k in ("c", "d1", "d2") for v in (fit.fit_values[k], *fit.ci95[k])]
     # the documents print 6 significant digits; 1e-4 leaves room for another CPU's round-off
     np.testing.assert_allclose(got, readme, rtol=1e-4)
+
+
+def test_a_non_finite_fit_stops_before_lapack_prints(tmp_path, monkeypatch, capfd):
+    """Behind the refusal above, the engine's own guard: with the pre-fit check switched off,
+    the constant log's singular fit is still an InputError, and LAPACK prints nothing on the
+    process's stdout or stderr (capfd reads the file descriptors, where Fortran writes)."""
+    import golfswing_ocp.identify as identify
+
+    monkeypatch.setattr(identify, "_check_excitation", lambda log, setup: None, raising=False)
+    columns, meta, _, _ = HOSTILE_LOGS["constant"]
+    with pytest.raises(InputError, match="failed numerically"):
+        identify_swing(read_log(variant(tmp_path, "constant", columns, meta)), load_identify_settings())
+    out, err = capfd.readouterr()
+    assert "DLASCL" not in out + err
