@@ -48,15 +48,21 @@ def test_logs_all_lists_every_public_function():
 # --------------------------------------------------------------------------------------------
 # 13: a swing of another layout at the sensors
 # --------------------------------------------------------------------------------------------
-def test_sampling_a_stiffened_swing_names_both_layouts():
+@pytest.mark.parametrize(
+    "modes, stiffening, layout",
+    [(2, True, "8 states (2 modes, stiffened)"), (3, False, "10 states (3 modes, not stiffened)")],
+)
+def test_sampling_a_swing_of_another_layout_names_both_layouts(modes, stiffening, layout):
     subject = load_subject("R")
-    club = dataclasses.replace(subject.club, geometric_stiffening=True)
+    club = dataclasses.replace(
+        subject.club, geometric_stiffening=stiffening, modes=modes, d=(subject.club.d + (0.0,))[:modes]
+    )
     swing = simulate(dataclasses.replace(subject, club=club))
     with pytest.raises(InputError) as err:
         sample_swing(swing, load_sensor_config("impedance_R"))
     message = str(err.value)
     assert "paper's layout, 8 states (2 modes, not stiffened)" in message, message
-    assert "this swing has 8 states (2 modes, stiffened)" in message, message
+    assert f"this swing has {layout}" in message, message
 
 
 # --------------------------------------------------------------------------------------------
@@ -218,6 +224,7 @@ def test_readme_and_docs_quote_what_the_sil_command_prints(tmp_path):
     np.testing.assert_allclose(got, readme, rtol=1e-4)
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # numpy's, on the singular fit it stops
 def test_a_non_finite_fit_stops_before_lapack_prints(tmp_path, monkeypatch, capfd):
     """Behind the refusal above, the engine's own guard: with the pre-fit check switched off,
     the constant log's singular fit is still an InputError, and LAPACK prints nothing on the
