@@ -516,6 +516,10 @@ def read_log(path: str | Path, *, max_bytes: int = MAX_LOG_BYTES) -> Log:
     LogError : one of its subclasses, naming the file, the line and the column or key.
     """
     path = Path(path)
+    if path.is_dir():
+        raise LogError(path, "is a directory, not a log (give a .csv file in it)")
+    if path.exists() and not path.is_file():  # /dev/zero or a pipe would be read for ever
+        raise LogError(path, "is not a regular file (a device, pipe or socket), so not a log")
     try:
         size = path.stat().st_size
         if size > max_bytes:

@@ -38,7 +38,7 @@ CLUB = PROBLEMS / "club_robot.toml"
 #: so that its writes to file descriptor 1 are the process's own.
 FAKE_COMMAND = textwrap.dedent(
     """
-    import argparse, ctypes, math, os, sys
+    import argparse, ctypes, json, math, os, sys
 
     from golfswing_ocp import cli
     from golfswing_ocp.cli._common import emit_json
@@ -60,6 +60,8 @@ FAKE_COMMAND = textwrap.dedent(
             emit_json({"ok": 1})
         if BEHAVIOUR == "nan_result":
             emit_json({"head_speed_m_s": 16.1, "release_time_s": math.nan})
+        if BEHAVIOUR == "nan_literal":  # json.dumps' default writes NaN, which is not JSON
+            print(json.dumps({"head_speed_m_s": math.nan}))
         if BEHAVIOUR == "two_documents":
             emit_json({"a": 1})
             emit_json({"b": 2})
@@ -106,6 +108,7 @@ def fake(behaviour: str) -> subprocess.CompletedProcess:
          "Traceback"),
         ("c_library_prints", 0, {"ok": 1}, "DLASCL"),
         ("nan_result", 2, None, "non-finite"),
+        ("nan_literal", 1, None, "not one JSON document"),
         ("two_documents", 1, None, "not one JSON document"),
         ("nothing", 1, None, "no output"),
         ("exit_3_with_document", 3, {"failed": 1}, ""),

@@ -237,3 +237,14 @@ def test_a_non_finite_fit_stops_before_lapack_prints(tmp_path, monkeypatch, capf
         identify_swing(read_log(variant(tmp_path, "constant", columns, meta)), load_identify_settings())
     out, err = capfd.readouterr()
     assert "DLASCL" not in out + err
+
+
+# --------------------------------------------------------------------------------------------
+# 35: a log argument that is not a file is named for what it is (a device was read for ever)
+# --------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("command", ["identify", "ringdown"])
+@pytest.mark.parametrize(("path", "match"), [("/dev/zero", "not a regular file"), (".", "is a directory")])
+def test_a_log_that_is_not_a_file_is_named_for_what_it_is(command, path, match):
+    proc = run_cli(command, path, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr and match in proc.stderr, proc.stderr

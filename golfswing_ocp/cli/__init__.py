@@ -85,6 +85,11 @@ def _flush_c_stdio() -> None:
         pass
 
 
+def _refuse_constant(name: str) -> None:
+    """``json.loads`` hook: Python's NaN, Infinity and -Infinity literals are not JSON."""
+    raise ValueError(f"{name} is not JSON")
+
+
 def _run_json(command: str, func: Callable[[], int]) -> int:
     """Run ``func`` so that stdout receives exactly one JSON document.
 
@@ -123,7 +128,7 @@ def _run_json(command: str, func: Callable[[], int]) -> int:
     text = buffer.getvalue()
     if error is None:
         try:
-            json.loads(text)
+            json.loads(text, parse_constant=_refuse_constant)  # NaN and Infinity are not JSON
         except ValueError:
             if text.strip():  # shown, not lost: it is the command's only output
                 sys.stderr.write(text if text.endswith("\n") else text + "\n")
