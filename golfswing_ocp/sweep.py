@@ -49,7 +49,7 @@ from typing import Any, TextIO
 import casadi
 import numpy as np
 
-from .cbuild import CacheError
+from .cbuild import CacheError, cache_dir, find_compiler
 from .errors import InputError
 from .model import (
     Model,
@@ -924,6 +924,8 @@ def run_sweep(
     """
     kill_after = _kill_after()
     client = None if scheduler is None else dask_client(scheduler)  # before anything is written
+    if scheduler is None and (sweep.job.kind == "ocp" or sweep.backend == "compiled") and find_compiler():
+        cache_dir()  # an unusable build cache is one error before the folder is written, not per task
     store = ResultStore(out, sweep)
     try:
         if client is not None:

@@ -452,3 +452,4 @@ def test_every_command_refuses_an_unusable_cache_with_exit_2(tmp_path, monkeypat
     assert res.returncode == 2, res.stderr
     assert "GOLFSWING_CACHE" in res.stderr and "Traceback" not in res.stderr
     assert not list(tmp_path.glob("*.so"))
+    assert not list(tmp_path.glob("sweep/*"))  # refused before a sweep writes its manifest or rows
