@@ -50,6 +50,7 @@ from .params import (
     Subject,
     TableReader,
     find_problem,
+    line_of,
     load_club,
     load_subject,
     read_toml,
@@ -95,7 +96,17 @@ class RingdownSettings:
     hac_lag_s: float
     confidence: float
     max_frequency_ratio: float
+    max_gap_s: float
+    max_residual_fraction: float
+    max_samples: int
     source: Path | None = None
+
+    def error(self, key: str, message: str) -> InputError:
+        """The error for ``key`` of table ``[fit]``, naming the settings file and the key's line."""
+        if self.source is None:
+            return InputError(f"ring-down setting {key}: {message}")
+        line = line_of(self.source.read_text(), "fit", key)
+        return ProblemFileError(self.source, f"fit.{key}", message, line)
 
 
 def load_ringdown_settings(name_or_path: str | Path = "identify_ringdown") -> RingdownSettings:
@@ -116,6 +127,9 @@ def load_ringdown_settings(name_or_path: str | Path = "identify_ringdown") -> Ri
     band = r.numbers("band_hz", 2, nonneg=True)
     if not band[0] < band[1]:
         raise r.error("band_hz", f"must be [low, high] with low < high, got {list(band)}")
+    max_samples = r.number("max_samples", positive=True)
+    if max_samples != int(max_samples):
+        raise r.error("max_samples", f"must be a whole number, got {max_samples}")
     conf = r.number("confidence", positive=True)
     if conf >= 1:
         raise r.error("confidence", f"must lie in (0, 1), got {conf}")
@@ -131,6 +145,9 @@ def load_ringdown_settings(name_or_path: str | Path = "identify_ringdown") -> Ri
         hac_lag_s=r.number("hac_lag_s", nonneg=True),
         confidence=conf,
         max_frequency_ratio=r.number("max_frequency_ratio", positive=True),
+        max_gap_s=r.number("max_gap_s", positive=True),
+        max_residual_fraction=r.number("max_residual_fraction", positive=True),
+        max_samples=int(max_samples),
         source=path,
     )
     r.finish()
@@ -189,6 +206,41 @@ def uniform_signal(log: Log, rate_hz: float) -> UniformSignal:
     return UniformSignal(tg, ybar, valid, col, True)
 
 
+def _check_resampling(log: Log, settings: RingdownSettings) -> None:
+    """Refuse a non-uniform log the resampling grid cannot represent, before any allocation."""
+    t = log.t
+    dt = np.diff(t)
+    if dt.size:
+        k = int(np.argmax(dt))
+        if dt[k] > settings.max_gap_s:
+            raise LogValueError(
+                log.path,
+                f"time jumps by {dt[k]:.6g} s (from {t[k]:.6g} to {t[k + 1]:.6g} s), "
+                f"{dt[k] / np.median(dt):.3g} times the median sample period {np.median(dt) * 1e3:.3g} ms "
+                f"and beyond max_gap_s = {settings.max_gap_s:g} of {settings.source}: two records joined? "
+                "Fit each record alone, or raise max_gap_s",
+                line=log.header_line + 2 + k, column="t",
+            )  # fmt: skip
+    rate, hi = settings.resample_rate_hz, settings.band_hz[1]
+    n_grid = int(math.floor((t[-1] - t[0]) * rate)) + 1
+    n_min = 10 * (4 * settings.n_modes + 2)
+    if rate <= 2 * hi or n_grid < n_min:
+        raise settings.error(
+            "resample_rate_hz",
+            f"{rate:g} Hz is too low for {log.path}: the grid's Nyquist frequency must exceed band_hz's "
+            f"upper end {hi:g} Hz (resample_rate_hz > {2 * hi:g}) and the {t[-1] - t[0]:.4g} s record needs "
+            f"at least {n_min} grid samples for {settings.n_modes} modes (resample_rate_hz >= "
+            f"{(n_min - 1) / (t[-1] - t[0]) if t[-1] > t[0] else math.inf:.4g}); this gives {n_grid}",
+        )
+    if n_grid > settings.max_samples:
+        raise settings.error(
+            "max_samples",
+            f"{log.path}: resampling the {t[-1] - t[0]:.4g} s record at {rate:g} Hz gives {n_grid} grid "
+            f"samples (bound {settings.max_samples}); lower resample_rate_hz (> {2 * hi:g}) or raise "
+            "max_samples",
+        )
+
+
 def _free_decay_window(sig: UniformSignal, settings: RingdownSettings) -> np.ndarray:
     """Mask of the grid points used by the fit: from the start of the free decay on."""
     if settings.start is None:
@@ -219,7 +271,9 @@ class RingdownFit:
     damping_se_white, frequencies_se_white : by the white-noise formula alone.
     damping_se_hac, frequencies_se_hac : by the Newey-West sandwich alone.
     amplitudes : initial amplitude of each mode at the start of the fit (signal units).
+    amplitudes_se : their standard errors (the larger of the two formulas).
     t0 : the start of the fit (s); t, y, fitted, mask : the data and the model on the grid.
+    residual_rms : ``sqrt(r^T r / (N - n_par))`` (signal units).
     """
 
     frequencies_hz: np.ndarray
@@ -233,8 +287,9 @@ class RingdownFit:
     damping_se_hac: np.ndarray
     frequencies_se_hac: np.ndarray
     amplitudes: np.ndarray
+    amplitudes_se: np.ndarray
     t0: float
-    sigma2: float
+    residual_rms: float
     whiteness: Whiteness
     t: np.ndarray
     y: np.ndarray
@@ -259,9 +314,10 @@ class RingdownFit:
             "damping_ratios_se_newey_west": self.damping_se_hac.tolist(),
             "confidence": self.confidence,
             "amplitudes": self.amplitudes.tolist(),
+            "amplitudes_se": self.amplitudes_se.tolist(),
             "fit_start_s": self.t0,
             "n_samples": int(self.mask.sum()),
-            "residual_rms": math.sqrt(self.sigma2),
+            "residual_rms": self.residual_rms,
             "whiteness": self.whiteness.as_dict(),
             "signal": self.column,
             "resampled": self.resampled,
@@ -358,16 +414,27 @@ def _linear_coefficients(beta: np.ndarray, t: np.ndarray, y: np.ndarray, n_modes
 
 def fit_damped_sinusoids(
     t: np.ndarray, y: np.ndarray, settings: RingdownSettings, *, column: str = "signal",
-    resampled: bool = False, mask: np.ndarray | None = None,
+    resampled: bool = False, mask: np.ndarray | None = None, origin: str = "the record",
 ) -> RingdownFit:  # fmt: skip
-    """Fit ``settings.n_modes`` damped sinusoids (+ drift) to ``y(t)`` where ``mask`` is True."""
+    """Fit ``settings.n_modes`` damped sinusoids (+ drift) to ``y(t)`` where ``mask`` is True.
+
+    ``origin`` (the log's file) starts the message of a refused fit.
+    """
     mask = np.ones(t.size, dtype=bool) if mask is None else mask
     if mask.sum() < 10 * (4 * settings.n_modes + 2):
         raise InputError(
             f"only {int(mask.sum())} samples in the free decay: too few to fit {settings.n_modes} modes"
         )
     t0 = float(t[mask][0])
-    tt, yy = t[mask] - t0, y[mask]
+    tt = t[mask] - t0
+    # the fit runs on the signal divided by its largest deviation from the median: the answer
+    # must not depend on the signal's units (at 1e-12 or 1e12 the solver's tolerances and the
+    # pseudo-inverse's cut-off would act on some columns of J and not others; at 1e200 r^T r
+    # overflows); amplitudes and residuals are scaled back afterwards
+    scale = float(np.max(np.abs(y[mask] - np.median(y[mask]))))
+    if not scale > 0:
+        raise InputError(f"the {column} signal is constant over the free decay: there is no vibration to fit")
+    yy = y[mask] / scale
     n_drift = 2 if settings.drift == "linear" else 1
     omegas = _spectral_peaks(tt, yy, settings)
     beta0 = np.zeros(n_drift + 4 * settings.n_modes)
@@ -399,26 +466,53 @@ def fit_damped_sinusoids(
     dof = tt.size - beta.size
     s2 = float(r @ r) / dof
     cov_white = s2 * np.linalg.pinv(J.T @ J)
-    lag = int(round(settings.hac_lag_s / float(np.median(np.diff(tt)))))
+    step = float(np.median(np.diff(tt)))
+    ratio = math.sqrt(s2) / float(np.std(yy))
+    if ratio > settings.max_residual_fraction:
+        freq, spec = amplitude_spectrum(tt, r)
+        f_res = float(freq[int(np.argmax(spec))])
+        lo, hi = settings.band_hz
+        cause = (
+            f"a mode at {f_res:.4g} Hz inside band_hz is left out: raise n_modes (now {settings.n_modes})"
+            if lo <= f_res <= hi
+            else f"the vibration is outside band_hz {list(settings.band_hz)} Hz, or aliased or above "
+            f"Nyquist (f_s/2 = {0.5 / step:.4g} Hz): record at a higher rate with an anti-aliasing filter, "
+            "or widen band_hz"
+        )
+        raise settings.error(
+            "max_residual_fraction",
+            f"{origin}: the {settings.n_modes} fitted modes do not describe the {column} signal: the "
+            f"residual rms is {ratio:.3g} of the signal's (bound {settings.max_residual_fraction:g}) and its "
+            f"strongest frequency is {f_res:.4g} Hz; {cause}",
+        )
+    lag = int(round(settings.hac_lag_s / step))
     cov_hac = newey_west_covariance(J, r, lag) * tt.size / dof
+    fitted = scale * _model_and_jacobian(beta, t - t0, settings.n_modes, n_drift)[0]
     return _modal_summary(
-        beta, cov_hac, cov_white, settings, n_drift, t0=t0, s2=s2, whiteness=ljung_box(r),
-        t=t, y=y, mask=mask, fitted=_model_and_jacobian(beta, t - t0, settings.n_modes, n_drift)[0],
-        column=column, resampled=resampled, n_iter=int(sol.nfev), dof=dof,
+        beta, cov_hac, cov_white, settings, n_drift, t0=t0, residual_rms=scale * math.sqrt(s2),
+        whiteness=ljung_box(r), t=t, y=y, mask=mask, fitted=fitted, scale=scale,
+        column=column, resampled=resampled, n_iter=int(sol.nfev), dof=dof, origin=origin,
     )  # fmt: skip
 
 
-def _modal_summary(beta, cov_hac, cov_white, settings, n_drift, *, dof, n_iter, **kw) -> RingdownFit:
-    """Frequencies, damping ratios and their delta-method uncertainty, lowest mode first."""
+def _modal_summary(
+    beta, cov_hac, cov_white, settings, n_drift, *, dof, n_iter, scale, origin, **kw
+) -> RingdownFit:
+    """Frequencies, damping ratios and their delta-method uncertainty, lowest mode first.
+
+    ``beta`` and the covariances are of the signal divided by ``scale``: amplitudes are scaled back.
+    """
     n = settings.n_modes
     f, z, amp = np.empty(n), np.empty(n), np.empty(n)
-    se_f, se_z, se_f_w, se_z_w = (np.empty(n) for _ in range(4))
+    se_f, se_z, se_f_w, se_z_w, se_a, se_ls, decay = (np.empty(n) for _ in range(7))
+    duration = float(kw["t"][kw["mask"]][-1] - kw["t0"])
     for i in range(n):
         j = n_drift + 4 * i
         a, b, ls, wd = beta[j : j + 4]
         sig = math.exp(ls)
         wn = math.hypot(wd, sig)
-        f[i], z[i], amp[i] = wn / (2 * math.pi), sig / wn, math.hypot(a, b)
+        f[i], z[i], amp[i] = wn / (2 * math.pi), sig / wn, scale * math.hypot(a, b)
+        decay[i] = sig * duration
         # gradients of (f_n, zeta) in (log sigma, omega_d)
         g_f = np.array([sig * sig / wn, wd / wn]) / (2 * math.pi)
         g_z = np.array([sig / wn - sig**3 / wn**3, -sig * wd / wn**3])
@@ -427,11 +521,19 @@ def _modal_summary(beta, cov_hac, cov_white, settings, n_drift, *, dof, n_iter, 
             C = cov[block, block]
             out_f[i] = math.sqrt(max(float(g_f @ C @ g_f), 0.0))
             out_z[i] = math.sqrt(max(float(g_z @ C @ g_z), 0.0))
+        # the amplitude hypot(a, b): its gradient is the unit vector (a, b) / hypot(a, b)
+        g_a = np.array([a, b]) / max(math.hypot(a, b), np.finfo(float).tiny)
+        se_ls[i] = math.sqrt(max(cov_hac[j + 2, j + 2], cov_white[j + 2, j + 2], 0.0))
+        se_a[i] = scale * max(
+            math.sqrt(max(float(g_a @ cov[j : j + 2, j : j + 2] @ g_a), 0.0)) for cov in (cov_hac, cov_white)
+        )
     # the conservative of the two (module docstring): HAC is biased low on short records
     sf, sz = np.maximum(se_f, se_f_w), np.maximum(se_z, se_z_w)
     order = np.argsort(f)
     q = t_quantile(settings.confidence, dof)
-    cols = dict(f=f, z=z, sf=sf, sz=sz, sfw=se_f_w, szw=se_z_w, sfh=se_f, szh=se_z, a=amp)
+    by_f = (f[order], z[order], amp[order], se_a[order], se_ls[order], decay[order])
+    _check_modes_in_data(origin, settings, *by_f, q)
+    cols = dict(f=f, z=z, sf=sf, sz=sz, sfw=se_f_w, szw=se_z_w, sfh=se_f, szh=se_z, a=amp, sa=se_a)
     pick = {k: v[order] for k, v in cols.items()}
     return RingdownFit(
         frequencies_hz=pick["f"], damping_ratios=pick["z"],
@@ -440,8 +542,67 @@ def _modal_summary(beta, cov_hac, cov_white, settings, n_drift, *, dof, n_iter, 
         damping_ci=np.column_stack([pick["z"] - q * pick["sz"], pick["z"] + q * pick["sz"]]),
         damping_se_white=pick["szw"], frequencies_se_white=pick["sfw"],
         damping_se_hac=pick["szh"], frequencies_se_hac=pick["sfh"], amplitudes=pick["a"],
-        sigma2=kw.pop("s2"), confidence=settings.confidence, n_iterations=n_iter, **kw,
+        amplitudes_se=pick["sa"],
+        confidence=settings.confidence, n_iterations=n_iter, **kw,
     )  # fmt: skip
+
+
+#: A mode whose decay rate's interval spans more than this factor is not measured by the data
+#: (the factor-10 rule of :mod:`golfswing_ocp.identify` for an unidentifiable parameter).
+UNRESOLVED_FACTOR = 10.0
+#: A mode whose envelope falls by less than this fraction over the fitted record does not
+#: decay: the solver drove its sigma to 0 (zeta 1e-49 and below, the Jacobian column of its
+#: decay rate exactly zero, so its interval has zero width). Real modes: 0.01 to 10.
+MIN_DECAY = 1e-6
+
+
+def _check_modes_in_data(
+    origin: str, settings: RingdownSettings, f: np.ndarray, z: np.ndarray, amp: np.ndarray, se_a: np.ndarray,
+    se_ls: np.ndarray, decay: np.ndarray, q: float,
+) -> None:  # fmt: skip
+    """Refuse a fit with modes the data do not contain (``n_modes`` above the record's modes).
+
+    A mode is invented when its amplitude is within ``q`` standard errors of zero, when it does
+    not decay over the record (``decay`` = sigma T below :data:`MIN_DECAY`: a steady noise peak
+    fitted with zeta -> 0, whose interval is degenerate), when its decay rate's interval spans
+    more than :data:`UNRESOLVED_FACTOR`, or when it lies within ``min_peak_separation_hz`` of a
+    stronger mode.
+    """
+    why: dict[int, str] = {}
+    for i in range(f.size):
+        if not amp[i] > q * se_a[i]:
+            why[i] = f"its amplitude {amp[i]:.3g} is within {q:.3g} standard errors ({se_a[i]:.2g}) of zero"
+        elif decay[i] < MIN_DECAY:
+            why[i] = (f"it does not decay over the record (zeta {z[i]:.2g}, envelope falls by "
+                      f"{decay[i]:.2g} of itself): a steady noise peak, its interval degenerate")  # fmt: skip
+        elif math.exp(2 * q * se_ls[i]) > UNRESOLVED_FACTOR:
+            why[i] = (f"its damping ratio {z[i]:.3g} is unresolved (its {settings.confidence:.0%} interval "
+                      f"spans a factor {math.exp(min(2 * q * se_ls[i], 700.0)):.2g})")  # fmt: skip
+    for i in range(f.size):
+        for j in range(i + 1, f.size):
+            if abs(f[j] - f[i]) < settings.min_peak_separation_hz and not {i, j} & why.keys():
+                weak = i if amp[i] < amp[j] else j
+                why[weak] = (f"it duplicates the mode at {f[i + j - weak]:.4g} Hz (closer than "
+                             f"min_peak_separation_hz = {settings.min_peak_separation_hz:g})")  # fmt: skip
+    if not why:
+        return
+    real = [i for i in range(f.size) if i not in why]
+    kept = ", ".join(f"{f[i]:.4g}" for i in real)
+    lines = "; ".join(f"mode {i + 1} at {f[i]:.4g} Hz: {why[i]}" for i in sorted(why))
+    renumbered = "".join(
+        f"; the real mode at {f[i]:.4g} Hz would be filed as mode {i + 1}"
+        for k, i in enumerate(real)
+        if i != k
+    )
+    band = f"band_hz {list(settings.band_hz)} Hz"
+    if not real:
+        msg = f"{origin}: {lines}. The record holds no mode the fit resolves in {band}"
+        raise settings.error("n_modes", msg)
+    raise settings.error(
+        "n_modes",
+        f"{origin}: n_modes = {settings.n_modes}, but the record holds {len(real)} mode(s) in {band} "
+        f"({kept} Hz): {lines}{renumbered}. Set n_modes = {len(real)}",
+    )
 
 
 def identify_ringdown(log: Log, settings: RingdownSettings | None = None) -> RingdownFit:
@@ -451,9 +612,27 @@ def identify_ringdown(log: Log, settings: RingdownSettings | None = None) -> Rin
             LogValueError, "kind", f"a ring-down fit needs 'kind: ringdown', this log is {log.kind!r}"
         )
     settings = load_ringdown_settings() if settings is None else settings
+    if log.sample_rate_hz is None:
+        _check_resampling(log, settings)
     sig = uniform_signal(log, settings.resample_rate_hz)
     mask = _free_decay_window(sig, settings)
-    return fit_damped_sinusoids(sig.t, sig.y, settings, column=sig.column, resampled=sig.resampled, mask=mask)
+    n_fit = int(mask.sum())
+    if n_fit > settings.max_samples:
+        rate = 1.0 / float(np.median(np.diff(sig.t)))
+        lag = int(round(settings.hac_lag_s * rate))
+        n_par = 4 * settings.n_modes + (2 if settings.drift == "linear" else 1)
+        work = n_fit * (lag + 1) * n_par**2
+        raise settings.error(
+            "max_samples",
+            f"{log.path}: the fit would use {n_fit} samples (bound {settings.max_samples}): its Newey-West "
+            f"covariance alone costs {n_fit} x {lag + 1} lags x {n_par}^2 = {work:.2g} multiply-adds (about "
+            f"{work * 1.7e-9:.0f} s at the 1.7 ns each measured on a 2-core machine); raise max_samples, or "
+            "fit a shorter window (duration_s)",
+        )
+    return fit_damped_sinusoids(
+        sig.t, sig.y, settings, column=sig.column, resampled=sig.resampled, mask=mask,
+        origin=str(log.path) if log.path is not None else "the log",
+    )  # fmt: skip
 
 
 # --------------------------------------------------------------------------------------------

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from ..errors import InputError
 from ._common import add_plot, emit_json, plot_file, wrote
 
 if TYPE_CHECKING:
@@ -34,6 +36,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _first_non_finite(obj: object, where: str = "") -> tuple[str, float] | None:
+    """The key path and value of the first NaN or infinity in a JSON-ready payload, if any."""
+    if isinstance(obj, dict):
+        items = ((f"{where}.{k}" if where else str(k), v) for k, v in obj.items())
+    elif isinstance(obj, list | tuple):
+        items = ((f"{where}[{i}]", v) for i, v in enumerate(obj))
+    elif isinstance(obj, float) and not math.isfinite(obj):
+        return where, obj
+    else:
+        return None
+    for key, value in items:
+        found = _first_non_finite(value, key)
+        if found is not None:
+            return found
+    return None
+
+
 def _text(fit: RingdownFit, model: dict | None) -> str:
     pct = int(round(100 * fit.confidence))
     lines = [f"fit from t = {fit.t0:.4g} s, {int(fit.mask.sum())} samples of {fit.column}"
@@ -44,7 +63,7 @@ def _text(fit: RingdownFit, model: dict | None) -> str:
         zl, zh = fit.damping_ci[i]
         lines.append(f"{i + 1:<5} {f:>12.6g} [{fl:.6g}, {fh:.6g}]   {z:>11.4g} [{zl:.4g}, {zh:.4g}]")
     lines.append(
-        f"residual rms {fit.sigma2**0.5:.3g}, Ljung-Box p {fit.whiteness.p_value:.2g} "
+        f"residual rms {fit.residual_rms:.3g}, Ljung-Box p {fit.whiteness.p_value:.2g} "
         f"(zeta se: Newey-West {', '.join(f'{v:.2g}' for v in fit.damping_se_hac)}, white-noise "
         f"{', '.join(f'{v:.2g}' for v in fit.damping_se_white)}; the larger is used)"
     )
@@ -85,12 +104,20 @@ def run(args: argparse.Namespace) -> int:
     if club is not None:
         model = modal_damping(fit, club, max_frequency_ratio=settings.max_frequency_ratio)
     warned = model["warnings"] if model is not None else []
+    # the whole result first, checked, then exactly one document (text or JSON) and the figure
+    payload = fit.as_dict() | ({"model": model} if model is not None else {}) | {"warnings": warned}
+    bad = _first_non_finite(payload)
+    if bad is not None:
+        raise InputError(
+            f"{args.log}: the fit's {bad[0]} is {bad[1]}: the fit of this record is degenerate "
+            f"(settings {settings.source}); nothing is reported"
+        )
     if plot is not None:
         from ..plots.identify import ringdown_figure
 
         ringdown_figure(fit, plot, unit=log.units.get(fit.column))
     if args.json:
-        emit_json(fit.as_dict() | ({"model": model} if model is not None else {}) | {"warnings": warned})
+        emit_json(payload)
     else:
         print(_text(fit, model))
     if plot is not None:

@@ -1,0 +1,154 @@
+"""Hostile ring-down inputs (issue 18, items 24, 30, 34, 35): each is refused with its real cause,
+or gives the same answer as the benign input it is a disguise of."""
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import golfswing_ocp.ringdown as rd
+from golfswing_ocp.cli import main
+from golfswing_ocp.errors import InputError
+from golfswing_ocp.logs import LogValueError, format_log, parse_log, read_log, write_log
+from golfswing_ocp.ringdown import identify_ringdown, load_ringdown_settings
+
+SYNTHETIC = Path(__file__).resolve().parents[1] / "data" / "ringdown_R_synthetic.csv"
+BEAM = {"kind": "ringdown", "subject": "test beam", "sample_rate_hz": 1000.0}
+
+
+@pytest.fixture(scope="module")
+def settings():
+    return load_ringdown_settings()
+
+
+@pytest.fixture(scope="module")
+def native():
+    return read_log(SYNTHETIC)
+
+
+@pytest.fixture(scope="module")
+def native_fit(native, settings):
+    return identify_ringdown(native, settings)
+
+
+def scaled(log, k: float):
+    """The same record in other units: every sample times ``k``."""
+    meta = {key: v for key, v in log.meta.items() if key != "format"}
+    return parse_log(format_log({"t": log.t, "tip_accel": log["tip_accel"] * k}, meta))
+
+
+def beam(freqs, zetas, amps, *, rate=1000.0, duration=1.75, noise=0.05, seed=0):
+    """A test beam's free decay (damped cosines plus white noise) at ``rate``."""
+    t = np.arange(int(round(duration * rate))) / rate
+    y = sum(
+        a * np.exp(-z * 2 * math.pi * f * t) * np.cos(2 * math.pi * f * math.sqrt(1 - z * z) * t)
+        for f, z, a in zip(freqs, zetas, amps, strict=True)
+    )
+    return t, y + noise * np.random.default_rng(seed).standard_normal(t.size)
+
+
+def beam_log(*args, **kw):
+    t, y = beam(*args, **kw)
+    return parse_log(format_log({"t": t, "tip_accel": y}, BEAM | {"sample_rate_hz": kw.get("rate", 1000.0)}))
+
+
+# item 24: the answer does not depend on the signal's units (a strain record at 1e-6, a record
+# in nano-units at 1e-12, an overflow-prone 1e200); the intervals neither collapse nor turn NaN
+@pytest.mark.parametrize("k", [1e-200, 1e-12, 1e-6, 1e12, 1e100, 1e200])
+def test_fit_is_scale_invariant(native, native_fit, settings, k):
+    fit = identify_ringdown(scaled(native, k), settings)
+    rtol = 1e-6  # the solver's tolerances act on the normalised signal: far below this
+    np.testing.assert_allclose(fit.damping_ratios, native_fit.damping_ratios, rtol=rtol)
+    np.testing.assert_allclose(fit.damping_ci, native_fit.damping_ci, rtol=rtol)
+    np.testing.assert_allclose(fit.frequencies_hz, native_fit.frequencies_hz, rtol=rtol)
+    np.testing.assert_allclose(fit.frequencies_ci, native_fit.frequencies_ci, rtol=rtol)
+    np.testing.assert_allclose(fit.amplitudes / k, native_fit.amplitudes, rtol=rtol)
+    assert fit.residual_rms / k == pytest.approx(native_fit.residual_rms, rel=rtol)
+    assert np.all(fit.damping_ci[:, 1] - fit.damping_ci[:, 0] > 0)
+
+
+# item 24: modes the data do not contain are refused, naming them and the n_modes to set
+@pytest.mark.parametrize(
+    ("n_modes", "record", "holds"),
+    [
+        (5, "synthetic", "holds 2 mode(s)"),  # three invented modes with zeta ~ 1e-50
+        (3, "synthetic", "holds 2 mode(s)"),
+        (2, "one mode", "holds 1 mode(s)"),  # the real mode beside an invented one
+    ],
+)
+def test_modes_not_in_the_data_are_refused(native, settings, n_modes, record, holds):
+    log = native if record == "synthetic" else beam_log([47.3], [0.0047], [7.0])
+    with pytest.raises(InputError, match=r"n_modes") as info:
+        identify_ringdown(log, dataclasses.replace(settings, n_modes=n_modes))
+    msg = str(info.value)
+    assert holds in msg and "identify_ringdown.toml" in msg and "Set n_modes" in msg
+
+
+def test_aliased_or_out_of_band_modes_are_refused(settings):
+    """400 and 450 Hz at 1 kHz: outside the search band, the fit invented two others."""
+    with pytest.raises(InputError, match=r"aliased or above Nyquist \(f_s/2 = 500 Hz\)"):
+        identify_ringdown(beam_log([400.0, 450.0], [0.005, 0.005], [5.0, 5.0]), settings)
+
+
+def test_a_left_out_mode_is_named(native, settings):
+    with pytest.raises(InputError, match=r"a mode at 47.* Hz inside band_hz is left out: raise n_modes"):
+        identify_ringdown(native, dataclasses.replace(settings, n_modes=1))
+
+
+def test_two_records_joined_by_a_gap_are_refused(native, settings):
+    t = np.concatenate([native.t, native.t + native.t[-1] + 99.0])
+    y = np.concatenate([native["tip_accel"], native["tip_accel"]])
+    text = format_log({"t": t, "tip_accel": y}, BEAM | {"sample_rate_hz": "nonuniform"})
+    lines = text.splitlines()
+    row = lines.index(next(ln for ln in lines if ln.startswith(repr(float(t[native.n])))))
+    with pytest.raises(LogValueError, match=rf"line {row + 1}, column 't'.*time jumps by 99") as info:
+        identify_ringdown(parse_log(text), settings)
+    assert "max_gap_s" in str(info.value)
+
+
+# item 35: a resampling rate too low for the record says so, with the minimum that makes sense
+@pytest.mark.parametrize("rate", [1e-9, 300.0])
+def test_too_low_a_resampling_rate_is_refused(native, settings, rate):
+    text = format_log(
+        {"t": native.t, "tip_accel": native["tip_accel"]}, BEAM | {"sample_rate_hz": "nonuniform"}
+    )
+    with pytest.raises(InputError, match=r"key 'fit.resample_rate_hz'.*too low.*resample_rate_hz > 400"):
+        identify_ringdown(parse_log(text), dataclasses.replace(settings, resample_rate_hz=rate))
+
+
+# item 30: a record beyond the bound is refused before the work, with its cost and the key
+def test_a_fit_beyond_max_samples_is_refused(native, settings):
+    with pytest.raises(
+        InputError, match=r"key 'fit.max_samples'.*1751 samples \(bound 1000\).*multiply-adds"
+    ):
+        identify_ringdown(native, dataclasses.replace(settings, max_samples=1000))
+
+
+def test_shipped_settings_bound_the_samples(settings):
+    assert settings.max_samples == 200000 and settings.max_gap_s == 0.5
+
+
+# item 34: a non-finite result is one error, not a truncated JSON document followed by it
+def test_non_finite_result_prints_no_partial_json(monkeypatch, capsys):
+    real = rd.identify_ringdown
+
+    def degenerate(log, settings=None):
+        fit = real(log, settings)
+        return dataclasses.replace(fit, damping_ci=np.full_like(fit.damping_ci, np.nan))
+
+    monkeypatch.setattr(rd, "identify_ringdown", degenerate)
+    assert main(["ringdown", str(SYNTHETIC), "--json"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert "damping_ratios_ci[0][0] is nan" in captured.err
+
+
+def test_cli_refuses_an_aliased_record(tmp_path, capsys):
+    t, y = beam([400.0, 450.0], [0.005, 0.005], [5.0, 5.0])
+    path = tmp_path / "alias.csv"
+    write_log(path, {"t": t, "tip_accel": y}, BEAM)
+    assert main(["ringdown", str(path), "--json"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and "aliased or above Nyquist" in captured.err
