@@ -2,6 +2,7 @@
 or gives the same answer as the benign input it is a disguise of."""
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 
@@ -140,9 +141,8 @@ def test_non_finite_result_prints_no_partial_json(monkeypatch, capsys):
 
     monkeypatch.setattr(rd, "identify_ringdown", degenerate)
     assert main(["ringdown", str(SYNTHETIC), "--json"]) == 2
-    captured = capsys.readouterr()
-    assert captured.out == ""
-    assert "damping_ratios_ci[0][0] is nan" in captured.err
+    # exactly one JSON document on stdout: the error, naming the key that is not finite
+    assert "damping_ratios_ci[0][0] is nan" in json.loads(capsys.readouterr().out)["error"]
 
 
 def test_cli_refuses_an_aliased_record(tmp_path, capsys):
@@ -150,5 +150,7 @@ def test_cli_refuses_an_aliased_record(tmp_path, capsys):
     path = tmp_path / "alias.csv"
     write_log(path, {"t": t, "tip_accel": y}, BEAM)
     assert main(["ringdown", str(path), "--json"]) == 2
-    captured = capsys.readouterr()
-    assert captured.out == "" and "aliased or above Nyquist" in captured.err
+    err = json.loads(capsys.readouterr().out)["error"]
+    assert str(path) in err and "aliased or above Nyquist" in err
+    assert main(["ringdown", str(path)]) == 2
+    assert "aliased or above Nyquist" in capsys.readouterr().err
