@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
+from scipy import signal, stats
 
 __all__ = [
     "Whiteness",
@@ -81,9 +81,13 @@ def newey_west_covariance(J: np.ndarray, r: np.ndarray, lag: int) -> np.ndarray:
     """
     g = J * r[:, None]
     S = g.T @ g
-    for k in range(1, lag + 1):
-        G = g[:-k].T @ g[k:]
-        S += (1.0 - k / (lag + 1.0)) * (G + G.T)
+    if lag > 0:
+        # the weighted sum over lags is g^T (w * g), w the Bartlett window: one FFT convolution
+        # per column, so the cost no longer grows with the lag (a loop over lags took 17 s for
+        # 100000 samples and 1000 lags; a 0.5 s window at 20 kHz is 10000 lags)
+        w = 1.0 - np.abs(np.arange(-lag, lag + 1)) / (lag + 1.0)
+        S = g.T @ signal.fftconvolve(g, w[:, None], mode="same", axes=0)
+        S = 0.5 * (S + S.T)  # symmetric but for rounding
     H_inv = np.linalg.pinv(J.T @ J)
     return H_inv @ S @ H_inv
 

@@ -206,6 +206,12 @@ def uniform_signal(log: Log, rate_hz: float) -> UniformSignal:
     return UniformSignal(tg, ybar, valid, col, True)
 
 
+#: Measured cost of a 2-mode fit per sample (394994 samples at 20 kHz: 12 s and 470 MB peak on
+#: a 2-core machine), for the message of a fit beyond ``max_samples``.
+SECONDS_PER_SAMPLE = 3e-5
+BYTES_PER_SAMPLE = 1200
+
+
 def _check_resampling(log: Log, settings: RingdownSettings) -> None:
     """Refuse a non-uniform log the resampling grid cannot represent, before any allocation."""
     t = log.t
@@ -618,16 +624,11 @@ def identify_ringdown(log: Log, settings: RingdownSettings | None = None) -> Rin
     mask = _free_decay_window(sig, settings)
     n_fit = int(mask.sum())
     if n_fit > settings.max_samples:
-        rate = 1.0 / float(np.median(np.diff(sig.t)))
-        lag = int(round(settings.hac_lag_s * rate))
-        n_par = 4 * settings.n_modes + (2 if settings.drift == "linear" else 1)
-        work = n_fit * (lag + 1) * n_par**2
         raise settings.error(
             "max_samples",
-            f"{log.path}: the fit would use {n_fit} samples (bound {settings.max_samples}): its Newey-West "
-            f"covariance alone costs {n_fit} x {lag + 1} lags x {n_par}^2 = {work:.2g} multiply-adds (about "
-            f"{work * 1.7e-9:.0f} s at the 1.7 ns each measured on a 2-core machine); raise max_samples, or "
-            "fit a shorter window (duration_s)",
+            f"{log.path}: the fit would use {n_fit} samples (bound {settings.max_samples}), about "
+            f"{n_fit * SECONDS_PER_SAMPLE:.0f} s and {n_fit * BYTES_PER_SAMPLE / 1e6:.0f} MB; raise "
+            "max_samples, or fit a shorter window (duration_s)",
         )
     return fit_damped_sinusoids(
         sig.t, sig.y, settings, column=sig.column, resampled=sig.resampled, mask=mask,

@@ -122,13 +122,13 @@ def test_too_low_a_resampling_rate_is_refused(native, settings, rate):
 # item 30: a record beyond the bound is refused before the work, with its cost and the key
 def test_a_fit_beyond_max_samples_is_refused(native, settings):
     with pytest.raises(
-        InputError, match=r"key 'fit.max_samples'.*1751 samples \(bound 1000\).*multiply-adds"
+        InputError, match=r"key 'fit.max_samples'.*1751 samples \(bound 1000\), about 0 s and 2 MB"
     ):
         identify_ringdown(native, dataclasses.replace(settings, max_samples=1000))
 
 
 def test_shipped_settings_bound_the_samples(settings):
-    assert settings.max_samples == 200000 and settings.max_gap_s == 0.5
+    assert settings.max_samples == 500000 and settings.max_gap_s == 0.5
 
 
 # item 34: a non-finite result is one error, not a truncated JSON document followed by it
@@ -154,3 +154,20 @@ def test_cli_refuses_an_aliased_record(tmp_path, capsys):
     assert str(path) in err and "aliased or above Nyquist" in err
     assert main(["ringdown", str(path)]) == 2
     assert "aliased or above Nyquist" in capsys.readouterr().err
+
+
+# item 30: the Newey-West sum over lags is one FFT convolution; it equals the definition,
+# also for a window longer than the record
+@pytest.mark.parametrize(("n", "lag"), [(300, 1), (300, 40), (300, 1000)])
+def test_newey_west_by_convolution_is_the_definition(n, lag):
+    from golfswing_ocp.fit_statistics import newey_west_covariance
+
+    rng = np.random.default_rng(n + lag)
+    J = rng.standard_normal((n, 4))
+    r = np.convolve(rng.standard_normal(n), np.ones(5), "same")  # coloured
+    g = J * r[:, None]
+    S = g.T @ g
+    for k in range(1, min(lag, n - 1) + 1):
+        S += (1 - k / (lag + 1)) * (g[:-k].T @ g[k:] + g[k:].T @ g[:-k])
+    H = np.linalg.inv(J.T @ J)
+    np.testing.assert_allclose(newey_west_covariance(J, r, lag), H @ S @ H, rtol=1e-10, atol=1e-14)
