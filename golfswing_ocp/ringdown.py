@@ -680,12 +680,26 @@ def modal_damping(fit: RingdownFit, club: Club, *, max_frequency_ratio: float | 
     for i in range(n):
         if max_frequency_ratio is not None and not 1 / max_frequency_ratio <= ratio[i] <= max_frequency_ratio:
             d_out[i] = se_out[i] = ci[i] = None
+            # the real cause: another of the model's modes (the record lacks a lower one, so its
+            # modes are numbered from its lowest), or another club
+            other = [
+                j for j in range(modes.n)
+                if j != i and 1 / max_frequency_ratio <= fit.frequencies_hz[i] * 2 * math.pi / modes.omega[j]
+                <= max_frequency_ratio
+            ]  # fmt: skip
+            f_other = modes.omega[other[0]] / (2 * math.pi) if other else math.nan
+            cause = (
+                f"it matches the model's mode {other[0] + 1} ({f_other:.4g} Hz): the record lacks the "
+                f"model's mode {i + 1}, so its modes are numbered from its lowest"
+                if other
+                else "check --club or the log's subject"
+            )
             warn.append({
                 "kind": "frequency_mismatch", "mode": i + 1, "ratio": float(ratio[i]),
                 "message": f"mode {i + 1}: measured {fit.frequencies_hz[i]:.4g} Hz is {ratio[i]:.3g}x "
                 f"the model's {f_model[i]:.4g} Hz of club {club.name!r} (limit {max_frequency_ratio:g}x): "
                 f"the log is not of this club's mode {i + 1}, so no d{i + 1} is derived from its modal "
-                "mass; check --club or the log's subject",
+                f"mass; {cause}",
             })  # fmt: skip
     return {
         "club": club.name,

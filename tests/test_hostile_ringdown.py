@@ -171,3 +171,15 @@ def test_newey_west_by_convolution_is_the_definition(n, lag):
         S += (1 - k / (lag + 1)) * (g[:-k].T @ g[k:] + g[k:].T @ g[:-k])
     H = np.linalg.inv(J.T @ J)
     np.testing.assert_allclose(newey_west_covariance(J, r, lag), H @ S @ H, rtol=1e-10, atol=1e-14)
+
+
+def test_a_record_without_mode_1_is_not_blamed_on_the_club(native, settings):
+    """Only the club's 47.3 Hz mode rings: with n_modes = 1 it is fitted as mode 1; the warning
+    says it is the model's mode 2 (the real cause), not 'check --club'."""
+    from golfswing_ocp.ringdown import modal_damping, resolve_club
+
+    fit = identify_ringdown(beam_log([47.3167], [0.00474], [7.0]), dataclasses.replace(settings, n_modes=1))
+    out = modal_damping(fit, resolve_club("R"), max_frequency_ratio=settings.max_frequency_ratio)
+    assert out["d_n_s_m"] == [None]
+    msg = out["warnings"][0]["message"]
+    assert "matches the model's mode 2 (47.32 Hz)" in msg and "check --club" not in msg
