@@ -23,6 +23,13 @@ Modal damping of the model: the clamped club's modal equation is
 ``m_i q_i'' + d_i q_i' + EI k_ii q_i = 0`` with ``m_i`` the modal mass
 (:attr:`~golfswing_ocp.modes.ModeSet.modal_mass`), so ``d_i = 2 zeta_i omega_i m_i``.
 
+The fit runs on the signal divided by its largest deviation from the median, so the answer does
+not depend on the signal's units. A fit is refused (:class:`~golfswing_ocp.errors.InputError`
+naming the settings key) when its residual rms exceeds ``max_residual_fraction`` of the
+signal's (a mode left out, outside ``band_hz``, or aliased), when a fitted mode is not in the
+data (:func:`_check_modes_in_data`), and beyond ``max_samples``; a non-uniform log is refused
+when its time jumps by more than ``max_gap_s`` or ``resample_rate_hz`` is too low for it.
+
 Non-uniform logs are resampled to ``resample_rate_hz`` by averaging the samples inside each
 grid period (an anti-aliasing mean), with a :class:`NonUniformSamplingWarning`. Grid periods
 that hold no sample (gaps of the recording host's clock) are not interpolated across: they are
@@ -558,7 +565,7 @@ def _modal_summary(
 UNRESOLVED_FACTOR = 10.0
 #: A mode whose envelope falls by less than this fraction over the fitted record does not
 #: decay: the solver drove its sigma to 0 (zeta 1e-49 and below, the Jacobian column of its
-#: decay rate exactly zero, so its interval has zero width). Real modes: 0.01 to 10.
+#: decay rate exactly zero, so its interval has zero width). The shipped records: 0.8 to 2.5.
 MIN_DECAY = 1e-6
 
 
@@ -680,8 +687,8 @@ def modal_damping(fit: RingdownFit, club: Club, *, max_frequency_ratio: float | 
     for i in range(n):
         if max_frequency_ratio is not None and not 1 / max_frequency_ratio <= ratio[i] <= max_frequency_ratio:
             d_out[i] = se_out[i] = ci[i] = None
-            # the real cause: another of the model's modes (the record lacks a lower one, so its
-            # modes are numbered from its lowest), or another club
+            # the real cause: another of the model's modes (the fit numbers the record's modes from
+            # its lowest, and a record may lack one of the model's), or another club
             other = [
                 j for j in range(modes.n)
                 if j != i and 1 / max_frequency_ratio <= fit.frequencies_hz[i] * 2 * math.pi / modes.omega[j]
@@ -689,8 +696,8 @@ def modal_damping(fit: RingdownFit, club: Club, *, max_frequency_ratio: float | 
             ]  # fmt: skip
             f_other = modes.omega[other[0]] / (2 * math.pi) if other else math.nan
             cause = (
-                f"it matches the model's mode {other[0] + 1} ({f_other:.4g} Hz): the record lacks the "
-                f"model's mode {i + 1}, so its modes are numbered from its lowest"
+                f"it matches the model's mode {other[0] + 1} ({f_other:.4g} Hz): the fit numbers the "
+                f"record's modes from its lowest, and this record holds that mode as its mode {i + 1}"
                 if other
                 else "check --club or the log's subject"
             )
