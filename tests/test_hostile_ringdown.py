@@ -182,4 +182,8 @@ def test_a_record_without_mode_1_is_not_blamed_on_the_club(native, settings):
     out = modal_damping(fit, resolve_club("R"), max_frequency_ratio=settings.max_frequency_ratio)
     assert out["d_n_s_m"] == [None]
     msg = out["warnings"][0]["message"]
-    assert "matches the model's mode 2 (47.32 Hz)" in msg and "as its mode 1" in msg and "check --club" not in msg
+    assert (
+        "matches the model's mode 2 (47.32 Hz)" in msg
+        and "as its mode 1" in msg
+        and "check --club" not in msg
+    )
