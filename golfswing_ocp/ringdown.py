@@ -287,6 +287,8 @@ class RingdownFit:
     amplitudes_se : their standard errors (the larger of the two formulas).
     t0 : the start of the fit (s); t, y, fitted, mask : the data and the model on the grid.
     residual_rms : ``sqrt(r^T r / (N - n_par))`` (signal units).
+    warnings : what the fit suspects but does not refuse (``kind``, ``message``), e.g. a
+        vibration in the residual above ``band_hz``.
     """
 
     frequencies_hz: np.ndarray
@@ -313,6 +315,7 @@ class RingdownFit:
     confidence: float
     n_iterations: int
     meta: dict = field(default_factory=dict)
+    warnings: list[dict] = field(default_factory=list)
 
     def as_dict(self) -> dict:
         """JSON-ready summary (lists lowest mode first)."""
@@ -481,16 +484,18 @@ def fit_damped_sinusoids(
     cov_white = s2 * np.linalg.pinv(J.T @ J)
     step = float(np.median(np.diff(tt)))
     ratio = math.sqrt(s2) / float(np.std(yy))
+    freq, spec = amplitude_spectrum(tt, r)
+    f_res = float(freq[int(np.argmax(spec))])
+    lo, hi = settings.band_hz
+    aliasing = (
+        f"aliased or above Nyquist (f_s/2 = {0.5 / step:.4g} Hz): record at a higher rate with an "
+        "anti-aliasing filter"
+    )
     if ratio > settings.max_residual_fraction:
-        freq, spec = amplitude_spectrum(tt, r)
-        f_res = float(freq[int(np.argmax(spec))])
-        lo, hi = settings.band_hz
         cause = (
             f"a mode at {f_res:.4g} Hz inside band_hz is left out: raise n_modes (now {settings.n_modes})"
             if lo <= f_res <= hi
-            else f"the vibration is outside band_hz {list(settings.band_hz)} Hz, or aliased or above "
-            f"Nyquist (f_s/2 = {0.5 / step:.4g} Hz): record at a higher rate with an anti-aliasing filter, "
-            "or widen band_hz"
+            else f"the vibration is outside band_hz {list(settings.band_hz)} Hz (widen it), or {aliasing}"
         )
         raise settings.error(
             "max_residual_fraction",
@@ -498,13 +503,22 @@ def fit_damped_sinusoids(
             f"residual rms is {ratio:.3g} of the signal's (bound {settings.max_residual_fraction:g}) and its "
             f"strongest frequency is {f_res:.4g} Hz; {cause}",
         )
+    warned = []
+    peak = float(spec.max() / np.median(spec))
+    if f_res > hi and peak > RESIDUAL_PEAK_FACTOR:
+        warned.append({
+            "kind": "residual_vibration", "frequency_hz": f_res,
+            "message": f"{origin}: the residual holds a vibration at {f_res:.4g} Hz above band_hz "
+            f"{list(settings.band_hz)} Hz ({peak:.3g}x the residual spectrum's median; white noise about 3): "
+            f"a mode above the band (widen band_hz and raise n_modes), or {aliasing}",
+        })  # fmt: skip
     lag = int(round(settings.hac_lag_s / step))
     cov_hac = newey_west_covariance(J, r, lag) * tt.size / dof
     fitted = scale * _model_and_jacobian(beta, t - t0, settings.n_modes, n_drift)[0]
     return _modal_summary(
         beta, cov_hac, cov_white, settings, n_drift, t0=t0, residual_rms=scale * math.sqrt(s2),
         whiteness=ljung_box(r), t=t, y=y, mask=mask, fitted=fitted, scale=scale,
-        column=column, resampled=resampled, n_iter=int(sol.nfev), dof=dof, origin=origin,
+        column=column, resampled=resampled, n_iter=int(sol.nfev), dof=dof, origin=origin, warnings=warned,
     )  # fmt: skip
 
 
@@ -567,6 +581,10 @@ UNRESOLVED_FACTOR = 10.0
 #: decay: the solver drove its sigma to 0 (zeta 1e-49 and below, the Jacobian column of its
 #: decay rate exactly zero, so its interval has zero width). The shipped records: 0.8 to 2.5.
 MIN_DECAY = 1e-6
+#: A residual spectral peak above ``band_hz`` this many times the residual spectrum's median is
+#: a vibration the fit left out (white residuals: 3.1 to 3.5 on the shipped and synthetic
+#: records; an unfitted 400 Hz mode of the synthetic record's amplitude: 7.2).
+RESIDUAL_PEAK_FACTOR = 5.0
 
 
 def _check_modes_in_data(

@@ -187,3 +187,26 @@ def test_a_record_without_mode_1_is_not_blamed_on_the_club(native, settings):
         and "as its mode 1" in msg
         and "check --club" not in msg
     )
+
+
+def test_a_vibration_above_the_band_is_warned(tmp_path, capsys):
+    """A third mode at 400 Hz beside 5.7 and 47.3 Hz: the fit of the two is fine, but its residual
+    is 10x the noise; the warning names 400 Hz and the Nyquist frequency (text and JSON)."""
+    t, y = beam([5.7, 47.3, 400.0], [0.005] * 3, [5.0] * 3)
+    path = tmp_path / "third.csv"
+    write_log(path, {"t": t, "tip_accel": y}, BEAM)
+    toml = tmp_path / "from0.toml"
+    toml.write_text(rd.find_problem("identify_ringdown").read_text().replace('start = "auto"', "start = 0.0"))
+    assert main(["ringdown", str(path), "--json", "--settings", str(toml)]) == 0
+    warned = json.loads(capsys.readouterr().out)["warnings"]
+    assert [w["kind"] for w in warned] == ["residual_vibration"]
+    assert warned[0]["frequency_hz"] == pytest.approx(400.0, abs=1.0)
+    assert "f_s/2 = 500 Hz" in warned[0]["message"]
+    assert main(["ringdown", str(path), "--settings", str(toml)]) == 0
+    assert "warning: " + str(path) in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("path", [SYNTHETIC, *sorted((SYNTHETIC.parent / "ringdown").glob("*.csv"))])
+def test_the_shipped_records_pass_every_check(path, settings):
+    fit = identify_ringdown(read_log(path), settings)
+    assert fit.warnings == []

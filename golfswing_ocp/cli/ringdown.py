@@ -99,11 +99,13 @@ def run(args: argparse.Namespace) -> int:
         fit = identify_ringdown(log, settings)
     for w in caught:  # one plain line on stderr, not Python's source-line format
         print(f"warning: {w.message}", file=sys.stderr)
+    for w in fit.warnings:
+        print(f"warning: {w['message']}", file=sys.stderr)
     club = resolve_club(args.club) if args.club is not None else log_club(log)
     model = None
     if club is not None:
         model = modal_damping(fit, club, max_frequency_ratio=settings.max_frequency_ratio)
-    warned = model["warnings"] if model is not None else []
+    warned = fit.warnings + (model["warnings"] if model is not None else [])
     # the whole result first, checked, then exactly one document (text or JSON) and the figure
     payload = fit.as_dict() | ({"model": model} if model is not None else {}) | {"warnings": warned}
     bad = _first_non_finite(payload)
