@@ -1,17 +1,20 @@
-"""Benchmark: identify c, d1, d2 from one 0.3 s, 1 kHz swing log (goal: <= 2 s on this machine).
+"""Benchmark: identify c, d1, d2 from one 0.3 s, 1 kHz swing log (goal: <= 2 s on the reference machine).
 
 Prints Python wall time beside CasADi's own t_wall (summed over the mapped interval Jacobians
 and the rollouts), for the CasADi VM and for the compiled (C, -O3, cached) backend, the first
 fit (which builds, and compiles or loads the cached library) and a fit of a shorter log (no new
 compile: one library per settings serves every length), and the ring-down fit of the real
-recording when ../shared/data/ringdown is present.
+recording when ../shared/data/ringdown is present. First the CPU, its ISA, the load average and
+the gauge (``benchmark.machine_info``); each fit's wall time also as numpy loop / this, and the
+goal judged on the wall time scaled to the reference machine's gauge (raw and scaled printed).
 
-    python benchmarks/bench_identify.py [--repeat N]
+    python benchmarks/bench_identify.py [--repeat N] [--json]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import time
 import warnings
@@ -19,24 +22,36 @@ from pathlib import Path
 
 import numpy as np
 
+from golfswing_ocp.benchmark import format_machine, goal_verdict, machine_info
 from golfswing_ocp.identify import identify_swing, load_identify_settings
 from golfswing_ocp.identify_synthetic import load_synthetic_settings, synthetic_log, synthetic_swing_log
 from golfswing_ocp.logs import read_log
 from golfswing_ocp.ringdown import identify_ringdown, load_ringdown_settings
 
+GOAL_S = 2.0  # issue 11: one fit of a 0.3 s log
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "ringdown" / "emptybox5cm_1.csv"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--json", action="store_true", help="print the figures as one JSON document")
     args = ap.parse_args()
+    machine = machine_info()
+    gauge = machine["numpy_gauge_s"]
+    report: dict = {"machine": machine, "goal_s": GOAL_S}
+
+    def say(text: str) -> None:  # --json: stdout is one document, nothing else
+        if not args.json:
+            print(text, flush=True)
+
+    say(format_machine(machine))
     cfg = load_synthetic_settings()
     settings = load_identify_settings()
     cols, meta = synthetic_swing_log(cfg.subject, cfg.swing_truth, cfg.sensor, np.random.default_rng(1))
     log = synthetic_log(cols, meta)
     short = synthetic_log({k: v[: log.n * 2 // 3] for k, v in cols.items()}, meta)
-    print(
+    say(
         f"log: {log.n} samples at {log.sample_rate_hz:g} Hz ({log.t[-1]:.3f} s), channels "
         f"{', '.join(c for c in log.columns if c != 't')}; estimating {', '.join(settings.params)}"
     )
@@ -50,7 +65,7 @@ def main() -> None:
         identify_swing(short, settings, backend=backend)
         other = time.perf_counter() - t0
         built = "graph build" + (" + C compile or disk cache" if backend == "compiled" else "")
-        print(f"{backend:>8}: first fit {first:.2f} s ({built}), then a {short.n}-sample log {other:.2f} s")
+        say(f"{backend:>8}: first fit {first:.2f} s ({built}), then a {short.n}-sample log {other:.2f} s")
         walls, casadi, iters = [], [], []
         for _ in range(args.repeat):
             t0 = time.perf_counter()
@@ -59,10 +74,15 @@ def main() -> None:
             casadi.append(fit.casadi_t_wall_s)
             iters.append(fit.iterations)
         w, c = statistics.median(walls), statistics.median(casadi)
-        print(
-            f"{backend:>8}: Python wall {w:.3f} s (min {min(walls):.3f}), CasADi t_wall {c:.3f} s "
-            f"({100 * c / w:.0f} %), {iters[-1]} iterations, {fit.meta['n_evaluations']} evaluations, "
-            f"goal 2 s: {'met' if w <= 2.0 else 'NOT met'} (ratio {w / 2.0:.2f})"
+        v = goal_verdict(w, GOAL_S, gauge)
+        report[backend] = {"first_fit_s": first, "short_log_fit_s": other, "casadi_t_wall_s": c,
+                           "iterations": iters[-1], "evaluations": fit.meta["n_evaluations"],
+                           "wall": v}  # fmt: skip
+        say(
+            f"{backend:>8}: Python wall {w:.3f} s (min {min(walls):.3f}; numpy loop / this "
+            f"{v['ratio_to_gauge']:.2f}), CasADi t_wall {c:.3f} s ({100 * c / w:.0f} %), {iters[-1]} "
+            f"iterations, {fit.meta['n_evaluations']} evaluations, goal {GOAL_S:g} s on the reference "
+            f"machine: {'met' if v['met'] else 'NOT met'} (scaled {v['normalised_s']:.3f} s)"
         )
     if REAL.is_file():
         rlog = read_log(REAL)
@@ -70,10 +90,14 @@ def main() -> None:
             warnings.simplefilter("ignore")
             t0 = time.perf_counter()
             rfit = identify_ringdown(rlog, load_ringdown_settings())
-        print(
-            f"ring-down of {REAL.name} ({rlog.n} samples, resampled): {time.perf_counter() - t0:.3f} s, "
-            f"f = {', '.join(f'{f:.4f}' for f in rfit.frequencies_hz)} Hz"
+        ring = time.perf_counter() - t0
+        report["ringdown_s"], report["ringdown_ratio_to_gauge"] = ring, gauge / ring
+        say(
+            f"ring-down of {REAL.name} ({rlog.n} samples, resampled): {ring:.3f} s (numpy loop / this "
+            f"{gauge / ring:.1f}), f = {', '.join(f'{f:.4f}' for f in rfit.frequencies_hz)} Hz"
         )
+    if args.json:
+        print(json.dumps(report, indent=1))
 
 
 if __name__ == "__main__":

@@ -1,85 +1,61 @@
 """Build/load, cold and warm solve times of every shipped OCP with the exact Hessian (issue 14).
 
-Run: ``python benchmarks/bench_ocp.py`` (``--uncompiled`` for the fallback without C). It prints
-the CPU, the time of a plain numpy RK4 loop of an H1 swing (a machine gauge: machines differ by
-2-3x; the issue's goals assume about 0.9 s), the time to compile or load the OCP's C pieces,
+Run: ``python benchmarks/bench_ocp.py [--uncompiled] [--json]`` (``--uncompiled``: the fallback
+without C). It prints the CPU, its ISA, the load average and the machine gauge
+(``benchmark.numpy_gauge_s``: machines differ by 2-3x; the goals assume the reference machine's
+``REFERENCE_GAUGE_S``), the time to compile or load the OCP's C pieces,
 then per problem: the NLP's build time (the MX graph and IPOPT's setup), the cold solve
 (iterations, IPOPT's ``t_wall_total`` and the Python wall time of ``solve``, which adds the
 initial-guess simulation and the hard-law re-simulation), the time per exact-Hessian and per
 constraint-Jacobian evaluation (CasADi's ``t_wall_nlp_hess_l`` / calls), and a primal-dual warm
-re-solve after the first torque bound is lowered by 1 %. Goal: cold <= 0.25 s, warm <= 0.05 s.
+re-solve after the first torque bound is lowered by 1 %. Goal: cold <= 0.25 s, warm <= 0.05 s,
+judged on t_wall scaled to the reference gauge (raw and scaled both printed; ``gauge/cold`` is
+the numpy loop over the cold t_wall).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
-import platform
 import sys
 import time
-from pathlib import Path
 
 COLD_GOAL_S, WARM_GOAL_S = 0.25, 0.05
 COLUMNS = ("problem", "N", "build s", "it", "t_wall", "python", "hess ms", "jac_g ms", "| warm it",
-           "t_wall", "| objective", "v m/s", "resim %", "cold/goal", "warm/goal")  # fmt: skip
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return f"{line.split(':', 1)[1].strip()} ({os.cpu_count()} logical CPUs)"
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def numpy_rk4_swing() -> float:
-    """Seconds for a plain Python/numpy RK4 loop of H1's paper swing at dt = 1e-4 s (a gauge).
-
-    The right-hand side is the model's own casadi Function called on numpy arrays per stage,
-    so no dynamics are copied here; it runs for the paper swing's impact time.
-    """
-    import numpy as np
-
-    from golfswing_ocp.model import build_model, parameter_vector
-    from golfswing_ocp.params import load_subject
-    from golfswing_ocp.simulate import initial_state, simulate
-
-    subject = load_subject("H1")
-    model, p = build_model("hard"), parameter_vector(subject)
-    x, dt, t = initial_state(subject), 1e-4, 0.0
-    tau, t_end = subject.torque, simulate(subject).impact_time
-    t0 = time.perf_counter()
-    while t < t_end:
-        u0, um, u1 = (np.array([float(tau(s)), 0.0]) for s in (t, t + dt / 2, t + dt))
-        k1 = np.asarray(model.f(x, u0, p)).ravel()
-        k2 = np.asarray(model.f(x + dt / 2 * k1, um, p)).ravel()
-        k3 = np.asarray(model.f(x + dt / 2 * k2, um, p)).ravel()
-        k4 = np.asarray(model.f(x + dt * k3, u1, p)).ravel()
-        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        t += dt
-    return time.perf_counter() - t0
+           "t_wall", "| objective", "v m/s", "resim %", "gauge/cold", "scaled cold",
+           "scaled warm")  # fmt: skip
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--uncompiled", action="store_true", help="the fallback without a C compiler")
+    ap.add_argument("--json", action="store_true", help="print the figures as one JSON document")
     args = ap.parse_args()
     if args.uncompiled:
         os.environ["GOLFSWING_OCP_COMPILE"] = "0"
 
+    from golfswing_ocp.benchmark import REFERENCE_GAUGE_S, format_machine, goal_verdict, machine_info
     from golfswing_ocp.ocp import OcpError, load_problem, solve, solver
     from golfswing_ocp.ocp.blocks import Variant
     from golfswing_ocp.ocp.compiled import pieces_for
     from golfswing_ocp.params import problems_dir
 
-    print(f"CPU: {cpu_name()}; Python {sys.version.split()[0]}")
-    print(f"numpy RK4 loop of an H1 swing (dt = 1e-4 s, the model's f per stage): {numpy_rk4_swing():.2f} s")
+    machine = machine_info()
+    gauge = machine["numpy_gauge_s"]
+
+    def say(*a, **k) -> None:  # --json: stdout is one document, nothing else
+        if not args.json:
+            print(*a, **k)
+
+    say(f"{format_machine(machine)}; Python {sys.version.split()[0]}")
     t0 = time.perf_counter()
     compiled = pieces_for(2, Variant(gravity=False, diagonal=True)).compiled  # the shipped problems'
+    pieces_s = time.perf_counter() - t0
     how = "compiled C pieces" if compiled else "uncompiled pieces (fallback)"
-    print(f"{how}: ready in {time.perf_counter() - t0:.3f} s (a first run compiles, later ones load)\n")
+    say(f"{how}: ready in {pieces_s:.3f} s (a first run compiles, later ones load)\n")
+    report: dict = {"machine": machine, "compiled": compiled, "pieces_ready_s": pieces_s,
+                    "goal_cold_s": COLD_GOAL_S, "goal_warm_s": WARM_GOAL_S, "problems": []}  # fmt: skip
 
     rows, goals = [list(COLUMNS)], []
     for path in sorted((problems_dir() / "ocp").glob("*.toml")):
@@ -90,8 +66,9 @@ def main() -> None:
         except OcpError as exc:  # report it in the table rather than stop the benchmark
             r = exc.result
             failed = f"FAILED: {r.status if r else ''}"
-            rows.append([problem.name, str(problem.intervals), failed] + [""] * 12)
+            rows.append([problem.name, str(problem.intervals), failed] + [""] * 13)
             goals.append((problem.name, None, None))
+            report["problems"].append({"problem": problem.name, "failed": failed})
             continue
         py_cold = time.perf_counter() - t0
         st = solver.nlp_for(cold.meta["structure"], problem.solver, False).solver.stats()
@@ -102,25 +79,36 @@ def main() -> None:
 
         tighter = problem.with_torque_limits(max_torque=0.99 * problem.torque.max_torque)
         warm = solve(tighter, warm_start=cold.warm)
-        goals.append((problem.name, cold.solve_time, warm.solve_time))
+        vc = goal_verdict(cold.solve_time, COLD_GOAL_S, gauge)
+        vw = goal_verdict(warm.solve_time, WARM_GOAL_S, gauge)
+        goals.append((problem.name, vc, vw))
+        report["problems"].append({"problem": problem.name, "intervals": problem.intervals,
+                                   "build_s": cold.setup_time, "iterations": cold.iterations,
+                                   "python_cold_s": py_cold, "warm_iterations": warm.iterations,
+                                   "objective": cold.objective, "cold": vc, "warm": vw})  # fmt: skip
         rows.append([problem.name, str(problem.intervals), f"{cold.setup_time:.2f}", str(cold.iterations),
                      f"{cold.solve_time:.3f}", f"{py_cold:.2f}", per_call("hess_l"), per_call("jac_g"),
                      f"| {warm.iterations}", f"{warm.solve_time:.3f}", f"| {cold.objective:.6g}",
                      f"{cold.head_speed:.3f}", f"{100 * cold.resim_error:.3f}",
-                     f"{cold.solve_time / COLD_GOAL_S:.2f}",
-                     f"{warm.solve_time / WARM_GOAL_S:.2f}"])  # fmt: skip
-        print(" ".join(rows[-1]), flush=True)
+                     f"{vc['ratio_to_gauge']:.1f}", f"{vc['normalised_s']:.3f}",
+                     f"{vw['normalised_s']:.3f}"])  # fmt: skip
+        say(" ".join(rows[-1]), flush=True)
+    if args.json:
+        print(json.dumps(report, indent=1))
+        return
     widths = [max(len(r[i]) for r in rows) for i in range(len(COLUMNS))]
     print()
     for r in rows:
         print("  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)))
-    print(f"\ngoal (issue 14, exact Hessian): cold <= {COLD_GOAL_S} s, warm <= {WARM_GOAL_S} s (t_wall)")
+    print(f"\ngoal (issue 14, exact Hessian): cold <= {COLD_GOAL_S} s, warm <= {WARM_GOAL_S} s (t_wall, "
+          f"scaled by {REFERENCE_GAUGE_S:g} s / gauge {gauge:.3f} s to the reference machine)")  # fmt: skip
     for name, c, w in goals:
         if c is None:
             print(f"  {name}: FAILED, NOT met")
             continue
-        print(f"  {name}: cold {c:.3f} s {'met' if c <= COLD_GOAL_S else 'NOT met'}, "
-              f"warm {w:.3f} s {'met' if w <= WARM_GOAL_S else 'NOT met'}")  # fmt: skip
+        print(f"  {name}: cold {c['raw_s']:.3f} s (scaled {c['normalised_s']:.3f} s) "
+              f"{'met' if c['met'] else 'NOT met'}, warm {w['raw_s']:.3f} s "
+              f"(scaled {w['normalised_s']:.3f} s) {'met' if w['met'] else 'NOT met'}")  # fmt: skip
     print("  (numbers on a shared machine are noisy; a failed solve above counts as not met)")
 
 

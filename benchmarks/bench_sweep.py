@@ -14,7 +14,10 @@ Routes, all through the same model graph:
 
 Beside Python's wall time, CasADi's own ``t_wall`` of one call of its mapped chunk Function
 (the virtual machine's route, compiled here) is reported per RK4 step and lane. The machine is
-shared: the load average is printed before and after; compare runs by their ratios.
+shared: the load average is printed before and after; compare runs by their ratios. First the
+CPU, its ISA and the gauge (``benchmark.machine_info``); each rate r also as the gauge's swings
+per swing (numpy loop / this = gauge * r, under ``ratios_numpy_loop_over_one_swing``); the rate
+goal is judged on the rate scaled to the reference machine (r * gauge / REFERENCE_GAUGE_S).
 
 Run: ``python benchmarks/bench_sweep.py [--cases 1024] [--block 512] [--no-dask] [--json]``.
 """
@@ -34,6 +37,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from golfswing_ocp.benchmark import REFERENCE_GAUGE_S, format_machine, machine_info
 from golfswing_ocp.leanstep import derive_for
 from golfswing_ocp.model import build_model, parameter_vector
 from golfswing_ocp.params import load_subject
@@ -230,6 +234,9 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     load0 = os.getloadavg()
+    machine = machine_info()
+    if not args.json:
+        print(format_machine(machine), flush=True)
     subjects = h1_like(args.cases)
     ref = simulate(subjects[0])
     r: dict = {"cases": args.cases, "block": args.block, "dt_s": 1e-4,
@@ -253,15 +260,26 @@ def main() -> None:
     r |= sweep_rates(args.cases, args.block, dask=not args.no_dask)
     r["loadavg_before_after"] = [load0[0], os.getloadavg()[0]]
     rate, speedup = r["sweep_local_2_threads_swings_per_s"], r["thread_speedup"]
-    r["goal_rate_met"] = rate >= RATE_GOAL
+    gauge = machine["numpy_gauge_s"]
+    r["ratios_numpy_loop_over_one_swing"] = {
+        k: gauge * v for k, v in r.items() if k.endswith("_swings_per_s") and isinstance(v, float)
+    }
+    r["machine"] = machine
+    r["sweep_local_2_threads_swings_per_s_scaled_to_reference"] = scaled = rate * gauge / REFERENCE_GAUGE_S
+    r["goal_rate_met"] = scaled >= RATE_GOAL
     r["goal_speedup_met"] = speedup >= SPEEDUP_GOAL
     if args.json:
         print(json.dumps(r, indent=1))
         return
     for k, v in r.items():
-        print(f"{k:45s} {v:.4g}" if isinstance(v, float) else f"{k:45s} {v}")
-    print(f"goal: >= {RATE_GOAL:.0f} swings/s, a {args.cases}-swing sweep on 2 threads: "
-          f"{'met' if r['goal_rate_met'] else 'NOT MET'} ({rate:.0f} swings/s)")  # fmt: skip
+        if k in ("machine", "ratios_numpy_loop_over_one_swing"):
+            continue
+        ratio = r["ratios_numpy_loop_over_one_swing"].get(k)
+        extra = f"   (numpy loop / one swing {ratio:.0f})" if ratio else ""
+        print(f"{k:45s} {v:.4g}{extra}" if isinstance(v, float) else f"{k:45s} {v}")
+    print(f"goal: >= {RATE_GOAL:.0f} swings/s, a {args.cases}-swing sweep on 2 threads, scaled to the "
+          f"reference gauge: {'met' if r['goal_rate_met'] else 'NOT MET'} ({rate:.0f} swings/s raw, "
+          f"{scaled:.0f} scaled by gauge {gauge:.3f} s / {REFERENCE_GAUGE_S:g} s)")  # fmt: skip
     print(f"goal: >= {SPEEDUP_GOAL}x on 2 threads: {'met' if r['goal_speedup_met'] else 'NOT MET'} "
           f"({speedup:.2f}x whole batch; load average {r['loadavg_before_after']})")  # fmt: skip
 

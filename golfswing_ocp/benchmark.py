@@ -21,6 +21,7 @@ import dataclasses
 import os
 import platform
 import statistics
+import subprocess
 import time
 
 import casadi as ca
@@ -42,11 +43,33 @@ from .simulate import (
     stage_inputs,
 )
 
-__all__ = ["cpu_name", "cpu_vector_isa", "format_report", "run_benchmark"]
+__all__ = [
+    "RATIO_CONVENTION",
+    "REFERENCE_GAUGE_S",
+    "cpu_isa",
+    "cpu_name",
+    "cpu_vector_isa",
+    "format_machine",
+    "format_report",
+    "goal_verdict",
+    "machine_info",
+    "numpy_gauge_s",
+    "run_benchmark",
+]
+
+#: The gauge (``numpy_gauge_s``) on the machine the issues' absolute goals were set on (issue
+#: 14: "about 0.9 s"; docs/optimize.md). A goal in seconds is judged on a time scaled by
+#: REFERENCE_GAUGE_S / gauge, i.e. what the run would have taken on that machine, since absolute
+#: times vary 2-3x between machines (an AVX2 machine misses goals an AVX-512 one meets).
+REFERENCE_GAUGE_S = 0.9
+
+#: The one ratio convention of every benchmark: ``gauge / this`` (how many of this fit in one
+#: numpy RK4 loop of the H1 swing, timed in the same run); a rate r per second is a time 1/r.
+RATIO_CONVENTION = "numpy loop / this"
 
 
 def cpu_name() -> str:
-    """The CPU's model name (from /proc/cpuinfo where there is one)."""
+    """The CPU's model name: /proc/cpuinfo's "model name", else lscpu's "Model name"."""
     try:
         with open("/proc/cpuinfo", encoding="utf-8") as fh:
             for line in fh:
@@ -54,7 +77,14 @@ def cpu_name() -> str:
                     return line.split(":", 1)[1].strip()
     except OSError:
         pass
-    return platform.processor() or platform.machine()
+    try:  # ARM's /proc/cpuinfo has no model name; lscpu derives one
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10, check=False).stdout
+    except (OSError, subprocess.SubprocessError):
+        out = ""
+    for line in out.splitlines():
+        if line.strip().startswith("Model name:"):
+            return line.split(":", 1)[1].strip()
+    return platform.processor() or platform.machine() or "unknown"
 
 
 def cpu_vector_isa() -> str:
@@ -65,6 +95,50 @@ def cpu_vector_isa() -> str:
     except OSError:
         return "unknown"
     return next((isa for isa in ("avx512f", "avx2", "avx", "sse2") if isa in flags), "none")
+
+
+def cpu_isa() -> str:
+    """The vector class the speed figures depend on: "AVX-512", "AVX2" or "other"."""
+    return {"avx512f": "AVX-512", "avx2": "AVX2"}.get(cpu_vector_isa(), "other")
+
+
+def numpy_gauge_s(repeats: int = 1) -> float:
+    """The machine gauge in seconds: the numpy RK4 loop of H1's paper swing to impact at
+    dt = 1e-4 s, each stage one call of ``Model.f`` (median of ``repeats`` after a warm-up).
+
+    It depends on neither of this package's engines, so every benchmark times it in its own
+    run and reports its timings as ratios to it (``RATIO_CONVENTION``)."""
+    subject = load_subject("H1")
+    n_steps = int(simulate(subject).impact_time / 1e-4) + 1
+    return _numpy_rk4_ms(subject, n_steps, repeats) / 1e3
+
+
+def machine_info(gauge_s: float | None = None) -> dict:
+    """What every benchmark prints first and puts in its --json: the CPU, its ISA, the load
+    average and the gauge (timed here unless given), with the reference and the convention."""
+    load = os.getloadavg()
+    gauge = numpy_gauge_s() if gauge_s is None else gauge_s
+    return {"cpu": cpu_name(), "isa": cpu_isa(), "cpu_count": os.cpu_count(),
+            "loadavg": [round(v, 2) for v in load], "numpy_gauge_s": gauge,
+            "reference_gauge_s": REFERENCE_GAUGE_S, "ratio": RATIO_CONVENTION}  # fmt: skip
+
+
+def format_machine(m: dict) -> str:
+    """``machine_info`` as one line."""
+    return (
+        f"CPU: {m['cpu']} ({m['isa']}, {m['cpu_count']} logical CPUs), load average "
+        f"{', '.join(f'{v:.2f}' for v in m['loadavg'])}; gauge (numpy RK4 loop of an H1 swing) "
+        f"{m['numpy_gauge_s']:.3f} s, reference machine {m['reference_gauge_s']:g} s; ratios are "
+        f"{m['ratio']}; absolute times vary 2-3x between machines"
+    )
+
+
+def goal_verdict(raw_s: float, goal_s: float, gauge_s: float) -> dict:
+    """A goal stated in seconds, judged on the time scaled to the reference machine's gauge."""
+    normalised = raw_s * REFERENCE_GAUGE_S / gauge_s
+    return {"raw_s": raw_s, "normalised_s": normalised, "goal_s": goal_s,
+            "ratio_to_gauge": gauge_s / raw_s if raw_s > 0 else None,
+            "met": normalised <= goal_s}  # fmt: skip
 
 
 def _median_ms(fn, repeats: int) -> float:
@@ -161,7 +235,7 @@ def run_benchmark(repeats: int = 20) -> dict:
     subject = load_subject("H1")
     shafts = {"paper": subject, "stiffened": stiffened(subject)}
     has_cc = find_compiler() is not None
-    out: dict = {"subject": "H1", "cpu": cpu_name(), "cpu_vector_isa": cpu_vector_isa(),
+    out: dict = {"subject": "H1", "cpu": cpu_name(), "isa": cpu_isa(), "cpu_vector_isa": cpu_vector_isa(),
                  "cpu_count": os.cpu_count(), "dt_s": 1e-4, "repeats": repeats}  # fmt: skip
     ref = simulate(subject)
     n_steps = int(ref.impact_time / 1e-4) + 1
@@ -215,7 +289,7 @@ def format_report(r: dict) -> str:
     lines = [
         f"One H1 swing to impact: {r['steps_to_impact']} RK4 steps of {r['dt_s']:g} s "
         f"(median of {r['repeats']} runs, graph built beforehand) on {r['cpu']} "
-        f"({r['cpu_count']} CPUs, {r['cpu_vector_isa']}), load average "
+        f"({r['cpu_count']} CPUs, {r['isa']}: {r['cpu_vector_isa']}), load average "
         f"{r['loadavg_before_after'][0]:.2f} -> {r['loadavg_before_after'][1]:.2f}",
         f"  one RK4 step: {r['step_ops']} ops (the model's own {r['model_step_ops']}); stiffened "
         f"{r['step_ops_stiffened']} ({r['model_step_ops_stiffened']})",
