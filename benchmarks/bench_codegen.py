@@ -16,7 +16,9 @@ Reported:
 The loop runs 2 s; the controller runs the 0.45 s swing of ``codegen_R.toml`` (``swing_complete``)
 and the loop then keeps its period, braking, to the end. A run that ends in a safe stop instead
 (a streak of missed deadlines on a loaded machine) says so in its ``stop`` field. No PREEMPT_RT
-here, 2 cores shared with other jobs: the load average is printed.
+here, 2 cores shared with other jobs: the load average is printed. First the CPU, its ISA and
+the gauge (``benchmark.machine_info``); the step goal is judged on the p99 scaled to the reference
+machine's gauge (raw and scaled printed), with the step's ratio numpy loop / step.
 
 Run: ``python benchmarks/bench_codegen.py [--repeats 2000] [--ticks 2000] [--json]``.
 """
@@ -36,6 +38,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from golfswing_ocp.benchmark import format_machine, goal_verdict, machine_info
 from golfswing_ocp.codegen import cached_build, compiled_controller
 from golfswing_ocp.impedance import build_controller, emulate, load_impedance_config
 from golfswing_ocp.params import load_subject
@@ -112,7 +115,7 @@ def loop_timing(sil: Path, ticks: int, extra: list[str]) -> dict:
     }
 
 
-def run_benchmark(repeats: int, ticks: int) -> dict:
+def run_benchmark(repeats: int, ticks: int, machine: dict) -> dict:
     golfer, robot = load_subject("H1"), load_subject("R")
     config = load_impedance_config("impedance_R")
     load_before = os.getloadavg()
@@ -128,12 +131,8 @@ def run_benchmark(repeats: int, ticks: int) -> dict:
     args = (config.sensors.sample_time, *samples, golfer.torque(run.t_ticks[k]), z)
     cpu = str(max(os.sched_getaffinity(0)))  # the last CPU this process may use: one that exists here
     report = {
-        "machine": {
-            "cpus": os.cpu_count(),
-            "kernel": os.uname().release,
-            "load_before": load_before,
-            "cpu": cpu,
-        },  # fmt: skip
+        "machine": {**machine, "cpus": os.cpu_count(), "kernel": os.uname().release,
+                    "load_before": load_before, "pin_cpu": cpu},  # fmt: skip
         "build_or_cache_s": build_s,
         "c_step": c_step_timing(built.bench, repeats),
         "python_vm_step": python_call_timing(ctrl.step, args, 2000),
@@ -142,7 +141,9 @@ def run_benchmark(repeats: int, ticks: int) -> dict:
         "loop_fifo_pinned_mlock": loop_timing(built.sil, ticks, ["--mlock", "--fifo", "80", "--cpu", cpu]),
     }
     report["machine"]["load_after"] = os.getloadavg()
-    report["step_goal_met"] = report["c_step"]["step_p99_ns"] <= STEP_GOAL_NS
+    step = goal_verdict(1e-9 * report["c_step"]["step_p99_ns"], 1e-9 * STEP_GOAL_NS, machine["numpy_gauge_s"])
+    report["step_p99_goal"] = step
+    report["step_goal_met"] = step["met"]
     return report
 
 
@@ -161,7 +162,7 @@ def format_report(r: dict) -> str:
                      f"casadi t_wall {v['casadi_t_wall_us']:.2f} us")  # fmt: skip
     for key, label in (
         ("loop_normal", "normal process"),
-        ("loop_fifo_pinned_mlock", f"SCHED_FIFO 80, CPU {r['machine']['cpu']}, mlockall"),
+        ("loop_fifo_pinned_mlock", f"SCHED_FIFO 80, CPU {r['machine']['pin_cpu']}, mlockall"),
     ):
         v = r[key]
         if "refused" in v:
@@ -175,9 +176,12 @@ def format_report(r: dict) -> str:
             f"{v['work_max_us']:.1f} us; "
             f"deadline misses {v['deadline_misses']} (longest streak {v['longest_miss_streak']}); {v['stop']}"
         )
+    g = r["step_p99_goal"]
     lines.append(
-        f"goal: controller step p99 {c['step_p99_ns']} ns <= {STEP_GOAL_NS:.0f} ns (0.1 % of the period): "
-        f"{'met' if r['step_goal_met'] else 'NOT met'}  (loop timings: see the kernel and load above)"
+        f"goal: controller step p99 {c['step_p99_ns']} ns <= {STEP_GOAL_NS:.0f} ns (0.1 % of the period) on "
+        f"the reference machine: {'met' if r['step_goal_met'] else 'NOT met'} (scaled "
+        f"{1e9 * g['normalised_s']:.0f} ns; numpy loop / step {g['ratio_to_gauge']:.3g})  "
+        f"(loop timings: see the kernel and load above)"
     )
     return "\n".join(lines)
 
@@ -188,7 +192,10 @@ def main() -> None:
     ap.add_argument("--ticks", type=int, default=2000, help="ticks of each real-time run (1 kHz)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    r = run_benchmark(args.repeats, args.ticks)
+    machine = machine_info()
+    if not args.json:  # the header first, before the build and the 2 s loops
+        print(format_machine(machine), flush=True)
+    r = run_benchmark(args.repeats, args.ticks, machine)
     print(json.dumps(r, indent=2) if args.json else format_report(r))
 
 

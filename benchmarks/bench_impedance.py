@@ -13,7 +13,9 @@ Reported, beside Python's wall time:
 - optionally (``--compiled``) the chunk as generated C (gcc -O3, cached by cbuild).
 
 Run: ``python benchmarks/bench_impedance.py [--repeats 5] [--compiled] [--json]``.
-The machine is shared: the load average is printed before and after.
+The machine is shared: the load average is printed before and after. First the CPU, its ISA and
+the gauge (``benchmark.machine_info``); each time in s also as numpy loop / this
+(``ratios_numpy_loop_over``).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import casadi as ca
 import numpy as np
 
 from golfswing_ocp import impedance
+from golfswing_ocp.benchmark import format_machine, machine_info
 from golfswing_ocp.impedance import (
     TICK_CHUNK,
     build_controller,
@@ -90,6 +93,9 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     load_before = os.getloadavg()[0]
+    machine = machine_info()
+    if not args.json:
+        print(format_machine(machine), flush=True)
 
     config = load_impedance_config("impedance_R")
     robot, golfer = load_subject("R"), load_subject("H1")
@@ -122,13 +128,22 @@ def main() -> None:
         compiled = compile_function(chunk)
         t_c = chunk_t_wall(compiled, acc, golfer, p, args.repeats)
         r["compiled_t_wall_us_per_tick"] = 1e6 * t_c / TICK_CHUNK
+        r["compiled_ticks_to_impact_s"] = t_c * n_ticks / TICK_CHUNK
         r["ratio_vm_over_compiled_per_tick"] = t_chunk / t_c
     r["load_average_before_after"] = [load_before, os.getloadavg()[0]]
+    gauge = machine["numpy_gauge_s"]
+    # the times in s (whole runs; the per-tick figures as mapaccum_ticks_to_impact_s)
+    r["ratios_numpy_loop_over"] = {k: gauge / v for k, v in r.items() if k.endswith("_s")}
+    r["machine"] = machine
     if args.json:
         print(json.dumps(r, indent=2))
     else:
         for k, v in r.items():
-            print(f"{k:>40s}: {v:.4g}" if isinstance(v, float) else f"{k:>40s}: {v}")
+            if k in ("machine", "ratios_numpy_loop_over"):
+                continue
+            ratio = r["ratios_numpy_loop_over"].get(k)
+            extra = f"   (numpy loop / this {ratio:.3g})" if ratio else ""
+            print(f"{k:>40s}: {v:.4g}{extra}" if isinstance(v, float) else f"{k:>40s}: {v}")
 
 
 if __name__ == "__main__":
