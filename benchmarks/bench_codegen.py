@@ -131,8 +131,13 @@ def run_benchmark(repeats: int, ticks: int, machine: dict) -> dict:
     args = (config.sensors.sample_time, *samples, golfer.torque(run.t_ticks[k]), z)
     cpu = str(max(os.sched_getaffinity(0)))  # the last CPU this process may use: one that exists here
     report = {
-        "machine": {**machine, "cpus": os.cpu_count(), "kernel": os.uname().release,
-                    "load_before": load_before, "pin_cpu": cpu},  # fmt: skip
+        "machine": {
+            **machine,
+            "cpus": os.cpu_count(),
+            "kernel": os.uname().release,
+            "load_before": load_before,
+            "pin_cpu": cpu,
+        },  # fmt: skip
         "build_or_cache_s": build_s,
         "c_step": c_step_timing(built.bench, repeats),
         "python_vm_step": python_call_timing(ctrl.step, args, 2000),
