@@ -9,6 +9,10 @@ per mode and the robot's Table 1 gives two: with it off the comparison across n 
 truncation alone (issue 12's chain comparison was made the same way). ``--dt`` halves the step
 to show that the figures are the truncation's, not RK4's.
 
+The swing's wall time is a timing: it comes with the CPU, its ISA, the load average and the
+gauge (``benchmark.machine_info``) and as numpy loop / this; ``--json`` gives
+``{"machine": ..., "rows": [...]}``.
+
 Run: ``python benchmarks/bench_shaft_modes.py [--subjects R H1] [--dt 1e-4] [--json]``.
 """
 
@@ -20,6 +24,7 @@ import time
 import warnings
 from dataclasses import replace
 
+from golfswing_ocp.benchmark import format_machine, machine_info
 from golfswing_ocp.params import MAX_MODES, load_subject
 from golfswing_ocp.simulate import simulate
 from golfswing_ocp.stepsize import AccuracyWarning
@@ -55,6 +60,9 @@ def main() -> None:
     ap.add_argument("--dt", type=float, default=None, help="RK4 step (default: the subject's dt_s)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
+    machine = machine_info()
+    if not args.json:
+        print(format_machine(machine), flush=True)
     rows = [
         swing(name, n, stiff, args.dt)
         for name in args.subjects
@@ -67,14 +75,15 @@ def main() -> None:
         r["d_head_speed_m_s"] = r["head_speed_m_s"] - base["head_speed_m_s"]
         r["d_tip_mm"] = r["tip_deflection_impact_mm"] - base["tip_deflection_impact_mm"]
         r["d_beta_deg"] = r["beta_impact_deg"] - base["beta_impact_deg"]
+        r["swing_ratio_numpy_loop_over_this"] = machine["numpy_gauge_s"] / r["swing_s"]
     if args.json:
-        print(json.dumps(rows, indent=2))
+        print(json.dumps({"machine": machine, "rows": rows}, indent=2))
         return
     dt = f"dt = {args.dt:g} s" if args.dt else "the subjects' dt_s"
     print(f"swing to impact against the number of modes (shaft damping off, {dt}); d = change from n = 6")
     print("| subject | stiffening | n | head m/s | d head | tip@impact mm | d tip | beta@impact deg | d beta "
-          "| omega_n rad/s | swing s |")  # fmt: skip
-    print("|---|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|")
+          "| omega_n rad/s | swing s | numpy loop / swing |")  # fmt: skip
+    print("|---|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|")
     for r in rows:
         warn = " (step warning)" if r["step_warnings"] else ""
         print(
@@ -82,7 +91,8 @@ def main() -> None:
             f"{r['head_speed_m_s']:.4f} | {r['d_head_speed_m_s']:+.4f} | "
             f"{r['tip_deflection_impact_mm']:.2f} | {r['d_tip_mm']:+.2f} | "
             f"{r['beta_impact_deg']:.3f} | {r['d_beta_deg']:+.3f} | "
-            f"{r['omega_max_rad_s']:.0f} | {r['swing_s']:.2f}{warn} |"
+            f"{r['omega_max_rad_s']:.0f} | {r['swing_s']:.2f}{warn} | "
+            f"{r['swing_ratio_numpy_loop_over_this']:.0f} |"
         )
 
 
