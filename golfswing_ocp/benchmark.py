@@ -12,7 +12,9 @@ yardsticks that do not depend on this package's engine: a plain numpy RK4 loop o
 steps whose stages call ``Model.f`` (``numpy_rk4_loop_ms``), and a Python loop calling the
 model's RK4 step Function once per step. Ratios to the first carry across machines; absolute
 times do not (machines differ by 2-3x, and a shared machine's load shifts them: the load
-average is reported).
+average is reported). So issue 13's goals in ms are judged on the time scaled by
+``REFERENCE_GAUGE_S`` / the gauge (``goal_verdict``); every benchmark script prints the same
+header (``machine_info``: CPU, ISA, load, gauge) and the same ratio convention.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ from .simulate import (
 __all__ = [
     "RATIO_CONVENTION",
     "REFERENCE_GAUGE_S",
+    "SWING_GOALS_MS",
     "cpu_isa",
     "cpu_name",
     "cpu_vector_isa",
@@ -62,6 +65,9 @@ __all__ = [
 #: REFERENCE_GAUGE_S / gauge, i.e. what the run would have taken on that machine, since absolute
 #: times vary 2-3x between machines (an AVX2 machine misses goals an AVX-512 one meets).
 REFERENCE_GAUGE_S = 0.9
+
+#: Issue 13's goals for one H1 swing to impact (``simulate()``'s wall time), in ms, per backend.
+SWING_GOALS_MS = {"vm": 5.0, "compiled": 0.5}
 
 #: The one ratio convention of every benchmark: ``gauge / this`` (how many of this fit in one
 #: numpy RK4 loop of the H1 swing, timed in the same run); a rate r per second is a time 1/r.
@@ -277,6 +283,12 @@ def run_benchmark(repeats: int = 20) -> dict:
     )
     out["ratio_stiffened_over_paper_vm"] = out["swing_vm_ms_stiffened"] / out["swing_vm_ms"]
     out["loadavg_before_after"] = [load0, os.getloadavg()[0]]
+    out["reference_gauge_ms"] = 1e3 * REFERENCE_GAUGE_S
+    for backend, goal_ms in SWING_GOALS_MS.items():
+        raw = out[f"swing_{backend}_ms"]
+        out[f"goal_swing_{backend}"] = (
+            None if raw is None else goal_verdict(raw / 1e3, goal_ms / 1e3, base / 1e3)
+        )
     return out
 
 
@@ -317,4 +329,12 @@ def format_report(r: dict) -> str:
             else ""
         ),
     ]
+    for backend, goal_ms in SWING_GOALS_MS.items():
+        v = r[f"goal_swing_{backend}"]
+        if v is not None:
+            lines.append(
+                f"  goal: {backend} swing <= {goal_ms:g} ms on the reference machine (gauge "
+                f"{r['reference_gauge_ms']:.0f} ms): {'met' if v['met'] else 'NOT met'} "
+                f"({1e3 * v['raw_s']:.3f} ms raw, {1e3 * v['normalised_s']:.3f} ms scaled)"
+            )
     return "\n".join(lines)

@@ -98,7 +98,15 @@ def test_golfswing_bench_json_has_cpu_and_isa(monkeypatch):
     r = benchmark.run_benchmark(1)
     assert r["cpu"] == cpu_name() and r["isa"] == cpu_isa()
     assert r["ratio_numpy_loop_over_vm"] == pytest.approx(350.0, rel=1e-12)
-    assert cpu_isa() in benchmark.format_report(r)
+    # 2 ms with a 700 ms gauge is 2 * 900 / 700 ms on the reference machine
+    vm, compiled = r["goal_swing_vm"], r["goal_swing_compiled"]  # goals 5 ms and 0.5 ms (issue 13)
+    assert vm["normalised_s"] == pytest.approx(2e-3 * REFERENCE_GAUGE_S / 0.7, rel=1e-12)
+    assert vm["met"] and (compiled is None or not compiled["met"])  # None: no C compiler
+    text = benchmark.format_report(r)
+    assert cpu_isa() in text
+    goal_lines = [line for line in text.splitlines() if "goal:" in line]
+    assert "vm swing <= 5 ms" in goal_lines[0] and "): met (2.000 ms raw, 2.571 ms scaled)" in goal_lines[0]
+    assert compiled is None or ("compiled swing <= 0.5 ms" in goal_lines[1] and "NOT met" in goal_lines[1])
 
 
 @pytest.mark.parametrize("name", [*TIMING_SCRIPTS, "run_all"])
