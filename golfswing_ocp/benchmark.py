@@ -302,7 +302,9 @@ def format_report(r: dict) -> str:
         f"One H1 swing to impact: {r['steps_to_impact']} RK4 steps of {r['dt_s']:g} s "
         f"(median of {r['repeats']} runs, graph built beforehand) on {r['cpu']} "
         f"({r['cpu_count']} CPUs, {r['isa']}: {r['cpu_vector_isa']}), load average "
-        f"{r['loadavg_before_after'][0]:.2f} -> {r['loadavg_before_after'][1]:.2f}",
+        f"{r['loadavg_before_after'][0]:.2f} -> {r['loadavg_before_after'][1]:.2f}; gauge (numpy RK4 "
+        f"loop, below) {r['numpy_rk4_loop_ms']:.0f} ms, reference machine {r['reference_gauge_ms']:.0f} ms; "
+        f"ratios are {RATIO_CONVENTION}; absolute times vary 2-3x between machines",
         f"  one RK4 step: {r['step_ops']} ops (the model's own {r['model_step_ops']}); stiffened "
         f"{r['step_ops_stiffened']} ({r['model_step_ops_stiffened']})",
         "                          Python wall (simulate)   its CPU time    CasADi t_wall (integration)"
