@@ -49,13 +49,12 @@ from .model import (
 from .params import Subject, TorqueProfile
 from .stepsize import (
     MAX_STEPS,
-    RK4_REAL_STABILITY,
-    RK4_STABILITY,
     AccuracyWarning,
     StepSizeError,
+    describe_mode,
     inaccurate,
-    unstable,
-    unstable_decay,
+    step_limits,
+    unstable_mode,
 )
 
 __all__ = [
@@ -66,12 +65,16 @@ __all__ = [
     "NoImpactError",
     "NonFiniteStateError",
     "SwingResult",
+    "LinearModes",
+    "check_horizon",
     "check_step",
     "chunk_function",
     "crossing_step",
     "impact_in_step",
     "initial_state",
     "integrate",
+    "lane_modes",
+    "linear_modes",
     "linear_rates",
     "locate_impact",
     "newton_lanes",
@@ -146,6 +149,66 @@ def _state_jacobian(model: Model) -> ca.Function:
 _CONTACT_PROBE = 1e-3
 
 
+@dataclass(frozen=True)
+class LinearModes:
+    """The modes of the linearised model at the start of a swing, wrist free and on the stopper.
+
+    ``free``, ``contact``: the eigenvalues of the CasADi Jacobian of ``model.f`` at zero input,
+    with the wrist just short of the stopper and pressed on it; ``free_coord``, ``contact_coord``:
+    per eigenvalue the coordinate (index into the angles and modal amplitudes) that dominates its
+    eigenvector's displacements, to name what the mode is.
+    """
+
+    free: np.ndarray
+    free_coord: np.ndarray
+    contact: np.ndarray
+    contact_coord: np.ndarray
+
+
+def _modes_of(jacobians: np.ndarray, mass: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (lanes, nx) of stacked Jacobians (lanes, nx, nx), and per eigenvalue the
+    coordinate holding the largest share of its kinetic energy ``v_j (B v)_j`` (mass matrices
+    ``mass``, (lanes, nx/2, nx/2)): radians and modal amplitudes are not comparable, energies are."""
+    lam, vec = np.linalg.eig(jacobians)
+    v = vec[:, : mass.shape[-1], :]
+    share = np.abs((np.conj(v) * (mass @ v)).real)
+    return lam, np.argmax(share, axis=1)
+
+
+def lane_modes(model: Model, subjects: Sequence[Subject], P: np.ndarray) -> list[LinearModes]:
+    """:class:`LinearModes` of each lane (parameters ``P``, one column each): one mapped Jacobian
+    call and one stacked eigen-solve for the whole batch."""
+    X = np.stack([initial_state(s) for s in subjects], 1)
+    return _lane_modes(model, X, np.array([s.wrist.beta_s for s in subjects]), np.asarray(P, dtype=float))
+
+
+def _lane_modes(model: Model, X: np.ndarray, beta_s: np.ndarray, P: np.ndarray) -> list[LinearModes]:
+    lanes = X.shape[1]
+    jac, terms, n = _mapped(_state_jacobian(model), lanes, 1), _mapped(model.terms, lanes, 1), model.nx // 2
+    out = []
+    for side in (np.minimum(X[1], beta_s - _CONTACT_PROBE), beta_s + _CONTACT_PROBE):
+        X = X.copy()
+        X[1] = side
+        J = np.array(jac(X, P)).reshape(model.nx, lanes, model.nx).transpose(1, 0, 2)
+        B = np.array(terms(X, P)[0]).reshape(n, lanes, n).transpose(1, 0, 2)
+        out.append(_modes_of(J, B))
+    (free, fc), (contact, cc) = out
+    return [LinearModes(free[i], fc[i], contact[i], cc[i]) for i in range(lanes)]
+
+
+def linear_modes(subject: Subject, p: np.ndarray, model: Model) -> LinearModes:
+    """:class:`LinearModes` of one swing (cached by value: a Jacobian costs more than a compiled
+    swing's stepping)."""
+    p = np.asarray(p, dtype=float)
+    return _linear_modes(model, p.tobytes(), initial_state(subject).tobytes(), subject.wrist.beta_s)
+
+
+@lru_cache(maxsize=256)
+def _linear_modes(model: Model, p_bytes: bytes, x0_bytes: bytes, beta_s: float) -> LinearModes:
+    X = np.frombuffer(x0_bytes)[:, None]
+    return _lane_modes(model, X, np.array([beta_s]), np.frombuffer(p_bytes)[:, None])[0]
+
+
 def linear_rates(subject: Subject, p: np.ndarray, model: Model) -> tuple[float, float]:
     """The fastest rates the integrator meets at the start of the swing, from the linearised model.
 
@@ -153,40 +216,80 @@ def linear_rates(subject: Subject, p: np.ndarray, model: Model) -> tuple[float, 
     eigenvalues with the wrist free (the flexible club on a free wrist vibrates faster than the
     clamped shaft of ``club_modes``: 370 against 297 rad/s for the robot's club); ``r`` (1/s), the
     largest ``|lambda|`` of the real eigenvalues with the wrist pressed on the stopper (its stiff,
-    overdamped contact). Both at rest: a spinning shaft stiffens, which :mod:`.stepsize` leaves
-    to the caller's frequency.
+    overdamped contact). Both at rest. The step rule itself (:func:`check_step`) looks at every
+    eigenvalue, :func:`linear_modes`.
     """
-    x0 = initial_state(subject)
-    return _linear_rates(model, np.asarray(p, dtype=float).tobytes(), x0.tobytes(), subject.wrist.beta_s)
-
-
-@lru_cache(maxsize=256)
-def _linear_rates(model: Model, p_bytes: bytes, x0_bytes: bytes, beta_s: float) -> tuple[float, float]:
-    """:func:`linear_rates` by value: a Jacobian costs more than a compiled swing's stepping."""
-    jac, p, x = _state_jacobian(model), np.frombuffer(p_bytes), np.frombuffer(x0_bytes).copy()
-    x[1] = min(x[1], beta_s - _CONTACT_PROBE)
-    free = np.linalg.eigvals(np.array(jac(x, p)))
-    x[1] = beta_s + _CONTACT_PROBE
-    contact = np.linalg.eigvals(np.array(jac(x, p)))
+    m = linear_modes(subject, p, model)
+    free, contact = m.free, m.contact
     oscillating = free[np.abs(free.imag) > 1e-9 * np.abs(free)]
     real = contact[np.abs(contact.imag) <= 1e-9 * np.abs(contact)]
     return float(np.abs(oscillating).max(initial=0.0)), float(np.abs(real).max(initial=0.0))
 
 
-def check_step(
-    subject: Subject, p: np.ndarray, model: Model, dt: float, t_max: float, *, max_steps: int = MAX_STEPS
-) -> list[str]:
-    """The step rule of :mod:`.stepsize` for one swing: refuse what RK4 cannot do, warn where it is poor.
+def _mode_cause(subject: Subject, model: Model, lam: complex, coord: int, contact: bool) -> str:
+    """What a mode of the linearised model is, in the problem file's terms."""
+    w, club = subject.wrist, subject.club
+    if coord >= 2:
+        i = coord - 1
+        what = f"mostly shaft mode {i}"
+        if abs(lam.imag) <= 1e-9 * abs(lam):  # damping beyond critical: the modal damping is the cause
+            what += f", whose damping mode_damping_n_s_m[{i - 1}] = {club.d[i - 1]:g} N s/m overdamps it"
+        return what
+    if coord == 1 and contact:
+        return (f"the wrist stopper's contact: stopper_stiffness_n_m_rad = {w.k_s:g}, "
+                f"stopper_damping_n_m_s_rad = {w.c_s:g}")  # fmt: skip
+    if coord == 1:
+        return f"mostly the wrist angle beta (wrist damping damping_n_m_s_rad = {w.c:g})"
+    return "mostly the arm angle theta"
 
-    Raises
-    ------
-    StepSizeError : ``dt`` or ``t_max`` not positive and finite, ``dt >= t_max``, more than
-        ``max_steps`` steps, or ``omega dt`` beyond RK4's stability for the fastest vibration.
 
-    Returns
-    -------
-    Warnings (text): the vibration or the stopper contact is poorly resolved at this step.
-    """
+def _step_verdict(subject: Subject, model: Model, modes: LinearModes, dt: float) -> list[str]:
+    """The step rule of :mod:`.stepsize` on every mode of both linearisations: raise for a free
+    mode RK4 cannot hold, return the warnings (a contact mode it cannot hold bounces off the
+    one-sided stopper instead of blowing up, so it is a warning)."""
+    name = subject.name
+    free_stable, free_accurate = step_limits(modes.free)
+    contact_stable, contact_accurate = step_limits(modes.contact)
+    if dt > free_stable.h:
+        lam = free_stable.eigenvalue
+        cause = _mode_cause(subject, model, lam, int(modes.free_coord[free_stable.index]), False)
+        raise StepSizeError(
+            f"{name}: dt = {dt:g} s is too long for {describe_mode(lam)} of the linearised swing "
+            f"({cause}): {unstable_mode(lam, dt)}; use dt < {free_stable.h:.3g} s "
+            f"(the subject's dt_s is {subject.swing.dt:g} s)"
+        )
+    out = []
+    if dt > free_accurate.h:
+        lam = free_accurate.eigenvalue
+        cause = _mode_cause(subject, model, lam, int(modes.free_coord[free_accurate.index]), False)
+        out.append(
+            f"{name}: dt = {dt:g} s resolves the fastest mode, {describe_mode(lam)} "
+            f"({cause}), poorly: {inaccurate(abs(lam) * dt)}; head speed and bending may be wrong"
+        )
+    if dt > contact_stable.h:
+        lam = contact_stable.eigenvalue
+        cause = _mode_cause(subject, model, lam, int(modes.contact_coord[contact_stable.index]), True)
+        out.append(
+            f"{name}: dt = {dt:g} s is too long for {describe_mode(lam)} with the wrist on the "
+            f"stopper ({cause}): {unstable_mode(lam, dt)}, so the contact chatters instead of "
+            f"holding and the release and head speed may be wrong; dt < {contact_stable.h:.3g} s "
+            "resolves it"
+        )
+    elif dt > contact_accurate.h and contact_accurate.h < free_accurate.h:  # not warned above
+        lam = contact_accurate.eigenvalue
+        cause = _mode_cause(subject, model, lam, int(modes.contact_coord[contact_accurate.index]), True)
+        out.append(
+            f"{name}: dt = {dt:g} s resolves {describe_mode(lam)} with the wrist on the stopper "
+            f"({cause}) poorly: {inaccurate(abs(lam) * dt)}; the release and head speed may be "
+            f"wrong; dt < {contact_accurate.h:.3g} s resolves it"
+        )
+    return out
+
+
+def check_horizon(
+    subject: Subject, dt: float, t_max: float, *, max_steps: int = MAX_STEPS
+) -> None:
+    """The step rule's checks that need no model: ``dt``, ``t_max`` and the number of steps."""
     name = subject.name
     if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
         raise StepSizeError(f"{name}: max_steps must be a positive integer, got {max_steps!r}")
@@ -205,28 +308,28 @@ def check_step(
             f"dt_s = {subject.swing.dt:g} s takes {t_max / subject.swing.dt:,.0f}); use a longer step, "
             "or raise the bound (simulate(..., max_steps=N), golfswing simulate --max-steps N)"
         )
-    omega, rate = linear_rates(subject, p, model)
-    reason = unstable(omega * dt)
-    if reason is not None:
-        raise StepSizeError(
-            f"{name}: dt = {dt:g} s is too long for the club's fastest vibration, {omega:.4g} rad/s: "
-            f"{reason}; use dt < {RK4_STABILITY / omega:.3g} s (the subject's dt_s is {subject.swing.dt:g} s)"
-        )
-    out = []
-    reason = inaccurate(omega * dt)
-    if reason is not None:
-        out.append(
-            f"{name}: dt = {dt:g} s resolves the club's fastest vibration ({omega:.4g} rad/s) poorly, "
-            f"{reason}; head speed and bending may be wrong"
-        )
-    reason = unstable_decay(rate * dt)
-    if reason is not None:  # a one-sided contact bounces off instead of blowing up: a warning
-        out.append(
-            f"{name}: dt = {dt:g} s is too long for the wrist stopper's contact, which decays at "
-            f"{rate:.4g} 1/s: {reason}, so the contact chatters instead of holding and the release "
-            f"and head speed may be wrong; dt < {RK4_REAL_STABILITY / rate:.3g} s resolves it"
-        )
-    return out
+
+
+def check_step(
+    subject: Subject, p: np.ndarray, model: Model, dt: float, t_max: float, *, max_steps: int = MAX_STEPS
+) -> list[str]:
+    """The step rule of :mod:`.stepsize` for one swing: refuse what RK4 cannot do, warn where it is poor.
+
+    Every eigenvalue of the model's linearisation at the start counts, with the wrist free and
+    on the stopper (:func:`linear_modes`): vibrations, damping-dominated modes and the contact.
+
+    Raises
+    ------
+    StepSizeError : ``dt`` or ``t_max`` not positive and finite, ``dt >= t_max``, more than
+        ``max_steps`` steps, or ``dt`` beyond RK4's stability for a mode with the wrist free.
+
+    Returns
+    -------
+    Warnings (text): a mode is poorly resolved, or the stopper contact is beyond stability (it
+    chatters: a one-sided contact does not blow up).
+    """
+    check_horizon(subject, dt, t_max, max_steps=max_steps)
+    return _step_verdict(subject, model, linear_modes(subject, p, model), dt)
 
 
 #: the RK4 stage times' offsets in units of the step: t, t + h/2, t + h

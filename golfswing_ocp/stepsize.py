@@ -20,31 +20,48 @@ Why 0.1 %: the shaft's own damping takes ``2 pi zeta_2 ~ 3 %`` of its second mod
 (zeta_2 ~ 0.005 for the robot's club), so at the threshold RK4's artificial damping stays near
 a thirtieth of the physical one over the ~20 periods of a swing.
 
-The frequency is an argument: callers give the top frequency of what they integrate (the
-simulator its linearised model, the OCP its clamped shaft), and can give a stiffened one (a
-spinning shaft's first mode rises with speed) without a change here.
+*One rule for every mode.* A linearised model ``x' = A x`` has modes of every kind: vibrations
+(``lambda ~ -zeta omega +- i omega``), damping-dominated real modes (a heavily damped shaft mode,
+an overdamped contact) and stiff contact oscillations. :func:`stable_steps` gives, per
+eigenvalue, the longest step for which RK4 keeps that mode bounded (``|R(lambda h)| <= 1``, found
+on the ray of ``lambda``, where the bounds above are the two special cases), and
+:func:`accurate_steps` the longest within :data:`PERIOD_TOLERANCE` for the oscillatory ones;
+:func:`step_limits` takes the worst of each over all eigenvalues. Callers give the eigenvalues of
+what they integrate (the simulator its model's CasADi Jacobian, the OCP may give its clamped
+shaft's), and can give a stiffened one (a spinning shaft's first mode rises with speed) without a
+change here.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+
+import numpy as np
 
 from .errors import InputError
 
 __all__ = [
     "ACCURACY_OMEGA_H",
     "MAX_STEPS",
+    "OSCILLATORY",
     "PERIOD_TOLERANCE",
     "RK4_REAL_STABILITY",
     "RK4_STABILITY",
     "AccuracyWarning",
+    "ModeLimit",
     "StepSizeError",
     "accuracy_omega_h",
+    "accurate_steps",
     "amplification",
+    "describe_mode",
     "inaccurate",
     "period_errors",
+    "stable_steps",
+    "step_limits",
     "unstable",
     "unstable_decay",
+    "unstable_mode",
 ]
 
 #: RK4's stability bound on the imaginary axis: |R(iy)| = 1 at y = 2 sqrt 2 (exact, see above).
@@ -141,3 +158,95 @@ def unstable_decay(rate_h: float) -> str | None:
     if abs(amplification(-rate_h)) > 1:
         return f"r h = {rate_h:.3g} is beyond RK4's real-axis stability limit {RK4_REAL_STABILITY:.3f}"
     return None
+
+
+#: An eigenvalue counts as oscillatory where its imaginary part is above this share of its size
+#: (the real ones of a Jacobian carry rounding-level imaginary parts).
+OSCILLATORY = 1e-9
+
+#: RK4's stability region lies within ``|z| < 3.2`` in the left half-plane (``min |R| = 1.77``
+#: on that half-circle), so every ray of a decaying mode leaves it before this radius.
+_RAY_END = 3.2
+
+
+def stable_steps(eigenvalues: np.ndarray) -> np.ndarray:
+    """Per eigenvalue ``lambda``, the longest step ``h`` with ``|R(lambda h)| <= 1`` (s).
+
+    Infinite for a mode that does not decay (``Re lambda >= 0`` off the imaginary axis, or 0): its
+    exact solution grows or stays, so stability sets no bound. Bisection on the ray of
+    ``lambda`` (the region is crossed once there): ``2 sqrt 2 / omega`` on the imaginary axis,
+    ``2.785 / r`` on the negative real axis, and never more than ``2 sqrt 2 / |lambda|`` for a
+    lightly damped vibration.
+    """
+    lam = np.atleast_1d(np.asarray(eigenvalues, dtype=complex))
+    size = np.abs(lam)
+    decaying = (lam.real < 0) | ((lam.real == 0) & (size > 0))
+    unit = np.where(size > 0, lam / np.where(size > 0, size, 1.0), -1.0)
+    lo, hi = np.zeros(lam.shape), np.full(lam.shape, _RAY_END)
+    for _ in range(60):  # 3.2 / 2^60: far below any step's meaning
+        mid = 0.5 * (lo + hi)
+        inside = np.abs(amplification(mid * unit)) <= 1
+        lo, hi = np.where(inside, mid, lo), np.where(inside, hi, mid)
+    # a lightly damped vibration (|Im| > |Re|, damping ratio below 1/sqrt 2) is held to the undamped
+    # bound 2 sqrt 2 / |lambda|: its damping is the least known part of it (a shaft's zeta is
+    # identified to a few %, and a spinning shaft's modes move), its frequency is not
+    lo = np.where(np.abs(lam.imag) > np.abs(lam.real), np.minimum(lo, RK4_STABILITY), lo)
+    with np.errstate(divide="ignore"):
+        return np.where(decaying, lo / np.where(decaying, size, 1.0), math.inf)
+
+
+def accurate_steps(eigenvalues: np.ndarray, tolerance: float = PERIOD_TOLERANCE) -> np.ndarray:
+    """Per eigenvalue, the longest step within ``tolerance`` per period (s): ``omega h`` up to
+    :func:`accuracy_omega_h` with ``omega = |lambda|`` for an oscillatory one, infinite for a real one."""
+    lam = np.atleast_1d(np.asarray(eigenvalues, dtype=complex))
+    limit = ACCURACY_OMEGA_H if tolerance == PERIOD_TOLERANCE else accuracy_omega_h(tolerance)
+    size = np.abs(lam)
+    oscillating = np.abs(lam.imag) > OSCILLATORY * size
+    with np.errstate(divide="ignore"):
+        return np.where(oscillating, limit / np.where(oscillating, size, 1.0), math.inf)
+
+
+@dataclass(frozen=True)
+class ModeLimit:
+    """The mode that bounds a step: its eigenvalue, the longest step it allows (s; inf: none),
+    and the index of the eigenvalue in the array given."""
+
+    eigenvalue: complex
+    h: float
+    index: int
+
+
+def step_limits(eigenvalues: np.ndarray, tolerance: float = PERIOD_TOLERANCE) -> tuple[ModeLimit, ModeLimit]:
+    """The step rule over every mode: ``(stability, accuracy)``, each the mode allowing the shortest step.
+
+    A step above ``stability.h`` makes that mode grow without bound (refuse, or warn where a
+    one-sided contact bounds it); above ``accuracy.h`` it is resolved poorly (warn).
+    """
+    lam = np.atleast_1d(np.asarray(eigenvalues, dtype=complex))
+    if lam.size == 0:
+        return ModeLimit(0j, math.inf, -1), ModeLimit(0j, math.inf, -1)
+    out = []
+    for h in (stable_steps(lam), accurate_steps(lam, tolerance)):
+        i = int(np.argmin(h))
+        out.append(ModeLimit(complex(lam[i]), float(h[i]), i))
+    return out[0], out[1]
+
+
+def describe_mode(eigenvalue: complex) -> str:
+    """A mode in words: a vibration (its frequency and damping ratio) or a damping-dominated one."""
+    size = abs(eigenvalue)
+    if abs(eigenvalue.imag) > OSCILLATORY * size:
+        return f"a vibration of {size:.4g} rad/s (damping ratio {-eigenvalue.real / size:.2g})"
+    return f"a damping-dominated (real) mode decaying at {-eigenvalue.real:.4g} 1/s"
+
+
+def unstable_mode(eigenvalue: complex, h: float) -> str:
+    """Why the step ``h`` is beyond RK4's stability for the mode ``eigenvalue`` (see :func:`stable_steps`)."""
+    z = complex(eigenvalue) * h
+    if abs(z.imag) <= OSCILLATORY * abs(z):
+        return unstable_decay(-z.real) or f"r h = {-z.real:.3g} is at RK4's real-axis stability limit"
+    return (
+        f"omega h = {abs(z):.3g} (lambda h = {z.real:.3g}{z.imag:+.3g}i) is beyond RK4's stability "
+        f"region, |R(lambda h)| = {abs(amplification(z)):.4g} > 1 (on the imaginary axis the limit is "
+        f"2 sqrt 2 = {RK4_STABILITY:.3f}): the mode would grow without bound"
+    )
