@@ -22,12 +22,14 @@ location (:func:`locate_impact`). What a swing's result holds is :class:`SwingRe
 from __future__ import annotations
 
 import math
+import re
 import threading
 import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
@@ -40,13 +42,13 @@ from .model import (
     MASS_MARGIN_MIN,
     NU,
     Model,
-    club_modes,
+    club_moments,
     mass_margin_error,
     model_for,
     parameter_vector,
     second_order_tip_limit,
 )
-from .params import Subject, TorqueProfile
+from .params import Club, ProblemFileError, Subject, TorqueProfile, line_of
 from .stepsize import (
     MAX_STEPS,
     AccuracyWarning,
@@ -62,12 +64,15 @@ __all__ = [
     "LaneInputs",
     "Layout",
     "ModelRangeWarning",
+    "ResultFieldWarning",
     "NoImpactError",
     "NonFiniteStateError",
     "SwingResult",
+    "ball_behind_error",
     "LinearModes",
     "check_horizon",
     "check_step",
+    "clamped_omega",
     "chunk_function",
     "crossing_step",
     "impact_in_step",
@@ -84,6 +89,7 @@ __all__ = [
     "probe_function",
     "release_times",
     "run_lanes",
+    "shape_warning",
     "simulate",
     "stage_inputs",
     "stage_times",
@@ -128,6 +134,23 @@ def non_finite_error(
         "(inf or NaN): the inputs are beyond what the model can describe; check the torque "
         "(peak_n_m) and the subject's masses, lengths and stiffnesses for a typo"
     )
+
+
+def ball_behind_error(subject: Subject, polar0: float) -> InputError:
+    """The error of a ball angle at or behind the club head's start (polar angle ``polar0``):
+    the first step would "hit" it at rest. Names the subject file's key where there is one."""
+    sw = subject.swing
+    message = (
+        f"{subject.name}: the ball angle {math.degrees(sw.ball_angle):.4g} deg is not ahead of the club "
+        f"head's start, at a polar angle of {math.degrees(polar0):.4g} deg about the shoulder "
+        f"(theta0 = {math.degrees(sw.theta0):.4g} deg, beta0 = {math.degrees(sw.beta0):.4g} deg): "
+        "the swing would 'hit' it at rest in its first step; put the ball ahead of the start"
+    )
+    source = subject.source
+    if source is None or not Path(source).is_file():
+        return InputError(f"{message} ([swing] ball_angle_deg)")
+    line = line_of(Path(source).read_text(encoding="utf-8-sig"), "swing", "ball_angle_deg")
+    return ProblemFileError(source, "swing.ball_angle_deg", message, line)
 
 
 def initial_state(subject: Subject) -> np.ndarray:
@@ -811,18 +834,21 @@ def release_times(
     ``last`` indexes the last state in contact among the grid states 0..k_hit and the impact
     state (index k_hit + 1). ``margin_after(lanes, h)`` is the stopper margin and its rate after
     partial steps of lengths ``h`` from the states ``last`` of those lanes; ``margins`` are the
-    margins of those states and of the states after them (the first guess).
+    margins of those states and of the states after them (the first guess; for a contact that
+    ends inside the impact step, the impact state's). The step from ``last`` is a whole one,
+    or, where contact ends inside the impact step, the partial one that reaches the ball
+    (``t_hit - k_hit dt``): the same root find either way.
     """
     out = np.full(np.shape(last), np.nan)
     out = np.where(last >= k_hit + 1, t_hit, out)  # still on the stopper at impact: never let go
-    out = np.where(last == k_hit, dt * last, out)  # contact ends in the impact step; no steps beyond
-    lanes = np.flatnonzero((last >= 0) & (last < k_hit))
+    lanes = np.flatnonzero((last >= 0) & (last <= k_hit))
     if lanes.size:
         n = lanes.size
+        span = np.where(last[lanes] == k_hit[lanes], t_hit[lanes] - dt * k_hit[lanes], dt)
         m0, m1 = margins[0][lanes], margins[1][lanes]
-        guess = dt * m0 / (m0 - m1)  # m1 <= 0 < m0
-        guess = np.where((guess > 0) & (guess < dt), guess, dt / 2)
-        h = newton_lanes(lambda h: margin_after(lanes, h), np.full(n, dt), np.zeros(n), guess,
+        guess = span * m0 / (m0 - m1)  # m1 <= 0 < m0
+        guess = np.where((guess > 0) & (guess < span), guess, span / 2)
+        h = newton_lanes(lambda h: margin_after(lanes, h), span, np.zeros(n), guess,
                          xtol=1e-15, rtol=1e-14)  # fmt: skip
         out[lanes] = dt * last[lanes] + h
     return out
@@ -1071,6 +1097,9 @@ def run_lanes(
             out[i] = non_finite_error(s.name, t_fail, dt=dt, peak_torque=peak)
         elif Z[i, L["k_hit"]] < 0:
             out[i] = no_impact_error(s.name, ball, t_max, Z[i, L["reached"]])
+    polar0 = buffered(_mapped(_start_function(model), lanes, 1))(x0.T, P)[0][:, 0]
+    for i in np.flatnonzero(polar0 >= ball):  # the first step would "hit", at rest
+        out[i] = ball_behind_error(subjects[i], float(polar0[i]))
     hit = np.array([i for i in range(lanes) if out[i] is None], dtype=int)
     if hit.size:
         finished = _impacts(model, subjects, P, PD, lean, inputs, run, hit, dt, ball,
@@ -1123,9 +1152,13 @@ def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, 
         events = partial(sel, x_last[sel], last[sel], h)[1]
         return events[:, 1], events[:, 6]
 
-    release = release_times(last, k_hit, t_hit, margin_after, (Z[:, L["m_last"]], Z[:, L["m_next"]]), dt)
+    # a contact that ends inside the impact step: the impact state's margin is the far end
+    m_next = np.where(last == k_hit, margin_hit, Z[:, L["m_next"]])
+    release = release_times(last, k_hit, t_hit, margin_after, (Z[:, L["m_last"]], m_next), dt)
+    omega = clamped_omega(model, P[:, hit]) if modes else np.zeros((nh, 0))
     for m, i in enumerate(hit):
         s = subjects[i]
+        shapes_differ = _shape_entries_differ(model, s, P[:, i])
         if run.traces is not None:  # the grid states 0..k_hit, then the impact state
             n = k_hit[m] + 1
             t, x = np.empty(n + 1), np.empty((n + 1, model.nx))
@@ -1148,13 +1181,75 @@ def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, 
             head_speed=speed,
             release_time=None if math.isnan(release[m]) else float(release[m]),
             peak_tip_deflection=float(max(Z[m, L["peak_y"]], abs(y_hit[m]))),
-            omega=club_modes(s.club).omega if modes else np.array([]),
+            omega=omega[m],
             peak_stopper_torque=float(max(Z[m, L["peak_tau"]], abs(tau_hit[m]))),
             meta={"dt": dt, "backend": backend, "contact": model.contact},
             tip_deflection_impact=float(y_hit[m]),
-            tip_slope_impact=tip_slope(s.club, x_hit[m]),
-            ball_speed=ball_speed(speed, s.club),
+            # the slope needs the shapes' phi_i'(L), the ball speed the head's mass: the club's,
+            # valid only while p describes the club's shapes and head (any EI, damping, wrist)
+            tip_slope_impact=math.nan if shapes_differ else tip_slope(s.club, x_hit[m]),
+            ball_speed=math.nan if shapes_differ else ball_speed(speed, s.club),
+            warnings=(shape_warning(s.name, shapes_differ),) if shapes_differ else (),
         )
+
+
+@lru_cache(maxsize=16)
+def _clamped_matrices(model: Model) -> ca.Function:
+    """``p -> (B_qq, K_qq)``: the flexible mass block and the shaft's stiffness ``d(K q)/dq`` of the
+    model graph at rest (grip clamped), whose generalised eigenvalues are the clamped shaft's
+    ``omega^2`` (the modes of :func:`~golfswing_ocp.model.club_modes`, from the parameters)."""
+    x, p = ca.SX.sym("x", model.nx), ca.SX.sym("p", model.step.size_in(2))
+    B, _, Kq = model.terms(x, p)[:3]
+    n = model.nx // 2
+    K = ca.substitute(ca.jacobian(Kq[2:n], x[2:n]), x, ca.DM.zeros(model.nx))
+    Bqq = ca.substitute(B[2:n, 2:n], x, ca.DM.zeros(model.nx))
+    return ca.Function("swing_clamped_matrices", [p], [Bqq, K])
+
+
+def clamped_omega(model: Model, P: np.ndarray) -> np.ndarray:
+    """The clamped shaft's natural frequencies (rad/s, ascending) of each parameter vector (a
+    column of ``P``): what :class:`SwingResult.omega` reports, from the parameters simulated."""
+    lanes, n = P.shape[1], model.n_modes
+    B, K = _mapped(_clamped_matrices(model), lanes, 1)(P)
+    B = np.array(B).reshape(n, lanes, n).transpose(1, 0, 2)
+    K = np.array(K).reshape(n, lanes, n).transpose(1, 0, 2)
+    w2 = np.linalg.eigvals(np.linalg.solve(B, K)).real  # B, K symmetric positive definite: real
+    return np.sqrt(np.sort(w2, axis=1))
+
+
+def _shape_entries_differ(model: Model, subject: Subject, p: np.ndarray) -> tuple[str, ...]:
+    """The entries of ``p`` that the club's shapes and head fix (all of the club's but its EI and
+    modal damping) and that ``p`` changes: the tip slope and the ball speed of a result use the
+    club's shapes and head, so they hold only where ``p`` agrees with them."""
+    names, index, values, tol = _shape_reference(model, replace(subject.club, EI=1.0))
+    bad = np.flatnonzero(np.abs(np.asarray(p)[index] - values) > tol)
+    return tuple(names[i] for i in bad)
+
+
+@lru_cache(maxsize=64)
+def _shape_reference(model: Model, unit_club: Club) -> tuple[tuple[str, ...], np.ndarray, ...]:
+    """The shape entries of a club (at unit stiffness: the solve the tip slope uses too), their
+    indices in ``p``, values and tolerances: 1e-9 of the largest entry of the same matrix or
+    vector, so a matrix's near-zero entries (a tapered shaft's k12) compare at its scale."""
+    ref = club_moments(unit_club)
+    family = {name: re.sub(r"\d", "", name) for name in ref}
+    scale: dict[str, float] = {}
+    for name, value in ref.items():
+        scale[family[name]] = max(scale.get(family[name], 0.0), abs(value))
+    names = tuple(n for n in ref if n != "EI" and family[n] != "d")
+    where = {name: i for i, name in enumerate(model.param_names)}
+    index = np.array([where[n] for n in names])
+    values = np.array([ref[n] for n in names])
+    return names, index, values, np.array([1e-9 * scale[family[n]] for n in names])
+
+
+def shape_warning(name: str, entries: Sequence[str]) -> str:
+    """Why a result has no tip slope and ball speed: ``p`` changed what the club's shapes fix."""
+    return (
+        f"{name}: the parameter vector changes {', '.join(entries)}, which the club's mode shapes "
+        "and head fix: its tip slope and ball speed (from the club's shapes and head mass) are "
+        "not those of the parameters simulated, so they are reported as NaN"
+    )
 
 
 def locate_impact(
@@ -1252,10 +1347,17 @@ def simulate(
     )  # fmt: skip
     if isinstance(result, Exception):
         raise result
-    notes = [*step_warnings, *_linear_range_warnings(subject, model, result)]
-    for text in notes[len(step_warnings) :]:
+    for text in result.warnings:
+        warnings.warn(text, ResultFieldWarning, stacklevel=2)
+    ranges = _linear_range_warnings(subject, model, result)
+    for text in ranges:
         warnings.warn(text, ModelRangeWarning, stacklevel=2)
-    return replace(result, warnings=tuple(notes))
+    return replace(result, warnings=(*step_warnings, *result.warnings, *ranges))
+
+
+class ResultFieldWarning(AccuracyWarning):
+    """A field of a result that the parameters simulated cannot give (see :func:`shape_warning`):
+    it is NaN."""
 
 
 class ModelRangeWarning(AccuracyWarning):
