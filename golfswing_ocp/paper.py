@@ -117,10 +117,11 @@ def summary_table(results: dict[str, SwingResult]) -> list[dict]:
 
 
 def format_table(rows: list[dict]) -> str:
-    """The summary table as aligned text."""
+    """The summary table as aligned text: the tip deflection both at its peak before impact and
+    at impact; a swing whose wrist never rested on the stopper has no release ("no contact")."""
     head = (
         f"{'subject':8}{'impact s':>10}{'head m/s':>10}{'theta deg':>11}{'beta deg':>10}"
-        f"{'release s':>11}{'tip defl mm':>13}{'w1 rad/s':>10}{'w2 rad/s':>10}"
+        f"{'release s':>11}{'peak tip mm':>13}{'impact tip mm':>15}{'w1 rad/s':>10}{'w2 rad/s':>10}"
     )
     lines = [head, "-" * len(head)]
     for r in rows:
@@ -128,7 +129,8 @@ def format_table(rows: list[dict]) -> str:
         lines.append(
             f"{r['subject']:8}{r['impact_time_s']:10.5f}{r['head_speed_m_s']:10.3f}"
             f"{r['theta_impact_deg']:11.2f}{r['beta_impact_deg']:10.2f}"
-            f"{(rel if rel is not None else math.nan):11.4f}{1e3 * r['peak_tip_deflection_m']:13.1f}"
+            f"{'no contact' if rel is None else f'{rel:.4f}':>11}{1e3 * r['peak_tip_deflection_m']:13.1f}"
+            f"{1e3 * r['tip_deflection_impact_m']:15.1f}"
             f"{r['omega_rad_s'][0]:10.2f}{r['omega_rad_s'][1]:10.1f}"
         )
     return "\n".join(lines)

@@ -49,6 +49,7 @@ __all__ = [
     "load_subject",
     "problems_dir",
     "read_toml",
+    "shipped_subjects",
 ]
 
 
@@ -88,8 +89,14 @@ def find_problem(name_or_path: str | Path) -> Path:
         raise ProblemFileError(p, "", "is a directory, not a problem file (give a .toml file in it)")
     if p.is_file():
         raise ProblemFileError(p, "", "is not a TOML problem file (problem files end in .toml)")
-    known = sorted(q.stem for q in problems_dir().glob("*.toml") if _is_subject_file(q))
-    raise ProblemFileError(p, "", f"no such problem file; shipped subjects are {', '.join(known)}")
+    known = ", ".join(shipped_subjects())
+    raise ProblemFileError(p, "", f"no such problem file; shipped subjects are {known}")
+
+
+def shipped_subjects() -> list[str]:
+    """The shipped robot and golfer files' names (``problems/*.toml``), sorted: the one list that
+    every message and help text naming them uses."""
+    return sorted(q.stem for q in problems_dir().glob("*.toml") if _is_subject_file(q))
 
 
 def _is_subject_file(path: Path) -> bool:

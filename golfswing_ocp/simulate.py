@@ -51,10 +51,13 @@ from .model import (
 from .params import Club, ProblemFileError, Subject, TorqueProfile, line_of
 from .stepsize import (
     MAX_STEPS,
+    STEP_BYTES,
+    STEP_SECONDS,
     AccuracyWarning,
     StepSizeError,
     describe_mode,
     inaccurate,
+    physical_memory,
     step_limits,
     unstable_mode,
 )
@@ -324,13 +327,28 @@ def check_horizon(
             f"{name}: the step dt = {dt:g} s is not shorter than the horizon t_max = {t_max:g} s"
         )
     n = t_max / dt
+    cost = (f"{n:.3g} steps would hold ~{_bytes(n * STEP_BYTES)} of states and take "
+            f"~{n * STEP_SECONDS:.2g} s")  # fmt: skip
     if n > max_steps:
         raise StepSizeError(
             f"{name}: dt = {dt:g} s over t_max = {t_max:g} s is {n:.3g} RK4 steps, beyond the bound of "
-            f"{max_steps:,} (a million steps hold ~300 MB of states; the subject's "
-            f"dt_s = {subject.swing.dt:g} s takes {t_max / subject.swing.dt:,.0f}); use a longer step, "
-            "or raise the bound (simulate(..., max_steps=N), golfswing simulate --max-steps N)"
+            f"{max_steps:,} ({cost}; the subject's dt_s = {subject.swing.dt:g} s takes "
+            f"{t_max / subject.swing.dt:,.0f}); use a longer step, or raise the bound "
+            "(simulate(..., max_steps=N), golfswing simulate --max-steps N)"
         )
+    memory = physical_memory()
+    if memory is not None and n * STEP_BYTES > memory:  # no bound raised by hand can make room
+        raise StepSizeError(
+            f"{name}: dt = {dt:g} s over t_max = {t_max:g} s is {n:.3g} RK4 steps: {cost}, more than "
+            f"this machine's {_bytes(memory)} of memory; use a longer step or a shorter t_max"
+        )
+
+
+def _bytes(n: float) -> str:
+    for unit, size in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6)):
+        if n >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{n / 1e3:.3g} kB"
 
 
 def check_step(

@@ -35,6 +35,7 @@ change here.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +47,8 @@ __all__ = [
     "MAX_STEPS",
     "OSCILLATORY",
     "PERIOD_TOLERANCE",
+    "STEP_BYTES",
+    "STEP_SECONDS",
     "RK4_REAL_STABILITY",
     "RK4_STABILITY",
     "AccuracyWarning",
@@ -54,6 +57,7 @@ __all__ = [
     "accuracy_omega_h",
     "accurate_steps",
     "amplification",
+    "physical_memory",
     "describe_mode",
     "inaccurate",
     "period_errors",
@@ -75,6 +79,10 @@ PERIOD_TOLERANCE = 1e-3
 #: hold ~300 MB of states and take seconds (H1 at dt = 6e-7 s, 0.64 million steps to impact:
 #: +190 MB and +1.5 s on a 2-core laptop-class machine); beyond it a step is a typo, not a choice.
 MAX_STEPS = 1_000_000
+
+#: What one step of a traced simulation holds (bytes) and takes (s), measured as above
+#: (+190 MB and +1.5 s for 0.64 million steps): the cost a step-count refusal names.
+STEP_BYTES, STEP_SECONDS = 300, 2.3e-6
 
 
 class StepSizeError(InputError):
@@ -250,3 +258,11 @@ def unstable_mode(eigenvalue: complex, h: float) -> str:
         f"region, |R(lambda h)| = {abs(amplification(z)):.4g} > 1 (on the imaginary axis the limit is "
         f"2 sqrt 2 = {RK4_STABILITY:.3f}): the mode would grow without bound"
     )
+
+
+def physical_memory() -> int | None:
+    """This machine's physical memory (bytes), or None where the OS does not say."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, ValueError, OSError):  # no sysconf (Windows) or no such name
+        return None

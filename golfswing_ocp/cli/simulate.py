@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import argparse
+import json
+import math
+import re
 import sys
 import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import InputError
-from ..params import ProblemFileError, load_subject
+from ..params import ProblemFileError, load_subject, shipped_subjects
 from ..stepsize import MAX_STEPS, AccuracyWarning
-from ._common import add_plot, emit_json, plot_file, positive_float, wrote
+from ._common import add_plot, plot_file, positive_float, wrote
 
 if TYPE_CHECKING:
     from ..params import Subject, TorqueProfile
@@ -23,7 +26,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="simulate one swing to impact",
         description="Simulate a robot or golfer from the start of the downswing to impact.",
     )
-    p.add_argument("subject", help="a shipped subject (R, H1, H2, H3) or a path to a TOML file")
+    # argparse takes "-1e-4" for an option (its negative numbers have no exponent): a negative
+    # --dt then reaches positive_float, which names the real fault
+    p._negative_number_matcher = _NEGATIVE_NUMBER
+    p.add_argument(
+        "subject", help=f"a shipped subject ({', '.join(shipped_subjects())}) or a path to a TOML file"
+    )
     p.add_argument(
         "--torque",
         metavar="PEAK|SUBJECT",
@@ -33,13 +41,39 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dt", type=positive_float, help="RK4 step in s (default: the subject's dt_s)")
     p.add_argument("--t-max", type=positive_float, help="horizon in s (default: the subject's t_max_s)")
     p.add_argument(
-        "--max-steps", type=int, default=MAX_STEPS, metavar="N",
+        "--max-steps", type=step_count, default=MAX_STEPS, metavar="N",
         help=f"refuse more than N RK4 steps (t_max / dt; default {MAX_STEPS:,})",
     )  # fmt: skip
     p.add_argument("--backend", choices=("vm", "compiled"), default="vm", help="CasADi VM or generated C")
     p.add_argument("--json", action="store_true", help="print the impact summary as JSON")
     add_plot(p, "a stroboscopic swing picture")
     p.set_defaults(func=run)
+
+
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+
+
+def step_count(text: str) -> int:
+    """argparse type of --max-steps: a positive whole number, also written as 1e6."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(v) and v >= 1 and v == int(v)):
+        raise argparse.ArgumentTypeError(f"must be a positive whole number of steps, got {text!r}")
+    return int(text) if text.strip().lstrip("+").isdigit() else int(v)
+
+
+def _finite_summary(name: str, summary: dict) -> dict:
+    """The summary, refused (before anything is printed) where a number in it is not finite."""
+    bad = [k for k, v in summary.items() if isinstance(v, float) and not math.isfinite(v)]
+    bad += [k for k, v in summary.items() if isinstance(v, list) and not all(map(math.isfinite, v))]
+    if bad:
+        raise InputError(
+            f"{name}: the simulated swing's {', '.join(bad)} is not finite: the result is numerical "
+            "noise, not a swing; check the step (--dt) and the subject's stiffnesses and dampings"
+        )
+    return summary
 
 
 def torque_from(arg: str | None, subject: Subject) -> TorqueProfile:
@@ -70,14 +104,15 @@ def run(args: argparse.Namespace) -> int:
                           max_steps=args.max_steps)  # fmt: skip
     for text in result.warnings:
         print(f"golfswing simulate: warning: {text}", file=sys.stderr)
+    summary = _finite_summary(subject.name, result.summary())
+    # the whole output is built before any of it is printed: a failure prints nothing
+    text = (json.dumps(summary | {"warnings": list(result.warnings)}, indent=2, allow_nan=False)
+            if args.json else format_table([summary]))  # fmt: skip
     if plot is not None:
         from ..plots.swing import stroboscope
 
         stroboscope(subject, result, plot)
-    if args.json:
-        emit_json(result.summary() | {"warnings": list(result.warnings)})
-    else:
-        print(format_table([result.summary()]))
+    print(text)
     if plot is not None:
         wrote(plot, json_mode=args.json)
     return 0
