@@ -382,8 +382,10 @@ def second_order_tip_limit(subject: Subject) -> float:
     where the margin stays above the limit up to a tip deflection of the shaft's length. The
     margin involves the masses and the mode shapes only, not EI.
     """
-    # one solve serves every stiffness of a club (an EI sweep re-simulates the same masses)
-    return _tip_limit(replace(subject, club=replace(subject.club, EI=1.0)))
+    # one solve serves every stiffness of a club (an EI sweep re-simulates the same masses), and
+    # every name, torque and wrist damping (a sweep's cases differ in them; the margin does not)
+    wrist, club = replace(subject.wrist, c=0.0), replace(subject.club, EI=1.0)
+    return _tip_limit(replace(subject, name="", torque=subject.torque.scaled(1.0), wrist=wrist, club=club))
 
 
 @lru_cache(maxsize=64)

@@ -81,6 +81,7 @@ __all__ = [
     "impact_in_step",
     "initial_state",
     "integrate",
+    "lane_step_rule",
     "lane_modes",
     "linear_modes",
     "linear_rates",
@@ -96,6 +97,7 @@ __all__ = [
     "simulate",
     "stage_inputs",
     "stage_times",
+    "with_notes",
 ]
 
 TorqueFn = Callable[[np.ndarray], np.ndarray]
@@ -342,6 +344,29 @@ def check_horizon(
             f"{name}: dt = {dt:g} s over t_max = {t_max:g} s is {n:.3g} RK4 steps: {cost}, more than "
             f"this machine's {_bytes(memory)} of memory; use a longer step or a shorter t_max"
         )
+
+
+def lane_step_rule(
+    model: Model, subjects: Sequence[Subject], P: np.ndarray, dt: float
+) -> list[list[str] | StepSizeError]:
+    """:func:`check_step`'s mode rule for each lane of a batch (after :func:`check_horizon`, which
+    the lanes share): per lane its warnings or its refusal, from one mapped linearisation."""
+    out: list[list[str] | StepSizeError] = []
+    for s, modes in zip(subjects, lane_modes(model, subjects, P), strict=True):
+        try:
+            out.append(_step_verdict(s, model, modes, dt))
+        except StepSizeError as exc:
+            out.append(exc)
+    return out
+
+
+def with_notes(
+    subject: Subject, model: Model, result: SwingResult, step_warnings: Sequence[str]
+) -> SwingResult:
+    """``result`` with every note :func:`simulate` gives it: the step rule's, its own (fields the
+    parameters cannot give) and the linear shaft's range (:class:`ModelRangeWarning`)."""
+    ranges = _linear_range_warnings(subject, model, result)
+    return replace(result, warnings=(*step_warnings, *result.warnings, *ranges))
 
 
 def _bytes(n: float) -> str:
@@ -1365,12 +1390,12 @@ def simulate(
     )  # fmt: skip
     if isinstance(result, Exception):
         raise result
+    noted = with_notes(subject, model, result, step_warnings)
     for text in result.warnings:
         warnings.warn(text, ResultFieldWarning, stacklevel=2)
-    ranges = _linear_range_warnings(subject, model, result)
-    for text in ranges:
+    for text in noted.warnings[len(step_warnings) + len(result.warnings) :]:
         warnings.warn(text, ModelRangeWarning, stacklevel=2)
-    return replace(result, warnings=(*step_warnings, *result.warnings, *ranges))
+    return noted
 
 
 class ResultFieldWarning(AccuracyWarning):

@@ -61,7 +61,7 @@ from .params import (
     problems_dir,
     read_toml,
 )
-from .simulate import SwingResult, run_lanes
+from .simulate import SwingResult, check_horizon, lane_step_rule, run_lanes, with_notes
 
 __all__ = [
     "AXES",
@@ -482,10 +482,11 @@ def _case_parameters(subject: Subject, base_ei: float) -> np.ndarray:
 # ============================================================================================
 def sweep_row(result: SwingResult) -> dict[str, Any]:
     """A simulation case's outputs: :meth:`SwingResult.summary` with the first two natural
-    frequencies as columns (None where they were not computed)."""
+    frequencies as columns (None where they were not computed) and the result's warnings
+    (``simulate()``'s: the step rule's and the linear shaft's range)."""
     summary = result.summary()
     w = [*summary.pop("omega_rad_s"), None, None]
-    return summary | {"omega1_rad_s": w[0], "omega2_rad_s": w[1]}
+    return summary | {"omega1_rad_s": w[0], "omega2_rad_s": w[1], "warnings": list(result.warnings)}
 
 
 def simulate_batch(
@@ -502,8 +503,12 @@ def simulate_batch(
 
     All subjects share the start state, step, horizon and ball of ``subjects[0].swing`` (a
     sweep varies arm, wrist, club and torque, never the swing table). The batch is the
-    simulator's own engine (:func:`~golfswing_ocp.simulate.run_lanes`), so a row is simulate()'s
-    summary of that case by construction.
+    simulator's own engine (:func:`~golfswing_ocp.simulate.run_lanes`) behind simulate()'s own
+    checks: the step and horizon are refused for the whole batch as simulate() refuses them
+    (:func:`~golfswing_ocp.simulate.check_horizon`), a case whose modes the step cannot hold is
+    that case's ``StepSizeError``, and a row's ``warnings`` are the texts simulate() warns of
+    (step rule, linear shaft's range). What differs: they are carried in the row, not issued
+    as Python warnings (a sweep of thousands would repeat them thousands of times).
 
     Parameters
     ----------
@@ -529,11 +534,19 @@ def simulate_batch(
         if (s.club.modes, s.club.geometric_stiffening) != (model.n_modes, model.stiffening):
             raise InputError(f"{s.name}: a batch needs one shaft model (modes, geometric_stiffening)")
     P = np.stack([parameter_vector(s) if ps is None else ps[i] for i, s in enumerate(subjects)], 1)
-    results = run_lanes(
-        model, subjects, P, dt=swing.dt, t_max=swing.t_max if t_max is None else t_max,
-        backend=backend, threads=threads, modes=omega,
-    )  # fmt: skip
-    return [r if isinstance(r, Exception) else sweep_row(r) for r in results]
+    t_max = swing.t_max if t_max is None else t_max
+    check_horizon(subjects[0], swing.dt, t_max)
+    rules = lane_step_rule(model, subjects, P, swing.dt)
+    run = np.array([i for i, r in enumerate(rules) if not isinstance(r, Exception)], dtype=int)
+    out: list[dict[str, Any] | Exception] = [r for r in rules]  # type: ignore[misc]
+    if run.size:
+        results = run_lanes(
+            model, [subjects[i] for i in run], P[:, run], dt=swing.dt, t_max=t_max,
+            backend=backend, threads=threads, modes=omega,
+        )  # fmt: skip
+        for i, r in zip(run, results, strict=True):
+            out[i] = r if isinstance(r, Exception) else sweep_row(with_notes(subjects[i], model, r, rules[i]))
+    return out
 
 
 # ============================================================================================
@@ -542,8 +555,10 @@ def simulate_batch(
 def _row(sweep: Sweep, case: Case, result: dict[str, Any] | Exception) -> dict[str, Any]:
     row: dict[str, Any] = {"case_id": case.case_id, **dict(case.params)}
     if isinstance(result, Exception):
-        return row | {"status": "failed", **dict.fromkeys(sweep.outputs), "error": _error_text(result)}
-    row |= {"status": "ok", **{k: result.get(k) for k in sweep.outputs}, "error": ""}
+        return row | {"status": "failed", **dict.fromkeys(sweep.outputs), "error": _error_text(result),
+                      "warnings": ""}  # fmt: skip
+    row |= {"status": "ok", **{k: result.get(k) for k in sweep.outputs}, "error": "",
+            "warnings": " | ".join(" ".join(w.split()) for w in result.get("warnings", []))}  # fmt: skip
     y, limit = result.get("peak_tip_deflection_m"), sweep.max_tip_deflection
     if limit is not None and y is not None and y > limit:
         # the swing exists, but the shaft model does not hold there: keep the numbers, fail the row
@@ -608,7 +623,7 @@ class ResultStore:
         self.dir = Path(out)
         self.path, self.manifest = self.dir / RESULTS, self.dir / MANIFEST
         self.sweep = sweep
-        self.columns = ["case_id", *sweep.axis_names, "status", *sweep.outputs, "error"]
+        self.columns = ["case_id", *sweep.axis_names, "status", *sweep.outputs, "error", "warnings"]
         self.warnings: list[str] = []
 
     def open(self) -> dict[int, dict[str, Any]]:
@@ -702,7 +717,7 @@ def _fmt(v: Any) -> str:
 def _parse_value(col: str, text: str) -> Any:
     if col == "case_id":
         return int(text)
-    if col in ("status", "error", "torque_profile"):
+    if col in ("status", "error", "warnings", "torque_profile"):
         return text
     return None if text == "" else float(text)
 
