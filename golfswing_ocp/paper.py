@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .errors import InputError
 from .model import build_model, layout_of, model_for, shaft_stations
 from .params import Subject, load_subject
 from .simulate import SwingResult, simulate
@@ -225,10 +226,11 @@ def stiffening_study(
     rows: list[dict] = []
     curves: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
     results: dict[str, dict[str, SwingResult]] = {}
-    for name in names:
-        subject = load_subject(name)
+    subjects = {name: load_subject(name) for name in names}  # every one checked before any swing
+    for name, subject in subjects.items():
         if subject.club.geometric_stiffening:
-            raise ValueError(f"{name}: its club is already stiffened; the study needs the paper's shaft")
+            raise InputError(f"{name}: its club is already stiffened; the study needs the paper's shaft")
+    for name, subject in subjects.items():
         paper_run = (paper_results or {}).get(name) or simulate(subject, backend=backend)
         runs = {"paper": paper_run, "stiffened": simulate(stiffened(subject), backend=backend)}
         pair = [_stiffening_row(name, model, r) for model, r in runs.items()]
