@@ -146,9 +146,9 @@ def ball_behind_error(subject: Subject, polar0: float) -> InputError:
     the first step would "hit" it at rest. Names the subject file's key where there is one."""
     sw = subject.swing
     message = (
-        f"{subject.name}: the ball angle {math.degrees(sw.ball_angle):.4g} deg is not ahead of the club "
-        f"head's start, at a polar angle of {math.degrees(polar0):.4g} deg about the shoulder "
-        f"(theta0 = {math.degrees(sw.theta0):.4g} deg, beta0 = {math.degrees(sw.beta0):.4g} deg): "
+        f"{subject.name}: the ball angle {math.degrees(sw.ball_angle):.1f} deg is not ahead of the club "
+        f"head's start, at a polar angle of {math.degrees(polar0):.1f} deg about the shoulder "
+        f"(theta0 = {math.degrees(sw.theta0):.1f} deg, beta0 = {math.degrees(sw.beta0):.1f} deg): "
         "the swing would 'hit' it at rest in its first step; put the ball ahead of the start"
     )
     source = subject.source
@@ -726,7 +726,7 @@ class SwingResult:
         return self.x[-1]
 
     def summary(self) -> dict:
-        """The impact summary as plain JSON-ready numbers."""
+        """The impact summary as plain JSON-ready numbers, and the result's warnings (texts)."""
         return {
             "subject": self.subject,
             "impact_time_s": self.impact_time,
@@ -740,6 +740,7 @@ class SwingResult:
             "tip_deflection_impact_m": self.tip_deflection_impact,
             "tip_slope_impact_deg": math.degrees(self.tip_slope_impact),
             "ball_speed_m_s": self.ball_speed,
+            "warnings": list(self.warnings),
         }
 
 

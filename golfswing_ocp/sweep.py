@@ -486,7 +486,7 @@ def sweep_row(result: SwingResult) -> dict[str, Any]:
     (``simulate()``'s: the step rule's and the linear shaft's range)."""
     summary = result.summary()
     w = [*summary.pop("omega_rad_s"), None, None]
-    return summary | {"omega1_rad_s": w[0], "omega2_rad_s": w[1], "warnings": list(result.warnings)}
+    return summary | {"omega1_rad_s": w[0], "omega2_rad_s": w[1]}
 
 
 def simulate_batch(

@@ -67,7 +67,8 @@ def step_count(text: str) -> int:
 def _finite_summary(name: str, summary: dict) -> dict:
     """The summary, refused (before anything is printed) where a number in it is not finite."""
     bad = [k for k, v in summary.items() if isinstance(v, float) and not math.isfinite(v)]
-    bad += [k for k, v in summary.items() if isinstance(v, list) and not all(map(math.isfinite, v))]
+    bad += [k for k, v in summary.items()
+            if k != "warnings" and isinstance(v, list) and not all(map(math.isfinite, v))]  # fmt: skip
     if bad:
         raise InputError(
             f"{name}: the simulated swing's {', '.join(bad)} is not finite: the result is numerical "
@@ -106,8 +107,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"golfswing simulate: warning: {text}", file=sys.stderr)
     summary = _finite_summary(subject.name, result.summary())
     # the whole output is built before any of it is printed: a failure prints nothing
-    text = (json.dumps(summary | {"warnings": list(result.warnings)}, indent=2, allow_nan=False)
-            if args.json else format_table([summary]))  # fmt: skip
+    text = json.dumps(summary, indent=2, allow_nan=False) if args.json else format_table([summary])
     if plot is not None:
         from ..plots.swing import stroboscope
 
