@@ -18,11 +18,11 @@ import numpy as np
 import pytest
 from conftest import assert_clean_failure, edited_copy, run_cli
 
-from golfswing_ocp import paper, stepsize
+from golfswing_ocp import paper, params, stepsize
 from golfswing_ocp import sweep as sw
 from golfswing_ocp.errors import InputError
 from golfswing_ocp.model import club_modes, model_for, parameter_vector, set_parameters
-from golfswing_ocp.params import ProblemFileError, load_subject, problems_dir, shipped_subjects
+from golfswing_ocp.params import ProblemFileError, load_subject, problems_dir
 from golfswing_ocp.simulate import simulate
 
 PROBLEMS = problems_dir()
@@ -203,10 +203,10 @@ def test_simulate_table_says_what_its_columns_are(workdir):
 
 
 def test_simulate_help_lists_the_subjects_its_error_lists(workdir):
-    shipped = ", ".join(shipped_subjects())
+    shipped = ", ".join(params.shipped_subjects())
     kinds = ('kind = "robot"', 'kind = "golfer"')
     files = sorted(p.stem for p in PROBLEMS.glob("*.toml") if any(k in p.read_text() for k in kinds))
-    assert shipped_subjects() == files
+    assert params.shipped_subjects() == files
     helptext = " ".join(run_cli("simulate", "--help", cwd=workdir).stdout.split())
     assert shipped in helptext
     assert shipped in assert_clean_failure(run_cli("simulate", "nosuch", cwd=workdir))
