@@ -1273,8 +1273,9 @@ def _shape_entries_differ(model: Model, subject: Subject, p: np.ndarray) -> tupl
 @lru_cache(maxsize=64)
 def _shape_reference(model: Model, unit_club: Club) -> tuple[tuple[str, ...], np.ndarray, ...]:
     """The shape entries of a club (at unit stiffness: the solve the tip slope uses too), their
-    indices in ``p``, values and tolerances: 1e-9 of the largest entry of the same matrix or
-    vector, so a matrix's near-zero entries (a tapered shaft's k12) compare at its scale."""
+    indices in ``p``, values and tolerances: 1e-6 of the largest entry of the same matrix or
+    vector, so a matrix's near-zero entries (a tapered shaft's k12) compare at its scale (a
+    tapered shaft's mode solve repeats to ~1e-8 of it across EI: the same shapes)."""
     ref = club_moments(unit_club)
     family = {name: re.sub(r"\d", "", name) for name in ref}
     scale: dict[str, float] = {}
@@ -1284,7 +1285,7 @@ def _shape_reference(model: Model, unit_club: Club) -> tuple[tuple[str, ...], np
     where = {name: i for i, name in enumerate(model.param_names)}
     index = np.array([where[n] for n in names])
     values = np.array([ref[n] for n in names])
-    return names, index, values, np.array([1e-9 * scale[family[n]] for n in names])
+    return names, index, values, np.array([1e-6 * scale[family[n]] for n in names])
 
 
 def shape_warning(name: str, entries: Sequence[str]) -> str:
