@@ -37,10 +37,12 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from .errors import InputError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = [
     "ACCURACY_OMEGA_H",
@@ -186,6 +188,8 @@ def stable_steps(eigenvalues: np.ndarray) -> np.ndarray:
     ``2.785 / r`` on the negative real axis, and never more than ``2 sqrt 2 / |lambda|`` for a
     lightly damped vibration.
     """
+    import numpy as np  # on use: the CLI's parsers read this module and must not load numpy
+
     lam = np.atleast_1d(np.asarray(eigenvalues, dtype=complex))
     size = np.abs(lam)
     decaying = (lam.real < 0) | ((lam.real == 0) & (size > 0))
@@ -217,6 +221,8 @@ def accurate_steps(eigenvalues: np.ndarray, tolerance: float = PERIOD_TOLERANCE)
 @dataclass(frozen=True)
 class ModeLimit:
     """The mode that bounds a step: its eigenvalue, the longest step it allows (s; inf: none),
+    import numpy as np  # on use: the CLI's parsers read this module and must not load numpy
+
     and the index of the eigenvalue in the array given."""
 
     eigenvalue: complex
@@ -230,6 +236,8 @@ def step_limits(eigenvalues: np.ndarray, tolerance: float = PERIOD_TOLERANCE) ->
     A step above ``stability.h`` makes that mode grow without bound (refuse, or warn where a
     one-sided contact bounds it); above ``accuracy.h`` it is resolved poorly (warn).
     """
+    import numpy as np  # on use: the CLI's parsers read this module and must not load numpy
+
     lam = np.atleast_1d(np.asarray(eigenvalues, dtype=complex))
     if lam.size == 0:
         return ModeLimit(0j, math.inf, -1), ModeLimit(0j, math.inf, -1)
