@@ -210,6 +210,8 @@ def stable_steps(eigenvalues: np.ndarray) -> np.ndarray:
 def accurate_steps(eigenvalues: np.ndarray, tolerance: float = PERIOD_TOLERANCE) -> np.ndarray:
     """Per eigenvalue, the longest step within ``tolerance`` per period (s): ``omega h`` up to
     :func:`accuracy_omega_h` with ``omega = |lambda|`` for an oscillatory one, infinite for a real one."""
+    import numpy as np  # on use: the CLI's parsers read this module and must not load numpy
+
     lam = np.atleast_1d(np.asarray(eigenvalues, dtype=complex))
     limit = ACCURACY_OMEGA_H if tolerance == PERIOD_TOLERANCE else accuracy_omega_h(tolerance)
     size = np.abs(lam)
@@ -221,8 +223,6 @@ def accurate_steps(eigenvalues: np.ndarray, tolerance: float = PERIOD_TOLERANCE)
 @dataclass(frozen=True)
 class ModeLimit:
     """The mode that bounds a step: its eigenvalue, the longest step it allows (s; inf: none),
-    import numpy as np  # on use: the CLI's parsers read this module and must not load numpy
-
     and the index of the eigenvalue in the array given."""
 
     eigenvalue: complex
