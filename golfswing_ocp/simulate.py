@@ -47,6 +47,7 @@ from .model import (
     model_for,
     parameter_vector,
     second_order_tip_limit,
+    set_parameters,
 )
 from .params import Club, ProblemFileError, Subject, TorqueProfile, line_of
 from .stepsize import (
@@ -90,6 +91,7 @@ __all__ = [
     "no_impact_error",
     "non_finite_error",
     "on_backend",
+    "phase_step_check",
     "probe_function",
     "release_times",
     "run_lanes",
@@ -344,6 +346,29 @@ def check_horizon(
             f"{name}: dt = {dt:g} s over t_max = {t_max:g} s is {n:.3g} RK4 steps: {cost}, more than "
             f"this machine's {_bytes(memory)} of memory; use a longer step or a shorter t_max"
         )
+
+
+def phase_step_check(subject: Subject, omega_h: float) -> str | None:
+    """The step rule for an OCP whose RK4 steps keep ``omega_max h <= omega_h`` (``omega_max`` the
+    clamped shaft's top frequency, :func:`clamped_omega`): why its longest step is beyond RK4's
+    stability for a mode of the wrist-free linearisation, or None. The OCP handles the stopper
+    by phases (no contact law), so the contact is left out (``k_s = c_s = 0``); what remains
+    beyond the shaft's vibrations is any damping-dominated mode."""
+    model = model_for(subject.club)
+    p = set_parameters(parameter_vector(subject), k_s=0.0, c_s=0.0)
+    w_max = float(clamped_omega(model, p[:, None])[0, -1])
+    h = omega_h / w_max
+    modes = linear_modes(subject, p, model)
+    stable, _ = step_limits(modes.free)
+    if h <= stable.h:
+        return None
+    lam = stable.eigenvalue
+    cause = _mode_cause(subject, model, lam, int(modes.free_coord[stable.index]), False)
+    return (
+        f"{subject.name}: the longest RK4 step it allows, {h:.3g} s (max_omega_h = {omega_h:g} over the "
+        f"clamped shaft's {w_max:.4g} rad/s), is beyond RK4's stability for {describe_mode(lam)} "
+        f"({cause}): {unstable_mode(lam, h)}; it needs max_omega_h < {stable.h * w_max:.3g}"
+    )
 
 
 def lane_step_rule(

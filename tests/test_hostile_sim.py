@@ -243,3 +243,15 @@ def test_a_stiffened_subject_is_refused_before_any_work(monkeypatch):
     problem = ocp.load_problem(PROBLEMS / "ocp" / "H1_flex_codesign.toml")
     with pytest.raises(InputError):
         codesign.flex_study(problem, subjects=("H1", "R_tapered"))
+
+
+def test_the_ocp_refuses_a_step_its_damping_dominated_mode_cannot_take(tmp_path):
+    from golfswing_ocp import ocp
+
+    golfer = _h1_file(tmp_path, club_edits=(OVERDAMPED,))
+    path = edited_copy(PROBLEMS / "ocp" / "H1_max_head_speed.toml", tmp_path / "ocp.toml",
+                       ('subject = "H1"', f'subject = "{golfer}"'))  # fmt: skip
+    with pytest.raises(ProblemFileError, match="max_omega_h") as info:
+        ocp.load_problem(path)
+    assert "damping-dominated" in str(info.value) and "mode_damping_n_s_m" in str(info.value)
+    ocp.load_problem(PROBLEMS / "ocp" / "H1_max_head_speed.toml")  # the shipped one stays fine

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING
 from ..errors import InputError
 from ..model import paper_model
 from ..params import Subject, TableReader, load_subject, read_toml
+from ..simulate import phase_step_check
 from ..stepsize import unstable
 
 if TYPE_CHECKING:
@@ -304,6 +305,9 @@ def load_problem(path: str | Path) -> OcpProblem:
     reason = unstable(max_omega_h)  # the simulator's rule (golfswing_ocp.stepsize)
     if reason is not None:
         raise g.error("max_omega_h", f"must stay below RK4's stability limit: {reason}")
+    reason = phase_step_check(subject, max_omega_h)  # every mode of the dynamics, damping-dominated too
+    if reason is not None:
+        raise g.error("max_omega_h", reason)
     g.finish()
 
     t = top.sub("torque")
