@@ -55,11 +55,13 @@ from .stepsize import (
     STEP_BYTES,
     STEP_SECONDS,
     AccuracyWarning,
+    ModeLimit,
     StepSizeError,
+    accurate_steps,
     describe_mode,
     inaccurate,
     physical_memory,
-    step_limits,
+    stable_steps,
     unstable_mode,
 )
 
@@ -193,6 +195,9 @@ class LinearModes:
     free_coord: np.ndarray
     contact: np.ndarray
     contact_coord: np.ndarray
+    #: :func:`~golfswing_ocp.stepsize.step_limits` of ``free`` and of ``contact``: (stability, accuracy)
+    free_limits: tuple[ModeLimit, ModeLimit]
+    contact_limits: tuple[ModeLimit, ModeLimit]
 
 
 def _modes_of(jacobians: np.ndarray, mass: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -223,7 +228,15 @@ def _lane_modes(model: Model, X: np.ndarray, beta_s: np.ndarray, P: np.ndarray) 
         B = np.array(terms(X, P)[0]).reshape(n, lanes, n).transpose(1, 0, 2)
         out.append(_modes_of(J, B))
     (free, fc), (contact, cc) = out
-    return [LinearModes(free[i], fc[i], contact[i], cc[i]) for i in range(lanes)]
+    # the bounds of all lanes' eigenvalues in one vectorised bisection each
+    bounds = [(stable_steps(lam), accurate_steps(lam)) for lam in (free, contact)]
+
+    def limits(side: int, i: int) -> tuple[ModeLimit, ModeLimit]:
+        lam = (free, contact)[side][i]
+        return tuple(ModeLimit(complex(lam[k]), float(h[i, k]), k)
+                     for h in bounds[side] for k in [int(np.argmin(h[i]))])  # type: ignore[return-value]
+
+    return [LinearModes(free[i], fc[i], contact[i], cc[i], limits(0, i), limits(1, i)) for i in range(lanes)]
 
 
 def linear_modes(subject: Subject, p: np.ndarray, model: Model) -> LinearModes:
@@ -278,8 +291,7 @@ def _step_verdict(subject: Subject, model: Model, modes: LinearModes, dt: float)
     mode RK4 cannot hold, return the warnings (a contact mode it cannot hold bounces off the
     one-sided stopper instead of blowing up, so it is a warning)."""
     name = subject.name
-    free_stable, free_accurate = step_limits(modes.free)
-    contact_stable, contact_accurate = step_limits(modes.contact)
+    (free_stable, free_accurate), (contact_stable, contact_accurate) = modes.free_limits, modes.contact_limits
     if dt > free_stable.h:
         lam = free_stable.eigenvalue
         cause = _mode_cause(subject, model, lam, int(modes.free_coord[free_stable.index]), False)
@@ -359,7 +371,7 @@ def phase_step_check(subject: Subject, omega_h: float) -> str | None:
     w_max = float(clamped_omega(model, p[:, None])[0, -1])
     h = omega_h / w_max
     modes = linear_modes(subject, p, model)
-    stable, _ = step_limits(modes.free)
+    stable, _ = modes.free_limits
     if h <= stable.h:
         return None
     lam = stable.eigenvalue
@@ -1278,7 +1290,15 @@ def _clamped_matrices(model: Model) -> ca.Function:
 def clamped_omega(model: Model, P: np.ndarray) -> np.ndarray:
     """The clamped shaft's natural frequencies (rad/s, ascending) of each parameter vector (a
     column of ``P``): what :class:`SwingResult.omega` reports, from the parameters simulated."""
-    lanes, n = P.shape[1], model.n_modes
+    P = np.asarray(P, dtype=float)
+    return _clamped_omega(model, P.tobytes(order="F"), P.shape[1]).copy()
+
+
+@lru_cache(maxsize=64)
+def _clamped_omega(model: Model, p_bytes: bytes, lanes: int) -> np.ndarray:
+    """:func:`clamped_omega` by value: its mapped call and eigen-solve cost as much as a third of
+    a compiled swing, and a single swing's parameters repeat from call to call."""
+    P, n = np.frombuffer(p_bytes).reshape(-1, lanes, order="F"), model.n_modes
     B, K = _mapped(_clamped_matrices(model), lanes, 1)(P)
     B = np.array(B).reshape(n, lanes, n).transpose(1, 0, 2)
     K = np.array(K).reshape(n, lanes, n).transpose(1, 0, 2)
