@@ -383,33 +383,47 @@ def second_order_tip_limit(subject: Subject) -> float:
     margin involves the masses and the mode shapes only, not EI.
     """
     # one solve serves every stiffness of a club (an EI sweep re-simulates the same masses), and
-    # every name, torque and wrist damping (a sweep's cases differ in them; the margin does not)
-    wrist, club = replace(subject.wrist, c=0.0), replace(subject.club, EI=1.0)
-    return _tip_limit(replace(subject, name="", torque=subject.torque.scaled(1.0), wrist=wrist, club=club))
+    # every name, torque and wrist (a sweep's cases differ in them; the margin does not): the
+    # key is the arm and the club without EI, found without building a subject (a sweep asks
+    # once per case)
+    key = (subject.arm, subject.swing, tuple(v for k, v in vars(subject.club).items() if k != "EI"))
+    if key not in _TIP_LIMITS:
+        club = replace(subject.club, EI=1.0)
+        if len(_TIP_LIMITS) >= 256:
+            _TIP_LIMITS.clear()
+        _TIP_LIMITS[key] = _tip_limit(replace(subject, name="", club=club))
+    return _TIP_LIMITS[key]
 
 
-@lru_cache(maxsize=64)
+_TIP_LIMITS: dict[tuple, float] = {}
+
+
 def _tip_limit(subject: Subject) -> float:
-    from scipy.optimize import brentq  # a one-off per subject: keep the module's import light
-
     club = replace(subject.club, geometric_stiffening=True)
     stiff = replace(subject, club=club)
     model, p = model_for(stiff), parameter_vector(stiff)
     tip = float(club_modes(club).tip[0])
     q_max = club.a3 / abs(tip)  # a tip deflection of the shaft's length
+    # every (wrist angle, sign) at once: one mapped margin call per bisection step (a sweep
+    # meets one new arm and head after another, and scalar root finds cost ~60 ms each)
+    beta = np.repeat(_LIMIT_BETAS, 2)
+    sign = np.tile([1.0, -1.0], _LIMIT_BETAS.size)
+    margin = model.mass_margin.map(beta.size)
 
-    def excess(q1: float, beta: float, sign: float) -> float:
-        x = np.zeros(model.nx)
+    def excess(q1: np.ndarray) -> np.ndarray:
+        x = np.zeros((model.nx, beta.size))
         x[1], x[2] = beta, sign * q1
-        return float(model.mass_margin(x, p)) - MASS_MARGIN_MIN
+        return np.array(margin(x, p)).ravel() - MASS_MARGIN_MIN
 
-    limits = [
-        brentq(excess, 0.0, q_max, args=(beta, sign), xtol=1e-6)
-        for beta in _LIMIT_BETAS
-        for sign in (1.0, -1.0)
-        if excess(q_max, beta, sign) < 0
-    ]
-    return min(limits) * abs(tip) if limits else math.inf
+    crossing = excess(np.full(beta.size, q_max)) < 0  # the margin falls below the limit there
+    if not crossing.any():
+        return math.inf
+    lo, hi = np.zeros(beta.size), np.full(beta.size, q_max)
+    for _ in range(40):  # q_max / 2^40 (~1e-12 m): far below any deflection's meaning
+        mid = 0.5 * (lo + hi)
+        above = excess(mid) > 0
+        lo, hi = np.where(above, mid, lo), np.where(above, hi, mid)
+    return float((0.5 * (lo + hi))[crossing].min()) * abs(tip)
 
 
 def paper_model(club: Club | Subject, what: str, contact: str = "hard") -> Model:

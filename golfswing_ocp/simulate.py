@@ -176,6 +176,15 @@ def _state_jacobian(model: Model) -> ca.Function:
     return ca.Function("swing_jacobian", [x, p], [ca.jacobian(model.f(x, ca.DM.zeros(NU), p), x)])
 
 
+@lru_cache(maxsize=8)
+def _linearisation(model: Model) -> ca.Function:
+    """``(x, p) -> (df/dx, B)``: the linearised dynamics at zero input and the mass matrix (which
+    names a mode's coordinates, :func:`_modes_of`), in one graph."""
+    x, p = ca.SX.sym("x", model.nx), ca.SX.sym("p", model.f.size_in(2))
+    jac = ca.jacobian(model.f(x, ca.DM.zeros(NU), p), x)
+    return ca.Function("swing_linearisation", [x, p], [jac, model.terms(x, p)[0]], {"cse": True})
+
+
 #: The wrist angle, beyond the stopper or short of it, at which the rates of the contact and of
 #: the free wrist are taken: far beyond the smooth law's gap width (1e-4 rad), small against a swing.
 _CONTACT_PROBE = 1e-3
@@ -219,24 +228,26 @@ def lane_modes(model: Model, subjects: Sequence[Subject], P: np.ndarray) -> list
 
 def _lane_modes(model: Model, X: np.ndarray, beta_s: np.ndarray, P: np.ndarray) -> list[LinearModes]:
     lanes = X.shape[1]
-    jac, terms, n = _mapped(_state_jacobian(model), lanes, 1), _mapped(model.terms, lanes, 1), model.nx // 2
+    lin, n = _mapped(_linearisation(model), lanes, 1), model.nx // 2
     out = []
     for side in (np.minimum(X[1], beta_s - _CONTACT_PROBE), beta_s + _CONTACT_PROBE):
         X = X.copy()
         X[1] = side
-        J = np.array(jac(X, P)).reshape(model.nx, lanes, model.nx).transpose(1, 0, 2)
-        B = np.array(terms(X, P)[0]).reshape(n, lanes, n).transpose(1, 0, 2)
+        J, B = lin(X, P)
+        J = np.array(J).reshape(model.nx, lanes, model.nx).transpose(1, 0, 2)
+        B = np.array(B).reshape(n, lanes, n).transpose(1, 0, 2)
         out.append(_modes_of(J, B))
     (free, fc), (contact, cc) = out
-    # the bounds of all lanes' eigenvalues in one vectorised bisection each
-    bounds = [(stable_steps(lam), accurate_steps(lam)) for lam in (free, contact)]
-
-    def limits(side: int, i: int) -> tuple[ModeLimit, ModeLimit]:
-        lam = (free, contact)[side][i]
-        return tuple(ModeLimit(complex(lam[k]), float(h[i, k]), k)
-                     for h in bounds[side] for k in [int(np.argmin(h[i]))])  # type: ignore[return-value]
-
-    return [LinearModes(free[i], fc[i], contact[i], cc[i], limits(0, i), limits(1, i)) for i in range(lanes)]
+    # the bounds of all lanes' eigenvalues in one vectorised bisection each, and each lane's
+    # limiting mode per (side, kind), as Python numbers in one conversion
+    rows = np.arange(lanes)
+    per_lane = []
+    for lam in (free, contact):
+        for h in (stable_steps(lam), accurate_steps(lam)):
+            k = np.argmin(h, axis=1)
+            per_lane.append(zip(lam[rows, k].tolist(), h[rows, k].tolist(), k.tolist(), strict=True))
+    limits = [tuple(ModeLimit(*v) for v in vs) for vs in zip(*per_lane, strict=True)]
+    return [LinearModes(free[i], fc[i], contact[i], cc[i], limits[i][:2], limits[i][2:]) for i in rows]
 
 
 def linear_modes(subject: Subject, p: np.ndarray, model: Model) -> LinearModes:
@@ -1124,6 +1135,7 @@ def run_lanes(
     threads: int = 1,
     trace: bool = False,
     modes: bool = True,
+    check_shapes: bool = True,
 ) -> list[SwingResult | Exception]:
     """Simulate the lanes ``subjects`` (parameters ``P``, one column each) to impact, together.
 
@@ -1139,8 +1151,10 @@ def run_lanes(
     torques, wrist_torques : per lane; default each subject's torque and no wrist torque.
     trace : keep each lane's states (``SwingResult.t``, ``x``, ``u`` from the start); without
         it they hold only the impact instant.
-    modes : also report the natural frequencies and the tip slope at impact (a mode solve per
-        distinct club, ~50 ms each, more than its swing).
+    modes : also report the natural frequencies (from ``P``).
+    check_shapes : check that ``P`` holds the clubs' shapes and heads (what the tip slope and
+        ball speed use, :func:`shape_warning`); False where ``P`` is ``parameter_vector`` of
+        the subjects with any EI, as :func:`simulate` and the sweep build it.
 
     Returns
     -------
@@ -1157,7 +1171,8 @@ def run_lanes(
         def part(idx: np.ndarray) -> list[SwingResult | Exception]:
             return run_lanes(model, [subjects[i] for i in idx], P[:, idx], torques=[torques[i] for i in idx],
                              wrist_torques=[wrist_torques[i] for i in idx], dt=dt, t_max=t_max,
-                             backend=backend, threads=1, trace=trace, modes=modes)  # fmt: skip
+                             backend=backend, threads=1, trace=trace, modes=modes,
+                             check_shapes=check_shapes)  # fmt: skip
 
         with ThreadPoolExecutor(threads) as pool:
             return [r for rows in pool.map(part, np.array_split(np.arange(lanes), threads)) for r in rows]
@@ -1183,14 +1198,15 @@ def run_lanes(
         out[i] = ball_behind_error(subjects[i], float(polar0[i]))
     hit = np.array([i for i in range(lanes) if out[i] is None], dtype=int)
     if hit.size:
-        finished = _impacts(model, subjects, P, PD, lean, inputs, run, hit, dt, ball,
-                            backend=backend, threads=threads, modes=modes)  # fmt: skip
+        finished = _impacts(model, subjects, P, PD, lean, inputs, run, hit, dt, ball, backend=backend,
+                            threads=threads, modes=modes, check_shapes=check_shapes)  # fmt: skip
         for i, result in zip(hit, finished, strict=True):
             out[i] = result
     return out  # type: ignore[return-value]
 
 
-def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, backend, threads, modes):
+def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, backend, threads, modes,
+             check_shapes):  # fmt: skip
     """The impact and the release inside their steps, for all lanes that hit; their results."""
     L, Z, nh = Layout(model.nx, model.stiffening), run.Z[hit], hit.size
     k_hit, x_k = Z[:, L["k_hit"]].astype(int), Z[:, L["x"]]
@@ -1239,7 +1255,7 @@ def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, 
     omega = clamped_omega(model, P[:, hit]) if modes else np.zeros((nh, 0))
     for m, i in enumerate(hit):
         s = subjects[i]
-        shapes_differ = _shape_entries_differ(model, s, P[:, i])
+        shapes_differ = _shape_entries_differ(model, s, P[:, i]) if check_shapes else ()
         if run.traces is not None:  # the grid states 0..k_hit, then the impact state
             n = k_hit[m] + 1
             t, x = np.empty(n + 1), np.empty((n + 1, model.nx))
@@ -1425,6 +1441,7 @@ def simulate(
     ModelValidityError : a stiffened shaft bent beyond its second-order model.
     """
     model = model_for(subject.club) if model is None else model
+    given = p is not None  # the subject's own p holds its club's shapes by construction
     p = parameter_vector(subject) if p is None else np.asarray(p, dtype=float)
     dt = subject.swing.dt if dt is None else dt
     t_max = subject.swing.t_max if t_max is None else t_max
@@ -1433,7 +1450,7 @@ def simulate(
         warnings.warn(text, AccuracyWarning, stacklevel=2)
     (result,) = run_lanes(
         model, [subject], p[:, None], torques=[subject.torque if torque is None else torque],
-        wrist_torques=[wrist_torque], dt=dt, t_max=t_max, backend=backend, trace=True,
+        wrist_torques=[wrist_torque], dt=dt, t_max=t_max, backend=backend, trace=True, check_shapes=given,
     )  # fmt: skip
     if isinstance(result, Exception):
         raise result

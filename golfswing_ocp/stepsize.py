@@ -195,7 +195,7 @@ def stable_steps(eigenvalues: np.ndarray) -> np.ndarray:
     decaying = (lam.real < 0) | ((lam.real == 0) & (size > 0))
     unit = np.where(size > 0, lam / np.where(size > 0, size, 1.0), -1.0)
     lo, hi = np.zeros(lam.shape), np.full(lam.shape, _RAY_END)
-    for _ in range(60):  # 3.2 / 2^60: far below any step's meaning
+    for _ in range(40):  # 3.2 / 2^40 ~ 3e-12 of the bound: far below any step's meaning
         mid = 0.5 * (lo + hi)
         inside = np.abs(amplification(mid * unit)) <= 1
         lo, hi = np.where(inside, mid, lo), np.where(inside, hi, mid)

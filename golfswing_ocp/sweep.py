@@ -513,7 +513,8 @@ def simulate_batch(
     Parameters
     ----------
     subjects : the swings; they must share one swing table.
-    ps : their parameter vectors, if already known (default: ``parameter_vector`` of each).
+    ps : their parameter vectors, if already known (default: ``parameter_vector`` of each; given,
+        they must be that, with any EI: the tip slope and ball speed use the clubs' shapes).
     t_max : horizon in s (default: the swing table's).
     model, backend : the model graph (default: hard stopper law) and 'compiled' or 'vm'.
     threads : CasADi map threads.
@@ -542,7 +543,7 @@ def simulate_batch(
     if run.size:
         results = run_lanes(
             model, [subjects[i] for i in run], P[:, run], dt=swing.dt, t_max=t_max,
-            backend=backend, threads=threads, modes=omega,
+            backend=backend, threads=threads, modes=omega, check_shapes=False,
         )  # fmt: skip
         for i, r in zip(run, results, strict=True):
             out[i] = r if isinstance(r, Exception) else sweep_row(with_notes(subjects[i], model, r, rules[i]))
