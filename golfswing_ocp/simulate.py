@@ -181,7 +181,7 @@ def _linearisation(model: Model) -> ca.Function:
     """``(x, p) -> (df/dx, B)``: the linearised dynamics at zero input and the mass matrix (which
     names a mode's coordinates, :func:`_modes_of`), in one graph."""
     x, p = ca.SX.sym("x", model.nx), ca.SX.sym("p", model.f.size_in(2))
-    jac = ca.jacobian(model.f(x, ca.DM.zeros(NU), p), x)
+    jac = _state_jacobian(model)(x, p)
     return ca.Function("swing_linearisation", [x, p], [jac, model.terms(x, p)[0]], {"cse": True})
 
 
@@ -752,7 +752,7 @@ class SwingResult:
     head_speed: float
     release_time: float | None
     peak_tip_deflection: float
-    omega: np.ndarray
+    omega: np.ndarray  # the clamped shaft's frequencies (rad/s) of ``p``, :func:`clamped_omega`
     peak_stopper_torque: float
     meta: dict = field(default_factory=dict)
     #: the step rule's warnings (:func:`check_step`): where they are, the numbers are inaccurate

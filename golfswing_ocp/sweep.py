@@ -525,7 +525,8 @@ def simulate_batch(
     Returns
     -------
     Per subject, either :func:`sweep_row` of its result or the exception that ``simulate``
-    would raise (:class:`NoImpactError`, ``FloatingPointError``, ``ModelValidityError``).
+    would raise (:class:`NoImpactError`, ``FloatingPointError``, ``ModelValidityError``,
+    ``StepSizeError``).
     """
     model = model_for(subjects[0]) if model is None else model
     swing = subjects[0].swing
