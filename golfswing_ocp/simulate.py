@@ -1327,7 +1327,10 @@ def _shape_entries_differ(model: Model, subject: Subject, p: np.ndarray) -> tupl
     modal damping) and that ``p`` changes: the tip slope and the ball speed of a result use the
     club's shapes and head, so they hold only where ``p`` agrees with them."""
     names, index, values, tol = _shape_reference(model, replace(subject.club, EI=1.0))
-    bad = np.flatnonzero(np.abs(np.asarray(p)[index] - values) > tol)
+    p = np.asarray(p)
+    if index.size and (index.max() >= p.size or (index < 0).any()):  # another layout than the club's
+        return tuple(n for n, i in zip(names, index, strict=True) if i < 0 or i >= p.size)
+    bad = np.flatnonzero(np.abs(p[index] - values) > tol)
     return tuple(names[i] for i in bad)
 
 
@@ -1344,7 +1347,7 @@ def _shape_reference(model: Model, unit_club: Club) -> tuple[tuple[str, ...], np
         scale[family[name]] = max(scale.get(family[name], 0.0), abs(value))
     names = tuple(n for n in ref if n != "EI" and family[n] != "d")
     where = {name: i for i, name in enumerate(model.param_names)}
-    index = np.array([where[n] for n in names])
+    index = np.array([where.get(n, -1) for n in names])  # -1: the model has no such entry
     values = np.array([ref[n] for n in names])
     return names, index, values, np.array([1e-6 * scale[family[n]] for n in names])
 
