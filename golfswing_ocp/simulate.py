@@ -22,12 +22,14 @@ location (:func:`locate_impact`). What a swing's result holds is :class:`SwingRe
 from __future__ import annotations
 
 import math
+import re
 import threading
 import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
@@ -40,22 +42,27 @@ from .model import (
     MASS_MARGIN_MIN,
     NU,
     Model,
-    club_modes,
+    club_moments,
     mass_margin_error,
     model_for,
     parameter_vector,
     second_order_tip_limit,
+    set_parameters,
 )
-from .params import Subject, TorqueProfile
+from .params import Club, ProblemFileError, Subject, TorqueProfile, line_of
 from .stepsize import (
     MAX_STEPS,
-    RK4_REAL_STABILITY,
-    RK4_STABILITY,
+    STEP_BYTES,
+    STEP_SECONDS,
     AccuracyWarning,
+    ModeLimit,
     StepSizeError,
+    accurate_steps,
+    describe_mode,
     inaccurate,
-    unstable,
-    unstable_decay,
+    physical_memory,
+    stable_steps,
+    unstable_mode,
 )
 
 __all__ = [
@@ -63,27 +70,38 @@ __all__ = [
     "LaneInputs",
     "Layout",
     "ModelRangeWarning",
+    "ResultFieldWarning",
     "NoImpactError",
     "NonFiniteStateError",
     "SwingResult",
+    "ball_behind_error",
+    "LinearModes",
+    "check_horizon",
     "check_step",
+    "clamped_omega",
     "chunk_function",
     "crossing_step",
     "impact_in_step",
     "initial_state",
     "integrate",
+    "lane_step_rule",
+    "lane_modes",
+    "linear_modes",
     "linear_rates",
     "locate_impact",
     "newton_lanes",
     "no_impact_error",
     "non_finite_error",
     "on_backend",
+    "phase_step_check",
     "probe_function",
     "release_times",
     "run_lanes",
+    "shape_warning",
     "simulate",
     "stage_inputs",
     "stage_times",
+    "with_notes",
 ]
 
 TorqueFn = Callable[[np.ndarray], np.ndarray]
@@ -127,6 +145,23 @@ def non_finite_error(
     )
 
 
+def ball_behind_error(subject: Subject, polar0: float) -> InputError:
+    """The error of a ball angle at or behind the club head's start (polar angle ``polar0``):
+    the first step would "hit" it at rest. Names the subject file's key where there is one."""
+    sw = subject.swing
+    message = (
+        f"{subject.name}: the ball angle {math.degrees(sw.ball_angle):.1f} deg is not ahead of the club "
+        f"head's start, at a polar angle of {math.degrees(polar0):.1f} deg about the shoulder "
+        f"(theta0 = {math.degrees(sw.theta0):.1f} deg, beta0 = {math.degrees(sw.beta0):.1f} deg): "
+        "the swing would 'hit' it at rest in its first step; put the ball ahead of the start"
+    )
+    source = subject.source
+    if source is None or not Path(source).is_file():
+        return InputError(f"{message} ([swing] ball_angle_deg)")
+    line = line_of(Path(source).read_text(encoding="utf-8-sig"), "swing", "ball_angle_deg")
+    return ProblemFileError(source, "swing.ball_angle_deg", message, line)
+
+
 def initial_state(subject: Subject) -> np.ndarray:
     """SPEC section 4: theta0, beta0, no bending, all rates zero."""
     x0 = np.zeros(2 * (2 + subject.club.modes))
@@ -141,9 +176,91 @@ def _state_jacobian(model: Model) -> ca.Function:
     return ca.Function("swing_jacobian", [x, p], [ca.jacobian(model.f(x, ca.DM.zeros(NU), p), x)])
 
 
+@lru_cache(maxsize=8)
+def _linearisation(model: Model) -> ca.Function:
+    """``(x, p) -> (df/dx, B)``: the linearised dynamics at zero input and the mass matrix (which
+    names a mode's coordinates, :func:`_modes_of`), in one graph."""
+    x, p = ca.SX.sym("x", model.nx), ca.SX.sym("p", model.f.size_in(2))
+    jac = _state_jacobian(model)(x, p)
+    return ca.Function("swing_linearisation", [x, p], [jac, model.terms(x, p)[0]], {"cse": True})
+
+
 #: The wrist angle, beyond the stopper or short of it, at which the rates of the contact and of
 #: the free wrist are taken: far beyond the smooth law's gap width (1e-4 rad), small against a swing.
 _CONTACT_PROBE = 1e-3
+
+
+@dataclass(frozen=True)
+class LinearModes:
+    """The modes of the linearised model at the start of a swing, wrist free and on the stopper.
+
+    ``free``, ``contact``: the eigenvalues of the CasADi Jacobian of ``model.f`` at zero input,
+    with the wrist just short of the stopper and pressed on it; ``free_coord``, ``contact_coord``:
+    per eigenvalue the coordinate (index into the angles and modal amplitudes) that dominates its
+    eigenvector's displacements, to name what the mode is.
+    """
+
+    free: np.ndarray
+    free_coord: np.ndarray
+    contact: np.ndarray
+    contact_coord: np.ndarray
+    #: :func:`~golfswing_ocp.stepsize.step_limits` of ``free`` and of ``contact``: (stability, accuracy)
+    free_limits: tuple[ModeLimit, ModeLimit]
+    contact_limits: tuple[ModeLimit, ModeLimit]
+
+
+def _modes_of(jacobians: np.ndarray, mass: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (lanes, nx) of stacked Jacobians (lanes, nx, nx), and per eigenvalue the
+    coordinate holding the largest share of its kinetic energy ``v_j (B v)_j`` (mass matrices
+    ``mass``, (lanes, nx/2, nx/2)): radians and modal amplitudes are not comparable, energies are."""
+    lam, vec = np.linalg.eig(jacobians)
+    v = vec[:, : mass.shape[-1], :]
+    share = np.abs((np.conj(v) * (mass @ v)).real)
+    return lam, np.argmax(share, axis=1)
+
+
+def lane_modes(model: Model, subjects: Sequence[Subject], P: np.ndarray) -> list[LinearModes]:
+    """:class:`LinearModes` of each lane (parameters ``P``, one column each): one mapped Jacobian
+    call and one stacked eigen-solve for the whole batch."""
+    X = np.stack([initial_state(s) for s in subjects], 1)
+    return _lane_modes(model, X, np.array([s.wrist.beta_s for s in subjects]), np.asarray(P, dtype=float))
+
+
+def _lane_modes(model: Model, X: np.ndarray, beta_s: np.ndarray, P: np.ndarray) -> list[LinearModes]:
+    lanes = X.shape[1]
+    lin, n = _mapped(_linearisation(model), lanes, 1), model.nx // 2
+    out = []
+    for side in (np.minimum(X[1], beta_s - _CONTACT_PROBE), beta_s + _CONTACT_PROBE):
+        X = X.copy()
+        X[1] = side
+        J, B = lin(X, P)
+        J = np.array(J).reshape(model.nx, lanes, model.nx).transpose(1, 0, 2)
+        B = np.array(B).reshape(n, lanes, n).transpose(1, 0, 2)
+        out.append(_modes_of(J, B))
+    (free, fc), (contact, cc) = out
+    # the bounds of all lanes' eigenvalues in one vectorised bisection each, and each lane's
+    # limiting mode per (side, kind), as Python numbers in one conversion
+    rows = np.arange(lanes)
+    per_lane = []
+    for lam in (free, contact):
+        for h in (stable_steps(lam), accurate_steps(lam)):
+            k = np.argmin(h, axis=1)
+            per_lane.append(zip(lam[rows, k].tolist(), h[rows, k].tolist(), k.tolist(), strict=True))
+    limits = [tuple(ModeLimit(*v) for v in vs) for vs in zip(*per_lane, strict=True)]
+    return [LinearModes(free[i], fc[i], contact[i], cc[i], limits[i][:2], limits[i][2:]) for i in rows]
+
+
+def linear_modes(subject: Subject, p: np.ndarray, model: Model) -> LinearModes:
+    """:class:`LinearModes` of one swing (cached by value: a Jacobian costs more than a compiled
+    swing's stepping)."""
+    p = np.asarray(p, dtype=float)
+    return _linear_modes(model, p.tobytes(), initial_state(subject).tobytes(), subject.wrist.beta_s)
+
+
+@lru_cache(maxsize=256)
+def _linear_modes(model: Model, p_bytes: bytes, x0_bytes: bytes, beta_s: float) -> LinearModes:
+    X = np.frombuffer(x0_bytes)[:, None]
+    return _lane_modes(model, X, np.array([beta_s]), np.frombuffer(p_bytes)[:, None])[0]
 
 
 def linear_rates(subject: Subject, p: np.ndarray, model: Model) -> tuple[float, float]:
@@ -153,40 +270,79 @@ def linear_rates(subject: Subject, p: np.ndarray, model: Model) -> tuple[float, 
     eigenvalues with the wrist free (the flexible club on a free wrist vibrates faster than the
     clamped shaft of ``club_modes``: 370 against 297 rad/s for the robot's club); ``r`` (1/s), the
     largest ``|lambda|`` of the real eigenvalues with the wrist pressed on the stopper (its stiff,
-    overdamped contact). Both at rest: a spinning shaft stiffens, which :mod:`.stepsize` leaves
-    to the caller's frequency.
+    overdamped contact). Both at rest. The step rule itself (:func:`check_step`) looks at every
+    eigenvalue, :func:`linear_modes`.
     """
-    x0 = initial_state(subject)
-    return _linear_rates(model, np.asarray(p, dtype=float).tobytes(), x0.tobytes(), subject.wrist.beta_s)
-
-
-@lru_cache(maxsize=256)
-def _linear_rates(model: Model, p_bytes: bytes, x0_bytes: bytes, beta_s: float) -> tuple[float, float]:
-    """:func:`linear_rates` by value: a Jacobian costs more than a compiled swing's stepping."""
-    jac, p, x = _state_jacobian(model), np.frombuffer(p_bytes), np.frombuffer(x0_bytes).copy()
-    x[1] = min(x[1], beta_s - _CONTACT_PROBE)
-    free = np.linalg.eigvals(np.array(jac(x, p)))
-    x[1] = beta_s + _CONTACT_PROBE
-    contact = np.linalg.eigvals(np.array(jac(x, p)))
+    m = linear_modes(subject, p, model)
+    free, contact = m.free, m.contact
     oscillating = free[np.abs(free.imag) > 1e-9 * np.abs(free)]
     real = contact[np.abs(contact.imag) <= 1e-9 * np.abs(contact)]
     return float(np.abs(oscillating).max(initial=0.0)), float(np.abs(real).max(initial=0.0))
 
 
-def check_step(
-    subject: Subject, p: np.ndarray, model: Model, dt: float, t_max: float, *, max_steps: int = MAX_STEPS
-) -> list[str]:
-    """The step rule of :mod:`.stepsize` for one swing: refuse what RK4 cannot do, warn where it is poor.
+def _mode_cause(subject: Subject, model: Model, lam: complex, coord: int, contact: bool) -> str:
+    """What a mode of the linearised model is, in the problem file's terms."""
+    w, club = subject.wrist, subject.club
+    if coord >= 2:
+        i = coord - 1
+        what = f"mostly shaft mode {i}"
+        if abs(lam.imag) <= 1e-9 * abs(lam):  # damping beyond critical: the modal damping is the cause
+            what += f", whose damping mode_damping_n_s_m[{i - 1}] = {club.d[i - 1]:g} N s/m overdamps it"
+        return what
+    if coord == 1 and contact:
+        return (f"the wrist stopper's contact: stopper_stiffness_n_m_rad = {w.k_s:g}, "
+                f"stopper_damping_n_m_s_rad = {w.c_s:g}")  # fmt: skip
+    if coord == 1:
+        return f"mostly the wrist angle beta (wrist damping damping_n_m_s_rad = {w.c:g})"
+    return "mostly the arm angle theta"
 
-    Raises
-    ------
-    StepSizeError : ``dt`` or ``t_max`` not positive and finite, ``dt >= t_max``, more than
-        ``max_steps`` steps, or ``omega dt`` beyond RK4's stability for the fastest vibration.
 
-    Returns
-    -------
-    Warnings (text): the vibration or the stopper contact is poorly resolved at this step.
-    """
+def _step_verdict(subject: Subject, model: Model, modes: LinearModes, dt: float) -> list[str]:
+    """The step rule of :mod:`.stepsize` on every mode of both linearisations: raise for a free
+    mode RK4 cannot hold, return the warnings (a contact mode it cannot hold bounces off the
+    one-sided stopper instead of blowing up, so it is a warning)."""
+    name = subject.name
+    (free_stable, free_accurate), (contact_stable, contact_accurate) = modes.free_limits, modes.contact_limits
+    if dt > free_stable.h:
+        lam = free_stable.eigenvalue
+        cause = _mode_cause(subject, model, lam, int(modes.free_coord[free_stable.index]), False)
+        raise StepSizeError(
+            f"{name}: dt = {dt:g} s is too long for {describe_mode(lam)} of the linearised swing "
+            f"({cause}): {unstable_mode(lam, dt)}; use dt < {free_stable.h:.3g} s "
+            f"(the subject's dt_s is {subject.swing.dt:g} s)"
+        )
+    out = []
+    if dt > free_accurate.h:
+        lam = free_accurate.eigenvalue
+        cause = _mode_cause(subject, model, lam, int(modes.free_coord[free_accurate.index]), False)
+        out.append(
+            f"{name}: dt = {dt:g} s resolves the fastest mode, {describe_mode(lam)} "
+            f"({cause}), poorly: {inaccurate(abs(lam) * dt)}; head speed and bending may be wrong"
+        )
+    if dt > contact_stable.h:
+        lam = contact_stable.eigenvalue
+        cause = _mode_cause(subject, model, lam, int(modes.contact_coord[contact_stable.index]), True)
+        out.append(
+            f"{name}: dt = {dt:g} s is too long for {describe_mode(lam)} with the wrist on the "
+            f"stopper ({cause}): {unstable_mode(lam, dt)}, so the contact chatters instead of "
+            f"holding and the release and head speed may be wrong; dt < {contact_stable.h:.3g} s "
+            "resolves it"
+        )
+    elif dt > contact_accurate.h and contact_accurate.h < free_accurate.h:  # not warned above
+        lam = contact_accurate.eigenvalue
+        cause = _mode_cause(subject, model, lam, int(modes.contact_coord[contact_accurate.index]), True)
+        out.append(
+            f"{name}: dt = {dt:g} s resolves {describe_mode(lam)} with the wrist on the stopper "
+            f"({cause}) poorly: {inaccurate(abs(lam) * dt)}; the release and head speed may be "
+            f"wrong; dt < {contact_accurate.h:.3g} s resolves it"
+        )
+    return out
+
+
+def check_horizon(
+    subject: Subject, dt: float, t_max: float, *, max_steps: int = MAX_STEPS
+) -> None:
+    """The step rule's checks that need no model: ``dt``, ``t_max`` and the number of steps."""
     name = subject.name
     if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
         raise StepSizeError(f"{name}: max_steps must be a positive integer, got {max_steps!r}")
@@ -198,35 +354,96 @@ def check_step(
             f"{name}: the step dt = {dt:g} s is not shorter than the horizon t_max = {t_max:g} s"
         )
     n = t_max / dt
+    cost = (f"{n:.3g} steps would hold ~{_bytes(n * STEP_BYTES)} of states and take "
+            f"~{n * STEP_SECONDS:.2g} s")  # fmt: skip
     if n > max_steps:
         raise StepSizeError(
             f"{name}: dt = {dt:g} s over t_max = {t_max:g} s is {n:.3g} RK4 steps, beyond the bound of "
-            f"{max_steps:,} (a million steps hold ~300 MB of states; the subject's "
-            f"dt_s = {subject.swing.dt:g} s takes {t_max / subject.swing.dt:,.0f}); use a longer step, "
-            "or raise the bound (simulate(..., max_steps=N), golfswing simulate --max-steps N)"
+            f"{max_steps:,} ({cost}; the subject's dt_s = {subject.swing.dt:g} s takes "
+            f"{t_max / subject.swing.dt:,.0f}); use a longer step, or raise the bound "
+            "(simulate(..., max_steps=N), golfswing simulate --max-steps N)"
         )
-    omega, rate = linear_rates(subject, p, model)
-    reason = unstable(omega * dt)
-    if reason is not None:
+    memory = physical_memory()
+    if memory is not None and n * STEP_BYTES > memory:  # no bound raised by hand can make room
         raise StepSizeError(
-            f"{name}: dt = {dt:g} s is too long for the club's fastest vibration, {omega:.4g} rad/s: "
-            f"{reason}; use dt < {RK4_STABILITY / omega:.3g} s (the subject's dt_s is {subject.swing.dt:g} s)"
+            f"{name}: dt = {dt:g} s over t_max = {t_max:g} s is {n:.3g} RK4 steps: {cost}, more than "
+            f"this machine's {_bytes(memory)} of memory; use a longer step or a shorter t_max"
         )
-    out = []
-    reason = inaccurate(omega * dt)
-    if reason is not None:
-        out.append(
-            f"{name}: dt = {dt:g} s resolves the club's fastest vibration ({omega:.4g} rad/s) poorly, "
-            f"{reason}; head speed and bending may be wrong"
-        )
-    reason = unstable_decay(rate * dt)
-    if reason is not None:  # a one-sided contact bounces off instead of blowing up: a warning
-        out.append(
-            f"{name}: dt = {dt:g} s is too long for the wrist stopper's contact, which decays at "
-            f"{rate:.4g} 1/s: {reason}, so the contact chatters instead of holding and the release "
-            f"and head speed may be wrong; dt < {RK4_REAL_STABILITY / rate:.3g} s resolves it"
-        )
+
+
+def phase_step_check(subject: Subject, omega_h: float) -> str | None:
+    """The step rule for an OCP whose RK4 steps keep ``omega_max h <= omega_h`` (``omega_max`` the
+    clamped shaft's top frequency, :func:`clamped_omega`): why its longest step is beyond RK4's
+    stability for a mode of the wrist-free linearisation, or None. The OCP handles the stopper
+    by phases (no contact law), so the contact is left out (``k_s = c_s = 0``); what remains
+    beyond the shaft's vibrations is any damping-dominated mode."""
+    model = model_for(subject.club)
+    p = set_parameters(parameter_vector(subject), k_s=0.0, c_s=0.0)
+    w_max = float(clamped_omega(model, p[:, None])[0, -1])
+    h = omega_h / w_max
+    modes = linear_modes(subject, p, model)
+    stable, _ = modes.free_limits
+    if h <= stable.h:
+        return None
+    lam = stable.eigenvalue
+    cause = _mode_cause(subject, model, lam, int(modes.free_coord[stable.index]), False)
+    return (
+        f"{subject.name}: the longest RK4 step it allows, {h:.3g} s (max_omega_h = {omega_h:g} over the "
+        f"clamped shaft's {w_max:.4g} rad/s), is beyond RK4's stability for {describe_mode(lam)} "
+        f"({cause}): {unstable_mode(lam, h)}; it needs max_omega_h < {stable.h * w_max:.3g}"
+    )
+
+
+def lane_step_rule(
+    model: Model, subjects: Sequence[Subject], P: np.ndarray, dt: float
+) -> list[list[str] | StepSizeError]:
+    """:func:`check_step`'s mode rule for each lane of a batch (after :func:`check_horizon`, which
+    the lanes share): per lane its warnings or its refusal, from one mapped linearisation."""
+    out: list[list[str] | StepSizeError] = []
+    for s, modes in zip(subjects, lane_modes(model, subjects, P), strict=True):
+        try:
+            out.append(_step_verdict(s, model, modes, dt))
+        except StepSizeError as exc:
+            out.append(exc)
     return out
+
+
+def with_notes(
+    subject: Subject, model: Model, result: SwingResult, step_warnings: Sequence[str]
+) -> SwingResult:
+    """``result`` with every note :func:`simulate` gives it: the step rule's, its own (fields the
+    parameters cannot give) and the linear shaft's range (:class:`ModelRangeWarning`)."""
+    ranges = _linear_range_warnings(subject, model, result)
+    return replace(result, warnings=(*step_warnings, *result.warnings, *ranges))
+
+
+def _bytes(n: float) -> str:
+    for unit, size in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6)):
+        if n >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{n / 1e3:.3g} kB"
+
+
+def check_step(
+    subject: Subject, p: np.ndarray, model: Model, dt: float, t_max: float, *, max_steps: int = MAX_STEPS
+) -> list[str]:
+    """The step rule of :mod:`.stepsize` for one swing: refuse what RK4 cannot do, warn where it is poor.
+
+    Every eigenvalue of the model's linearisation at the start counts, with the wrist free and
+    on the stopper (:func:`linear_modes`): vibrations, damping-dominated modes and the contact.
+
+    Raises
+    ------
+    StepSizeError : ``dt`` or ``t_max`` not positive and finite, ``dt >= t_max``, more than
+        ``max_steps`` steps, or ``dt`` beyond RK4's stability for a mode with the wrist free.
+
+    Returns
+    -------
+    Warnings (text): a mode is poorly resolved, or the stopper contact is beyond stability (it
+    chatters: a one-sided contact does not blow up).
+    """
+    check_horizon(subject, dt, t_max, max_steps=max_steps)
+    return _step_verdict(subject, model, linear_modes(subject, p, model), dt)
 
 
 #: the RK4 stage times' offsets in units of the step: t, t + h/2, t + h
@@ -535,7 +752,7 @@ class SwingResult:
     head_speed: float
     release_time: float | None
     peak_tip_deflection: float
-    omega: np.ndarray
+    omega: np.ndarray  # the clamped shaft's frequencies (rad/s) of ``p``, :func:`clamped_omega`
     peak_stopper_torque: float
     meta: dict = field(default_factory=dict)
     #: the step rule's warnings (:func:`check_step`): where they are, the numbers are inaccurate
@@ -557,7 +774,7 @@ class SwingResult:
         return self.x[-1]
 
     def summary(self) -> dict:
-        """The impact summary as plain JSON-ready numbers."""
+        """The impact summary as plain JSON-ready numbers, and the result's warnings (texts)."""
         return {
             "subject": self.subject,
             "impact_time_s": self.impact_time,
@@ -571,6 +788,7 @@ class SwingResult:
             "tip_deflection_impact_m": self.tip_deflection_impact,
             "tip_slope_impact_deg": math.degrees(self.tip_slope_impact),
             "ball_speed_m_s": self.ball_speed,
+            "warnings": list(self.warnings),
         }
 
 
@@ -708,18 +926,21 @@ def release_times(
     ``last`` indexes the last state in contact among the grid states 0..k_hit and the impact
     state (index k_hit + 1). ``margin_after(lanes, h)`` is the stopper margin and its rate after
     partial steps of lengths ``h`` from the states ``last`` of those lanes; ``margins`` are the
-    margins of those states and of the states after them (the first guess).
+    margins of those states and of the states after them (the first guess; for a contact that
+    ends inside the impact step, the impact state's). The step from ``last`` is a whole one,
+    or, where contact ends inside the impact step, the partial one that reaches the ball
+    (``t_hit - k_hit dt``): the same root find either way.
     """
     out = np.full(np.shape(last), np.nan)
     out = np.where(last >= k_hit + 1, t_hit, out)  # still on the stopper at impact: never let go
-    out = np.where(last == k_hit, dt * last, out)  # contact ends in the impact step; no steps beyond
-    lanes = np.flatnonzero((last >= 0) & (last < k_hit))
+    lanes = np.flatnonzero((last >= 0) & (last <= k_hit))
     if lanes.size:
         n = lanes.size
+        span = np.where(last[lanes] == k_hit[lanes], t_hit[lanes] - dt * k_hit[lanes], dt)
         m0, m1 = margins[0][lanes], margins[1][lanes]
-        guess = dt * m0 / (m0 - m1)  # m1 <= 0 < m0
-        guess = np.where((guess > 0) & (guess < dt), guess, dt / 2)
-        h = newton_lanes(lambda h: margin_after(lanes, h), np.full(n, dt), np.zeros(n), guess,
+        guess = span * m0 / (m0 - m1)  # m1 <= 0 < m0
+        guess = np.where((guess > 0) & (guess < span), guess, span / 2)
+        h = newton_lanes(lambda h: margin_after(lanes, h), span, np.zeros(n), guess,
                          xtol=1e-15, rtol=1e-14)  # fmt: skip
         out[lanes] = dt * last[lanes] + h
     return out
@@ -914,6 +1135,7 @@ def run_lanes(
     threads: int = 1,
     trace: bool = False,
     modes: bool = True,
+    check_shapes: bool = True,
 ) -> list[SwingResult | Exception]:
     """Simulate the lanes ``subjects`` (parameters ``P``, one column each) to impact, together.
 
@@ -929,8 +1151,10 @@ def run_lanes(
     torques, wrist_torques : per lane; default each subject's torque and no wrist torque.
     trace : keep each lane's states (``SwingResult.t``, ``x``, ``u`` from the start); without
         it they hold only the impact instant.
-    modes : also report the natural frequencies and the tip slope at impact (a mode solve per
-        distinct club, ~50 ms each, more than its swing).
+    modes : also report the natural frequencies (from ``P``).
+    check_shapes : check that ``P`` holds the clubs' shapes and heads (what the tip slope and
+        ball speed use, :func:`shape_warning`); False where ``P`` is ``parameter_vector`` of
+        the subjects with any EI, as :func:`simulate` and the sweep build it.
 
     Returns
     -------
@@ -947,7 +1171,8 @@ def run_lanes(
         def part(idx: np.ndarray) -> list[SwingResult | Exception]:
             return run_lanes(model, [subjects[i] for i in idx], P[:, idx], torques=[torques[i] for i in idx],
                              wrist_torques=[wrist_torques[i] for i in idx], dt=dt, t_max=t_max,
-                             backend=backend, threads=1, trace=trace, modes=modes)  # fmt: skip
+                             backend=backend, threads=1, trace=trace, modes=modes,
+                             check_shapes=check_shapes)  # fmt: skip
 
         with ThreadPoolExecutor(threads) as pool:
             return [r for rows in pool.map(part, np.array_split(np.arange(lanes), threads)) for r in rows]
@@ -968,16 +1193,20 @@ def run_lanes(
             out[i] = non_finite_error(s.name, t_fail, dt=dt, peak_torque=peak)
         elif Z[i, L["k_hit"]] < 0:
             out[i] = no_impact_error(s.name, ball, t_max, Z[i, L["reached"]])
+    polar0 = buffered(_mapped(_start_function(model), lanes, 1))(x0.T, P)[0][:, 0]
+    for i in np.flatnonzero(polar0 >= ball):  # the first step would "hit", at rest
+        out[i] = ball_behind_error(subjects[i], float(polar0[i]))
     hit = np.array([i for i in range(lanes) if out[i] is None], dtype=int)
     if hit.size:
-        finished = _impacts(model, subjects, P, PD, lean, inputs, run, hit, dt, ball,
-                            backend=backend, threads=threads, modes=modes)  # fmt: skip
+        finished = _impacts(model, subjects, P, PD, lean, inputs, run, hit, dt, ball, backend=backend,
+                            threads=threads, modes=modes, check_shapes=check_shapes)  # fmt: skip
         for i, result in zip(hit, finished, strict=True):
             out[i] = result
     return out  # type: ignore[return-value]
 
 
-def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, backend, threads, modes):
+def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, backend, threads, modes,
+             check_shapes):  # fmt: skip
     """The impact and the release inside their steps, for all lanes that hit; their results."""
     L, Z, nh = Layout(model.nx, model.stiffening), run.Z[hit], hit.size
     k_hit, x_k = Z[:, L["k_hit"]].astype(int), Z[:, L["x"]]
@@ -1020,9 +1249,13 @@ def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, 
         events = partial(sel, x_last[sel], last[sel], h)[1]
         return events[:, 1], events[:, 6]
 
-    release = release_times(last, k_hit, t_hit, margin_after, (Z[:, L["m_last"]], Z[:, L["m_next"]]), dt)
+    # a contact that ends inside the impact step: the impact state's margin is the far end
+    m_next = np.where(last == k_hit, margin_hit, Z[:, L["m_next"]])
+    release = release_times(last, k_hit, t_hit, margin_after, (Z[:, L["m_last"]], m_next), dt)
+    omega = clamped_omega(model, P[:, hit]) if modes else np.zeros((nh, 0))
     for m, i in enumerate(hit):
         s = subjects[i]
+        shapes_differ = _shape_entries_differ(model, s, P[:, i]) if check_shapes else ()
         if run.traces is not None:  # the grid states 0..k_hit, then the impact state
             n = k_hit[m] + 1
             t, x = np.empty(n + 1), np.empty((n + 1, model.nx))
@@ -1045,13 +1278,87 @@ def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, 
             head_speed=speed,
             release_time=None if math.isnan(release[m]) else float(release[m]),
             peak_tip_deflection=float(max(Z[m, L["peak_y"]], abs(y_hit[m]))),
-            omega=club_modes(s.club).omega if modes else np.array([]),
+            omega=omega[m],
             peak_stopper_torque=float(max(Z[m, L["peak_tau"]], abs(tau_hit[m]))),
             meta={"dt": dt, "backend": backend, "contact": model.contact},
             tip_deflection_impact=float(y_hit[m]),
-            tip_slope_impact=tip_slope(s.club, x_hit[m]),
-            ball_speed=ball_speed(speed, s.club),
+            # the slope needs the shapes' phi_i'(L), the ball speed the head's mass: the club's,
+            # valid only while p describes the club's shapes and head (any EI, damping, wrist)
+            tip_slope_impact=math.nan if shapes_differ else tip_slope(s.club, x_hit[m]),
+            ball_speed=math.nan if shapes_differ else ball_speed(speed, s.club),
+            warnings=(shape_warning(s.name, shapes_differ),) if shapes_differ else (),
         )
+
+
+@lru_cache(maxsize=16)
+def _clamped_matrices(model: Model) -> ca.Function:
+    """``p -> (B_qq, K_qq)``: the flexible mass block and the shaft's stiffness ``d(K q)/dq`` of the
+    model graph at rest (grip clamped), whose generalised eigenvalues are the clamped shaft's
+    ``omega^2`` (the modes of :func:`~golfswing_ocp.model.club_modes`, from the parameters)."""
+    x, p = ca.SX.sym("x", model.nx), ca.SX.sym("p", model.step.size_in(2))
+    B, _, Kq = model.terms(x, p)[:3]
+    n = model.nx // 2
+    K = ca.substitute(ca.jacobian(Kq[2:n], x[2:n]), x, ca.DM.zeros(model.nx))
+    Bqq = ca.substitute(B[2:n, 2:n], x, ca.DM.zeros(model.nx))
+    return ca.Function("swing_clamped_matrices", [p], [Bqq, K])
+
+
+def clamped_omega(model: Model, P: np.ndarray) -> np.ndarray:
+    """The clamped shaft's natural frequencies (rad/s, ascending) of each parameter vector (a
+    column of ``P``): what :class:`SwingResult.omega` reports, from the parameters simulated."""
+    P = np.asarray(P, dtype=float)
+    return _clamped_omega(model, P.tobytes(order="F"), P.shape[1]).copy()
+
+
+@lru_cache(maxsize=64)
+def _clamped_omega(model: Model, p_bytes: bytes, lanes: int) -> np.ndarray:
+    """:func:`clamped_omega` by value: its mapped call and eigen-solve cost as much as a third of
+    a compiled swing, and a single swing's parameters repeat from call to call."""
+    P, n = np.frombuffer(p_bytes).reshape(-1, lanes, order="F"), model.n_modes
+    B, K = _mapped(_clamped_matrices(model), lanes, 1)(P)
+    B = np.array(B).reshape(n, lanes, n).transpose(1, 0, 2)
+    K = np.array(K).reshape(n, lanes, n).transpose(1, 0, 2)
+    w2 = np.linalg.eigvals(np.linalg.solve(B, K)).real  # B, K symmetric positive definite: real
+    return np.sqrt(np.sort(w2, axis=1))
+
+
+def _shape_entries_differ(model: Model, subject: Subject, p: np.ndarray) -> tuple[str, ...]:
+    """The entries of ``p`` that the club's shapes and head fix (all of the club's but its EI and
+    modal damping) and that ``p`` changes: the tip slope and the ball speed of a result use the
+    club's shapes and head, so they hold only where ``p`` agrees with them."""
+    names, index, values, tol = _shape_reference(model, replace(subject.club, EI=1.0))
+    p = np.asarray(p)
+    if index.size and (index.max() >= p.size or (index < 0).any()):  # another layout than the club's
+        return tuple(n for n, i in zip(names, index, strict=True) if i < 0 or i >= p.size)
+    bad = np.flatnonzero(np.abs(p[index] - values) > tol)
+    return tuple(names[i] for i in bad)
+
+
+@lru_cache(maxsize=64)
+def _shape_reference(model: Model, unit_club: Club) -> tuple[tuple[str, ...], np.ndarray, ...]:
+    """The shape entries of a club (at unit stiffness: the solve the tip slope uses too), their
+    indices in ``p``, values and tolerances: 1e-6 of the largest entry of the same matrix or
+    vector, so a matrix's near-zero entries (a tapered shaft's k12) compare at its scale (a
+    tapered shaft's mode solve repeats to ~1e-8 of it across EI: the same shapes)."""
+    ref = club_moments(unit_club)
+    family = {name: re.sub(r"\d", "", name) for name in ref}
+    scale: dict[str, float] = {}
+    for name, value in ref.items():
+        scale[family[name]] = max(scale.get(family[name], 0.0), abs(value))
+    names = tuple(n for n in ref if n != "EI" and family[n] != "d")
+    where = {name: i for i, name in enumerate(model.param_names)}
+    index = np.array([where.get(n, -1) for n in names])  # -1: the model has no such entry
+    values = np.array([ref[n] for n in names])
+    return names, index, values, np.array([1e-6 * scale[family[n]] for n in names])
+
+
+def shape_warning(name: str, entries: Sequence[str]) -> str:
+    """Why a result has no tip slope and ball speed: ``p`` changed what the club's shapes fix."""
+    return (
+        f"{name}: the parameter vector changes {', '.join(entries)}, which the club's mode shapes "
+        "and head fix: its tip slope and ball speed (from the club's shapes and head mass) are "
+        "not those of the parameters simulated, so they are reported as NaN"
+    )
 
 
 def locate_impact(
@@ -1137,6 +1444,7 @@ def simulate(
     ModelValidityError : a stiffened shaft bent beyond its second-order model.
     """
     model = model_for(subject.club) if model is None else model
+    given = p is not None  # the subject's own p holds its club's shapes by construction
     p = parameter_vector(subject) if p is None else np.asarray(p, dtype=float)
     dt = subject.swing.dt if dt is None else dt
     t_max = subject.swing.t_max if t_max is None else t_max
@@ -1145,14 +1453,21 @@ def simulate(
         warnings.warn(text, AccuracyWarning, stacklevel=2)
     (result,) = run_lanes(
         model, [subject], p[:, None], torques=[subject.torque if torque is None else torque],
-        wrist_torques=[wrist_torque], dt=dt, t_max=t_max, backend=backend, trace=True,
+        wrist_torques=[wrist_torque], dt=dt, t_max=t_max, backend=backend, trace=True, check_shapes=given,
     )  # fmt: skip
     if isinstance(result, Exception):
         raise result
-    notes = [*step_warnings, *_linear_range_warnings(subject, model, result)]
-    for text in notes[len(step_warnings) :]:
+    noted = with_notes(subject, model, result, step_warnings)
+    for text in result.warnings:
+        warnings.warn(text, ResultFieldWarning, stacklevel=2)
+    for text in noted.warnings[len(step_warnings) + len(result.warnings) :]:
         warnings.warn(text, ModelRangeWarning, stacklevel=2)
-    return replace(result, warnings=tuple(notes))
+    return noted
+
+
+class ResultFieldWarning(AccuracyWarning):
+    """A field of a result that the parameters simulated cannot give (see :func:`shape_warning`):
+    it is NaN."""
 
 
 class ModelRangeWarning(AccuracyWarning):
