@@ -44,6 +44,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "best verified optimum and list every start (default 1)",
     )  # fmt: skip
     p.add_argument(
+        "--max-starts", metavar="N", type=_positive, default=None,
+        help="raise the bound on --starts (default golfswing_ocp.ocp.solver.MAX_STARTS; each start is "
+        "a cold solve and its re-simulation, seconds each)",
+    )  # fmt: skip
+    p.add_argument(
         "--flex-study",
         action="store_true",
         help="co-design problems only: sweep EI over design.sweep_ei_n_m2 and co-optimise EI for each "
@@ -63,27 +68,43 @@ def _positive(text: str) -> int:
 
 
 def _outputs(args: argparse.Namespace, stem: str) -> Path | None:
-    """Check every path the solve will write, before it starts: the --plot path or None."""
+    """Check every path the solve will write, before it starts: the --plot path or None.
+
+    --out is created first (the plot may go into it), and removed again, with any parents this
+    call created, when a later check refuses: a refused run leaves no empty folder behind.
+    """
+    from ..ocp.result import result_paths
+
+    missing = [d for d in (args.out, *args.out.parents) if not d.exists()]
     out = output_dir(args.out)
-    for suffix in (".csv", ".json"):
-        output_file(out / f"{stem}{suffix}", option="--out", force=args.force)
-    return plot_file(args.plot, default_name=f"{stem}.png", force=args.force)
+    try:
+        for path in result_paths(out, stem):
+            output_file(path, option="--out", force=args.force)
+        return plot_file(args.plot, default_name=f"{stem}.png", force=args.force)
+    except InputError:
+        for d in missing:  # innermost first; each is still empty: nothing was written yet
+            d.rmdir()
+        raise
 
 
 def _run(args: argparse.Namespace) -> int:
     from ..ocp import load_problem, load_warm_start, solve, solve_starts
+    from ..ocp.solver import MAX_STARTS, check_starts
 
     problem = load_problem(args.problem)
     if args.flex_study:
         return _run_flex_study(problem, args)
     if args.starts > 1 and args.warm_start:
         raise InputError("--starts perturbs the trapezoid guess; it cannot be combined with --warm-start")
+    max_starts = MAX_STARTS if args.max_starts is None else args.max_starts
+    check_starts(problem.name, args.starts, max_starts)  # before any folder or work
     warm = load_warm_start(args.warm_start) if args.warm_start else None
     plot = _outputs(args, problem.name)
     with warnings.catch_warnings(record=True) as caught:  # the step rule's, e.g. a coarse dt_s
         warnings.simplefilter("always")
         if args.starts > 1:
-            result, starts = solve_starts(problem, args.starts)  # start 0 raises OcpError on failure
+            # start 0 raises OcpError on failure
+            result, starts = solve_starts(problem, args.starts, max_starts=max_starts)
         else:
             result, starts = solve(problem, warm_start=warm), []  # raises OcpError (exit 2) on failure
     notes = _step_warnings(caught)
@@ -127,13 +148,37 @@ def _print_text(s: dict) -> None:
           f"re-simulated {s['resim_head_speed_m_s']:.4f} m/s at {s['resim_impact_time_s']:.4f} s "
           f"({100 * s['resim_relative_error']:.3f} %)")  # fmt: skip
     print(f"  paper trapezoid (clipped to the bound): {s['trapezoid_head_speed_m_s']:.4f} m/s; "
-          f"release {s['release_time_s']:.4f} s (OCP), {s['resim_release_time_s']:.4f} s (re-sim); "
           f"EI {s['EI_n_m2']:.4g} N m^2")  # fmt: skip
+    print(f"  {_release_text(s)}")
+    if s["horizon_bound_active"] is not None:
+        key = s["horizon_bound_active"]
+        bound = s["horizon_s"][key == "t_max_s"]
+        way = "longer" if key == "t_max_s" else "shorter"
+        print(f"  the impact time is at its horizon bound [horizon] {key} = {bound:g} s: the optimum is "
+              f"limited by it (a {way} horizon lets the swing take {way})")  # fmt: skip
     for row in s.get("starts", []):
         mark = "  <- best, saved" if row["best"] else ""
         print(f"  start {row['start']}: {row['status']}, objective {row['objective']:.6g}, head speed "
               f"{row['head_speed_m_s']:.4f} m/s, {row['iterations']} iterations{mark}")  # fmt: skip
     print(f"  saved {s['csv']} and {s['json']}")
+
+
+def _release_text(s: dict) -> str:
+    """The re-simulation's release time, and why it differs from the OCP's when it does.
+
+    The OCP's release ends its locked phase (the stopper's torque reaches zero); the re-simulation
+    reports the end of the last contact before impact (SPEC 3), later when the wrist comes back
+    to the stopper after the release. Closer than one phase-2 shooting interval is agreement.
+    """
+    t_ocp, t_sim = s["release_time_s"], s["resim_release_time_s"]
+    text = f"release {t_ocp:.4f} s (OCP: end of the locked phase), "
+    if t_sim is None:
+        return text + "none in the re-simulation"
+    text += f"{t_sim:.4f} s (re-sim: end of the last stopper contact before impact)"
+    interval = (s["impact_time_s"] - t_ocp) / s["intervals"][1]
+    if t_sim - t_ocp > interval:
+        text += "; the re-simulated wrist comes back to the stopper after the OCP's release"
+    return text
 
 
 def _run_flex_study(problem: OcpProblem, args: argparse.Namespace) -> int:

@@ -12,7 +12,7 @@ import numpy as np
 from ..errors import InputError
 from ..params import load_subject
 from .problem import OcpError, OcpProblem
-from .result import OcpResult, WarmStart
+from .result import OcpResult, WarmStart, result_paths
 from .solver import failure_message, solve
 
 __all__ = ["CODESIGN_PERTURBED_STARTS", "FlexStudy", "codesign_ei", "ei_sweep", "flex_study"]
@@ -115,7 +115,7 @@ class FlexStudy:
         """Write ``<problem>_flex_study.csv`` (one row per solve) and ``.json`` (summary)."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        csv_path, json_path = out / f"{self.problem}_flex_study.csv", out / f"{self.problem}_flex_study.json"
+        csv_path, json_path = result_paths(out, f"{self.problem}_flex_study")
         rows = self.rows()
         with csv_path.open("w", newline="", encoding="utf-8") as fh:
             wr = csv.DictWriter(fh, fieldnames=list(rows[0]))

@@ -11,8 +11,8 @@ max_rate_n_m_s, start_at_zero; optional ``[wrist_torque]`` (a second input, same
 head_speed_weight_s_m, effort_weight, torque_change_weight), required_head_speed_m_s (m/s or
 "paper_swing"); optional ``[design]`` ei_min_n_m2, ei_max_n_m2, sweep_ei_n_m2, compare_subjects;
 optional ``[solver]`` hessian (exact by default), max_iter, tol, print_level, and optionally
-IPOPT's mu_oracle, nlp_scaling_method, adaptive_mu_globalization and mumps_pivot_order (0-7,
-default 5, METIS) per problem;
+IPOPT's mu_oracle, nlp_scaling_method, adaptive_mu_globalization and mumps_pivot_order (0, 2-7,
+default 6, QAMD: see :class:`SolverOptions`) per problem;
 ``[verification]`` dt_s, head_speed_tolerance.
 """
 

@@ -17,7 +17,13 @@ from ..model import STATE_NAMES
 from ..simulate import SwingResult
 from .blocks import head_fn
 
-__all__ = ["OcpResult", "WarmStart", "load_warm_start", "torque_costs"]
+__all__ = ["HORIZON_ACTIVE_RTOL", "OcpResult", "WarmStart", "load_warm_start", "result_paths", "torque_costs"]
+
+
+#: Relative distance from a horizon bound within which the impact time is "at" it: IPOPT relaxes
+#: bounds by 1e-8 relative (its bound_relax_factor) and the shipped problems stop at tol 1e-8, while
+#: an inactive horizon is left by milliseconds (H1_max_head_speed impacts at 0.39 s of 0.6 s).
+HORIZON_ACTIVE_RTOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -61,6 +67,22 @@ class OcpResult:
     warm: WarmStart
     resim: SwingResult | None = None
     meta: dict = field(default_factory=dict)
+    #: the problem's ``[horizon] (t_min_s, t_max_s)``, to tell whether the impact time sits at a bound
+    horizon: tuple[float, float] | None = None
+
+    @property
+    def horizon_bound(self) -> str | None:
+        """``'t_max_s'`` or ``'t_min_s'`` when the impact time is at that horizon bound, else None.
+
+        An active bound limits the optimum: with a longer (shorter) horizon it would swing longer
+        (shorter). At a bound means within :data:`HORIZON_ACTIVE_RTOL` of it.
+        """
+        if self.horizon is None:
+            return None
+        for key, bound in zip(("t_min_s", "t_max_s"), self.horizon, strict=True):
+            if abs(self.impact_time - bound) <= HORIZON_ACTIVE_RTOL * bound:
+                return key
+        return None
 
     @property
     def resim_head_speed(self) -> float | None:
@@ -91,6 +113,8 @@ class OcpResult:
             "head_speed_m_s": self.head_speed,
             "impact_time_s": self.impact_time,
             "release_time_s": self.release_time,
+            "horizon_s": None if self.horizon is None else list(self.horizon),
+            "horizon_bound_active": self.horizon_bound,
             "resim_head_speed_m_s": None if r is None else r.head_speed,
             "resim_impact_time_s": None if r is None else r.impact_time,
             "resim_release_time_s": None if r is None else r.release_time,
@@ -112,7 +136,7 @@ class OcpResult:
         """Write ``<problem>.csv`` (node trajectories) and ``<problem>.json`` (summary + warm start)."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        csv_path, json_path = out / f"{self.problem}.csv", out / f"{self.problem}.json"
+        csv_path, json_path = result_paths(out, self.problem)
         phi, v2, _ = (np.array(v).ravel() for v in head_fn().map(self.t.size)(self.x.T, self.meta["p"]))
         speed = np.sqrt(v2)
         with csv_path.open("w", newline="", encoding="utf-8") as fh:
@@ -133,6 +157,27 @@ class OcpResult:
         }
         json_path.write_text(json.dumps(doc, indent=1), encoding="utf-8")
         return csv_path, json_path
+
+
+def result_paths(
+    out_dir: str | Path, stem: str, suffixes: tuple[str, ...] = (".csv", ".json")
+) -> tuple[Path, ...]:
+    """The files ``out_dir/<stem><suffix>`` a result writes, refusing any that would land outside.
+
+    A symbolic link there (dangling or not) is followed by the write; one that leads out of
+    ``out_dir`` would put the result elsewhere than the user said, so it is an InputError.
+    """
+    out = Path(out_dir)
+    root = out.resolve()
+    paths = tuple(out / f"{stem}{suffix}" for suffix in suffixes)
+    for path in paths:
+        target = path.resolve()
+        if path.is_symlink() and not target.is_relative_to(root):
+            raise InputError(
+                f"{path}: is a symbolic link to {target}, outside the output folder {out}, where the "
+                "result would land: remove the link or choose another output folder (--out)"
+            )
+    return paths
 
 
 def _node_value(values: np.ndarray | None, k: int) -> float:
@@ -157,9 +202,19 @@ def load_warm_start(path: str | Path) -> WarmStart:
     """Read the warm-start block of a result JSON written by :meth:`OcpResult.save`."""
     path = Path(path)
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc = json.loads(path.read_bytes().decode("utf-8"))
     except (OSError, json.JSONDecodeError) as exc:
         raise InputError(f"{path}: cannot read a saved OCP result: {exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            f"{path}: not a saved OCP result: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at "
+            f"offset {exc.start}); give the .json an earlier optimize run wrote"
+        ) from exc
+    except RecursionError as exc:  # json's decoder recurses once per nested list or object
+        raise InputError(
+            f"{path}: not a saved OCP result: its JSON nests deeper than Python's reader follows "
+            f"(recursion limit {sys.getrecursionlimit()}); a saved result nests a few levels"
+        ) from exc
     block = doc.get("warm_start") if isinstance(doc, dict) else None
     if not isinstance(block, dict) or not {"structure", "w", "lam_x", "lam_g"} <= block.keys():
         raise InputError(

@@ -6,10 +6,11 @@ The swing starts on the stopper (SPEC 3). Phase 1 holds the wrist locked (``beta
 ``beta' = 0``); the stopper's constraint torque ``lambda`` is solved from the model's own forward
 dynamics (``f`` is affine in the wrist torque, so ``lambda`` makes ``beta'' = 0`` exactly) and
 must stay ``<= 0`` (the stopper can only push). Phase 1 ends at the release, a free time where
-``lambda = 0``; phase 2 is the free wrist (``beta <= beta_s``) integrated with ``model.step``, up
-to impact. Both phases are smooth and exact: there is no residual contact torque at all (the
-smoothed law leaves one), and the stiff contact mode (``sqrt(k_s / I_club)`` ~ 490 rad/s) is
-gone, so RK4 steps of a few milliseconds stay accurate. The smoothed law at widths that keep the
+``lambda = 0``; phase 2 is the free wrist (``beta <= beta_s``) integrated with the model's lean
+RK4 step (:mod:`golfswing_ocp.leanstep`, via :mod:`.blocks`), up to impact. Both phases are
+smooth and exact: there is no residual contact torque at all (the smoothed law leaves one), and
+the stiff contact mode (``sqrt(k_s / I_club)`` ~ 490 rad/s) is gone, so RK4 steps of a few
+milliseconds stay accurate. The smoothed law at widths that keep the
 residual below 1 % of the peak stopper torque (~0.04 N m here) needs sub-millisecond steps:
 with 2 ms steps it misses H1's paper head speed by 9 %. The price is a fixed mode sequence
 (locked, then free, one release); the hard-law re-simulation checks it for every solution.
@@ -17,6 +18,7 @@ with 2 ms steps it misses H1's paper head speed by 9 %. The price is a fixed mod
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
 from collections import OrderedDict
@@ -27,7 +29,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import InputError
-from ..model import NX, parameter_vector, set_parameters
+from ..model import NX, PARAM_NAMES, parameter_vector, set_parameters
 from ..simulate import ModelRangeWarning, NoImpactError, SwingResult, initial_state, simulate
 from .blocks import Pieces, variant_of
 from .compiled import pieces_for
@@ -35,7 +37,8 @@ from .problem import Objective, OcpError, OcpProblem, OcpVerificationError, Solv
 from .result import OcpResult, WarmStart
 from .transcription import Constraints, Layout, Structure, bound_values, transcribe
 
-__all__ = ["build_nlp", "failure_message", "nlp_for", "solve", "solve_starts"]
+__all__ = ["MAX_STARTS", "WARM_START_MAX_ABS", "build_nlp", "check_starts", "failure_message", "nlp_for",
+           "solve", "solve_starts"]  # fmt: skip
 
 
 @dataclass
@@ -194,15 +197,39 @@ def _perturbed(w: np.ndarray, s: Structure, lay: Layout, problem: OcpProblem, st
     return w
 
 
-def solve_starts(problem: OcpProblem, starts: int) -> tuple[OcpResult, list[OcpResult]]:
+#: Default bound on the starts of a multi-start (``max_starts`` raises it): each start is a cold
+#: solve and its re-simulation, :data:`START_COST_S` each, so 100 starts take a few minutes.
+MAX_STARTS = 100
+#: The cost of one start on the shipped problems, measured (2 shared cores, compiled pieces):
+#: 0.5-2.5 s of IPOPT and re-simulation; the bound's message multiplies the upper figure.
+START_COST_S = 2.5
+
+
+def check_starts(name: str, starts: int, max_starts: int = MAX_STARTS) -> None:
+    """Refuse a number of starts below 1 or above ``max_starts`` (saying what they would cost)."""
+    if starts < 1:
+        raise InputError(f"{name}: the number of starts must be >= 1, got {starts}")
+    if starts > max_starts:
+        hours = starts * START_COST_S / 3600
+        raise InputError(
+            f"{name}: {starts:,} starts is beyond the bound of {max_starts:,}: each start is a cold "
+            f"solve and its re-simulation (up to ~{START_COST_S:g} s on the shipped problems), so they "
+            f"would take up to ~{hours:,.3g} hours; lower the number of starts, or raise the bound "
+            "(--max-starts N, or max_starts= in solve_starts)"
+        )
+
+
+def solve_starts(
+    problem: OcpProblem, starts: int, *, max_starts: int = MAX_STARTS
+) -> tuple[OcpResult, list[OcpResult]]:
     """Multi-start: solve from the trapezoid guess and ``starts - 1`` perturbed guesses.
 
     The first start is :func:`solve` as usual (it raises on failure, after the reachability
     check); the others return failed results. Returns ``(best verified result, all results)``,
-    the best by objective.
+    the best by objective. More than ``max_starts`` starts is an InputError that says what they
+    would cost, before any work.
     """
-    if starts < 1:
-        raise InputError(f"{problem.name}: the number of starts must be >= 1, got {starts}")
+    check_starts(problem.name, starts, max_starts)
     results = [solve(problem)]
     results += [solve(problem, raise_on_failure=False, start=k) for k in range(1, starts)]
     best = min((r for r in results if r.success), key=lambda r: r.objective)
@@ -242,6 +269,47 @@ def _nlp_parameters(problem: OcpProblem, p: np.ndarray) -> np.ndarray:
     o = problem.objective
     rate2 = problem.wrist_torque.max_rate if problem.wrist_torque else 0.0
     return np.concatenate([p, [problem.torque.max_rate, rate2, o.w_speed, o.w_effort, o.w_change]])
+
+
+#: The largest magnitude a warm-start value may have: IPOPT's diverging_iterates_tol (its default,
+#: 1e20) declares any iterate beyond it divergent, so a larger value cannot start a solve.
+WARM_START_MAX_ABS = 1e20
+
+
+def _check_warm(warm: WarmStart, nlp: Nlp, lbx: np.ndarray, ubx: np.ndarray, P: np.ndarray) -> None:
+    """Refuse, before IPOPT sees it, a warm start whose lengths, magnitudes or constraint values
+    cannot start this problem; the message names the file, the field and the entry.
+
+    Values outside the variable bounds are allowed (a solution of a problem with other bounds is a
+    fair start: IPOPT moves it inside); values that make the constraints non-finite are not.
+    """
+    src = warm.source if warm.source is not None else "the warm start"
+    for key, values, n in (("w", warm.w, lbx.size), ("lam_x", warm.lam_x, lbx.size),
+                           ("lam_g", warm.lam_g, len(nlp.g_names))):  # fmt: skip
+        if values.size != n:
+            raise InputError(f"{src}: warm_start.{key} has {values.size} entries, this problem needs {n}")
+        big = np.flatnonzero(~(np.abs(values) <= WARM_START_MAX_ABS))
+        if big.size:
+            i = int(big[0])
+            names = nlp.g_names if key == "lam_g" else nlp.x_names
+            raise InputError(
+                f"{src}: warm_start.{key}[{i}] ({names[i]}) = {values[i]:g} is beyond "
+                f"{WARM_START_MAX_ABS:g}, where IPOPT declares iterates divergent; give a warm start "
+                "saved by an earlier optimize run"
+            )
+    g = np.array(nlp.g_fn(warm.w, P)).ravel()
+    f = float(nlp.f_fn(warm.w, P))
+    bad = np.flatnonzero(~np.isfinite(g))
+    if bad.size or not math.isfinite(f):
+        what = f"constraint {nlp.g_names[int(bad[0])]}" if bad.size else "objective"
+        out = np.flatnonzero((warm.w < lbx) | (warm.w > ubx))
+        order = out[np.argsort(-np.maximum(lbx[out] - warm.w[out], warm.w[out] - ubx[out]))][:3]
+        listed = "; ".join(f"warm_start.w[{i}] ({nlp.x_names[i]}) = {warm.w[i]:g} outside [{lbx[i]:g}, "
+                           f"{ubx[i]:g}]" for i in order)  # fmt: skip
+        raise InputError(
+            f"{src}: warm_start.w gives a non-finite {what} at the start"
+            + (f"; the values furthest outside their bounds: {listed}" if listed else "")
+        )
 
 
 def _violations(
@@ -287,6 +355,7 @@ def solve(
     too_big = grid_too_big(problem.intervals, problem.substeps, problem.max_rk4_steps)
     if too_big is not None:  # a variant made in code (with_grid) is checked as a file is
         raise InputError(f"{problem.name}: {too_big}")
+    _check_layout(problem)
     p = parameter_vector(problem.subject)
     guess = _guess_swing(problem, p)
     v_req = _required_speed(problem, guess, p)
@@ -300,10 +369,7 @@ def solve(
     P = _nlp_parameters(problem, p)
     args: dict[str, Any] = {"p": P, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
     if warm_start is not None:
-        if warm_start.w.size != lay.size or warm_start.lam_g.size != lbg.size:
-            raise InputError(
-                f"{warm_start.source}: warm-start vectors have the wrong length for this problem"
-            )
+        _check_warm(warm_start, nlp, lbx, ubx, P)
         args |= {"x0": warm_start.w, "lam_x0": warm_start.lam_x, "lam_g0": warm_start.lam_g}
     else:
         args["x0"] = _initial_guess(s, lay, guess, problem)
@@ -315,11 +381,29 @@ def solve(
     result.meta["start"] = start
     if not result.success:
         if raise_on_failure:
-            raise OcpError(failure_message(result, _speed_diagnosis(problem, v_req, fastest)), result)
+            diagnosis = _speed_diagnosis(problem, v_req, fastest)
+            diagnosis = diagnosis or _horizon_diagnosis(problem, guess, result)
+            raise OcpError(failure_message(result, diagnosis), result)
         return result
     if verify:
         _verify(problem, result, raise_on_failure)
     return result
+
+
+def _check_layout(problem: OcpProblem) -> None:
+    """Refuse a subject whose shaft the transcription is not written for (a subject swapped in
+    through the Python API, e.g. by ``dataclasses.replace``, skips the file reader's check)."""
+    club = problem.subject.club
+    if club.modes == 2 and not club.geometric_stiffening:
+        return
+    where = f" ({club.source})" if club.source else ""
+    raise InputError(
+        f"{problem.name}: the problem's structure has {NX} states / {len(PARAM_NAMES)} parameters "
+        "(2 modes, paper shaft without geometric stiffening); subject "
+        f"{problem.subject.name} (club '{club.name}'{where}) has {2 * (2 + club.modes)} states "
+        f"({club.modes} modes, geometric_stiffening = {str(club.geometric_stiffening).lower()}). The OCP "
+        "supports the paper's shaft only ([shaft] modes = 2, geometric_stiffening = false)"
+    )
 
 
 def _assemble(problem, s, lay, nlp, sol, stats, P, p, lbx, ubx, lbg, ubg, guess, v_req) -> OcpResult:
@@ -357,6 +441,7 @@ def _assemble(problem, s, lay, nlp, sol, stats, P, p, lbx, ubx, lbg, ubg, guess,
         violations=viol,
         warm=WarmStart(s.key(), w, np.array(sol["lam_x"]).ravel(), np.array(sol["lam_g"]).ravel()),
         meta={"p": p_used, "structure": s, "nlp_parameters": P, "bounds": (lbx, ubx, lbg, ubg)},
+        horizon=(problem.t_min, problem.t_max),
     )
 
 
@@ -430,6 +515,25 @@ def _speed_diagnosis(problem: OcpProblem, v_req: float | None, best: OcpResult |
     return None
 
 
+def _horizon_diagnosis(problem: OcpProblem, guess: SwingResult, result: OcpResult) -> str | None:
+    """When the horizon may be too short for the head to reach the ball, say so (whatever IPOPT's
+    status: an infeasible horizon often ends at max_iter with only shooting gaps violated)."""
+    pinned = result.horizon_bound == "t_max_s"
+    late = guess.impact_time > problem.t_max
+    if not (pinned or late):
+        return None
+    signs = []
+    if pinned:
+        signs.append(f"the last iterate's impact time is pinned at [horizon] t_max_s = {problem.t_max:g} s")
+    if late:
+        signs.append(f"the initial-guess trapezoid reaches the ball only at {guess.impact_time:.4g} s, "
+                     f"after t_max_s = {problem.t_max:g} s")  # fmt: skip
+    ball = math.degrees(problem.ball_angle)
+    tail = "" if "Infeasible" in result.status else "; if a longer one does not help, raise solver.max_iter"
+    return (f"{' and '.join(signs)}: the head may not reach the ball ({ball:g} deg) within the horizon; "
+            f"raise horizon.t_max_s (or the torque bounds){tail}")  # fmt: skip
+
+
 def failure_message(r: OcpResult, diagnosis: str | None = None) -> str:
     worst = r.violations[:5]
     listed = "; ".join(f"{n} (by {v:.3g})" for n, v in worst) or "none above zero"
@@ -445,7 +549,12 @@ def failure_message(r: OcpResult, diagnosis: str | None = None) -> str:
 
 
 def _verify(problem: OcpProblem, result: OcpResult, raise_on_failure: bool) -> None:
-    """Re-simulate with the hard contact law at ``verify_dt`` and compare head speeds."""
+    """Re-simulate with the hard contact law at ``verify_dt`` and compare head speeds.
+
+    Any refusal of the simulator (no impact, the model's validity range, the step rule, any other
+    input it cannot use) and any non-finite re-simulated head speed is a failed verification with
+    its reason in ``result.meta["verification"]``: a multi-start goes on to its next start.
+    """
     t_max = max(problem.subject.swing.t_max, 1.5 * result.impact_time)
     try:
         result.resim = simulate(
@@ -456,24 +565,35 @@ def _verify(problem: OcpProblem, result: OcpResult, raise_on_failure: bool) -> N
             dt=problem.verify_dt,
             t_max=t_max,
         )
-    except NoImpactError as exc:
-        result.success = False
-        result.status = "Verification_Failed"
-        if raise_on_failure:
-            raise OcpVerificationError(f"{problem.name}: the re-simulated swing misses the ball: {exc}",
-                                       result) from exc  # fmt: skip
+    except InputError as exc:
+        what = "misses the ball" if isinstance(exc, NoImpactError) else "cannot be re-simulated"
+        reason = f"{problem.name}: the optimal swing {what}: {exc}"
+        _failed_verification(result, reason, raise_on_failure, exc)
         return
     err = result.resim_error
-    if err > problem.verify_tolerance:
-        result.success = False
-        result.status = "Verification_Failed"
-        if raise_on_failure:
-            raise OcpVerificationError(
-                f"{problem.name}: the hard-law re-simulation (dt = {problem.verify_dt} s) gives "
-                f"{result.resim.head_speed:.4f} m/s, the OCP predicted {result.head_speed:.4f} m/s "
-                f"({100 * err:.2f} % > {100 * problem.verify_tolerance:.2f} %). Hint: raise "
-                "grid.substeps or grid.intervals.",
-                result,
-            )
+    if not math.isfinite(err):
+        _failed_verification(
+            result,
+            f"{problem.name}: the hard-law re-simulation (dt = {problem.verify_dt} s) of the optimal swing "
+            f"gives a non-finite head speed ({result.resim.head_speed}), the OCP predicted "
+            f"{result.head_speed:.4f} m/s. Hint: lower verification.dt_s.",
+            raise_on_failure,
+        )
+    elif err > problem.verify_tolerance:
+        _failed_verification(
+            result,
+            f"{problem.name}: the hard-law re-simulation (dt = {problem.verify_dt} s) gives "
+            f"{result.resim.head_speed:.4f} m/s, the OCP predicted {result.head_speed:.4f} m/s "
+            f"({100 * err:.2f} % > {100 * problem.verify_tolerance:.2f} %). Hint: raise "
+            "grid.substeps or grid.intervals.",
+            raise_on_failure,
+        )
 
 
+def _failed_verification(result: OcpResult, reason: str, raise_on_failure: bool,
+                         cause: Exception | None = None) -> None:  # fmt: skip
+    result.success = False
+    result.status = "Verification_Failed"
+    result.meta["verification"] = reason
+    if raise_on_failure:
+        raise OcpVerificationError(reason, result) from cause
