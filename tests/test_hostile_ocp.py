@@ -138,7 +138,7 @@ def test_the_release_times_and_an_active_horizon_are_explained(delayed, tmp_path
     out = capsys.readouterr().out
     assert "(OCP: end of the locked phase)" in out
     assert "(re-sim: end of the last stopper contact before impact)" in out
-    assert "comes back to the stopper after the OCP's release" in out
+    assert "touches the stopper after the OCP's release" in out
     assert "at its horizon bound [horizon] t_max_s = 0.6 s: the optimum is limited by it" in out
 
 
@@ -211,6 +211,18 @@ def test_a_warm_start_out_of_range_names_the_file_and_field(delayed, tmp_path, c
     assert msg.startswith(f"{path}: warm_start.") and expected in msg and "IPOPT returned" not in msg
     assert f"warm_start.{key}[{i}]" in msg
     assert "torque-rate" not in msg
+
+
+def test_a_too_short_horizon_names_the_horizon_not_max_iter(tmp_path):
+    # t_max 0.3 s: H1's trapezoid needs 0.386 s to reach the ball; IPOPT ends at max_iter 10 with
+    # only shooting gaps among the worst violations, which once gave the hint "raise solver.max_iter"
+    path = edited_copy(SHIPPED / "H1_max_head_speed.toml", tmp_path / "short.toml", *COARSE,
+                       ("t_max_s = 0.6 ", "t_max_s = 0.3 "), ("max_iter = 500", "max_iter = 10"))  # fmt: skip
+    with pytest.raises(ocp.OcpError) as info:
+        ocp.solve(ocp.load_problem(path))
+    hint = str(info.value).split("Hint: ", 1)[1]
+    assert hint.startswith("the initial-guess trapezoid reaches the ball only at 0.386")
+    assert "after t_max_s = 0.3 s" in hint and "raise horizon.t_max_s" in hint
 
 
 # --------------------------------------------------------------------------------------------

@@ -167,8 +167,8 @@ def _release_text(s: dict) -> str:
     """The re-simulation's release time, and why it differs from the OCP's when it does.
 
     The OCP's release ends its locked phase (the stopper's torque reaches zero); the re-simulation
-    reports the end of the last contact before impact (SPEC 3), later when the wrist comes back
-    to the stopper after the release. Closer than one phase-2 shooting interval is agreement.
+    reports the end of the last contact before impact (SPEC 3), later when the wrist touches
+    the stopper again after the release. Closer than one phase-2 shooting interval is agreement.
     """
     t_ocp, t_sim = s["release_time_s"], s["resim_release_time_s"]
     text = f"release {t_ocp:.4f} s (OCP: end of the locked phase), "
@@ -177,7 +177,7 @@ def _release_text(s: dict) -> str:
     text += f"{t_sim:.4f} s (re-sim: end of the last stopper contact before impact)"
     interval = (s["impact_time_s"] - t_ocp) / s["intervals"][1]
     if t_sim - t_ocp > interval:
-        text += "; the re-simulated wrist comes back to the stopper after the OCP's release"
+        text += "; the re-simulated wrist touches the stopper after the OCP's release"
     return text
 
 

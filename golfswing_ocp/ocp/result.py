@@ -22,7 +22,7 @@ __all__ = ["HORIZON_ACTIVE_RTOL", "OcpResult", "WarmStart", "load_warm_start", "
 
 #: Relative distance from a horizon bound within which the impact time is "at" it: IPOPT relaxes
 #: bounds by 1e-8 relative (its bound_relax_factor) and the shipped problems stop at tol 1e-8, while
-#: an inactive horizon is left by milliseconds (H1_max_head_speed impacts at 0.39 s of 0.6 s).
+#: an inactive horizon is left by far more (H1_max_head_speed impacts at 0.437 s of 0.6 s).
 HORIZON_ACTIVE_RTOL = 1e-6
 
 

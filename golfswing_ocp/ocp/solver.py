@@ -516,18 +516,20 @@ def _speed_diagnosis(problem: OcpProblem, v_req: float | None, best: OcpResult |
 
 
 def _horizon_diagnosis(problem: OcpProblem, guess: SwingResult, result: OcpResult) -> str | None:
-    """When the horizon may be too short for the head to reach the ball, say so (whatever IPOPT's
-    status: an infeasible horizon often ends at max_iter with only shooting gaps violated)."""
-    pinned = result.horizon_bound == "t_max_s"
+    """When the horizon may be too short for the head to reach the ball, say so: the trapezoid
+    guess reaches it only after t_max (an infeasible horizon often ends at max_iter with only
+    shooting gaps among the worst violations), or IPOPT found the problem locally infeasible with
+    the impact time at t_max (an optimum at t_max alone is normal: min-effort uses all of it)."""
+    pinned = result.horizon_bound == "t_max_s" and "Infeasible" in result.status
     late = guess.impact_time > problem.t_max
     if not (pinned or late):
         return None
     signs = []
-    if pinned:
-        signs.append(f"the last iterate's impact time is pinned at [horizon] t_max_s = {problem.t_max:g} s")
     if late:
         signs.append(f"the initial-guess trapezoid reaches the ball only at {guess.impact_time:.4g} s, "
                      f"after t_max_s = {problem.t_max:g} s")  # fmt: skip
+    if pinned:
+        signs.append(f"the last iterate's impact time is pinned at [horizon] t_max_s = {problem.t_max:g} s")
     ball = math.degrees(problem.ball_angle)
     tail = "" if "Infeasible" in result.status else "; if a longer one does not help, raise solver.max_iter"
     return (f"{' and '.join(signs)}: the head may not reach the ball ({ball:g} deg) within the horizon; "
