@@ -151,7 +151,7 @@ def test_an_inactive_horizon_is_not_reported(coarse):
 # 30: a number of starts beyond the bound says what it would cost, before any work
 # --------------------------------------------------------------------------------------------
 def test_a_million_starts_is_refused_with_its_cost(coarse, tmp_path, capsys):
-    with pytest.raises(InputError, match=r"1,000,000 starts is beyond the bound of 100: .* ~694 hours"):
+    with pytest.raises(InputError, match=r"1,000,000 starts is beyond the bound of 100: .* ~556 hours"):
         ocp.solve_starts(coarse, 1_000_000)
     solver.check_starts("x", 150, max_starts=200)  # the bound can be raised
     out = tmp_path / "o"

@@ -200,9 +200,10 @@ def _perturbed(w: np.ndarray, s: Structure, lay: Layout, problem: OcpProblem, st
 #: Default bound on the starts of a multi-start (``max_starts`` raises it): each start is a cold
 #: solve and its re-simulation, :data:`START_COST_S` each, so 100 starts take a few minutes.
 MAX_STARTS = 100
-#: The cost of one start on the shipped problems, measured (2 shared cores, compiled pieces):
-#: 0.5-2.5 s of IPOPT and re-simulation; the bound's message multiplies the upper figure.
-START_COST_S = 2.5
+#: The cost of one start on the shipped single-solve problems, measured (2 shared cores, compiled
+#: pieces, solve and re-simulation): 0.6-0.8 s a perturbed start, up to 2.0 s a first one (with
+#: the solver's build); the bound's message multiplies the upper figure.
+START_COST_S = 2.0
 
 
 def check_starts(name: str, starts: int, max_starts: int = MAX_STARTS) -> None:
