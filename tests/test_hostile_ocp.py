@@ -191,7 +191,8 @@ WARM_EDITS = {
     "huge torque node": ("w", "shoulder torque", 1e308, "beyond 1e+20, where IPOPT declares iterates"),
     "huge state": ("w", "theta", 1e300, "is beyond 1e+20"),
     "huge multiplier": ("lam_g", None, 1e308, "is beyond 1e+20"),
-    "overflowing release time": ("w", "release time", 1e19, "gives a non-finite"),
+    "overflowing release time": ("w", "release time", 1e19, "furthest outside their bounds: warm_start.w[0] "
+                                 "(release time T1) = 1e+19 outside [0, 0.6]"),
 }
 
 
@@ -211,6 +212,8 @@ def test_a_warm_start_out_of_range_names_the_file_and_field(delayed, tmp_path, c
     assert msg.startswith(f"{path}: warm_start.") and expected in msg and "IPOPT returned" not in msg
     assert f"warm_start.{key}[{i}]" in msg
     assert "torque-rate" not in msg
+    if name == "release time":  # only the culprit is listed, not the optimum's torques at their bound
+        assert "shoulder torque" not in msg
 
 
 def test_a_too_short_horizon_names_the_horizon_not_max_iter(tmp_path):

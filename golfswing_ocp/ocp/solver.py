@@ -275,6 +275,9 @@ def _nlp_parameters(problem: OcpProblem, p: np.ndarray) -> np.ndarray:
 #: The largest magnitude a warm-start value may have: IPOPT's diverging_iterates_tol (its default,
 #: 1e20) declares any iterate beyond it divergent, so a larger value cannot start a solve.
 WARM_START_MAX_ABS = 1e20
+#: Relative distance outside a variable bound that is still "at" it: IPOPT relaxes every bound by
+#: 1e-8 relative (bound_relax_factor) and a saved optimum may sit there, a little beyond.
+BOUND_RELAX_RTOL = 1e-6
 
 
 def _check_warm(warm: WarmStart, nlp: Nlp, lbx: np.ndarray, ubx: np.ndarray, P: np.ndarray) -> None:
@@ -303,8 +306,11 @@ def _check_warm(warm: WarmStart, nlp: Nlp, lbx: np.ndarray, ubx: np.ndarray, P: 
     bad = np.flatnonzero(~np.isfinite(g))
     if bad.size or not math.isfinite(f):
         what = f"constraint {nlp.g_names[int(bad[0])]}" if bad.size else "objective"
-        out = np.flatnonzero((warm.w < lbx) | (warm.w > ubx))
-        order = out[np.argsort(-np.maximum(lbx[out] - warm.w[out], warm.w[out] - ubx[out]))][:3]
+        # beyond the bounds by more than IPOPT's own relaxation of them (a saved optimum sits there)
+        slack = BOUND_RELAX_RTOL * np.maximum(1.0, np.abs(np.clip(warm.w, lbx, ubx)))  # the nearest bound
+        excess = np.maximum(lbx - warm.w, warm.w - ubx)
+        out = np.flatnonzero(excess > slack)
+        order = out[np.argsort(-excess[out])][:3]
         listed = "; ".join(f"warm_start.w[{i}] ({nlp.x_names[i]}) = {warm.w[i]:g} outside [{lbx[i]:g}, "
                            f"{ubx[i]:g}]" for i in order)  # fmt: skip
         raise InputError(
