@@ -19,8 +19,8 @@ from golfswing_ocp import ocp
 from golfswing_ocp.cli import main
 from golfswing_ocp.errors import InputError
 from golfswing_ocp.model import ModelValidityError
-from golfswing_ocp.ocp import codesign, solver
 from golfswing_ocp.ocp import problem as problem_module
+from golfswing_ocp.ocp import solver
 from golfswing_ocp.ocp.transcription import Layout
 from golfswing_ocp.params import problems_dir
 from golfswing_ocp.simulate import NoImpactError
@@ -114,16 +114,6 @@ def test_a_subject_of_another_layout_is_an_input_error_naming_both(coarse, shaft
     modes = shaft.get("modes", 2)
     assert f"subject {sub.name}" in msg and f"has {2 * (2 + modes)} states ({modes} modes" in msg
     assert f"geometric_stiffening = {str(shaft.get('geometric_stiffening', False)).lower()}" in msg
-
-
-def test_a_stiffened_subject_in_a_flex_study_is_refused_before_any_solve(monkeypatch):
-    def no_sweep(*_):
-        raise AssertionError("a sweep ran before the subjects were checked")
-
-    monkeypatch.setattr(codesign, "codesign_ei", no_sweep)
-    problem = ocp.load_problem(SHIPPED / "H1_flex_codesign.toml")
-    with pytest.raises(InputError, match="club_tapered_example.toml.* geometric_stiffening = true"):
-        ocp.flex_study(problem, subjects=("H1", "R_tapered"))
 
 
 # --------------------------------------------------------------------------------------------

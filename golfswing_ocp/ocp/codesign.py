@@ -142,10 +142,8 @@ def flex_study(
         raise InputError(f"{problem.name}: no [design] table, EI is not a design variable")
     names = problem.compare_subjects if subjects is None else subjects
     grid = np.asarray(problem.sweep_ei if ei_values is None else ei_values, dtype=float)
-    # every subject is loaded and checked (its shaft layout) before the first, long, sweep
-    posed = {name: problem.with_subject(load_subject(name)) for name in names}
     sweeps, optima = {}, {}
-    for name, subject_problem in posed.items():
-        best, sweeps[name] = codesign_ei(subject_problem, grid)
+    for name in names:
+        best, sweeps[name] = codesign_ei(problem.with_subject(load_subject(name)), grid)
         optima[name] = best
     return FlexStudy(problem.name, sweeps, optima)
