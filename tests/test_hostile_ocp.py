@@ -50,10 +50,6 @@ def delayed(tmp_path_factory) -> tuple[ocp.OcpProblem, ocp.OcpResult, Path]:
 # --------------------------------------------------------------------------------------------
 # 12: any refusal of the re-simulation, or a non-finite one, is a failed verification
 # --------------------------------------------------------------------------------------------
-def _nan_swing(res):
-    return replace(res, head_speed=math.nan)
-
-
 VERIFY_FAULTS = {
     "non-finite": (None, "non-finite head speed"),
     "validity": (ModelValidityError("the shaft left the linear beam's range"), "linear beam's range"),
@@ -75,7 +71,7 @@ def _faulty_simulate(monkeypatch, fault: Exception | None, fail_calls: set[int])
         if len(calls) not in fail_calls:
             return real(*args, **kwargs)
         if fault is None:
-            return _nan_swing(real(*args, **kwargs))
+            return replace(real(*args, **kwargs), head_speed=math.nan)
         raise fault
 
     monkeypatch.setattr(solver, "simulate", fake)
