@@ -298,9 +298,13 @@ def _mode_cause(subject: Subject, model: Model, lam: complex, coord: int, contac
 
 
 def _step_verdict(subject: Subject, model: Model, modes: LinearModes, dt: float) -> list[str]:
-    """The step rule of :mod:`.stepsize` on every mode of both linearisations: raise for a free
-    mode RK4 cannot hold, return the warnings (a contact mode it cannot hold bounces off the
-    one-sided stopper instead of blowing up, so it is a warning)."""
+    """The step rule of :mod:`.stepsize` on every mode of both linearisations: raise for any mode
+    RK4 cannot hold, return the warnings for the modes it resolves poorly. A contact mode beyond
+    the stability limit does not blow up, since the one-sided stopper lets go. A damping-dominated
+    (real) one is then a warning: the wrist is let go a little early, and an OCP verified at
+    dt = 1e-3 s (r h = 6) still agreed within 0.5 % (tests/test_guards.py). An oscillating one
+    chatters instead: k_s = 5e6 gave 16.09 m/s and beta -11.2 deg against 16.19 and -5.5 at a
+    resolving step, and k_s = 1e7-1e9 gave 9.6-57 m/s, so it is refused like a free mode."""
     name = subject.name
     (free_stable, free_accurate), (contact_stable, contact_accurate) = modes.free_limits, modes.contact_limits
     if dt > free_stable.h:
@@ -311,6 +315,15 @@ def _step_verdict(subject: Subject, model: Model, modes: LinearModes, dt: float)
             f"({cause}): {unstable_mode(lam, dt)}; use dt < {free_stable.h:.3g} s "
             f"(the subject's dt_s is {subject.swing.dt:g} s)"
         )
+    if dt > contact_stable.h and abs(contact_stable.eigenvalue.imag) > abs(contact_stable.eigenvalue.real):
+        lam = contact_stable.eigenvalue
+        cause = _mode_cause(subject, model, lam, int(modes.contact_coord[contact_stable.index]), True)
+        raise StepSizeError(
+            f"{name}: dt = {dt:g} s is too long for {describe_mode(lam)} with the wrist on the "
+            f"stopper ({cause}): {unstable_mode(lam, dt)}, so the wrist would chatter on the "
+            f"stopper instead of resting on it, and the release and head speed would be wrong; "
+            f"use dt < {contact_stable.h:.3g} s (the subject's dt_s is {subject.swing.dt:g} s)"
+        )
     out = []
     if dt > free_accurate.h:
         lam = free_accurate.eigenvalue
@@ -319,13 +332,13 @@ def _step_verdict(subject: Subject, model: Model, modes: LinearModes, dt: float)
             f"{name}: dt = {dt:g} s resolves the fastest mode, {describe_mode(lam)} "
             f"({cause}), poorly: {inaccurate(abs(lam) * dt)}; head speed and bending may be wrong"
         )
-    if dt > contact_stable.h:
+    if dt > contact_stable.h:  # a damping-dominated contact mode (an oscillating one raised above)
         lam = contact_stable.eigenvalue
         cause = _mode_cause(subject, model, lam, int(modes.contact_coord[contact_stable.index]), True)
         out.append(
             f"{name}: dt = {dt:g} s is too long for {describe_mode(lam)} with the wrist on the "
-            f"stopper ({cause}): {unstable_mode(lam, dt)}, so the contact chatters instead of "
-            f"holding and the release and head speed may be wrong; dt < {contact_stable.h:.3g} s "
+            f"stopper ({cause}): {unstable_mode(lam, dt)}, so the stopper lets the wrist go "
+            f"early and the release and head speed may be wrong; dt < {contact_stable.h:.3g} s "
             "resolves it"
         )
     elif dt > contact_accurate.h and contact_accurate.h < free_accurate.h:  # not warned above

@@ -102,19 +102,31 @@ def test_stable_step_is_where_rk4s_polynomial_leaves_the_unit_disc(lam):
 
 @pytest.mark.parametrize("ks", sorted(STOPPER))
 def test_a_stiff_stopper_is_named_as_the_cause(tmp_path, ks):
+    """Each of these contacts is beyond RK4's stability at the default step: refused, naming
+    the stopper's keys and a step that resolves it (main gave 14-57 m/s with a shaft warning)."""
     s = load_subject(_h1_file(tmp_path, STOPPER[ks]))
+    with pytest.raises(stepsize.StepSizeError) as info:
+        simulate(s)
+    msg = str(info.value)
+    assert "stopper_stiffness_n_m_rad" in msg and f"{ks:g}" in msg and "use dt <" in msg, msg
+    assert "shaft mode" not in msg, msg
+
+
+def test_a_stiff_stopper_at_the_refusals_step_swings_like_the_papers_stopper(tmp_path):
+    """The refusal's own remedy works: at its dt the same stopper swings (at most an accuracy
+    warning is left), and the head speed is that of the paper's stopper within 1 % (a stiffer
+    stopper barely changes the swing: the issue's dt = 1e-6 s run gave 16.194 against 16.191)."""
+    s = load_subject(_h1_file(tmp_path, STOPPER[min(STOPPER)]))
+    try:
+        simulate(s)
+    except stepsize.StepSizeError as exc:
+        dt = float(str(exc).split("use dt < ")[1].split(" s")[0]) * 0.9
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        try:
-            r = simulate(s)
-        except InputError as exc:  # a refusal is fine, if it names the contact
-            assert "stopper" in str(exc)
-            return
-    step = [str(w.message) for w in caught if issubclass(w.category, stepsize.AccuracyWarning)]
-    contact = [w for w in step if "stopper_stiffness_n_m_rad" in w and "contact" in w]
-    assert contact, step
-    assert contact[0] in r.warnings
-    assert f"{ks:g}" in contact[0]
+        r = simulate(s, dt=dt)
+    assert not [w for w in caught if "too long" in str(w.message)]
+    ref = simulate(load_subject("H1"), dt=dt)
+    assert r.head_speed == pytest.approx(ref.head_speed, rel=0.01)
 
 
 def test_an_overdamped_mode_is_refused_naming_its_damping(tmp_path, workdir):
@@ -181,8 +193,8 @@ def test_batch_rows_carry_simulates_warnings_and_refusals(tmp_path):
                 assert type(got) is type(exc) and str(got) == str(exc)
                 continue
         assert got["warnings"] == list(ref.warnings), s.name
-    assert isinstance(out[1], stepsize.StepSizeError)
-    assert out[0]["warnings"] and out[2]["warnings"] and out[3]["warnings"] == []
+    assert isinstance(out[0], stepsize.StepSizeError) and isinstance(out[1], stepsize.StepSizeError)
+    assert out[2]["warnings"] and out[3]["warnings"] == []
 
 
 def test_sweep_rows_on_a_shaft_beyond_its_range_carry_the_warning():
