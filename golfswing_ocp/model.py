@@ -56,9 +56,11 @@ from .params import MAX_MODES, Club, Subject
 __all__ = [
     "NU",
     "NX",
+    "PAPER_LAYOUT",
     "PARAM_NAMES",
     "STATE_NAMES",
     "MASS_MARGIN_MIN",
+    "Layout",
     "Model",
     "ModelValidityError",
     "build_model",
@@ -123,23 +125,122 @@ def param_names(n_modes: int = 2, stiffening: bool = False) -> tuple[str, ...]:
     return names + (upper("sa") + upper("sc") + upper("sL") if stiffening else ())
 
 
-STATE_NAMES = state_names(2)
-NX = len(STATE_NAMES)
+@dataclass(frozen=True)
+class Layout:
+    """The sizes and indices of one variant of the model graph, in the spirit of acados's ``dims``.
+
+    A job never assumes the paper's two modes: it asks the :class:`Model` it holds for its
+    ``layout`` (or builds one with :meth:`of` from a parameter vector) and takes every size,
+    name and index from it. :data:`PAPER_LAYOUT` is the paper's instance (SPEC 1).
+
+    Examples
+    --------
+    >>> lay = Layout(n_modes=3, stiffening=True)
+    >>> lay.nx, lay.theta, lay.beta, lay.q, lay.beta_dot
+    (10, 0, 1, (2, 3, 4), 6)
+    >>> lay.locked  # the wrist's angle and rate, held while the stopper carries the club
+    (1, 6)
+    >>> lay.describe()
+    '10 states (3 modes, stiffened)'
+    """
+
+    n_modes: int = 2
+    stiffening: bool = False
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.n_modes <= MAX_MODES:
+            raise ValueError(f"the model has 1 to {MAX_MODES} modes, got {self.n_modes}")
+
+    @classmethod
+    def of(cls, p: np.ndarray) -> Layout:
+        """The layout of a parameter vector, told by its length (every layout has its own)."""
+        found = _LAYOUTS.get(np.size(p))
+        if found is None:
+            raise ValueError(f"a parameter vector of {np.size(p)} entries matches no model layout")
+        return found
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        return state_names(self.n_modes)
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return param_names(self.n_modes, self.stiffening)
+
+    @property
+    def nx(self) -> int:
+        """State size ``2 (2 + n_modes)``: angles, modal amplitudes, then their rates."""
+        return 2 * (2 + self.n_modes)
+
+    @property
+    def nq(self) -> int:
+        """Generalised coordinates ``2 + n_modes``."""
+        return 2 + self.n_modes
+
+    @property
+    def n_params(self) -> int:
+        return len(self.param_names)
+
+    @property
+    def theta(self) -> int:
+        return 0
+
+    @property
+    def beta(self) -> int:
+        return 1
+
+    @property
+    def q(self) -> tuple[int, ...]:
+        """The modal amplitudes' indices in the state."""
+        return tuple(range(2, self.nq))
+
+    @property
+    def theta_dot(self) -> int:
+        return self.nq
+
+    @property
+    def beta_dot(self) -> int:
+        return self.nq + 1
+
+    @property
+    def q_dot(self) -> tuple[int, ...]:
+        return tuple(range(self.nq + 2, self.nx))
+
+    @property
+    def locked(self) -> tuple[int, int]:
+        """The states the stopper holds while it carries the club: the wrist angle and rate."""
+        return (self.beta, self.beta_dot)
+
+    def param_index(self, name: str) -> int:
+        """Position of the parameter ``name`` in ``p``; a KeyError names the layout."""
+        try:
+            return self.param_names.index(name)
+        except ValueError:
+            raise KeyError(f"{self.describe()} has no parameter {name!r}") from None
+
+    def describe(self) -> str:
+        """How messages name the layout: ``'8 states (2 modes, not stiffened)'``."""
+        stiff = "stiffened" if self.stiffening else "not stiffened"
+        return f"{self.nx} states ({self.n_modes} mode{'s' if self.n_modes != 1 else ''}, {stiff})"
+
+
+#: The paper's layout (SPEC 1: two modes, the linear shaft); the constants below are its names.
+PAPER_LAYOUT = Layout(2, False)
+STATE_NAMES = PAPER_LAYOUT.state_names
+NX = PAPER_LAYOUT.nx
 NU = 2
 
 #: Layout of the parameter vector ``p`` of the paper's model (see :func:`param_names`).
-PARAM_NAMES = param_names(2, False)
+PARAM_NAMES = PAPER_LAYOUT.param_names
 _IDX = {name: i for i, name in enumerate(PARAM_NAMES)}
 # every layout has its own length, so a parameter vector tells which layout it has
-_LAYOUTS = {len(param_names(n, s)): (n, s) for n in range(1, MAX_MODES + 1) for s in (False, True)}
+_LAYOUTS = {len(param_names(n, s)): Layout(n, s) for n in range(1, MAX_MODES + 1) for s in (False, True)}
 
 
 def layout_of(p: np.ndarray) -> tuple[int, bool]:
-    """``(n_modes, stiffening)`` of a parameter vector, told by its length."""
-    layout = _LAYOUTS.get(np.size(p))
-    if layout is None:
-        raise ValueError(f"a parameter vector of {np.size(p)} entries matches no model layout")
-    return layout
+    """``(n_modes, stiffening)`` of a parameter vector, told by its length (:meth:`Layout.of`)."""
+    lay = Layout.of(p)
+    return lay.n_modes, lay.stiffening
 
 
 # --------------------------------------------------------------------------------------------
@@ -332,17 +433,22 @@ class Model:
     mass_margin: ca.Function | None = None
 
     @property
+    def layout(self) -> Layout:
+        """The graph's sizes, names and indices (:class:`Layout`)."""
+        return Layout(self.n_modes, self.stiffening)
+
+    @property
     def nx(self) -> int:
         """State size ``2 (2 + n_modes)``."""
-        return 2 * (2 + self.n_modes)
+        return self.layout.nx
 
     @property
     def state_names(self) -> tuple[str, ...]:
-        return state_names(self.n_modes)
+        return self.layout.state_names
 
     @property
     def param_names(self) -> tuple[str, ...]:
-        return param_names(self.n_modes, self.stiffening)
+        return self.layout.param_names
 
 
 class ModelValidityError(InputError):
