@@ -92,7 +92,7 @@ from .identify_engine import (
 )
 from .identify_settings import IdentifySettings, fit_cost_text, load_identify_settings
 from .logs import FORCE_COLUMNS, Log, LogValueError
-from .model import NX, PARAM_NAMES, STATE_NAMES, paper_model, parameter_vector
+from .model import Layout, paper_model, parameter_vector
 from .params import ProblemFileError, Subject, load_subject
 from .sensors import FORCE_SAMPLING, SensorConfig
 
@@ -241,7 +241,8 @@ def _check_excitation(log: Log, setup: _LogSetup) -> None:
     or the model cannot follow the log, and the error would blame the subject.
     """
     first = log.header_line + 1
-    g0 = float(parameter_vector(setup.subject)[PARAM_NAMES.index("g0")])
+    p = parameter_vector(setup.subject)
+    g0 = float(p[Layout.of(p).param_index("g0")])
     # with in-plane gravity a zero torque is a drop test, which moves the model too
     if g0 == 0.0 and not np.any(log["tau1"]):
         raise LogValueError(
@@ -310,8 +311,9 @@ def _offset_channels(subject: Subject, settings: IdentifySettings) -> tuple[str,
     with theta0 free its offset is already absorbed and would only make the problem singular.
     beta is the wrist angle against the stopper, which fixes its zero.
     """
-    theta_free = STATE_NAMES.index("theta") in settings.free_states
-    g0 = float(parameter_vector(subject)[PARAM_NAMES.index("g0")])
+    theta_free = "theta" in settings.free_states
+    p = parameter_vector(subject)
+    g0 = float(p[Layout.of(p).param_index("g0")])
     return ("beta",) if theta_free and g0 == 0.0 else ("theta", "beta")
 
 
@@ -554,7 +556,8 @@ def _fit(
     """
     names, t, n = settings.params, log.t, log.n
     p0 = parameter_vector(setup.subject)
-    graph = interval_graph(names, settings.substeps, setup.sensor)
+    layout = Layout.of(p0)
+    graph = interval_graph(names, settings.substeps, setup.sensor, layout)
     prob = Problem(
         graph=graph, fn=mapped(graph.interval, n - 1, backend), p0=p0,
         U=stage_inputs(t, log["tau1"], settings.substeps, log.tau1_sampling),
@@ -562,7 +565,8 @@ def _fit(
         h=float(1.0 / (log.sample_rate_hz * settings.substeps)),
         y={ch: log[ch] for ch in setup.channels}, bias=setup.bias, channels=setup.channels,
         use={ch: _moving_samples(log[ch]) if setup.steps.get(ch) else np.ones(n) for ch in setup.channels},
-        free_states=settings.free_states, n=n, nth=len(names), offsets=setup.offsets, backend=backend,
+        free_states=settings.free_state_indices(layout), n=n, nth=len(names), offsets=setup.offsets,
+        backend=backend,
     )  # fmt: skip
     s0 = _initial_state(log, setup, settings)
     prior = setup.prior_sigma if known_sigma is None else known_sigma
@@ -733,8 +737,9 @@ def _initial_state(log: Log, setup: _LogSetup, settings: IdentifySettings) -> np
     The arm angle from the first sample (bias removed); the wrist on its stopper when its
     angle is not free, else from the first sample too.
     """
-    x0 = np.zeros(NX)
-    x0[0] = log["theta"][0] - setup.bias["theta"]
-    beta_free = STATE_NAMES.index("beta") in settings.free_states
-    x0[1] = log["beta"][0] - setup.bias["beta"] if beta_free else setup.subject.wrist.beta_s
+    lay = Layout.of(parameter_vector(setup.subject))
+    x0 = np.zeros(lay.nx)
+    x0[lay.theta] = log["theta"][0] - setup.bias["theta"]
+    beta_free = "beta" in settings.free_states
+    x0[lay.beta] = log["beta"][0] - setup.bias["beta"] if beta_free else setup.subject.wrist.beta_s
     return x0

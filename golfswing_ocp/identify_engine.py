@@ -23,7 +23,7 @@ import numpy as np
 from .fit_statistics import inverse_normal_matrix
 from .identify_settings import IdentifySettings
 from .logs import FORCE_COLUMNS
-from .model import NX, PARAM_NAMES, build_model
+from .model import PAPER_LAYOUT, Layout, build_model
 from .sensors import SensorConfig, sensor_functions
 from .simulate import on_backend
 
@@ -51,34 +51,34 @@ __all__ = [
     "start_point",
 ]
 
-_IDX = {name: i for i, name in enumerate(PARAM_NAMES)}
-#: The angle channels, in the state's order (theta, beta are x[0], x[1]).
+#: The angle channels, in the state's order (the layout's ``theta`` and ``beta``).
 ANGLES = ("theta", "beta")
 
 
 def _parameter_expression(pn, th, names: tuple[str, ...]):
     """The model's parameter vector with the free entries written in the log-unknowns ``th``."""
+    at = Layout.of(np.zeros(pn.size1())).param_index
     parts = ca.vertsplit(pn)
     for j, name in enumerate(names):
         v = ca.exp(th[j])
         if name in ("f1", "f2"):
             i = name[1]
             # omega_i^2 = EI k_ii / Bq_ii for the decoupled clamped modes (SPEC 2)
-            parts[_IDX[f"k{i}{i}"]] = (2 * math.pi * v) ** 2 * pn[_IDX[f"Bq{i}{i}"]] / pn[_IDX["EI"]]
+            parts[at(f"k{i}{i}")] = (2 * math.pi * v) ** 2 * pn[at(f"Bq{i}{i}")] / pn[at("EI")]
         else:
-            parts[_IDX[name]] = v
+            parts[at(name)] = v
     return ca.vertcat(*parts)
 
 
 def nominal_unknowns(p: np.ndarray, names: Sequence[str]) -> np.ndarray:
     """The unknowns' values in a parameter vector ``p`` (the starting point of the fit)."""
-    out = []
+    at, out = Layout.of(p).param_index, []
     for name in names:
         if name in ("f1", "f2"):
             i = name[1]
-            out.append(math.sqrt(p[_IDX["EI"]] * p[_IDX[f"k{i}{i}"]] / p[_IDX[f"Bq{i}{i}"]]) / (2 * math.pi))
+            out.append(math.sqrt(p[at("EI")] * p[at(f"k{i}{i}")] / p[at(f"Bq{i}{i}")]) / (2 * math.pi))
         else:
-            out.append(float(p[_IDX[name]]))
+            out.append(float(p[at(name)]))
     return np.array(out)
 
 
@@ -98,15 +98,18 @@ class Graph:
 
 
 @lru_cache(maxsize=16)
-def interval_graph(names: tuple[str, ...], substeps: int, sensor: SensorConfig | None) -> Graph:
-    model = build_model("hard")
-    nth = len(names)
-    s, th = ca.MX.sym("s", NX), ca.MX.sym("th", nth)
-    U, pn, h = ca.MX.sym("U", 2, 3 * substeps), ca.MX.sym("p", len(PARAM_NAMES)), ca.MX.sym("h")
+def interval_graph(
+    names: tuple[str, ...], substeps: int, sensor: SensorConfig | None, layout: Layout = PAPER_LAYOUT
+) -> Graph:
+    """The identification interval of the hard-contact model of ``layout`` (the paper's by default)."""
+    model = build_model("hard", n_modes=layout.n_modes, stiffening=layout.stiffening)
+    nth, nx = len(names), model.layout.nx
+    s, th = ca.MX.sym("s", nx), ca.MX.sym("th", nth)
+    U, pn, h = ca.MX.sym("U", 2, 3 * substeps), ca.MX.sym("p", model.layout.n_params), ca.MX.sym("h")
     p = _parameter_expression(pn, th, names)
     z = ca.vertcat(s, th)
     x, forces = s, []
-    law = sensor_functions(sensor).forces if sensor is not None else None
+    law = sensor_functions(sensor, model.layout).forces if sensor is not None else None
     for j in range(substeps):
         x = model.step(x, U[:, 3 * j : 3 * j + 3], p, h)
         if law is not None:
@@ -123,7 +126,7 @@ def interval_graph(names: tuple[str, ...], substeps: int, sensor: SensorConfig |
     # expanded to SX: one flat instruction list, about 1.4x faster in the VM than the MX calls
     interval = ca.Function("ident_interval", [s, th, U, pn, h], [out, ca.jacobian(out, z)]).expand()
     advance = ca.Function(
-        "ident_advance", [s, th, U, pn, h], [x, out[NX:, :] if law is not None else ca.MX(0, 1)]
+        "ident_advance", [s, th, U, pn, h], [x, out[nx:, :] if law is not None else ca.MX(0, 1)]
     ).expand()
     return Graph(interval, point, int(out.size1()), advance)
 
@@ -192,19 +195,24 @@ class Problem:
     n_eval: int = 0
 
     @property
+    def nx(self) -> int:
+        """The state size of the model's layout (told by the parameter vector)."""
+        return Layout.of(self.p0).nx
+
+    @property
     def ng(self) -> int:
         """Size of the graph's variables (initial state, unknowns): what the dynamics see."""
-        return NX + self.nth
+        return self.nx + self.nth
 
     @property
     def nz(self) -> int:
         """Size of z = (initial state, unknowns, angle offsets)."""
-        return NX + self.nth + len(self.offsets)
+        return self.ng + len(self.offsets)
 
     @property
     def cols(self) -> np.ndarray:
         """Indices of the free variables in z."""
-        return np.r_[np.asarray(self.free_states, dtype=int), NX + np.arange(self.nth + len(self.offsets))]
+        return np.r_[np.asarray(self.free_states, dtype=int), self.nx + np.arange(self.nz - self.nx)]
 
     @property
     def th_cols(self) -> slice:
@@ -215,7 +223,7 @@ class Problem:
 
 @dataclass
 class Point:
-    S: np.ndarray  # (n, NX) node states
+    S: np.ndarray  # (n, nx) node states
     th: np.ndarray
     off: np.ndarray  # the angle offsets of prob.offsets (rad)
     F: np.ndarray  # (n, 3) model forces at the samples (empty without force channels)
@@ -234,16 +242,16 @@ def evaluate(prob: Problem, S: np.ndarray, th: np.ndarray, off: np.ndarray) -> P
     if prob.graph.point is not None:
         F0, J0 = prob.graph.point(S[0], th, prob.u0, prob.p0)
         F[0], J0 = np.array(F0).ravel(), np.array(J0)
-        F[1:] = out[:, NX:]
+        F[1:] = out[:, prob.nx :]
     return Point(S, th, np.asarray(off, dtype=float), F, Jk, J0)
 
 
 def model_outputs(prob: Problem, S: np.ndarray, F: np.ndarray, off: np.ndarray) -> dict[str, np.ndarray]:
     """The modelled channels from node states ``S``, model forces ``F`` and angle offsets ``off``."""
-    out = {}
-    for j, ch in enumerate(ANGLES):
+    out, names = {}, Layout.of(prob.p0).state_names
+    for ch in ANGLES:
         o = off[prob.offsets.index(ch)] if ch in prob.offsets else 0.0
-        out[ch] = S[:, j] + prob.bias[ch] + o
+        out[ch] = S[:, names.index(ch)] + prob.bias[ch] + o
     for j, ch in enumerate(FORCE_COLUMNS):
         if ch in prob.channels:
             out[ch] = F[:, j]
@@ -285,24 +293,24 @@ def sensitivities(prob: Problem, pt: Point) -> dict[str, np.ndarray]:
     """Each channel's unweighted sensitivity (n, nz) to z = (initial state, unknowns, offsets),
     condensed through the node sensitivities ``dS_k = M_k dz`` (the iterates are rollouts: no
     continuity defects)."""
-    n, nz = prob.n, prob.ng
-    M = np.zeros((n, NX, nz))
-    M[0, :, :NX] = np.eye(NX)
+    n, nz, nx = prob.n, prob.ng, prob.nx
+    M = np.zeros((n, nx, nz))
+    M[0, :, :nx] = np.eye(nx)
     has_f = prob.graph.point is not None
     JF = np.zeros((n, 3, nz))
     if has_f:
         JF[0] = pt.J0
     for k in range(n - 1):
-        A, B = pt.Jk[k, :NX, :NX], pt.Jk[k, :NX, NX:]
+        A, B = pt.Jk[k, :nx, :nx], pt.Jk[k, :nx, nx:]
         M[k + 1] = A @ M[k]
-        M[k + 1, :, NX:] += B
+        M[k + 1, :, nx:] += B
         if has_f:
-            JF[k + 1] = pt.Jk[k, NX:, :NX] @ M[k]
-            JF[k + 1, :, NX:] += pt.Jk[k, NX:, NX:]
-    out = {}
+            JF[k + 1] = pt.Jk[k, nx:, :nx] @ M[k]
+            JF[k + 1, :, nx:] += pt.Jk[k, nx:, nx:]
+    out, names = {}, Layout.of(prob.p0).state_names
     for ch in prob.channels:
         sens = np.zeros((n, prob.nz))
-        sens[:, :nz] = M[:, ANGLES.index(ch), :] if ch in ANGLES else JF[:, FORCE_COLUMNS.index(ch), :]
+        sens[:, :nz] = M[:, names.index(ch), :] if ch in ANGLES else JF[:, FORCE_COLUMNS.index(ch), :]
         if ch in prob.offsets:
             sens[:, nz + prob.offsets.index(ch)] = 1.0
         out[ch] = sens
@@ -392,7 +400,7 @@ def gauss_newton(prob: Problem, pt: Point, w: Weights, settings: IdentifySetting
         while rejected < 30:
             dz = np.zeros(prob.nz)
             dz[prob.cols] = _lm_step(Js, r, scale, mu, prob.th_cols, settings.max_log_step)
-            s_new, th_new = pt.S[0] + dz[:NX], pt.th + dz[NX : prob.ng]
+            s_new, th_new = pt.S[0] + dz[: prob.nx], pt.th + dz[prob.nx : prob.ng]
             off_new = pt.off + dz[prob.ng :]
             S_new, F_new = rollout(prob, s_new, th_new)
             r_new = residuals(prob, S_new, F_new, off_new, w)

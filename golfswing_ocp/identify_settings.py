@@ -7,8 +7,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from .errors import InputError
-from .model import STATE_NAMES
-from .params import TableReader, find_problem, read_toml
+from .model import Layout, state_names
+from .params import MAX_MODES, TableReader, find_problem, read_toml
 
 __all__ = [
     "ESTIMABLE",
@@ -47,7 +47,8 @@ class IdentifySettings:
     reweight_passes: int
     max_log_step: float
     prewhiten: bool
-    free_states: tuple[int, ...]
+    #: names of the initial-state entries the fit estimates (indices: :meth:`free_state_indices`)
+    free_states: tuple[str, ...]
     max_rho: float
     confidence: float
     max_ci_ratio: float
@@ -67,6 +68,17 @@ class IdentifySettings:
         """The same settings with other free parameters (checked)."""
         return replace(self, params=check_params(params))
 
+    def free_state_indices(self, layout: Layout) -> tuple[int, ...]:
+        """Where the free initial-state entries sit in the state of a model of ``layout``."""
+        missing = [n for n in self.free_states if n not in layout.state_names]
+        if missing:
+            where = f"{self.source}: " if self.source else ""
+            raise InputError(
+                f"{where}[fit] free_initial_state names {', '.join(missing)}, which the model of "
+                f"layout {layout.describe()} does not have (its states: {', '.join(layout.state_names)})"
+            )
+        return tuple(layout.state_names.index(n) for n in self.free_states)
+
 
 def check_params(params: Sequence[str], where: str = "--params") -> tuple[str, ...]:
     """Validate a list of parameter names to estimate."""
@@ -85,13 +97,16 @@ def check_params(params: Sequence[str], where: str = "--params") -> tuple[str, .
     return params
 
 
-def _free_states(r: TableReader) -> tuple[int, ...]:
+def _free_states(r: TableReader) -> tuple[str, ...]:
+    # the names of the largest layout: every layout's states are among them, and the subject's
+    # own layout (known only from the log) turns them into indices
+    known = state_names(MAX_MODES)
     raw = r._get("free_initial_state")
-    if not isinstance(raw, list) or not all(isinstance(x, str) and x in STATE_NAMES for x in raw):
+    if not isinstance(raw, list) or not all(isinstance(x, str) and x in known for x in raw):
         raise r.error(
-            "free_initial_state", f"must be a list of state names from {list(STATE_NAMES)}, got {raw!r}"
+            "free_initial_state", f"must be a list of state names from {list(known)}, got {raw!r}"
         )
-    return tuple(STATE_NAMES.index(x) for x in raw)
+    return tuple(raw)
 
 
 def load_identify_settings(name_or_path: str | Path = "identify_swing") -> IdentifySettings:

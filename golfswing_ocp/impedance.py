@@ -37,7 +37,7 @@ import control
 import numpy as np
 
 from .errors import InputError
-from .model import NX, PARAM_NAMES, Model, build_model, paper_model, parameter_vector, set_parameters
+from .model import Layout, Model, check_layout, paper_model, parameter_vector, set_parameters, state_names
 from .params import Club, ProblemFileError, ShaftProfile, Subject, TableReader, find_problem, read_toml
 from .sensors import SensorConfig, force_noise, read_sensor_table, sensor_functions
 from .simulate import NoImpactError, crossing_step, initial_state, locate_impact, non_finite_error, simulate
@@ -247,12 +247,12 @@ def _bandwidth_hz(sys: control.LTI, dt: float) -> float:
 # --------------------------------------------------------------------------------------------
 # The PI velocity loop: design and analysis on the model's linearisation (python-control)
 # --------------------------------------------------------------------------------------------
-def _operating_state(subject: Subject, point: str) -> np.ndarray:
+def _operating_state(subject: Subject, point: str, layout: Layout) -> np.ndarray:
     x = initial_state(subject)
     if point == "locked":  # on the stopper, just in contact, so its stiffness is linearised
-        x[1] = subject.wrist.beta_s + 1e-9
+        x[layout.beta] = subject.wrist.beta_s + 1e-9
     elif point == "free":  # free wrist, club in line with the arm (as at impact)
-        x[1] = 0.0
+        x[layout.beta] = 0.0
     else:
         raise ValueError(f"operating point must be one of {OPERATING_POINTS}, got {point!r}")
     return x
@@ -265,8 +265,9 @@ def arm_inertia(subject: Subject, point: str) -> float:
     wrist, ``B_tt - B_tb^2 / B_bb``.
     """
     model = paper_model(subject, "impedance control")
-    B = np.array(model.terms(_operating_state(subject, point), parameter_vector(subject))[0])
-    return float(B[0, 0] if point == "locked" else B[0, 0] - B[0, 1] ** 2 / B[1, 1])
+    th, be = model.layout.theta, model.layout.beta  # rows of B are the generalised coordinates
+    B = np.array(model.terms(_operating_state(subject, point, model.layout), parameter_vector(subject))[0])
+    return float(B[th, th] if point == "locked" else B[th, th] - B[th, be] ** 2 / B[be, be])
 
 
 def linearised_arm_plant(subject: Subject, point: str) -> control.StateSpace:
@@ -277,15 +278,16 @@ def linearised_arm_plant(subject: Subject, point: str) -> control.StateSpace:
     observes; they are dropped, which is exact, so closed-loop poles at z = 1 mean instability.
     """
     model = paper_model(subject, "impedance control")
-    x, u = ca.SX.sym("x", NX), ca.SX.sym("u", 2)
+    lay = model.layout
+    x, u = ca.SX.sym("x", lay.nx), ca.SX.sym("u", 2)
     p = parameter_vector(subject)
     xdot = model.f(x, u, p)
     jac = ca.Function("arm_plant_jacobians", [x, u], [ca.jacobian(xdot, x), ca.jacobian(xdot, u)])
-    A, B = (np.array(m) for m in jac(_operating_state(subject, point), np.zeros(2)))
-    keep = [i for i in range(NX) if i >= NX // 2 or np.any(A[:, i] != 0)]
+    A, B = (np.array(m) for m in jac(_operating_state(subject, point, lay), np.zeros(2)))
+    keep = [i for i in range(lay.nx) if i >= lay.nq or np.any(A[:, i] != 0)]  # every rate stays
     A, B = A[np.ix_(keep, keep)], B[keep, :1]
     C = np.zeros((1, len(keep)))
-    C[0, keep.index(NX // 2)] = 1.0
+    C[0, keep.index(lay.theta_dot)] = 1.0
     return control.ss(A, B, C, np.zeros((1, 1)))
 
 
@@ -443,13 +445,16 @@ def _golfer_arm_functions(golfer: Subject) -> tuple[ca.Function, ca.Function]:
     term on beta with the golfer's wrist damping.
     """
     model = paper_model(golfer, "impedance control")
+    lay = model.layout
     p = parameter_vector(golfer)
-    p_arm = set_parameters(p, Mc=0.0, ms=0.0, Su=0.0, s1=0.0, s2=0.0)
+    club_masses = {"Mc": 0.0, "ms": 0.0, "Su": 0.0} | {f"s{i}": 0.0 for i in range(1, lay.n_modes + 1)}
+    p_arm = set_parameters(p, **club_masses)
     theta, beta_dot = ca.SX.sym("theta"), ca.SX.sym("beta_dot")
-    x = ca.vertcat(theta, ca.SX.zeros(NX - 1))
-    f_gh = ca.Function("golfer_arm_gravity", [theta], [-model.terms(x, p_arm)[3][0]])
-    xb = ca.vertcat(ca.SX.zeros(5), beta_dot, ca.SX.zeros(NX - 6))
-    friction = ca.Function("golfer_wrist_friction", [beta_dot], [-model.terms(xb, p)[4][1]])
+    x, xb = ca.SX.zeros(lay.nx), ca.SX.zeros(lay.nx)
+    x[lay.theta], xb[lay.beta_dot] = theta, beta_dot
+    # terms' G and D q' are generalised forces, indexed like the coordinates (theta, beta, q)
+    f_gh = ca.Function("golfer_arm_gravity", [theta], [-model.terms(x, p_arm)[3][lay.theta]])
+    friction = ca.Function("golfer_wrist_friction", [beta_dot], [-model.terms(xb, p)[4][lay.beta]])
     return f_gh, friction
 
 
@@ -586,14 +591,16 @@ def plant_period_function(config: ImpedanceConfig, robot: Subject, model: Model 
     is the driver's integrator; ``F_next`` the force sample (Fn, TX, TY) the sensors deliver at
     the end of the period (noise-free); ``tau_mean`` the motor torque averaged over the period
     (what an averaging acquisition of the driver's torque monitor reports); ``x_fine``
-    (NX x n) and ``tau_fine`` (1 x n) the states after each sub-step and the torque during it.
+    (nx x n) and ``tau_fine`` (1 x n) the states after each sub-step and the torque during it.
     This is the plant a software-in-the-loop harness steps (:mod:`.codegen`).
 
     Raises
     ------
     ProblemFileError : the controller period is not a whole multiple of the robot's plant step.
     """
-    model = paper_model(robot, "impedance control") if model is None else model
+    robot_model = paper_model(robot, "impedance control")
+    model = robot_model if model is None else model
+    check_layout(robot_model.layout, model.layout, f"the model given for robot {robot.name}'s plant")
     sens, drv = config.sensors, config.driver
     h = robot.swing.dt
     n_sub = round(sens.sample_time / h)
@@ -602,13 +609,14 @@ def plant_period_function(config: ImpedanceConfig, robot: Subject, model: Model 
             config.source, "sensors.sample_rate_hz",
             f"the controller period {sens.sample_time} s is not a whole multiple of the plant step {h} s",
         )  # fmt: skip
-    sf = sensor_functions(sens)
-    x0, integ0 = ca.SX.sym("x", NX), ca.SX.sym("I")
-    omega_ref, p = ca.SX.sym("omega_ref"), ca.SX.sym("p", len(PARAM_NAMES))
+    lay = model.layout
+    sf = sensor_functions(sens, lay)
+    x0, integ0 = ca.SX.sym("x", lay.nx), ca.SX.sym("I")
+    omega_ref, p = ca.SX.sym("omega_ref"), ca.SX.sym("p", lay.n_params)
     x, integ = x0, integ0
     xs, taus, forces = [], [], []
     for _ in range(n_sub):
-        err = omega_ref - x[NX // 2]
+        err = omega_ref - x[lay.theta_dot]
         tau_free = drv.kp * err + integ
         tau = ca.fmin(ca.fmax(tau_free, -drv.torque_limit), drv.torque_limit)
         u = ca.vertcat(tau, 0)
@@ -635,20 +643,22 @@ def tick_function(
     ``(acc, tau1h, noise, p) -> (acc_next, log, x_fine, tau_fine)`` where
     ``acc = (x, I, z, F_sample)``: plant state, driver integrator, controller state and the
     force sample (Fn, TX, TY) prepared over the period just ended. ``noise`` (3) is added to
-    that sample. ``log`` holds :data:`TICK_LOG`; ``x_fine`` (NX x n) and ``tau_fine`` (1 x n)
+    that sample. ``log`` holds :data:`TICK_LOG`; ``x_fine`` (nx x n) and ``tau_fine`` (1 x n)
     are the plant states after each sub-step and the motor torque during it.
 
     It is the composition of three Functions a real-time harness calls one by one (the sensor
     counts, ``controller.step`` and :func:`plant_period_function`), inlined into one graph.
     """
     sens = config.sensors
+    model = paper_model(robot, "impedance control") if model is None else model
     plant = plant_period_function(config, robot, model)
-    sf = sensor_functions(sens)
-    nz = len(CONTROLLER_STATE)
-    acc = ca.SX.sym("acc", NX + 1 + nz + 3)
+    lay = model.layout
+    sf = sensor_functions(sens, lay)
+    nz, nx = len(CONTROLLER_STATE), lay.nx
+    acc = ca.SX.sym("acc", nx + 1 + nz + 3)
     tau1h, noise = ca.SX.sym("tau1h"), ca.SX.sym("noise", 3)
-    p = ca.SX.sym("p", len(PARAM_NAMES))
-    x, integ, z, F_sample = acc[:NX], acc[NX], acc[NX + 1 : NX + 1 + nz], acc[NX + 1 + nz :]
+    p = ca.SX.sym("p", lay.n_params)
+    x, integ, z, F_sample = acc[:nx], acc[nx], acc[nx + 1 : nx + 1 + nz], acc[nx + 1 + nz :]
 
     tc, bc = sf.counts(x)
     meas = F_sample + noise
@@ -733,11 +743,11 @@ def emulate(
     n_ticks_max = int(math.ceil(t_max / Ts - 1e-9))
 
     x0 = initial_state(robot)
-    tc0, bc0 = sensor_functions(config.sensors).counts(x0)
+    tc0, bc0 = sensor_functions(config.sensors, model.layout).counts(x0)
     acc = np.concatenate([x0, [0.0], np.array(controller.init(tc0, bc0)).ravel(), np.zeros(3)])
     noise = force_noise(config.sensors, n_ticks_max, rng)
     ball = robot.swing.ball_angle
-    X, tau, log, polar = _run_to_ball(tick, golfer, robot, acc, noise, p, Ts)
+    X, tau, log, polar = _run_to_ball(tick, model, golfer, robot, acc, noise, p, Ts)
     k_hit = int(crossing_step(np.asarray(polar), ball))
     held = float(tau[k_hit])  # the motor torque is held over the plant step (zero-order hold)
     t_hit, x_hit = locate_impact(
@@ -765,6 +775,7 @@ def emulate(
 
 def _run_to_ball(
     tick: ca.Function,
+    model: Model,
     golfer: Subject,
     robot: Subject,
     acc: np.ndarray,
@@ -777,9 +788,9 @@ def _run_to_ball(
     Returns the plant states (rows, from the start), the motor torque of each plant step, the
     tick log (rows :data:`TICK_LOG`) and the head's unwrapped polar angle at each state.
     """
-    model = build_model("hard")
-    xs, taus, logs = [acc[:NX, None]], [], []
-    polar = [float(model.head(acc[:NX], p)[2])]
+    nx = model.layout.nx
+    xs, taus, logs = [acc[:nx, None]], [], []
+    polar = [float(model.head(acc[:nx], p)[2])]
     n_ticks_max, done = noise.shape[1], 0
     while done < n_ticks_max:
         n = min(TICK_CHUNK, n_ticks_max - done)
@@ -817,7 +828,7 @@ def _loop_functions(
 # --------------------------------------------------------------------------------------------
 # Comparison with the golfer (paper Figs. 12-14)
 # --------------------------------------------------------------------------------------------
-ERROR_SIGNALS = (("theta", 0), ("beta", 1), ("theta_dot", 4), ("beta_dot", 5))
+ERROR_SIGNALS = ("theta", "beta", "theta_dot", "beta_dot")
 
 
 def compare_swings(
@@ -831,14 +842,20 @@ def compare_swings(
     n = min(golfer_t.size, robot_t.size) - 1
     if not np.allclose(golfer_t[:n], robot_t[:n], atol=1e-12):
         raise ValueError("the golfer's and the robot's runs are not on the same time grid")
-    err = {name: robot_x[:n, i] - golfer_x[:n, i] for name, i in ERROR_SIGNALS}
+    if golfer_x.shape[1] != robot_x.shape[1]:
+        raise InputError(
+            f"the golfer's run has {golfer_x.shape[1]} states and the robot's {robot_x.shape[1]}: "
+            "the two swings come from models of different layouts"
+        )
+    names = state_names(robot_x.shape[1] // 2 - 2)  # nx = 2 (2 + n_modes)
+    err = {name: robot_x[:n, names.index(name)] - golfer_x[:n, names.index(name)] for name in ERROR_SIGNALS}
     return {"t": golfer_t[:n], **err}
 
 
 def error_table(errors: dict) -> dict[str, float]:
     """Max |error| and RMS error of each signal: angles in deg, rates in deg/s."""
     out = {}
-    for name, _ in ERROR_SIGNALS:
+    for name in ERROR_SIGNALS:
         e = np.degrees(errors[name])
         unit = "deg_s" if name.endswith("_dot") else "deg"
         out[f"max_abs_error_{name}_{unit}"] = float(np.max(np.abs(e)))

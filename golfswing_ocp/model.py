@@ -64,6 +64,8 @@ __all__ = [
     "Model",
     "ModelValidityError",
     "build_model",
+    "check_layout",
+    "check_state",
     "club_modes",
     "club_moments",
     "layout_of",
@@ -235,6 +237,38 @@ PARAM_NAMES = PAPER_LAYOUT.param_names
 _IDX = {name: i for i, name in enumerate(PARAM_NAMES)}
 # every layout has its own length, so a parameter vector tells which layout it has
 _LAYOUTS = {len(param_names(n, s)): Layout(n, s) for n in range(1, MAX_MODES + 1) for s in (False, True)}
+
+
+def check_layout(expected: Layout, got: Layout | np.ndarray, what: str) -> Layout:
+    """``got`` (a layout, or a parameter vector whose length tells its layout) as a
+    :class:`Layout`, if it is ``expected``; otherwise an InputError that names both layouts.
+
+    ``what`` names the thing checked and where it is used ("the parameter vector p of
+    sample_swing"), so a subject swapped in through the Python API is told what does not fit
+    instead of failing later on a CasADi shape error.
+    """
+    if not isinstance(got, Layout):
+        size = np.size(got)
+        found = _LAYOUTS.get(size)
+        if found is None:
+            raise InputError(
+                f"{what} has {size} entries, which is no model layout's parameter vector; "
+                f"expected {expected.describe()}, {expected.n_params} parameters"
+            )
+        got = found
+    if got != expected:
+        raise InputError(f"{what} is of layout {got.describe()}, expected {expected.describe()}")
+    return got
+
+
+def check_state(expected: Layout, x: np.ndarray, what: str) -> None:
+    """An InputError naming the layout if the state ``x`` (first axis) is not ``expected.nx`` long."""
+    n = np.shape(x)[0] if np.ndim(x) else 1
+    if n != expected.nx:
+        raise InputError(
+            f"{what} has {n} state entries; the model is of layout {expected.describe()}, "
+            f"{expected.nx} states ({', '.join(expected.state_names)})"
+        )
 
 
 def layout_of(p: np.ndarray) -> tuple[int, bool]:

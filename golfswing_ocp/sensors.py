@@ -29,7 +29,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import InputError
-from .model import NX, PARAM_NAMES, build_model, layout_of
+from .model import PAPER_LAYOUT, Layout, build_model
 from .params import TableReader, find_problem, read_toml
 from .simulate import SwingResult
 
@@ -164,18 +164,19 @@ class SensorFunctions:
 
 
 @lru_cache(maxsize=16)
-def sensor_functions(config: SensorConfig) -> SensorFunctions:
-    """The sensor laws of ``config`` on the (hard-contact) model graph, cached per configuration."""
-    model = build_model("hard")
-    x = ca.SX.sym("x", NX)
+def sensor_functions(config: SensorConfig, layout: Layout = PAPER_LAYOUT) -> SensorFunctions:
+    """The sensor laws of ``config`` on the (hard-contact) model graph of ``layout``, cached."""
+    model = build_model("hard", n_modes=layout.n_modes, stiffening=layout.stiffening)
+    lay = model.layout
+    x = ca.SX.sym("x", lay.nx)
     u = ca.SX.sym("u", 2)
     p = ca.SX.sym("p", model.f.size1_in(2))
-    nr, ne = config.resolver_counts_per_rev, config.encoder_counts_per_rev
+    nr, ne, q = config.resolver_counts_per_rev, config.encoder_counts_per_rev, config.angle_quantiser
     counts = ca.Function(
         "sensor_counts", [x],
         [
-            _counts(x[0], nr, config.angle_quantiser, config.angle_offset_counts[0]),
-            _counts(x[1] - config.encoder_zero, ne, config.angle_quantiser, config.angle_offset_counts[1]),
+            _counts(x[lay.theta], nr, q, config.angle_offset_counts[0]),
+            _counts(x[lay.beta] - config.encoder_zero, ne, q, config.angle_offset_counts[1]),
         ],
         ["x"], ["theta_counts", "beta_counts"],
     )  # fmt: skip
@@ -215,26 +216,30 @@ def _samples_per_period(result: SwingResult, config: SensorConfig) -> int:
     return round(ratio)
 
 
-def _layout_text(n_states: int, n_params: int) -> str:
-    """A layout in words, e.g. ``8 states (3 modes, stiffened)``."""
-    try:
-        n_modes, stiffening = layout_of(np.zeros(n_params))
-    except ValueError:
-        return f"{n_states} states and {n_params} parameters (no model layout)"
-    return f"{n_states} states ({n_modes} modes, {'stiffened' if stiffening else 'not stiffened'})"
-
-
-def _check_layout(result: SwingResult) -> None:
-    """The sensor laws are built on the paper's graph: refuse another layout by name, not by a
-    casadi shape error deep inside the mapped call."""
+def _check_layout(result: SwingResult) -> Layout:
+    """The swing's layout, told by its parameter vector and matched by its states. The sampled
+    logs feed the identification, which supports the paper's shaft only (its ``paper_model``
+    guard): refuse another layout by name, not by a casadi shape error inside the mapped call."""
     n_states = result.x.shape[1] if result.x.ndim == 2 else -1
-    if n_states != NX or np.size(result.p) != len(PARAM_NAMES):
+    try:
+        got = Layout.of(result.p)
+    except ValueError:
         raise InputError(
-            "the sensor model is built for the paper's layout, "
-            f"{_layout_text(NX, len(PARAM_NAMES))}; this swing has "
-            f"{_layout_text(n_states, int(np.size(result.p)))}: simulate it with the paper's "
-            "shaft ([shaft] modes = 2, geometric_stiffening = false)"
+            f"this swing's parameter vector has {np.size(result.p)} entries, which is no model "
+            f"layout's; the sensor model is built for the paper's layout, {PAPER_LAYOUT.describe()}"
+        ) from None
+    if n_states != got.nx:
+        raise InputError(
+            f"this swing's states have {n_states} entries, but its parameter vector is of layout "
+            f"{got.describe()}: the states and the parameters come from different models"
         )
+    if got != PAPER_LAYOUT:
+        raise InputError(
+            f"the sensor model is built for the paper's layout, {PAPER_LAYOUT.describe()}; this "
+            f"swing has {got.describe()}: simulate it with the paper's shaft ([shaft] modes = 2, "
+            "geometric_stiffening = false)"
+        )
+    return got
 
 
 def sample_swing(
@@ -261,11 +266,11 @@ def sample_swing(
     InputError : the swing is not of the paper's layout (2 modes, no stiffening), or the
         sensor period is not a whole multiple of its step.
     """
-    _check_layout(result)
+    layout = _check_layout(result)
     m = _samples_per_period(result, config)
     n_fine = result.t.size - 1  # the last row is the impact instant, off the grid
     ks = np.arange(0, n_fine, m)
-    sf = sensor_functions(config)
+    sf = sensor_functions(config, layout)
     x_grid, u_grid = result.x[:n_fine].T, result.u[:n_fine].T
     forces = np.array(ca.vertcat(*sf.forces.map(n_fine)(x_grid, u_grid, result.p)))
     sampled = forces[:, ks]
