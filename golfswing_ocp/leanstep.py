@@ -240,8 +240,7 @@ def derive_for(model: Model, p: np.ndarray) -> tuple[LeanStep, np.ndarray]:
     gravity-free variant is taken exactly when every ``g0`` is zero, where its dropped terms are.
     """
     p = np.asarray(p, dtype=float)
-    names = param_names(model.n_modes, model.stiffening)
-    P = p.reshape(len(names), -1)
+    P = p.reshape(model.layout.n_params, -1)
     if P.shape[1] == 1:  # one swing: its p is derived once, not per call (~40 us of SWIG each)
         lean, pd = _derive_one(model, P.tobytes())
         pd = pd.copy()
@@ -255,7 +254,7 @@ def orthogonal_modes(model: Model, P: np.ndarray) -> bool:
     """Whether the flexible mass block and the stiffness are diagonal (to :data:`ORTHOGONAL_RTOL`)
     for every column of the parameter matrix ``P``."""
     n = model.n_modes
-    idx = {name: i for i, name in enumerate(param_names(n, model.stiffening))}
+    idx = {name: i for i, name in enumerate(model.layout.param_names)}
     for prefix in ("Bq", "k"):
         diag = [P[idx[f"{prefix}{i}{i}"]] for i in range(1, n + 1)]
         for i in range(n):
@@ -267,7 +266,7 @@ def orthogonal_modes(model: Model, P: np.ndarray) -> bool:
 
 
 def _variant_for(model: Model, P: np.ndarray) -> LeanStep:
-    g0 = P[param_names(model.n_modes, model.stiffening).index("g0")]
+    g0 = P[model.layout.param_index("g0")]
     return lean_step(model, bool(np.any(g0 != 0.0)), orthogonal_modes(model, P))
 
 

@@ -68,6 +68,7 @@ __all__ = [
     "check_state",
     "club_modes",
     "club_moments",
+    "layout_for",
     "layout_of",
     "mass_margin_error",
     "model_for",
@@ -578,6 +579,12 @@ def paper_model(club: Club | Subject, what: str, contact: str = "hard") -> Model
             f"{str(club.geometric_stiffening).lower()}"
         )
     return build_model(contact)
+
+
+def layout_for(club: Club | Subject) -> Layout:
+    """The layout of a club's model (or a subject's club), without building the graph."""
+    club = club.club if isinstance(club, Subject) else club
+    return Layout(club.modes, club.geometric_stiffening)
 
 
 def model_for(club: Club | Subject, contact: str = "hard") -> Model:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .errors import InputError
-from .model import build_model, layout_of, model_for, shaft_stations
+from .model import Layout, build_model, check_layout, check_state, model_for, shaft_stations
 from .params import Subject, load_subject
 from .simulate import SwingResult, simulate
 
@@ -149,8 +149,13 @@ def tip_deflection_history(swing: SwingResult) -> np.ndarray:
 
 
 def _swing_model(swing: SwingResult):
-    n_modes, stiffening = layout_of(swing.p)
-    return build_model("hard", n_modes=n_modes, stiffening=stiffening)
+    """The model a swing was simulated on, told by its parameter vector, its states checked."""
+    try:
+        lay = Layout.of(swing.p)
+    except ValueError as exc:
+        raise InputError(f"swing {swing.subject!r}: {exc}") from None
+    check_state(lay, swing.x.T, f"swing {swing.subject!r}")
+    return build_model("hard", n_modes=lay.n_modes, stiffening=lay.stiffening)
 
 
 # --------------------------------------------------------------------------------------------
@@ -293,13 +298,14 @@ def strobe_frames(
     if not (bending_scale > 0 and math.isfinite(bending_scale)):
         raise ValueError(f"bending_scale = {bending_scale!r}: must be a positive finite number")
     model = model_for(subject)
+    lay = check_layout(model.layout, result.p, f"the swing drawn for subject {subject.name!r}")
     xs = np.linspace(0.0, subject.club.a3, stations)
     shape = shaft_stations(subject.club, xs)
     points = model.points.map(xs.size)
     times = np.arange(0.0, result.impact_time, every)
     states = [np.array([np.interp(t, result.t, col) for col in result.x.T]) for t in times]
     for x in states:
-        x[2 : 2 + model.n_modes] *= bending_scale
+        x[list(lay.q)] *= bending_scale
     states.append(np.array(result.impact_state))
     wrist, grip, shaft = [], [], []
     for x in states:

@@ -50,7 +50,7 @@ from scipy.optimize import least_squares
 from .errors import InputError
 from .fit_statistics import Whiteness, ljung_box, newey_west_covariance, t_quantile
 from .logs import RINGDOWN_SIGNALS, Log, LogValueError
-from .model import build_model, club_modes, paper_model, parameter_vector, set_parameters
+from .model import Model, check_layout, club_modes, paper_model, parameter_vector, set_parameters
 from .params import (
     Club,
     ProblemFileError,
@@ -742,22 +742,27 @@ def modal_damping(fit: RingdownFit, club: Club, *, max_frequency_ratio: float | 
 # --------------------------------------------------------------------------------------------
 # Free vibration of the clamped club, on the model graph (for synthetic ring-down logs)
 # --------------------------------------------------------------------------------------------
-def _clamped_functions():
+def _clamped_functions(model: Model) -> tuple[ca.Function, ca.Function]:
     """RK4 step of the clamped club's (q, q') and its tip acceleration, from ``model.terms``.
 
     Clamped: theta and beta held, their rates zero, so the flexible rows of
     ``B Q'' + h + K Q + G + D Q' = 0`` give ``B_qq q'' = -(h + K Q + G + D Q')_q``.
     """
-    model = build_model("hard")
-    z = ca.SX.sym("z", 4)  # q1, q2, q1', q2'
+    lay = model.layout
+    nm = lay.n_modes
+    z = ca.SX.sym("z", 2 * nm)  # q_1..q_n, then their rates
     ang = ca.SX.sym("ang", 2)  # theta, beta (held)
-    p = ca.SX.sym("p", model.f.size1_in(2))
-    x = ca.vertcat(ang, z[:2], 0, 0, z[2:])
+    p = ca.SX.sym("p", lay.n_params)
+    x = ca.SX.zeros(lay.nx)
+    x[lay.theta], x[lay.beta] = ang[0], ang[1]
+    for i in range(nm):
+        x[lay.q[i]], x[lay.q_dot[i]] = z[i], z[nm + i]
     B, h, Kq, G, Dqd, _ = model.terms(x, p)
-    qdd = ca.solve(B[2:, 2:], -(h[2:] + Kq[2:] + G[2:] + Dqd[2:]))
-    zdot = ca.vertcat(z[2:], qdd)
+    fl = slice(lay.q[0], lay.nq)  # the flexible rows of the generalised coordinates
+    qdd = ca.solve(B[fl, fl], -(h[fl] + Kq[fl] + G[fl] + Dqd[fl]))
+    zdot = ca.vertcat(z[nm:], qdd)
     tip = model.head(x, p)[3]
-    tip_acc = ca.mtimes(ca.jacobian(tip, z[:2]), qdd)
+    tip_acc = ca.mtimes(ca.jacobian(tip, z[:nm]), qdd)
     ode = ca.Function("clamped_ode", [z, ang, p], [zdot, tip_acc])
     hs = ca.SX.sym("h")
     k1 = ode(z, ang, p)[0]
@@ -769,7 +774,7 @@ def _clamped_functions():
 
 
 def clamped_club_response(
-    club_subject, q0: tuple[float, float], duration_s: float, sample_rate_hz: float, substeps: int,
+    club_subject, q0: tuple[float, ...], duration_s: float, sample_rate_hz: float, substeps: int,
     p: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """Tip acceleration of the clamped club released from modal amplitudes ``q0`` (noise-free).
@@ -777,7 +782,7 @@ def clamped_club_response(
     Parameters
     ----------
     club_subject : a :class:`~golfswing_ocp.params.Subject` (its club and parameters are used).
-    q0 : initial modal amplitudes (m), released at rest.
+    q0 : initial modal amplitudes (m), one per mode of the club, released at rest.
     duration_s, sample_rate_hz : the record; ``substeps`` RK4 steps per sample.
     p : parameter vector (default: the subject's), e.g. with other d1, d2.
 
@@ -785,13 +790,19 @@ def clamped_club_response(
     -------
     (t, tip_accel) sampled at ``sample_rate_hz``.
     """
-    paper_model(club_subject, "the clamped-club ring-down")
-    step, accel = _clamped_functions()
+    model = paper_model(club_subject, "the clamped-club ring-down")
+    lay = model.layout
+    if len(q0) != lay.n_modes:
+        raise InputError(
+            f"q0 has {len(q0)} modal amplitudes; the club's model is of layout {lay.describe()}"
+        )
+    step, accel = _clamped_functions(model)
     p = parameter_vector(club_subject) if p is None else p
+    check_layout(lay, p, "the parameter vector p of the clamped-club ring-down")
     ang = np.array([club_subject.swing.theta0, club_subject.swing.beta0])
     n = int(round(duration_s * sample_rate_hz)) + 1
     h = 1.0 / (sample_rate_hz * substeps)
-    z0 = np.array([q0[0], q0[1], 0.0, 0.0])
+    z0 = np.r_[np.asarray(q0, dtype=float), np.zeros(lay.n_modes)]
     fine = np.array(step.mapaccum("clamped_record", (n - 1) * substeps)(z0, ang, p, h))
     Z = np.vstack([z0, fine[:, substeps - 1 :: substeps].T])
     acc = np.array(accel.map(n)(Z.T, ang, p)).ravel()
@@ -800,8 +811,8 @@ def clamped_club_response(
 
 def synthetic_ringdown_log(
     subject: Subject,
-    d: tuple[float, float],
-    q0: tuple[float, float],
+    d: tuple[float, ...],
+    q0: tuple[float, ...],
     duration_s: float,
     sample_rate_hz: float,
     substeps: int,
@@ -814,7 +825,12 @@ def synthetic_ringdown_log(
     true frequencies and damping ratios); white Gaussian noise of ``noise_sigma`` (m/s^2) is
     added to the tip acceleration when ``rng`` is given.
     """
-    p = set_parameters(parameter_vector(subject), d1=d[0], d2=d[1])
+    p = parameter_vector(subject)
+    if len(d) != subject.club.modes:
+        raise InputError(
+            f"d has {len(d)} modal dampings; club {subject.club.name!r} has {subject.club.modes} modes"
+        )
+    p = set_parameters(p, **{f"d{i + 1}": v for i, v in enumerate(d)})
     t, acc = clamped_club_response(subject, q0, duration_s, sample_rate_hz, substeps, p=p)
     if rng is not None:
         acc = acc + noise_sigma * rng.standard_normal(acc.size)
@@ -825,12 +841,9 @@ def synthetic_ringdown_log(
         "subject": subject.name,
         "sample_rate_hz": sample_rate_hz,
         "tip_accel_unit": "m/s^2",
-        "true_d1": float(d[0]),
-        "true_d2": float(d[1]),
-        "true_f1_hz": float(modes.omega[0] / (2 * math.pi)),
-        "true_f2_hz": float(modes.omega[1] / (2 * math.pi)),
-        "true_zeta1": float(zeta[0]),
-        "true_zeta2": float(zeta[1]),
+        **{f"true_d{i + 1}": float(v) for i, v in enumerate(d)},
+        **{f"true_f{i + 1}_hz": float(w / (2 * math.pi)) for i, w in enumerate(modes.omega)},
+        **{f"true_zeta{i + 1}": float(v) for i, v in enumerate(zeta)},
         "noise_sigma_m_s2": noise_sigma if rng is not None else 0.0,
     }
     return {"t": t, "tip_accel": acc}, meta

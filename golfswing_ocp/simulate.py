@@ -42,13 +42,17 @@ from .model import (
     MASS_MARGIN_MIN,
     NU,
     Model,
+    check_layout,
+    check_state,
     club_moments,
+    layout_for,
     mass_margin_error,
     model_for,
     parameter_vector,
     second_order_tip_limit,
     set_parameters,
 )
+from .model import Layout as ModelLayout  # this module's own Layout is the chunk accumulator's
 from .params import Club, ProblemFileError, Subject, TorqueProfile, line_of
 from .stepsize import (
     MAX_STEPS,
@@ -164,8 +168,9 @@ def ball_behind_error(subject: Subject, polar0: float) -> InputError:
 
 def initial_state(subject: Subject) -> np.ndarray:
     """SPEC section 4: theta0, beta0, no bending, all rates zero."""
-    x0 = np.zeros(2 * (2 + subject.club.modes))
-    x0[0], x0[1] = subject.swing.theta0, subject.swing.beta0
+    lay = layout_for(subject)
+    x0 = np.zeros(lay.nx)
+    x0[lay.theta], x0[lay.beta] = subject.swing.theta0, subject.swing.beta0
     return x0
 
 
@@ -228,11 +233,11 @@ def lane_modes(model: Model, subjects: Sequence[Subject], P: np.ndarray) -> list
 
 def _lane_modes(model: Model, X: np.ndarray, beta_s: np.ndarray, P: np.ndarray) -> list[LinearModes]:
     lanes = X.shape[1]
-    lin, n = _mapped(_linearisation(model), lanes, 1), model.nx // 2
+    lin, n, be = _mapped(_linearisation(model), lanes, 1), model.layout.nq, model.layout.beta
     out = []
-    for side in (np.minimum(X[1], beta_s - _CONTACT_PROBE), beta_s + _CONTACT_PROBE):
+    for side in (np.minimum(X[be], beta_s - _CONTACT_PROBE), beta_s + _CONTACT_PROBE):
         X = X.copy()
-        X[1] = side
+        X[be] = side
         J, B = lin(X, P)
         J = np.array(J).reshape(model.nx, lanes, model.nx).transpose(1, 0, 2)
         B = np.array(B).reshape(n, lanes, n).transpose(1, 0, 2)
@@ -762,12 +767,17 @@ class SwingResult:
     ball_speed: float = math.nan  # after a square impact (m/s), see golfswing_ocp.impact
 
     @property
+    def layout(self) -> ModelLayout:
+        """The layout of the model the swing ran on, told by its parameter vector."""
+        return ModelLayout.of(self.p)
+
+    @property
     def theta(self) -> np.ndarray:
-        return self.x[:, 0]
+        return self.x[:, self.layout.theta]
 
     @property
     def beta(self) -> np.ndarray:
-        return self.x[:, 1]
+        return self.x[:, self.layout.beta]
 
     @property
     def impact_state(self) -> np.ndarray:
@@ -1176,10 +1186,12 @@ def run_lanes(
 
         with ThreadPoolExecutor(threads) as pool:
             return [r for rows in pool.map(part, np.array_split(np.arange(lanes), threads)) for r in rows]
+    check_layout(model.layout, P[:, 0], "the parameter vectors P (a column per lane)")
+    x0 = np.stack([initial_state(s) for s in subjects])
+    check_state(model.layout, x0.T, f"the start state of subject {subjects[0].name!r}")
     inputs = LaneInputs(torques, wrist_torques)
     lean, PD = derive_for(model, P)
     PD = PD.reshape(lean.n_pd, lanes)
-    x0 = np.stack([initial_state(s) for s in subjects])
     n_max = int(math.ceil(t_max / dt - 1e-9))
     run = _advance(model, x0, P, PD, lean, inputs, dt, n_max, ball,
                    backend=backend, threads=threads, trace=trace)  # fmt: skip
@@ -1397,6 +1409,8 @@ def integrate(
     """States after each of ``n_steps`` RK4 steps from ``x0``: an (n_steps + 1, model.nx) array
     (the engine's loop with no ball to stop at)."""
     p = np.asarray(p, dtype=float)
+    check_layout(model.layout, p, "the parameter vector p")
+    check_state(model.layout, np.asarray(x0), "the start state x0")
     lean, pd = derive_for(model, p)
     run = _advance(model, np.asarray(x0, dtype=float)[None, :], p[:, None], pd.reshape(-1, 1),
                    lean, LaneInputs([tau1], [tau2]), dt, n_steps, math.inf,

@@ -53,6 +53,7 @@ from .cbuild import CacheError, cache_dir, find_compiler
 from .errors import InputError
 from .model import (
     Model,
+    layout_for,
     model_for,
     parameter_vector,
     set_parameters,
@@ -594,8 +595,11 @@ def simulate_batch(
     for s in subjects:
         if s.swing != swing:
             raise InputError(f"{s.name}: a batch needs one swing table (start, dt, t_max, ball)")
-        if (s.club.modes, s.club.geometric_stiffening) != (model.n_modes, model.stiffening):
-            raise InputError(f"{s.name}: a batch needs one shaft model (modes, geometric_stiffening)")
+        if layout_for(s) != model.layout:
+            raise InputError(
+                f"{s.name}: a batch needs one shaft model (modes, geometric_stiffening): its club's "
+                f"is of layout {layout_for(s).describe()}, the batch's {model.layout.describe()}"
+            )
     P = np.stack([parameter_vector(s) if ps is None else ps[i] for i, s in enumerate(subjects)], 1)
     t_max = swing.t_max if t_max is None else t_max
     check_horizon(subjects[0], swing.dt, t_max)

@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from ..model import state_names
+
 __all__ = ["error_figure", "motion_figure"]
 
 PANELS = (
@@ -69,9 +71,10 @@ def motion_figure(
     axes = fig.subplots(1, 2, sharex=True)
     runs = (("golfer", curves["golfer"], "k-"), (f"robot {robot}, impedance control", curves["robot"], "r--"),
             (f"robot {robot}, golfer's torque replayed", curves["replay"], "b:"))  # fmt: skip
-    panels = ((0, "arm angle (deg)"), (1, "wrist cock $\\beta$ (deg)"))
-    for ax, (col, label) in zip(axes, panels, strict=True):
+    panels = (("theta", "arm angle (deg)"), ("beta", "wrist cock $\\beta$ (deg)"))
+    for ax, (state, label) in zip(axes, panels, strict=True):
         for name, run, style in runs:
+            col = state_names(run.x.shape[1] // 2 - 2).index(state)  # nx = 2 (2 + n_modes)
             ax.plot(run.t, np.degrees(run.x[:, col]), style, lw=1.2, label=name)
         ax.set(xlabel="time (s)", ylabel=label)
         ax.grid(alpha=0.3)

@@ -38,7 +38,8 @@ def plot_solution(result: OcpResult, path: str | Path | None = None, *, trapezoi
         ax[0, 0].plot(r.t, r.u[:, 1], label="optimal wrist torque")
     ax[0, 0].set(xlabel="t [s]", ylabel="torque [N m]", title=f"{result.problem}")
     ax[0, 0].legend(fontsize=8)
-    for i, name in ((0, "theta"), (1, "beta")):
+    lay = r.layout  # the OCP's nodes are states of the same model as its re-simulation
+    for i, name in ((lay.theta, "theta"), (lay.beta, "beta")):
         ax[0, 1].plot(r.t, np.degrees(r.x[:, i]), label=f"{name} (hard-law re-sim)")
         ax[0, 1].plot(result.t, np.degrees(result.x[:, i]), ".", ms=3, label=f"{name} (OCP)")
     ax[0, 1].axvline(result.release_time, color="0.6", lw=0.8)
@@ -49,8 +50,8 @@ def plot_solution(result: OcpResult, path: str | Path | None = None, *, trapezoi
     ax[1, 0].set(xlabel="t [s]", ylabel="head speed [m/s]",
                  title=f"impact {result.resim.head_speed:.3f} m/s (OCP {result.head_speed:.3f})")  # fmt: skip
     ax[1, 0].legend(fontsize=8)
-    ax[1, 1].plot(r.t, 1e3 * r.x[:, 2], label="q1")
-    ax[1, 1].plot(r.t, 1e3 * r.x[:, 3], label="q2")
+    for i in lay.q:
+        ax[1, 1].plot(r.t, 1e3 * r.x[:, i], label=lay.state_names[i])
     ax[1, 1].set(xlabel="t [s]", ylabel="modal amplitude [mm]", title=f"shaft, EI = {result.EI:.3g} N m^2")
     ax[1, 1].legend(fontsize=8)
     if path is not None:

@@ -44,13 +44,14 @@ def fig11_motions(results: Mapping[str, SwingResult], path: Path | str | None = 
     fig = Figure(figsize=(10, 7), layout="constrained")
     axes = fig.subplots(2, 2, sharex=True)
     panels = [
-        (0, "(a) arm angle $\\theta$ (deg)"),
-        (1, "(b) wrist cock $\\beta$ (deg)"),
-        (4, "(c) arm rate $\\dot\\theta$ (deg/s)"),
-        (5, "(d) wrist-cock rate $\\dot\\beta$ (deg/s)"),
+        ("theta", "(a) arm angle $\\theta$ (deg)"),
+        ("beta", "(b) wrist cock $\\beta$ (deg)"),
+        ("theta_dot", "(c) arm rate $\\dot\\theta$ (deg/s)"),
+        ("beta_dot", "(d) wrist-cock rate $\\dot\\beta$ (deg/s)"),
     ]
-    for ax, (col, label) in zip(axes.flat, panels, strict=True):
+    for ax, (state, label) in zip(axes.flat, panels, strict=True):
         for name, r in results.items():
+            col = r.layout.state_names.index(state)  # each swing's own layout
             ax.plot(r.t, np.degrees(r.x[:, col]), color=COLORS.get(name), label=name)
             ax.plot(r.t[-1], np.degrees(r.x[-1, col]), "o", color=COLORS.get(name), ms=4)
         ax.set_ylabel(label)
