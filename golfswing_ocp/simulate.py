@@ -1460,6 +1460,7 @@ def simulate(
     model = model_for(subject.club) if model is None else model
     given = p is not None  # the subject's own p holds its club's shapes by construction
     p = parameter_vector(subject) if p is None else np.asarray(p, dtype=float)
+    check_layout(model.layout, p, "the parameter vector p")
     dt = subject.swing.dt if dt is None else dt
     t_max = subject.swing.t_max if t_max is None else t_max
     step_warnings = check_step(subject, p, model, dt, t_max, max_steps=max_steps)
