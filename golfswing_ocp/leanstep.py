@@ -49,7 +49,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .model import NU, Model, _inv2, _sym, param_names, rk4, stopper_torque
+from .model import NU, Layout, Model, _inv2, _sym, param_names, rk4, stopper_torque
 
 __all__ = ["ORTHOGONAL_RTOL", "LeanStep", "derive_for", "lean_step", "orthogonal_modes"]
 
@@ -166,8 +166,9 @@ def _dynamics(
     x: ca.SX, u: ca.SX, D: dict, n: int, stiff: bool, gravity: bool, contact: str, diagonal: bool = False
 ) -> ca.SX:
     """``xdot`` in the model's state (theta, beta, q, rates), solved in (theta, psi, q)."""
-    be, q = x[1], x[2 : 2 + n]
-    thd, bed, qd = x[2 + n], x[3 + n], x[4 + n :]
+    lay = Layout(n, stiff)
+    q, qd = x[lay.q[0] : lay.nq], x[lay.q_dot[0] :]
+    be, thd, bed = x[lay.beta], x[lay.theta_dot], x[lay.beta_dot]
     psid = thd - bed
     cb, sb = ca.cos(be), ca.sin(be)
 
@@ -202,7 +203,7 @@ def _dynamics(
     rhs_p = -F_be - h_p
     rhs_q = -h_q - (D["K"] * q if diagonal else D["K"] @ q) - D["d"] * qd
     if gravity:
-        cth, sth = ca.cos(x[0]), ca.sin(x[0])
+        cth, sth = ca.cos(x[lay.theta]), ca.sin(x[lay.theta])
         cps, sps = cth * cb + sth * sb, sth * cb - cth * sb  # psi = theta - beta
         g_Su = D["g0Su"]  # g0 Su(q)
         rhs_q = rhs_q - D["g0s"] * cps
