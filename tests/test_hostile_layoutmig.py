@@ -4,10 +4,13 @@ where a module was written for the paper's two modes, now simply works on anothe
 
 import dataclasses
 import re
+import shutil
 
 import numpy as np
 import pytest
 
+from golfswing_ocp.cbuild import find_compiler
+from golfswing_ocp.codegen import SilLibrary, cached_build
 from golfswing_ocp.errors import InputError
 from golfswing_ocp.identify_engine import apply_unknowns, nominal_unknowns
 from golfswing_ocp.identify_settings import load_identify_settings
@@ -134,3 +137,16 @@ def test_comparing_swings_of_two_layouts_is_refused():
         compare_swings(t, np.zeros((5, 8)), t, np.zeros((5, 10)))
     errors = compare_swings(t, np.zeros((5, 10)), t, np.ones((5, 10)))  # any layout compares
     assert set(errors) == {"t", "theta", "beta", "theta_dot", "beta_dot"}
+
+
+# --------------------------------------------------------------------------------------------
+# codegen: the SIL plant's layout is the generated code's, and a p of another one is named
+# --------------------------------------------------------------------------------------------
+def test_the_sil_plant_refuses_a_parameter_vector_of_another_layout(robot, p3):
+    if find_compiler() is None or shutil.which("make") is None:
+        pytest.skip("no C compiler or no make: the generated C cannot be built")
+    lib = SilLibrary(cached_build(load_subject("H1"), robot))
+    assert lib.build.code.layout == PAPER_LAYOUT
+    want = f"the plant's parameter vector p is of layout 10 states (3 modes, stiffened), expected {PAPER}"
+    with pytest.raises(InputError, match=said(want)):
+        lib.run(1, p=p3)
