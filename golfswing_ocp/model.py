@@ -227,7 +227,9 @@ class Layout:
         return f"{self.nx} states ({self.n_modes} mode{'s' if self.n_modes != 1 else ''}, {stiff})"
 
 
-#: The paper's layout (SPEC 1: two modes, the linear shaft); the constants below are its names.
+#: The paper's layout (SPEC 1: two modes, the linear shaft); the constants below are its names,
+#: kept for SPEC and the paper's tables only: every other module reads ``model.layout`` or
+#: :meth:`Layout.of` (tests/test_layout.py holds them to it, the ocp/ package allow-listed).
 PAPER_LAYOUT = Layout(2, False)
 STATE_NAMES = PAPER_LAYOUT.state_names
 NX = PAPER_LAYOUT.nx
@@ -568,8 +570,8 @@ def _tip_limit(subject: Subject) -> float:
 
 
 def paper_model(club: Club | Subject, what: str, contact: str = "hard") -> Model:
-    """The paper's graph (two modes, no stiffening), for the modules written for its layout
-    (:data:`NX`, :data:`PARAM_NAMES`); a club with other shaft options is an InputError."""
+    """The paper's graph (two modes, no stiffening), for the jobs that support only the paper's
+    shaft (:data:`PAPER_LAYOUT`); a club with other shaft options is an InputError."""
     club = club.club if isinstance(club, Subject) else club
     if club.modes != 2 or club.geometric_stiffening:
         where = f" ({club.source})" if club.source else ""

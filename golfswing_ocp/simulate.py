@@ -676,6 +676,12 @@ def _event_rates(model: Model, lean: LeanStep) -> ca.Function:
     return ca.Function("swing_event_rates", [x, u, p, pd], [rates], {"cse": True})
 
 
+#: where the probe's events (:func:`probe_function`) hold the polar angle and the stopper margin,
+#: and their rates (the Newton slopes of the in-step root finds): entries of the events vector,
+#: not of the state (whose indices are the model's :class:`~golfswing_ocp.model.Layout`)
+EVENT_POLAR, EVENT_MARGIN, EVENT_POLAR_RATE, EVENT_MARGIN_RATE = 0, 1, 5, 6
+
+
 @lru_cache(maxsize=16)
 def probe_function(model: Model, backend: str = "vm", lean: LeanStep | None = None) -> ca.Function:
     """A partial lean RK4 step and the event functions at its end, in one call:
@@ -1248,7 +1254,7 @@ def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, 
 
     def impact_after(h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         seen["x"], seen["events"] = partial(every, x_k, k_hit, h)
-        return seen["events"][:, 0], seen["events"][:, 5]
+        return seen["events"][:, EVENT_POLAR], seen["events"][:, EVENT_POLAR_RATE]
 
     h_hit = impact_in_step(impact_after, Z[:, L["phi_k"]], Z[:, L["phi_1"]], ball, dt)
     x_hit, at_hit = seen["x"].copy(), seen["events"].copy()  # newton_lanes ends at its roots
@@ -1259,7 +1265,7 @@ def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, 
 
     def margin_after(sel: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         events = partial(sel, x_last[sel], last[sel], h)[1]
-        return events[:, 1], events[:, 6]
+        return events[:, EVENT_MARGIN], events[:, EVENT_MARGIN_RATE]
 
     # a contact that ends inside the impact step: the impact state's margin is the far end
     m_next = np.where(last == k_hit, margin_hit, Z[:, L["m_next"]])
@@ -1389,8 +1395,9 @@ def locate_impact(
         U = inputs.partial(lane, kk, h, dt)
         return probe(x_k, U.reshape(-1, 2).T, p, pd, h)
 
-    end = step(np.array([dt]))[1][0, 0]  # the step's end: the first guess
-    h_hit = impact_in_step(lambda h: tuple(step(h)[1][:, [0, 5]].T), np.array([polar_k]),
+    end = step(np.array([dt]))[1][0, EVENT_POLAR]  # the step's end: the first guess
+    polar_and_rate = [EVENT_POLAR, EVENT_POLAR_RATE]
+    h_hit = impact_in_step(lambda h: tuple(step(h)[1][:, polar_and_rate].T), np.array([polar_k]),
                            np.array([_unwrap_near(end, polar_k)]), ball, dt)  # fmt: skip
     return float(h_hit[0]), step(h_hit)[0].ravel()
 

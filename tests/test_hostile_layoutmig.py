@@ -15,12 +15,21 @@ from golfswing_ocp.errors import InputError
 from golfswing_ocp.identify_engine import apply_unknowns, nominal_unknowns
 from golfswing_ocp.identify_settings import load_identify_settings
 from golfswing_ocp.impedance import compare_swings, load_impedance_config, plant_period_function
+from golfswing_ocp.leanstep import derive_for
 from golfswing_ocp.model import PAPER_LAYOUT, Layout, build_model, parameter_vector, set_parameters
 from golfswing_ocp.paper import head_speed_history
 from golfswing_ocp.params import load_subject
 from golfswing_ocp.ringdown import clamped_club_response
 from golfswing_ocp.sensors import load_sensor_config, sample_swing
-from golfswing_ocp.simulate import initial_state, integrate, simulate
+from golfswing_ocp.simulate import (
+    EVENT_MARGIN,
+    EVENT_MARGIN_RATE,
+    EVENT_POLAR,
+    initial_state,
+    integrate,
+    probe_function,
+    simulate,
+)
 from golfswing_ocp.sweep import simulate_batch
 
 PAPER = PAPER_LAYOUT.describe()  # "8 states (2 modes, not stiffened)"
@@ -150,3 +159,17 @@ def test_the_sil_plant_refuses_a_parameter_vector_of_another_layout(robot, p3):
     want = f"the plant's parameter vector p is of layout 10 states (3 modes, stiffened), expected {PAPER}"
     with pytest.raises(InputError, match=said(want)):
         lib.run(1, p=p3)
+
+
+def test_the_event_indices_name_the_probes_entries(robot):
+    """The in-step root finds read the probe's events by name: polar angle and stopper margin."""
+    model, p = build_model(), parameter_vector(robot)
+    lean, pd = derive_for(model, p)
+    x = initial_state(robot)
+    probe = probe_function(model, "vm", lean)
+    x_next, events = (np.array(v).ravel() for v in probe(x, np.zeros((2, 3)), p, pd, 0.0))
+    _, _, polar, _ = model.head(x_next, p)
+    _, margin = model.stopper(x_next, p)
+    assert events[EVENT_POLAR] == pytest.approx(float(polar), rel=1e-14)
+    assert events[EVENT_MARGIN] == pytest.approx(float(margin), rel=1e-14)
+    assert events.size == EVENT_MARGIN_RATE + 1
