@@ -27,13 +27,10 @@ import casadi as ca
 import numpy as np
 
 from ..leanstep import LeanStep, lean_step, orthogonal_modes
-from ..model import NX, PARAM_NAMES, build_model, rk4
+from ..model import PAPER_LAYOUT, Layout, Model, build_model, rk4
 
 __all__ = ["Pieces", "Variant", "dynamics_args", "head_fn", "interval_fn", "lean_for", "locked_dynamics",
-           "mx_pieces", "variant_of"]  # fmt: skip
-
-_NP = len(PARAM_NAMES)
-_I_G0 = PARAM_NAMES.index("g0")
+           "margin_fn", "model_of", "mx_pieces", "variant_of"]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -46,22 +43,35 @@ class Variant:
     gravity: bool = True
     diagonal: bool = False
     design: bool = False
+    #: the model graph's shaft options (:class:`~golfswing_ocp.model.Layout`); the paper's by default
+    layout: Layout = PAPER_LAYOUT
 
     @property
     def suffix(self) -> str:
-        return f"_g{int(self.gravity)}d{int(self.diagonal)}{'_ei' if self.design else ''}"
+        # the paper's layout keeps its names, so its compiled libraries stay valid
+        lay = self.layout
+        shaft = "" if lay == PAPER_LAYOUT else f"_m{lay.n_modes}s{int(lay.stiffening)}"
+        return f"_g{int(self.gravity)}d{int(self.diagonal)}{'_ei' if self.design else ''}{shaft}"
+
+
+def model_of(layout: Layout) -> Model:
+    """The hard-law model graph of ``layout`` (cached by :func:`~golfswing_ocp.model.build_model`)."""
+    return build_model("hard", n_modes=layout.n_modes, stiffening=layout.stiffening)
 
 
 def variant_of(p: np.ndarray, design: bool) -> Variant:
-    """The variant for the model parameters ``p``: gravity exactly when ``g0 != 0``, diagonal
-    when the modes are orthogonal (:func:`golfswing_ocp.leanstep.orthogonal_modes`)."""
-    P = np.asarray(p, dtype=float).reshape(_NP, 1)
-    return Variant(bool(P[_I_G0, 0] != 0.0), orthogonal_modes(build_model("hard"), P), design)
+    """The variant for the model parameters ``p`` (their length tells the layout): gravity exactly
+    when ``g0 != 0``, diagonal when the modes are orthogonal
+    (:func:`golfswing_ocp.leanstep.orthogonal_modes`)."""
+    layout = Layout.of(p)
+    P = np.asarray(p, dtype=float).reshape(layout.n_params, 1)
+    g0 = P[layout.param_index("g0"), 0]
+    return Variant(bool(g0 != 0.0), orthogonal_modes(model_of(layout), P), design, layout)
 
 
 def lean_for(v: Variant) -> LeanStep:
-    """The simulator's lean step of the paper's model (hard stopper law) for variant ``v``."""
-    return lean_step(build_model("hard"), v.gravity, v.diagonal)
+    """The simulator's lean step of the layout's model (hard stopper law) for variant ``v``."""
+    return lean_step(model_of(v.layout), v.gravity, v.diagonal)
 
 
 def _options(n_in: int, pd_input: int) -> dict:
@@ -90,9 +100,9 @@ def locked_dynamics(v: Variant) -> ca.Function:
     ``beta'' = 0`` is ``lambda = -beta''(u) / (d beta'' / d u[1])``; it is the stopper's torque.
     """
     f = lean_for(v).f
-    x, u = ca.SX.sym("x", NX), ca.SX.sym("u", 2)
+    x, u = ca.SX.sym("x", v.layout.nx), ca.SX.sym("u", 2)
     ins, pd = _dyn_inputs(v)
-    bdd = f(x, u, pd)[5]
+    bdd = f(x, u, pd)[v.layout.beta_dot]
     lam = -bdd / ca.jacobian(bdd, u[1])
     xdot = f(x, u + ca.vertcat(0, lam), pd)
     names = ["x", "u", "pd", "ei"][: 2 + len(ins)]
@@ -108,7 +118,7 @@ def _input_stages(ua: ca.SX, ub: ca.SX, j: int, m: int) -> ca.SX:
 @lru_cache(maxsize=16)
 def interval_fn(phase: str, m: int, v: Variant) -> ca.Function:
     """One shooting interval, ``m`` RK4 substeps: ``(x, ua, ub, pd[, ei], h) -> x_end``."""
-    x0, ua, ub, h = ca.SX.sym("x", NX), ca.SX.sym("ua", 2), ca.SX.sym("ub", 2), ca.SX.sym("h")
+    x0, ua, ub, h = ca.SX.sym("x", v.layout.nx), ca.SX.sym("ua", 2), ca.SX.sym("ub", 2), ca.SX.sym("h")
     ins, pd = _dyn_inputs(v)
     if phase == "free":
         dyn = lean_for(v).f
@@ -125,8 +135,8 @@ def interval_fn(phase: str, m: int, v: Variant) -> ca.Function:
     return ca.Function(f"interval_{phase}_{m}{v.suffix}", inputs, [x], _options(len(inputs), 3))
 
 
-@lru_cache(maxsize=1)
-def head_fn() -> ca.Function:
+@lru_cache(maxsize=8)
+def head_fn(layout: Layout = PAPER_LAYOUT) -> ca.Function:
     """``(x, p) -> (unwrapped polar angle, squared speed, tip deflection)`` of the club head.
 
     The polar angle is ``theta`` plus the head's angle in arm axes, an atan2 that never wraps
@@ -134,15 +144,29 @@ def head_fn() -> ca.Function:
     ``p`` is non-differentiable: the head does not depend on EI, the one parameter a
     transcription makes a decision.
     """
-    head = build_model("hard").head
-    x, p = ca.SX.sym("x", NX), ca.SX.sym("p", _NP)
+    head = model_of(layout).head
+    x, p = ca.SX.sym("x", layout.nx), ca.SX.sym("p", layout.n_params)
     r, v, _, y_tip = head(x, p)
     th = x[0]
     rel_x = ca.cos(th) * r[0] + ca.sin(th) * r[1]
     rel_y = -ca.sin(th) * r[0] + ca.cos(th) * r[1]
     phi = th + ca.atan2(rel_y, rel_x)
     # the squared speed: sqrt has no derivative at rest, which poisons mapped sensitivities
-    return ca.Function("head_phi_speed2_pconst", [x, p], [phi, ca.sumsqr(v), y_tip], _options(2, 1))
+    shaft = "" if layout == PAPER_LAYOUT else f"_m{layout.n_modes}s{int(layout.stiffening)}"
+    return ca.Function(f"head_phi_speed2_pconst{shaft}", [x, p], [phi, ca.sumsqr(v), y_tip], _options(2, 1))
+
+
+@lru_cache(maxsize=8)
+def margin_fn(layout: Layout) -> ca.Function | None:
+    """``(x, p) -> margin``, the stiffened model's mass-matrix margin (:attr:`Model.mass_margin`),
+    or None where it is identically 1 (no stiffening). ``p`` is non-differentiable: the margin
+    involves the masses and mode shapes only, not EI."""
+    if not layout.stiffening:
+        return None
+    margin = model_of(layout).mass_margin
+    x, p = ca.SX.sym("x", layout.nx), ca.SX.sym("p", layout.n_params)
+    name = f"mass_margin_m{layout.n_modes}"
+    return ca.Function(name, [x, p], [margin(x, p)], ["x", "p"], ["margin"], _options(2, 1))
 
 
 @dataclass(frozen=True)
@@ -160,6 +184,8 @@ class Pieces:
     head: ca.Function
     variant: Variant
     compiled: bool = False
+    #: ``(x, p) -> margin`` of a stiffened layout (:func:`margin_fn`), None without stiffening
+    margin: ca.Function | None = None
 
 
 def dynamics_args(v: Variant, p: ca.MX | ca.DM, ei: ca.MX | ca.DM | None = None) -> list:
@@ -171,11 +197,11 @@ def dynamics_args(v: Variant, p: ca.MX | ca.DM, ei: ca.MX | ca.DM | None = None)
     derive = lean_for(v).derive
     if not v.design:
         return [derive(p)]
-    i_ei = PARAM_NAMES.index("EI")
+    i_ei = v.layout.param_index("EI")
     return [derive(ca.vertcat(p[:i_ei], 1.0, p[i_ei + 1 :])), ei]
 
 
 def mx_pieces(substeps: int, v: Variant) -> Pieces:
     """The uncompiled pieces (CasADi's virtual machine): no compiler needed."""
     return Pieces(interval_fn("locked", substeps, v), interval_fn("free", substeps, v), locked_dynamics(v),
-                  head_fn(), v)  # fmt: skip
+                  head_fn(v.layout), v, margin=margin_fn(v.layout))  # fmt: skip

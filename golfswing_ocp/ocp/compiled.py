@@ -34,8 +34,7 @@ import casadi as ca
 import numpy as np
 
 from ..cbuild import announce, compile_library, estimate_s, find_compiler, load
-from ..model import NX
-from .blocks import Pieces, Variant, head_fn, interval_fn, locked_dynamics, mx_pieces
+from .blocks import Pieces, Variant, head_fn, interval_fn, locked_dynamics, margin_fn, mx_pieces
 
 __all__ = ["COMPILE_ENV", "FLAGS", "pieces_for"]
 
@@ -132,7 +131,7 @@ def _compiled_base(v: Variant) -> dict[str, ca.Function] | None:
              "functions (about 3x slower)")  # fmt: skip
         return None
     fns = {"step_locked": interval_fn("locked", 1, v), "step_free": interval_fn("free", 1, v),
-           "locked": locked_dynamics(v), "head": head_fn()}  # fmt: skip
+           "locked": locked_dynamics(v), "head": head_fn(v.layout)}  # fmt: skip
     try:
         return _build(fns)
     except (OSError, RuntimeError) as exc:  # a broken compiler or library: still solve, slower
@@ -170,7 +169,7 @@ def _load(fn: ca.Function, lib: Path) -> ca.Function:
 
 def _chain(step: ca.Function, m: int, phase: str, v: Variant) -> ca.Function:
     """An interval of ``m`` calls of a one-step Function, inputs linear in time from ua to ub."""
-    x0, ua, ub, h = ca.MX.sym("x", NX), ca.MX.sym("ua", 2), ca.MX.sym("ub", 2), ca.MX.sym("h")
+    x0, ua, ub, h = ca.MX.sym("x", v.layout.nx), ca.MX.sym("ua", 2), ca.MX.sym("ub", 2), ca.MX.sym("h")
     dyn = [ca.MX.sym(step.name_in(3), step.sparsity_in(3))]
     if v.design:
         dyn.append(ca.MX.sym("ei"))
@@ -198,4 +197,5 @@ def _pieces(substeps: int, v: Variant, compiled: bool) -> Pieces:
         return mx_pieces(substeps, v)
     locked = _chain(base["step_locked"], substeps, "locked", v)
     free = _chain(base["step_free"], substeps, "free", v)
-    return Pieces(locked, free, base["locked"], base["head"], v, compiled=True)
+    # the margin (stiffened layouts only) is a few dozen operations per node: left symbolic
+    return Pieces(locked, free, base["locked"], base["head"], v, compiled=True, margin=margin_fn(v.layout))

@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import InputError
-from ..model import paper_model
 from ..params import Subject, TableReader, load_subject, read_toml
 from ..simulate import phase_step_check
 from ..stepsize import unstable
@@ -157,7 +156,6 @@ class OcpProblem:
 
     def with_subject(self, subject: Subject) -> OcpProblem:
         """The same problem for another robot or golfer (the problem's start, range and ball kept)."""
-        paper_model(subject, "optimal control")  # the transcription is on the paper's layout
         return replace(self, subject=_posed(subject, self.theta0, self.beta0, self.beta_min, self.ball_angle))
 
     def with_torque_limits(
@@ -287,7 +285,6 @@ def load_problem(path: str | Path) -> OcpProblem:
     name = top.stem("name")  # the output files are <name>.csv and <name>.json
     top.string("description")
     subject = _resolve_subject(top, path)
-    paper_model(subject, "optimal control")
 
     h = top.sub("horizon")
     t_min, t_max = h.number("t_min_s", positive=True), h.number("t_max_s", positive=True)

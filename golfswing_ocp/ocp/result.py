@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..model import STATE_NAMES
+from ..model import Layout
+from ..params import MAX_MODES
 from ..simulate import SwingResult
 from .blocks import head_fn
 
@@ -35,6 +36,20 @@ class WarmStart:
     lam_x: np.ndarray
     lam_g: np.ndarray
     source: Path | None = None
+
+    def layout(self) -> Layout:
+        """The model layout the warm start was saved on: its structure's ``n_modes`` and
+        ``stiffening`` (a result saved before they were recorded is of the paper's, the only
+        one the OCP then solved)."""
+        n, stiff = self.structure.get("n_modes", 2), self.structure.get("stiffening", False)
+        n_ok = isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= MAX_MODES
+        if not n_ok or not isinstance(stiff, bool):
+            src = self.source if self.source is not None else "the warm start"
+            raise InputError(
+                f"{src}: warm_start.structure has n_modes = {n!r}, stiffening = {stiff!r}; "
+                f"expected an integer 1 to {MAX_MODES} and true/false"
+            )
+        return Layout(n, stiff)
 
 
 @dataclass
@@ -129,6 +144,7 @@ class OcpResult:
             "solve_time_s": self.solve_time,
             "setup_time_s": self.setup_time,
             "intervals": [int(self.warm.structure["n1"]), int(self.warm.structure["n2"])],
+            "layout": Layout.of(self.meta["p"]).describe() if "p" in self.meta else None,
             "most_violated": [{"constraint": n, "violation": v} for n, v in self.violations[:5]],
         }
 
@@ -137,11 +153,13 @@ class OcpResult:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         csv_path, json_path = result_paths(out, self.problem)
-        phi, v2, _ = (np.array(v).ravel() for v in head_fn().map(self.t.size)(self.x.T, self.meta["p"]))
+        layout = Layout.of(self.meta["p"])
+        head = head_fn(layout).map(self.t.size)
+        phi, v2, _ = (np.array(v).ravel() for v in head(self.x.T, self.meta["p"]))
         speed = np.sqrt(v2)
         with csv_path.open("w", newline="", encoding="utf-8") as fh:
             wr = csv.writer(fh)
-            wr.writerow(["t", *STATE_NAMES, "tau1", "tau2", "head_polar_angle", "head_speed"])
+            wr.writerow(["t", *layout.state_names, "tau1", "tau2", "head_polar_angle", "head_speed"])
             for k in range(self.t.size):
                 wr.writerow([repr(float(v)) for v in (self.t[k], *self.x[k], _node_value(self.tau1, k),
                              _node_value(self.tau2, k), phi[k], speed[k])])  # fmt: skip

@@ -29,10 +29,11 @@ import casadi as ca
 import numpy as np
 
 from ..errors import InputError
-from ..model import NX, PARAM_NAMES, parameter_vector, set_parameters
+from ..model import parameter_vector, set_parameters
 from ..simulate import ModelRangeWarning, NoImpactError, SwingResult, initial_state, simulate
 from .blocks import Pieces, variant_of
 from .compiled import pieces_for
+from .frequency import unit_frequencies
 from .problem import Objective, OcpError, OcpProblem, OcpVerificationError, SolverOptions, grid_too_big
 from .result import OcpResult, WarmStart
 from .transcription import Constraints, Layout, Structure, bound_values, transcribe
@@ -153,6 +154,12 @@ def _structure(problem: OcpProblem, guess: SwingResult, warm: WarmStart | None) 
         design_ei=problem.ei_bounds is not None,
         variant=variant_of(guess.p, problem.ei_bounds is not None),
     )  # fmt: skip
+    if warm is not None and warm.layout() != s.layout:
+        raise InputError(
+            f"{warm.source}: the warm start was saved on {warm.layout().describe()}; this problem's "
+            f"subject {problem.subject.name} has {s.layout.describe()}: a warm start of another "
+            "layout cannot start it"
+        )
     if warm is not None and warm.structure != s.key():
         raise InputError(
             f"{warm.source}: the warm start does not fit this problem: saved structure "
@@ -170,9 +177,10 @@ def _initial_guess(s: Structure, lay: Layout, guess: SwingResult, problem: OcpPr
     w[0], w[1] = T1, T2
     if s.design_ei:
         w[2] = problem.subject.club.EI
-    X = np.column_stack([np.interp(t_nodes, guess.t, guess.x[:, i]) for i in range(NX)])
-    X[: s.n1 + 1, 1] = problem.subject.wrist.beta_s
-    X[: s.n1 + 1, 5] = 0.0
+    ml = s.layout
+    X = np.column_stack([np.interp(t_nodes, guess.t, guess.x[:, i]) for i in range(ml.nx)])
+    X[: s.n1 + 1, ml.beta] = problem.subject.wrist.beta_s
+    X[: s.n1 + 1, ml.beta_dot] = 0.0
     w[lay.i_x : lay.i_u1] = X.ravel()
     t_u = t_nodes if s.piecewise_linear else 0.5 * (t_nodes[:-1] + t_nodes[1:])
     peak = min(problem.subject.torque.peak, problem.torque.max_torque)
@@ -249,12 +257,13 @@ def _variable_bounds(s: Structure, lay: Layout, problem: OcpProblem) -> tuple[np
     lbx[:2], ubx[:2] = 0.0, problem.t_max
     if s.design_ei:
         lbx[2], ubx[2] = problem.ei_bounds
-    X_lb = np.full((s.n + 1, NX), -inf)
-    X_ub = np.full((s.n + 1, NX), inf)
-    X_lb[:, 1] = sub.wrist.beta_min
-    X_ub[:, 1] = sub.wrist.beta_s
-    X_lb[: s.n1 + 1, 1] = X_ub[: s.n1 + 1, 1] = sub.wrist.beta_s
-    X_lb[: s.n1 + 1, 5] = X_ub[: s.n1 + 1, 5] = 0.0
+    ml = s.layout
+    X_lb = np.full((s.n + 1, ml.nx), -inf)
+    X_ub = np.full((s.n + 1, ml.nx), inf)
+    X_lb[:, ml.beta] = sub.wrist.beta_min
+    X_ub[:, ml.beta] = sub.wrist.beta_s
+    X_lb[: s.n1 + 1, ml.beta] = X_ub[: s.n1 + 1, ml.beta] = sub.wrist.beta_s
+    X_lb[: s.n1 + 1, ml.beta_dot] = X_ub[: s.n1 + 1, ml.beta_dot] = 0.0
     X_lb[0] = X_ub[0] = initial_state(sub)
     lbx[lay.i_x : lay.i_u1], ubx[lay.i_x : lay.i_u1] = X_lb.ravel(), X_ub.ravel()
     for i0, b in ((lay.i_u1, problem.torque), (lay.i_u2, problem.wrist_torque)):
@@ -269,7 +278,9 @@ def _variable_bounds(s: Structure, lay: Layout, problem: OcpProblem) -> tuple[np
 def _nlp_parameters(problem: OcpProblem, p: np.ndarray) -> np.ndarray:
     o = problem.objective
     rate2 = problem.wrist_torque.max_rate if problem.wrist_torque else 0.0
-    return np.concatenate([p, [problem.torque.max_rate, rate2, o.w_speed, o.w_effort, o.w_change]])
+    w = problem.subject.wrist
+    omegas = unit_frequencies(p, w.beta_s, w.beta_min)  # per sqrt(EI): the RK4 bound's frequencies
+    return np.concatenate([p, [problem.torque.max_rate, rate2, o.w_speed, o.w_effort, o.w_change, *omegas]])
 
 
 #: The largest magnitude a warm-start value may have: IPOPT's diverging_iterates_tol (its default,
@@ -362,11 +373,11 @@ def solve(
     too_big = grid_too_big(problem.intervals, problem.substeps, problem.max_rk4_steps)
     if too_big is not None:  # a variant made in code (with_grid) is checked as a file is
         raise InputError(f"{problem.name}: {too_big}")
-    _check_layout(problem)
     p = parameter_vector(problem.subject)
     guess = _guess_swing(problem, p)
     v_req = _required_speed(problem, guess, p)
     s = _structure(problem, guess, warm_start)
+    s.check_parameters(p, f"{problem.name} (subject {problem.subject.name})")
     # a required speed above the fastest swing is an error in seconds, not after max_iter iterations
     fastest = _check_reachable(problem, v_req, guess) if raise_on_failure else None
     lay = Layout(s)
@@ -397,22 +408,6 @@ def solve(
     return result
 
 
-def _check_layout(problem: OcpProblem) -> None:
-    """Refuse a subject whose shaft the transcription is not written for (a subject swapped in
-    through the Python API, e.g. by ``dataclasses.replace``, skips the file reader's check)."""
-    club = problem.subject.club
-    if club.modes == 2 and not club.geometric_stiffening:
-        return
-    where = f" ({club.source})" if club.source else ""
-    raise InputError(
-        f"{problem.name}: the problem's structure has {NX} states / {len(PARAM_NAMES)} parameters "
-        "(2 modes, paper shaft without geometric stiffening); subject "
-        f"{problem.subject.name} (club '{club.name}'{where}) has {2 * (2 + club.modes)} states "
-        f"({club.modes} modes, geometric_stiffening = {str(club.geometric_stiffening).lower()}). The OCP "
-        "supports the paper's shaft only ([shaft] modes = 2, geometric_stiffening = false)"
-    )
-
-
 def _assemble(problem, s, lay, nlp, sol, stats, P, p, lbx, ubx, lbg, ubg, guess, v_req) -> OcpResult:
     w = np.array(sol["x"]).ravel()
     v, effort, change = (float(a) for a in nlp.parts_fn(w, P))
@@ -439,7 +434,7 @@ def _assemble(problem, s, lay, nlp, sol, stats, P, p, lbx, ubx, lbg, ubg, guess,
         torque_change=change,
         EI=EI,
         t=_node_times(s, T1, T2),
-        x=w[lay.i_x : lay.i_u1].reshape(s.n + 1, NX),
+        x=w[lay.i_x : lay.i_u1].reshape(s.n + 1, s.layout.nx),
         tau1=w[lay.i_u1 : lay.i_u2].copy(),
         tau2=w[lay.i_u2 : lay.size].copy() if s.wrist else None,
         parameterisation=problem.parameterisation,

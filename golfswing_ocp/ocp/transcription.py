@@ -22,7 +22,9 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
-from ..model import NX, PARAM_NAMES, STATE_NAMES
+from ..errors import InputError
+from ..model import MASS_MARGIN_MIN
+from ..model import Layout as ModelLayout
 from .blocks import Pieces, Variant, dynamics_args
 
 if TYPE_CHECKING:
@@ -30,12 +32,19 @@ if TYPE_CHECKING:
 
 __all__ = ["Constraints", "Layout", "Structure", "Transcription", "transcribe"]
 
-_NP = len(PARAM_NAMES)
-_I_EI, _I_KS, _I_CS = (PARAM_NAMES.index(n) for n in ("EI", "k_s", "c_s"))
-LOCKED_STATES = (1, 5)  # beta, beta_dot: fixed on the stopper in phase 1
-# NLP parameter vector: model parameters, then rate limits and objective weights
-_P_RATE1, _P_RATE2, _P_WV, _P_WE, _P_WC = range(_NP, _NP + 5)
-NPAR = _NP + 5
+#: NLP parameters after the model's (whose number is the layout's): the rate limits, the
+#: objective weights and the highest shaft frequency per unit sqrt(EI) with the wrist locked
+#: and free (:func:`~golfswing_ocp.ocp.frequency.unit_frequencies`)
+EXTRA_PARAMETERS = ("rate1", "rate2", "w_speed", "w_effort", "w_change", "omega_locked", "omega_free")
+
+
+def n_parameters(layout: ModelLayout) -> int:
+    """Length of the NLP parameter vector of a transcription on ``layout``."""
+    return layout.n_params + len(EXTRA_PARAMETERS)
+
+
+def _extra(P: ca.MX, layout: ModelLayout, name: str) -> ca.MX:
+    return P[layout.n_params + EXTRA_PARAMETERS.index(name)]
 #: the problem values a constraint bound may name (see :meth:`Constraints.bounds`)
 BOUND_VALUES = ("ball_angle", "max_tip_deflection", "required_head_speed", "t_min", "t_max", "max_omega_h")
 
@@ -53,8 +62,27 @@ class Structure:
     wrist: bool
     start0: tuple[bool, bool]
     design_ei: bool
-    #: the lean step the parameters allow; not part of :meth:`key` (a saved result's layout)
+    #: the lean step the parameters allow and the model's layout; of it, :meth:`key` holds the
+    #: layout (a saved result of another layout cannot start this one), not the lean variant
     variant: Variant = Variant()
+
+    @property
+    def layout(self) -> ModelLayout:
+        return self.variant.layout
+
+    def check_parameters(self, p: np.ndarray, who: str) -> None:
+        """Refuse model parameters ``p`` of another layout than the structure's (their length
+        tells theirs), naming both: e.g. a stiffened subject's on a paper-shaft NLP."""
+        try:
+            given = ModelLayout.of(p)
+        except ValueError as exc:
+            built = self.layout.describe()
+            raise InputError(f"{who}: {exc}; the problem's structure is built for {built}") from None
+        if given != self.layout:
+            raise InputError(
+                f"{who}: the problem's structure is built for {self.layout.describe()}, the model "
+                f"parameters given are of {given.describe()}"
+            )
 
     @property
     def n(self) -> int:
@@ -72,7 +100,8 @@ class Structure:
     def key(self) -> dict:
         return {"n1": self.n1, "n2": self.n2, "substeps": self.substeps,
                 "piecewise_linear": self.piecewise_linear, "wrist": self.wrist,
-                "start0": list(self.start0), "design_ei": self.design_ei}  # fmt: skip
+                "start0": list(self.start0), "design_ei": self.design_ei,
+                "n_modes": self.layout.n_modes, "stiffening": self.layout.stiffening}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -87,7 +116,7 @@ class Layout:
 
     @property
     def i_u1(self) -> int:
-        return self.i_x + NX * (self.s.n + 1)
+        return self.i_x + self.s.layout.nx * (self.s.n + 1)
 
     @property
     def i_u2(self) -> int:
@@ -99,7 +128,7 @@ class Layout:
 
     def names(self) -> list[str]:
         out = ["release time T1", "free-phase duration T2"] + (["EI"] if self.s.design_ei else [])
-        out += [f"{name}, node {k}" for k in range(self.s.n + 1) for name in STATE_NAMES]
+        out += [f"{name}, node {k}" for k in range(self.s.n + 1) for name in self.s.layout.state_names]
         out += [f"shoulder torque, {self._u_label(k)}" for k in range(self.s.n_u)]
         if self.s.wrist:
             out += [f"wrist torque, {self._u_label(k)}" for k in range(self.s.n_u)]
@@ -189,19 +218,6 @@ class Transcription:
     x_names: list[str]
 
 
-def _omega_max_squared(p: ca.MX) -> ca.MX:
-    """Square of the shaft's highest modal frequency (clamped grip): max eigenvalue of Bqq^-1 EI k."""
-    e = {n: p[PARAM_NAMES.index(n)] for n in ("EI", "k11", "k12", "k22", "Bq11", "Bq12", "Bq22")}
-    det_b = e["Bq11"] * e["Bq22"] - e["Bq12"] ** 2
-    # A = Bqq^-1 K for the symmetric 2x2 blocks, K = EI k
-    a11 = (e["Bq22"] * e["k11"] - e["Bq12"] * e["k12"]) / det_b
-    a22 = (e["Bq11"] * e["k22"] - e["Bq12"] * e["k12"]) / det_b
-    a12 = (e["Bq22"] * e["k12"] - e["Bq12"] * e["k22"]) / det_b
-    a21 = (e["Bq11"] * e["k12"] - e["Bq12"] * e["k11"]) / det_b
-    tr, det = a11 + a22, a11 * a22 - a12 * a21
-    return e["EI"] * (tr / 2 + ca.sqrt(tr**2 / 4 - det))
-
-
 def _replace_entries(p: ca.MX, values: dict[int, Any]) -> ca.MX:
     return ca.vertcat(*(values.get(i, p[i]) for i in range(p.shape[0])))
 
@@ -221,15 +237,20 @@ def _rate_rows(u: ca.MX, h: ca.MX, rate: ca.MX, start0: bool, linear: bool):
 def transcribe(s: Structure, pieces: Pieces) -> Transcription:
     """The NLP expressions of structure ``s``, with the graph pieces ``pieces`` mapped over its nodes."""
     inf = np.inf
-    lay = Layout(s)
+    lay, ml = Layout(s), s.layout
+    if pieces.variant.layout != ml:
+        got = pieces.variant.layout.describe()
+        raise ValueError(f"pieces for {got} given to a structure of {ml.describe()}")
     w = ca.MX.sym("w", lay.size)
-    P = ca.MX.sym("P", NPAR)
+    P = ca.MX.sym("P", n_parameters(ml))
     T1, T2 = w[0], w[1]
-    p_model = P[:_NP]
+    p_model = P[: ml.n_params]
+    i_ei = ml.param_index("EI")
     if s.design_ei:
-        p_model = _replace_entries(p_model, {_I_EI: w[2]})
-    p_dyn = _replace_entries(p_model, {_I_KS: 0, _I_CS: 0})  # the contact is handled by phases
-    X = ca.reshape(w[lay.i_x : lay.i_u1], NX, s.n + 1)
+        p_model = _replace_entries(p_model, {i_ei: w[2]})
+    # the contact is handled by phases
+    p_dyn = _replace_entries(p_model, {ml.param_index("k_s"): 0, ml.param_index("c_s"): 0})
+    X = ca.reshape(w[lay.i_x : lay.i_u1], ml.nx, s.n + 1)
     u1 = w[lay.i_u1 : lay.i_u2]
     u2 = w[lay.i_u2 : lay.size] if s.wrist else ca.MX.zeros(s.n_u)
     U = ca.horzcat(u1, u2).T  # 2 x n_u
@@ -246,12 +267,13 @@ def transcribe(s: Structure, pieces: Pieces) -> Transcription:
     dyn = dynamics_args(pieces.variant, p_dyn, w[2] if s.design_ei else None)
     X1 = lock(X[:, : s.n1], Ua[:, : s.n1], Ub[:, : s.n1], *dyn, h1)
     X2 = free(X[:, s.n1 : s.n], Ua[:, s.n1 :], Ub[:, s.n1 :], *dyn, h2)
-    kept = [i for i in range(NX) if i not in LOCKED_STATES]
+    kept = [i for i in range(ml.nx) if i not in ml.locked]
+
     def gap(k: int, i: int) -> str:
-        return f"shooting gap {STATE_NAMES[i]}, interval {k}"
+        return f"shooting gap {ml.state_names[i]}, interval {k}"
 
     c.add(X[kept, 1 : s.n1 + 1] - X1[kept, :], 0.0, 0.0, [gap(k, i) for k in range(s.n1) for i in kept])
-    c.add(X[:, s.n1 + 1 :] - X2, 0.0, 0.0, [gap(k, i) for k in range(s.n1, s.n) for i in range(NX)])
+    c.add(X[:, s.n1 + 1 :] - X2, 0.0, 0.0, [gap(k, i) for k in range(s.n1, s.n) for i in range(ml.nx)])
 
     # the stopper pushes (lambda <= 0) while locked and lets go (lambda = 0) at the release
     u_left = Ub[:, : s.n1] if s.piecewise_linear else Ua[:, : s.n1]  # input arriving at node k+1
@@ -268,11 +290,20 @@ def transcribe(s: Structure, pieces: Pieces) -> Transcription:
     c.add(phi[s.n], "ball_angle", "ball_angle", "terminal head angle")
     c.add(speed, "required_head_speed", inf, "required head speed")
     c.add(T1 + T2, "t_min", "t_max", "horizon (impact time)")
-    # RK4 is stable only for omega h < 2.83: without this bound the optimiser exploits a blow-up
-    w_max = ca.sqrt(_omega_max_squared(p_model))
-    c.add(h1 / s.substeps * w_max, 0.0, "max_omega_h", "RK4 step (omega_max h), locked phase")
-    c.add(h2 / s.substeps * w_max, 0.0, "max_omega_h", "RK4 step (omega_max h), free phase")
-    for j, (u, start0, rate) in enumerate(((u1, s.start0[0], P[_P_RATE1]), (u2, s.start0[1], P[_P_RATE2]))):
+    if pieces.margin is not None:  # the stiffened shaft holds only where its mass margin does
+        margin = pieces.margin.map(s.n)(X[:, 1:], p_model)
+        what = f"mass-matrix margin >= {MASS_MARGIN_MIN} (stiffened shaft)"
+        labels = [f"{what}, node {k}" for k in range(1, s.n + 1)]
+        c.add(margin.T, MASS_MARGIN_MIN, inf, labels)
+    # RK4 is stable only for omega h < 2.83: without this bound the optimiser exploits a blow-up.
+    # Each phase's highest frequency scales with sqrt(EI) (K = EI k, the masses do not depend on
+    # it), so a co-design's EI decision moves it exactly
+    root_ei = ca.sqrt(p_model[i_ei])
+    for phase, hk in (("locked", h1), ("free", h2)):
+        omega = root_ei * _extra(P, ml, f"omega_{phase}")
+        c.add(hk / s.substeps * omega, 0.0, "max_omega_h", f"RK4 step (omega_max h), {phase} phase")
+    rates = (_extra(P, ml, "rate1"), _extra(P, ml, "rate2"))
+    for j, (u, start0, rate) in enumerate(((u1, s.start0[0], rates[0]), (u2, s.start0[1], rates[1]))):
         if j == 1 and not s.wrist:
             continue
         who = "torque rate" if j == 0 else "wrist torque rate"
@@ -283,7 +314,8 @@ def transcribe(s: Structure, pieces: Pieces) -> Transcription:
         c.add(hi, 0.0, inf, labels)
 
     effort, change = _effort(U, h, s.piecewise_linear), _change(U, h, s.piecewise_linear)
-    J = -P[_P_WV] * speed + P[_P_WE] * effort + P[_P_WC] * change
+    w_v, w_e, w_c = (_extra(P, ml, n) for n in ("w_speed", "w_effort", "w_change"))
+    J = -w_v * speed + w_e * effort + w_c * change
     return Transcription(w, P, J, c, (speed, effort, change), lay.names())
 
 
