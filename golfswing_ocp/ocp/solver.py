@@ -401,6 +401,7 @@ def solve(
         if raise_on_failure:
             diagnosis = _speed_diagnosis(problem, v_req, fastest)
             diagnosis = diagnosis or _horizon_diagnosis(problem, guess, result)
+            diagnosis = diagnosis or _rk4_diagnosis(problem, s, p, guess)
             raise OcpError(failure_message(result, diagnosis), result)
         return result
     if verify:
@@ -536,6 +537,24 @@ def _horizon_diagnosis(problem: OcpProblem, guess: SwingResult, result: OcpResul
     tail = "" if "Infeasible" in result.status else "; if a longer one does not help, raise solver.max_iter"
     return (f"{' and '.join(signs)}: the head may not reach the ball ({ball:g} deg) within the horizon; "
             f"raise horizon.t_max_s (or the torque bounds){tail}")  # fmt: skip
+
+
+def _rk4_diagnosis(problem: OcpProblem, s: Structure, p: np.ndarray, guess: SwingResult) -> str | None:
+    """Why the grid cannot hold the swing: the RK4 bound ``omega_max h <= max_omega_h`` caps each
+    phase at its intervals x substeps steps of ``max_omega_h / omega_max``; None when the cap
+    leaves room for the trapezoid guess's swing."""
+    w = problem.subject.wrist
+    ei = problem.ei_bounds[1] if problem.ei_bounds is not None else problem.subject.club.EI
+    w_locked, w_free = (math.sqrt(ei) * u for u in unit_frequencies(p, w.beta_s, w.beta_min))
+    cap = s.substeps * problem.max_omega_h * (s.n1 / w_locked + s.n2 / w_free)
+    if cap >= guess.impact_time:
+        return None
+    need = math.ceil(s.substeps * guess.impact_time / cap)
+    return (f"the RK4 step bound (max_omega_h = {problem.max_omega_h:g} over the shaft's highest "
+            f"frequencies, {w_locked:.4g} rad/s wrist locked and {w_free:.4g} rad/s free) caps the "
+            f"swing at {cap:.3g} s on {s.n} intervals x {s.substeps} substeps, shorter than the "
+            f"trapezoid guess's {guess.impact_time:.3g} s: raise grid.substeps (to about {need}) "
+            "or grid.intervals")
 
 
 def failure_message(r: OcpResult, diagnosis: str | None = None) -> str:

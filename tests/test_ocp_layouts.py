@@ -1,0 +1,136 @@
+"""The OCP on every model layout (issue 19): the paper's shaft, stiffened with 2 and 3 modes, and a
+tapered profile. Small grids and the uncompiled pieces keep each solve to seconds."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from golfswing_ocp import ocp
+from golfswing_ocp.errors import InputError
+from golfswing_ocp.model import (
+    MASS_MARGIN_MIN,
+    PAPER_LAYOUT,
+    Layout,
+    club_modes,
+    parameter_vector,
+    set_parameters,
+)
+from golfswing_ocp.ocp import solver
+from golfswing_ocp.ocp.blocks import Variant, dynamics_args, interval_fn, model_of, variant_of
+from golfswing_ocp.ocp.frequency import phase_frequencies, unit_frequencies
+from golfswing_ocp.ocp.result import WarmStart
+from golfswing_ocp.ocp.transcription import Structure
+from golfswing_ocp.params import load_subject, problems_dir
+from golfswing_ocp.simulate import linear_rates
+
+#: the four layouts of issue 19, by the shipped subject that has each
+SUBJECTS = {"paper": "R", "stiffened": "R_stiffened", "stiffened_3": "R_stiffened_3modes",
+            "tapered": "R_tapered"}  # fmt: skip
+
+
+def _subject(key: str):
+    return load_subject(problems_dir() / f"{SUBJECTS[key]}.toml")
+
+
+def _zero_damping(p: np.ndarray, n_modes: int) -> np.ndarray:
+    return set_parameters(p, c=0.0, k_s=0.0, c_s=0.0, **{f"d{i}": 0.0 for i in range(1, n_modes + 1)})
+
+
+@pytest.mark.parametrize("key", list(SUBJECTS))
+def test_lean_interval_is_rk4_of_the_model(key):
+    """The transcription's free interval (2 substeps) equals two RK4 steps of Model.f to 1e-12."""
+    s = _subject(key)
+    p = set_parameters(parameter_vector(s), k_s=0.0, c_s=0.0)  # the contact is handled by phases
+    v = variant_of(p, False)
+    lay = v.layout
+    assert lay == Layout(s.club.modes, s.club.geometric_stiffening)
+    rng = np.random.default_rng(3)
+    x = rng.normal(0, 0.3, lay.nx)
+    x[lay.beta] = 0.5  # off the stopper
+    x[list(lay.q)] *= 0.02
+    ua, ub, h = np.array([20.0, 1.0]), np.array([24.0, -2.0]), 4e-3
+    got = np.array(interval_fn("free", 2, v)(x, ua, ub, *dynamics_args(v, p), h)).ravel()
+    model = model_of(lay)
+    ref = x
+    for j in range(2):
+        U = np.column_stack([ua + s_ * (ub - ua) for s_ in (j / 2, (j + 0.5) / 2, (j + 1) / 2)])
+        ref = np.array(model.step(ref, U, p, h / 2)).ravel()
+    assert np.max(np.abs(got - ref)) <= 1e-12 * (1 + np.max(np.abs(ref)))
+
+
+@pytest.mark.parametrize("n_modes", range(1, 7))
+@pytest.mark.parametrize("stiffening", [False, True])
+def test_phase_frequencies_match_modes_and_linear_rates(n_modes, stiffening):
+    """Clamped = modes.py's frequencies; free = the simulator's linear rate (undamped); and
+    condensing the rigid coordinates only raises them: clamped <= locked <= free."""
+    s = load_subject("R")
+    d = tuple(s.club.d) + (s.club.d[-1],) * max(0, n_modes - len(s.club.d))
+    s = replace(s, club=replace(s.club, modes=n_modes, d=d[:n_modes], geometric_stiffening=stiffening))
+    p = _zero_damping(parameter_vector(s), n_modes)
+    f = phase_frequencies(p, [s.swing.beta0])[0]
+    np.testing.assert_allclose(f.clamped, club_modes(s.club).omega, rtol=1e-6)
+    omega, _ = linear_rates(s, p, model_of(Layout(n_modes, stiffening)))
+    assert f.free[-1] == pytest.approx(omega, rel=1e-6)
+    assert np.all(f.clamped <= f.locked * (1 + 1e-12)) and np.all(f.locked <= f.free * (1 + 1e-12))
+    # omega^2 is EI times the unit values, so a co-design's EI decision scales them by sqrt(EI)
+    w_locked, w_free = unit_frequencies(p, s.wrist.beta_s, s.wrist.beta_min)
+    assert w_locked * np.sqrt(s.club.EI) == pytest.approx(f.locked[-1], rel=1e-9)
+    assert w_free * np.sqrt(s.club.EI) >= f.free[-1] * (1 - 1e-12)  # the max over the wrist's range
+
+
+def test_a_paper_structure_refuses_stiffened_parameters():
+    """Negative control: a transcription built for the paper's layout fed a stiffened subject's
+    parameters is an InputError naming both layouts."""
+    s = Structure(20, 20, 2, True, False, (True, False), False, Variant())
+    p = parameter_vector(_subject("stiffened"))
+    with pytest.raises(InputError) as err:
+        s.check_parameters(p, "test")
+    assert PAPER_LAYOUT.describe() in str(err.value) and Layout(2, True).describe() in str(err.value)
+
+
+def test_a_warm_start_of_another_layout_is_refused():
+    problem = ocp.load_problem(problems_dir() / "ocp" / "R_max_head_speed.toml")
+    problem = problem.with_subject(_subject("stiffened"))
+    p = parameter_vector(problem.subject)
+    guess = solver._guess_swing(problem, p)
+    paper = Structure(20, 20, 2, True, False, (True, False), False, Variant())
+    warm = WarmStart(paper.key(), np.zeros(3), np.zeros(3), np.zeros(3))
+    with pytest.raises(InputError) as err:
+        solver._structure(problem, guess, warm)
+    assert PAPER_LAYOUT.describe() in str(err.value) and Layout(2, True).describe() in str(err.value)
+
+
+@pytest.mark.parametrize("key", list(SUBJECTS))
+def test_optimum_on_every_layout(key, monkeypatch):
+    """The maximum head speed on each layout: IPOPT converges, the KKT residual is small, the
+    hard-law re-simulation agrees within the problem's 0.5 %, the RK4 bound holds in both phases
+    and (stiffened) the mass margin stays above its minimum at every node."""
+    monkeypatch.setenv("GOLFSWING_OCP_COMPILE", "0")  # no C build per layout in the suite
+    problem = ocp.load_problem(problems_dir() / "ocp" / "R_max_head_speed.toml")
+    # the third mode (957 rad/s) needs steps under 2.1 ms for max_omega_h = 2
+    substeps = 8 if key == "stiffened_3" else 3
+    problem = problem.with_subject(_subject(key)).with_grid(intervals=24, substeps=substeps)
+    r = ocp.solve(problem, raise_on_failure=False)
+    assert r.status == "Solve_Succeeded", r.meta.get("verification")
+    assert r.resim_error < problem.verify_tolerance
+    s = r.meta["structure"]
+    assert s.layout == Layout(problem.subject.club.modes, problem.subject.club.geometric_stiffening)
+    nlp = solver.nlp_for(s, problem.solver, False)
+    P = r.meta["nlp_parameters"]
+    w, lam_x, lam_g = r.warm.w, r.warm.lam_x, r.warm.lam_g
+    ws = ca.MX.sym("w", w.size)
+    grad = ca.Function("gf", [ws], [ca.gradient(nlp.f_fn(ws, P), ws)])
+    jac = ca.Function("jg", [ws], [ca.jacobian(nlp.g_fn(ws, P), ws)])
+    stationarity = np.array(grad(w)).ravel() + np.array(jac(w).T @ lam_g).ravel() + lam_x
+    assert np.max(np.abs(stationarity)) < 1e-5
+    g = np.array(nlp.g_fn(w, P)).ravel()
+    names = nlp.g_names
+    for phase in ("locked", "free"):
+        assert g[names.index(f"RK4 step (omega_max h), {phase} phase")] <= problem.max_omega_h * (1 + 1e-6)
+    margins = [g[i] for i, n in enumerate(names) if n.startswith("mass-matrix margin")]
+    assert len(margins) == (s.n if s.layout.stiffening else 0)
+    assert all(m >= MASS_MARGIN_MIN - 1e-6 for m in margins)
