@@ -18,7 +18,8 @@ from conftest import edited_copy
 from golfswing_ocp import ocp
 from golfswing_ocp.cli import main
 from golfswing_ocp.errors import InputError
-from golfswing_ocp.model import ModelValidityError
+from golfswing_ocp.model import PAPER_LAYOUT, ModelValidityError, parameter_vector
+from golfswing_ocp.model import Layout as ModelLayout
 from golfswing_ocp.ocp import problem as problem_module
 from golfswing_ocp.ocp import solver
 from golfswing_ocp.ocp.transcription import Layout
@@ -101,15 +102,21 @@ def test_solve_starts_goes_on_past_a_failed_verification_and_keeps_the_best(coar
 # --------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("shaft", [{"geometric_stiffening": True}, {"modes": 3}, {"modes": 1}])
 def test_a_subject_of_another_layout_is_an_input_error_naming_both(coarse, shaft):
+    """Issue 19: a swapped-in subject is transcribed on its own layout (no reshape error); the
+    paper's structure fed its parameters is an InputError naming both layouts."""
     sub = coarse.subject
-    swapped = replace(coarse, subject=replace(sub, club=replace(sub.club, **shaft)))
-    with pytest.raises(InputError) as info:
-        ocp.solve(swapped)
-    msg = str(info.value)
-    assert "the problem's structure has 8 states" in msg and "2 modes, paper shaft" in msg
     modes = shaft.get("modes", 2)
-    assert f"subject {sub.name}" in msg and f"has {2 * (2 + modes)} states ({modes} modes" in msg
-    assert f"geometric_stiffening = {str(shaft.get('geometric_stiffening', False)).lower()}" in msg
+    d = (tuple(sub.club.d) * modes)[:modes]  # one damping entry per mode
+    swapped = replace(coarse, subject=replace(sub, club=replace(sub.club, d=d, **shaft)))
+    p = parameter_vector(swapped.subject)
+    s = solver._structure(swapped, solver._guess_swing(swapped, p), None)
+    wanted = ModelLayout(swapped.subject.club.modes, swapped.subject.club.geometric_stiffening)
+    assert s.layout == wanted
+    paper = solver._structure(coarse, solver._guess_swing(coarse, parameter_vector(sub)), None)
+    with pytest.raises(InputError) as info:
+        paper.check_parameters(p, f"subject {sub.name}")
+    msg = str(info.value)
+    assert PAPER_LAYOUT.describe() in msg and wanted.describe() in msg and f"subject {sub.name}" in msg
 
 
 # --------------------------------------------------------------------------------------------

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from ..model import Layout
 from ..ocp import OcpResult
 from ..paper import head_speed_history
 
@@ -49,8 +50,9 @@ def plot_solution(result: OcpResult, path: str | Path | None = None, *, trapezoi
     ax[1, 0].set(xlabel="t [s]", ylabel="head speed [m/s]",
                  title=f"impact {result.resim.head_speed:.3f} m/s (OCP {result.head_speed:.3f})")  # fmt: skip
     ax[1, 0].legend(fontsize=8)
-    ax[1, 1].plot(r.t, 1e3 * r.x[:, 2], label="q1")
-    ax[1, 1].plot(r.t, 1e3 * r.x[:, 3], label="q2")
+    lay = Layout.of(result.meta["p"])  # every mode of the optimised shaft, not the paper's two
+    for j, i in enumerate(lay.q):
+        ax[1, 1].plot(r.t, 1e3 * r.x[:, i], label=f"q{j + 1}")
     ax[1, 1].set(xlabel="t [s]", ylabel="modal amplitude [mm]", title=f"shaft, EI = {result.EI:.3g} N m^2")
     ax[1, 1].legend(fontsize=8)
     if path is not None:
