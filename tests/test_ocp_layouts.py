@@ -134,3 +134,17 @@ def test_optimum_on_every_layout(key, monkeypatch):
     margins = [g[i] for i, n in enumerate(names) if n.startswith("mass-matrix margin")]
     assert len(margins) == (s.n if s.layout.stiffening else 0)
     assert all(m >= MASS_MARGIN_MIN - 1e-6 for m in margins)
+
+
+def test_compiled_pieces_are_keyed_per_layout():
+    """Each layout's compiled libraries have their own names and keys (the serialized graph), so
+    one layout's cached C is never loaded for another; the paper's keep their names."""
+    from golfswing_ocp.ocp.compiled import _key  # the cache key of one compiled Function
+
+    variants = {key: variant_of(parameter_vector(_subject(key)), False) for key in SUBJECTS}
+    names = {key: interval_fn("free", 1, v).name() for key, v in variants.items()}
+    assert names["paper"] == "interval_free_1_g0d1"
+    assert names["stiffened_3"] == "interval_free_1_g0d1_m3s1"
+    assert len(set(names.values())) == 4  # the tapered profile's modes are coupled: its own variant
+    keys = {key: _key(interval_fn("free", 1, v)) for key, v in variants.items()}
+    assert len({k[1] for k in keys.values()}) == 4
