@@ -148,3 +148,17 @@ def test_compiled_pieces_are_keyed_per_layout():
     assert len(set(names.values())) == 4  # the tapered profile's modes are coupled: its own variant
     keys = {key: _key(interval_fn("free", 1, v)) for key, v in variants.items()}
     assert len({k[1] for k in keys.values()}) == 4
+
+
+def test_replay_on_another_layout(tmp_path, capsys):
+    """``--replay-on``: the paper-shaft optimum re-simulated on the stiffened club, in the JSON."""
+    import json
+
+    from golfswing_ocp.cli import main
+
+    path = problems_dir() / "ocp" / "R_max_head_speed.toml"
+    assert main(["optimize", str(path), "--out", str(tmp_path), "--replay-on", "R_stiffened", "--json"]) == 0
+    replayed = json.loads(capsys.readouterr().out)["replay"]
+    assert replayed["subject"] == "R_stiffened" and replayed["layout"] == Layout(2, True).describe()
+    # the stiffened shaft answers the same torque differently (issue 19: by about a per cent)
+    assert 1e-3 < abs(replayed["relative_to_resim"]) < 0.1

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import InputError
+from ..model import Layout
 from ..stepsize import AccuracyWarning
 from ._common import add_plot, output_dir, output_file, plot_file, wrote
 
@@ -47,6 +48,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--max-starts", metavar="N", type=_positive, default=None,
         help="raise the bound on --starts (default golfswing_ocp.ocp.solver.MAX_STARTS; each start is "
         "a cold solve and its re-simulation, seconds each)",
+    )  # fmt: skip
+    p.add_argument(
+        "--replay-on", metavar="SUBJECT",
+        help="also re-simulate the verified optimal torque on another robot or golfer (name or file), "
+        "e.g. the paper-shaft optimum on a stiffened club, and report its head speed",
     )  # fmt: skip
     p.add_argument(
         "--flex-study",
@@ -89,7 +95,8 @@ def _outputs(args: argparse.Namespace, stem: str) -> Path | None:
 
 def _run(args: argparse.Namespace) -> int:
     from ..ocp import load_problem, load_warm_start, solve, solve_starts
-    from ..ocp.solver import MAX_STARTS, check_starts
+    from ..ocp.solver import MAX_STARTS, check_starts, replay
+    from ..params import load_subject
 
     problem = load_problem(args.problem)
     if args.flex_study:
@@ -99,6 +106,7 @@ def _run(args: argparse.Namespace) -> int:
     max_starts = MAX_STARTS if args.max_starts is None else args.max_starts
     check_starts(problem.name, args.starts, max_starts)  # before any folder or work
     warm = load_warm_start(args.warm_start) if args.warm_start else None
+    other = load_subject(args.replay_on) if args.replay_on else None  # a bad name fails before the solve
     plot = _outputs(args, problem.name)
     with warnings.catch_warnings(record=True) as caught:  # the step rule's, e.g. a coarse dt_s
         warnings.simplefilter("always")
@@ -110,6 +118,11 @@ def _run(args: argparse.Namespace) -> int:
     notes = _step_warnings(caught)
     csv_path, json_path = result.save(args.out)
     summary = result.summary() | {"csv": str(csv_path), "json": str(json_path), "warnings": notes}
+    if other is not None:
+        swing = replay(problem, result, other)
+        summary["replay"] = {"subject": swing.subject, "layout": Layout.of(swing.p).describe(),
+                             "head_speed_m_s": swing.head_speed, "impact_time_s": swing.impact_time,
+                             "relative_to_resim": swing.head_speed / result.resim.head_speed - 1}  # fmt: skip
     if starts:
         summary["starts"] = [{"start": r.meta["start"], "status": r.status, "objective": r.objective,
                               "head_speed_m_s": r.head_speed, "iterations": r.iterations,
@@ -160,6 +173,10 @@ def _print_text(s: dict) -> None:
         mark = "  <- best, saved" if row["best"] else ""
         print(f"  start {row['start']}: {row['status']}, objective {row['objective']:.6g}, head speed "
               f"{row['head_speed_m_s']:.4f} m/s, {row['iterations']} iterations{mark}")  # fmt: skip
+    if "replay" in s:
+        r = s["replay"]
+        print(f"  replayed on {r['subject']} ({r['layout']}): {r['head_speed_m_s']:.4f} m/s at "
+              f"{r['impact_time_s']:.4f} s ({100 * r['relative_to_resim']:+.2f} % against the re-simulation)")
     print(f"  saved {s['csv']} and {s['json']}")
 
 

@@ -30,6 +30,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..model import parameter_vector, set_parameters
+from ..params import Subject
 from ..simulate import ModelRangeWarning, NoImpactError, SwingResult, initial_state, simulate
 from .blocks import Pieces, variant_of
 from .compiled import pieces_for
@@ -39,7 +40,7 @@ from .result import OcpResult, WarmStart
 from .transcription import Constraints, Layout, Structure, bound_values, transcribe
 
 __all__ = ["MAX_STARTS", "WARM_START_MAX_ABS", "build_nlp", "check_starts", "failure_message", "nlp_for",
-           "solve", "solve_starts"]  # fmt: skip
+           "replay", "solve", "solve_starts"]  # fmt: skip
 
 
 @dataclass
@@ -611,6 +612,17 @@ def _verify(problem: OcpProblem, result: OcpResult, raise_on_failure: bool) -> N
             "grid.substeps or grid.intervals.",
             raise_on_failure,
         )
+
+
+def replay(problem: OcpProblem, result: OcpResult, subject: Subject) -> SwingResult:
+    """The hard-law simulation of ``result``'s optimal torques on another ``subject`` (any layout),
+    posed as the problem poses its own (start, wrist range, ball); a co-design's EI is kept."""
+    other = problem.with_subject(subject)
+    if problem.ei_bounds is not None:
+        other = other.with_ei(result.EI)
+    t_max = max(other.subject.swing.t_max, 1.5 * result.impact_time)
+    return simulate(other.subject, torque=result.torque_function(1), wrist_torque=result.torque_function(2),
+                    dt=problem.verify_dt, t_max=t_max)  # fmt: skip
 
 
 def _failed_verification(result: OcpResult, reason: str, raise_on_failure: bool,
