@@ -162,3 +162,38 @@ def test_replay_on_another_layout(tmp_path, capsys):
     assert replayed["subject"] == "R_stiffened" and replayed["layout"] == Layout(2, True).describe()
     # the stiffened shaft answers the same torque differently (issue 19: by about a per cent)
     assert 1e-3 < abs(replayed["relative_to_resim"]) < 0.1
+
+
+def test_the_mass_margin_rows_bound_the_stiffened_shaft():
+    """A node bent past the second-order model's range (margin < 0.5) violates its row; the paper's
+    shaft (margin identically 1) has none."""
+    from golfswing_ocp.model import second_order_tip_limit
+    from golfswing_ocp.ocp.blocks import mx_pieces
+    from golfswing_ocp.ocp.transcription import Layout as DecisionLayout
+    from golfswing_ocp.ocp.transcription import transcribe
+
+    problem = ocp.load_problem(problems_dir() / "ocp" / "R_max_head_speed.toml")
+    for key, rows in (("paper", 0), ("stiffened", 8)):
+        sub = _subject(key)
+        p = parameter_vector(sub)
+        s = Structure(4, 4, 1, True, False, (True, False), False, variant_of(p, False))
+        tr = transcribe(s, mx_pieces(1, s.variant))
+        names = tr.constraints.names
+        margin_rows = [i for i, n in enumerate(names) if n.startswith("mass-matrix margin")]
+        assert len(margin_rows) == rows
+        if not rows:
+            continue
+        lay = DecisionLayout(s)
+        w = np.zeros(lay.size)
+        w[:2] = 0.2, 0.1
+        X = np.zeros((s.n + 1, s.layout.nx))
+        X[:, s.layout.beta] = sub.wrist.beta_s
+        # node 3 bent along mode 1 to twice the tip deflection where the margin reaches 0.5
+        tip = float(club_modes(sub.club).tip[0])
+        X[3, s.layout.q[0]] = 2 * second_order_tip_limit(sub) / abs(tip)
+        w[lay.i_x : lay.i_u1] = X.ravel()
+        P = solver._nlp_parameters(problem.with_subject(sub), p)
+        g = np.array(ca.Function("g", [tr.w, tr.P], [tr.constraints.g])(w, P)).ravel()
+        at = {names[i]: g[i] for i in margin_rows}
+        assert at[f"mass-matrix margin >= {MASS_MARGIN_MIN} (stiffened shaft), node 3"] < MASS_MARGIN_MIN
+        assert at[f"mass-matrix margin >= {MASS_MARGIN_MIN} (stiffened shaft), node 2"] == pytest.approx(1.0)
