@@ -13,8 +13,10 @@ Public entry points (stable; the population sweeps call them):
 - :func:`load_warm_start` reads a saved result for a primal-dual warm start.
 
 The package has one module per job, importing toward the model: :mod:`.problem` (the problem
-file's schema and reader), :mod:`.blocks` (graph pieces from model.py), :mod:`.compiled` (those
-pieces compiled to C once, cached on disk), :mod:`.transcription` (layout, NLP expressions, each
+file's schema and reader), :mod:`.blocks` (graph pieces from model.py, on the layout of the
+subject's shaft: any modes, stiffening, profile), :mod:`.frequency` (each phase's highest
+frequency, for the RK4 step bound), :mod:`.compiled` (those pieces compiled to C once per layout,
+cached on disk), :mod:`.transcription` (layout, NLP expressions, each
 constraint with its bounds), :mod:`.result` (output, warm start), :mod:`.solver` (build, cache,
 IPOPT call, diagnostics, verification) and :mod:`.codesign` (EI studies).
 """

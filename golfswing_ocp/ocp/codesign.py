@@ -142,7 +142,7 @@ def flex_study(
         raise InputError(f"{problem.name}: no [design] table, EI is not a design variable")
     names = problem.compare_subjects if subjects is None else subjects
     grid = np.asarray(problem.sweep_ei if ei_values is None else ei_values, dtype=float)
-    # every subject is loaded and checked (a stiffened club is refused) before any solve
+    # every subject is loaded and posed before any solve (a bad file fails in seconds, not after a sweep)
     posed = {name: problem.with_subject(load_subject(name)) for name in names}
     sweeps, optima = {}, {}
     for name, subject_problem in posed.items():
