@@ -241,8 +241,10 @@ def test_a_stiffened_subject_is_refused_before_any_work(monkeypatch):
         paper.stiffening_study(("H2", "R_tapered"))
     monkeypatch.setattr(codesign, "codesign_ei", no_work)
     problem = ocp.load_problem(PROBLEMS / "ocp" / "H1_flex_codesign.toml")
+    # issue 19: the OCP takes a stiffened club (R_tapered); a subject it cannot load is still
+    # refused before the first sweep
     with pytest.raises(InputError):
-        codesign.flex_study(problem, subjects=("H1", "R_tapered"))
+        codesign.flex_study(problem, subjects=("R_tapered", "no_such_subject"))
 
 
 def test_the_ocp_refuses_a_step_its_damping_dominated_mode_cannot_take(tmp_path):

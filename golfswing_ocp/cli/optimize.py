@@ -10,7 +10,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import InputError
-from ..model import Layout
 from ..stepsize import AccuracyWarning
 from ._common import add_plot, output_dir, output_file, plot_file, wrote
 
@@ -119,6 +118,8 @@ def _run(args: argparse.Namespace) -> int:
     csv_path, json_path = result.save(args.out)
     summary = result.summary() | {"csv": str(csv_path), "json": str(json_path), "warnings": notes}
     if other is not None:
+        from ..model import Layout
+
         swing = replay(problem, result, other)
         summary["replay"] = {"subject": swing.subject, "layout": Layout.of(swing.p).describe(),
                              "head_speed_m_s": swing.head_speed, "impact_time_s": swing.impact_time,
