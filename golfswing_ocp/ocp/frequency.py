@@ -35,7 +35,9 @@ from .blocks import model_of
 __all__ = ["FREE_BETAS", "PhaseFrequencies", "phase_frequencies", "unit_frequencies"]
 
 #: Wrist angles, evenly from ``beta_min`` to the stopper, over which the free phase's highest
-#: frequency is maximised (it varies smoothly with beta, by ~10 % over a swing's range).
+#: frequency is maximised. It varies smoothly with beta: for the robot's club from 370.4 rad/s
+#: at the stopper to 381.2 at beta = 0 (a grid point for the shipped -90..90 deg; a grid of 61
+#: finds no higher value).
 FREE_BETAS = 17
 
 
