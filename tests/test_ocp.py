@@ -155,7 +155,9 @@ def test_bang_bang_without_a_rate_limit(tmp_path):
 
 
 def test_wrist_torque_input_is_bounded_and_verified(tmp_path):
-    problem = ocp.load_problem(_variant(tmp_path, "H1_delayed_release", COARSE, SUB3))
+    # 30 x 4 steps: the free wrist's 381 rad/s needs steps under 5.2 ms (max_omega_h = 2, issue 19)
+    sub4 = ("substeps = 3", "substeps = 4")
+    problem = ocp.load_problem(_variant(tmp_path, "H1_delayed_release", COARSE, sub4))
     r = ocp.solve(problem)
     assert r.tau2 is not None and r.resim.u[:, 1].any()
     assert np.max(np.abs(r.tau2)) <= problem.wrist_torque.max_torque * (1 + 1e-6)
