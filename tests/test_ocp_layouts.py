@@ -197,3 +197,29 @@ def test_the_mass_margin_rows_bound_the_stiffened_shaft():
         at = {names[i]: g[i] for i in margin_rows}
         assert at[f"mass-matrix margin >= {MASS_MARGIN_MIN} (stiffened shaft), node 3"] < MASS_MARGIN_MIN
         assert at[f"mass-matrix margin >= {MASS_MARGIN_MIN} (stiffened shaft), node 2"] == pytest.approx(1.0)
+
+
+def test_a_paper_warm_start_saved_without_the_layout_still_starts(tmp_path):
+    """A result JSON written before the structure recorded the layout (issue 18's) is the paper's."""
+    import json
+
+    from golfswing_ocp.ocp.result import load_warm_start
+
+    problem = ocp.load_problem(problems_dir() / "ocp" / "R_max_head_speed.toml").with_grid(24, 3)
+    r = ocp.solve(problem)
+    _, path = r.save(tmp_path)
+    doc = json.loads(path.read_text())
+    for key in ("n_modes", "stiffening"):
+        del doc["warm_start"]["structure"][key]
+    path.write_text(json.dumps(doc))
+    warm = load_warm_start(path)
+    assert warm.layout() == PAPER_LAYOUT
+    assert ocp.solve(problem, warm_start=warm).success
+
+
+def test_a_grid_too_coarse_for_the_shaft_is_named():
+    """16 intervals x 2 RK4 steps cannot hold R's 0.31 s swing at omega_max h <= 2 in the free
+    phase's 381 rad/s: the failure's hint says so and how many substeps would."""
+    problem = ocp.load_problem(problems_dir() / "ocp" / "R_max_head_speed.toml").with_grid(16, 2)
+    with pytest.raises(ocp.OcpError, match=r"RK4 step bound .* raise grid\.substeps \(to about 4\)"):
+        ocp.solve(problem)

@@ -161,7 +161,9 @@ def _structure(problem: OcpProblem, guess: SwingResult, warm: WarmStart | None) 
             f"subject {problem.subject.name} has {s.layout.describe()}: a warm start of another "
             "layout cannot start it"
         )
-    if warm is not None and warm.structure != s.key():
+    # a result saved before the layout was recorded is of the paper's (WarmStart.layout)
+    saved = None if warm is None else {"n_modes": 2, "stiffening": False} | warm.structure
+    if warm is not None and saved != s.key():
         raise InputError(
             f"{warm.source}: the warm start does not fit this problem: saved structure "
             f"{warm.structure}, needed {s.key()} (same intervals, substeps, inputs and design)"
