@@ -223,3 +223,17 @@ def test_a_grid_too_coarse_for_the_shaft_is_named():
     problem = ocp.load_problem(problems_dir() / "ocp" / "R_max_head_speed.toml").with_grid(16, 2)
     with pytest.raises(ocp.OcpError, match=r"RK4 step bound .* raise grid\.substeps \(to about 4\)"):
         ocp.solve(problem)
+
+
+def test_the_paper_vs_truer_shaft_comparison():
+    """``golfswing reproduce``'s table: both optima verified, the paper optimum replayed on the
+    stiffened club reaches no more than the stiffened optimum (to the re-simulation tolerance)."""
+    from golfswing_ocp.ocp.shaftcompare import compare_shafts, format_comparison
+
+    (c,) = compare_shafts(pairs=(("R", "R_max_head_speed", "R_stiffened_max_head_speed"),), grid=(24, 3))
+    row = c.row()
+    assert c.paper.success and c.stiffened.success
+    assert Layout.of(c.stiffened.meta["p"]) == Layout(2, True)
+    assert row["speed_lost"] > -c.stiffened.resim_error - 0.005
+    assert row["max_torque_difference_n_m"] > 0
+    assert format_comparison([row]).splitlines()[1].startswith("R ")

@@ -34,7 +34,8 @@ def planned_files(subjects: tuple[str, ...], golfers: tuple[str, ...], figures: 
     """Every file name ``reproduce`` writes, known before any work (``run`` writes no other)."""
     names = ["fig10_torques.png", "fig11_swing_motions.png", *(f"swing_{n}.png" for n in subjects)]
     names += ["summary.txt", "summary.json", "shaft_stiffening.png", "shaft_stiffening.txt",
-              "shaft_stiffening.json"]  # fmt: skip
+              "shaft_stiffening.json", "ocp_paper_vs_stiffened.png", "ocp_paper_vs_stiffened.txt",
+              "ocp_paper_vs_stiffened.json"]  # fmt: skip
     for g in golfers:
         names += [f"fig{figures[g]}_{g}_impedance_errors.png", f"impedance_sampling_{g}.png",
                   f"impedance_motion_{g}.png"]  # fmt: skip
@@ -111,6 +112,21 @@ def run(args: argparse.Namespace) -> int:
     (out / "shaft_stiffening.json").write_text(json.dumps({"rows": stiff.rows}, indent=2))
     written += [out / "shaft_stiffening.txt", out / "shaft_stiffening.json"]
     print(stiff_text + "\n")
+
+    # issue 19: is the paper model's optimal torque still optimal on the truer shaft?
+    from ..ocp.shaftcompare import compare_shafts, format_comparison
+    from ..plots.ocp import plot_shaft_comparison
+
+    compared = compare_shafts()
+    save(plot_shaft_comparison(compared), "ocp_paper_vs_stiffened.png")
+    ocp_rows = [c.row() for c in compared]
+    ocp_text = ("Optimal torque: paper shaft vs truer (stiffened) shaft, same bounds; the paper optimum's "
+                "torque replayed on the stiffened shaft (its speed against the stiffened optimum):\n"
+                + format_comparison(ocp_rows))  # fmt: skip
+    (out / "ocp_paper_vs_stiffened.txt").write_text(ocp_text + "\n")
+    (out / "ocp_paper_vs_stiffened.json").write_text(json.dumps({"rows": ocp_rows}, indent=2))
+    written += [out / "ocp_paper_vs_stiffened.txt", out / "ocp_paper_vs_stiffened.json"]
+    print(ocp_text + "\n")
 
     study = emulate_cases(GOLFERS)
     for g in GOLFERS:

@@ -12,7 +12,7 @@ from ..model import Layout
 from ..ocp import OcpResult
 from ..paper import head_speed_history
 
-__all__ = ["plot_ei_sweep", "plot_solution"]
+__all__ = ["plot_ei_sweep", "plot_shaft_comparison", "plot_solution"]
 
 
 def _require_verified(result: OcpResult) -> None:
@@ -89,6 +89,25 @@ def plot_ei_sweep(
            title="club flex vs maximum head speed (same torque bounds)")  # fmt: skip
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
+    if path is not None:
+        fig.savefig(path, dpi=120)
+    return fig
+
+
+def plot_shaft_comparison(comparisons: Sequence, path: str | Path | None = None) -> Figure:
+    """Optimal shoulder torque on the paper's shaft and on the stiffened one, a panel per subject
+    (:func:`golfswing_ocp.ocp.shaftcompare.compare_shafts`), with each optimum's head speed."""
+    fig = Figure(figsize=(5 * len(comparisons), 4), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(comparisons)))
+    for ax, c in zip(axes, comparisons, strict=True):
+        for result, label in ((c.paper, "paper shaft"), (c.stiffened, "stiffened shaft")):
+            _require_verified(result)
+            t = np.linspace(0.0, result.impact_time, 400)
+            ax.plot(t, result.torque_function(1)(t), label=f"{label}: {result.resim.head_speed:.3f} m/s")
+            ax.axvline(result.release_time, color=ax.lines[-1].get_color(), lw=0.8, ls=":")
+        title = f"{c.subject}: paper torque on the stiffened shaft {c.replayed_head_speed:.3f} m/s"
+        ax.set(xlabel="t [s]", ylabel="tau1 [N m]", title=title)
+        ax.legend(fontsize=8)
     if path is not None:
         fig.savefig(path, dpi=120)
     return fig
