@@ -29,16 +29,18 @@ import casadi as ca
 import numpy as np
 
 from ..errors import InputError
-from ..model import NX, PARAM_NAMES, parameter_vector, set_parameters
+from ..model import parameter_vector, set_parameters
+from ..params import Subject
 from ..simulate import ModelRangeWarning, NoImpactError, SwingResult, initial_state, simulate
 from .blocks import Pieces, variant_of
 from .compiled import pieces_for
+from .frequency import unit_frequencies
 from .problem import Objective, OcpError, OcpProblem, OcpVerificationError, SolverOptions, grid_too_big
 from .result import OcpResult, WarmStart
 from .transcription import Constraints, Layout, Structure, bound_values, transcribe
 
 __all__ = ["MAX_STARTS", "WARM_START_MAX_ABS", "build_nlp", "check_starts", "failure_message", "nlp_for",
-           "solve", "solve_starts"]  # fmt: skip
+           "replay", "solve", "solve_starts"]  # fmt: skip
 
 
 @dataclass
@@ -153,7 +155,15 @@ def _structure(problem: OcpProblem, guess: SwingResult, warm: WarmStart | None) 
         design_ei=problem.ei_bounds is not None,
         variant=variant_of(guess.p, problem.ei_bounds is not None),
     )  # fmt: skip
-    if warm is not None and warm.structure != s.key():
+    if warm is not None and warm.layout() != s.layout:
+        raise InputError(
+            f"{warm.source}: the warm start was saved on {warm.layout().describe()}; this problem's "
+            f"subject {problem.subject.name} has {s.layout.describe()}: a warm start of another "
+            "layout cannot start it"
+        )
+    # a result saved before the layout was recorded is of the paper's (WarmStart.layout)
+    saved = None if warm is None else {"n_modes": 2, "stiffening": False} | warm.structure
+    if warm is not None and saved != s.key():
         raise InputError(
             f"{warm.source}: the warm start does not fit this problem: saved structure "
             f"{warm.structure}, needed {s.key()} (same intervals, substeps, inputs and design)"
@@ -170,9 +180,10 @@ def _initial_guess(s: Structure, lay: Layout, guess: SwingResult, problem: OcpPr
     w[0], w[1] = T1, T2
     if s.design_ei:
         w[2] = problem.subject.club.EI
-    X = np.column_stack([np.interp(t_nodes, guess.t, guess.x[:, i]) for i in range(NX)])
-    X[: s.n1 + 1, 1] = problem.subject.wrist.beta_s
-    X[: s.n1 + 1, 5] = 0.0
+    ml = s.layout
+    X = np.column_stack([np.interp(t_nodes, guess.t, guess.x[:, i]) for i in range(ml.nx)])
+    X[: s.n1 + 1, ml.beta] = problem.subject.wrist.beta_s
+    X[: s.n1 + 1, ml.beta_dot] = 0.0
     w[lay.i_x : lay.i_u1] = X.ravel()
     t_u = t_nodes if s.piecewise_linear else 0.5 * (t_nodes[:-1] + t_nodes[1:])
     peak = min(problem.subject.torque.peak, problem.torque.max_torque)
@@ -249,12 +260,13 @@ def _variable_bounds(s: Structure, lay: Layout, problem: OcpProblem) -> tuple[np
     lbx[:2], ubx[:2] = 0.0, problem.t_max
     if s.design_ei:
         lbx[2], ubx[2] = problem.ei_bounds
-    X_lb = np.full((s.n + 1, NX), -inf)
-    X_ub = np.full((s.n + 1, NX), inf)
-    X_lb[:, 1] = sub.wrist.beta_min
-    X_ub[:, 1] = sub.wrist.beta_s
-    X_lb[: s.n1 + 1, 1] = X_ub[: s.n1 + 1, 1] = sub.wrist.beta_s
-    X_lb[: s.n1 + 1, 5] = X_ub[: s.n1 + 1, 5] = 0.0
+    ml = s.layout
+    X_lb = np.full((s.n + 1, ml.nx), -inf)
+    X_ub = np.full((s.n + 1, ml.nx), inf)
+    X_lb[:, ml.beta] = sub.wrist.beta_min
+    X_ub[:, ml.beta] = sub.wrist.beta_s
+    X_lb[: s.n1 + 1, ml.beta] = X_ub[: s.n1 + 1, ml.beta] = sub.wrist.beta_s
+    X_lb[: s.n1 + 1, ml.beta_dot] = X_ub[: s.n1 + 1, ml.beta_dot] = 0.0
     X_lb[0] = X_ub[0] = initial_state(sub)
     lbx[lay.i_x : lay.i_u1], ubx[lay.i_x : lay.i_u1] = X_lb.ravel(), X_ub.ravel()
     for i0, b in ((lay.i_u1, problem.torque), (lay.i_u2, problem.wrist_torque)):
@@ -269,7 +281,9 @@ def _variable_bounds(s: Structure, lay: Layout, problem: OcpProblem) -> tuple[np
 def _nlp_parameters(problem: OcpProblem, p: np.ndarray) -> np.ndarray:
     o = problem.objective
     rate2 = problem.wrist_torque.max_rate if problem.wrist_torque else 0.0
-    return np.concatenate([p, [problem.torque.max_rate, rate2, o.w_speed, o.w_effort, o.w_change]])
+    w = problem.subject.wrist
+    omegas = unit_frequencies(p, w.beta_s, w.beta_min)  # per sqrt(EI): the RK4 bound's frequencies
+    return np.concatenate([p, [problem.torque.max_rate, rate2, o.w_speed, o.w_effort, o.w_change, *omegas]])
 
 
 #: The largest magnitude a warm-start value may have: IPOPT's diverging_iterates_tol (its default,
@@ -362,11 +376,11 @@ def solve(
     too_big = grid_too_big(problem.intervals, problem.substeps, problem.max_rk4_steps)
     if too_big is not None:  # a variant made in code (with_grid) is checked as a file is
         raise InputError(f"{problem.name}: {too_big}")
-    _check_layout(problem)
     p = parameter_vector(problem.subject)
     guess = _guess_swing(problem, p)
     v_req = _required_speed(problem, guess, p)
     s = _structure(problem, guess, warm_start)
+    s.check_parameters(p, f"{problem.name} (subject {problem.subject.name})")
     # a required speed above the fastest swing is an error in seconds, not after max_iter iterations
     fastest = _check_reachable(problem, v_req, guess) if raise_on_failure else None
     lay = Layout(s)
@@ -390,27 +404,12 @@ def solve(
         if raise_on_failure:
             diagnosis = _speed_diagnosis(problem, v_req, fastest)
             diagnosis = diagnosis or _horizon_diagnosis(problem, guess, result)
+            diagnosis = diagnosis or _rk4_diagnosis(problem, s, p, guess)
             raise OcpError(failure_message(result, diagnosis), result)
         return result
     if verify:
         _verify(problem, result, raise_on_failure)
     return result
-
-
-def _check_layout(problem: OcpProblem) -> None:
-    """Refuse a subject whose shaft the transcription is not written for (a subject swapped in
-    through the Python API, e.g. by ``dataclasses.replace``, skips the file reader's check)."""
-    club = problem.subject.club
-    if club.modes == 2 and not club.geometric_stiffening:
-        return
-    where = f" ({club.source})" if club.source else ""
-    raise InputError(
-        f"{problem.name}: the problem's structure has {NX} states / {len(PARAM_NAMES)} parameters "
-        "(2 modes, paper shaft without geometric stiffening); subject "
-        f"{problem.subject.name} (club '{club.name}'{where}) has {2 * (2 + club.modes)} states "
-        f"({club.modes} modes, geometric_stiffening = {str(club.geometric_stiffening).lower()}). The OCP "
-        "supports the paper's shaft only ([shaft] modes = 2, geometric_stiffening = false)"
-    )
 
 
 def _assemble(problem, s, lay, nlp, sol, stats, P, p, lbx, ubx, lbg, ubg, guess, v_req) -> OcpResult:
@@ -439,7 +438,7 @@ def _assemble(problem, s, lay, nlp, sol, stats, P, p, lbx, ubx, lbg, ubg, guess,
         torque_change=change,
         EI=EI,
         t=_node_times(s, T1, T2),
-        x=w[lay.i_x : lay.i_u1].reshape(s.n + 1, NX),
+        x=w[lay.i_x : lay.i_u1].reshape(s.n + 1, s.layout.nx),
         tau1=w[lay.i_u1 : lay.i_u2].copy(),
         tau2=w[lay.i_u2 : lay.size].copy() if s.wrist else None,
         parameterisation=problem.parameterisation,
@@ -543,6 +542,24 @@ def _horizon_diagnosis(problem: OcpProblem, guess: SwingResult, result: OcpResul
             f"raise horizon.t_max_s (or the torque bounds){tail}")  # fmt: skip
 
 
+def _rk4_diagnosis(problem: OcpProblem, s: Structure, p: np.ndarray, guess: SwingResult) -> str | None:
+    """Why the grid cannot hold the swing: the RK4 bound ``omega_max h <= max_omega_h`` caps each
+    phase at its intervals x substeps steps of ``max_omega_h / omega_max``; None when the cap
+    leaves room for the trapezoid guess's swing."""
+    w = problem.subject.wrist
+    ei = problem.ei_bounds[1] if problem.ei_bounds is not None else problem.subject.club.EI
+    w_locked, w_free = (math.sqrt(ei) * u for u in unit_frequencies(p, w.beta_s, w.beta_min))
+    cap = s.substeps * problem.max_omega_h * (s.n1 / w_locked + s.n2 / w_free)
+    if cap >= guess.impact_time:
+        return None
+    need = math.ceil(s.substeps * guess.impact_time / cap)
+    return (f"the RK4 step bound (max_omega_h = {problem.max_omega_h:g} over the shaft's highest "
+            f"frequencies, {w_locked:.4g} rad/s wrist locked and {w_free:.4g} rad/s free) caps the "
+            f"swing at {cap:.3g} s on {s.n} intervals x {s.substeps} substeps, shorter than the "
+            f"trapezoid guess's {guess.impact_time:.3g} s: raise grid.substeps (to about {need}) "
+            "or grid.intervals")
+
+
 def failure_message(r: OcpResult, diagnosis: str | None = None) -> str:
     worst = r.violations[:5]
     listed = "; ".join(f"{n} (by {v:.3g})" for n, v in worst) or "none above zero"
@@ -597,6 +614,17 @@ def _verify(problem: OcpProblem, result: OcpResult, raise_on_failure: bool) -> N
             "grid.substeps or grid.intervals.",
             raise_on_failure,
         )
+
+
+def replay(problem: OcpProblem, result: OcpResult, subject: Subject) -> SwingResult:
+    """The hard-law simulation of ``result``'s optimal torques on another ``subject`` (any layout),
+    posed as the problem poses its own (start, wrist range, ball); a co-design's EI is kept."""
+    other = problem.with_subject(subject)
+    if problem.ei_bounds is not None:
+        other = other.with_ei(result.EI)
+    t_max = max(other.subject.swing.t_max, 1.5 * result.impact_time)
+    return simulate(other.subject, torque=result.torque_function(1), wrist_torque=result.torque_function(2),
+                    dt=problem.verify_dt, t_max=t_max)  # fmt: skip
 
 
 def _failed_verification(result: OcpResult, reason: str, raise_on_failure: bool,
