@@ -63,10 +63,6 @@ def test_the_paper_layout_is_spec_1s():
 PACKAGE = Path(golfswing_ocp.__file__).parent
 #: the paper layout's names, which only model.py (their owner) may use as sizes or indices
 PAPER_CONSTANTS = {"NX", "PARAM_NAMES", "STATE_NAMES"}
-#: modules that still read the paper's layout from the constants, with the reason
-ALLOWED = {
-    "ocp/": "issue 19 OCP branch: the OCP package is generalised there",
-}
 
 
 def _paper_constant_uses(path: Path) -> list[str]:
@@ -90,18 +86,12 @@ def test_no_module_below_the_model_sizes_itself_by_the_paper_layout():
     offenders = {}
     for path in sorted(PACKAGE.rglob("*.py")):
         rel = path.relative_to(PACKAGE).as_posix()
-        if rel == "model.py" or any(rel.startswith(prefix) for prefix in ALLOWED):
+        if rel == "model.py":
             continue
         uses = _paper_constant_uses(path)
         if uses:
             offenders[rel] = uses
     assert not offenders, f"read sizes and indices from model.layout / Layout.of(p), not: {offenders}"
-
-
-def test_the_allow_list_still_allows_something():
-    """An allow-list entry whose modules no longer use the constants must go (issue 19 OCP branch)."""
-    for prefix in ALLOWED:
-        assert any(_paper_constant_uses(p) for p in (PACKAGE / prefix).rglob("*.py")), prefix
 
 
 @pytest.mark.parametrize(
