@@ -104,6 +104,8 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
     eigenmodes are. :func:`derive_for` picks the variant from ``p``.
     """
     n, stiff = model.n_modes, model.stiffening
+    if stiff:
+        return _graph_step(model, gravity, diagonal)
     names = param_names(n, stiff)
     p = ca.SX.sym("p", len(names))
     P = {name: p[i] for i, name in enumerate(names)}
@@ -131,18 +133,13 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
         # diagonal: E^-1 and K as their diagonals, applied elementwise in the step
         "Ei": ca.diag(Ei) if diagonal else Ei,
         "K": P["EI"] * (ca.diag(_sym(P, "k", n)) if diagonal else _sym(P, "k", n)),
-        "N": Mq - _sym(P, "sc", n) if stiff else Mq,
+        "N": Mq,
         # the constant parts of S01 (without stiffening) and of S11 = Ic(q) - r.E^-1 r, summed once
         "a1Su_sEr": a1 * P["Su"] - a1 * ca.dot(s, Er), "Ic_rEr": P["Ic"] - ca.dot(r, Er),
     }  # fmt: skip
-    if stiff:
-        Sa = _sym(P, "sa", n)
-        terms |= {"a1Sa": a1 * Sa, "a1EiSa": a1 * (Ei @ Sa), "a1SaEr": a1 * (Sa @ Er)}
     if gravity:
         terms |= {"g_arm": g0 * (P["m1l1"] + P["Mc"] * a1), "g0Su": g0 * P["Su"], "g0_a1": g0 / a1,
                   "g0s": g0 * s}  # fmt: skip
-        if stiff:
-            terms |= {"g0Sa": g0 * _sym(P, "sa", n)}
     flat = ca.vertcat(*(ca.vec(v) for v in terms.values()))
     derive = ca.Function("swing_derive", [p], [flat], ["p"], ["pd"], {"cse": True})
 
@@ -160,6 +157,25 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
     names = ["x", "U", "pd", "h"]
     step = ca.Function("swing_lean_rk4", [x, U, pd, h], [x_next], names, ["x_next"], {"cse": True})
     return LeanStep(derive, f, step, gravity, diagonal, tuple(layout))
+
+
+def _graph_step(model: Model, gravity: bool, diagonal: bool) -> LeanStep:
+    """The stiffened shaft's step: the graph's own ``Model.f`` with ``pd = p``.
+
+    Complete to fourth order, its flexible mass block ``B_qq(q)`` is no longer constant (the
+    term ``1/2 int u'^2 dm``), so the lean step's premise (``E^-1`` once per swing) fails; CSE on
+    the differentiated ``T`` is then the whole saving. ``gravity`` and ``diagonal`` name the
+    variant for the caches only: the graph holds every term.
+    """
+    p = ca.SX.sym("p", len(model.param_names))
+    derive = ca.Function("swing_derive", [p], [p], ["p"], ["pd"], {"cse": True})
+    x, u = ca.SX.sym("x", model.nx), ca.SX.sym("u", NU)
+    U, h = ca.SX.sym("U", NU, 3), ca.SX.sym("h")
+    f = ca.Function("swing_lean_f", [x, u, p], [model.f(x, u, p)], ["x", "u", "pd"], ["xdot"], {"cse": True})
+    x_next = rk4(model.f, x, U, p, h, paired=True)
+    step = ca.Function("swing_lean_rk4", [x, U, p, h], [x_next], ["x", "U", "pd", "h"], ["x_next"],
+                       {"cse": True})  # fmt: skip
+    return LeanStep(derive, f, step, gravity, diagonal, (("p", 0, p.numel()),))
 
 
 def _dynamics(

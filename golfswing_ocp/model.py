@@ -50,7 +50,16 @@ import casadi as ca
 import numpy as np
 
 from .errors import InputError
-from .modes import ModeSet, ProfileModeSet, shortening_integrals, solve_modes, solve_profile_modes
+from .modes import (
+    ModeSet,
+    ProfileModeSet,
+    fourth_order_integrals,
+    pair_terms,
+    quartic_terms,
+    shortening_integrals,
+    solve_modes,
+    solve_profile_modes,
+)
 from .params import MAX_MODES, Club, Subject
 
 __all__ = [
@@ -120,7 +129,16 @@ def param_names(n_modes: int = 2, stiffening: bool = False) -> tuple[str, ...]:
         "k_s", "c_s", "beta_s", "eps_gap", "eps_force", "a2", "a3",
         *(f"phi{i}L" for i in idx),
     )  # fmt: skip
-    return names + (upper("sa") + upper("sc") + upper("sL") if stiffening else ())
+    if not stiffening:
+        return names
+    pairs = [f"{i + 1}{j + 1}" for i, j in pair_terms(n_modes)]
+    fourth = (
+        *(f"uu{a}{b}" for ia, a in enumerate(pairs) for b in pairs[ia:]),
+        *(f"vu{i}{a}" for i in idx for a in pairs),
+        *(f"{prefix}{''.join(str(i + 1) for i in c)}" for prefix in ("ra", "rc", "rL", "kv")
+          for c in quartic_terms(n_modes)),
+    )  # fmt: skip
+    return names + upper("sa") + upper("sc") + upper("sL") + fourth
 
 
 STATE_NAMES = state_names(2)
@@ -181,6 +199,17 @@ def _upper(prefix: str, A: np.ndarray) -> dict[str, float]:
     return {f"{prefix}{i + 1}{j + 1}": A[i, j] for i in range(n) for j in range(i, n)}
 
 
+def _fourth_order(four: dict[str, np.ndarray], n: int) -> dict[str, float]:
+    """The named entries of :func:`~golfswing_ocp.modes.fourth_order_integrals` (see :func:`param_names`)."""
+    pairs = [f"{i + 1}{j + 1}" for i, j in pair_terms(n)]
+    out = {f"uu{a}{pairs[b]}": four["uu"][ia, b] for ia, a in enumerate(pairs) for b in range(ia, len(pairs))}
+    out |= {f"vu{i + 1}{a}": four["vu"][i, ia] for i in range(n) for ia, a in enumerate(pairs)}
+    for prefix in ("ra", "rc", "rL", "kv"):
+        out |= {f"{prefix}{''.join(str(i + 1) for i in c)}": v
+                for c, v in zip(quartic_terms(n), four[prefix], strict=True)}  # fmt: skip
+    return out
+
+
 def _vec(prefix: str, v: np.ndarray, suffix: str = "") -> dict[str, float]:
     return {f"{prefix}{i + 1}{suffix}": v[i] for i in range(v.size)}
 
@@ -216,6 +245,7 @@ def club_moments(club: Club) -> dict[str, float]:
     if club.geometric_stiffening:
         sh = shortening_integrals(m, a2)
         out |= _upper("sa", sh["mass"]) | _upper("sc", sh["moment"]) | _upper("sL", sh["tip"])
+        out |= _fourth_order(fourth_order_integrals(m, a2), m.n)
     return out
 
 
@@ -447,6 +477,16 @@ def _sym(P: dict, prefix: str, n: int) -> ca.SX:
     return ca.blockcat([[P[f"{prefix}{min(i, j) + 1}{max(i, j) + 1}"] for j in range(n)] for i in range(n)])
 
 
+def _pair(pair: tuple[int, int]) -> str:
+    return f"{pair[0] + 1}{pair[1] + 1}"
+
+
+def _quartic(P: dict, prefix: str, q: ca.SX, n: int) -> ca.SX:
+    """The quartic form of the coefficients ``<prefix><ijkl>`` (on :func:`quartic_terms`) in q."""
+    return _sum([P[prefix + "".join(str(i + 1) for i in c)] * q[c[0]] * q[c[1]] * q[c[2]] * q[c[3]]
+                 for c in quartic_terms(n)])  # fmt: skip
+
+
 def _sum(terms: list) -> ca.SX:
     total = terms[0]
     for t in terms[1:]:
@@ -490,17 +530,31 @@ def build_model(contact: str = "hard", *, n_modes: int = 2, stiffening: bool = F
     w_e, w_n = -a1 * thd * ca.sin(be), a1 * thd * ca.cos(be)  # W' in grip axes
     Sv, Svd = ca.dot(s, q), ca.dot(s, qd)
     if stiffening:
-        # int xi dm along the grip axis and its rate, with int u dm = -1/2 q^T sa q; the
-        # centrifugal tension lowers the spin inertia by q^T sc q (2 int (a2 + x) u dm)
+        # int xi dm along the grip axis and its rate, with int u dm = -1/2 q^T sa q + int u4 dm;
+        # the centrifugal tension lowers the spin inertia by q^T sc q (2 int (a2 + x) u dm), and
+        # 1/2 psi'^2 int u^2 dm, psi' int (v' u - v u') dm, 1/2 int u'^2 dm complete T to
+        # fourth order (u = u2 + u4, u2 = -1/2 q^T S q, u4 = -1/8 int v'^4: module docstring)
+        pairs = pair_terms(n)
+        sig = ca.vertcat(*(q[i] * q[j] for i, j in pairs))  # q_i q_j: u2 = -1/2 s(x) . sig
+        sigd = ca.jtimes(sig, q, qd)
+        UU = ca.blockcat([[P[f"uu{_pair(pairs[min(a, b)])}{_pair(pairs[max(a, b)])}"]
+                           for b in range(len(pairs))] for a in range(len(pairs))])  # fmt: skip
+        VU = ca.blockcat([[P[f"vu{i + 1}{_pair(pr)}"] for pr in pairs] for i in range(n)])
+        u4_mass, u4_moment = -_quartic(P, "ra", q, n) / 8, -_quartic(P, "rc", q, n) / 8
         Sa = _sym(P, "sa", n)
-        Su = P["Su"] - 0.5 * ca.bilin(Sa, q, q)
-        Sud = -ca.bilin(Sa, q, qd)
-        Ic = P["Ic"] + ca.bilin(Mqq - _sym(P, "sc", n), q, q)
+        Su = P["Su"] - 0.5 * ca.bilin(Sa, q, q) + u4_mass
+        Sud = -ca.bilin(Sa, q, qd) + ca.jtimes(u4_mass, q, qd)
+        Ic = (P["Ic"] + ca.bilin(Mqq - _sym(P, "sc", n), q, q) + 2 * u4_moment
+              + 0.25 * ca.bilin(UU, sig, sig))  # fmt: skip
+        # psi' int (v' u2 - v u2') dm, the Coriolis coupling of bending and shortening
+        spin_q = 0.5 * (ca.bilin(VU, q, sigd) - ca.bilin(VU, qd, sig))
+        T_q = 0.125 * ca.bilin(UU, sigd, sigd)  # 1/2 int u2'^2 dm
     else:
         Su, Sud, Ic = P["Su"], None, P["Ic"] + ca.bilin(Mqq, q, q)
+        spin_q = T_q = 0
 
     # kinetic energy: arm + club (sensor body, grip, shaft, head) from the club's moments
-    L_rel = psid * Ic + ca.dot(r, qd)  # club ang. mom. about W
+    L_rel = psid * Ic + ca.dot(r, qd) + spin_q  # club ang. mom. about W
     T = (
         0.5 * P["J1"] * thd**2
         + 0.5 * P["Mc"] * a1**2 * thd**2
@@ -510,10 +564,14 @@ def build_model(contact: str = "hard", *, n_modes: int = 2, stiffening: bool = F
         + psid * ca.dot(r, qd)
         + 0.5 * ca.bilin(Bqq, qd, qd)
     )
+    if stiffening:
+        T = T + psid * spin_q + T_q
     # potential energy: gravity g = (0, -g0) and bending; Rayleigh dissipation
     S_vec = Su * e_ps + Sv * n_ps  # club first moment about W, world frame
     V_grav = P["g0"] * (P["m1l1"] * e_th[1] + P["Mc"] * W[1] + S_vec[1])
     V_el = 0.5 * ca.bilin(Kqq, q, q)
+    if stiffening:  # the exact curvature v'' / sqrt(1 - v'^2), squared, to fourth order
+        V_el = V_el + 0.5 * P["EI"] * _quartic(P, "kv", q, n)
     Rayleigh = 0.5 * P["c"] * bed**2 + 0.5 * _sum([P[f"d{i + 1}"] * qd[i] ** 2 for i in range(n)])
 
     # Euler-Lagrange by differentiation
@@ -564,7 +622,7 @@ def build_model(contact: str = "hard", *, n_modes: int = 2, stiffening: bool = F
     y_tip = _sum([P[f"phi{i + 1}L"] * q[i] for i in range(n)])
     reach = P["a2"] + P["a3"]
     if stiffening:
-        reach = reach - 0.5 * ca.bilin(_sym(P, "sL", n), q, q)
+        reach = reach - 0.5 * ca.bilin(_sym(P, "sL", n), q, q) - _quartic(P, "rL", q, n) / 8
     r_head = W + reach * e_ps + y_tip * n_ps
     v_head = ca.jtimes(r_head, Q, Qd)
     head = ca.Function(

@@ -35,7 +35,10 @@ from scipy.sparse.linalg import eigsh
 __all__ = [
     "ModeSet",
     "ProfileModeSet",
+    "fourth_order_integrals",
     "frequency_determinant",
+    "pair_terms",
+    "quartic_terms",
     "shortening_integrals",
     "solve_modes",
     "solve_profile_modes",
@@ -250,6 +253,75 @@ def shortening_integrals(modes: ModeSet | ProfileModeSet, offset: float) -> dict
         "tip": weighted(1.0),
         "mass": weighted(n0 + mR),
         "moment": weighted(n1 + offset * n0 + mR * (offset + L)),
+    }
+
+
+def quartic_terms(n: int) -> tuple[tuple[int, int, int, int], ...]:
+    """The monomials ``q_i q_j q_k q_l`` (``i <= j <= k <= l``, 0-based) of a quartic form in n modes."""
+    r = range(n)
+    return tuple((i, j, k, l) for i in r for j in r if j >= i for k in r if k >= j for l in r if l >= k)
+
+
+def pair_terms(n: int) -> tuple[tuple[int, int], ...]:
+    """The products ``q_i q_j`` (``i <= j``, 0-based): the upper triangle, row by row."""
+    return tuple((i, j) for i in range(n) for j in range(i, n))
+
+
+def _quartic(t: np.ndarray) -> np.ndarray:
+    """Coefficients of the quartic form ``sum t_ijkl q_i q_j q_k q_l`` on :func:`quartic_terms`:
+    every ordered index tuple added to its sorted monomial."""
+    n = t.shape[0]
+    index = {c: m for m, c in enumerate(quartic_terms(n))}
+    out = np.zeros(len(index))
+    for ijkl in np.ndindex(t.shape):
+        out[index[tuple(sorted(ijkl))]] += t[ijkl]
+    return out
+
+
+def fourth_order_integrals(modes: ModeSet | ProfileModeSet, offset: float) -> dict[str, np.ndarray]:
+    """The shaft's fourth-order geometric integrals (SPEC 1, issue 19): with them ``T`` and ``V``
+    of the stiffened model are complete to fourth order in the elastic coordinates.
+
+    ``dm`` and ``offset`` as in :func:`shortening_integrals`; ``s_p(x)`` the entries of
+    ``S(x)`` on :func:`pair_terms` with the off-diagonal ones doubled, so that
+    ``u2 = -1/2 sum_p s_p sigma_p`` with ``sigma_p = q_i q_j``:
+
+    - ``uu``: ``int s_p s_r dm`` (kg/m^2), a symmetric matrix over pairs: ``int u2^2 dm`` and
+      ``int u2'^2 dm`` are ``1/4 sigma^T uu sigma`` and ``1/4 sigma'^T uu sigma'``;
+    - ``vu``: ``int phi_i s_p dm`` (kg/m), (n, pairs): ``int v u2 dm = -1/2 q^T vu sigma``;
+    - the fourth-order shortening ``u4(x) = -1/8 int_0^x v'^4 ds`` (inextensible shaft:
+      ``u = int_0^x (sqrt(1 - v'^2) - 1) ds``), as quartic-form coefficients on
+      :func:`quartic_terms` of ``int u4 dm`` (``ra``, kg/m^3), ``int (offset + x) u4 dm``
+      (``rc``, kg/m^2) and ``u4(L)`` (``rL``, 1/m^3), each times ``-8``;
+    - ``kv``: the bending energy's fourth-order part, ``1/2 EI int (EI(x)/EI) v''^2 v'^2 dx``
+      (the exact curvature ``v'' / sqrt(1 - v'^2)`` squared, to fourth order), as ``1/2 EI``
+      times the quartic form ``kv`` (1/m^5).
+    """
+    x, w = modes._quad()
+    n, mR, L = modes.n, modes.tip_mass, modes.length
+    pairs = pair_terms(n)
+    mult = np.array([1.0 if i == j else 2.0 for i, j in pairs])
+
+    def pair_rows(S: np.ndarray) -> np.ndarray:  # (n, n, m) -> (pairs, m)
+        return np.array([S[i, j] for i, j in pairs]) * mult[:, None]
+
+    sp, sL = pair_rows(_shortening(modes, x)), pair_rows(_shortening(modes, np.array([L])))
+    wm = w * modes.rho_at(x)
+    uu = (sp * wm) @ sp.T + mR * sL @ sL.T
+    vu = (modes.shape(x) * wm) @ sp.T + mR * modes.shape(np.array([L])) @ sL.T
+    d, dd = modes.shape(x, 1), modes.shape(x, 2)
+    n0, n1 = modes._tension(x)
+
+    def four(a: np.ndarray, b: np.ndarray, weight: np.ndarray) -> np.ndarray:
+        return _quartic(np.einsum("im,jm,km,lm,m->ijkl", a, a, b, b, weight))
+
+    return {
+        "uu": uu,
+        "vu": vu,
+        "ra": four(d, d, w * (n0 + mR)),
+        "rc": four(d, d, w * (n1 + offset * n0 + mR * (offset + L))),
+        "rL": four(d, d, w),
+        "kv": four(dd, d, w * modes._relative_stiffness(x)),
     }
 
 

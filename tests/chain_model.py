@@ -44,7 +44,8 @@ class ChainImpact:
 class Chain:
     """The subject's arm, wrist and club with the shaft as ``segments`` rigid links."""
 
-    def __init__(self, subject, segments: int):
+    def __init__(self, subject, segments: int, torque=None):
+        """``torque``: the shoulder torque tau1(t) (N m) of a replay; default the subject's trapezoid."""
         arm, club, wrist = subject.arm, subject.club, subject.wrist
         N = segments
         ell = club.a3 / N
@@ -88,12 +89,15 @@ class Chain:
         self.k[0] = 2.0 * club.EI / ell
         self.c, self.k_s, self.c_s, self.beta_s = wrist.c, wrist.k_s, wrist.c_s, wrist.beta_s
         self.g0, self.torque, self.table = subject.swing.g0, subject.torque, subject.swing
+        self.replay = torque
 
     def stopper(self, beta: float, beta_dot: float) -> float:
         delta = beta - self.beta_s
         return -max(0.0, self.k_s * delta + self.c_s * beta_dot) if delta > 0 else 0.0
 
     def shoulder_torque(self, t: float) -> float:
+        if self.replay is not None:
+            return float(self.replay(t))
         tp = self.torque
         if t <= 0.0 or t >= tp.fall_end:
             return 0.0

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 import warnings
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -26,9 +27,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("subject", help="a shipped subject (R, H1, H2, H3) or a path to a TOML file")
     p.add_argument(
         "--torque",
-        metavar="PEAK|SUBJECT",
-        help="shoulder torque: a peak in N m for the subject's trapezoid, or another subject's "
-        "profile (e.g. --torque H1 on R)",
+        metavar="PEAK|SUBJECT|FILE.csv",
+        help="shoulder torque: a peak in N m for the subject's trapezoid, another subject's "
+        "profile (e.g. --torque H1 on R), or a torque history to replay: an OCP result's CSV "
+        "(t, tau1[, tau2]) or a swing log's tau1, linear in between, the last value held after its end",
     )
     p.add_argument("--dt", type=positive_float, help="RK4 step in s (default: the subject's dt_s)")
     p.add_argument("--t-max", type=positive_float, help="horizon in s (default: the subject's t_max_s)")
@@ -42,10 +44,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def torque_from(arg: str | None, subject: Subject) -> TorqueProfile:
-    """The shoulder torque named by ``--torque``."""
+def torque_from(arg: str | None, subject: Subject) -> TorqueProfile | TorqueHistory:
+    """The shoulder torque named by ``--torque``: a name ending in ``.csv`` is a torque history."""
     if arg is None:
         return subject.torque
+    if arg.lower().endswith(".csv"):
+        from ..torque_history import read_torque_history
+
+        return read_torque_history(arg)
     try:
         return subject.torque.scaled(float(arg))
     except ValueError:
@@ -59,6 +65,9 @@ def torque_from(arg: str | None, subject: Subject) -> TorqueProfile:
 def run(args: argparse.Namespace) -> int:
     subject = load_subject(args.subject)
     torque = torque_from(args.torque, subject)
+    from ..torque_history import TorqueHistory
+
+    history = torque if isinstance(torque, TorqueHistory) else None
     plot = plot_file(args.plot, default_name=f"swing_{Path(subject.source or subject.name).stem}.png",
                      force=args.force)  # fmt: skip
     from ..paper import format_table  # after the cheap checks
@@ -66,8 +75,16 @@ def run(args: argparse.Namespace) -> int:
 
     with warnings.catch_warnings():  # printed once below, as the command's own lines
         warnings.simplefilter("ignore", AccuracyWarning)
-        result = simulate(subject, torque=torque, dt=args.dt, t_max=args.t_max, backend=args.backend,
-                          max_steps=args.max_steps)  # fmt: skip
+        if history is None:
+            result = simulate(subject, torque=torque, dt=args.dt, t_max=args.t_max, backend=args.backend,
+                              max_steps=args.max_steps)  # fmt: skip
+        else:  # a tabulated torque runs on either backend (the lane kernel takes a torque table)
+            wrist = history.wrist if history.tau2 is not None and history.tau2.any() else None
+            result = simulate(subject, torque=history.shoulder, wrist_torque=wrist, dt=args.dt,
+                              t_max=args.t_max, backend=args.backend, max_steps=args.max_steps)  # fmt: skip
+            held = history.held_note(result.impact_time)
+            if held is not None:
+                result = replace(result, warnings=(*result.warnings, held))
     for text in result.warnings:
         print(f"golfswing simulate: warning: {text}", file=sys.stderr)
     if plot is not None:
