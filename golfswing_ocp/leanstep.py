@@ -103,10 +103,10 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
     (their off-diagonal parameters are ignored): for modes orthogonal under both, as the
     eigenmodes are. :func:`derive_for` picks the variant from ``p``.
     """
-    n, stiff = model.n_modes, model.stiffening
-    if stiff:
+    n = model.n_modes
+    if model.stiffening:
         return _graph_step(model, gravity, diagonal)
-    names = param_names(n, stiff)
+    names = param_names(n, False)
     p = ca.SX.sym("p", len(names))
     P = {name: p[i] for i, name in enumerate(names)}
     s = ca.vertcat(*(P[f"s{i}"] for i in range(1, n + 1)))
@@ -150,7 +150,7 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
         layout.append((key, k, k + v.numel()))
         k += v.numel()
     x, u = ca.SX.sym("x", 2 * (2 + n)), ca.SX.sym("u", NU)
-    f_expr = _dynamics(x, u, D, n, stiff, gravity, model.contact, diagonal)
+    f_expr = _dynamics(x, u, D, n, gravity, model.contact, diagonal)
     f = ca.Function("swing_lean_f", [x, u, pd], [f_expr], ["x", "u", "pd"], ["xdot"], {"cse": True})
     U, h = ca.SX.sym("U", NU, 3), ca.SX.sym("h")
     x_next = rk4(f, x, U, pd, h, paired=True)
@@ -179,7 +179,7 @@ def _graph_step(model: Model, gravity: bool, diagonal: bool) -> LeanStep:
 
 
 def _dynamics(
-    x: ca.SX, u: ca.SX, D: dict, n: int, stiff: bool, gravity: bool, contact: str, diagonal: bool = False
+    x: ca.SX, u: ca.SX, D: dict, n: int, gravity: bool, contact: str, diagonal: bool = False
 ) -> ca.SX:
     """``xdot`` in the model's state (theta, beta, q, rates), solved in (theta, psi, q)."""
     be, q = x[1], x[2 : 2 + n]
@@ -193,18 +193,11 @@ def _dynamics(
     Sv1, Svd1 = ca.dot(a1s, q), ca.dot(a1s, qd)  # a1 s.q, a1 s.q'
     Nq = D["N"] @ q
     vt2, vp2, psid2 = thd * thd, psid * psid, 2 * psid
-    if stiff:
-        a1Su = D["a1Su"] - 0.5 * ca.dot(q, D["a1Sa"] @ q)
-        Y = sb * Svd1 - cb * ca.dot(D["a1Sa"] @ q, qd)
-        h_q_arm = vt2 * (cb * (D["a1Sa"] @ q) - sb * a1s)
-    else:
-        a1Su = D["a1Su"]
-        Y = sb * Svd1
-        h_q_arm = -(vt2 * sb) * a1s  # theta'^2 (-sb a1 s), one product fewer per mode
+    a1Su = D["a1Su"]
+    Y = sb * Svd1
+    h_q_arm = -(vt2 * sb) * a1s  # theta'^2 (-sb a1 s), one product fewer per mode
     X = Sv1 * cb - a1Su * sb
     h_t = Y * psid2 - X * vp2
-    if stiff:
-        h_t = h_t + sb * ca.bilin(D["a1Sa"], qd, qd)
     h_p = X * vt2 + ca.dot(Nq, qd) * psid2
     h_q = h_q_arm - vp2 * Nq
 
@@ -220,25 +213,14 @@ def _dynamics(
     if gravity:
         cth, sth = ca.cos(x[0]), ca.sin(x[0])
         cps, sps = cth * cb + sth * sb, sth * cb - cth * sb  # psi = theta - beta
-        g_Su = D["g0Su"]  # g0 Su(q)
         rhs_q = rhs_q - D["g0s"] * cps
-        if stiff:
-            gw = D["g0Sa"] @ q
-            g_Su = g_Su - 0.5 * ca.dot(q, gw)
-            rhs_q = rhs_q + gw * sps
         rhs_t = rhs_t - D["g_arm"] * cth
-        rhs_p = rhs_p - (g_Su * cps - D["g0_a1"] * Sv1 * sps)
+        rhs_p = rhs_p - (D["g0Su"] * cps - D["g0_a1"] * Sv1 * sps)
 
     # block solve with E^-1 constant: the Schur complement of E in (theta, psi)
-    if stiff:
-        Ei_c = cb * D["a1Es"] + sb * (D["a1EiSa"] @ q)  # E^-1 c_theta
-        c_th = cb * a1s + sb * (D["a1Sa"] @ q)
-        S00 = D["A0"] - ca.dot(c_th, Ei_c)
-        S01 = a1Su * cb + Sv1 * sb - cb * D["a1sEr"] - sb * ca.dot(D["a1SaEr"], q)  # b12 - ...
-    else:
-        Ei_c = cb * D["a1Es"]
-        S00 = D["A0"] - D["a1sEs"] * cb**2
-        S01 = D["a1Su_sEr"] * cb + Sv1 * sb  # b12 - a1 s.E^-1 r cos beta, the constants summed
+    Ei_c = cb * D["a1Es"]
+    S00 = D["A0"] - D["a1sEs"] * cb**2
+    S01 = D["a1Su_sEr"] * cb + Sv1 * sb  # b12 - a1 s.E^-1 r cos beta, the constants summed
     S11 = D["Ic_rEr"] + ca.dot(q, Nq)  # Ic(q) - r.E^-1 r
     r_t = rhs_t - ca.dot(Ei_c, rhs_q)
     r_p = rhs_p - ca.dot(D["Er"], rhs_q)

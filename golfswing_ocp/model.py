@@ -391,7 +391,7 @@ def mass_margin_error(name: str, t: float, margin: float, y_tip: float) -> Model
     """The refusal of a stiffened swing whose mass-matrix margin fell to ``margin`` at ``t``
     (tip deflection ``y_tip``), below :data:`MASS_MARGIN_MIN`."""
     return ModelValidityError(
-        f"{name}: the shaft bends beyond the second-order stiffening model at t = "
+        f"{name}: the shaft bends beyond the fourth-order stiffening model at t = "
         f"{t:.4f} s (mass-matrix margin {margin:.3f} < {MASS_MARGIN_MIN}; tip "
         f"deflection {y_tip:.3g} m): the bent shaft's inertia terms are no longer a small correction"
     )

@@ -24,6 +24,7 @@ Geometric stiffening (SPEC 1) needs the shaft's axial shortening
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -258,8 +259,7 @@ def shortening_integrals(modes: ModeSet | ProfileModeSet, offset: float) -> dict
 
 def quartic_terms(n: int) -> tuple[tuple[int, int, int, int], ...]:
     """The monomials ``q_i q_j q_k q_l`` (``i <= j <= k <= l``, 0-based) of a quartic form in n modes."""
-    r = range(n)
-    return tuple((i, j, k, l) for i in r for j in r if j >= i for k in r if k >= j for l in r if l >= k)
+    return tuple(itertools.combinations_with_replacement(range(n), 4))
 
 
 def pair_terms(n: int) -> tuple[tuple[int, int], ...]:

@@ -81,7 +81,7 @@ class TorqueHistory:
             return None
         return (
             f"the torque history {self.path} ends at t = {self.t_end:.4f} s; its last value "
-            f"tau1 = {self.tau1[-1]:.4g} N m was held for the last {1e3 * (t_impact - self.t_end):.1f} ms "
+            f"tau1 = {self.tau1[-1]:.4g} N m was held for the last {1e3 * (t_impact - self.t_end):.2f} ms "
             "of the swing"
         )
 
@@ -101,7 +101,8 @@ def read_torque_history(path: str | Path, *, max_bytes: int = MAX_HISTORY_BYTES)
     if size > max_bytes:
         raise TorqueHistoryError(
             path, f"the file has {size:,} bytes, more than the {max_bytes:,} a torque history may have "
-            "(MAX_HISTORY_BYTES); decimate it, or raise the bound with read_torque_history(path, max_bytes=N)",
+            "(MAX_HISTORY_BYTES); decimate it, or raise the bound with "
+            "read_torque_history(path, max_bytes=N)",
         )  # fmt: skip
     try:
         text = path.read_text(encoding="utf-8").removeprefix("\ufeff")

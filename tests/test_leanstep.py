@@ -50,15 +50,21 @@ def test_lean_dynamics_equal_the_model_graph(n, stiff, gravity):
             assert np.abs(got - ref).max() <= 1e-12 * np.abs(ref).max()
 
 
-@pytest.mark.parametrize("n, stiff", [(2, True), (3, True)])
-def test_the_flexible_mass_block_stays_constant_with_stiffening(n, stiff):
-    """What the lean solve assumes: B_qq = Bq at every state; only B's coupling rows vary."""
+@pytest.mark.parametrize("n, stiff", [(2, False), (2, True), (3, True)])
+def test_the_flexible_mass_block_is_constant_only_without_stiffening(n, stiff):
+    """What the lean solve assumes (B_qq = Bq at every state) holds for the paper's shaft; the
+    fourth-order stiffened shaft adds 1/2 int u'^2 dm, a B_qq(q) that varies, which is why its
+    step is the graph's own (leanstep._graph_step)."""
     model = build_model(n_modes=n, stiffening=stiff)
     rng = np.random.default_rng(5)
     for x, _, p in random_cases(n, stiff, True, rng, count=10):
         B = np.array(model.terms(x, p)[0])
         B0 = np.array(model.terms(np.zeros_like(x), p)[0])
-        assert np.abs(B[2:, 2:] - B0[2:, 2:]).max() <= 1e-15 * np.abs(B0[2:, 2:]).max()
+        change = B[2:, 2:] - B0[2:, 2:]
+        if stiff:
+            assert np.abs(change).max() > 1e-9 * np.abs(B0[2:, 2:]).max()
+        else:
+            assert np.abs(change).max() <= 1e-15 * np.abs(B0[2:, 2:]).max()
         assert np.abs(B[:2, 2:] - B0[:2, 2:]).max() > 1e-6 * np.abs(B0[:2, 2:]).max()
 
 
@@ -71,8 +77,11 @@ def test_the_gravity_free_variant_is_chosen_exactly_when_g0_is_zero():
 
 
 def test_the_lean_step_is_leaner():
-    """The point of it (the figures are benchmarks: golfswing bench --json, step_ops)."""
-    for n, stiff in SHAFTS[:2]:
+    """The point of it (the figures are benchmarks: golfswing bench --json, step_ops). The
+    stiffened shaft's step is the graph's own (its B_qq varies): not leaner."""
+    for n, stiff in SHAFTS:
+        if stiff:
+            continue
         model = build_model(n_modes=n, stiffening=stiff)
         assert lean_step(model, True).step.n_instructions() < 0.7 * model.step.n_instructions()
 
@@ -101,7 +110,8 @@ def test_the_diagonal_step_on_the_real_clubs_equals_the_model_graph(name, n, sti
                 p_orth[[param_names(n, stiff).index(f"{pre}{i}{j}") for pre in ("Bq", "k")]] = 0.0
         for x, u, _ in random_cases(n, stiff, False, rng, count=10):
             got = np.asarray(lean.f(x, u, pd)).ravel()
-            ref = np.asarray(model.f(x, u, p_orth)).ravel()
+            # the stiffened step is the graph's own: every parameter kept
+            ref = np.asarray(model.f(x, u, p if stiff else p_orth)).ravel()
             assert np.abs(got - ref).max() <= 1e-12 * np.abs(ref).max()
             ref = np.asarray(model.f(x, u, p)).ravel()
             assert np.abs(got - ref).max() <= 1e-10 * np.abs(ref).max()

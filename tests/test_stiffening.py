@@ -116,13 +116,14 @@ def test_rotating_beam_reference_is_converged_and_the_non_rotating_limit_holds()
 # Where the second-order truncation stops
 # --------------------------------------------------------------------------------------------
 def test_mass_matrix_loses_definiteness_only_far_beyond_the_swing():
-    """Along the first mode B stays positive definite up to a tip deflection of about 0.25 m
-    (half the shaft's length); the refusal (margin 0.5) comes at about 0.19 m. The paper's
-    swings bend the tip by 0.04-0.07 m."""
+    """Along the first mode B stays positive definite up to a tip deflection of about 0.35 m
+    (70 % of the shaft's length); the refusal (margin 0.5) comes at about 0.29 m. The paper's
+    swings bend the tip by 0.04-0.07 m, R's optimum by 0.095 m. (The second-order T lost
+    definiteness at 0.25 m; its fourth-order terms, issue 19, first raise the margin by ~1 %.)"""
     s = with_shaft(load_subject("R"))
     model, p = model_for(s), parameter_vector(s)
     P = dict(zip(model.param_names, p, strict=True))
-    tips = np.linspace(0.0, 0.32, 65)
+    tips = np.linspace(0.0, 0.4, 81)
     for beta in (-1.5, 0.0, 1.0, math.pi / 2):
         margins, min_eig = [], []
         for tip in tips:
@@ -132,16 +133,18 @@ def test_mass_matrix_loses_definiteness_only_far_beyond_the_swing():
             min_eig.append(np.linalg.eigvalsh(np.array(model.terms(x, p)[0])).min())
         margins, min_eig = np.array(margins), np.array(min_eig)
         assert margins[0] == pytest.approx(1.0, abs=1e-12)  # a straight shaft: the rigid B
-        assert np.all(np.diff(margins[2:]) < 0)  # then falls monotonically as the shaft bends
+        top = np.argmax(margins)
+        assert margins[top] < 1.02 and tips[top] < 0.12  # the fourth-order inertia: a small rise
+        assert np.all(np.diff(margins[top:]) < 0)  # then falls monotonically as the shaft bends
         assert np.all((margins > 0) == (min_eig > 0))  # the margin's sign is B's definiteness
-        assert 0.17 < tips[np.argmax(margins < MASS_MARGIN_MIN)] < 0.21
-        assert 0.23 < tips[np.argmax(margins < 0)] < 0.28
+        assert 0.27 < tips[np.argmax(margins < MASS_MARGIN_MIN)] < 0.31
+        assert 0.32 < tips[np.argmax(margins < 0)] < 0.37
 
 
 def test_a_swing_beyond_the_truncation_is_refused():
     s = load_subject("R")
-    soft = with_shaft(s, EI=0.15 * s.club.EI)
-    with pytest.raises(ModelValidityError, match="second-order stiffening model"):
+    soft = with_shaft(s, EI=0.1 * s.club.EI)
+    with pytest.raises(ModelValidityError, match="fourth-order stiffening model"):
         simulate(soft)
     # the same soft shaft in the paper's model runs (its B has no such terms), but not silently:
     # bent beyond the second-order bound, it comes with a warning that its numbers are not physical
@@ -193,7 +196,10 @@ def test_bad_shaft_options_are_refused_with_file_line_and_key(tmp_path, shaft, m
 def test_stiffened_layout_appends_to_the_papers():
     paper, stiff = param_names(2, False), param_names(2, True)
     assert stiff[: len(paper)] == paper
-    assert stiff[len(paper) :] == ("sa11", "sa12", "sa22", "sc11", "sc12", "sc22", "sL11", "sL12", "sL22")
+    second = ("sa11", "sa12", "sa22", "sc11", "sc12", "sc22", "sL11", "sL12", "sL22")
+    assert stiff[len(paper) : len(paper) + len(second)] == second
+    # then the fourth-order integrals (issue 19): 6 + 6 pair products, 4 x 5 quartic coefficients
+    assert stiff[len(paper) + len(second) :][:2] == ("uu1111", "uu1112") and len(stiff) == len(paper) + 41
     assert len({len(param_names(n, st)) for n in range(1, 7) for st in (False, True)}) == 12
 
 
@@ -255,7 +261,7 @@ def test_a_sweep_batch_refuses_the_too_soft_lane_and_keeps_the_others():
     from golfswing_ocp.sweep import simulate_batch
 
     s = load_subject("R")
-    ok, soft = with_shaft(s), with_shaft(s, EI=0.15 * s.club.EI)
+    ok, soft = with_shaft(s), with_shaft(s, EI=0.1 * s.club.EI)
     rows = simulate_batch([ok, soft, ok])
     assert isinstance(rows[1], ModelValidityError)
     single = simulate(ok)
@@ -304,7 +310,7 @@ def test_second_order_tip_limit_is_where_the_margin_reaches_its_bound():
 
     R = load_subject("R")
     limit = second_order_tip_limit(R)
-    assert 0.1 < limit < R.club.a3  # of the order the stiffening tests find (~0.19 m on one axis)
+    assert 0.1 < limit < R.club.a3  # of the order the stiffening tests find (~0.29 m on one axis)
     stiff = dataclasses.replace(R, club=dataclasses.replace(R.club, geometric_stiffening=True))
     model, p = model_for(stiff), parameter_vector(stiff)
     tip = club_modes(stiff.club).tip[0]

@@ -16,6 +16,7 @@ from ._common import add_plot, emit_json, plot_file, positive_float, wrote
 
 if TYPE_CHECKING:
     from ..params import Subject, TorqueProfile
+    from ..torque_history import TorqueHistory
 
 
 def register(sub: argparse._SubParsersAction) -> None:
