@@ -31,9 +31,10 @@ those coordinates,
 and its Coriolis and centrifugal terms ``h = d/dt(dT/dQ') - dT/dQ`` are worked out by hand
 (:func:`_dynamics`): with ``X = d b12 / d beta`` they are ``h_theta = 2 Y psi' - X psi'^2``,
 ``h_psi = X theta'^2 + Ic' psi'`` and ``h_q = theta'^2 d c_theta/d beta - psi'^2 N q``. With
-geometric stiffening ``B_qq`` stays constant (``T`` has no other ``q' q'`` term); what is no
-longer constant is the coupling ``c_theta`` (``Sa q``) and ``Su(q)``, ``Ic(q)``. The state,
-input and results are the model's. Being written by hand, the step is held against the graph:
+geometric stiffening, complete to fourth order, ``B_qq`` depends on q (``1/2 int u'^2 dm``)
+and the premise of this step fails: a stiffened model's "lean" step is the graph's own
+``Model.f`` with ``pd = p`` (:func:`_graph_step`). The state, input and results are the
+model's. Being written by hand, the step is held against the graph:
 ``tests/test_leanstep.py`` checks :attr:`LeanStep.f` and :attr:`LeanStep.step` against
 ``Model.f`` and ``Model.step`` to 1e-12 on random states and parameters, for 1-3 modes, with
 and without stiffening, gravity and the smooth stopper law. It is a second route to the model's
@@ -95,7 +96,8 @@ ORTHOGONAL_RTOL = 1e-12
 
 @lru_cache(maxsize=32)
 def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> LeanStep:
-    """The lean step of ``model`` (hard or smooth stopper law, any modes, stiffening or not).
+    """The lean step of ``model`` (hard or smooth stopper law, any modes; with stiffening the
+    graph's own step, :func:`_graph_step`).
 
     ``gravity=False`` drops the gravity terms: exact for the swings whose in-plane gravity
     ``g0`` is zero (the paper's horizontal plane), whose step then needs no sin/cos of theta.

@@ -18,26 +18,33 @@ so integrating ``1/2 |r'|^2 dm`` over grip, shaft and head needs only the moment
 ``M, S_u, I_uu`` and the modal integrals of :mod:`golfswing_ocp.modes`. In the paper's model
 ``xi = a2 + x`` is fixed: that is the exact assumed-mode Lagrangian, not an approximation of it.
 
-Geometric stiffening adds the shaft's axial shortening ``u(x) = -1/2 q^T S(x) q`` to ``xi``
-(and to the head point). ``T`` is then kept to second order in the elastic coordinates
-(``q`` and ``q'`` counted alike): the terms that stay are ``W' . e_psi int u' dm`` and
-``psi' W' . n_psi int u dm`` (the wrist's acceleration loading the shaft axially) and
-``psi'^2 int (a2 + x) u dm`` (the centrifugal tension), all quadratic forms in q whose matrices
-(``sa``, ``sc``, ``sL``) are computed once per club. The dropped terms are third and fourth order
-(``psi' int (v' u - v u') dm``, ``1/2 int (u'^2 + psi'^2 u^2) dm``): they are of the order of the
-error of ``u`` itself, and only they would make ``T`` a sum of squares, so ``B`` stays positive
-definite only while the deflection is moderate. The equations of motion are thereby consistent
-to first order in q: the linear beam with its geometric stiffness. Rather than keep the
-fourth-order terms (tensors of n^4 slope-product integrals, and no more accurate than the
-second-order u they would square), a stiffened swing is refused where B's Schur complement has
-lost half its determinant (:data:`MASS_MARGIN_MIN`, checked on every step inside the
-simulator's chunk graph, :mod:`golfswing_ocp.simulate`): for the robot's club at a tip deflection
-of about 0.19 m, three times the paper's swings, where the linear beam itself no longer holds.
+Geometric stiffening adds the shaft's axial shortening ``u(x)`` to ``xi`` (and to the head
+point), ``T`` and ``V`` kept to fourth order in the elastic coordinates (``q`` and ``q'``
+counted alike). The inextensible shaft shortens by ``u = int_0^x (sqrt(1 - v'^2) - 1) ds``,
+to fourth order ``u2 + u4`` with ``u2 = -1/2 q^T S(x) q`` and ``u4 = -1/8 int_0^x v'^4 ds``.
+The second-order terms are ``W' . e_psi int u' dm`` and ``psi' W' . n_psi int u dm`` (the
+wrist's acceleration loading the shaft axially) and ``psi'^2 int (a2 + x) u dm`` (the
+centrifugal tension): quadratic forms in q (matrices ``sa``, ``sc``, ``sL``). The fourth-order
+ones are the same terms with ``u4``, the kinetic terms ``psi' int (v' u2 - v u2') dm`` and
+``1/2 int (u2'^2 + psi'^2 u2^2) dm``, and in ``V`` the exact curvature
+``v'' / sqrt(1 - v'^2)``, ``1/2 int EI v''^2 v'^2 dx``; their tensors (``uu``, ``vu``, ``ra``,
+``rc``, ``rL``, ``kv``: :func:`golfswing_ocp.modes.fourth_order_integrals`) are computed once
+per club. All of them are needed: under R's optimal torque (a 95 mm peak tip deflection) the
+second-order graph is 0.15 % slow against the exact-kinematics chain of ``tests/chain_model.py``;
+the kinetic terms alone make it 0.6 % fast, the curvature alone 0.5 % slow; all together it is
+within 0.02 % (``tests/test_replay.py``). The flexible mass block ``B_qq`` then depends on q
+(through ``1/2 int u2'^2 dm``). ``T`` is still not a sum of squares (the squares of the
+fourth-order terms are dropped), so ``B`` stays positive definite only while the deflection is
+moderate: a stiffened swing is refused where B's Schur complement has lost half its determinant
+(:data:`MASS_MARGIN_MIN`, checked on every step inside the simulator's chunk graph,
+:mod:`golfswing_ocp.simulate`): for the robot's club at a tip deflection of about 0.29 m, four
+times the paper's swings, where no beam model here holds. :attr:`Model.points` (drawing only)
+keeps the second-order shortening.
 
 ``B``, ``h``, ``K q``, ``G`` and ``D q'`` are obtained from ``T``, ``V`` and the Rayleigh function
 by CasADi's differentiation. The forward dynamics solves ``B Q'' = rhs`` by block elimination:
-``B_qq`` (the flexible block) is constant, so only a 2x2 Schur complement in (theta, beta)
-is inverted, explicitly. With common-subexpression elimination that is the whole cost.
+the flexible block ``B_qq`` (constant without stiffening) is inverted, then a 2x2 Schur
+complement in (theta, beta), explicitly. With common-subexpression elimination that is the whole cost.
 """
 
 from __future__ import annotations
@@ -379,11 +386,12 @@ class ModelValidityError(InputError):
     """The swing left the range where the model holds (the shaft bent too far)."""
 
 
-#: Below this :attr:`Model.mass_margin` the second-order shaft is refused. Where the dropped
-#: fourth-order terms of T are of the square of the kept second-order ones, a margin of 0.5
-#: (the bent shaft's terms have halved the rigid-body inertia determinant) leaves them at ~25 %:
-#: no longer a small correction. For the robot's club the margin reaches 0.5 at a tip
-#: deflection of about 0.19 m and 0 (B singular) at about 0.25 m (tests/test_stiffening.py).
+#: Below this :attr:`Model.mass_margin` the stiffened shaft is refused. T is kept to fourth
+#: order; the sixth- and eighth-order terms it drops are of the square of the kept fourth-order
+#: ones, and a margin of 0.5 (the bent shaft's terms have halved the rigid-body inertia
+#: determinant) leaves them no longer small. Kept since T is still not a sum of squares: for the
+#: robot's club the margin reaches 0.5 at a tip deflection of about 0.29 m and 0 (B singular) at
+#: about 0.35 m (tests/test_stiffening.py).
 MASS_MARGIN_MIN = 0.5
 
 
@@ -403,8 +411,9 @@ _LIMIT_BETAS = np.linspace(-np.pi / 2, np.pi / 2, 13)
 
 
 def second_order_tip_limit(subject: Subject) -> float:
-    """The tip deflection (m) along the first mode at which the second-order shaft's mass margin
-    falls to :data:`MASS_MARGIN_MIN`, the least over the wrist angles of :data:`_LIMIT_BETAS`.
+    """The tip deflection (m) along the first mode at which the stiffened shaft's mass margin
+    falls to :data:`MASS_MARGIN_MIN`, the least over the wrist angles of :data:`_LIMIT_BETAS`
+    (named for the second-order shaft it first bounded; the shaft is now fourth order).
 
     The stiffened model refuses swings beyond it (:func:`mass_margin_error`); the paper's linear
     shaft has no such bound of its own, and this is where it has certainly left its range: the

@@ -1134,7 +1134,7 @@ def simulate(
     StepSizeError : a step RK4 cannot take (see :func:`check_step`).
     NoImpactError : the head does not reach the ball angle within ``t_max``.
     NonFiniteStateError : the state overflowed (inputs far beyond the model's range).
-    ModelValidityError : a stiffened shaft bent beyond its second-order model.
+    ModelValidityError : a stiffened shaft bent beyond its fourth-order model.
     """
     model = model_for(subject.club) if model is None else model
     p = parameter_vector(subject) if p is None else np.asarray(p, dtype=float)
@@ -1162,7 +1162,7 @@ class ModelRangeWarning(AccuracyWarning):
 
 def _linear_range_warnings(subject: Subject, model: Model, result: SwingResult) -> list[str]:
     """The linear shaft has no guard of its own (the stiffened one refuses such swings): warn where
-    its peak tip deflection passes the bound of the second-order model of the same club."""
+    its peak tip deflection passes the bound of the stiffened model of the same club."""
     if model.stiffening:
         return []
     limit = second_order_tip_limit(subject)
@@ -1171,7 +1171,7 @@ def _linear_range_warnings(subject: Subject, model: Model, result: SwingResult) 
     return [
         f"{subject.name}: the paper's linear shaft bends to a tip deflection of "
         f"{result.peak_tip_deflection:.3g} m ({100 * result.peak_tip_deflection / subject.club.a3:.0f} % "
-        f"of the shaft's length), beyond {limit:.3g} m, where even the second-order shaft with "
+        f"of the shaft's length), beyond {limit:.3g} m, where even the fourth-order shaft with "
         "centrifugal stiffening stops being valid: the linear beam's head speed, deflection and "
         "slope here are not physical (geometric_stiffening = true refuses such a swing)"
     ]
