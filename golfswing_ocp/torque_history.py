@@ -9,7 +9,12 @@ Two kinds of file are read:
 * a golfswing-log/1 swing log (its first line is ``# format: golfswing-log/1``), read and
   validated by :func:`golfswing_ocp.logs.read_log`; its ``tau1`` column is taken.
 
-The torque is linear in between samples. Before the first sample there is nothing to replay: a
+The torque is linear in between samples, except for a log whose ``tau1_sampling`` is
+``averaged`` (each row the mean torque over the sample period ending at its time,
+:data:`golfswing_ocp.logs.TAU1_SAMPLINGS`): that torque is held over each period, the one
+history with exactly those means, rather than interpolated through values that are no samples.
+
+Before the first sample there is nothing to replay: a
 history must start at ``t <= 0``, the start of every simulated downswing, or it is refused.
 After the last sample the last value is held, as the optimiser's own re-simulation does
 (:meth:`~golfswing_ocp.ocp.result.OcpResult.torque_function`): an optimum replayed on another
@@ -60,13 +65,18 @@ class TorqueHistory:
     t: np.ndarray
     tau1: np.ndarray
     tau2: np.ndarray | None = None
+    #: each tau1 the mean over the period ending at its time (an ``averaged`` log): held, not linear
+    averaged: bool = False
 
     @property
     def t_end(self) -> float:
         return float(self.t[-1])
 
     def shoulder(self, t: np.ndarray) -> np.ndarray:
-        """tau1 at the times ``t``: linear in between samples, the last value after the last."""
+        """tau1 at the times ``t``: linear in between samples (held over each period for an
+        averaged log), the last value after the last."""
+        if self.averaged:
+            return self.tau1[np.minimum(np.searchsorted(self.t, t, side="left"), self.t.size - 1)]
         return np.interp(t, self.t, self.tau1)
 
     def wrist(self, t: np.ndarray) -> np.ndarray:
@@ -122,7 +132,7 @@ def _from_log(path: Path) -> TorqueHistory:
     t = log.t
     if t[0] > 0:
         raise LogError(path, _late_start(t[0]), line=log.header_line + 1, column="t")
-    return TorqueHistory(path, t, tau1)
+    return TorqueHistory(path, t, tau1, averaged=log.tau1_sampling == "averaged")
 
 
 def _late_start(t0: float) -> str:

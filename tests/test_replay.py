@@ -86,6 +86,18 @@ def test_cli_replays_an_optimum_csv_a_result_table_and_a_log(capsys, tmp_path):
     assert read_log(LOG)["tau1"].size == read_torque_history(LOG).tau1.size
 
 
+def test_an_averaged_log_holds_each_mean_over_its_period(tmp_path):
+    text = LOG.read_text(encoding="utf-8")
+    text = text.replace("# kind: swing\n", "# kind: swing\n# tau1_sampling: averaged\n")
+    path = tmp_path / "averaged.csv"
+    path.write_text(text, encoding="utf-8")
+    history, samples = read_torque_history(path), read_log(LOG)
+    assert history.averaged and not read_torque_history(LOG).averaged
+    k = 100  # the period (t_99, t_100] carries row 100's mean
+    inside = np.linspace(samples.t[k - 1] + 1e-9, samples.t[k], 5)
+    assert np.all(history.shoulder(inside) == samples["tau1"][k])
+
+
 def test_a_swing_that_outlasts_the_history_holds_its_last_value_and_says_so(capsys, tmp_path):
     short = tmp_path / "short.csv"
     short.write_text("t,tau1\n0.0,0.0\n0.05,20.0\n0.1,20.0\n", encoding="utf-8")
