@@ -11,11 +11,11 @@ Two kinds of file are read:
 
 The torque is linear in between samples, except for a log whose ``tau1_sampling`` is
 ``averaged`` (each row the mean torque over the sample period ending at its time,
-:data:`golfswing_ocp.logs.TAU1_SAMPLINGS`): that torque is held over each period, the one
-history with exactly those means, rather than interpolated through values that are no samples.
+:data:`golfswing_ocp.logs.TAU1_SAMPLINGS`): that torque is held over each period, a history
+with exactly those means, rather than interpolated through values that are no samples.
 
-Before the first sample there is nothing to replay: a
-history must start at ``t <= 0``, the start of every simulated downswing, or it is refused.
+Before the first sample there is nothing to replay: a history must start at ``t <= 0``, the
+start of every simulated downswing, or it is refused.
 After the last sample the last value is held, as the optimiser's own re-simulation does
 (:meth:`~golfswing_ocp.ocp.result.OcpResult.torque_function`): an optimum replayed on another
 club may reach the ball after the optimum's impact time, where the table ends. How long the
