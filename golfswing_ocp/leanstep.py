@@ -31,10 +31,12 @@ those coordinates,
 and its Coriolis and centrifugal terms ``h = d/dt(dT/dQ') - dT/dQ`` are worked out by hand
 (:func:`_dynamics`): with ``X = d b12 / d beta`` they are ``h_theta = 2 Y psi' - X psi'^2``,
 ``h_psi = X theta'^2 + Ic' psi'`` and ``h_q = theta'^2 d c_theta/d beta - psi'^2 N q``. With
-geometric stiffening, complete to fourth order, ``B_qq`` depends on q (``1/2 int u'^2 dm``)
-and the premise of this step fails: a stiffened model's "lean" step is the graph's own
-``Model.f`` with ``pd = p`` (:func:`_graph_step`). The state, input and results are the
-model's. Being written by hand, the step is held against the graph:
+geometric stiffening ``B_qq`` stays constant (``T`` has no other ``q' q'`` term); what is no
+longer constant is the coupling ``c_theta`` (``Sa q``) and ``Su(q)``, ``Ic(q)``. With
+``[shaft] kinematics = "fourth_order"`` ``B_qq`` depends on q (``1/2 int u'^2 dm``) and the
+premise of this step fails: that model's "lean" step is the graph's own ``Model.f`` with
+``pd = p`` (:func:`_graph_step`). The state,
+input and results are the model's. Being written by hand, the step is held against the graph:
 ``tests/test_leanstep.py`` checks :attr:`LeanStep.f` and :attr:`LeanStep.step` against
 ``Model.f`` and ``Model.step`` to 1e-12 on random states and parameters, for 1-3 modes, with
 and without stiffening, gravity and the smooth stopper law. It is a second route to the model's
@@ -50,7 +52,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .model import NU, Model, _inv2, _sym, param_names, rk4, stopper_torque
+from .model import NU, Layout, Model, _inv2, _sym, param_names, rk4, stopper_torque
 
 __all__ = ["ORTHOGONAL_RTOL", "LeanStep", "derive_for", "lean_step", "orthogonal_modes"]
 
@@ -96,19 +98,19 @@ ORTHOGONAL_RTOL = 1e-12
 
 @lru_cache(maxsize=32)
 def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> LeanStep:
-    """The lean step of ``model`` (hard or smooth stopper law, any modes; with stiffening the
-    graph's own step, :func:`_graph_step`).
+    """The lean step of ``model`` (hard or smooth stopper law, any modes, stiffening or not).
 
     ``gravity=False`` drops the gravity terms: exact for the swings whose in-plane gravity
     ``g0`` is zero (the paper's horizontal plane), whose step then needs no sin/cos of theta.
     ``diagonal=True`` takes the flexible mass block ``Bq`` and the stiffness ``k`` as diagonal
     (their off-diagonal parameters are ignored): for modes orthogonal under both, as the
-    eigenmodes are. :func:`derive_for` picks the variant from ``p``.
+    eigenmodes are. :func:`derive_for` picks the variant from ``p``. A fourth-order shaft's
+    step is the graph's own (:func:`_graph_step`).
     """
-    n = model.n_modes
-    if model.stiffening:
+    if model.layout.fourth_order:
         return _graph_step(model, gravity, diagonal)
-    names = param_names(n, False)
+    n, stiff = model.n_modes, model.stiffening
+    names = param_names(n, stiff)
     p = ca.SX.sym("p", len(names))
     P = {name: p[i] for i, name in enumerate(names)}
     s = ca.vertcat(*(P[f"s{i}"] for i in range(1, n + 1)))
@@ -135,13 +137,18 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
         # diagonal: E^-1 and K as their diagonals, applied elementwise in the step
         "Ei": ca.diag(Ei) if diagonal else Ei,
         "K": P["EI"] * (ca.diag(_sym(P, "k", n)) if diagonal else _sym(P, "k", n)),
-        "N": Mq,
+        "N": Mq - _sym(P, "sc", n) if stiff else Mq,
         # the constant parts of S01 (without stiffening) and of S11 = Ic(q) - r.E^-1 r, summed once
         "a1Su_sEr": a1 * P["Su"] - a1 * ca.dot(s, Er), "Ic_rEr": P["Ic"] - ca.dot(r, Er),
     }  # fmt: skip
+    if stiff:
+        Sa = _sym(P, "sa", n)
+        terms |= {"a1Sa": a1 * Sa, "a1EiSa": a1 * (Ei @ Sa), "a1SaEr": a1 * (Sa @ Er)}
     if gravity:
         terms |= {"g_arm": g0 * (P["m1l1"] + P["Mc"] * a1), "g0Su": g0 * P["Su"], "g0_a1": g0 / a1,
                   "g0s": g0 * s}  # fmt: skip
+        if stiff:
+            terms |= {"g0Sa": g0 * _sym(P, "sa", n)}
     flat = ca.vertcat(*(ca.vec(v) for v in terms.values()))
     derive = ca.Function("swing_derive", [p], [flat], ["p"], ["pd"], {"cse": True})
 
@@ -152,7 +159,7 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
         layout.append((key, k, k + v.numel()))
         k += v.numel()
     x, u = ca.SX.sym("x", 2 * (2 + n)), ca.SX.sym("u", NU)
-    f_expr = _dynamics(x, u, D, n, gravity, model.contact, diagonal)
+    f_expr = _dynamics(x, u, D, n, stiff, gravity, model.contact, diagonal)
     f = ca.Function("swing_lean_f", [x, u, pd], [f_expr], ["x", "u", "pd"], ["xdot"], {"cse": True})
     U, h = ca.SX.sym("U", NU, 3), ca.SX.sym("h")
     x_next = rk4(f, x, U, pd, h, paired=True)
@@ -162,14 +169,14 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
 
 
 def _graph_step(model: Model, gravity: bool, diagonal: bool) -> LeanStep:
-    """The stiffened shaft's step: the graph's own ``Model.f`` with ``pd = p``.
+    """The fourth-order shaft's step: the graph's own ``Model.f`` with ``pd = p``.
 
-    Complete to fourth order, its flexible mass block ``B_qq(q)`` is no longer constant (the
-    term ``1/2 int u'^2 dm``), so the lean step's premise (``E^-1`` once per swing) fails; CSE on
-    the differentiated ``T`` is then the whole saving. ``gravity`` and ``diagonal`` name the
-    variant for the caches only: the graph holds every term.
+    Its flexible mass block ``B_qq(q)`` is not constant (the term ``1/2 int u'^2 dm``), so the
+    lean step's premise (``E^-1`` once per swing) fails; CSE on the differentiated ``T`` is then
+    the whole saving. ``gravity`` and ``diagonal`` name the variant for the caches only: the
+    graph holds every term.
     """
-    p = ca.SX.sym("p", len(model.param_names))
+    p = ca.SX.sym("p", model.layout.n_params)
     derive = ca.Function("swing_derive", [p], [p], ["p"], ["pd"], {"cse": True})
     x, u = ca.SX.sym("x", model.nx), ca.SX.sym("u", NU)
     U, h = ca.SX.sym("U", NU, 3), ca.SX.sym("h")
@@ -181,11 +188,12 @@ def _graph_step(model: Model, gravity: bool, diagonal: bool) -> LeanStep:
 
 
 def _dynamics(
-    x: ca.SX, u: ca.SX, D: dict, n: int, gravity: bool, contact: str, diagonal: bool = False
+    x: ca.SX, u: ca.SX, D: dict, n: int, stiff: bool, gravity: bool, contact: str, diagonal: bool = False
 ) -> ca.SX:
     """``xdot`` in the model's state (theta, beta, q, rates), solved in (theta, psi, q)."""
-    be, q = x[1], x[2 : 2 + n]
-    thd, bed, qd = x[2 + n], x[3 + n], x[4 + n :]
+    lay = Layout(n, stiff)
+    q, qd = x[lay.q[0] : lay.nq], x[lay.q_dot[0] :]
+    be, thd, bed = x[lay.beta], x[lay.theta_dot], x[lay.beta_dot]
     psid = thd - bed
     cb, sb = ca.cos(be), ca.sin(be)
 
@@ -195,11 +203,18 @@ def _dynamics(
     Sv1, Svd1 = ca.dot(a1s, q), ca.dot(a1s, qd)  # a1 s.q, a1 s.q'
     Nq = D["N"] @ q
     vt2, vp2, psid2 = thd * thd, psid * psid, 2 * psid
-    a1Su = D["a1Su"]
-    Y = sb * Svd1
-    h_q_arm = -(vt2 * sb) * a1s  # theta'^2 (-sb a1 s), one product fewer per mode
+    if stiff:
+        a1Su = D["a1Su"] - 0.5 * ca.dot(q, D["a1Sa"] @ q)
+        Y = sb * Svd1 - cb * ca.dot(D["a1Sa"] @ q, qd)
+        h_q_arm = vt2 * (cb * (D["a1Sa"] @ q) - sb * a1s)
+    else:
+        a1Su = D["a1Su"]
+        Y = sb * Svd1
+        h_q_arm = -(vt2 * sb) * a1s  # theta'^2 (-sb a1 s), one product fewer per mode
     X = Sv1 * cb - a1Su * sb
     h_t = Y * psid2 - X * vp2
+    if stiff:
+        h_t = h_t + sb * ca.bilin(D["a1Sa"], qd, qd)
     h_p = X * vt2 + ca.dot(Nq, qd) * psid2
     h_q = h_q_arm - vp2 * Nq
 
@@ -213,16 +228,27 @@ def _dynamics(
     rhs_p = -F_be - h_p
     rhs_q = -h_q - (D["K"] * q if diagonal else D["K"] @ q) - D["d"] * qd
     if gravity:
-        cth, sth = ca.cos(x[0]), ca.sin(x[0])
+        cth, sth = ca.cos(x[lay.theta]), ca.sin(x[lay.theta])
         cps, sps = cth * cb + sth * sb, sth * cb - cth * sb  # psi = theta - beta
+        g_Su = D["g0Su"]  # g0 Su(q)
         rhs_q = rhs_q - D["g0s"] * cps
+        if stiff:
+            gw = D["g0Sa"] @ q
+            g_Su = g_Su - 0.5 * ca.dot(q, gw)
+            rhs_q = rhs_q + gw * sps
         rhs_t = rhs_t - D["g_arm"] * cth
-        rhs_p = rhs_p - (D["g0Su"] * cps - D["g0_a1"] * Sv1 * sps)
+        rhs_p = rhs_p - (g_Su * cps - D["g0_a1"] * Sv1 * sps)
 
     # block solve with E^-1 constant: the Schur complement of E in (theta, psi)
-    Ei_c = cb * D["a1Es"]
-    S00 = D["A0"] - D["a1sEs"] * cb**2
-    S01 = D["a1Su_sEr"] * cb + Sv1 * sb  # b12 - a1 s.E^-1 r cos beta, the constants summed
+    if stiff:
+        Ei_c = cb * D["a1Es"] + sb * (D["a1EiSa"] @ q)  # E^-1 c_theta
+        c_th = cb * a1s + sb * (D["a1Sa"] @ q)
+        S00 = D["A0"] - ca.dot(c_th, Ei_c)
+        S01 = a1Su * cb + Sv1 * sb - cb * D["a1sEr"] - sb * ca.dot(D["a1SaEr"], q)  # b12 - ...
+    else:
+        Ei_c = cb * D["a1Es"]
+        S00 = D["A0"] - D["a1sEs"] * cb**2
+        S01 = D["a1Su_sEr"] * cb + Sv1 * sb  # b12 - a1 s.E^-1 r cos beta, the constants summed
     S11 = D["Ic_rEr"] + ca.dot(q, Nq)  # Ic(q) - r.E^-1 r
     r_t = rhs_t - ca.dot(Ei_c, rhs_q)
     r_p = rhs_p - ca.dot(D["Er"], rhs_q)
@@ -240,8 +266,7 @@ def derive_for(model: Model, p: np.ndarray) -> tuple[LeanStep, np.ndarray]:
     gravity-free variant is taken exactly when every ``g0`` is zero, where its dropped terms are.
     """
     p = np.asarray(p, dtype=float)
-    names = param_names(model.n_modes, model.stiffening)
-    P = p.reshape(len(names), -1)
+    P = p.reshape(model.layout.n_params, -1)
     if P.shape[1] == 1:  # one swing: its p is derived once, not per call (~40 us of SWIG each)
         lean, pd = _derive_one(model, P.tobytes())
         pd = pd.copy()
@@ -255,7 +280,7 @@ def orthogonal_modes(model: Model, P: np.ndarray) -> bool:
     """Whether the flexible mass block and the stiffness are diagonal (to :data:`ORTHOGONAL_RTOL`)
     for every column of the parameter matrix ``P``."""
     n = model.n_modes
-    idx = {name: i for i, name in enumerate(param_names(n, model.stiffening))}
+    idx = {name: i for i, name in enumerate(model.layout.param_names)}
     for prefix in ("Bq", "k"):
         diag = [P[idx[f"{prefix}{i}{i}"]] for i in range(1, n + 1)]
         for i in range(n):
@@ -267,7 +292,7 @@ def orthogonal_modes(model: Model, P: np.ndarray) -> bool:
 
 
 def _variant_for(model: Model, P: np.ndarray) -> LeanStep:
-    g0 = P[param_names(model.n_modes, model.stiffening).index("g0")]
+    g0 = P[model.layout.param_index("g0")]
     return lean_step(model, bool(np.any(g0 != 0.0)), orthogonal_modes(model, P))
 
 

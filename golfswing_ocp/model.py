@@ -18,33 +18,43 @@ so integrating ``1/2 |r'|^2 dm`` over grip, shaft and head needs only the moment
 ``M, S_u, I_uu`` and the modal integrals of :mod:`golfswing_ocp.modes`. In the paper's model
 ``xi = a2 + x`` is fixed: that is the exact assumed-mode Lagrangian, not an approximation of it.
 
-Geometric stiffening adds the shaft's axial shortening ``u(x)`` to ``xi`` (and to the head
-point), ``T`` and ``V`` kept to fourth order in the elastic coordinates (``q`` and ``q'``
-counted alike). The inextensible shaft shortens by ``u = int_0^x (sqrt(1 - v'^2) - 1) ds``,
-to fourth order ``u2 + u4`` with ``u2 = -1/2 q^T S(x) q`` and ``u4 = -1/8 int_0^x v'^4 ds``.
-The second-order terms are ``W' . e_psi int u' dm`` and ``psi' W' . n_psi int u dm`` (the
-wrist's acceleration loading the shaft axially) and ``psi'^2 int (a2 + x) u dm`` (the
-centrifugal tension): quadratic forms in q (matrices ``sa``, ``sc``, ``sL``). The fourth-order
-ones are the same terms with ``u4``, the kinetic terms ``psi' int (v' u2 - v u2') dm`` and
-``1/2 int (u2'^2 + psi'^2 u2^2) dm``, and in ``V`` the exact curvature
-``v'' / sqrt(1 - v'^2)``, ``1/2 int EI v''^2 v'^2 dx``; their tensors (``uu``, ``vu``, ``ra``,
-``rc``, ``rL``, ``kv``: :func:`golfswing_ocp.modes.fourth_order_integrals`) are computed once
-per club. All of them are needed: under R's optimal torque (a 95 mm peak tip deflection) the
-second-order graph is 0.15 % slow against the exact-kinematics chain of ``tests/chain_model.py``;
-the kinetic terms alone make it 0.6 % fast, the curvature alone 0.5 % slow; all together it is
-within 0.02 % (``tests/test_replay.py``). The flexible mass block ``B_qq`` then depends on q
-(through ``1/2 int u2'^2 dm``). ``T`` is still not a sum of squares (the squares of the
-fourth-order terms are dropped), so ``B`` stays positive definite only while the deflection is
-moderate: a stiffened swing is refused where B's Schur complement has lost half its determinant
-(:data:`MASS_MARGIN_MIN`, checked on every step inside the simulator's chunk graph,
-:mod:`golfswing_ocp.simulate`): for the robot's club at a tip deflection of about 0.29 m, four
-times the paper's swings, where no beam model here holds. :attr:`Model.points` (drawing only)
+Geometric stiffening adds the shaft's axial shortening ``u(x) = -1/2 q^T S(x) q`` to ``xi``
+(and to the head point). ``T`` is then kept to second order in the elastic coordinates
+(``q`` and ``q'`` counted alike): the terms that stay are ``W' . e_psi int u' dm`` and
+``psi' W' . n_psi int u dm`` (the wrist's acceleration loading the shaft axially) and
+``psi'^2 int (a2 + x) u dm`` (the centrifugal tension), all quadratic forms in q whose matrices
+(``sa``, ``sc``, ``sL``) are computed once per club. The dropped terms are third and fourth order
+(``psi' int (v' u - v u') dm``, ``1/2 int (u'^2 + psi'^2 u^2) dm``): they are of the order of the
+error of ``u`` itself, and only they would make ``T`` a sum of squares, so ``B`` stays positive
+definite only while the deflection is moderate. The equations of motion are thereby consistent
+to first order in q: the linear beam with its geometric stiffness. By default (the
+fourth-order terms, tensors of n^4 slope-product integrals, cost ~6.5x the step: the option
+below) a stiffened swing is refused where B's Schur complement has
+lost half its determinant (:data:`MASS_MARGIN_MIN`, checked on every step inside the
+simulator's chunk graph, :mod:`golfswing_ocp.simulate`): for the robot's club at a tip deflection
+of about 0.19 m, three times the paper's swings, where the linear beam itself no longer holds.
+
+With ``[shaft] kinematics = "fourth_order"`` (:data:`~golfswing_ocp.params.KINEMATICS`, an
+option of the stiffened shaft, default off) ``T`` and ``V`` are complete to fourth order: the
+inextensible shaft shortens by ``u = int_0^x (sqrt(1 - v'^2) - 1) ds``, to fourth order
+``u2 + u4`` with ``u2 = -1/2 q^T S(x) q`` and ``u4 = -1/8 int_0^x v'^4 ds``; the second-order
+terms above are joined by the same terms with ``u4``, the kinetic terms
+``psi' int (v' u2 - v u2') dm`` and ``1/2 int (u2'^2 + psi'^2 u2^2) dm``, and in ``V`` the exact
+curvature ``v'' / sqrt(1 - v'^2)``, ``1/2 int EI v''^2 v'^2 dx``; their tensors (``uu``, ``vu``,
+``ra``, ``rc``, ``rL``, ``kv``: :func:`golfswing_ocp.modes.fourth_order_integrals`) are computed
+once per club. All of them are needed: under R's optimal torque (a 95 mm peak tip deflection)
+the second-order graph is 0.15 % slow against the exact-kinematics chain of
+``tests/chain_model.py``; the kinetic terms alone make it 0.6 % fast, the curvature alone 0.5 %
+slow; all together it is within 0.02 % (``tests/test_replay.py``). ``B_qq`` then depends on q
+(through ``1/2 int u2'^2 dm``), the step costs ~6.5x the operations (docs/shaft.md), and the
+refusal of :data:`MASS_MARGIN_MIN` comes at about 0.29 m. :attr:`Model.points` (drawing only)
 keeps the second-order shortening.
 
 ``B``, ``h``, ``K q``, ``G`` and ``D q'`` are obtained from ``T``, ``V`` and the Rayleigh function
 by CasADi's differentiation. The forward dynamics solves ``B Q'' = rhs`` by block elimination:
-the flexible block ``B_qq`` (constant without stiffening) is inverted, then a 2x2 Schur
-complement in (theta, beta), explicitly. With common-subexpression elimination that is the whole cost.
+``B_qq`` (the flexible block) is constant (with fourth-order kinematics it depends on q), so
+only a 2x2 Schur complement in (theta, beta) is inverted, explicitly. With
+common-subexpression elimination that is the whole cost.
 """
 
 from __future__ import annotations
@@ -67,19 +77,24 @@ from .modes import (
     solve_modes,
     solve_profile_modes,
 )
-from .params import MAX_MODES, Club, Subject
+from .params import KINEMATICS, MAX_MODES, Club, Subject
 
 __all__ = [
     "NU",
     "NX",
+    "PAPER_LAYOUT",
     "PARAM_NAMES",
     "STATE_NAMES",
     "MASS_MARGIN_MIN",
+    "Layout",
     "Model",
     "ModelValidityError",
     "build_model",
+    "check_layout",
+    "check_state",
     "club_modes",
     "club_moments",
+    "layout_for",
     "layout_of",
     "mass_margin_error",
     "model_for",
@@ -100,8 +115,17 @@ def state_names(n_modes: int = 2) -> tuple[str, ...]:
     return ("theta", "beta", *q, "theta_dot", "beta_dot", *(f"{v}_dot" for v in q))
 
 
+def _check_kinematics(stiffening: bool, kinematics: str) -> None:
+    if kinematics not in KINEMATICS:
+        raise ValueError(f"kinematics must be one of {KINEMATICS}, got {kinematics!r}")
+    if kinematics != "second_order" and not stiffening:
+        raise ValueError(f"kinematics = {kinematics!r} needs geometric stiffening (what it completes)")
+
+
 @lru_cache(maxsize=64)
-def param_names(n_modes: int = 2, stiffening: bool = False) -> tuple[str, ...]:
+def param_names(
+    n_modes: int = 2, stiffening: bool = False, kinematics: str = "second_order"
+) -> tuple[str, ...]:
     """Layout of the parameter vector ``p``. Club moments are about the wrist, in the grip frame.
 
     ``J1`` arm inertia about the shoulder (kg m^2); ``m1l1`` arm mass times its centre-of-mass
@@ -119,10 +143,13 @@ def param_names(n_modes: int = 2, stiffening: bool = False) -> tuple[str, ...]:
     ``sc<ij>`` int (a2 + x) S_ij dm (kg), the centrifugal geometric stiffness, ``sL<ij>`` S_ij(L)
     (1/m). Matrices are listed by their upper triangle, row by row. The paper's model (two modes,
     no stiffening) is :data:`PARAM_NAMES`; the stiffening entries come after the others, so the
-    indices of the common names do not depend on it.
+    indices of the common names do not depend on it. With ``kinematics = "fourth_order"`` the
+    integrals of :func:`~golfswing_ocp.modes.fourth_order_integrals` follow (``uu``, ``vu`` on
+    the mode pairs, ``ra, rc, rL, kv`` on the quartic monomials).
     """
     if not 1 <= n_modes <= MAX_MODES:
         raise ValueError(f"the model has 1 to {MAX_MODES} modes, got {n_modes}")
+    _check_kinematics(stiffening, kinematics)
     idx = range(1, n_modes + 1)
 
     def upper(prefix: str) -> tuple[str, ...]:
@@ -138,6 +165,8 @@ def param_names(n_modes: int = 2, stiffening: bool = False) -> tuple[str, ...]:
     )  # fmt: skip
     if not stiffening:
         return names
+    if kinematics == "second_order":
+        return names + upper("sa") + upper("sc") + upper("sL")
     pairs = [f"{i + 1}{j + 1}" for i, j in pair_terms(n_modes)]
     fourth = (
         *(f"uu{a}{b}" for ia, a in enumerate(pairs) for b in pairs[ia:]),
@@ -148,23 +177,170 @@ def param_names(n_modes: int = 2, stiffening: bool = False) -> tuple[str, ...]:
     return names + upper("sa") + upper("sc") + upper("sL") + fourth
 
 
-STATE_NAMES = state_names(2)
-NX = len(STATE_NAMES)
+@dataclass(frozen=True)
+class Layout:
+    """The sizes and indices of one variant of the model graph, in the spirit of acados's ``dims``.
+
+    A job never assumes the paper's two modes: it asks the :class:`Model` it holds for its
+    ``layout`` (or builds one with :meth:`of` from a parameter vector) and takes every size,
+    name and index from it. :data:`PAPER_LAYOUT` is the paper's instance (SPEC 1).
+
+    Examples
+    --------
+    >>> lay = Layout(n_modes=3, stiffening=True)
+    >>> lay.nx, lay.theta, lay.beta, lay.q, lay.beta_dot
+    (10, 0, 1, (2, 3, 4), 6)
+    >>> lay.locked  # the wrist's angle and rate, held while the stopper carries the club
+    (1, 6)
+    >>> lay.describe()
+    '10 states (3 modes, stiffened)'
+    """
+
+    n_modes: int = 2
+    stiffening: bool = False
+    #: ``[shaft] kinematics`` (:data:`~golfswing_ocp.params.KINEMATICS`): the stiffened shaft to
+    #: second order (the default) or fourth order, whose parameter vector is longer
+    kinematics: str = "second_order"
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.n_modes <= MAX_MODES:
+            raise ValueError(f"the model has 1 to {MAX_MODES} modes, got {self.n_modes}")
+        _check_kinematics(self.stiffening, self.kinematics)
+
+    @classmethod
+    def of(cls, p: np.ndarray) -> Layout:
+        """The layout of a parameter vector, told by its length (every layout has its own)."""
+        found = _LAYOUTS.get(np.size(p))
+        if found is None:
+            raise ValueError(f"a parameter vector of {np.size(p)} entries matches no model layout")
+        return found
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        return state_names(self.n_modes)
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return param_names(self.n_modes, self.stiffening, self.kinematics)
+
+    @property
+    def fourth_order(self) -> bool:
+        """The stiffened shaft complete to fourth order (``kinematics = "fourth_order"``)."""
+        return self.kinematics == "fourth_order"
+
+    @property
+    def nx(self) -> int:
+        """State size ``2 (2 + n_modes)``: angles, modal amplitudes, then their rates."""
+        return 2 * (2 + self.n_modes)
+
+    @property
+    def nq(self) -> int:
+        """Generalised coordinates ``2 + n_modes``."""
+        return 2 + self.n_modes
+
+    @property
+    def n_params(self) -> int:
+        return len(self.param_names)
+
+    @property
+    def theta(self) -> int:
+        return 0
+
+    @property
+    def beta(self) -> int:
+        return 1
+
+    @property
+    def q(self) -> tuple[int, ...]:
+        """The modal amplitudes' indices in the state."""
+        return tuple(range(2, self.nq))
+
+    @property
+    def theta_dot(self) -> int:
+        return self.nq
+
+    @property
+    def beta_dot(self) -> int:
+        return self.nq + 1
+
+    @property
+    def q_dot(self) -> tuple[int, ...]:
+        return tuple(range(self.nq + 2, self.nx))
+
+    @property
+    def locked(self) -> tuple[int, int]:
+        """The states the stopper holds while it carries the club: the wrist angle and rate."""
+        return (self.beta, self.beta_dot)
+
+    def param_index(self, name: str) -> int:
+        """Position of the parameter ``name`` in ``p``; a KeyError names the layout."""
+        try:
+            return self.param_names.index(name)
+        except ValueError:
+            raise KeyError(f"{self.describe()} has no parameter {name!r}") from None
+
+    def describe(self) -> str:
+        """How messages name the layout: ``'8 states (2 modes, not stiffened)'``, ``'8 states
+        (2 modes, stiffened, fourth-order kinematics)'``."""
+        stiff = "stiffened" if self.stiffening else "not stiffened"
+        if self.fourth_order:
+            stiff += ", fourth-order kinematics"
+        return f"{self.nx} states ({self.n_modes} mode{'s' if self.n_modes != 1 else ''}, {stiff})"
+
+
+#: The paper's layout (SPEC 1: two modes, the linear shaft); the constants below are its names,
+#: kept for SPEC and the paper's tables only: every other module reads ``model.layout`` or
+#: :meth:`Layout.of` (tests/test_layout.py holds them to it, the ocp/ package allow-listed).
+PAPER_LAYOUT = Layout(2, False)
+STATE_NAMES = PAPER_LAYOUT.state_names
+NX = PAPER_LAYOUT.nx
 NU = 2
 
 #: Layout of the parameter vector ``p`` of the paper's model (see :func:`param_names`).
-PARAM_NAMES = param_names(2, False)
+PARAM_NAMES = PAPER_LAYOUT.param_names
 _IDX = {name: i for i, name in enumerate(PARAM_NAMES)}
 # every layout has its own length, so a parameter vector tells which layout it has
-_LAYOUTS = {len(param_names(n, s)): (n, s) for n in range(1, MAX_MODES + 1) for s in (False, True)}
+_LAYOUTS = {len(lay.param_names): lay for lay in (
+    Layout(n, s, k) for n in range(1, MAX_MODES + 1) for s, k in
+    ((False, "second_order"), (True, "second_order"), (True, "fourth_order")))}  # fmt: skip
+
+
+def check_layout(expected: Layout, got: Layout | np.ndarray, what: str) -> Layout:
+    """``got`` (a layout, or a parameter vector whose length tells its layout) as a
+    :class:`Layout`, if it is ``expected``; otherwise an InputError that names both layouts.
+
+    ``what`` names the thing checked and where it is used ("the parameter vector p of
+    sample_swing"), so a subject swapped in through the Python API is told what does not fit
+    instead of failing later on a CasADi shape error.
+    """
+    if not isinstance(got, Layout):
+        size = np.size(got)
+        found = _LAYOUTS.get(size)
+        if found is None:
+            raise InputError(
+                f"{what} has {size} entries, which is no model layout's parameter vector; "
+                f"expected {expected.describe()}, {expected.n_params} parameters"
+            )
+        got = found
+    if got != expected:
+        raise InputError(f"{what} is of layout {got.describe()}, expected {expected.describe()}")
+    return got
+
+
+def check_state(expected: Layout, x: np.ndarray, what: str) -> None:
+    """An InputError naming the layout if the state ``x`` (first axis) is not ``expected.nx`` long."""
+    n = np.shape(x)[0] if np.ndim(x) else 1
+    if n != expected.nx:
+        raise InputError(
+            f"{what} has {n} state entries; the model is of layout {expected.describe()}, "
+            f"{expected.nx} states ({', '.join(expected.state_names)})"
+        )
 
 
 def layout_of(p: np.ndarray) -> tuple[int, bool]:
-    """``(n_modes, stiffening)`` of a parameter vector, told by its length."""
-    layout = _LAYOUTS.get(np.size(p))
-    if layout is None:
-        raise ValueError(f"a parameter vector of {np.size(p)} entries matches no model layout")
-    return layout
+    """``(n_modes, stiffening)`` of a parameter vector, told by its length (:meth:`Layout.of`)."""
+    lay = Layout.of(p)
+    return lay.n_modes, lay.stiffening
 
 
 # --------------------------------------------------------------------------------------------
@@ -252,6 +428,7 @@ def club_moments(club: Club) -> dict[str, float]:
     if club.geometric_stiffening:
         sh = shortening_integrals(m, a2)
         out |= _upper("sa", sh["mass"]) | _upper("sc", sh["moment"]) | _upper("sL", sh["tip"])
+    if club.kinematics == "fourth_order":
         out |= _fourth_order(fourth_order_integrals(m, a2), m.n)
     return out
 
@@ -274,7 +451,7 @@ def parameter_vector(subject: Subject, *, eps_gap: float = 1e-4, eps_force: floa
         "eps_gap": eps_gap,
         "eps_force": eps_force,
     }
-    names = param_names(subject.club.modes, subject.club.geometric_stiffening)
+    names = layout_for(subject.club).param_names
     return np.array([float(values[n]) for n in names])
 
 
@@ -284,7 +461,7 @@ def set_parameters(p: np.ndarray, **values: float) -> np.ndarray:
     The layout (number of modes, stiffening) is the one of ``p``: each has its own length.
     """
     out = np.array(p, dtype=float, copy=True)
-    names = param_names(*layout_of(out))
+    names = Layout.of(out).param_names
     index = _IDX if names == PARAM_NAMES else {name: i for i, name in enumerate(names)}
     for name, v in values.items():
         if name not in index:
@@ -348,7 +525,7 @@ class Model:
         the club's momentum), the sensor-face force on the club in grip axes, the stopper torque.
     points : ``(x, p, station) -> (wrist, grip_end, shaft_point)`` for drawing, where
         ``station`` is one point along the shaft (a column of :func:`shaft_stations`; map it).
-    n_modes, stiffening : the shaft options the graph was built for.
+    n_modes, stiffening, kinematics : the shaft options the graph was built for.
     mass_margin : ``(x, p) -> margin``, ``det S(x) / det S(x with q = 0)`` for the 2x2 Schur
         complement ``S`` of ``B`` in (theta, beta): 1 for a straight shaft, and ``B`` is positive
         definite exactly while it is positive (``B_qq`` is constant and positive definite). It
@@ -367,39 +544,49 @@ class Model:
     n_modes: int = 2
     stiffening: bool = False
     mass_margin: ca.Function | None = None
+    kinematics: str = "second_order"
+
+    @property
+    def layout(self) -> Layout:
+        """The graph's sizes, names and indices (:class:`Layout`)."""
+        return Layout(self.n_modes, self.stiffening, self.kinematics)
 
     @property
     def nx(self) -> int:
         """State size ``2 (2 + n_modes)``."""
-        return 2 * (2 + self.n_modes)
+        return self.layout.nx
 
     @property
     def state_names(self) -> tuple[str, ...]:
-        return state_names(self.n_modes)
+        return self.layout.state_names
 
     @property
     def param_names(self) -> tuple[str, ...]:
-        return param_names(self.n_modes, self.stiffening)
+        return self.layout.param_names
 
 
 class ModelValidityError(InputError):
     """The swing left the range where the model holds (the shaft bent too far)."""
 
 
-#: Below this :attr:`Model.mass_margin` the stiffened shaft is refused. T is kept to fourth
-#: order; the sixth- and eighth-order terms it drops are of the square of the kept fourth-order
-#: ones, and a margin of 0.5 (the bent shaft's terms have halved the rigid-body inertia
-#: determinant) leaves them no longer small. Kept since T is still not a sum of squares: for the
-#: robot's club the margin reaches 0.5 at a tip deflection of about 0.29 m and 0 (B singular) at
-#: about 0.35 m (tests/test_stiffening.py).
+#: Below this :attr:`Model.mass_margin` the second-order shaft is refused. Where the dropped
+#: fourth-order terms of T are of the square of the kept second-order ones, a margin of 0.5
+#: (the bent shaft's terms have halved the rigid-body inertia determinant) leaves them at ~25 %:
+#: no longer a small correction. For the robot's club the margin reaches 0.5 at a tip
+#: deflection of about 0.19 m and 0 (B singular) at about 0.25 m (tests/test_stiffening.py).
+#: With ``kinematics = "fourth_order"`` the bound is kept (T is still not a sum of squares):
+#: there the margin reaches 0.5 at about 0.29 m and 0 at about 0.35 m.
 MASS_MARGIN_MIN = 0.5
 
 
-def mass_margin_error(name: str, t: float, margin: float, y_tip: float) -> ModelValidityError:
+def mass_margin_error(
+    name: str, t: float, margin: float, y_tip: float, kinematics: str = "second_order"
+) -> ModelValidityError:
     """The refusal of a stiffened swing whose mass-matrix margin fell to ``margin`` at ``t``
-    (tip deflection ``y_tip``), below :data:`MASS_MARGIN_MIN`."""
+    (tip deflection ``y_tip``), below :data:`MASS_MARGIN_MIN`; ``kinematics`` names the model."""
+    order = kinematics.replace("_", "-")
     return ModelValidityError(
-        f"{name}: the shaft bends beyond the fourth-order stiffening model at t = "
+        f"{name}: the shaft bends beyond the {order} stiffening model at t = "
         f"{t:.4f} s (mass-matrix margin {margin:.3f} < {MASS_MARGIN_MIN}; tip "
         f"deflection {y_tip:.3g} m): the bent shaft's inertia terms are no longer a small correction"
     )
@@ -411,9 +598,9 @@ _LIMIT_BETAS = np.linspace(-np.pi / 2, np.pi / 2, 13)
 
 
 def second_order_tip_limit(subject: Subject) -> float:
-    """The tip deflection (m) along the first mode at which the stiffened shaft's mass margin
+    """The tip deflection (m) along the first mode at which the second-order shaft's mass margin
     falls to :data:`MASS_MARGIN_MIN`, the least over the wrist angles of :data:`_LIMIT_BETAS`
-    (named for the second-order shaft it first bounded; the shaft is now fourth order).
+    (the club's own kinematics: with ``fourth_order`` that shaft's margin).
 
     The stiffened model refuses swings beyond it (:func:`mass_margin_error`); the paper's linear
     shaft has no such bound of its own, and this is where it has certainly left its range: the
@@ -421,37 +608,53 @@ def second_order_tip_limit(subject: Subject) -> float:
     where the margin stays above the limit up to a tip deflection of the shaft's length. The
     margin involves the masses and the mode shapes only, not EI.
     """
-    # one solve serves every stiffness of a club (an EI sweep re-simulates the same masses)
-    return _tip_limit(replace(subject, club=replace(subject.club, EI=1.0)))
+    # one solve serves every stiffness of a club (an EI sweep re-simulates the same masses), and
+    # every name, torque and wrist (a sweep's cases differ in them; the margin does not): the
+    # key is the arm and the club without EI, found without building a subject (a sweep asks
+    # once per case)
+    key = (subject.arm, subject.swing, tuple(v for k, v in vars(subject.club).items() if k != "EI"))
+    if key not in _TIP_LIMITS:
+        club = replace(subject.club, EI=1.0)
+        if len(_TIP_LIMITS) >= 256:
+            _TIP_LIMITS.clear()
+        _TIP_LIMITS[key] = _tip_limit(replace(subject, name="", club=club))
+    return _TIP_LIMITS[key]
 
 
-@lru_cache(maxsize=64)
+_TIP_LIMITS: dict[tuple, float] = {}
+
+
 def _tip_limit(subject: Subject) -> float:
-    from scipy.optimize import brentq  # a one-off per subject: keep the module's import light
-
     club = replace(subject.club, geometric_stiffening=True)
     stiff = replace(subject, club=club)
     model, p = model_for(stiff), parameter_vector(stiff)
     tip = float(club_modes(club).tip[0])
     q_max = club.a3 / abs(tip)  # a tip deflection of the shaft's length
+    # every (wrist angle, sign) at once: one mapped margin call per bisection step (a sweep
+    # meets one new arm and head after another, and scalar root finds cost ~60 ms each)
+    beta = np.repeat(_LIMIT_BETAS, 2)
+    sign = np.tile([1.0, -1.0], _LIMIT_BETAS.size)
+    margin = model.mass_margin.map(beta.size)
 
-    def excess(q1: float, beta: float, sign: float) -> float:
-        x = np.zeros(model.nx)
+    def excess(q1: np.ndarray) -> np.ndarray:
+        x = np.zeros((model.nx, beta.size))
         x[1], x[2] = beta, sign * q1
-        return float(model.mass_margin(x, p)) - MASS_MARGIN_MIN
+        return np.array(margin(x, p)).ravel() - MASS_MARGIN_MIN
 
-    limits = [
-        brentq(excess, 0.0, q_max, args=(beta, sign), xtol=1e-6)
-        for beta in _LIMIT_BETAS
-        for sign in (1.0, -1.0)
-        if excess(q_max, beta, sign) < 0
-    ]
-    return min(limits) * abs(tip) if limits else math.inf
+    crossing = excess(np.full(beta.size, q_max)) < 0  # the margin falls below the limit there
+    if not crossing.any():
+        return math.inf
+    lo, hi = np.zeros(beta.size), np.full(beta.size, q_max)
+    for _ in range(40):  # q_max / 2^40 (~1e-12 m): far below any deflection's meaning
+        mid = 0.5 * (lo + hi)
+        above = excess(mid) > 0
+        lo, hi = np.where(above, mid, lo), np.where(above, hi, mid)
+    return float((0.5 * (lo + hi))[crossing].min()) * abs(tip)
 
 
 def paper_model(club: Club | Subject, what: str, contact: str = "hard") -> Model:
-    """The paper's graph (two modes, no stiffening), for the modules written for its layout
-    (:data:`NX`, :data:`PARAM_NAMES`); a club with other shaft options is an InputError."""
+    """The paper's graph (two modes, no stiffening), for the jobs that support only the paper's
+    shaft (:data:`PAPER_LAYOUT`); a club with other shaft options is an InputError."""
     club = club.club if isinstance(club, Subject) else club
     if club.modes != 2 or club.geometric_stiffening:
         where = f" ({club.source})" if club.source else ""
@@ -463,10 +666,18 @@ def paper_model(club: Club | Subject, what: str, contact: str = "hard") -> Model
     return build_model(contact)
 
 
+def layout_for(club: Club | Subject) -> Layout:
+    """The layout of a club's model (or a subject's club), without building the graph."""
+    club = club.club if isinstance(club, Subject) else club
+    return Layout(club.modes, club.geometric_stiffening, club.kinematics)
+
+
 def model_for(club: Club | Subject, contact: str = "hard") -> Model:
     """The model graph of a club's shaft options (or a subject's club), cached."""
     club = club.club if isinstance(club, Subject) else club
-    return build_model(contact, n_modes=club.modes, stiffening=club.geometric_stiffening)
+    return build_model(
+        contact, n_modes=club.modes, stiffening=club.geometric_stiffening, kinematics=club.kinematics
+    )
 
 
 def shaft_stations(club: Club, xs: np.ndarray) -> np.ndarray:
@@ -504,15 +715,18 @@ def _sum(terms: list) -> ca.SX:
 
 
 @lru_cache(maxsize=32)
-def build_model(contact: str = "hard", *, n_modes: int = 2, stiffening: bool = False) -> Model:
+def build_model(
+    contact: str = "hard", *, n_modes: int = 2, stiffening: bool = False, kinematics: str = "second_order"
+) -> Model:
     """Build the model's Functions; ``contact`` is ``'hard'`` (simulation) or ``'smooth'``.
 
-    ``n_modes`` (1-6) and ``stiffening`` are the shaft options; the default is the paper's
-    model. :func:`model_for` picks them from a club.
+    ``n_modes`` (1-6), ``stiffening`` and ``kinematics`` (``"second_order"`` or, with
+    stiffening, ``"fourth_order"``) are the shaft options; the default is the paper's model.
+    :func:`model_for` picks them from a club.
     """
     if contact not in ("hard", "smooth"):
         raise ValueError(f"contact must be 'hard' or 'smooth', got {contact!r}")
-    names = param_names(n_modes, stiffening)
+    names = param_names(n_modes, stiffening, kinematics)
     n, nq = n_modes, 2 + n_modes
     x = ca.SX.sym("x", 2 * nq)
     u = ca.SX.sym("u", NU)
@@ -538,11 +752,18 @@ def build_model(contact: str = "hard", *, n_modes: int = 2, stiffening: bool = F
     Wd = a1 * thd * n_th
     w_e, w_n = -a1 * thd * ca.sin(be), a1 * thd * ca.cos(be)  # W' in grip axes
     Sv, Svd = ca.dot(s, q), ca.dot(s, qd)
-    if stiffening:
-        # int xi dm along the grip axis and its rate, with int u dm = -1/2 q^T sa q + int u4 dm;
-        # the centrifugal tension lowers the spin inertia by q^T sc q (2 int (a2 + x) u dm), and
-        # 1/2 psi'^2 int u^2 dm, psi' int (v' u - v u') dm, 1/2 int u'^2 dm complete T to
-        # fourth order (u = u2 + u4, u2 = -1/2 q^T S q, u4 = -1/8 int v'^4: module docstring)
+    fourth = kinematics == "fourth_order"
+    if stiffening and not fourth:
+        # int xi dm along the grip axis and its rate, with int u dm = -1/2 q^T sa q; the
+        # centrifugal tension lowers the spin inertia by q^T sc q (2 int (a2 + x) u dm)
+        Sa = _sym(P, "sa", n)
+        Su = P["Su"] - 0.5 * ca.bilin(Sa, q, q)
+        Sud = -ca.bilin(Sa, q, qd)
+        Ic = P["Ic"] + ca.bilin(Mqq - _sym(P, "sc", n), q, q)
+    elif stiffening:
+        # as above with int u dm = -1/2 q^T sa q + int u4 dm; then 1/2 psi'^2 int u^2 dm,
+        # psi' int (v' u - v u') dm and 1/2 int u'^2 dm complete T to fourth order
+        # (u = u2 + u4, u2 = -1/2 q^T S q, u4 = -1/8 int v'^4: module docstring)
         pairs = pair_terms(n)
         sig = ca.vertcat(*(q[i] * q[j] for i, j in pairs))  # q_i q_j: u2 = -1/2 s(x) . sig
         sigd = ca.jtimes(sig, q, qd)
@@ -560,10 +781,11 @@ def build_model(contact: str = "hard", *, n_modes: int = 2, stiffening: bool = F
         T_q = 0.125 * ca.bilin(UU, sigd, sigd)  # 1/2 int u2'^2 dm
     else:
         Su, Sud, Ic = P["Su"], None, P["Ic"] + ca.bilin(Mqq, q, q)
-        spin_q = T_q = 0
 
     # kinetic energy: arm + club (sensor body, grip, shaft, head) from the club's moments
-    L_rel = psid * Ic + ca.dot(r, qd) + spin_q  # club ang. mom. about W
+    L_rel = psid * Ic + ca.dot(r, qd)  # club ang. mom. about W
+    if fourth:
+        L_rel = L_rel + spin_q
     T = (
         0.5 * P["J1"] * thd**2
         + 0.5 * P["Mc"] * a1**2 * thd**2
@@ -573,13 +795,13 @@ def build_model(contact: str = "hard", *, n_modes: int = 2, stiffening: bool = F
         + psid * ca.dot(r, qd)
         + 0.5 * ca.bilin(Bqq, qd, qd)
     )
-    if stiffening:
+    if fourth:
         T = T + psid * spin_q + T_q
     # potential energy: gravity g = (0, -g0) and bending; Rayleigh dissipation
     S_vec = Su * e_ps + Sv * n_ps  # club first moment about W, world frame
     V_grav = P["g0"] * (P["m1l1"] * e_th[1] + P["Mc"] * W[1] + S_vec[1])
     V_el = 0.5 * ca.bilin(Kqq, q, q)
-    if stiffening:  # the exact curvature v'' / sqrt(1 - v'^2), squared, to fourth order
+    if fourth:  # the exact curvature v'' / sqrt(1 - v'^2), squared, to fourth order
         V_el = V_el + 0.5 * P["EI"] * _quartic(P, "kv", q, n)
     Rayleigh = 0.5 * P["c"] * bed**2 + 0.5 * _sum([P[f"d{i + 1}"] * qd[i] ** 2 for i in range(n)])
 
@@ -631,7 +853,9 @@ def build_model(contact: str = "hard", *, n_modes: int = 2, stiffening: bool = F
     y_tip = _sum([P[f"phi{i + 1}L"] * q[i] for i in range(n)])
     reach = P["a2"] + P["a3"]
     if stiffening:
-        reach = reach - 0.5 * ca.bilin(_sym(P, "sL", n), q, q) - _quartic(P, "rL", q, n) / 8
+        reach = reach - 0.5 * ca.bilin(_sym(P, "sL", n), q, q)
+    if fourth:
+        reach = reach - _quartic(P, "rL", q, n) / 8
     r_head = W + reach * e_ps + y_tip * n_ps
     v_head = ca.jtimes(r_head, Q, Qd)
     head = ca.Function(
@@ -694,7 +918,8 @@ def build_model(contact: str = "hard", *, n_modes: int = 2, stiffening: bool = F
         ["x", "p", "station"], ["wrist", "grip_end", "shaft_point"], opts,
     )  # fmt: skip
     return Model(
-        contact, f, terms, step, head, stopper, energy, loads, points, n_modes, stiffening, mass_margin
+        contact, f, terms, step, head, stopper, energy, loads, points, n_modes, stiffening, mass_margin,
+        kinematics,
     )
 
 

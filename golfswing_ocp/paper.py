@@ -13,7 +13,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .model import build_model, layout_of, model_for, shaft_stations
+from .errors import InputError
+from .model import Layout, build_model, check_layout, check_state, model_for, shaft_stations
 from .params import Subject, load_subject
 from .simulate import SwingResult, simulate
 
@@ -117,10 +118,11 @@ def summary_table(results: dict[str, SwingResult]) -> list[dict]:
 
 
 def format_table(rows: list[dict]) -> str:
-    """The summary table as aligned text."""
+    """The summary table as aligned text: the tip deflection both at its peak before impact and
+    at impact; a swing whose wrist never rested on the stopper has no release ("no contact")."""
     head = (
         f"{'subject':8}{'impact s':>10}{'head m/s':>10}{'theta deg':>11}{'beta deg':>10}"
-        f"{'release s':>11}{'tip defl mm':>13}{'w1 rad/s':>10}{'w2 rad/s':>10}"
+        f"{'release s':>11}{'peak tip mm':>13}{'impact tip mm':>15}{'w1 rad/s':>10}{'w2 rad/s':>10}"
     )
     lines = [head, "-" * len(head)]
     for r in rows:
@@ -128,7 +130,8 @@ def format_table(rows: list[dict]) -> str:
         lines.append(
             f"{r['subject']:8}{r['impact_time_s']:10.5f}{r['head_speed_m_s']:10.3f}"
             f"{r['theta_impact_deg']:11.2f}{r['beta_impact_deg']:10.2f}"
-            f"{(rel if rel is not None else math.nan):11.4f}{1e3 * r['peak_tip_deflection_m']:13.1f}"
+            f"{'no contact' if rel is None else f'{rel:.4f}':>11}{1e3 * r['peak_tip_deflection_m']:13.1f}"
+            f"{1e3 * r['tip_deflection_impact_m']:15.1f}"
             f"{r['omega_rad_s'][0]:10.2f}{r['omega_rad_s'][1]:10.1f}"
         )
     return "\n".join(lines)
@@ -146,8 +149,15 @@ def tip_deflection_history(swing: SwingResult) -> np.ndarray:
 
 
 def _swing_model(swing: SwingResult):
-    n_modes, stiffening = layout_of(swing.p)
-    return build_model("hard", n_modes=n_modes, stiffening=stiffening)
+    """The model a swing was simulated on, told by its parameter vector, its states checked."""
+    try:
+        lay = Layout.of(swing.p)
+    except ValueError as exc:
+        raise InputError(f"swing {swing.subject!r}: {exc}") from None
+    check_state(lay, swing.x.T, f"swing {swing.subject!r}")
+    return build_model(
+        "hard", n_modes=lay.n_modes, stiffening=lay.stiffening, kinematics=lay.kinematics
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -223,10 +233,11 @@ def stiffening_study(
     rows: list[dict] = []
     curves: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
     results: dict[str, dict[str, SwingResult]] = {}
-    for name in names:
-        subject = load_subject(name)
+    subjects = {name: load_subject(name) for name in names}  # every one checked before any swing
+    for name, subject in subjects.items():
         if subject.club.geometric_stiffening:
-            raise ValueError(f"{name}: its club is already stiffened; the study needs the paper's shaft")
+            raise InputError(f"{name}: its club is already stiffened; the study needs the paper's shaft")
+    for name, subject in subjects.items():
         paper_run = (paper_results or {}).get(name) or simulate(subject, backend=backend)
         runs = {"paper": paper_run, "stiffened": simulate(stiffened(subject), backend=backend)}
         pair = [_stiffening_row(name, model, r) for model, r in runs.items()]
@@ -289,13 +300,14 @@ def strobe_frames(
     if not (bending_scale > 0 and math.isfinite(bending_scale)):
         raise ValueError(f"bending_scale = {bending_scale!r}: must be a positive finite number")
     model = model_for(subject)
+    lay = check_layout(model.layout, result.p, f"the swing drawn for subject {subject.name!r}")
     xs = np.linspace(0.0, subject.club.a3, stations)
     shape = shaft_stations(subject.club, xs)
     points = model.points.map(xs.size)
     times = np.arange(0.0, result.impact_time, every)
     states = [np.array([np.interp(t, result.t, col) for col in result.x.T]) for t in times]
     for x in states:
-        x[2 : 2 + model.n_modes] *= bending_scale
+        x[list(lay.q)] *= bending_scale
     states.append(np.array(result.impact_state))
     wrist, grip, shaft = [], [], []
     for x in states:

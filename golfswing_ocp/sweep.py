@@ -53,6 +53,7 @@ from .cbuild import CacheError, cache_dir, find_compiler
 from .errors import InputError
 from .model import (
     Model,
+    layout_for,
     model_for,
     parameter_vector,
     set_parameters,
@@ -68,7 +69,7 @@ from .params import (
     problems_dir,
     read_toml,
 )
-from .simulate import SwingResult, run_lanes
+from .simulate import SwingResult, check_horizon, lane_step_rule, run_lanes, with_notes
 
 __all__ = [
     "AXES",
@@ -543,7 +544,8 @@ def _case_parameters(subject: Subject, base_ei: float) -> np.ndarray:
 # ============================================================================================
 def sweep_row(result: SwingResult) -> dict[str, Any]:
     """A simulation case's outputs: :meth:`SwingResult.summary` with the first two natural
-    frequencies as columns (None where they were not computed)."""
+    frequencies as columns (None where they were not computed) and the result's warnings
+    (``simulate()``'s: the step rule's and the linear shaft's range)."""
     summary = result.summary()
     w = [*summary.pop("omega_rad_s"), None, None]
     return summary | {"omega1_rad_s": w[0], "omega2_rad_s": w[1]}
@@ -563,13 +565,18 @@ def simulate_batch(
 
     All subjects share the start state, step, horizon and ball of ``subjects[0].swing`` (a
     sweep varies arm, wrist, club and torque, never the swing table). The batch is the
-    simulator's own engine (:func:`~golfswing_ocp.simulate.run_lanes`), so a row is simulate()'s
-    summary of that case by construction.
+    simulator's own engine (:func:`~golfswing_ocp.simulate.run_lanes`) behind simulate()'s own
+    checks: the step and horizon are refused for the whole batch as simulate() refuses them
+    (:func:`~golfswing_ocp.simulate.check_horizon`), a case whose modes the step cannot hold is
+    that case's ``StepSizeError``, and a row's ``warnings`` are the texts simulate() warns of
+    (step rule, linear shaft's range). What differs: they are carried in the row, not issued
+    as Python warnings (a sweep of thousands would repeat them thousands of times).
 
     Parameters
     ----------
     subjects : the swings; they must share one swing table.
-    ps : their parameter vectors, if already known (default: ``parameter_vector`` of each).
+    ps : their parameter vectors, if already known (default: ``parameter_vector`` of each; given,
+        they must be that, with any EI: the tip slope and ball speed use the clubs' shapes).
     t_max : horizon in s (default: the swing table's).
     model, backend : the model graph (default: hard stopper law) and 'compiled' or 'vm'.
     threads : the lane kernel's threads (compiled) or CasADi's map threads (vm).
@@ -580,21 +587,33 @@ def simulate_batch(
     Returns
     -------
     Per subject, either :func:`sweep_row` of its result or the exception that ``simulate``
-    would raise (:class:`NoImpactError`, ``FloatingPointError``, ``ModelValidityError``).
+    would raise (:class:`NoImpactError`, ``FloatingPointError``, ``ModelValidityError``,
+    ``StepSizeError``).
     """
     model = model_for(subjects[0]) if model is None else model
     swing = subjects[0].swing
     for s in subjects:
         if s.swing != swing:
             raise InputError(f"{s.name}: a batch needs one swing table (start, dt, t_max, ball)")
-        if (s.club.modes, s.club.geometric_stiffening) != (model.n_modes, model.stiffening):
-            raise InputError(f"{s.name}: a batch needs one shaft model (modes, geometric_stiffening)")
+        if layout_for(s) != model.layout:
+            raise InputError(
+                f"{s.name}: a batch needs one shaft model (modes, geometric_stiffening): its club's "
+                f"is of layout {layout_for(s).describe()}, the batch's {model.layout.describe()}"
+            )
     P = np.stack([parameter_vector(s) if ps is None else ps[i] for i, s in enumerate(subjects)], 1)
-    results = run_lanes(
-        model, subjects, P, dt=swing.dt, t_max=swing.t_max if t_max is None else t_max,
-        backend=backend, threads=threads, modes=omega,
-    )  # fmt: skip
-    return [r if isinstance(r, Exception) else sweep_row(r) for r in results]
+    t_max = swing.t_max if t_max is None else t_max
+    check_horizon(subjects[0], swing.dt, t_max)
+    rules = lane_step_rule(model, subjects, P, swing.dt)
+    run = np.array([i for i, r in enumerate(rules) if not isinstance(r, Exception)], dtype=int)
+    out: list[dict[str, Any] | Exception] = [r for r in rules]  # type: ignore[misc]
+    if run.size:
+        results = run_lanes(
+            model, [subjects[i] for i in run], P[:, run], dt=swing.dt, t_max=t_max,
+            backend=backend, threads=threads, modes=omega, check_shapes=False,
+        )  # fmt: skip
+        for i, r in zip(run, results, strict=True):
+            out[i] = r if isinstance(r, Exception) else sweep_row(with_notes(subjects[i], model, r, rules[i]))
+    return out
 
 
 # ============================================================================================
@@ -603,8 +622,10 @@ def simulate_batch(
 def _row(sweep: Sweep, case: Case, result: dict[str, Any] | Exception) -> dict[str, Any]:
     row: dict[str, Any] = {"case_id": case.case_id, **dict(case.params)}
     if isinstance(result, Exception):
-        return row | {"status": "failed", **dict.fromkeys(sweep.outputs), "error": _error_text(result)}
-    row |= {"status": "ok", **{k: result.get(k) for k in sweep.outputs}, "error": ""}
+        return row | {"status": "failed", **dict.fromkeys(sweep.outputs), "error": _error_text(result),
+                      "warnings": ""}  # fmt: skip
+    row |= {"status": "ok", **{k: result.get(k) for k in sweep.outputs}, "error": "",
+            "warnings": " | ".join(" ".join(w.split()) for w in result.get("warnings", []))}  # fmt: skip
     y, limit = result.get("peak_tip_deflection_m"), sweep.max_tip_deflection
     if limit is not None and y is not None and y > limit:
         # the swing exists, but the shaft model does not hold there: keep the numbers, fail the row
@@ -688,7 +709,7 @@ class ResultStore:
         self.dir = Path(out)
         self.path, self.manifest, self.lock = self.dir / RESULTS, self.dir / MANIFEST, self.dir / LOCK
         self.sweep = sweep
-        self.columns = ["case_id", *sweep.axis_names, "status", *sweep.outputs, "error"]
+        self.columns = ["case_id", *sweep.axis_names, "status", *sweep.outputs, "error", "warnings"]
         self.warnings: list[str] = []
         self._lock_fd: int | None = None
 
@@ -825,7 +846,7 @@ def _fmt(v: Any) -> str:
 def _parse_value(col: str, text: str) -> Any:
     if col == "case_id":
         return int(text)
-    if col in ("status", "error", "torque_profile"):
+    if col in ("status", "error", "warnings", "torque_profile"):
         return text
     return None if text == "" else float(text)
 

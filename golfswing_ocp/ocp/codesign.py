@@ -12,7 +12,7 @@ import numpy as np
 from ..errors import InputError
 from ..params import load_subject
 from .problem import OcpError, OcpProblem
-from .result import OcpResult, WarmStart
+from .result import OcpResult, WarmStart, result_paths
 from .solver import failure_message, solve
 
 __all__ = ["CODESIGN_PERTURBED_STARTS", "FlexStudy", "codesign_ei", "ei_sweep", "flex_study"]
@@ -115,7 +115,7 @@ class FlexStudy:
         """Write ``<problem>_flex_study.csv`` (one row per solve) and ``.json`` (summary)."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        csv_path, json_path = out / f"{self.problem}_flex_study.csv", out / f"{self.problem}_flex_study.json"
+        csv_path, json_path = result_paths(out, f"{self.problem}_flex_study")
         rows = self.rows()
         with csv_path.open("w", newline="", encoding="utf-8") as fh:
             wr = csv.DictWriter(fh, fieldnames=list(rows[0]))
@@ -142,8 +142,10 @@ def flex_study(
         raise InputError(f"{problem.name}: no [design] table, EI is not a design variable")
     names = problem.compare_subjects if subjects is None else subjects
     grid = np.asarray(problem.sweep_ei if ei_values is None else ei_values, dtype=float)
+    # every subject is loaded and checked (a stiffened club is refused) before any solve
+    posed = {name: problem.with_subject(load_subject(name)) for name in names}
     sweeps, optima = {}, {}
-    for name in names:
-        best, sweeps[name] = codesign_ei(problem.with_subject(load_subject(name)), grid)
+    for name, subject_problem in posed.items():
+        best, sweeps[name] = codesign_ei(subject_problem, grid)
         optima[name] = best
     return FlexStudy(problem.name, sweeps, optima)

@@ -11,8 +11,8 @@ max_rate_n_m_s, start_at_zero; optional ``[wrist_torque]`` (a second input, same
 head_speed_weight_s_m, effort_weight, torque_change_weight), required_head_speed_m_s (m/s or
 "paper_swing"); optional ``[design]`` ei_min_n_m2, ei_max_n_m2, sweep_ei_n_m2, compare_subjects;
 optional ``[solver]`` hessian (exact by default), max_iter, tol, print_level, and optionally
-IPOPT's mu_oracle, nlp_scaling_method, adaptive_mu_globalization and mumps_pivot_order (0-7,
-default 5, METIS) per problem;
+IPOPT's mu_oracle, nlp_scaling_method, adaptive_mu_globalization and mumps_pivot_order (0, 2-7,
+default 6, QAMD: see :class:`SolverOptions`) per problem;
 ``[verification]`` dt_s, head_speed_tolerance.
 """
 
@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING
 from ..errors import InputError
 from ..model import paper_model
 from ..params import Subject, TableReader, load_subject, read_toml
+from ..simulate import phase_step_check
 from ..stepsize import unstable
 
 if TYPE_CHECKING:
@@ -304,6 +305,9 @@ def load_problem(path: str | Path) -> OcpProblem:
     reason = unstable(max_omega_h)  # the simulator's rule (golfswing_ocp.stepsize)
     if reason is not None:
         raise g.error("max_omega_h", f"must stay below RK4's stability limit: {reason}")
+    reason = phase_step_check(subject, max_omega_h)  # every mode of the dynamics, damping-dominated too
+    if reason is not None:
+        raise g.error("max_omega_h", reason)
     g.finish()
 
     t = top.sub("torque")
