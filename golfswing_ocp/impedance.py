@@ -465,6 +465,7 @@ _CLUB_KEYS = {
     "EI": "shaft EI (area_moment_m4 * youngs_modulus_pa)", "d": "shaft.mode_damping_n_s_m",
     "mR": "head.mass_kg", "JR": "head.inertia_kg_m2", "R": "head.radius_m", "ms": "sensor.mass_kg",
     "profile": "shaft.profile", "modes": "shaft.modes", "geometric_stiffening": "shaft.geometric_stiffening",
+    "kinematics": "shaft.kinematics",
     "ball_mass": "impact.ball_mass_kg", "restitution": "impact.restitution",
 }  # fmt: skip
 

@@ -714,7 +714,6 @@ def _sum(terms: list) -> ca.SX:
     return total
 
 
-@lru_cache(maxsize=32)
 def build_model(
     contact: str = "hard", *, n_modes: int = 2, stiffening: bool = False, kinematics: str = "second_order"
 ) -> Model:
@@ -722,8 +721,14 @@ def build_model(
 
     ``n_modes`` (1-6), ``stiffening`` and ``kinematics`` (``"second_order"`` or, with
     stiffening, ``"fourth_order"``) are the shaft options; the default is the paper's model.
-    :func:`model_for` picks them from a club.
+    :func:`model_for` picks them from a club. Cached on the options' values, however they are
+    passed, so one layout has one graph.
     """
+    return _build_model(contact, n_modes, stiffening, kinematics)
+
+
+@lru_cache(maxsize=32)
+def _build_model(contact: str, n_modes: int, stiffening: bool, kinematics: str) -> Model:
     if contact not in ("hard", "smooth"):
         raise ValueError(f"contact must be 'hard' or 'smooth', got {contact!r}")
     names = param_names(n_modes, stiffening, kinematics)

@@ -602,7 +602,7 @@ def chunk_function(
     """
     lean = lean_step(model) if lean is None else lean
     step = _event_step(model, lean)
-    name = f"swing_chunk_{model.contact}_{model.n_modes}{'s' if model.stiffening else ''}_{n}"
+    name = f"swing_chunk_{model.contact}_{_shaft_tag(model)}_{n}"
     name += f"{'_t' if trace else ''}{_variant(lean)}"
     if trace or n % TRACE_STRIDE:
         fn = step.mapaccum(name, n)
@@ -618,6 +618,11 @@ def chunk_function(
     out = ca.Function(name, [z0, U, p, pd, h, ball], [fn(z0, U, p, pd, h, ball)],
                       ["z0", "U", "p", "pd", "h", "ball"], ["Z"])  # fmt: skip
     return on_backend(out, backend)
+
+
+def _shaft_tag(model: Model) -> str:
+    """The shaft options in a generated function's name: ``2``, ``2s``, ``2s4`` (fourth order)."""
+    return f"{model.n_modes}{'s' if model.stiffening else ''}{'4' if model.layout.fourth_order else ''}"
 
 
 def on_backend(fn: ca.Function, backend: str) -> ca.Function:
@@ -709,7 +714,7 @@ def probe_function(model: Model, backend: str = "vm", lean: LeanStep | None = No
     tau_stop, margin = model.stopper(x_next, p)
     rates = _event_rates(model, lean)(x_next, U[:, 2], p, pd)
     events = ca.vertcat(polar, margin, ca.norm_2(v_head), y_tip, tau_stop, rates)
-    name = f"swing_probe_{model.n_modes}{'s' if model.stiffening else ''}{_variant(lean)}"
+    name = f"swing_probe_{_shaft_tag(model)}{_variant(lean)}"
     return on_backend(ca.Function(name, [x, U, p, pd, h], [x_next, events]), backend)
 
 

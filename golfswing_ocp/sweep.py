@@ -597,8 +597,8 @@ def simulate_batch(
             raise InputError(f"{s.name}: a batch needs one swing table (start, dt, t_max, ball)")
         if layout_for(s) != model.layout:
             raise InputError(
-                f"{s.name}: a batch needs one shaft model (modes, geometric_stiffening): its club's "
-                f"is of layout {layout_for(s).describe()}, the batch's {model.layout.describe()}"
+                f"{s.name}: a batch needs one shaft model (modes, geometric_stiffening, kinematics): "
+                f"its club's is of layout {layout_for(s).describe()}, the batch's {model.layout.describe()}"
             )
     P = np.stack([parameter_vector(s) if ps is None else ps[i] for i, s in enumerate(subjects)], 1)
     t_max = swing.t_max if t_max is None else t_max

@@ -3,8 +3,8 @@ independent chain (tests/chain_model.py), and ``golfswing simulate SUBJECT --tor
 
 The torque is R's maximum-head-speed optimum solved on the paper's shaft with shaft damping 0
 (tests/data/R_max_head_speed_paper_d0.csv, its header says how it was made). It bends R's shaft
-to a 95 mm peak tip deflection, where the second-order kinematics of the shortening were 0.15 %
-slow in head speed; complete to fourth order the graph is within 0.02 %.
+to a 95 mm peak tip deflection, where the default second-order kinematics of the shortening are
+0.15 % slow in head speed; with ``[shaft] kinematics = "fourth_order"`` the graph is within 0.02 %.
 """
 
 import dataclasses
@@ -27,8 +27,9 @@ OPTIMUM = Path(__file__).parent / "data" / "R_max_head_speed_paper_d0.csv"
 LOG = Path(__file__).parents[1] / "data" / "swing_R_noise_free.csv"
 
 
-def undamped(subject, *, stiffening, modes=2):
-    club = dataclasses.replace(subject.club, d=(0.0,) * modes, modes=modes, geometric_stiffening=stiffening)
+def undamped(subject, *, stiffening, modes=2, kinematics="second_order"):
+    club = dataclasses.replace(subject.club, d=(0.0,) * modes, modes=modes, geometric_stiffening=stiffening,
+                               kinematics=kinematics)  # fmt: skip
     return dataclasses.replace(subject, club=club)
 
 
@@ -45,18 +46,22 @@ def chain_replay():
     return b + (b - a) / 3.0, np.abs(b - a) / 3.0, fine.peak_tip_deflection
 
 
-@pytest.mark.parametrize("modes", [2, 3])
-def test_the_optimum_replayed_on_the_stiffened_graph_matches_the_chain(chain_replay, modes):
-    """Within 0.05 % in head speed and 0.5 mm in tip deflection at impact (the issue's goal; the
-    second-order graph was 0.145 % slow and 0.33 mm short)."""
+@pytest.mark.parametrize("kinematics", ["fourth_order", "second_order"])
+def test_the_optimum_replayed_on_the_stiffened_graph_matches_the_chain(chain_replay, kinematics):
+    """With fourth-order kinematics within 0.05 % in head speed and 0.5 mm in tip deflection at
+    impact (issue 19's goal); the default second-order graph misses it (0.145 % slow): that is
+    why the option exists."""
     ref, correction, peak = chain_replay
     assert peak > 0.09  # the aggressive regime of the optimum: a 95 mm peak deflection
     assert correction[1] < 6e-4 * ref[1]  # the chain itself converged: its correction < 0.06 %
-    s = undamped(load_subject("R"), stiffening=True, modes=modes)
+    s = undamped(load_subject("R"), stiffening=True, kinematics=kinematics)
     r = simulate(s, torque=read_torque_history(OPTIMUM).shoulder)
     y_tip = float(model_for(s).head(r.x[-1], r.p)[3])
-    assert abs(r.head_speed / ref[1] - 1) < 5e-4, (r.head_speed, ref[1])
-    assert abs(y_tip - ref[2]) < 5e-4, (y_tip, ref[2])
+    if kinematics == "fourth_order":
+        assert abs(r.head_speed / ref[1] - 1) < 5e-4, (r.head_speed, ref[1])
+        assert abs(y_tip - ref[2]) < 5e-4, (y_tip, ref[2])
+    else:  # measured 0.145 % slow: three times the goal's tolerance, beyond the chain's correction
+        assert r.head_speed / ref[1] - 1 < -1e-3, (r.head_speed, ref[1])
 
 
 def run_json(capsys, *args):
