@@ -528,7 +528,8 @@ class Model:
     n_modes, stiffening, kinematics : the shaft options the graph was built for.
     mass_margin : ``(x, p) -> margin``, ``det S(x) / det S(x with q = 0)`` for the 2x2 Schur
         complement ``S`` of ``B`` in (theta, beta): 1 for a straight shaft, and ``B`` is positive
-        definite exactly while it is positive (``B_qq`` is constant and positive definite). It
+        definite exactly while it is positive (``B_qq`` is constant and positive definite; with
+        fourth-order kinematics ``B_qq(q)``, positive definite at any bend of the swing). It
         stays 1 without stiffening; with it see :data:`MASS_MARGIN_MIN`.
     """
 
