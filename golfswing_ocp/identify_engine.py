@@ -102,7 +102,9 @@ def interval_graph(
     names: tuple[str, ...], substeps: int, sensor: SensorConfig | None, layout: Layout = PAPER_LAYOUT
 ) -> Graph:
     """The identification interval of the hard-contact model of ``layout`` (the paper's by default)."""
-    model = build_model("hard", n_modes=layout.n_modes, stiffening=layout.stiffening)
+    model = build_model(
+        "hard", n_modes=layout.n_modes, stiffening=layout.stiffening, kinematics=layout.kinematics
+    )
     nth, nx = len(names), model.layout.nx
     s, th = ca.MX.sym("s", nx), ca.MX.sym("th", nth)
     U, pn, h = ca.MX.sym("U", 2, 3 * substeps), ca.MX.sym("p", model.layout.n_params), ca.MX.sym("h")

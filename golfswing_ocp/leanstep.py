@@ -32,7 +32,10 @@ and its Coriolis and centrifugal terms ``h = d/dt(dT/dQ') - dT/dQ`` are worked o
 (:func:`_dynamics`): with ``X = d b12 / d beta`` they are ``h_theta = 2 Y psi' - X psi'^2``,
 ``h_psi = X theta'^2 + Ic' psi'`` and ``h_q = theta'^2 d c_theta/d beta - psi'^2 N q``. With
 geometric stiffening ``B_qq`` stays constant (``T`` has no other ``q' q'`` term); what is no
-longer constant is the coupling ``c_theta`` (``Sa q``) and ``Su(q)``, ``Ic(q)``. The state,
+longer constant is the coupling ``c_theta`` (``Sa q``) and ``Su(q)``, ``Ic(q)``. With
+``[shaft] kinematics = "fourth_order"`` ``B_qq`` depends on q (``1/2 int u'^2 dm``) and the
+premise of this step fails: that model's "lean" step is the graph's own ``Model.f`` with
+``pd = p`` (:func:`_graph_step`). The state,
 input and results are the model's. Being written by hand, the step is held against the graph:
 ``tests/test_leanstep.py`` checks :attr:`LeanStep.f` and :attr:`LeanStep.step` against
 ``Model.f`` and ``Model.step`` to 1e-12 on random states and parameters, for 1-3 modes, with
@@ -101,8 +104,11 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
     ``g0`` is zero (the paper's horizontal plane), whose step then needs no sin/cos of theta.
     ``diagonal=True`` takes the flexible mass block ``Bq`` and the stiffness ``k`` as diagonal
     (their off-diagonal parameters are ignored): for modes orthogonal under both, as the
-    eigenmodes are. :func:`derive_for` picks the variant from ``p``.
+    eigenmodes are. :func:`derive_for` picks the variant from ``p``. A fourth-order shaft's
+    step is the graph's own (:func:`_graph_step`).
     """
+    if model.layout.fourth_order:
+        return _graph_step(model, gravity, diagonal)
     n, stiff = model.n_modes, model.stiffening
     names = param_names(n, stiff)
     p = ca.SX.sym("p", len(names))
@@ -160,6 +166,25 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
     names = ["x", "U", "pd", "h"]
     step = ca.Function("swing_lean_rk4", [x, U, pd, h], [x_next], names, ["x_next"], {"cse": True})
     return LeanStep(derive, f, step, gravity, diagonal, tuple(layout))
+
+
+def _graph_step(model: Model, gravity: bool, diagonal: bool) -> LeanStep:
+    """The fourth-order shaft's step: the graph's own ``Model.f`` with ``pd = p``.
+
+    Its flexible mass block ``B_qq(q)`` is not constant (the term ``1/2 int u'^2 dm``), so the
+    lean step's premise (``E^-1`` once per swing) fails; CSE on the differentiated ``T`` is then
+    the whole saving. ``gravity`` and ``diagonal`` name the variant for the caches only: the
+    graph holds every term.
+    """
+    p = ca.SX.sym("p", model.layout.n_params)
+    derive = ca.Function("swing_derive", [p], [p], ["p"], ["pd"], {"cse": True})
+    x, u = ca.SX.sym("x", model.nx), ca.SX.sym("u", NU)
+    U, h = ca.SX.sym("U", NU, 3), ca.SX.sym("h")
+    f = ca.Function("swing_lean_f", [x, u, p], [model.f(x, u, p)], ["x", "u", "pd"], ["xdot"], {"cse": True})
+    x_next = rk4(model.f, x, U, p, h, paired=True)
+    step = ca.Function("swing_lean_rk4", [x, U, p, h], [x_next], ["x", "U", "pd", "h"], ["x_next"],
+                       {"cse": True})  # fmt: skip
+    return LeanStep(derive, f, step, gravity, diagonal, (("p", 0, p.numel()),))
 
 
 def _dynamics(

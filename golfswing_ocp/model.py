@@ -27,17 +27,34 @@ Geometric stiffening adds the shaft's axial shortening ``u(x) = -1/2 q^T S(x) q`
 (``psi' int (v' u - v u') dm``, ``1/2 int (u'^2 + psi'^2 u^2) dm``): they are of the order of the
 error of ``u`` itself, and only they would make ``T`` a sum of squares, so ``B`` stays positive
 definite only while the deflection is moderate. The equations of motion are thereby consistent
-to first order in q: the linear beam with its geometric stiffness. Rather than keep the
-fourth-order terms (tensors of n^4 slope-product integrals, and no more accurate than the
-second-order u they would square), a stiffened swing is refused where B's Schur complement has
+to first order in q: the linear beam with its geometric stiffness. By default (the
+fourth-order terms, tensors of n^4 slope-product integrals, cost ~6.5x the step: the option
+below) a stiffened swing is refused where B's Schur complement has
 lost half its determinant (:data:`MASS_MARGIN_MIN`, checked on every step inside the
 simulator's chunk graph, :mod:`golfswing_ocp.simulate`): for the robot's club at a tip deflection
 of about 0.19 m, three times the paper's swings, where the linear beam itself no longer holds.
 
+With ``[shaft] kinematics = "fourth_order"`` (:data:`~golfswing_ocp.params.KINEMATICS`, an
+option of the stiffened shaft, default off) ``T`` and ``V`` are complete to fourth order: the
+inextensible shaft shortens by ``u = int_0^x (sqrt(1 - v'^2) - 1) ds``, to fourth order
+``u2 + u4`` with ``u2 = -1/2 q^T S(x) q`` and ``u4 = -1/8 int_0^x v'^4 ds``; the second-order
+terms above are joined by the same terms with ``u4``, the kinetic terms
+``psi' int (v' u2 - v u2') dm`` and ``1/2 int (u2'^2 + psi'^2 u2^2) dm``, and in ``V`` the exact
+curvature ``v'' / sqrt(1 - v'^2)``, ``1/2 int EI v''^2 v'^2 dx``; their tensors (``uu``, ``vu``,
+``ra``, ``rc``, ``rL``, ``kv``: :func:`golfswing_ocp.modes.fourth_order_integrals`) are computed
+once per club. All of them are needed: under R's optimal torque (a 95 mm peak tip deflection)
+the second-order graph is 0.15 % slow against the exact-kinematics chain of
+``tests/chain_model.py``; the kinetic terms alone make it 0.6 % fast, the curvature alone 0.5 %
+slow; all together it is within 0.02 % (``tests/test_replay.py``). ``B_qq`` then depends on q
+(through ``1/2 int u2'^2 dm``), the step costs ~6.5x the operations (docs/shaft.md), and the
+refusal of :data:`MASS_MARGIN_MIN` comes at about 0.29 m. :attr:`Model.points` (drawing only)
+keeps the second-order shortening.
+
 ``B``, ``h``, ``K q``, ``G`` and ``D q'`` are obtained from ``T``, ``V`` and the Rayleigh function
 by CasADi's differentiation. The forward dynamics solves ``B Q'' = rhs`` by block elimination:
-``B_qq`` (the flexible block) is constant, so only a 2x2 Schur complement in (theta, beta)
-is inverted, explicitly. With common-subexpression elimination that is the whole cost.
+``B_qq`` (the flexible block) is constant (with fourth-order kinematics it depends on q), so
+only a 2x2 Schur complement in (theta, beta) is inverted, explicitly. With
+common-subexpression elimination that is the whole cost.
 """
 
 from __future__ import annotations
@@ -50,8 +67,17 @@ import casadi as ca
 import numpy as np
 
 from .errors import InputError
-from .modes import ModeSet, ProfileModeSet, shortening_integrals, solve_modes, solve_profile_modes
-from .params import MAX_MODES, Club, Subject
+from .modes import (
+    ModeSet,
+    ProfileModeSet,
+    fourth_order_integrals,
+    pair_terms,
+    quartic_terms,
+    shortening_integrals,
+    solve_modes,
+    solve_profile_modes,
+)
+from .params import KINEMATICS, MAX_MODES, Club, Subject
 
 __all__ = [
     "NU",
@@ -89,8 +115,17 @@ def state_names(n_modes: int = 2) -> tuple[str, ...]:
     return ("theta", "beta", *q, "theta_dot", "beta_dot", *(f"{v}_dot" for v in q))
 
 
+def _check_kinematics(stiffening: bool, kinematics: str) -> None:
+    if kinematics not in KINEMATICS:
+        raise ValueError(f"kinematics must be one of {KINEMATICS}, got {kinematics!r}")
+    if kinematics != "second_order" and not stiffening:
+        raise ValueError(f"kinematics = {kinematics!r} needs geometric stiffening (what it completes)")
+
+
 @lru_cache(maxsize=64)
-def param_names(n_modes: int = 2, stiffening: bool = False) -> tuple[str, ...]:
+def param_names(
+    n_modes: int = 2, stiffening: bool = False, kinematics: str = "second_order"
+) -> tuple[str, ...]:
     """Layout of the parameter vector ``p``. Club moments are about the wrist, in the grip frame.
 
     ``J1`` arm inertia about the shoulder (kg m^2); ``m1l1`` arm mass times its centre-of-mass
@@ -108,10 +143,13 @@ def param_names(n_modes: int = 2, stiffening: bool = False) -> tuple[str, ...]:
     ``sc<ij>`` int (a2 + x) S_ij dm (kg), the centrifugal geometric stiffness, ``sL<ij>`` S_ij(L)
     (1/m). Matrices are listed by their upper triangle, row by row. The paper's model (two modes,
     no stiffening) is :data:`PARAM_NAMES`; the stiffening entries come after the others, so the
-    indices of the common names do not depend on it.
+    indices of the common names do not depend on it. With ``kinematics = "fourth_order"`` the
+    integrals of :func:`~golfswing_ocp.modes.fourth_order_integrals` follow (``uu``, ``vu`` on
+    the mode pairs, ``ra, rc, rL, kv`` on the quartic monomials).
     """
     if not 1 <= n_modes <= MAX_MODES:
         raise ValueError(f"the model has 1 to {MAX_MODES} modes, got {n_modes}")
+    _check_kinematics(stiffening, kinematics)
     idx = range(1, n_modes + 1)
 
     def upper(prefix: str) -> tuple[str, ...]:
@@ -125,7 +163,18 @@ def param_names(n_modes: int = 2, stiffening: bool = False) -> tuple[str, ...]:
         "k_s", "c_s", "beta_s", "eps_gap", "eps_force", "a2", "a3",
         *(f"phi{i}L" for i in idx),
     )  # fmt: skip
-    return names + (upper("sa") + upper("sc") + upper("sL") if stiffening else ())
+    if not stiffening:
+        return names
+    if kinematics == "second_order":
+        return names + upper("sa") + upper("sc") + upper("sL")
+    pairs = [f"{i + 1}{j + 1}" for i, j in pair_terms(n_modes)]
+    fourth = (
+        *(f"uu{a}{b}" for ia, a in enumerate(pairs) for b in pairs[ia:]),
+        *(f"vu{i}{a}" for i in idx for a in pairs),
+        *(f"{prefix}{''.join(str(i + 1) for i in c)}" for prefix in ("ra", "rc", "rL", "kv")
+          for c in quartic_terms(n_modes)),
+    )  # fmt: skip
+    return names + upper("sa") + upper("sc") + upper("sL") + fourth
 
 
 @dataclass(frozen=True)
@@ -149,10 +198,14 @@ class Layout:
 
     n_modes: int = 2
     stiffening: bool = False
+    #: ``[shaft] kinematics`` (:data:`~golfswing_ocp.params.KINEMATICS`): the stiffened shaft to
+    #: second order (the default) or fourth order, whose parameter vector is longer
+    kinematics: str = "second_order"
 
     def __post_init__(self) -> None:
         if not 1 <= self.n_modes <= MAX_MODES:
             raise ValueError(f"the model has 1 to {MAX_MODES} modes, got {self.n_modes}")
+        _check_kinematics(self.stiffening, self.kinematics)
 
     @classmethod
     def of(cls, p: np.ndarray) -> Layout:
@@ -168,7 +221,12 @@ class Layout:
 
     @property
     def param_names(self) -> tuple[str, ...]:
-        return param_names(self.n_modes, self.stiffening)
+        return param_names(self.n_modes, self.stiffening, self.kinematics)
+
+    @property
+    def fourth_order(self) -> bool:
+        """The stiffened shaft complete to fourth order (``kinematics = "fourth_order"``)."""
+        return self.kinematics == "fourth_order"
 
     @property
     def nx(self) -> int:
@@ -222,8 +280,11 @@ class Layout:
             raise KeyError(f"{self.describe()} has no parameter {name!r}") from None
 
     def describe(self) -> str:
-        """How messages name the layout: ``'8 states (2 modes, not stiffened)'``."""
+        """How messages name the layout: ``'8 states (2 modes, not stiffened)'``, ``'8 states
+        (2 modes, stiffened, fourth-order kinematics)'``."""
         stiff = "stiffened" if self.stiffening else "not stiffened"
+        if self.fourth_order:
+            stiff += ", fourth-order kinematics"
         return f"{self.nx} states ({self.n_modes} mode{'s' if self.n_modes != 1 else ''}, {stiff})"
 
 
@@ -239,7 +300,9 @@ NU = 2
 PARAM_NAMES = PAPER_LAYOUT.param_names
 _IDX = {name: i for i, name in enumerate(PARAM_NAMES)}
 # every layout has its own length, so a parameter vector tells which layout it has
-_LAYOUTS = {len(param_names(n, s)): Layout(n, s) for n in range(1, MAX_MODES + 1) for s in (False, True)}
+_LAYOUTS = {len(lay.param_names): lay for lay in (
+    Layout(n, s, k) for n in range(1, MAX_MODES + 1) for s, k in
+    ((False, "second_order"), (True, "second_order"), (True, "fourth_order")))}  # fmt: skip
 
 
 def check_layout(expected: Layout, got: Layout | np.ndarray, what: str) -> Layout:
@@ -319,6 +382,17 @@ def _upper(prefix: str, A: np.ndarray) -> dict[str, float]:
     return {f"{prefix}{i + 1}{j + 1}": A[i, j] for i in range(n) for j in range(i, n)}
 
 
+def _fourth_order(four: dict[str, np.ndarray], n: int) -> dict[str, float]:
+    """The named entries of :func:`~golfswing_ocp.modes.fourth_order_integrals` (see :func:`param_names`)."""
+    pairs = [f"{i + 1}{j + 1}" for i, j in pair_terms(n)]
+    out = {f"uu{a}{pairs[b]}": four["uu"][ia, b] for ia, a in enumerate(pairs) for b in range(ia, len(pairs))}
+    out |= {f"vu{i + 1}{a}": four["vu"][i, ia] for i in range(n) for ia, a in enumerate(pairs)}
+    for prefix in ("ra", "rc", "rL", "kv"):
+        out |= {f"{prefix}{''.join(str(i + 1) for i in c)}": v
+                for c, v in zip(quartic_terms(n), four[prefix], strict=True)}  # fmt: skip
+    return out
+
+
 def _vec(prefix: str, v: np.ndarray, suffix: str = "") -> dict[str, float]:
     return {f"{prefix}{i + 1}{suffix}": v[i] for i in range(v.size)}
 
@@ -354,6 +428,8 @@ def club_moments(club: Club) -> dict[str, float]:
     if club.geometric_stiffening:
         sh = shortening_integrals(m, a2)
         out |= _upper("sa", sh["mass"]) | _upper("sc", sh["moment"]) | _upper("sL", sh["tip"])
+    if club.kinematics == "fourth_order":
+        out |= _fourth_order(fourth_order_integrals(m, a2), m.n)
     return out
 
 
@@ -375,7 +451,7 @@ def parameter_vector(subject: Subject, *, eps_gap: float = 1e-4, eps_force: floa
         "eps_gap": eps_gap,
         "eps_force": eps_force,
     }
-    names = param_names(subject.club.modes, subject.club.geometric_stiffening)
+    names = layout_for(subject.club).param_names
     return np.array([float(values[n]) for n in names])
 
 
@@ -385,7 +461,7 @@ def set_parameters(p: np.ndarray, **values: float) -> np.ndarray:
     The layout (number of modes, stiffening) is the one of ``p``: each has its own length.
     """
     out = np.array(p, dtype=float, copy=True)
-    names = param_names(*layout_of(out))
+    names = Layout.of(out).param_names
     index = _IDX if names == PARAM_NAMES else {name: i for i, name in enumerate(names)}
     for name, v in values.items():
         if name not in index:
@@ -449,10 +525,11 @@ class Model:
         the club's momentum), the sensor-face force on the club in grip axes, the stopper torque.
     points : ``(x, p, station) -> (wrist, grip_end, shaft_point)`` for drawing, where
         ``station`` is one point along the shaft (a column of :func:`shaft_stations`; map it).
-    n_modes, stiffening : the shaft options the graph was built for.
+    n_modes, stiffening, kinematics : the shaft options the graph was built for.
     mass_margin : ``(x, p) -> margin``, ``det S(x) / det S(x with q = 0)`` for the 2x2 Schur
         complement ``S`` of ``B`` in (theta, beta): 1 for a straight shaft, and ``B`` is positive
-        definite exactly while it is positive (``B_qq`` is constant and positive definite). It
+        definite exactly while it is positive (``B_qq`` is constant and positive definite; with
+        fourth-order kinematics ``B_qq(q)``, positive definite at any bend of the swing). It
         stays 1 without stiffening; with it see :data:`MASS_MARGIN_MIN`.
     """
 
@@ -468,11 +545,12 @@ class Model:
     n_modes: int = 2
     stiffening: bool = False
     mass_margin: ca.Function | None = None
+    kinematics: str = "second_order"
 
     @property
     def layout(self) -> Layout:
         """The graph's sizes, names and indices (:class:`Layout`)."""
-        return Layout(self.n_modes, self.stiffening)
+        return Layout(self.n_modes, self.stiffening, self.kinematics)
 
     @property
     def nx(self) -> int:
@@ -497,14 +575,19 @@ class ModelValidityError(InputError):
 #: (the bent shaft's terms have halved the rigid-body inertia determinant) leaves them at ~25 %:
 #: no longer a small correction. For the robot's club the margin reaches 0.5 at a tip
 #: deflection of about 0.19 m and 0 (B singular) at about 0.25 m (tests/test_stiffening.py).
+#: With ``kinematics = "fourth_order"`` the bound is kept (T is still not a sum of squares):
+#: there the margin reaches 0.5 at about 0.29 m and 0 at about 0.35 m.
 MASS_MARGIN_MIN = 0.5
 
 
-def mass_margin_error(name: str, t: float, margin: float, y_tip: float) -> ModelValidityError:
+def mass_margin_error(
+    name: str, t: float, margin: float, y_tip: float, kinematics: str = "second_order"
+) -> ModelValidityError:
     """The refusal of a stiffened swing whose mass-matrix margin fell to ``margin`` at ``t``
-    (tip deflection ``y_tip``), below :data:`MASS_MARGIN_MIN`."""
+    (tip deflection ``y_tip``), below :data:`MASS_MARGIN_MIN`; ``kinematics`` names the model."""
+    order = kinematics.replace("_", "-")
     return ModelValidityError(
-        f"{name}: the shaft bends beyond the second-order stiffening model at t = "
+        f"{name}: the shaft bends beyond the {order} stiffening model at t = "
         f"{t:.4f} s (mass-matrix margin {margin:.3f} < {MASS_MARGIN_MIN}; tip "
         f"deflection {y_tip:.3g} m): the bent shaft's inertia terms are no longer a small correction"
     )
@@ -517,7 +600,8 @@ _LIMIT_BETAS = np.linspace(-np.pi / 2, np.pi / 2, 13)
 
 def second_order_tip_limit(subject: Subject) -> float:
     """The tip deflection (m) along the first mode at which the second-order shaft's mass margin
-    falls to :data:`MASS_MARGIN_MIN`, the least over the wrist angles of :data:`_LIMIT_BETAS`.
+    falls to :data:`MASS_MARGIN_MIN`, the least over the wrist angles of :data:`_LIMIT_BETAS`
+    (the club's own kinematics: with ``fourth_order`` that shaft's margin).
 
     The stiffened model refuses swings beyond it (:func:`mass_margin_error`); the paper's linear
     shaft has no such bound of its own, and this is where it has certainly left its range: the
@@ -586,13 +670,15 @@ def paper_model(club: Club | Subject, what: str, contact: str = "hard") -> Model
 def layout_for(club: Club | Subject) -> Layout:
     """The layout of a club's model (or a subject's club), without building the graph."""
     club = club.club if isinstance(club, Subject) else club
-    return Layout(club.modes, club.geometric_stiffening)
+    return Layout(club.modes, club.geometric_stiffening, club.kinematics)
 
 
 def model_for(club: Club | Subject, contact: str = "hard") -> Model:
     """The model graph of a club's shaft options (or a subject's club), cached."""
     club = club.club if isinstance(club, Subject) else club
-    return build_model(contact, n_modes=club.modes, stiffening=club.geometric_stiffening)
+    return build_model(
+        contact, n_modes=club.modes, stiffening=club.geometric_stiffening, kinematics=club.kinematics
+    )
 
 
 def shaft_stations(club: Club, xs: np.ndarray) -> np.ndarray:
@@ -612,6 +698,16 @@ def _sym(P: dict, prefix: str, n: int) -> ca.SX:
     return ca.blockcat([[P[f"{prefix}{min(i, j) + 1}{max(i, j) + 1}"] for j in range(n)] for i in range(n)])
 
 
+def _pair(pair: tuple[int, int]) -> str:
+    return f"{pair[0] + 1}{pair[1] + 1}"
+
+
+def _quartic(P: dict, prefix: str, q: ca.SX, n: int) -> ca.SX:
+    """The quartic form of the coefficients ``<prefix><ijkl>`` (on :func:`quartic_terms`) in q."""
+    return _sum([P[prefix + "".join(str(i + 1) for i in c)] * q[c[0]] * q[c[1]] * q[c[2]] * q[c[3]]
+                 for c in quartic_terms(n)])  # fmt: skip
+
+
 def _sum(terms: list) -> ca.SX:
     total = terms[0]
     for t in terms[1:]:
@@ -619,16 +715,24 @@ def _sum(terms: list) -> ca.SX:
     return total
 
 
-@lru_cache(maxsize=32)
-def build_model(contact: str = "hard", *, n_modes: int = 2, stiffening: bool = False) -> Model:
+def build_model(
+    contact: str = "hard", *, n_modes: int = 2, stiffening: bool = False, kinematics: str = "second_order"
+) -> Model:
     """Build the model's Functions; ``contact`` is ``'hard'`` (simulation) or ``'smooth'``.
 
-    ``n_modes`` (1-6) and ``stiffening`` are the shaft options; the default is the paper's
-    model. :func:`model_for` picks them from a club.
+    ``n_modes`` (1-6), ``stiffening`` and ``kinematics`` (``"second_order"`` or, with
+    stiffening, ``"fourth_order"``) are the shaft options; the default is the paper's model.
+    :func:`model_for` picks them from a club. Cached on the options' values, however they are
+    passed, so one layout has one graph.
     """
+    return _build_model(contact, n_modes, stiffening, kinematics)
+
+
+@lru_cache(maxsize=32)
+def _build_model(contact: str, n_modes: int, stiffening: bool, kinematics: str) -> Model:
     if contact not in ("hard", "smooth"):
         raise ValueError(f"contact must be 'hard' or 'smooth', got {contact!r}")
-    names = param_names(n_modes, stiffening)
+    names = param_names(n_modes, stiffening, kinematics)
     n, nq = n_modes, 2 + n_modes
     x = ca.SX.sym("x", 2 * nq)
     u = ca.SX.sym("u", NU)
@@ -654,18 +758,40 @@ def build_model(contact: str = "hard", *, n_modes: int = 2, stiffening: bool = F
     Wd = a1 * thd * n_th
     w_e, w_n = -a1 * thd * ca.sin(be), a1 * thd * ca.cos(be)  # W' in grip axes
     Sv, Svd = ca.dot(s, q), ca.dot(s, qd)
-    if stiffening:
+    fourth = kinematics == "fourth_order"
+    if stiffening and not fourth:
         # int xi dm along the grip axis and its rate, with int u dm = -1/2 q^T sa q; the
         # centrifugal tension lowers the spin inertia by q^T sc q (2 int (a2 + x) u dm)
         Sa = _sym(P, "sa", n)
         Su = P["Su"] - 0.5 * ca.bilin(Sa, q, q)
         Sud = -ca.bilin(Sa, q, qd)
         Ic = P["Ic"] + ca.bilin(Mqq - _sym(P, "sc", n), q, q)
+    elif stiffening:
+        # as above with int u dm = -1/2 q^T sa q + int u4 dm; then 1/2 psi'^2 int u^2 dm,
+        # psi' int (v' u - v u') dm and 1/2 int u'^2 dm complete T to fourth order
+        # (u = u2 + u4, u2 = -1/2 q^T S q, u4 = -1/8 int v'^4: module docstring)
+        pairs = pair_terms(n)
+        sig = ca.vertcat(*(q[i] * q[j] for i, j in pairs))  # q_i q_j: u2 = -1/2 s(x) . sig
+        sigd = ca.jtimes(sig, q, qd)
+        UU = ca.blockcat([[P[f"uu{_pair(pairs[min(a, b)])}{_pair(pairs[max(a, b)])}"]
+                           for b in range(len(pairs))] for a in range(len(pairs))])  # fmt: skip
+        VU = ca.blockcat([[P[f"vu{i + 1}{_pair(pr)}"] for pr in pairs] for i in range(n)])
+        u4_mass, u4_moment = -_quartic(P, "ra", q, n) / 8, -_quartic(P, "rc", q, n) / 8
+        Sa = _sym(P, "sa", n)
+        Su = P["Su"] - 0.5 * ca.bilin(Sa, q, q) + u4_mass
+        Sud = -ca.bilin(Sa, q, qd) + ca.jtimes(u4_mass, q, qd)
+        Ic = (P["Ic"] + ca.bilin(Mqq - _sym(P, "sc", n), q, q) + 2 * u4_moment
+              + 0.25 * ca.bilin(UU, sig, sig))  # fmt: skip
+        # psi' int (v' u2 - v u2') dm, the Coriolis coupling of bending and shortening
+        spin_q = 0.5 * (ca.bilin(VU, q, sigd) - ca.bilin(VU, qd, sig))
+        T_q = 0.125 * ca.bilin(UU, sigd, sigd)  # 1/2 int u2'^2 dm
     else:
         Su, Sud, Ic = P["Su"], None, P["Ic"] + ca.bilin(Mqq, q, q)
 
     # kinetic energy: arm + club (sensor body, grip, shaft, head) from the club's moments
     L_rel = psid * Ic + ca.dot(r, qd)  # club ang. mom. about W
+    if fourth:
+        L_rel = L_rel + spin_q
     T = (
         0.5 * P["J1"] * thd**2
         + 0.5 * P["Mc"] * a1**2 * thd**2
@@ -675,10 +801,14 @@ def build_model(contact: str = "hard", *, n_modes: int = 2, stiffening: bool = F
         + psid * ca.dot(r, qd)
         + 0.5 * ca.bilin(Bqq, qd, qd)
     )
+    if fourth:
+        T = T + psid * spin_q + T_q
     # potential energy: gravity g = (0, -g0) and bending; Rayleigh dissipation
     S_vec = Su * e_ps + Sv * n_ps  # club first moment about W, world frame
     V_grav = P["g0"] * (P["m1l1"] * e_th[1] + P["Mc"] * W[1] + S_vec[1])
     V_el = 0.5 * ca.bilin(Kqq, q, q)
+    if fourth:  # the exact curvature v'' / sqrt(1 - v'^2), squared, to fourth order
+        V_el = V_el + 0.5 * P["EI"] * _quartic(P, "kv", q, n)
     Rayleigh = 0.5 * P["c"] * bed**2 + 0.5 * _sum([P[f"d{i + 1}"] * qd[i] ** 2 for i in range(n)])
 
     # Euler-Lagrange by differentiation
@@ -730,6 +860,8 @@ def build_model(contact: str = "hard", *, n_modes: int = 2, stiffening: bool = F
     reach = P["a2"] + P["a3"]
     if stiffening:
         reach = reach - 0.5 * ca.bilin(_sym(P, "sL", n), q, q)
+    if fourth:
+        reach = reach - _quartic(P, "rL", q, n) / 8
     r_head = W + reach * e_ps + y_tip * n_ps
     v_head = ca.jtimes(r_head, Q, Qd)
     head = ca.Function(
@@ -792,7 +924,8 @@ def build_model(contact: str = "hard", *, n_modes: int = 2, stiffening: bool = F
         ["x", "p", "station"], ["wrist", "grip_end", "shaft_point"], opts,
     )  # fmt: skip
     return Model(
-        contact, f, terms, step, head, stopper, energy, loads, points, n_modes, stiffening, mass_margin
+        contact, f, terms, step, head, stopper, energy, loads, points, n_modes, stiffening, mass_margin,
+        kinematics,
     )
 
 

@@ -155,7 +155,9 @@ def _swing_model(swing: SwingResult):
     except ValueError as exc:
         raise InputError(f"swing {swing.subject!r}: {exc}") from None
     check_state(lay, swing.x.T, f"swing {swing.subject!r}")
-    return build_model("hard", n_modes=lay.n_modes, stiffening=lay.stiffening)
+    return build_model(
+        "hard", n_modes=lay.n_modes, stiffening=lay.stiffening, kinematics=lay.kinematics
+    )
 
 
 # --------------------------------------------------------------------------------------------

@@ -3,11 +3,15 @@
 A *subject* is a robot or a golfer: an arm, a wrist, a club, the start of the swing and the
 shoulder-torque profile. Every number the paper does not give (SPEC marks them "assumption")
 is a key of a problem file with its source in a comment. A club file may leave out four keys,
-which then take these defaults (the shipped clubs give all four):
+which then take these defaults (the shipped clubs give all but ``kinematics``):
 
 - ``[shaft] modes``: 2, the paper's two assumed modes (Eqs. 13-23);
 - ``[shaft] geometric_stiffening``: true, the physics (SPEC 1: the shaft's axial shortening and
   its centrifugal stiffening; the paper's model, and its shipped clubs, say false);
+- ``[shaft] kinematics``: ``"second_order"``, the shortening and T kept to second order in the
+  elastic coordinates; ``"fourth_order"`` completes T, V and the shortening to fourth order
+  (issue 19: for replays and optimal swings with large deflections; about 6.5x the step's
+  operations), only with ``geometric_stiffening = true``;
 - ``[impact] ball_mass_kg``: :data:`BALL_MASS_KG`, 45.93 g, the Rules of Golf's limit;
 - ``[impact] restitution``: :data:`RESTITUTION`, 0.830, the USGA/R&A limit.
 
@@ -34,6 +38,10 @@ from .errors import InputError
 
 #: The most assumed modes a shaft may have (``[shaft] modes``).
 MAX_MODES = 6
+#: The values of ``[shaft] kinematics``: the stiffened shaft's shortening and energies kept to
+#: second order (the default: the cheap graph) or to fourth order (issue 19: ~6.5x the step's
+#: operations, for replays and optimal swings that bend the shaft by ~0.1 m).
+KINEMATICS = ("second_order", "fourth_order")
 #: Defaults of a club file's optional ``[impact]`` table: the Rules of Golf's limits, a ball of
 #: at most 45.93 g (Rule 5-1/Appendix III) and a coefficient of restitution of at most 0.830
 #: (the USGA/R&A spring-like-effect limit, measured as a characteristic time of 239 us).
@@ -369,8 +377,10 @@ class Club:
     the wrist). Shaft options: ``profile`` (a tapered shaft; then ``rho`` and ``EI`` are its
     length means and the model scales the EI profile by ``EI`` over its mean), the number of
     assumed ``modes`` (1-6) and ``geometric_stiffening`` (the shaft's axial shortening, SPEC 1;
-    False is the paper's model). Impact (beyond the paper): the ball's mass ``ball_mass`` and the
-    head-ball coefficient of restitution ``restitution`` (see :mod:`golfswing_ocp.impact`).
+    False is the paper's model) with its ``kinematics`` (one of :data:`KINEMATICS`: the
+    shortening kept to second or fourth order). Impact (beyond the paper): the ball's mass
+    ``ball_mass`` and the head-ball coefficient of restitution ``restitution`` (see
+    :mod:`golfswing_ocp.impact`).
     """
 
     name: str
@@ -390,6 +400,7 @@ class Club:
     profile: ShaftProfile | None = None
     modes: int = 2
     geometric_stiffening: bool = True
+    kinematics: str = "second_order"
     ball_mass: float = BALL_MASS_KG
     restitution: float = RESTITUTION
 
@@ -499,6 +510,11 @@ def load_club(path: str | Path) -> Club:
         raise s.error("modes", f"must lie in 1..{MAX_MODES}, got {n_modes}")
     # the default is the physics; the paper's files say false (SPEC 1)
     stiffening = s.boolean("geometric_stiffening") if s.has("geometric_stiffening") else True
+    kinematics = s.string("kinematics", KINEMATICS) if s.has("kinematics") else KINEMATICS[0]
+    if kinematics != KINEMATICS[0] and not stiffening:
+        # without the shortening there is nothing to complete: the paper's shaft is exact as it is
+        raise s.error("kinematics", f"{kinematics!r} needs geometric_stiffening = true (the shortening "
+                      "it completes); the paper's linear shaft has no higher-order kinematics")  # fmt: skip
     profile = _shaft_profile(s, length) if s.has("profile") else None
     imp = top.optional_sub("impact")
     ball_mass = imp.number("ball_mass_kg", positive=True) if imp and imp.has("ball_mass_kg") else BALL_MASS_KG
@@ -528,6 +544,7 @@ def load_club(path: str | Path) -> Club:
         profile=profile,
         modes=n_modes,
         geometric_stiffening=stiffening,
+        kinematics=kinematics,
         ball_mass=ball_mass,
         restitution=restitution,
     )

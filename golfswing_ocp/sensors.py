@@ -166,7 +166,9 @@ class SensorFunctions:
 @lru_cache(maxsize=16)
 def sensor_functions(config: SensorConfig, layout: Layout = PAPER_LAYOUT) -> SensorFunctions:
     """The sensor laws of ``config`` on the (hard-contact) model graph of ``layout``, cached."""
-    model = build_model("hard", n_modes=layout.n_modes, stiffening=layout.stiffening)
+    model = build_model(
+        "hard", n_modes=layout.n_modes, stiffening=layout.stiffening, kinematics=layout.kinematics
+    )
     lay = model.layout
     x = ca.SX.sym("x", lay.nx)
     u = ca.SX.sym("u", 2)
