@@ -60,6 +60,7 @@ common-subexpression elimination that is the whole cost.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import lru_cache
 
@@ -100,6 +101,7 @@ __all__ = [
     "model_for",
     "paper_model",
     "second_order_tip_limit",
+    "within_tip_limit",
     "param_names",
     "parameter_vector",
     "rk4",
@@ -625,12 +627,25 @@ def second_order_tip_limit(subject: Subject) -> float:
 _TIP_LIMITS: dict[tuple, float] = {}
 
 
-def _tip_limit(subject: Subject) -> float:
+def within_tip_limit(subject: Subject, deflection: float) -> bool:
+    """Whether a tip deflection (m) is inside :func:`second_order_tip_limit`, by one mapped margin
+    call at that deflection instead of the limit's bisection (40 calls): the margin falls as the
+    shaft bends, so it is above :data:`MASS_MARGIN_MIN` at every wrist angle exactly while the
+    deflection is below the limit. A sweep asks this of every case, and most bend far less."""
+    # the margin does not involve EI: the club's modes at EI = 1 serve every stiffness (cached)
+    excess, tip, q_max = _margin_excess(replace(subject, name="", club=replace(subject.club, EI=1.0)))
+    q1 = min(abs(deflection) / abs(tip), q_max)  # past the shaft's length: inside where the limit is inf
+    return bool((excess(np.full(2 * _LIMIT_BETAS.size, q1)) > 0).all())
+
+
+def _margin_excess(subject: Subject) -> tuple[Callable[[np.ndarray], np.ndarray], float, float]:
+    """The stiffened club's mass margin less :data:`MASS_MARGIN_MIN` as a function of the first
+    mode's amplitude, at every (wrist angle, sign) at once; the first mode's tip value; the
+    amplitude of a tip deflection of the shaft's length."""
     club = replace(subject.club, geometric_stiffening=True)
     stiff = replace(subject, club=club)
     model, p = model_for(stiff), parameter_vector(stiff)
     tip = float(club_modes(club).tip[0])
-    q_max = club.a3 / abs(tip)  # a tip deflection of the shaft's length
     # every (wrist angle, sign) at once: one mapped margin call per bisection step (a sweep
     # meets one new arm and head after another, and scalar root finds cost ~60 ms each)
     beta = np.repeat(_LIMIT_BETAS, 2)
@@ -642,6 +657,12 @@ def _tip_limit(subject: Subject) -> float:
         x[1], x[2] = beta, sign * q1
         return np.array(margin(x, p)).ravel() - MASS_MARGIN_MIN
 
+    return excess, tip, club.a3 / abs(tip)  # the last: a tip deflection of the shaft's length
+
+
+def _tip_limit(subject: Subject) -> float:
+    excess, tip, q_max = _margin_excess(subject)
+    beta = np.repeat(_LIMIT_BETAS, 2)
     crossing = excess(np.full(beta.size, q_max)) < 0  # the margin falls below the limit there
     if not crossing.any():
         return math.inf

@@ -51,6 +51,7 @@ from .model import (
     parameter_vector,
     second_order_tip_limit,
     set_parameters,
+    within_tip_limit,
 )
 from .model import Layout as ModelLayout  # this module's own Layout is the chunk accumulator's
 from .params import Club, ProblemFileError, Subject, TorqueProfile, line_of
@@ -1519,11 +1520,9 @@ class ModelRangeWarning(AccuracyWarning):
 def _linear_range_warnings(subject: Subject, model: Model, result: SwingResult) -> list[str]:
     """The linear shaft has no guard of its own (the stiffened one refuses such swings): warn where
     its peak tip deflection passes the bound of the second-order model of the same club."""
-    if model.stiffening:
+    if model.stiffening or within_tip_limit(subject, result.peak_tip_deflection):
         return []
-    limit = second_order_tip_limit(subject)
-    if not result.peak_tip_deflection > limit:
-        return []
+    limit = second_order_tip_limit(subject)  # for the message: bisected only where it is passed
     return [
         f"{subject.name}: the paper's linear shaft bends to a tip deflection of "
         f"{result.peak_tip_deflection:.3g} m ({100 * result.peak_tip_deflection / subject.club.a3:.0f} % "

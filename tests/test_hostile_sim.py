@@ -269,3 +269,17 @@ def test_the_ocp_refuses_a_step_its_damping_dominated_mode_cannot_take(tmp_path)
         ocp.load_problem(path)
     assert "damping-dominated" in str(info.value) and "mode_damping_n_s_m" in str(info.value)
     ocp.load_problem(PROBLEMS / "ocp" / "H1_max_head_speed.toml")  # the shipped one stays fine
+
+
+@pytest.mark.parametrize("subject", ["H1", "R"])
+def test_the_one_call_range_check_agrees_with_the_bisected_limit(subject):
+    """A sweep row asks ``within_tip_limit`` (one margin call) instead of bisecting the limit for
+    every case (8 ms each: a 1,024-case sweep spent 90 % of its time there); both routes agree on
+    either side of the limit."""
+    from golfswing_ocp.model import second_order_tip_limit, within_tip_limit
+
+    s = load_subject(subject)
+    limit = second_order_tip_limit(s)
+    assert 0.05 < limit < s.club.a3
+    assert within_tip_limit(s, 0.999 * limit) and within_tip_limit(s, -0.5 * limit)
+    assert not within_tip_limit(s, 1.001 * limit) and not within_tip_limit(s, 3 * s.club.a3)
