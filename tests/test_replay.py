@@ -64,6 +64,29 @@ def test_the_optimum_replayed_on_the_stiffened_graph_matches_the_chain(chain_rep
         assert r.head_speed / ref[1] - 1 < -1e-3, (r.head_speed, ref[1])
 
 
+TRUER_OPTIMUM = Path(__file__).parent / "data" / "R_stiffened_max_head_speed_d0.csv"
+
+
+def test_the_truer_shafts_optimum_replayed_on_the_chain_matches_the_ocps_own_model():
+    """Issue 19's replay: the OCP's optimum computed on the truer (stiffened, second-order) shaft
+    itself, shaft damping 0, agrees with the chain within 0.05 % in head speed and 0.5 mm in tip
+    deflection at impact (measured 0.007 % and 0.46 mm): the stiffened optimum bends the tip
+    61 mm, not the paper optimum's 95 mm, where the second-order kinematics still hold."""
+    torque = read_torque_history(TRUER_OPTIMUM).shoulder
+    s = undamped(load_subject("R"), stiffening=False)
+    coarse, fine = (Chain(s, n, torque=torque).swing(rtol=1e-8) for n in (8, 16))
+    a = np.array([coarse.head_speed, coarse.tip_deflection])
+    b = np.array([fine.head_speed, fine.tip_deflection])
+    ref = b + (b - a) / 3.0  # Richardson: the chain's error ~ 1/N^2
+    assert abs(b[0] - a[0]) / 3.0 < 6e-4 * ref[0]  # the chain converged to below the goal
+    st = undamped(load_subject("R"), stiffening=True)
+    r = simulate(st, torque=torque)
+    y_tip = float(model_for(st).head(r.x[-1], r.p)[3])
+    assert 0.055 < r.peak_tip_deflection < 0.07
+    assert abs(r.head_speed / ref[0] - 1) < 5e-4, (r.head_speed, ref[0])
+    assert abs(y_tip - ref[1]) < 5e-4, (y_tip, ref[1])
+
+
 def run_json(capsys, *args):
     code = main(["simulate", *args, "--json"])
     out = capsys.readouterr()
