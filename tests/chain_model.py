@@ -67,12 +67,11 @@ class Chain:
         c_g = c_w.copy()
         c_g[1] = club.grip_com_fraction * club.a2
         bodies.append((club.m2, club.J2, c_g, 1))
-        m_seg = club.rho * ell
-        for k in range(N):
+        for k, (m_seg, at, inertia) in enumerate(_segments(club, N)):
             c = np.zeros(n_links)
             c[:2 + k] = lengths[:2 + k]
-            c[2 + k] = 0.5 * ell
-            bodies.append((m_seg, m_seg * ell**2 / 12.0, c, 2 + k))
+            c[2 + k] = at
+            bodies.append((m_seg, inertia, c, 2 + k))
         c_head = lengths.copy()
         bodies.append((club.mR, club.JR, c_head, 1 + N))
         m = np.array([b[0] for b in bodies])
@@ -85,8 +84,8 @@ class Chain:
                 rot += inertia * np.outer(A[link], A[link])
         self.B_rot = rot
         self.A, self.lengths, self.N, self.ell = A, lengths, N, ell
-        self.k = np.full(N, club.EI / ell)
-        self.k[0] = 2.0 * club.EI / ell
+        self.k = _joint_ei(club, N) / ell
+        self.k[0] *= 2.0
         self.c, self.k_s, self.c_s, self.beta_s = wrist.c, wrist.k_s, wrist.c_s, wrist.beta_s
         self.g0, self.torque, self.table = subject.swing.g0, subject.torque, subject.swing
         self.replay = torque
@@ -167,3 +166,38 @@ class Chain:
         peak = max(abs(self.head(sol.sol(t))[2]) for t in np.linspace(0, t_hit, 600))
         return ChainImpact(t_hit, float(np.linalg.norm(v)), float(y_hit[0]), float(y_hit[1]),
                            y_tip, slope, ends[-1] if ends else None, max(peak, abs(y_tip)))  # fmt: skip
+
+
+def _trapezoid(f: np.ndarray, s: np.ndarray) -> float:
+    """The trapezoid rule (numpy 2 renamed trapz; the declared lower bound, 1.24, lacks the new name)."""
+    return float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(s)))
+
+
+def _segments(club, N: int) -> list[tuple[float, float, float]]:
+    """Each shaft segment's mass, centre of mass from its grip-side end and inertia about it:
+    a uniform shaft's ``rho l``, ``l / 2``, ``rho l^3 / 12``; a tapered one's (``[shaft.profile]``,
+    rho linear between its stations) integrated on a fine grid, independently of modes.py."""
+    ell = club.a3 / N
+    pr = club.profile
+    if pr is None:
+        m = club.rho * ell
+        return [(m, 0.5 * ell, m * ell**2 / 12.0)] * N
+    out = []
+    for k in range(N):
+        s = np.linspace(0.0, ell, 201)
+        rho = np.interp(k * ell + s, pr.x, pr.rho)
+        m = _trapezoid(rho, s)
+        at = _trapezoid(rho * s, s) / m
+        inertia = _trapezoid(rho * (s - at) ** 2, s)
+        out.append((float(m), float(at), float(inertia)))
+    return out
+
+
+def _joint_ei(club, N: int) -> np.ndarray:
+    """EI at the chain's joints ``x = 0, l, ..., (N - 1) l``: the club's, or its profile's scaled
+    by ``club.EI`` over the profile's mean, as the club file defines a tapered shaft's EI."""
+    pr = club.profile
+    if pr is None:
+        return np.full(N, club.EI)
+    x = np.arange(N) * club.a3 / N
+    return np.interp(x, pr.x, pr.ei) * club.EI / pr.mean_ei

@@ -87,6 +87,21 @@ def test_the_truer_shafts_optimum_replayed_on_the_chain_matches_the_ocps_own_mod
     assert abs(y_tip - ref[1]) < 5e-4, (y_tip, ref[1])
 
 
+def test_the_chains_tapered_route_matches_the_simulator_on_a_tapered_trapezoid():
+    """The chain takes a ``[shaft.profile]`` (segment masses and joint stiffnesses from the
+    tables, integrated independently of modes.py): on H1's tapered club, undamped, the stiffened
+    simulator and the chain agree within 0.02 % (measured 0.005 %), so the chain can check the
+    tapered co-design's optima (README: 0.29 % at its softest optimum)."""
+    h = load_subject("H1_tapered")
+    s = dataclasses.replace(h, club=dataclasses.replace(h.club, d=(0.0,) * h.club.modes))
+    assert s.club.profile is not None and s.club.geometric_stiffening
+    r = simulate(s)
+    linear = dataclasses.replace(s, club=dataclasses.replace(s.club, geometric_stiffening=False))
+    coarse, fine = (Chain(linear, n).swing(rtol=1e-8) for n in (8, 16))
+    ref = fine.head_speed + (fine.head_speed - coarse.head_speed) / 3.0
+    assert abs(r.head_speed / ref - 1) < 2e-4, (r.head_speed, ref)
+
+
 def run_json(capsys, *args):
     code = main(["simulate", *args, "--json"])
     out = capsys.readouterr()
