@@ -10,6 +10,7 @@ their cost and their accuracy against the chain are in tests/test_replay.py and 
 import dataclasses
 import re
 
+import casadi
 import numpy as np
 import pytest
 
@@ -29,8 +30,12 @@ from golfswing_ocp.model import (
 from golfswing_ocp.params import ProblemFileError, load_club, load_subject, problems_dir
 from golfswing_ocp.simulate import simulate
 
-#: Measured on main (a30eb0f): (n_modes, stiffening) -> (Model.f, Model.step, smooth Model.f,
-#: lean step with gravity, lean step without gravity and diagonal) instruction counts.
+#: Measured on main (a30eb0f) with casadi MAIN_OPS_CASADI: (n_modes, stiffening) -> (Model.f,
+#: Model.step, smooth Model.f, lean step with gravity, lean step without gravity and diagonal)
+#: instruction counts. CasADi's common-subexpression elimination differs between its versions
+#: (3.6.1 counts 195 for the first, not 191), so the counts are held only on that version (the
+#: dev install's); the values of f below are held on any.
+MAIN_OPS_CASADI = "3.8.2"
 MAIN_OPS = {
     (1, False): (191, 703, 204, 472, 394),
     (1, True): (237, 879, 250, 592, 490),
@@ -70,7 +75,8 @@ def test_the_default_is_mains_graph_to_the_bit():
         lean = (lean_step(m, True), lean_step(m, False, True))
         got = (m.f.n_instructions(), m.step.n_instructions(), smooth.f.n_instructions(),
                *(v.step.n_instructions() for v in lean))  # fmt: skip
-        assert got == ops, (n, stiff)
+        if casadi.__version__ == MAIN_OPS_CASADI:
+            assert got == ops, (n, stiff)
     s, p, x = probe(2, True)
     f = np.array(model_for(s).f(x, [20.0, 1.0], p)).ravel()
     # the same graph on the same machine repeats to the bit; 1e-13 allows another BLAS/libm
