@@ -118,6 +118,8 @@ def read_torque_history(path: str | Path, *, max_bytes: int = MAX_HISTORY_BYTES)
         text = path.read_text(encoding="utf-8").removeprefix("\ufeff")
     except UnicodeDecodeError as exc:
         raise TorqueHistoryError(path, f"not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except OSError as exc:  # unreadable (permissions, a vanished mount): the OS's own reason
+        raise TorqueHistoryError(path, f"cannot read: {exc.strerror or exc}") from None
     first = text.split("\n", 1)[0].strip()
     if first.startswith("#") and first.lstrip("# ").replace(" ", "") == f"format:{FORMAT}":
         return _from_log(path)
