@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any, Self
 
 from .errors import InputError
+from .shipped import find_shipped_toml, problems_dir
 
 #: The most assumed modes a shaft may have (``[shaft] modes``).
 MAX_MODES = 6
@@ -92,15 +93,6 @@ class ProblemFileError(InputError):
 # --------------------------------------------------------------------------------------------
 # Locating problem files
 # --------------------------------------------------------------------------------------------
-def problems_dir() -> Path:
-    """The directory of the shipped problem files (wheel: inside the package; source: repo root)."""
-    here = Path(__file__).resolve().parent
-    for candidate in (here / "problems", here.parent / "problems"):
-        if candidate.is_dir():
-            return candidate
-    raise FileNotFoundError(f"no problems/ directory next to {here}")
-
-
 def not_a_file(path: Path) -> str | None:
     """Why ``path`` cannot be read as a file (``"does not exist"``, ``"is a directory"`` ...), or None.
 
@@ -119,7 +111,8 @@ def not_a_file(path: Path) -> str | None:
 
 
 def find_problem(name_or_path: str | Path) -> Path:
-    """Resolve ``'H1'``, ``'H1.toml'`` or a path to an existing problem file."""
+    """Resolve ``'H1'``, ``'H1.toml'``, a shipped file's name (``'R_max_head_speed'``, from any
+    folder of the shipped tree: :mod:`golfswing_ocp.shipped`) or a path to an existing problem file."""
     p = Path(name_or_path)
     if p.suffix == ".toml" and p.is_file():
         return p
@@ -127,6 +120,8 @@ def find_problem(name_or_path: str | Path) -> Path:
     candidate = problems_dir() / stem
     if candidate.is_file():
         return candidate
+    if len(p.parts) == 1 and (shipped := find_shipped_toml(stem)):  # problems/ocp/, sweeps/ ...: by name
+        return shipped
     if p.exists() and (reason := not_a_file(p)):
         raise ProblemFileError(p, "", reason)
     if p.is_file():
@@ -158,6 +153,7 @@ _FILE_KINDS: dict[str, Callable[[dict[str, Any]], bool]] = {
     "a codegen target file": lambda d: {"deadline", "safety"} <= d.keys(),
     "an impedance settings file": lambda d: {"robot", "driver"} <= d.keys(),
     "an identification settings file": lambda d: "fit" in d,
+    "a synthetic-log settings file": lambda d: {"sensors", "swing", "ringdown"} <= d.keys(),
 }
 
 

@@ -140,7 +140,8 @@ def _counts(angle, counts_per_rev, quantiser: str, offset: float):
 def quantize_angle(angle_rad: float | np.ndarray, counts_per_rev: int) -> np.ndarray:
     """The angle a counter of ``counts_per_rev`` reports: floored to whole counts.
 
-    >>> float(quantize_angle(1e-9, 9000)), float(quantize_angle(-1e-9, 9000)) * 9000 / 6.283185307179586
+    >>> count = 2 * math.pi / 9000
+    >>> float(quantize_angle(1e-9, 9000)), round(float(quantize_angle(-1e-9, 9000)) / count, 12)
     (0.0, -1.0)
     """
     if counts_per_rev <= 0:

@@ -69,6 +69,7 @@ from .params import (
     problems_dir,
     read_toml,
 )
+from .shipped import find_toml
 from .simulate import SwingResult, check_horizon, lane_step_rule, run_lanes, with_notes
 
 __all__ = [
@@ -379,8 +380,10 @@ def _check_problem(top: _SweepReader, problem: Path, base: Subject) -> None:
 
 
 def load_sweep(path: str | Path) -> Sweep:
-    """Read a sweep file. Every defect raises :class:`ProblemFileError` naming file, line, key."""
-    path = Path(path)
+    """Read a sweep file. Every defect raises :class:`ProblemFileError` naming file, line, key.
+
+    ``path`` may be a shipped sweep's name (``golfswing list sweeps``)."""
+    path = find_toml(path)  # a shipped file by its name, from any folder
     text, data = read_toml(path)
     top = _SweepReader(path, text, data)
     top.expect_kind("a sweep file")

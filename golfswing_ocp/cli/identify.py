@@ -77,12 +77,13 @@ def _text(fit: SwingFit) -> str:
 def run(args: argparse.Namespace) -> int:
     from ..identify import identify_swing, load_identify_settings
     from ..logs import read_log
+    from ..shipped import find_log
 
     plot = plot_file(args.plot, default_name=f"{args.log.stem}_fit.png", force=args.force)
     settings = load_identify_settings(args.settings)
     if args.params is not None:
         settings = settings.with_params(args.params.split(","))
-    log = read_log(args.log)
+    log = read_log(find_log(args.log))  # a shipped log by its name, from any folder
     fit = identify_swing(log, settings, backend=args.backend)
     if plot is not None:
         from ..plots.identify import swing_fit_figure

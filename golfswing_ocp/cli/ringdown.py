@@ -90,10 +90,11 @@ def run(args: argparse.Namespace) -> int:
         modal_damping,
         resolve_club,
     )
+    from ..shipped import find_log
 
     plot = plot_file(args.plot, default_name=f"{args.log.stem}_fit.png", force=args.force)
     settings = load_ringdown_settings(args.settings)
-    log = read_log(args.log)
+    log = read_log(find_log(args.log))  # a shipped log by its name, from any folder
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", NonUniformSamplingWarning)
         fit = identify_ringdown(log, settings)

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 
 from ..errors import InputError
 from ..params import Subject, TableReader, load_subject, read_toml
+from ..shipped import find_toml
 from ..simulate import phase_step_check
 from ..stepsize import unstable
 
@@ -277,8 +278,10 @@ def _posed(subject: Subject, theta0: float, beta0: float, beta_min: float, ball_
 
 
 def load_problem(path: str | Path) -> OcpProblem:
-    """Read an OCP problem file; every defect raises :class:`ProblemFileError` (file, line, key)."""
-    path = Path(path)
+    """Read an OCP problem file; every defect raises :class:`ProblemFileError` (file, line, key).
+
+    ``path`` may be a shipped problem's name (``golfswing list problems``)."""
+    path = find_toml(path)  # a shipped file by its name, from any folder
     text, data = read_toml(path)
     top = _OcpReader(path, text, data)
     top.expect_kind("an OCP problem")
