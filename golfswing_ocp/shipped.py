@@ -12,8 +12,8 @@ name never picks one of two files silently.
 
 Examples
 --------
->>> from golfswing_ocp.shipped import find_log, shipped
->>> "R_max_head_speed" in shipped("problems")
+>>> from golfswing_ocp.shipped import find_log, shipped_files
+>>> "R_max_head_speed" in shipped_files("problems")
 True
 >>> find_log("swing_R_noisy").name
 'swing_R_noisy.csv'
@@ -29,7 +29,7 @@ from .errors import InputError
 
 __all__ = [
     "CATEGORIES", "data_dir", "describe", "find_log", "find_shipped_toml", "find_toml",
-    "problems_dir", "shipped",
+    "problems_dir", "shipped_files",
 ]  # fmt: skip
 
 #: What ``golfswing list`` can show, and the kind of file each category holds.
@@ -112,7 +112,7 @@ def _catalogue() -> dict[str, dict[str, Path]]:
     return out
 
 
-def shipped(category: str) -> dict[str, Path]:
+def shipped_files(category: str) -> dict[str, Path]:
     """The shipped files of ``category`` (a key of :data:`CATEGORIES`), by name, sorted.
 
     Raises
@@ -156,7 +156,7 @@ def find_log(name_or_path: str | Path) -> Path:
     path = Path(name_or_path)
     if path.exists() or len(path.parts) != 1:
         return path
-    logs = shipped("logs")
+    logs = shipped_files("logs")
     if (stem := path.name.removesuffix(".csv")) in logs:
         return logs[stem]
     raise InputError(f"{path}: no such file here, and no shipped log of that name; shipped logs are "

@@ -31,3 +31,11 @@ def test_the_examples_are_found() -> None:
 def test_examples_run(name: str) -> None:
     result = doctest.testmod(importlib.import_module(name), optionflags=doctest.NORMALIZE_WHITESPACE)
     assert result.failed == 0, f"{result.failed} of {result.attempted} examples of {name} failed"
+
+
+def test_the_top_level_names_resolve_to_their_homes() -> None:
+    for name in golfswing_ocp.__all__:
+        value = getattr(golfswing_ocp, name)
+        home = importlib.import_module(f"golfswing_ocp.{golfswing_ocp._HOMES[name]}")
+        assert value is getattr(home, name), name
+

@@ -14,12 +14,12 @@ from golfswing_ocp.errors import InputError
 from golfswing_ocp.logs import LogError, read_log
 from golfswing_ocp.ocp.problem import load_problem
 from golfswing_ocp.params import find_problem
-from golfswing_ocp.shipped import CATEGORIES, find_log, problems_dir, shipped
+from golfswing_ocp.shipped import CATEGORIES, find_log, problems_dir, shipped_files
 from golfswing_ocp.sweep import load_sweep
 
 
 def test_every_shipped_file_is_listed_once_under_a_unique_name() -> None:
-    listed = [path for c in CATEGORIES for path in shipped(c).values()]
+    listed = [path for c in CATEGORIES for path in shipped_files(c).values()]
     tomls = sorted(problems_dir().rglob("*.toml"))
     logs = sorted(p for p in (REPO / "data").rglob("*.csv"))
     # an independent walk of the trees: nothing shipped is left out of `golfswing list`

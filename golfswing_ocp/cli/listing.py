@@ -28,10 +28,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..shipped import CATEGORIES, describe, shipped
+    from ..shipped import CATEGORIES, describe, shipped_files
 
     categories = [args.category] if args.category else list(CATEGORIES)
-    table = {c: shipped(c) for c in categories}
+    table = {c: shipped_files(c) for c in categories}
     if args.json:
         emit_json({c: {name: {"path": str(path), "about": describe(path)} for name, path in files.items()}
                    for c, files in table.items()})  # fmt: skip
