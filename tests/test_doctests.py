@@ -13,7 +13,7 @@ import golfswing_ocp
 
 def _modules_with_examples() -> list[str]:
     names = [m.name for m in pkgutil.walk_packages(golfswing_ocp.__path__, "golfswing_ocp.")
-             if not m.name.endswith("__main__")]  # importing one runs the command line
+             if not m.name.endswith("__main__")]  # nothing to test in the entry module
     finder = doctest.DocTestFinder()
     return [n for n in ["golfswing_ocp", *names]
             if any(t.examples for t in finder.find(importlib.import_module(n)))]  # fmt: skip
