@@ -34,6 +34,7 @@ import casadi as ca
 import numpy as np
 
 from .cbuild import compile_source, find_compiler, load
+from .templates import render
 
 __all__ = ["LaneKernel", "lane_kernel", "available"]
 
@@ -52,25 +53,6 @@ FLAGS = (
 )  # fmt: skip
 #: the scalar kernel (a block of one lane) calls libm's sin and cos, which gcc fuses into sincos
 SCALAR_FLAGS = _COMMON
-
-_PRELUDE = r"""
-#include <math.h>
-#include <string.h>
-#include <pthread.h>
-#if BLOCK > 1
-/* the vector variants of libmvec (glibc's math.h declares them only under -ffast-math); with
-   the builtins off gcc does not fuse sin and cos into sincos, which has no vector variant */
-extern double sin(double) __attribute__((const, simd("notinbranch")));
-extern double cos(double) __attribute__((const, simd("notinbranch")));
-extern double atan2(double, double) __attribute__((const, simd("notinbranch")));
-#endif
-#define casadi_real double
-#define casadi_sq(x) ((x)*(x))
-#define casadi_fmax(x, y) ((x) > (y) ? (x) : (y))
-#define casadi_fmin(x, y) ((x) < (y) ? (x) : (y))
-#define casadi_fabs(x) fabs(x)
-"""
-
 
 def available() -> bool:
     """Whether a C compiler is there to build the kernel."""
@@ -98,101 +80,35 @@ def _body(fn: ca.Function) -> str:
 
 
 def _source(fn: ca.Function, name: str, block: int, stop: tuple[int, ...], n_trace: int) -> str:
+    """The kernel's C: CasADi's step of ``fn`` (:func:`_body`) inside the wrapper template
+    ``templates/lanekernel.c.in`` (the block loop, its event stop, the threads)."""
     n_in = fn.n_in()
-    params = ", ".join(f"const double* restrict in{i}" for i in range(n_in))
     body = _body(fn)
     for i in range(n_in):  # every block-local array has the stride BLOCK: affine for gcc
         body = body.replace(f"*s{i}]", "*BLOCK]")
     body = body.replace("*sr]", "*BLOCK]")
-    rest = ", ".join(f"const double* A{i}" for i in range(2, n_in))
-    sizes = "".join(f"#define N{i} {fn.nnz_in(i)}\n" for i in range(n_in))
+    extra = range(2, n_in)  # the inputs after the state and the torques: one row per lane
     local = "\n".join(
         f"  double b{i}[N{i} * BLOCK];\n  for (long i = 0; i < N{i} * BLOCK; i++) b{i}[i] = 0.0;\n"
         f"  for (long i = 0; i < N{i}; i++)\n"
         f"    for (long l = 0; l < m; l++) b{i}[i * BLOCK + l] = A{i}[i * L + b + l];"
-        for i in range(2, n_in)
+        for i in extra
     )
-    running = " && ".join(f"zc[{i} * BLOCK + l] < 0" for i in stop) or "1"
-    call = ", ".join(["zc + l", "u + l", *(f"b{i} + l" for i in range(2, n_in))])
-    return (
-        f"#define BLOCK {block}\n"
-        + _PRELUDE
-        + f"{sizes}#define NT {n_trace}\n"
-        + f"static inline void step({params}, double* restrict out0) {{\n{body}}}\n"
-        + f"""
-/* n steps of the lanes b .. b + BLOCK - 1 of L: Z (N0 x L, lanes inner) in and out; the inputs of
-   step s of lane l are row s of the torque table S[g[l]] (groups x n x N1), its shoulder torques
-   (even rows) scaled by sc[l]; the other inputs (rows x L). One step of all the block's lanes at
-   once, in the vectorised loop. T (n x NT x L), unless null, receives the first NT entries of each
-   lane's accumulator after each step. The block stops once every lane has an event (one of the
-   entries `stop` of its accumulator is >= 0): the steps after it would change nothing a caller
-   reads, and T's rows after the stop are left as they were. */
-static void run_block(long L, long n, long b, double* Z, double* T, const double* S, const long* g,
-                      const double* sc, {rest}) {{
-  long m = L - b < BLOCK ? L - b : BLOCK;
-  double zc[N0 * BLOCK], zn[N0 * BLOCK], u[N1 * BLOCK];
-  for (long i = 0; i < N0 * BLOCK; i++) zc[i] = 0.0;  /* unused lanes: zeros, thrown away */
-  for (long i = 0; i < N1 * BLOCK; i++) u[i] = 0.0;
-  for (long i = 0; i < N0; i++)
-    for (long l = 0; l < m; l++) zc[i * BLOCK + l] = Z[i * L + b + l];
-{local}
-  for (long s = 0; s < n; s++) {{
-    for (long i = 0; i < N1; i++)
-      for (long l = 0; l < m; l++)
-        u[i * BLOCK + l] = S[(g[b + l] * n + s) * N1 + i] * (i % 2 ? 1.0 : sc[b + l]);
-    #pragma omp simd
-    for (long l = 0; l < BLOCK; l++)
-      step({call}, zn + l);
-    for (long i = 0; i < N0 * BLOCK; i++) zc[i] = zn[i];
-    if (T)
-      for (long i = 0; i < NT; i++)
-        for (long l = 0; l < m; l++) T[(s * NT + i) * L + b + l] = zc[i * BLOCK + l];
-    int running = 0;
-    for (long l = 0; l < m; l++) running |= {running};
-    if (!running) break;
-  }}
-  for (long i = 0; i < N0; i++)
-    for (long l = 0; l < m; l++) Z[i * L + b + l] = zc[i * BLOCK + l];
-}}
-
-typedef struct {{ long L, n, blocks; long* next; double* Z; double* T; const double* S; const long* g;
-                 const double* sc; {"; ".join(f"const double* A{i}" for i in range(2, n_in))}; }} job_t;
-
-static void* work(void* arg) {{
-  job_t* j = (job_t*) arg;
-  /* one block at a time: a thread slowed by the machine's other work takes fewer */
-  for (long k; (k = __atomic_fetch_add(j->next, 1, __ATOMIC_RELAXED)) < j->blocks;)
-    run_block(j->L, j->n, k * BLOCK, j->Z, j->T, j->S, j->g, j->sc,
-              {", ".join(f"j->A{i}" for i in range(2, n_in))});
-  return 0;
-}}
-
-/* Blocks of lanes are split between `threads` POSIX threads (no runtime that spins between calls).
-   0, or (a thread failed to start) its pthread_create error * 100 + the threads running. */
-int {name}(long L, long n, double* Z, double* T, const double* S, const long* g, const double* sc,
-           {rest}, int threads) {{
-  long blocks = (L + BLOCK - 1) / BLOCK;
-  if (threads > blocks) threads = (int) blocks;
-  if (threads < 1) threads = 1;
-  job_t jobs[64];
-  pthread_t tid[64];
-  long next = 0;
-  if (threads > 64) threads = 64;
-  for (int t = 0; t < threads; t++) {{
-    job_t j = {{L, n, blocks, &next, Z, T, S, g, sc,
-               {", ".join(f"A{i}" for i in range(2, n_in))}}};
-    jobs[t] = j;
-  }}
-  /* a thread that cannot be started leaves its blocks to the others; the caller still hears of
-     it: the pthread_create error, times 100, plus the number of threads started (at most 64) */
-  int started = 1, err = 0;
-  for (; started < threads; started++)
-    if ((err = pthread_create(&tid[started], 0, work, &jobs[started])) != 0) break;
-  work(&jobs[0]);
-  for (int t = 1; t < started; t++) pthread_join(tid[t], 0);
-  return err ? err * 100 + started : 0;
-}}
-"""
+    return render(
+        "lanekernel.c.in",
+        block=block,
+        sizes="\n".join(f"#define N{i} {fn.nnz_in(i)}" for i in range(n_in)),
+        n_trace=n_trace,
+        params=", ".join(f"const double* restrict in{i}" for i in range(n_in)),
+        body=body,
+        rest=", ".join(f"const double* A{i}" for i in extra),
+        local=local,
+        call=", ".join(["zc + l", "u + l", *(f"b{i} + l" for i in extra)]),
+        running=" && ".join(f"zc[{i} * BLOCK + l] < 0" for i in stop) or "1",
+        rest_members="; ".join(f"const double* A{i}" for i in extra),
+        rest_of_job=", ".join(f"j->A{i}" for i in extra),
+        rest_names=", ".join(f"A{i}" for i in extra),
+        name=name,
     )
 
 

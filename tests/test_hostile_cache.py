@@ -127,7 +127,7 @@ def test_the_compiler_version_is_asked_once_per_compiler_path():
 
 
 def _fake_build(calls: list[Path]):
-    """codegen.build without make: the products are files whose content is the call's number."""
+    """codegen.building.build without make: the products are files whose content is the call's number."""
 
     def build(code, *, jobs=2):
         calls.append(code.directory)
@@ -145,7 +145,7 @@ def test_codegen_cached_build_keys_on_the_isa_and_rebuilds_a_damaged_library(tmp
 
     monkeypatch.setenv("GOLFSWING_CACHE", str(tmp_path))
     calls: list[Path] = []
-    monkeypatch.setattr(codegen, "build", _fake_build(calls))
+    monkeypatch.setattr(codegen.building, "build", _fake_build(calls))
     golfer, robot = load_subject("H1"), load_subject("R")
     first = codegen.cached_build(golfer, robot)
     assert codegen.cached_build(golfer, robot).library == first.library and len(calls) == 1
@@ -154,7 +154,7 @@ def test_codegen_cached_build_keys_on_the_isa_and_rebuilds_a_damaged_library(tmp
     assert other.library != first.library and len(calls) == 2
     monkeypatch.undo()
     monkeypatch.setenv("GOLFSWING_CACHE", str(tmp_path))
-    monkeypatch.setattr(codegen, "build", _fake_build(calls))
+    monkeypatch.setattr(codegen.building, "build", _fake_build(calls))
     first.library.write_text("truncat")  # damaged: its recorded size and sha256 no longer hold
     again = codegen.cached_build(golfer, robot)
     assert again.library == first.library and len(calls) == 3

@@ -30,6 +30,9 @@ from .project import GeneratedCode, generate
 
 __all__ = ["Build", "build", "cached_build", "compiled_controller"]
 
+#: the environment variables through which make takes variable assignments from its caller
+_MAKE_OVERRIDES = ("MAKEFLAGS", "MFLAGS", "MAKEOVERRIDES", "GNUMAKEFLAGS")
+
 
 @dataclass(frozen=True)
 class Build:
@@ -55,7 +58,11 @@ def build(code: GeneratedCode, *, jobs: int = 2) -> Build:
     make = shutil.which("make")
     if make is None:
         raise CompilerMissing("no make found: the generated project builds with its Makefile")
-    res = subprocess.run([make, "-C", str(code.directory), f"-j{jobs}"], capture_output=True, text=True)
+    # make's variable overrides from the environment (MAKEFLAGS="CC=clang") would change the
+    # binary behind the Makefile's back, and so behind cached_build's key: none are passed on
+    env = {k: v for k, v in os.environ.items() if k not in _MAKE_OVERRIDES}
+    argv = [make, "-C", str(code.directory), f"-j{jobs}"]
+    res = subprocess.run(argv, capture_output=True, text=True, env=env)
     if res.returncode != 0:
         raise RuntimeError(f"building {code.directory} failed:\n{res.stderr[-4000:]}")
     d = code.directory

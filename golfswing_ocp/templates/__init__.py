@@ -27,16 +27,16 @@ def _template(name: str) -> _Text:
     return _Text((resources.files(__name__) / name).read_text(encoding="utf-8"))
 
 
-def render(name: str, **values: object) -> str:
-    """The template file ``name`` with each ``${key}`` replaced by ``str(values[key])``.
+def render(template: str, /, **values: object) -> str:
+    """The template file ``template`` with each ``${key}`` replaced by ``str(values[key])``.
 
     Raises
     ------
     KeyError : the template has a placeholder without a value, or a value has no placeholder.
     """
-    tpl = _template(name)
+    tpl = _template(template)
     wanted = set(tpl.get_identifiers())
     if wanted != set(values):
         missing, unused = sorted(wanted - set(values)), sorted(set(values) - wanted)
-        raise KeyError(f"template {name}: no value for {missing}, no placeholder for {unused}")
+        raise KeyError(f"template {template}: no value for {missing}, no placeholder for {unused}")
     return tpl.substitute(values)
