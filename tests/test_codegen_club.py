@@ -109,7 +109,7 @@ def fake_toolchain(tmp_path, monkeypatch):
         for name in ("gs_generated.c", "Makefile"):
             (Path(out) / name).write_text(f"{name} of {golfer.name} on {robot.name}\n")
         return GeneratedCode(Path(out), ("gs_generated.c", "Makefile"), "s", "i", "pl", golfer.name,
-                             robot.name, 1, (), ())  # fmt: skip
+                             robot.name, 1, (), (), Layout.of(parameter_vector(robot)))  # fmt: skip
 
     def build(code, *, jobs=2):
         builds.append(_what_was_built())

@@ -20,7 +20,7 @@ from pathlib import Path
 from ..cbuild import find_compiler
 from ..errors import InputError
 from ..impedance import check_velocity_loop
-from ..model import PAPER_LAYOUT, Layout
+from ..model import Layout
 from ..params import ProblemFileError, Subject
 from . import emit
 from .config import MAX_RUN_S, CodegenConfig, check_kinds, robot_codegen_config, swing_cost
@@ -62,8 +62,8 @@ class GeneratedCode:
     run_ticks: int
     baked: tuple[str, ...]
     parameters: tuple[str, ...]
-    #: the plant model's layout (GS_NX states, GS_NP parameters)
-    layout: Layout = PAPER_LAYOUT
+    #: the plant model's layout, the robot club's own (GS_NX states, GS_NP parameters)
+    layout: Layout
 
 
 def _sha256(data: bytes) -> str:
@@ -201,7 +201,8 @@ def generate(
 
     Parameters
     ----------
-    golfer, robot : the subjects (``robot`` is the plant of the software in the loop).
+    golfer, robot : the subjects (``robot`` is the plant of the software in the loop, on any
+        club the model supports: the plant period is its own club's model graph).
     out_dir : a new or empty folder, or one that ``generate`` wrote (see :func:`check_project_dir`).
     config : the real-time target; default ``problems/codegen_<robot>.toml``.
     force : also write into a non-empty folder that codegen did not write, or over files of its
