@@ -21,6 +21,7 @@ import pytest
 
 from golfswing_ocp import cbuild, codegen
 from golfswing_ocp.cbuild import find_compiler
+from golfswing_ocp.cli import main
 from golfswing_ocp.codegen import LOG_COLUMNS, SilLibrary, cached_build, emulation_log_columns
 from golfswing_ocp.codegen.emit import tables_source
 from golfswing_ocp.codegen.project import GeneratedCode
@@ -28,36 +29,54 @@ from golfswing_ocp.errors import InputError
 from golfswing_ocp.impedance import emulate, load_impedance_config
 from golfswing_ocp.logs import read_log
 from golfswing_ocp.model import Layout, parameter_vector
-from golfswing_ocp.params import load_subject
+from golfswing_ocp.params import find_problem, load_subject
 from golfswing_ocp.simulate import initial_state
 from golfswing_ocp.templates import render
 
 TOL = 1e-9  # the C loop against the Python closed loop, every logged channel (issue 3)
 
 
+def _holding(club):
+    """H1 and the robot R, both holding ``club`` (Eq. 41 needs the golfer to hold the robot's
+    club); R's own target file codegen_R then applies."""
+    return replace(load_subject("H1"), club=club), replace(load_subject("R"), club=club)
+
+
+def _tapered_unstiffened():
+    """The tapered example's profile on the linear shaft: the paper's layout, other numbers."""
+    return replace(load_subject("R_tapered").club, geometric_stiffening=False)
+
+
 @pytest.fixture(scope="module")
 def three_modes():
-    """H1 and the robot R, both holding the stiffened club with 3 assumed modes (Eq. 41 needs the
-    golfer to hold the robot's club); R's own target file codegen_R then applies."""
     club = load_subject("R_stiffened_3modes").club
     assert (club.modes, club.geometric_stiffening) == (3, True)
-    return replace(load_subject("H1"), club=club), replace(load_subject("R"), club=club)
+    return _holding(club)
 
 
 # --------------------------------------------------------------------------------------------
 # SIL on the truer plant
 # --------------------------------------------------------------------------------------------
-@pytest.mark.xfail(strict=True, raises=InputError, reason="impedance guards: imp branch")
-def test_sil_equals_python_on_a_stiffened_3mode_club(three_modes, tmp_path):
+IMPEDANCE_GUARDS = pytest.mark.xfail(strict=True, raises=InputError, reason="impedance guards: imp branch")
+
+
+@pytest.mark.parametrize("club", [
+    pytest.param("R_stiffened_3modes", marks=IMPEDANCE_GUARDS, id="stiffened-3-modes"),
+    pytest.param("tapered", id="tapered-profile"),
+])  # fmt: skip
+def test_sil_equals_python_on_another_club(club, tmp_path):
+    """The C loop on the robot's own club against the Python closed loop on it, every logged
+    channel and the final state to 1e-9; the plant is that club's (its layout, its numbers)."""
     if find_compiler() is None or shutil.which("make") is None:
         pytest.skip("no C compiler or no make: the generated C cannot be built")
-    golfer, robot = three_modes
+    golfer, robot = _holding(_tapered_unstiffened() if club == "tapered" else load_subject(club).club)
     config = load_impedance_config("impedance_R")
     run = emulate(golfer, robot, config, rng=None)  # the Python closed loop on the same club
     built = cached_build(golfer, robot)
     lay = built.code.layout
-    assert lay == Layout.of(parameter_vector(robot)) and (lay.n_modes, lay.stiffening) == (3, True)
-    res = SilLibrary(built).run(run.t_ticks.size, log_path=tmp_path / "sil.csv")
+    assert lay == Layout.of(parameter_vector(robot))
+    lib = SilLibrary(built)
+    res = lib.run(run.t_ticks.size, log_path=tmp_path / "sil.csv")
     log = read_log(tmp_path / "sil.csv")
     cols = emulation_log_columns(run, config, robot)
     assert res.reason == "short_run" and log.n == run.t_ticks.size > 300
@@ -65,8 +84,14 @@ def test_sil_equals_python_on_a_stiffened_3mode_club(three_modes, tmp_path):
         np.testing.assert_allclose(log[name], cols[name], rtol=0, atol=TOL, err_msg=name)
     m = round(config.sensors.sample_time / robot.swing.dt)
     np.testing.assert_allclose(res.x_final, run.x[m * (run.t_ticks.size - 1)], rtol=0, atol=TOL)
-    # the third mode is in the plant, and moves: the C plant is not the paper's two-mode shaft
-    assert res.x_final.size == lay.nx and abs(res.x_final[lay.q_dot[2]]) > 1e-6
+    assert res.x_final.size == lay.nx
+    # the C plant holds this club, not the paper's: with the paper club's vector passed in, the
+    # same build swings otherwise; a third mode is there, and moves
+    paper = parameter_vector(load_subject("R"))
+    if lay.n_params == paper.size:
+        assert np.max(np.abs(lib.run(run.t_ticks.size, p=paper).x_final - res.x_final)) > 1e-4
+    else:
+        assert abs(res.x_final[lay.q_dot[2]]) > 1e-6
 
 
 def _c_array(text: str, name: str) -> np.ndarray:
@@ -181,3 +206,43 @@ def test_a_template_refuses_a_missing_or_an_unused_value():
         render("codegen_Makefile.in", **{k: v for k, v in values.items() if k != "cc"})
     with pytest.raises(KeyError, match=r"no placeholder for \['extra'\]"):
         render("codegen_Makefile.in", **values, extra="x")
+
+
+# --------------------------------------------------------------------------------------------
+# The command: --club
+# --------------------------------------------------------------------------------------------
+def test_codegen_command_generates_for_the_club_given(tmp_path, capsys):
+    """`golfswing codegen H1 --club FILE`: R and H1 hold that club; the C says so and holds its
+    numbers, and the command names the club and its layout."""
+    text = find_problem("club_tapered_example").read_text()
+    assert "geometric_stiffening = true" in text
+    club_file = tmp_path / "tapered_linear.toml"
+    club_file.write_text(text.replace("geometric_stiffening = true", "geometric_stiffening = false"))
+    out = tmp_path / "gs"
+    assert main(["codegen", "H1", "--club", str(club_file), "--out", str(out)]) == 0
+    said = capsys.readouterr().out
+    club = _tapered_unstiffened()
+    assert f"club '{club.name}': 8 states (2 modes, not stiffened)" in said
+    assert f'#define GS_CLUB "{club.name}"' in (out / "gs_config.h").read_text()
+    p = parameter_vector(_holding(club)[1])
+    np.testing.assert_array_equal(_c_array((out / "gs_tables.c").read_text(), "gs_robot_p"), p)
+    assert np.max(np.abs(p - parameter_vector(load_subject("R")))) > 1.0  # not the paper club's
+
+
+def test_codegen_command_refuses_a_club_that_is_no_club_and_leaves_no_folder(tmp_path, capsys):
+    out = tmp_path / "gs"
+    assert main(["codegen", "H1", "--club", "R", "--out", str(out)]) == 2
+    assert "this is a subject file, not a club file" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_a_generation_refused_after_the_folder_check_leaves_no_folder(tmp_path, capsys):
+    """The command creates --out before generating; a refusal inside the generation (here a torque
+    table past the longest run) removes it again, as it is still empty."""
+    text = find_problem("H1").read_text()
+    (tmp_path / "H1.toml").write_text(text.replace("fall_end_s = 0.29", "fall_end_s = 1.0e7"))
+    (tmp_path / "club_robot.toml").write_text(find_problem("club_robot").read_text())
+    out = tmp_path / "new" / "gs"
+    assert main(["codegen", str(tmp_path / "H1.toml"), "--out", str(out)]) == 2
+    assert "torque.fall_end_s" in capsys.readouterr().err
+    assert not out.exists()

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from contextlib import suppress
+from dataclasses import replace
 from pathlib import Path
 
 from ..errors import InputError
-from ..params import load_subject
+from ..params import find_problem, load_club, load_subject
 from ._common import load_robot, output_dir
 
 
@@ -37,6 +39,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--config", metavar="FILE", help="another real-time target file instead of codegen_ROBOT.toml"
     )
+    p.add_argument(
+        "--club", metavar="CLUB",
+        help="a club file (name or path) that the robot and the golfer both hold instead of their own "
+        "(Eq. 41 needs one club); any the model supports: n modes, stiffened, tapered",
+    )  # fmt: skip
     p.add_argument("--build", action="store_true", help="also run make in DIR")
     p.set_defaults(func=run)
 
@@ -52,12 +59,23 @@ def run(args: argparse.Namespace) -> int:
             "default R)"
         )
     robot = load_robot(args.robot)
+    if args.club:
+        club = load_club(find_problem(args.club))
+        golfer, robot = replace(golfer, club=club), replace(robot, club=club)
     config = load_codegen_config(args.config) if args.config else robot_codegen_config(robot)
     # the folder last of the cheap checks: a refused subject or target file leaves no folder behind
+    existed = args.out.exists()
     out = output_dir(args.out)
-    check_project_dir(out, force=args.force)  # before the generation's work; generate checks again
-    code = generate(golfer, robot, out, config, force=args.force)
-    print(f"wrote {len(code.files)} files to {code.directory} ({robot.name} emulating {golfer.name})")
+    try:
+        check_project_dir(out, force=args.force)  # before the generation's work; generate checks again
+        code = generate(golfer, robot, out, config, force=args.force)
+    except BaseException:
+        if not existed:  # a refused generation (a club the controller refuses) leaves no folder
+            with suppress(OSError):
+                out.rmdir()  # only if still empty
+        raise
+    print(f"wrote {len(code.files)} files to {code.directory} ({robot.name} emulating {golfer.name}, "
+          f"club {robot.club.name!r}: {code.layout.describe()})")  # fmt: skip
     print(f"  controller: {code.step_name} (+ {code.init_name}); plant period: {code.plant_name}")
     print("  baked in:")
     for line in code.baked:
