@@ -138,7 +138,7 @@ def non_finite_error(
 ) -> NonFiniteStateError:
     """The error of a swing whose state stopped being finite in the chunk starting at ``t``.
 
-    ``dt`` and ``peak_torque`` (the largest |input torque| of that chunk, N m), when known, are
+    ``dt`` and ``peak_torque`` (the largest ``|input torque|`` of that chunk, N m), when known, are
     named in the message: they are the usual causes.
     """
     run = f"RK4 at dt = {dt:g} s, " if dt is not None else ""
@@ -517,7 +517,7 @@ class Layout:
     and the end of step ``k_hit``; ``last`` and ``x_last`` the last state in contact with the
     stopper before it (-1: none), ``m_last`` its stopper margin and ``m_next`` the margin of the
     state after it (the in-step root finds start from these ends' values); ``peak_y``,
-    ``peak_tau`` the largest |tip deflection| and |stopper torque| before it; ``reached`` the
+    ``peak_tau`` the largest ``|tip deflection|`` and ``|stopper torque|`` before it; ``reached`` the
     furthest unwrapped angle; with stiffening ``k_bad``, ``margin_bad``, ``y_bad``: the first
     state whose mass-matrix margin is below :data:`~golfswing_ocp.model.MASS_MARGIN_MIN`.
     """
@@ -704,8 +704,8 @@ EVENT_POLAR, EVENT_MARGIN, EVENT_POLAR_RATE, EVENT_MARGIN_RATE = 0, 1, 5, 6
 @lru_cache(maxsize=16)
 def probe_function(model: Model, backend: str = "vm", lean: LeanStep | None = None) -> ca.Function:
     """A partial lean RK4 step and the event functions at its end, in one call:
-    ``(x, U, p, pd, h) -> (x_next, events)``, events = (polar angle, stopper margin, |head
-    velocity|, tip deflection, stopper torque, and the rates of the polar angle and the margin
+    ``(x, U, p, pd, h) -> (x_next, events)``, events = (polar angle, stopper margin, the head's
+    speed, tip deflection, stopper torque, and the rates of the polar angle and the margin
     along the dynamics, the Newton slopes of the in-step root finds)."""
     lean = lean_step(model) if lean is None else lean
     x, p, h = ca.MX.sym("x", model.nx), ca.MX.sym("p", model.step.size_in(2)), ca.MX.sym("h")

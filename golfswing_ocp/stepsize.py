@@ -70,7 +70,7 @@ __all__ = [
     "unstable_mode",
 ]
 
-#: RK4's stability bound on the imaginary axis: |R(iy)| = 1 at y = 2 sqrt 2 (exact, see above).
+#: RK4's stability bound on the imaginary axis: ``|R(iy)| = 1`` at y = 2 sqrt 2 (exact, see above).
 RK4_STABILITY = 2 * math.sqrt(2)
 
 #: Relative amplitude loss and phase lag per period of a vibration above which a step is
