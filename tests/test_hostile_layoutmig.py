@@ -128,9 +128,11 @@ def test_ringdown_with_another_layouts_parameters_names_both(robot, p3):
         clamped_club_response(robot, (0.01, 0.0, 0.0), 0.05, 1000.0, 2)
 
 
-def test_the_ringdown_guard_still_refuses_another_shaft(robot):
-    with pytest.raises(InputError, match="supports the paper's shaft only"):
-        clamped_club_response(with_shaft(robot, 3, False), (0.01, 0.0, 0.0), 0.05, 1000.0, 2)
+def test_the_ringdown_runs_on_another_shaft(robot):
+    """No paper_model guard (issue 20): a 3-mode club rings down on its own layout's graph
+    (tests/test_ringdown.py fits its modes)."""
+    t, acc = clamped_club_response(with_shaft(robot, 3, False), (0.01, 0.0, 0.0), 0.05, 1000.0, 2)
+    assert t.size == acc.size == 51 and np.all(np.isfinite(acc)) and abs(acc[0]) > 0
 
 
 def test_impedance_plant_on_another_layouts_model_names_both(robot):

@@ -14,6 +14,7 @@ import golfswing_ocp.ringdown as rd
 from golfswing_ocp.cli import main
 from golfswing_ocp.errors import InputError
 from golfswing_ocp.logs import LogValueError, format_log, parse_log, read_log, write_log
+from golfswing_ocp.params import find_problem
 from golfswing_ocp.ringdown import NonUniformSamplingWarning, identify_ringdown, load_ringdown_settings
 
 SYNTHETIC = Path(__file__).resolve().parents[1] / "data" / "ringdown_R_synthetic.csv"
@@ -197,7 +198,7 @@ def test_a_vibration_above_the_band_is_warned(tmp_path, capsys):
     path = tmp_path / "third.csv"
     write_log(path, {"t": t, "tip_accel": y}, BEAM)
     toml = tmp_path / "from0.toml"
-    toml.write_text(rd.find_problem("identify_ringdown").read_text().replace('start = "auto"', "start = 0.0"))
+    toml.write_text(find_problem("identify_ringdown").read_text().replace('start = "auto"', "start = 0.0"))
     assert main(["ringdown", str(path), "--json", "--settings", str(toml)]) == 0
     warned = json.loads(capsys.readouterr().out)["warnings"]
     assert [w["kind"] for w in warned] == ["residual_vibration"]

@@ -29,6 +29,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="club or subject problem file to compare with (default: the log's subject, if it is one)",
     )
     p.add_argument(
+        "--modes",
+        type=int,
+        help="modes to fit (default: as many as the club has; the settings' n_modes for no club); "
+        "at most the club's, for a record that shows fewer",
+    )
+    p.add_argument(
         "--settings", default="identify_ringdown", help="settings problem file (default: identify_ringdown)"
     )
     p.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -89,11 +95,13 @@ def run(args: argparse.Namespace) -> int:
         log_club,
         modal_damping,
         resolve_club,
+        settings_for_club,
     )
 
     plot = plot_file(args.plot, default_name=f"{args.log.stem}_fit.png", force=args.force)
-    settings = load_ringdown_settings(args.settings)
     log = read_log(args.log)
+    club = resolve_club(args.club) if args.club is not None else log_club(log)
+    settings = settings_for_club(load_ringdown_settings(args.settings), club, args.modes)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", NonUniformSamplingWarning)
         fit = identify_ringdown(log, settings)
@@ -101,7 +109,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"warning: {w.message}", file=sys.stderr)
     for w in fit.warnings:
         print(f"warning: {w['message']}", file=sys.stderr)
-    club = resolve_club(args.club) if args.club is not None else log_club(log)
     model = None
     if club is not None:
         model = modal_damping(fit, club, max_frequency_ratio=settings.max_frequency_ratio)
