@@ -169,6 +169,19 @@ def test_modes_k_fits_a_record_that_shows_fewer(two_of_three, capsys):
         assert lo <= meta[f"true_d{i + 1}"] <= hi
 
 
+def test_more_modes_than_the_band_holds_names_modes_k(settings):
+    """A 6-mode model of the club: its modes 4-6 (289-703 Hz) lie above band_hz and Nyquist."""
+    subject = load_subject("R_stiffened_3modes")
+    six = dataclasses.replace(subject, club=dataclasses.replace(subject.club, modes=6, d=(0.35,) * 6))
+    cols, meta = synthetic_ringdown_log(
+        six, (0.35,) * 6, (2e-3, 2e-4, 2e-5, 0, 0, 0), 0.5, 1000.0, 20, 0.0, None
+    )
+    with pytest.raises(
+        InputError, match=r"holds 3 mode\(s\).*6 modes fitted: the modes of club 'robot.*Fit --modes 3$"
+    ):
+        identify_ringdown(parse_log(format_log(cols, meta)), settings_for_club(settings, six.club))
+
+
 @pytest.mark.parametrize(("k", "said"), [("4", "has 3 modes"), ("0", "whole number >= 1")])
 def test_a_bad_modes_k_is_refused(two_of_three, capsys, k, said):
     path, toml, _ = two_of_three

@@ -73,6 +73,15 @@ def clamped_linearisation(model: Model) -> ca.Function:
     rows in ``q`` and ``q'`` at ``q = q' = 0``, and ``A[:, j] = diag(dD/dd_j)`` stacked so that
     the modal damping of a mode ``v`` is ``sum_j (v^T dD/dd_j v) d_j`` (``A`` holds the full
     ``dD/dd_j`` as column ``j`` of its ``n^2`` rows, column-major).
+
+    Parameters
+    ----------
+    model : the club's model graph (any layout).
+
+    Returns
+    -------
+    casadi.Function
+        ``(ang, p) -> (M, K, D, A)``.
     """
     lay = model.layout
     nm = lay.n_modes
@@ -96,7 +105,17 @@ def clamped_linearisation(model: Model) -> ca.Function:
 
 
 def clamp_point(club_or_subject: Club | Subject) -> tuple[np.ndarray, np.ndarray]:
-    """The clamp's held angles ``(theta, beta)`` and the parameter vector (module docstring)."""
+    """The clamp's held angles ``(theta, beta)`` and the parameter vector (module docstring).
+
+    Parameters
+    ----------
+    club_or_subject : a subject (clamped at its start pose, under its gravity) or a club alone
+        (no pose, no gravity).
+
+    Returns
+    -------
+    (ang, p) : the held ``(theta, beta)`` (rad) and the parameter vector of the club's layout.
+    """
     if isinstance(club_or_subject, Subject):
         s = club_or_subject
         return np.array([s.swing.theta0, s.swing.beta0]), parameter_vector(s)
@@ -225,6 +244,17 @@ def synthetic_ringdown_log(
     true frequencies and damping ratios of the model's linearised clamped club,
     :func:`clamped_modes`); white Gaussian noise of
     ``noise_sigma`` (m/s^2) is added to the tip acceleration when ``rng`` is given.
+
+    Parameters
+    ----------
+    subject : the subject whose club is clamped (any layout the model supports).
+    d : modal damping (N s/m), one per mode of the club.
+    q0, duration_s, sample_rate_hz, substeps : as for :func:`clamped_club_response`.
+    noise_sigma : white noise on the tip acceleration (m/s^2); rng : its generator, or None.
+
+    Returns
+    -------
+    (columns, metadata) : ``t`` and ``tip_accel``, and the log's metadata with the truth.
     """
     if len(d) != subject.club.modes:
         raise InputError(

@@ -87,9 +87,10 @@ def _spectral_peaks(t: np.ndarray, y: np.ndarray, settings: RingdownSettings) ->
         if len(chosen) == settings.n_modes:
             break
     if len(chosen) < settings.n_modes:
-        raise InputError(
-            f"found only {len(chosen)} spectral peaks in {list(settings.band_hz)} Hz; "
-            f"cannot fit {settings.n_modes} modes"
+        raise settings.modes_error(
+            f"found only {len(chosen)} spectral peaks in band_hz {list(settings.band_hz)} Hz; "
+            f"cannot fit {settings.n_modes} modes (widen band_hz if the record holds more)",
+            len(chosen) or None,
         )
     return 2 * math.pi * np.sort(np.array(chosen))
 
