@@ -47,6 +47,16 @@ __all__ = [
 ]
 
 
+def _clamped_state(model: Model, q: ca.SX, qd: ca.SX, ang: ca.SX) -> ca.SX:
+    """The model's state with theta and beta held at ``ang``, their rates zero."""
+    lay = model.layout
+    x = ca.SX.zeros(lay.nx)
+    x[lay.theta], x[lay.beta] = ang[0], ang[1]
+    for i in range(lay.n_modes):
+        x[lay.q[i]], x[lay.q_dot[i]] = q[i], qd[i]
+    return x
+
+
 def _clamped_ode(model: Model) -> ca.Function:
     """``(z, ang, p) -> (z', tip acceleration)`` of the clamped club, ``z = (q, q')``."""
     lay = model.layout
@@ -54,10 +64,7 @@ def _clamped_ode(model: Model) -> ca.Function:
     z = ca.SX.sym("z", 2 * nm)  # q_1..q_n, then their rates
     ang = ca.SX.sym("ang", 2)  # theta, beta (held)
     p = ca.SX.sym("p", lay.n_params)
-    x = ca.SX.zeros(lay.nx)
-    x[lay.theta], x[lay.beta] = ang[0], ang[1]
-    for i in range(nm):
-        x[lay.q[i]], x[lay.q_dot[i]] = z[i], z[nm + i]
+    x = _clamped_state(model, z[:nm], z[nm:], ang)
     B, h, Kq, G, Dqd, _ = model.terms(x, p)
     fl = slice(lay.q[0], lay.nq)  # the flexible rows of the generalised coordinates
     qdd = ca.solve(B[fl, fl], -(h[fl] + Kq[fl] + G[fl] + Dqd[fl]))
@@ -70,9 +77,11 @@ def clamped_linearisation(model: Model) -> ca.Function:
     """``(ang, p) -> (M, K, D, A)`` of the clamped club linearised about the straight shaft.
 
     ``M q'' + D q' + K q = 0`` with ``M = B_qq``, ``K`` and ``D`` the Jacobians of the flexible
-    rows in ``q`` and ``q'`` at ``q = q' = 0``, and ``A[:, j] = diag(dD/dd_j)`` stacked so that
-    the modal damping of a mode ``v`` is ``sum_j (v^T dD/dd_j v) d_j`` (``A`` holds the full
-    ``dD/dd_j`` as column ``j`` of its ``n^2`` rows, column-major).
+    rows in ``q`` and ``q'`` at ``q = q' = 0`` (the sag under the clamp's gravity is left out: on
+    the shipped clubs the record of the full graph, gravity and all, rings at these frequencies
+    to the RK4 step's error, tests/test_ringdown_clubs.py), and ``A`` the Jacobian of ``vec(D)``
+    (column-major) in ``(d_1, ..., d_n)``: its column ``j`` is ``dD/dd_j``, so the modal damping
+    of a mode ``v`` is ``sum_j (v^T dD/dd_j v) d_j``.
 
     Parameters
     ----------
@@ -89,11 +98,7 @@ def clamped_linearisation(model: Model) -> ca.Function:
     qd = ca.SX.sym("qd", nm)
     ang = ca.SX.sym("ang", 2)
     p = ca.SX.sym("p", lay.n_params)
-    x = ca.SX.zeros(lay.nx)
-    x[lay.theta], x[lay.beta] = ang[0], ang[1]
-    for i in range(nm):
-        x[lay.q[i]], x[lay.q_dot[i]] = q[i], qd[i]
-    B, h, Kq, G, Dqd, _ = model.terms(x, p)
+    B, h, Kq, G, Dqd, _ = model.terms(_clamped_state(model, q, qd, ang), p)
     fl = slice(lay.q[0], lay.nq)
     K = ca.jacobian(h[fl] + Kq[fl] + G[fl], q)
     D = ca.jacobian(h[fl] + Dqd[fl], qd)
@@ -121,7 +126,8 @@ def clamp_point(club_or_subject: Club | Subject) -> tuple[np.ndarray, np.ndarray
         return np.array([s.swing.theta0, s.swing.beta0]), parameter_vector(s)
     club = club_or_subject
     values = club_moments(club)
-    # the arm's and wrist's entries (and g0): not read by the clamped club's flexible rows
+    # the arm's and wrist's entries are not read by the clamped club's flexible rows; g0 = 0 is
+    # the clamp without gravity
     p = np.array([float(values.get(name, 0.0)) for name in layout_for(club).param_names])
     return np.zeros(2), p
 
