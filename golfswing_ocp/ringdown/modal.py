@@ -108,9 +108,8 @@ def modal_damping(
     # through the coupling, zero for uncoupled assumed modes
     held = [j for j in range(cm.n) if j not in ok]
     d_held = np.asarray(club.d, dtype=float)[held]
-    C = cm.coupling[np.ix_(ok, ok)]
-    d_ok = np.linalg.solve(C, c[ok] - cm.coupling[np.ix_(ok, held)] @ d_held) if ok else np.zeros(0)
-    Cinv = np.linalg.inv(C) if ok else np.zeros((0, 0))
+    Cinv = np.linalg.inv(cm.coupling[np.ix_(ok, ok)])  # n x n at most (6 modes): inverted outright
+    d_ok = Cinv @ (c[ok] - cm.coupling[np.ix_(ok, held)] @ d_held)
     se_ok = np.sqrt(np.einsum("ij,j,ij->i", Cinv, se_c[ok] ** 2, Cinv))
     q = (fit.damping_ci[:n, 1] - z) / np.where(se_z > 0, se_z, 1.0)
     d_out: list[float | None] = [None] * n
