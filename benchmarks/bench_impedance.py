@@ -29,13 +29,13 @@ import time
 import casadi as ca
 import numpy as np
 
-from golfswing_ocp import impedance
 from golfswing_ocp.benchmark import format_machine, machine_info
 from golfswing_ocp.impedance import (
     TICK_CHUNK,
     build_controller,
     emulate,
     load_impedance_config,
+    tick_chunk,
     tick_function,
 )
 from golfswing_ocp.model import parameter_vector
@@ -113,7 +113,7 @@ def main() -> None:
     tick = tick_function(controller, config, robot)
     r["tick_instructions"] = tick.n_instructions()
     acc = start_accumulator(controller, config, robot)
-    chunk = impedance._chunk(tick, TICK_CHUNK)
+    chunk = tick_chunk(tick, TICK_CHUNK)
     t_chunk = chunk_t_wall(chunk, acc, golfer, p, args.repeats)
     r["casadi_t_wall_us_per_tick"] = 1e6 * t_chunk / TICK_CHUNK
     r["casadi_t_wall_us_per_plant_step"] = 1e6 * t_chunk / (TICK_CHUNK * 10)
