@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 from ..errors import InputError
-from ..params import load_subject
+from ..params import Club, find_problem, kind_of, load_club, load_subject, read_toml
 from ._common import add_plot, emit_json, load_robot, plot_file, wrote
 
 #: The numbers printed without --json, in order.
@@ -54,6 +55,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("golfer", help="a golfer (H1, H2, H3) or a path to a subject TOML file")
     p.add_argument("--robot", default="R", help="the robot; its settings are problems/impedance_ROBOT.toml")
     p.add_argument(
+        "--club",
+        help="a club file, or a subject file whose club is meant, that the robot and the golfer both hold "
+        "for this run (default: their own, which must be the same club)",
+    )
+    p.add_argument(
         "--noise", action=argparse.BooleanOptionalAction, default=True, help="force-sensor noise (default on)"
     )
     p.add_argument(
@@ -71,15 +77,22 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     golfer = load_subject(args.golfer)
     robot = load_robot(args.robot)
+    if args.club is not None:
+        club = held_club(args.club)
+        golfer, robot = replace(golfer, club=club), replace(robot, club=club)
     from ..impedance import emulation_report, load_impedance_config, with_options  # after the cheap checks
     from ..params import problems_dir
 
     name_of_file = f"impedance_{robot.name}"
     if not (problems_dir() / f"{name_of_file}.toml").is_file():  # not "no such problem file; subjects ..."
-        shipped = ", ".join(sorted(q.stem for q in problems_dir().glob("impedance_*.toml")))
+        shipped = sorted(q.stem for q in problems_dir().glob("impedance_*.toml"))
+        # a robot file that is a shipped robot with another club (R_stiffened) names no settings
+        # of its own: the settings are the hardware's, and --club swaps the club explicitly
+        example = f"--robot {shipped[0].removeprefix('impedance_')} " if shipped else ""
         raise InputError(
             f"--robot {robot.name}: the robot has no impedance settings file {name_of_file}.toml "
-            f"(shipped: {shipped})"
+            f"(shipped: {', '.join(shipped)}); to run a robot with another club give the robot whose "
+            f"settings they are and the club, e.g. {example}--club {robot.name}"
         )
     config = with_options(load_impedance_config(name_of_file), friction_compensation=args.friction_comp)
     name = Path(golfer.source or golfer.name).stem
@@ -93,11 +106,25 @@ def run(args: argparse.Namespace) -> int:
         emit_json(summary)
     else:
         print(f"{robot.name} emulating {golfer.name} ({label_of(summary)})")
+        print(f"  club {summary['club']!r}: {summary['layout']}")
         for key, text in TEXT_KEYS:
             print(f"  {text:<40s} {summary[key]:10.4f}")
     if plot is not None:
         wrote(plot, json_mode=args.json)
     return 0
+
+
+def held_club(name: str) -> Club:
+    """The club ``--club`` names: a club file's, or the club of a subject file (``R_stiffened``)."""
+    path = find_problem(name)
+    _, data = read_toml(path)
+    kind = kind_of(data)
+    if kind == "a subject file":
+        return load_subject(path).club
+    if kind != "a club file":
+        raise InputError(f"--club {name}: {path} is {kind or 'no known kind of problem file'}, "
+                         "not a club file or a subject file")  # fmt: skip
+    return load_club(path)
 
 
 def label_of(summary: dict) -> str:

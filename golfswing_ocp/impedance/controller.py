@@ -146,7 +146,7 @@ def build_controller(
             f"golfer {golfer.name} and robot {robot.name} hold different clubs: club of {robot.name} "
             f"({robot.club.name!r}): {ours}; club of {golfer.name} ({golfer.club.name!r}): {theirs}. "
             "Eq. 41 hands the virtual golfer the reaction of the club the robot swings, so both must "
-            "hold the same club (paper Sec. 3, SPEC 4)"
+            "hold the same club (paper Sec. 3, SPEC 4; the CLI's emulate --club CLUB gives both one)"
         )
     kalman = design_kalman(config.sensors, config.kalman) if kalman is None else kalman
     sf = sensor_functions(config.sensors)

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from ..errors import InputError
-from ..model import state_names
+from ..model import layout_for, state_names
 from ..params import Subject
 from ..simulate import simulate
 from .config import ImpedanceConfig
@@ -87,6 +87,8 @@ def emulation_report(
     summary = {
         "golfer": golfer.name,
         "robot": robot.name,
+        "club": robot.club.name,
+        "layout": layout_for(robot).describe(),  # the plant's and the golfer's (one club)
         "noise": noise,
         "seed": seed if noise else None,
         "friction_compensation": config.controller.friction_compensation,

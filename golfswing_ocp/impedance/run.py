@@ -13,7 +13,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..model import Model, model_for, parameter_vector
+from ..model import MASS_MARGIN_MIN, Model, mass_margin_error, model_for, parameter_vector
 from ..params import Subject
 from ..sensors import force_noise, sensor_functions
 from ..simulate import NoImpactError, crossing_step, initial_state, locate_impact, non_finite_error
@@ -76,6 +76,8 @@ def emulate(
     ------
     InputError : bad golfer (J1h <= 0), unstable PI gains, a config for another robot, or no
         impact within ``t_max``.
+    ModelValidityError : a stiffened shaft bent beyond its model's range
+        (:data:`~golfswing_ocp.model.MASS_MARGIN_MIN`).
     """
     if config.robot != robot.name:
         raise config_error(
@@ -103,6 +105,8 @@ def emulate(
     )
     t = np.append(h * np.arange(k_hit + 1), k_hit * h + t_hit)
     x = np.vstack([X[: k_hit + 1], x_hit])
+    if model.stiffening:
+        _check_mass_margin(model, t, x, p, f"robot {robot.name} emulating {golfer.name}")
     n_log = min(log.shape[1], int(math.floor(t[-1] / Ts + 1e-9)) + 1)
     ticks = {name: log[i, :n_log] for i, name in enumerate(TICK_LOG)}
     return EmulationResult(
@@ -119,6 +123,17 @@ def emulate(
         kalman=kalman,
         meta={"noise": rng is not None, "config": config},
     )
+
+
+def _check_mass_margin(model: Model, t: np.ndarray, x: np.ndarray, p: np.ndarray, name: str) -> None:
+    """Refuse a closed-loop swing that bent the stiffened shaft beyond its model's range, as
+    :func:`~golfswing_ocp.simulate.simulate` refuses an open-loop one (no confident numbers)."""
+    margin = np.array(model.mass_margin.map(t.size)(x.T, p)).ravel()
+    bad = np.flatnonzero(margin < MASS_MARGIN_MIN)
+    if bad.size:
+        k = int(bad[0])
+        y_tip = float(model.head(x[k], p)[3])
+        raise mass_margin_error(name, float(t[k]), float(margin[k]), y_tip, model.kinematics)
 
 
 def _run_to_ball(
