@@ -276,17 +276,14 @@ def test_simulate_and_sweep_batches_run_any_number_of_modes(modes):
     assert row["omega1_rad_s"] == pytest.approx(single.omega[0])
 
 
-def test_modules_written_for_the_papers_layout_refuse_other_shafts():
+def test_the_paper_model_guard_refuses_other_shafts():
+    """(Impedance control no longer needs it: tests/test_impedance_truer.py.)"""
     from golfswing_ocp.errors import InputError
-    from golfswing_ocp.impedance import arm_inertia
     from golfswing_ocp.model import paper_model
 
     s = load_subject("R")
-    assert arm_inertia(s, "locked") > 0
     for other in (with_shaft(s), with_shaft(s, stiffening=False, modes=3)):
-        with pytest.raises(InputError, match="supports the paper's shaft only"):
-            arm_inertia(other, "locked")
-        with pytest.raises(InputError, match="club_robot.toml"):
+        with pytest.raises(InputError, match="supports the paper's shaft only.*club_robot.toml"):
             paper_model(other, "optimal control")
 
 

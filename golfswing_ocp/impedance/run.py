@@ -105,8 +105,6 @@ def emulate(
     )
     t = np.append(h * np.arange(k_hit + 1), k_hit * h + t_hit)
     x = np.vstack([X[: k_hit + 1], x_hit])
-    if model.stiffening:
-        _check_mass_margin(model, t, x, p, f"robot {robot.name} emulating {golfer.name}")
     n_log = min(log.shape[1], int(math.floor(t[-1] / Ts + 1e-9)) + 1)
     ticks = {name: log[i, :n_log] for i, name in enumerate(TICK_LOG)}
     return EmulationResult(
@@ -126,13 +124,16 @@ def emulate(
 
 
 def _check_mass_margin(model: Model, t: np.ndarray, x: np.ndarray, p: np.ndarray, name: str) -> None:
-    """Refuse a closed-loop swing that bent the stiffened shaft beyond its model's range, as
-    :func:`~golfswing_ocp.simulate.simulate` refuses an open-loop one (no confident numbers)."""
-    margin = np.array(model.mass_margin.map(t.size)(x.T, p)).ravel()
+    """Refuse a closed-loop swing that bends the stiffened shaft beyond its model's range, as
+    :func:`~golfswing_ocp.simulate.simulate` refuses an open-loop one; ``x`` (nx x n) are the
+    states at the times ``t`` before the impact."""
+    if t.size == 0:
+        return
+    margin = np.array(model.mass_margin.map(t.size)(x, p)).ravel()
     bad = np.flatnonzero(margin < MASS_MARGIN_MIN)
     if bad.size:
         k = int(bad[0])
-        y_tip = float(model.head(x[k], p)[3])
+        y_tip = float(model.head(x[:, k], p)[3])
         raise mass_margin_error(name, float(t[k]), float(margin[k]), y_tip, model.kinematics)
 
 
@@ -151,7 +152,8 @@ def _run_to_ball(
     Returns the plant states (rows, from the start), the motor torque of each plant step, the
     tick log (rows :data:`TICK_LOG`) and the head's unwrapped polar angle at each state.
     """
-    nx = model.layout.nx
+    nx, h, ball = model.layout.nx, robot.swing.dt, robot.swing.ball_angle
+    name = f"robot {robot.name} emulating {golfer.name}"
     xs, taus, logs = [acc[:nx, None]], [], []
     polar = [float(model.head(acc[:nx], p)[2])]
     n_ticks_max, done = noise.shape[1], 0
@@ -161,17 +163,23 @@ def _run_to_ball(
         acc_all, log, xf, tf = (
             np.array(a) for a in tick_chunk(tick, n)(acc, tau1h, noise[:, done : done + n], p)
         )
-        if not np.all(np.isfinite(xf)):
+        finite = np.all(np.isfinite(xf), axis=0)
+        n_ok = xf.shape[1] if finite.all() else int(np.argmin(finite))  # the finite states first
+        heads = np.array(model.head.map(n_ok)(xf[:, :n_ok], p)[2]).ravel() if n_ok else np.zeros(0)
+        ahead = np.unwrap(np.concatenate([[polar[-1]], heads]))[1:]
+        if model.stiffening:  # the shaft's range first: a singular mass matrix is what overflows
+            n_pre = int(np.argmax(ahead >= ball)) if np.any(ahead >= ball) else n_ok
+            _check_mass_margin(model, h * (len(polar) + np.arange(n_pre)), xf[:, :n_pre], p, name)
+        if n_ok < xf.shape[1]:
             raise non_finite_error(f"emulating {golfer.name} on {robot.name}", done * Ts,
                                    peak_torque=float(np.abs(tau1h).max()))  # fmt: skip
         acc = acc_all[:, -1]
         xs.append(xf)
         taus.append(tf)
         logs.append(log)
-        heads = np.array(model.head.map(xf.shape[1])(xf, p)[2]).ravel()
-        polar.extend(np.unwrap(np.concatenate([[polar[-1]], heads]))[1:].tolist())
+        polar.extend(ahead.tolist())
         done += n
-        if polar[-1] >= robot.swing.ball_angle:
+        if polar[-1] >= ball:
             return np.hstack(xs).T, np.hstack(taus).ravel(), np.hstack(logs), polar
     raise NoImpactError(
         f"robot {robot.name} emulating {golfer.name} never reached the ball within "
