@@ -12,7 +12,8 @@ Reported, beside Python's wall time:
   against the chunk calls alone (``emulate_warm_s`` adds impact location and bookkeeping);
 - optionally (``--compiled``) the chunk as generated C (gcc -O3, cached by cbuild).
 
-Run: ``python benchmarks/bench_impedance.py [--repeats 5] [--compiled] [--json]``.
+Run: ``python benchmarks/bench_impedance.py [--repeats 5] [--compiled] [--json] [--club CLUB]``
+(``--club R_stiffened_3modes``: the loop on the truer plant).
 The machine is shared: the load average is printed before and after. First the CPU, its ISA and
 the gauge (``benchmark.machine_info``); each time in s also as numpy loop / this
 (``ratios_numpy_loop_over``).
@@ -25,6 +26,7 @@ import json
 import os
 import statistics
 import time
+from dataclasses import replace
 
 import casadi as ca
 import numpy as np
@@ -38,7 +40,7 @@ from golfswing_ocp.impedance import (
     tick_chunk,
     tick_function,
 )
-from golfswing_ocp.model import parameter_vector
+from golfswing_ocp.model import layout_for, parameter_vector
 from golfswing_ocp.params import load_subject
 from golfswing_ocp.sensors import sensor_functions
 from golfswing_ocp.simulate import initial_state, simulate
@@ -63,7 +65,7 @@ def once(fn) -> float:
 
 def start_accumulator(controller, config, robot) -> np.ndarray:
     x0 = initial_state(robot)
-    tc, bc = sensor_functions(config.sensors).counts(x0)
+    tc, bc = sensor_functions(config.sensors, layout_for(robot)).counts(x0)
     return np.concatenate([x0, [0.0], np.array(controller.init(tc, bc)).ravel(), np.zeros(3)])
 
 
@@ -91,6 +93,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--compiled", action="store_true", help="also time the chunk as generated C")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--club", help="a subject file whose club R and H1 both hold (default: their own)")
     args = ap.parse_args()
     load_before = os.getloadavg()[0]
     machine = machine_info()
@@ -99,8 +102,12 @@ def main() -> None:
 
     config = load_impedance_config("impedance_R")
     robot, golfer = load_subject("R"), load_subject("H1")
+    if args.club is not None:
+        club = load_subject(args.club).club
+        robot, golfer = replace(robot, club=club), replace(golfer, club=club)
+    n_sub = round(config.sensors.sample_time / robot.swing.dt)  # plant steps per tick
     p = parameter_vector(robot)
-    r: dict = {}
+    r: dict = {"club": robot.club.name, "layout": layout_for(robot).describe()}
     r["open_loop_simulate_s"] = median_wall(lambda: simulate(golfer), args.repeats)
     r["emulate_cold_s"] = once(lambda: emulate(golfer, robot, config))
     run = emulate(golfer, robot, config)
@@ -116,7 +123,7 @@ def main() -> None:
     chunk = tick_chunk(tick, TICK_CHUNK)
     t_chunk = chunk_t_wall(chunk, acc, golfer, p, args.repeats)
     r["casadi_t_wall_us_per_tick"] = 1e6 * t_chunk / TICK_CHUNK
-    r["casadi_t_wall_us_per_plant_step"] = 1e6 * t_chunk / (TICK_CHUNK * 10)
+    r["casadi_t_wall_us_per_plant_step"] = 1e6 * t_chunk / (TICK_CHUNK * n_sub)
     r["python_tick_loop_s"] = median_wall(lambda: python_tick_loop(tick, acc, golfer, p, n_ticks), 1)
     r["mapaccum_ticks_to_impact_s"] = t_chunk * n_ticks / TICK_CHUNK
     r["ratio_python_loop_over_mapaccum"] = r["python_tick_loop_s"] / r["mapaccum_ticks_to_impact_s"]
