@@ -108,5 +108,6 @@ def with_options(
 
 
 def config_error(source: Path | None, key: str, message: str) -> ProblemFileError:
+    """The error of an impedance settings value, naming the file (when there is one) and key."""
     return ProblemFileError(source or "<impedance config>", key, message)
 

@@ -32,7 +32,7 @@ def plant_period_function(config: ImpedanceConfig, robot: Subject, model: Model 
     the end of the period (noise-free); ``tau_mean`` the motor torque averaged over the period
     (what an averaging acquisition of the driver's torque monitor reports); ``x_fine``
     (nx x n) and ``tau_fine`` (1 x n) the states after each sub-step and the torque during it.
-    This is the plant a software-in-the-loop harness steps (:mod:`.codegen`).
+    This is the plant a software-in-the-loop harness steps (:mod:`golfswing_ocp.codegen`).
 
     Raises
     ------
