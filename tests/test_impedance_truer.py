@@ -24,6 +24,7 @@ from golfswing_ocp.impedance import (
 from golfswing_ocp.model import MASS_MARGIN_MIN, ModelValidityError, model_for, parameter_vector
 from golfswing_ocp.params import load_subject
 from golfswing_ocp.simulate import simulate
+from golfswing_ocp.stepsize import StepSizeError
 
 ARM_BOUND_DEG = 1.0  # SPEC 5, as tests/test_impedance.py: the paper's club reaches 0.26 deg
 CLUB_BOUND_DEG = 2.0  # twice the arm's, as there
@@ -200,3 +201,13 @@ def test_cli_emulates_with_any_club(capsys):
 def test_cli_names_what_to_give_for_another_club(capsys, argv, words):
     assert main(argv) == 2
     assert words in capsys.readouterr().err
+
+
+def test_a_plant_step_the_clubs_modes_cannot_take_is_refused(config):
+    """Six modes at a 1 ms plant step: the sixth (4446 rad/s) is beyond RK4's stability, and the
+    closed loop refuses the step by simulate's rule before running."""
+    R, H1 = load_subject("R_stiffened"), load_subject("H1")
+    club = replace(R.club, modes=6, d=(*R.club.d, *[R.club.d[-1]] * 4))
+    robot = replace(R, name="R", club=club, swing=replace(R.swing, dt=1e-3))
+    with pytest.raises(StepSizeError, match=r"shaft mode 6\).*beyond RK4's stability"):
+        emulate(replace(H1, club=club), robot, config)

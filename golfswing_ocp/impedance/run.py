@@ -7,6 +7,7 @@ never a Python loop per tick; the impact is located inside its plant step as the
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -16,7 +17,15 @@ import numpy as np
 from ..model import MASS_MARGIN_MIN, Model, mass_margin_error, model_for, parameter_vector
 from ..params import Subject
 from ..sensors import force_noise, sensor_functions
-from ..simulate import NoImpactError, crossing_step, initial_state, locate_impact, non_finite_error
+from ..simulate import (
+    NoImpactError,
+    check_step,
+    crossing_step,
+    initial_state,
+    locate_impact,
+    non_finite_error,
+)
+from ..stepsize import AccuracyWarning
 from .config import ImpedanceConfig, config_error
 from .controller import Controller, build_controller
 from .design import KalmanDesign, LoopAnalysis, check_velocity_loop, design_kalman
@@ -74,8 +83,9 @@ def emulate(
 
     Raises
     ------
-    InputError : bad golfer (J1h <= 0), unstable PI gains, a config for another robot, or no
-        impact within ``t_max``.
+    InputError : bad golfer (J1h <= 0), unstable PI gains, a config for another robot, a plant
+        step beyond RK4's stability for the club's modes (StepSizeError), or no impact within
+        ``t_max``.
     ModelValidityError : a stiffened shaft bent beyond its model's range
         (:data:`~golfswing_ocp.model.MASS_MARGIN_MIN`).
     """
@@ -83,13 +93,17 @@ def emulate(
         raise config_error(
             config.source, "robot", f"this file is for robot {config.robot!r}, not {robot.name!r}"
         )
-    loop = check_velocity_loop(robot, config)
-    kalman = design_kalman(config.sensors, config.kalman)
-    controller, tick = _loop_functions(golfer, robot, config)
     model = model_for(robot)
     p = parameter_vector(robot)
     Ts, h = config.sensors.sample_time, robot.swing.dt
     t_max = robot.swing.t_max if t_max is None else t_max
+    # the plant is the club's model under RK4 at the robot's dt, as in simulate: the same step
+    # rule refuses a step its modes cannot take and warns where it resolves them poorly
+    for text in check_step(robot, p, model, h, t_max):
+        warnings.warn(text, AccuracyWarning, stacklevel=2)
+    loop = check_velocity_loop(robot, config)
+    kalman = design_kalman(config.sensors, config.kalman)
+    controller, tick = _loop_functions(golfer, robot, config)
     n_ticks_max = int(math.ceil(t_max / Ts - 1e-9))
 
     x0 = initial_state(robot)
