@@ -110,4 +110,3 @@ def with_options(
 def config_error(source: Path | None, key: str, message: str) -> ProblemFileError:
     """The error of an impedance settings value, naming the file (when there is one) and key."""
     return ProblemFileError(source or "<impedance config>", key, message)
-

@@ -198,4 +198,3 @@ def build_controller(
         f"impedance_{golfer.name}_init", [tc, bc], [z0], ["theta_counts", "beta_counts"], ["z0"]
     )
     return Controller(golfer.name, step, init, monitor, reaction)
-

@@ -246,4 +246,3 @@ def check_velocity_loop(subject: Subject, config: ImpedanceConfig) -> tuple[Loop
             f"{subject.swing.dt} s); lower kp or ki",
         )
     return report
-

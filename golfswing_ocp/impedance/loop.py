@@ -113,4 +113,3 @@ def tick_function(
         [acc, tau1h, noise, p], [acc_next, log, x_fine, tau_fine],
         ["acc", "tau1h", "noise", "p"], ["acc_next", "log", "x_fine", "tau_fine"], {"cse": True},
     )  # fmt: skip
-

@@ -119,4 +119,3 @@ def emulation_report(
 def _finite_or_none(d: dict) -> dict:
     """JSON has no infinity: a bandwidth beyond Nyquist or an infinite margin becomes None."""
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
-

@@ -208,4 +208,3 @@ def _loop_functions(
     """The controller and its tick, built once per golfer, robot and configuration."""
     controller = build_controller(golfer, robot, config)
     return controller, tick_function(controller, config, robot)
-
