@@ -25,7 +25,6 @@ from golfswing_ocp.cli import main
 from golfswing_ocp.codegen import LOG_COLUMNS, SilLibrary, cached_build, emulation_log_columns
 from golfswing_ocp.codegen.emit import tables_source
 from golfswing_ocp.codegen.project import GeneratedCode
-from golfswing_ocp.errors import InputError
 from golfswing_ocp.impedance import emulate, load_impedance_config
 from golfswing_ocp.logs import read_log
 from golfswing_ocp.model import Layout, parameter_vector
@@ -57,11 +56,8 @@ def three_modes():
 # --------------------------------------------------------------------------------------------
 # SIL on the truer plant
 # --------------------------------------------------------------------------------------------
-IMPEDANCE_GUARDS = pytest.mark.xfail(strict=True, raises=InputError, reason="impedance guards: imp branch")
-
-
 @pytest.mark.parametrize("club", [
-    pytest.param("R_stiffened_3modes", marks=IMPEDANCE_GUARDS, id="stiffened-3-modes"),
+    pytest.param("R_stiffened_3modes", id="stiffened-3-modes"),
     pytest.param("tapered", id="tapered-profile"),
 ])  # fmt: skip
 def test_sil_equals_python_on_another_club(club, tmp_path):

@@ -117,7 +117,7 @@ def test_a_swing_whose_states_and_parameters_disagree_is_refused(robot):
 
 
 # --------------------------------------------------------------------------------------------
-# ring-down and impedance: the paper_model guards stay, and a mismatch past them is named
+# ring-down and impedance run on any club; parameters of another layout are named with both
 # --------------------------------------------------------------------------------------------
 def test_ringdown_with_another_layouts_parameters_names_both(robot, p3):
     want = f"ring-down is of layout 10 states (3 modes, stiffened), expected {PAPER}"
