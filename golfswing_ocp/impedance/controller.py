@@ -32,13 +32,21 @@ CONTROLLER_STATE = ("omega_ref", "theta_hat", "omega_hat", "beta_prev", "arm_tor
 class Controller:
     """The impedance controller of one golfer on one robot.
 
-    step : ``(Ts, theta_counts, beta_counts, Fn, TX, TY, tau1h, z) -> (omega_ref, z_next)``;
+    Attributes
+    ----------
+    golfer : str
+        The emulated golfer's name.
+    step : casadi.Function
+        ``(Ts, theta_counts, beta_counts, Fn, TX, TY, tau1h, z) -> (omega_ref, z_next)``;
         ``Ts`` must be the sample time the constant Kalman gain was designed for.
-    init : ``(theta_counts, beta_counts) -> z0``, the state before the first tick.
-    monitor : same inputs as ``step`` -> ``(omega_hat, alpha_hat, arm_torque, friction)``: the
+    init : casadi.Function
+        ``(theta_counts, beta_counts) -> z0``, the state before the first tick.
+    monitor : casadi.Function
+        Same inputs as ``step`` -> ``(omega_hat, alpha_hat, arm_torque, friction)``: the
         filtered arm rate, the arm acceleration, the reconstructed ``F_r L1 + N_r`` and the
         friction compensation torque; for logging and tests, not needed to control.
-    reaction : ``(beta, alpha, Fn, TX, TY) -> (F_r, N_r)``, Eqs. 41 and 36.
+    reaction : casadi.Function
+        ``(beta, alpha, Fn, TX, TY) -> (F_r, N_r)``, Eqs. 41 and 36.
     """
 
     golfer: str

@@ -47,7 +47,7 @@ def compare_swings(
 
 
 def error_table(errors: dict) -> dict[str, float]:
-    """Max |error| and RMS error of each signal: angles in deg, rates in deg/s."""
+    """Max ``|error|`` and RMS error of each signal: angles in deg, rates in deg/s."""
     out = {}
     for name in ERROR_SIGNALS:
         e = np.degrees(errors[name])
