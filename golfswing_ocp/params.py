@@ -73,6 +73,7 @@ __all__ = [
     "load_club",
     "load_subject",
     "not_a_file",
+    "open_problem",
     "problems_dir",
     "read_toml",
     "shipped_subjects",
@@ -112,20 +113,21 @@ def not_a_file(path: Path) -> str | None:
 
 def find_problem(name_or_path: str | Path) -> Path:
     """Resolve ``'H1'``, ``'H1.toml'``, a shipped file's name (``'R_max_head_speed'``, from any
-    folder of the shipped tree: :mod:`golfswing_ocp.shipped`) or a path to an existing problem file."""
+    folder of the shipped tree: :mod:`golfswing_ocp.shipped`) or a path to an existing problem file.
+
+    A path with a folder in it is read as given: one that does not exist is an error, never
+    replaced by a shipped file of the same name."""
     p = Path(name_or_path)
     if p.suffix == ".toml" and p.is_file():
         return p
-    stem = p.name if p.suffix == ".toml" else f"{p.name}.toml"
-    candidate = problems_dir() / stem
-    if candidate.is_file():
-        return candidate
-    if len(p.parts) == 1 and (shipped := find_shipped_toml(stem)):  # problems/ocp/, sweeps/ ...: by name
-        return shipped
+    if len(p.parts) == 1 and (shipped := find_shipped_toml(p.name)):
+        return shipped  # a name: the shipped file of that name, in any folder of problems/
     if p.exists() and (reason := not_a_file(p)):
         raise ProblemFileError(p, "", reason)
     if p.is_file():
         raise ProblemFileError(p, "", "is not a TOML problem file (problem files end in .toml)")
+    if len(p.parts) > 1:  # a path is read as given, never replaced by a shipped file of its name
+        raise ProblemFileError(p, "", "does not exist")
     known = ", ".join(shipped_subjects())
     raise ProblemFileError(p, "", f"no such problem file; shipped subjects are {known}")
 
@@ -489,12 +491,36 @@ class Subject:
         return replace(self, arm=replace(self.arm, m1=m1, J1=J1))
 
 
-def load_club(path: str | Path) -> Club:
-    """Read a club file (see ``problems/club_robot.toml``)."""
-    path = Path(path)
+
+def open_problem(name_or_path: str | Path, kind: str | None) -> TableReader:
+    """Find a problem file (a path, or a shipped file's name: :func:`find_problem`), read it and
+    refuse a file of another kind: the reader of its top level, every later error pointing into it.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        ``"H1"``, ``"impedance_R.toml"`` or a path.
+    kind : str or None
+        What the caller reads, as :func:`kind_of` names it (``"a club file"`` ...); None reads a
+        file of any kind.
+
+    Raises
+    ------
+    ProblemFileError
+        The file is missing, unreadable, not TOML, or of another kind (naming both).
+    """
+    path = find_problem(name_or_path)
     text, data = read_toml(path)
     top = TableReader(path, text, data)
-    top.expect_kind("a club file")
+    if kind is not None:
+        top.expect_kind(kind)
+    return top
+
+
+def load_club(name_or_path: str | Path) -> Club:
+    """Read a club file by name (``'club_robot'``) or path (see ``problems/club_robot.toml``)."""
+    top = open_problem(name_or_path, "a club file")
+    path = top.path
     name = top.string("name")
     g, s, h, n = top.sub("grip"), top.sub("shaft"), top.sub("head"), top.sub("sensor")
     frac = g.number("com_fraction", positive=True)
@@ -582,10 +608,8 @@ def _shaft_profile(s: TableReader, length: float) -> ShaftProfile:
 
 def load_subject(name_or_path: str | Path) -> Subject:
     """Read a robot or golfer file by name (``'H1'``) or path."""
-    path = find_problem(name_or_path)
-    text, data = read_toml(path)
-    top = TableReader(path, text, data)
-    top.expect_kind("a subject file")
+    top = open_problem(name_or_path, "a subject file")
+    path = top.path
     name = top.string("name")
     kind = top.string("kind", ("robot", "golfer"))
     club_ref = top.string("club")

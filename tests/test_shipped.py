@@ -76,3 +76,27 @@ def test_ringdown_cli_takes_a_shipped_log_by_name(workdir: Path, capsys: pytest.
     assert main(["ringdown", "emptybox5cm_1", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["frequencies_hz"][0] == pytest.approx(3.9185, abs=5e-4)  # as the README quotes
+
+
+def test_every_settings_reader_names_a_file_of_another_kind(workdir: Path) -> None:
+    from golfswing_ocp.codegen import load_codegen_config
+    from golfswing_ocp.impedance import load_impedance_config
+    from golfswing_ocp.params import load_club
+    from golfswing_ocp.ringdown import load_ringdown_settings
+
+    assert load_club("club_robot").name == "robot club"  # a club by its name, as subjects
+    for reader, wrong, what in [
+        (load_impedance_config, "H1", "an impedance settings file"),
+        (load_codegen_config, "impedance_R", "a codegen target file"),
+        (load_ringdown_settings, "club_robot", "an identification settings file"),
+        (load_club, "R_max_head_speed", "a club file"),
+    ]:
+        with pytest.raises(InputError, match=f"this is .*, not {what}"):
+            reader(wrong)
+
+
+def test_a_missing_path_is_not_replaced_by_the_shipped_file_of_its_name(workdir: Path) -> None:
+    from golfswing_ocp.params import load_subject
+
+    with pytest.raises(InputError, match=r"elsewhere/H1\.toml.*does not exist"):
+        load_subject("elsewhere/H1.toml")

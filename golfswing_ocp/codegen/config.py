@@ -14,7 +14,7 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..impedance import ImpedanceConfig, load_impedance_config
-from ..params import ProblemFileError, Subject, TableReader, find_problem, line_of, problems_dir, read_toml
+from ..params import ProblemFileError, Subject, TableReader, line_of, open_problem, problems_dir
 
 __all__ = [
     "CHANNELS",
@@ -190,9 +190,8 @@ def load_codegen_config(path_or_name: str | Path) -> CodegenConfig:
         the period, a torque-monitor range that the driver's own limit would trip, or a swing
         (``run.duration_s``) longer than the longest run, :data:`MAX_RUN_S`.
     """
-    path = find_problem(path_or_name)
-    text, data = read_toml(path)
-    top = TableReader(path, text, data)
+    top = open_problem(path_or_name, "a codegen target file")
+    path, text = top.path, top.text
     robot = top.string("robot")
     impedance = load_impedance_config(top.string("impedance"))
     if impedance.robot != robot:

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from ..params import ProblemFileError, TableReader, find_problem, read_toml
+from ..params import ProblemFileError, open_problem
 from ..sensors import SensorConfig, read_sensor_table
 
 
@@ -59,9 +59,8 @@ def load_impedance_config(path_or_name: str | Path) -> ImpedanceConfig:
     ------
     ProblemFileError : a missing, unknown or malformed key (names the file, line and key).
     """
-    path = find_problem(path_or_name)
-    text, data = read_toml(path)
-    top = TableReader(path, text, data)
+    top = open_problem(path_or_name, "an impedance settings file")
+    path = top.path
     robot = top.string("robot")
     sensors = read_sensor_table(top.sub("sensors"))
     d = top.sub("driver")

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import InputError
-from ..params import ProblemFileError, TableReader, find_problem, line_of, read_toml
+from ..params import ProblemFileError, line_of, open_problem
 
 __all__ = ["RingdownSettings", "load_ringdown_settings"]
 
@@ -68,9 +68,9 @@ class RingdownSettings:
 
 def load_ringdown_settings(name_or_path: str | Path = "identify_ringdown") -> RingdownSettings:
     """Read ring-down settings from a problem file (default: the shipped one)."""
-    path = find_problem(name_or_path)
-    text, data = read_toml(path)
-    r = TableReader(path, text, data).sub("fit")
+    top = open_problem(name_or_path, "an identification settings file")
+    path = top.path
+    r = top.sub("fit")
     n_modes = r.number("n_modes", positive=True)
     if n_modes != int(n_modes):
         raise r.error("n_modes", f"must be a whole number, got {n_modes}")
