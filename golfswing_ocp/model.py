@@ -67,6 +67,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from . import aero as _aero
 from .errors import InputError
 from .modes import (
     ModeSet,
@@ -100,6 +101,7 @@ __all__ = [
     "mass_margin_error",
     "model_for",
     "paper_model",
+    "require_drag_free",
     "second_order_tip_limit",
     "within_tip_limit",
     "param_names",
@@ -126,7 +128,7 @@ def _check_kinematics(stiffening: bool, kinematics: str) -> None:
 
 @lru_cache(maxsize=64)
 def param_names(
-    n_modes: int = 2, stiffening: bool = False, kinematics: str = "second_order"
+    n_modes: int = 2, stiffening: bool = False, kinematics: str = "second_order", aero: bool = False
 ) -> tuple[str, ...]:
     """Layout of the parameter vector ``p``. Club moments are about the wrist, in the grip frame.
 
@@ -147,7 +149,8 @@ def param_names(
     no stiffening) is :data:`PARAM_NAMES`; the stiffening entries come after the others, so the
     indices of the common names do not depend on it. With ``kinematics = "fourth_order"`` the
     integrals of :func:`~golfswing_ocp.modes.fourth_order_integrals` follow (``uu``, ``vu`` on
-    the mode pairs, ``ra, rc, rL, kv`` on the quartic monomials).
+    the mode pairs, ``ra, rc, rL, kv`` on the quartic monomials). With ``aero`` (a club with
+    ``[shaft.aero]``) the drag's entries of :func:`golfswing_ocp.aero.param_names` come last.
     """
     if not 1 <= n_modes <= MAX_MODES:
         raise ValueError(f"the model has 1 to {MAX_MODES} modes, got {n_modes}")
@@ -165,10 +168,11 @@ def param_names(
         "k_s", "c_s", "beta_s", "eps_gap", "eps_force", "a2", "a3",
         *(f"phi{i}L" for i in idx),
     )  # fmt: skip
+    drag = _aero.param_names(n_modes, stiffening) if aero else ()
     if not stiffening:
-        return names
+        return names + drag
     if kinematics == "second_order":
-        return names + upper("sa") + upper("sc") + upper("sL")
+        return names + upper("sa") + upper("sc") + upper("sL") + drag
     pairs = [f"{i + 1}{j + 1}" for i, j in pair_terms(n_modes)]
     fourth = (
         *(f"uu{a}{b}" for ia, a in enumerate(pairs) for b in pairs[ia:]),
@@ -176,7 +180,7 @@ def param_names(
         *(f"{prefix}{''.join(str(i + 1) for i in c)}" for prefix in ("ra", "rc", "rL", "kv")
           for c in quartic_terms(n_modes)),
     )  # fmt: skip
-    return names + upper("sa") + upper("sc") + upper("sL") + fourth
+    return names + upper("sa") + upper("sc") + upper("sL") + fourth + drag
 
 
 @dataclass(frozen=True)
@@ -203,6 +207,8 @@ class Layout:
     #: ``[shaft] kinematics`` (:data:`~golfswing_ocp.params.KINEMATICS`): the stiffened shaft to
     #: second order (the default) or fourth order, whose parameter vector is longer
     kinematics: str = "second_order"
+    #: air drag on the shaft and the head (a club with ``[shaft.aero]``, :mod:`golfswing_ocp.aero`)
+    aero: bool = False
 
     def __post_init__(self) -> None:
         if not 1 <= self.n_modes <= MAX_MODES:
@@ -223,7 +229,7 @@ class Layout:
 
     @property
     def param_names(self) -> tuple[str, ...]:
-        return param_names(self.n_modes, self.stiffening, self.kinematics)
+        return param_names(self.n_modes, self.stiffening, self.kinematics, self.aero)
 
     @property
     def fourth_order(self) -> bool:
@@ -287,6 +293,8 @@ class Layout:
         stiff = "stiffened" if self.stiffening else "not stiffened"
         if self.fourth_order:
             stiff += ", fourth-order kinematics"
+        if self.aero:
+            stiff += ", air drag"
         return f"{self.nx} states ({self.n_modes} mode{'s' if self.n_modes != 1 else ''}, {stiff})"
 
 
@@ -303,8 +311,10 @@ PARAM_NAMES = PAPER_LAYOUT.param_names
 _IDX = {name: i for i, name in enumerate(PARAM_NAMES)}
 # every layout has its own length, so a parameter vector tells which layout it has
 _LAYOUTS = {len(lay.param_names): lay for lay in (
-    Layout(n, s, k) for n in range(1, MAX_MODES + 1) for s, k in
-    ((False, "second_order"), (True, "second_order"), (True, "fourth_order")))}  # fmt: skip
+    Layout(n, s, k, a) for n in range(1, MAX_MODES + 1) for s, k in
+    ((False, "second_order"), (True, "second_order"), (True, "fourth_order")) for a in (False, True))}  # fmt: skip
+# (an AERO_NODES that made two lengths equal would fail here, at import, not in a job)
+assert len(_LAYOUTS) == 6 * 3 * 2, "two model layouts have parameter vectors of the same length"
 
 
 def check_layout(expected: Layout, got: Layout | np.ndarray, what: str) -> Layout:
@@ -432,14 +442,19 @@ def club_moments(club: Club) -> dict[str, float]:
         out |= _upper("sa", sh["mass"]) | _upper("sc", sh["moment"]) | _upper("sL", sh["tip"])
     if club.kinematics == "fourth_order":
         out |= _fourth_order(fourth_order_integrals(m, a2), m.n)
+    if club.aero is not None:
+        out |= _aero.station_values(club, m)
     return out
 
 
-def parameter_vector(subject: Subject, *, eps_gap: float = 1e-4, eps_force: float = 0.05) -> np.ndarray:
+def parameter_vector(
+    subject: Subject, *, eps_gap: float = 1e-4, eps_force: float = 0.05, eps_drag: float = _aero.EPS_DRAG
+) -> np.ndarray:
     """The numeric parameter vector ``p`` of a subject.
 
     ``eps_gap`` (rad) and ``eps_force`` (N m) are the smoothing widths used only by the
-    smooth contact model (optimisation); the hard model ignores them.
+    smooth contact model (optimisation); the hard model ignores them. ``eps_drag`` (m/s) is the
+    head speed's regularisation of a club with air drag (:mod:`golfswing_ocp.aero`).
     """
     values = dict(club_moments(subject.club)) | {
         "J1": subject.arm.J1,
@@ -453,6 +468,8 @@ def parameter_vector(subject: Subject, *, eps_gap: float = 1e-4, eps_force: floa
         "eps_gap": eps_gap,
         "eps_force": eps_force,
     }
+    if subject.club.aero is not None:  # not shape entries: a fit may change them (club_moments' are fixed)
+        values |= _aero.aero_scalars(subject.club, eps_drag)
     names = layout_for(subject.club).param_names
     return np.array([float(values[n]) for n in names])
 
@@ -533,6 +550,9 @@ class Model:
         definite exactly while it is positive (``B_qq`` is constant and positive definite; with
         fourth-order kinematics ``B_qq(q)``, positive definite at any bend of the swing). It
         stays 1 without stiffening; with it see :data:`MASS_MARGIN_MIN`.
+    drag : with air drag (:mod:`golfswing_ocp.aero`) ``(x, p) -> (Q_drag, P_drag)``, the drag's
+        generalised force (in ``f``: ``B Q'' + ... = tau + Q_drag``) and its power ``Q_drag . Q'``
+        (never positive; not in ``energy``'s ``P_diss``, the Rayleigh function's); None without.
     """
 
     contact: str
@@ -548,11 +568,12 @@ class Model:
     stiffening: bool = False
     mass_margin: ca.Function | None = None
     kinematics: str = "second_order"
+    drag: ca.Function | None = None
 
     @property
     def layout(self) -> Layout:
         """The graph's sizes, names and indices (:class:`Layout`)."""
-        return Layout(self.n_modes, self.stiffening, self.kinematics)
+        return Layout(self.n_modes, self.stiffening, self.kinematics, self.drag is not None)
 
     @property
     def nx(self) -> int:
@@ -674,10 +695,24 @@ def _tip_limit(subject: Subject) -> float:
     return float((0.5 * (lo + hi))[crossing].min()) * abs(tip)
 
 
-def paper_model(club: Club | Subject, what: str, contact: str = "hard") -> Model:
-    """The paper's graph (two modes, no stiffening), for the jobs that support only the paper's
-    shaft (:data:`PAPER_LAYOUT`); a club with other shaft options is an InputError."""
+def require_drag_free(club: Club | Subject, what: str) -> None:
+    """An InputError naming ``what`` (the job) and the club's ``[shaft.aero]`` if the club has air
+    drag: for the jobs that do not model it yet (their graphs or fits would drop it silently)."""
     club = club.club if isinstance(club, Subject) else club
+    if club.aero is not None:
+        where = f" ({club.source})" if club.source else ""
+        raise InputError(
+            f"{what} does not model air drag yet; club '{club.name}'{where} has [shaft.aero] "
+            f"(section = {club.aero.section!r}, drag_coefficient = {club.aero.drag_coefficient}): "
+            "give a club file without [shaft.aero] and [head.aero]"
+        )
+
+
+def paper_model(club: Club | Subject, what: str, contact: str = "hard") -> Model:
+    """The paper's graph (two modes, no stiffening, no drag), for the jobs that support only the
+    paper's shaft (:data:`PAPER_LAYOUT`); a club with other shaft options is an InputError."""
+    club = club.club if isinstance(club, Subject) else club
+    require_drag_free(club, what)
     if club.modes != 2 or club.geometric_stiffening:
         where = f" ({club.source})" if club.source else ""
         raise InputError(
@@ -691,15 +726,16 @@ def paper_model(club: Club | Subject, what: str, contact: str = "hard") -> Model
 def layout_for(club: Club | Subject) -> Layout:
     """The layout of a club's model (or a subject's club), without building the graph."""
     club = club.club if isinstance(club, Subject) else club
-    return Layout(club.modes, club.geometric_stiffening, club.kinematics)
+    return Layout(club.modes, club.geometric_stiffening, club.kinematics, club.aero is not None)
 
 
 def model_for(club: Club | Subject, contact: str = "hard") -> Model:
     """The model graph of a club's shaft options (or a subject's club), cached."""
     club = club.club if isinstance(club, Subject) else club
     return build_model(
-        contact, n_modes=club.modes, stiffening=club.geometric_stiffening, kinematics=club.kinematics
-    )
+        contact, n_modes=club.modes, stiffening=club.geometric_stiffening, kinematics=club.kinematics,
+        aero=club.aero is not None,
+    )  # fmt: skip
 
 
 def shaft_stations(club: Club, xs: np.ndarray) -> np.ndarray:
@@ -737,23 +773,29 @@ def _sum(terms: list) -> ca.SX:
 
 
 def build_model(
-    contact: str = "hard", *, n_modes: int = 2, stiffening: bool = False, kinematics: str = "second_order"
+    contact: str = "hard",
+    *,
+    n_modes: int = 2,
+    stiffening: bool = False,
+    kinematics: str = "second_order",
+    aero: bool = False,
 ) -> Model:
     """Build the model's Functions; ``contact`` is ``'hard'`` (simulation) or ``'smooth'``.
 
     ``n_modes`` (1-6), ``stiffening`` and ``kinematics`` (``"second_order"`` or, with
-    stiffening, ``"fourth_order"``) are the shaft options; the default is the paper's model.
-    :func:`model_for` picks them from a club. Cached on the options' values, however they are
-    passed, so one layout has one graph.
+    stiffening, ``"fourth_order"``) are the shaft options; ``aero`` adds the air drag of
+    :mod:`golfswing_ocp.aero`; the default is the paper's model. :func:`model_for` picks them
+    from a club. Cached on the options' values, however they are passed, so one layout has one
+    graph.
     """
-    return _build_model(contact, n_modes, stiffening, kinematics)
+    return _build_model(contact, n_modes, stiffening, kinematics, aero)
 
 
 @lru_cache(maxsize=32)
-def _build_model(contact: str, n_modes: int, stiffening: bool, kinematics: str) -> Model:
+def _build_model(contact: str, n_modes: int, stiffening: bool, kinematics: str, aero: bool) -> Model:
     if contact not in ("hard", "smooth"):
         raise ValueError(f"contact must be 'hard' or 'smooth', got {contact!r}")
-    names = param_names(n_modes, stiffening, kinematics)
+    names = param_names(n_modes, stiffening, kinematics, aero)
     n, nq = n_modes, 2 + n_modes
     x = ca.SX.sym("x", 2 * nq)
     u = ca.SX.sym("u", NU)
@@ -847,6 +889,17 @@ def _build_model(contact: str, n_modes: int, stiffening: bool, kinematics: str) 
     )  # fmt: skip
     tau = ca.vertcat(u[0], u[1] + tau_stop, ca.SX.zeros(n))
     rhs = tau - h - Kq - G - Dqd
+    # head: the shaft tip, bending (and shortening) included
+    y_tip = _sum([P[f"phi{i + 1}L"] * q[i] for i in range(n)])
+    reach = P["a2"] + P["a3"]
+    if stiffening:
+        reach = reach - 0.5 * ca.bilin(_sym(P, "sL", n), q, q)
+    if fourth:
+        reach = reach - _quartic(P, "rL", q, n) / 8
+    r_head = W + reach * e_ps + y_tip * n_ps
+    if aero:  # added last, so that with C_d = 0 and no drag area rhs is the drag-free one bit for bit
+        Q_drag = _aero.drag_force(P, Q, Qd, W, e_ps, n_ps, r_head, n, stiffening)
+        rhs = rhs + Q_drag
 
     # block solve: B = [[A, C], [C^T, E]] with E = B_qq constant
     A, C, E = B[:2, :2], B[:2, 2:], B[2:, 2:]
@@ -876,14 +929,6 @@ def _build_model(contact: str, n_modes: int, stiffening: bool, kinematics: str) 
     x_next = rk4(f, x, U, p, hs)
     step = ca.Function("swing_rk4", [x, U, p, hs], [x_next], ["x", "U", "p", "h"], ["x_next"], opts)
 
-    # head: the shaft tip, bending (and shortening) included
-    y_tip = _sum([P[f"phi{i + 1}L"] * q[i] for i in range(n)])
-    reach = P["a2"] + P["a3"]
-    if stiffening:
-        reach = reach - 0.5 * ca.bilin(_sym(P, "sL", n), q, q)
-    if fourth:
-        reach = reach - _quartic(P, "rL", q, n) / 8
-    r_head = W + reach * e_ps + y_tip * n_ps
     v_head = ca.jtimes(r_head, Q, Qd)
     head = ca.Function(
         "swing_head", [x, p], [r_head, v_head, ca.atan2(r_head[1], r_head[0]), y_tip],
@@ -944,9 +989,13 @@ def _build_model(contact: str, n_modes: int, stiffening: bool, kinematics: str) 
         "swing_points", [x, p, shape], [W, G_end, station],
         ["x", "p", "station"], ["wrist", "grip_end", "shaft_point"], opts,
     )  # fmt: skip
+    drag = None
+    if aero:
+        drag = ca.Function("swing_drag", [x, p], [Q_drag, ca.dot(Qd, Q_drag)], ["x", "p"],
+                           ["Q_drag", "P_drag"], opts)  # fmt: skip
     return Model(
         contact, f, terms, step, head, stopper, energy, loads, points, n_modes, stiffening, mass_margin,
-        kinematics,
+        kinematics, drag,
     )
 
 

@@ -2,7 +2,7 @@
 
 A *subject* is a robot or a golfer: an arm, a wrist, a club, the start of the swing and the
 shoulder-torque profile. Every number the paper does not give (SPEC marks them "assumption")
-is a key of a problem file with its source in a comment. A club file may leave out four keys,
+is a key of a problem file with its source in a comment. A club file may leave out five keys,
 which then take these defaults (the shipped clubs give all but ``kinematics``):
 
 - ``[shaft] modes``: 2, the paper's two assumed modes (Eqs. 13-23);
@@ -14,6 +14,8 @@ which then take these defaults (the shipped clubs give all but ``kinematics``):
   operations), only with ``geometric_stiffening = true``;
 - ``[impact] ball_mass_kg``: :data:`BALL_MASS_KG`, 45.93 g, the Rules of Golf's limit;
 - ``[impact] restitution``: :data:`RESTITUTION`, 0.830, the USGA/R&A limit.
+- ``[shaft.aero] air_density_kg_m3``: :data:`AIR_DENSITY_KG_M3`, 1.2, air at 20 degC (a club
+  without ``[shaft.aero]`` has no air drag at all: that is the paper's model, not a default).
 
 Nothing else has a default.
 
@@ -53,8 +55,17 @@ RESTITUTION = 0.83
 #: about 0.14 GB and 1.5 s (measured), growing as the square in memory; 20,001 stations would
 #: need ~39 GB. A measured profile has tens of stations; a finer one is resampled, or this raised.
 MAX_PROFILE_STATIONS = 1000
+#: The cross-sections of ``[shaft.aero] section`` and the key of the width facing the flow that
+#: each takes: a flat bar moving face-on (the robot's, issue 21) and a round tube (golf shafts).
+AERO_SECTIONS = {"flat_bar": "width_m", "round_tube": "diameter_m"}
+#: Default of ``[shaft.aero] air_density_kg_m3``: dry air at 20 degC and 101.325 kPa, 1.204 kg/m^3
+#: (the ideal gas law, R = 287.05 J/(kg K)), to the two figures the drag coefficients warrant.
+AIR_DENSITY_KG_M3 = 1.2
 
 __all__ = [
+    "AERO_SECTIONS",
+    "AIR_DENSITY_KG_M3",
+    "Aero",
     "Arm",
     "Club",
     "MAX_MODES",
@@ -367,6 +378,31 @@ class ShaftProfile:
 
 
 @dataclass(frozen=True)
+class Aero:
+    """A club's air drag (``[shaft.aero]`` and ``[head.aero]``; :mod:`golfswing_ocp.aero`).
+
+    ``section`` is one of :data:`AERO_SECTIONS`; ``width`` (m) the width facing the flow (a flat
+    bar's width, a round tube's diameter), linear between the positions ``x`` (m from the grip
+    end, ``x[-1]`` the shaft's length; a constant width has the two stations ``(0, length)``);
+    ``drag_coefficient`` the shaft's cross-flow C_d; ``air_density`` (kg/m^3); ``head_drag_area``
+    the head's C_d A (m^2).
+    """
+
+    section: str
+    x: tuple[float, ...]
+    width: tuple[float, ...]
+    drag_coefficient: float
+    air_density: float
+    head_drag_area: float
+
+    def width_at(self, x: Any) -> Any:
+        """The width facing the flow (m) at shaft positions ``x`` (m)."""
+        import numpy as np
+
+        return np.interp(x, self.x, self.width)
+
+
+@dataclass(frozen=True)
 class Club:
     """A club: rigid handgrip, Euler-Bernoulli shaft, head point mass, sensor body.
 
@@ -380,7 +416,8 @@ class Club:
     False is the paper's model) with its ``kinematics`` (one of :data:`KINEMATICS`: the
     shortening kept to second or fourth order). Impact (beyond the paper): the ball's mass
     ``ball_mass`` and the head-ball coefficient of restitution ``restitution`` (see
-    :mod:`golfswing_ocp.impact`).
+    :mod:`golfswing_ocp.impact`). Air drag (beyond the paper): ``aero``, None for a club
+    without ``[shaft.aero]``, which has no drag.
     """
 
     name: str
@@ -403,6 +440,7 @@ class Club:
     kinematics: str = "second_order"
     ball_mass: float = BALL_MASS_KG
     restitution: float = RESTITUTION
+    aero: Aero | None = None
 
     @property
     def m3(self) -> float:
@@ -547,10 +585,61 @@ def load_club(path: str | Path) -> Club:
         kinematics=kinematics,
         ball_mass=ball_mass,
         restitution=restitution,
+        aero=_aero(s, h, length),
     )
     for r in (g, s, h, n, top, *((imp,) if imp else ())):
         r.finish()
     return club
+
+
+def _aero(s: TableReader, h: TableReader, length: float) -> Aero | None:
+    """``[shaft.aero]`` with ``[head.aero]``: both or neither (a club without them has no drag)."""
+    if not s.has("aero"):
+        if h.has("aero"):
+            raise h.error("aero", "[head.aero] needs [shaft.aero]: a club without [shaft.aero] has no drag")
+        return None
+    a = s.sub("aero")
+    if not h.has("aero"):
+        raise ProblemFileError(a.path, "head.aero", "missing table [head.aero] (drag_area_m2, the head's "
+                               "C_d A), which [shaft.aero] needs")  # fmt: skip
+    section = a.string("section", tuple(AERO_SECTIONS))
+    key = AERO_SECTIONS[section]
+    other = next(k for k in AERO_SECTIONS.values() if k != key)
+    if a.has(other):
+        raise a.error(other, f"a {section}'s width facing the flow is {key}, not {other}")
+    if a.has("profile"):
+        if a.has(key):
+            raise a.error(key, f"give {key} or [shaft.aero.profile], not both")
+        x, width = _aero_profile(a.sub("profile"), key, length)
+    elif a.has(key):
+        x, width = (0.0, length), (a.number(key, positive=True),) * 2
+    else:
+        raise a.error(key, f"missing key in [shaft.aero]: a {section} needs {key} (or [shaft.aero.profile])")
+    rho = a.number("air_density_kg_m3", positive=True) if a.has("air_density_kg_m3") else AIR_DENSITY_KG_M3
+    ha = h.sub("aero")
+    aero = Aero(section, x, width, a.number("drag_coefficient", nonneg=True), rho,
+                ha.number("drag_area_m2", nonneg=True))  # fmt: skip
+    a.finish()
+    ha.finish()
+    return aero
+
+
+def _aero_profile(pr: TableReader, key: str, length: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """``[shaft.aero.profile]``: ``x_m`` and the width ``key``, linear between the stations."""
+    raw = pr.data.get("x_m")
+    count = len(raw) if isinstance(raw, list) and len(raw) >= 2 else 2
+    if count > MAX_PROFILE_STATIONS:
+        raise pr.error("x_m", f"{count:,} stations is more than {MAX_PROFILE_STATIONS:,}")
+    x = pr.numbers("x_m", count, nonneg=True)
+    width = pr.numbers(key, count)
+    if x[0] != 0.0 or any(b <= a for a, b in zip(x, x[1:], strict=False)):
+        raise pr.error("x_m", f"must start at 0 (the grip end) and increase strictly, got {list(x)}")
+    if abs(x[-1] - length) > 1e-9 * length:
+        raise pr.error("x_m", f"must end at the shaft's length_m = {length}, got {x[-1]}")
+    if min(width) <= 0:
+        raise pr.error(key, f"entries must be positive, got {list(width)}")
+    pr.finish()
+    return x[:-1] + (length,), width
 
 
 _UNIFORM_SHAFT_KEYS = ("mass_per_length_kg_m", "area_moment_m4", "youngs_modulus_pa")

@@ -42,6 +42,7 @@ from .model import (
     MASS_MARGIN_MIN,
     NU,
     Model,
+    rk4,
     check_layout,
     check_state,
     club_moments,
@@ -582,6 +583,32 @@ def _event_step(model: Model, lean: LeanStep) -> ca.Function:
     return ca.Function("swing_event_step", [z, U, p, pd, h, ball], [z1], {"cse": True})
 
 
+@lru_cache(maxsize=16)
+def _drag_step(model: Model) -> LeanStep:
+    """A model with air drag steps on the graph's own ``Model.f`` with ``pd = p``: the lean step's
+    hand-worked terms (:mod:`golfswing_ocp.leanstep`) have no drag, and the drag's quadrature
+    dominates the step's cost anyway."""
+    p = ca.SX.sym("p", model.layout.n_params)
+    x, u, U, h = ca.SX.sym("x", model.nx), ca.SX.sym("u", NU), ca.SX.sym("U", NU, 3), ca.SX.sym("h")
+    derive = ca.Function("swing_derive", [p], [p], ["p"], ["pd"], {"cse": True})
+    f = ca.Function("swing_lean_f", [x, u, p], [model.f(x, u, p)], ["x", "u", "pd"], ["xdot"], {"cse": True})
+    step = ca.Function("swing_lean_rk4", [x, U, p, h], [rk4(model.f, x, U, p, h, paired=True)],
+                       ["x", "U", "pd", "h"], ["x_next"], {"cse": True})  # fmt: skip
+    return LeanStep(derive, f, step, True, False, (("p", 0, p.numel()),))
+
+
+def _step_of(model: Model) -> LeanStep:
+    """The step the engine takes for ``model``: the lean step, or with drag the graph's own."""
+    return lean_step(model) if model.drag is None else _drag_step(model)
+
+
+def _derive(model: Model, p: np.ndarray) -> tuple[LeanStep, np.ndarray]:
+    """:func:`~golfswing_ocp.leanstep.derive_for`, with drag the graph's step and ``pd = p``."""
+    if model.drag is None:
+        return derive_for(model, p)
+    return _drag_step(model), np.array(p, dtype=float, copy=True)
+
+
 def _variant(lean: LeanStep) -> str:
     """The lean step's variant in a Function's name: with gravity or without, diagonal or not."""
     return ("_g" if lean.gravity else "") + ("_d" if lean.diagonal else "")
@@ -601,7 +628,7 @@ def chunk_function(
     ``Z`` holds the accumulator (:class:`Layout`) after each step (``trace``), or after every
     :data:`TRACE_STRIDE`-th one (``n`` a multiple of it); its last column is the chunk's end.
     """
-    lean = lean_step(model) if lean is None else lean
+    lean = _step_of(model) if lean is None else lean
     step = _event_step(model, lean)
     name = f"swing_chunk_{model.contact}_{_shaft_tag(model)}_{n}"
     name += f"{'_t' if trace else ''}{_variant(lean)}"
@@ -622,8 +649,10 @@ def chunk_function(
 
 
 def _shaft_tag(model: Model) -> str:
-    """The shaft options in a generated function's name: ``2``, ``2s``, ``2s4`` (fourth order)."""
-    return f"{model.n_modes}{'s' if model.stiffening else ''}{'4' if model.layout.fourth_order else ''}"
+    """The shaft options in a generated function's name: ``2``, ``2s``, ``2s4`` (fourth order),
+    ``2sa`` (air drag)."""
+    lay = model.layout
+    return f"{lay.n_modes}{'s' if lay.stiffening else ''}{'4' if lay.fourth_order else ''}{'a' if lay.aero else ''}"
 
 
 def on_backend(fn: ca.Function, backend: str) -> ca.Function:
@@ -707,7 +736,7 @@ def probe_function(model: Model, backend: str = "vm", lean: LeanStep | None = No
     ``(x, U, p, pd, h) -> (x_next, events)``, events = (polar angle, stopper margin, |head
     velocity|, tip deflection, stopper torque, and the rates of the polar angle and the margin
     along the dynamics, the Newton slopes of the in-step root finds)."""
-    lean = lean_step(model) if lean is None else lean
+    lean = _step_of(model) if lean is None else lean
     x, p, h = ca.MX.sym("x", model.nx), ca.MX.sym("p", model.step.size_in(2)), ca.MX.sym("h")
     pd, U = ca.MX.sym("pd", lean.n_pd), ca.MX.sym("U", NU, 3)
     x_next = lean.step(x, U, pd, h)
@@ -823,6 +852,7 @@ class SwingResult:
             "tip_deflection_impact_m": self.tip_deflection_impact,
             "tip_slope_impact_deg": math.degrees(self.tip_slope_impact),
             "ball_speed_m_s": self.ball_speed,
+            "aero": self.layout.aero,  # air drag on the club ([shaft.aero])
             "warnings": list(self.warnings),
         }
 
@@ -1215,7 +1245,7 @@ def run_lanes(
     x0 = np.stack([initial_state(s) for s in subjects])
     check_state(model.layout, x0.T, f"the start state of subject {subjects[0].name!r}")
     inputs = LaneInputs(torques, wrist_torques)
-    lean, PD = derive_for(model, P)
+    lean, PD = _derive(model, P)
     PD = PD.reshape(lean.n_pd, lanes)
     n_max = int(math.ceil(t_max / dt - 1e-9))
     run = _advance(model, x0, P, PD, lean, inputs, dt, n_max, ball,
@@ -1406,7 +1436,7 @@ def locate_impact(
     """The impact inside the step ``k`` from the state ``x_k`` (unwrapped head angle
     ``polar_k``) under ``torque``: the engine's in-step location for a trajectory computed
     elsewhere (the impedance plant). Returns the time into the step and the impact state."""
-    lean, pd = derive_for(model, p)
+    lean, pd = _derive(model, p)
     inputs = LaneInputs([torque], [None])
     probe = buffered(probe_function(model, backend, lean))
     lane, kk = np.array([0]), np.array([k])
@@ -1438,7 +1468,7 @@ def integrate(
     p = np.asarray(p, dtype=float)
     check_layout(model.layout, p, "the parameter vector p")
     check_state(model.layout, np.asarray(x0), "the start state x0")
-    lean, pd = derive_for(model, p)
+    lean, pd = _derive(model, p)
     run = _advance(model, np.asarray(x0, dtype=float)[None, :], p[:, None], pd.reshape(-1, 1),
                    lean, LaneInputs([tau1], [tau2]), dt, n_steps, math.inf,
                    backend=backend, threads=1, trace=True, t0=t0)  # fmt: skip
