@@ -60,10 +60,11 @@ def _upper_pairs(n: int) -> list[tuple[int, int]]:
     return [(i, j) for i in range(n) for j in range(i, n)]
 
 
-def param_names(n_modes: int, stiffening: bool) -> tuple[str, ...]:
-    """The drag's entries of the parameter vector (they follow all others): see the module."""
+def param_names(n_modes: int, stiffening: bool, nodes: int = AERO_NODES) -> tuple[str, ...]:
+    """The drag's entries of the parameter vector (they follow all others): see the module.
+    ``nodes`` other than :data:`AERO_NODES` serve the convergence study only."""
     names = ["rho_air", "cd", "cdA_head", "eps_drag"]
-    for k in range(1, AERO_NODES + 1):
+    for k in range(1, nodes + 1):
         names += [f"aw{k}", f"ax{k}"]
         names += [f"aphi{i + 1}_{k}" for i in range(n_modes)]
         names += [f"adphi{i + 1}_{k}" for i in range(n_modes)]
@@ -72,21 +73,21 @@ def param_names(n_modes: int, stiffening: bool) -> tuple[str, ...]:
     return tuple(names)
 
 
-def _nodes(length: float) -> tuple[np.ndarray, np.ndarray]:
+def _nodes(length: float, nodes: int) -> tuple[np.ndarray, np.ndarray]:
     """Gauss-Legendre nodes and weights on the shaft ``[0, length]``."""
-    t, w = np.polynomial.legendre.leggauss(AERO_NODES)
+    t, w = np.polynomial.legendre.leggauss(nodes)
     return 0.5 * length * (t + 1.0), 0.5 * length * w
 
 
-def station_values(club: Club, modes: ModeSet | ProfileModeSet) -> dict[str, float]:
+def station_values(club: Club, modes: ModeSet | ProfileModeSet, nodes: int = AERO_NODES) -> dict[str, float]:
     """The club's quadrature stations (``aw``, ``ax``, ``aphi``, ``adphi``, ``aS``) as named numbers."""
     assert club.aero is not None, "a drag-free club has no drag stations"
-    x, w = _nodes(club.a3)
+    x, w = _nodes(club.a3, nodes)
     weight = w * club.aero.width_at(x)
     phi, dphi = modes.shape(x), modes.shape(x, 1)
     S = modes.shortening(x) if club.geometric_stiffening else None
     out: dict[str, float] = {}
-    for k in range(AERO_NODES):
+    for k in range(nodes):
         out[f"aw{k + 1}"], out[f"ax{k + 1}"] = float(weight[k]), float(x[k])
         for i in range(modes.n):
             out[f"aphi{i + 1}_{k + 1}"] = float(phi[i, k])
@@ -116,6 +117,7 @@ def drag_force(
     r_head: ca.SX,
     n_modes: int,
     stiffening: bool,
+    nodes: int = AERO_NODES,
 ) -> ca.SX:
     """The drag's generalised force ``Q = sum_k J_k^T F_k`` on the coordinates ``Q``.
 
@@ -126,6 +128,7 @@ def drag_force(
     W, e_ps, n_ps : the wrist and the grip frame, as the model builds them.
     r_head : the head point of the model (shaft tip, bending and shortening included).
     n_modes, stiffening : the shaft options of the graph.
+    nodes : the quadrature's nodes (:data:`AERO_NODES`; others for the convergence study).
 
     Returns
     -------
@@ -134,7 +137,7 @@ def drag_force(
     q = Q[2:]
     half_rho = 0.5 * P["rho_air"]
     total = ca.SX.zeros(Q.numel())
-    for k in range(1, AERO_NODES + 1):
+    for k in range(1, nodes + 1):
         phi = ca.vertcat(*(P[f"aphi{i + 1}_{k}"] for i in range(n_modes)))
         dphi = ca.vertcat(*(P[f"adphi{i + 1}_{k}"] for i in range(n_modes)))
         v, slope = ca.dot(phi, q), ca.dot(dphi, q)

@@ -311,8 +311,8 @@ PARAM_NAMES = PAPER_LAYOUT.param_names
 _IDX = {name: i for i, name in enumerate(PARAM_NAMES)}
 # every layout has its own length, so a parameter vector tells which layout it has
 _LAYOUTS = {len(lay.param_names): lay for lay in (
-    Layout(n, s, k, a) for n in range(1, MAX_MODES + 1) for s, k in
-    ((False, "second_order"), (True, "second_order"), (True, "fourth_order")) for a in (False, True))}  # fmt: skip
+    Layout(n, s, k, a) for n in range(1, MAX_MODES + 1) for a in (False, True) for s, k in
+    ((False, "second_order"), (True, "second_order"), (True, "fourth_order")))}  # fmt: skip
 # (an AERO_NODES that made two lengths equal would fail here, at import, not in a job)
 assert len(_LAYOUTS) == 6 * 3 * 2, "two model layouts have parameter vectors of the same length"
 

@@ -42,7 +42,6 @@ from .model import (
     MASS_MARGIN_MIN,
     NU,
     Model,
-    rk4,
     check_layout,
     check_state,
     club_moments,
@@ -50,6 +49,7 @@ from .model import (
     mass_margin_error,
     model_for,
     parameter_vector,
+    rk4,
     second_order_tip_limit,
     set_parameters,
     within_tip_limit,
@@ -652,7 +652,8 @@ def _shaft_tag(model: Model) -> str:
     """The shaft options in a generated function's name: ``2``, ``2s``, ``2s4`` (fourth order),
     ``2sa`` (air drag)."""
     lay = model.layout
-    return f"{lay.n_modes}{'s' if lay.stiffening else ''}{'4' if lay.fourth_order else ''}{'a' if lay.aero else ''}"
+    tags = ("s" if lay.stiffening else "") + ("4" if lay.fourth_order else "") + ("a" if lay.aero else "")
+    return f"{lay.n_modes}{tags}"
 
 
 def on_backend(fn: ca.Function, backend: str) -> ca.Function:

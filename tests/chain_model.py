@@ -12,6 +12,13 @@ with ``alpha = A q`` the link angles, ``omega = A q'`` their rates and ``G = C^T
 the links' mass coupling (``C[b, k]``: how far body b lies along link k). The wrist has the
 same viscous damping and hard stopper law as SPEC 3; the shaft has no damping.
 
+Air drag (a club with ``[shaft.aero]``, issue 21), the law of :mod:`golfswing_ocp.aero` written
+again for the chain: on each segment the cross-flow force ``-1/2 rho_air C_d b(x) |v_n| v_n`` per
+unit length along the segment's own normal (:data:`DRAG_POINTS` Gauss points per segment), on
+the head ``-1/2 rho_air (C_d A) |v| v``; their generalised forces are ``J^T F`` with the chain's
+own Jacobians (a point at ``s`` along link j: ``dr/dq = sum_{m<j} l_m n_m A_m + s n_j A_j``).
+A club without drag takes none of it: the chain's drag-free results are unchanged.
+
 Spring layout (a Hencky bar chain): joints at ``x = 0, l, ..., (N - 1) l`` with stiffness
 ``EI / l``, the clamp's ``2 EI / l`` (it carries half a cell), so that the springs' energy is the
 midpoint rule of ``1/2 int EI w''^2`` and the chain converges as ``1/N^2``.
@@ -25,6 +32,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.linalg.lapack import dposv as _dposv
+
+#: Gauss points per segment of the drag integral: on a rigid segment ``v_n`` is linear in s, so
+#: ``|v_n| v_n`` is a quadratic (with a kink where v_n changes sign, on at most one segment)
+DRAG_POINTS = 4
 
 
 @dataclass(frozen=True)
@@ -89,6 +100,8 @@ class Chain:
         self.c, self.k_s, self.c_s, self.beta_s = wrist.c, wrist.k_s, wrist.c_s, wrist.beta_s
         self.g0, self.torque, self.table = subject.swing.g0, subject.torque, subject.swing
         self.replay = torque
+        self.aero = None if club.aero is None else _drag_table(club, N)
+        self.before = np.arange(n_links)[None, :] < np.arange(2, n_links)[:, None]  # link m before 2 + k
 
     def stopper(self, beta: float, beta_dot: float) -> float:
         delta = beta - self.beta_s
@@ -120,10 +133,28 @@ class Chain:
         Q[1] = self.stopper(q[1], qd[1]) - self.c * qd[1]
         Q[2:] = -self.k * q[2:]
         Q -= self.g0 * self.A.T @ (self.Cm * c)
+        if self.aero is not None:
+            Q += self.drag(alpha, omega, c, s)
         _, qdd, info = _dposv(B, Q - h)
         if info != 0:
             raise np.linalg.LinAlgError(f"chain mass matrix not positive definite (info {info})")
         return np.concatenate([qd, qdd])
+
+    def drag(self, alpha: np.ndarray, omega: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """The air drag's generalised force on q (module docstring), from the link angles, their
+        rates and cosines and sines."""
+        at, width_w, k_shaft, k_head = self.aero
+        L, A = self.lengths, self.A
+        # lever[k, m] = l_m n_m . n_j = l_m cos(alpha_m - alpha_j) for the links m before the
+        # segment's link j = 2 + k, zero from j on
+        lever = self.before * L[None, :] * (np.outer(c[2:], c) + np.outer(s[2:], s))
+        v_n = (lever @ omega)[:, None] + at[None, :] * omega[2:, None]  # (segments, points)
+        f = -k_shaft * width_w * np.abs(v_n) * v_n  # the force along each segment's normal
+        Q = A.T @ (lever.T @ f.sum(axis=1)) + A[2:].T @ (f @ at)
+        n_vec = np.stack([-s, c])  # n(alpha_m), one column a link
+        v = n_vec @ (L * omega)
+        F = -k_head * math.hypot(v[0], v[1]) * v
+        return Q + A.T @ (L * (F @ n_vec))
 
     def head(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
         """Head position and velocity, tip deflection along n_psi and tip slope."""
@@ -171,6 +202,18 @@ class Chain:
 def _trapezoid(f: np.ndarray, s: np.ndarray) -> float:
     """The trapezoid rule (numpy 2 renamed trapz; the declared lower bound, 1.24, lacks the new name)."""
     return float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(s)))
+
+
+def _drag_table(club, N: int) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """The chain's drag data: the Gauss points along a segment, per segment the weights times the
+    width facing the flow (an (N, points) array), 1/2 rho C_d and 1/2 rho (C_d A)_head."""
+    a, ell = club.aero, club.a3 / N
+    t, w = np.polynomial.legendre.leggauss(DRAG_POINTS)
+    at, weight = 0.5 * ell * (t + 1.0), 0.5 * ell * w
+    x = np.arange(N)[:, None] * ell + at[None, :]
+    width_w = weight[None, :] * np.interp(x, a.x, a.width)
+    half_rho = 0.5 * a.air_density
+    return at, width_w, half_rho * a.drag_coefficient, half_rho * a.head_drag_area
 
 
 def _segments(club, N: int) -> list[tuple[float, float, float]]:
