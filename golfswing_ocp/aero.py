@@ -45,12 +45,14 @@ from .params import Club
 
 __all__ = ["AERO_NODES", "EPS_DRAG", "aero_scalars", "drag_force", "param_names", "station_values"]
 
-#: Gauss-Legendre nodes of the shaft's drag integral. Chosen by convergence on R's swing with
-#: the robot's aero club (tests/test_aero.py::test_quadrature_converges, docs/aero.md): the head
-#: speed at impact changes by 1.5e-7 (relative) from 8 to 12 nodes and by 6e-9 from 12 to 24;
-#: |v_n| v_n has a kink where the shaft's normal velocity changes sign, so the convergence is
-#: algebraic, and 12 nodes put the error two orders below the 0.05 % of the chain check.
-AERO_NODES = 16
+#: Gauss-Legendre nodes of the shaft's drag integral, chosen by convergence on R_aero's swing
+#: (tests/test_aero.py::test_quadrature_converges, docs/aero.md): the largest error of the
+#: shaft's generalised force over the swing, relative to its 96-node value, is 3.8e-4 with 4
+#: nodes, 1.2e-7 with 6, 1e-9 with 8 and 1e-10 with 12. |v_n| v_n has a kink where the shaft's
+#: normal velocity changes sign, so past 8 nodes the convergence is algebraic; 8 put the force's
+#: error seven orders below the drag's 5 % effect on the head speed. (The parameter vector's
+#: length must differ from every other layout's: model._LAYOUTS checks that at import.)
+AERO_NODES = 8
 #: Default of the head's speed regularisation ``eps_drag`` (m/s, module docstring): a millionth
 #: of a metre per second, far below any speed of a swing, far above the rounding of ``v . v``.
 EPS_DRAG = 1e-6

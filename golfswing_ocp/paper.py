@@ -156,7 +156,7 @@ def _swing_model(swing: SwingResult):
         raise InputError(f"swing {swing.subject!r}: {exc}") from None
     check_state(lay, swing.x.T, f"swing {swing.subject!r}")
     return build_model(
-        "hard", n_modes=lay.n_modes, stiffening=lay.stiffening, kinematics=lay.kinematics
+        "hard", n_modes=lay.n_modes, stiffening=lay.stiffening, kinematics=lay.kinematics, aero=lay.aero
     )
 
 

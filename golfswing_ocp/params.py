@@ -596,12 +596,14 @@ def _aero(s: TableReader, h: TableReader, length: float) -> Aero | None:
     """``[shaft.aero]`` with ``[head.aero]``: both or neither (a club without them has no drag)."""
     if not s.has("aero"):
         if h.has("aero"):
-            raise h.error("aero", "[head.aero] needs [shaft.aero]: a club without [shaft.aero] has no drag")
+            raise ProblemFileError(h.path, "head.aero", "[head.aero] needs [shaft.aero]: a club without "
+                                   "[shaft.aero] has no drag", _header_line(h.text, "head.aero"))  # fmt: skip
         return None
     a = s.sub("aero")
     if not h.has("aero"):
+        line = _header_line(a.text, "shaft.aero")
         raise ProblemFileError(a.path, "head.aero", "missing table [head.aero] (drag_area_m2, the head's "
-                               "C_d A), which [shaft.aero] needs")  # fmt: skip
+                               "C_d A), which [shaft.aero] needs", line)  # fmt: skip
     section = a.string("section", tuple(AERO_SECTIONS))
     key = AERO_SECTIONS[section]
     other = next(k for k in AERO_SECTIONS.values() if k != key)
@@ -622,6 +624,14 @@ def _aero(s: TableReader, h: TableReader, length: float) -> Aero | None:
     a.finish()
     ha.finish()
     return aero
+
+
+def _header_line(text: str, table: str) -> int | None:
+    """1-based line of the table header ``[table]``, or None."""
+    for i, raw in enumerate(text.splitlines(), start=1):
+        if raw.split("#", 1)[0].strip().replace(" ", "") == f"[{table}]":
+            return i
+    return None
 
 
 def _aero_profile(pr: TableReader, key: str, length: float) -> tuple[tuple[float, ...], tuple[float, ...]]:

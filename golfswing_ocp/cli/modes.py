@@ -57,6 +57,8 @@ def mode_table(club: Club) -> dict[str, Any]:
         "modal_mass_max_offdiagonal_kg": float(np.abs(mass - np.diag(np.diag(mass))).max()),
         "phi_tip": [float(v) for v in m.tip],
         "phi_tip_slope_1_m": [float(v) for v in m.tip_slope],
+        # air drag ([shaft.aero]): a club without it has none, and says so
+        "aero": club.aero is not None,
     }
 
 
@@ -71,6 +73,7 @@ def _text(t: dict[str, Any]) -> str:
         f"rho = {t['mass_per_length_kg_m']:.4g} kg/m{means}; head {t['head_mass_kg']:g} kg, "
         f"{t['head_inertia_kg_m2']:.3g} kg m^2",
         "clamped at the grip; shapes normalised to int rho phi^2 dx = rho L, phi(L) > 0",
+        "air drag: " + ("yes ([shaft.aero])" if t["aero"] else "none (no [shaft.aero])"),
         f"{'mode':>4} {'omega rad/s':>12} {'f Hz':>10} {'z = lam L':>10} {'modal mass kg':>14} "
         f"{'phi(L)':>9} {SLOPE_HEAD:>12}",
     ]
