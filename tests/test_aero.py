@@ -13,6 +13,7 @@ from chain_model import Chain
 
 from golfswing_ocp import aero
 from golfswing_ocp.cli import main
+from golfswing_ocp.dragstudy import MODELS, drag_study, format_drag_table
 from golfswing_ocp.errors import InputError
 from golfswing_ocp.model import (
     Layout,
@@ -26,6 +27,7 @@ from golfswing_ocp.model import (
     set_parameters,
 )
 from golfswing_ocp.params import AIR_DENSITY_KG_M3, ProblemFileError, load_club, load_subject, problems_dir
+from golfswing_ocp.plots.drag import drag_figure
 from golfswing_ocp.simulate import simulate
 
 AERO_CLUB = problems_dir() / "club_robot_aero.toml"
@@ -275,3 +277,19 @@ def test_cli_says_whether_there_is_drag(capsys):
     assert json.loads(capsys.readouterr().out)["aero"] is True
     assert main(["simulate", "R", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["aero"] is False
+
+
+def test_the_three_model_table_and_figure(tmp_path):
+    """reproduce's table (issue 21, section 5) for R: the drag costs three times what the truer
+    shaft does in head speed and opens beta at impact by ~3.6 deg."""
+    study = drag_study(("R",))
+    rows = {r["model"]: r for r in study.rows}
+    assert list(rows) == list(MODELS) and [r["aero"] for r in study.rows] == [False, False, True]
+    paper, truer, drag = (rows[m]["head_speed_m_s"] for m in MODELS)
+    assert drag < truer < paper and (truer - drag) > 2.5 * (paper - truer)
+    assert 3.0 < rows[MODELS[2]]["beta_impact_deg"] - rows[MODELS[1]]["beta_impact_deg"] < 4.5
+    assert "truer shaft + drag" in format_drag_table(study.rows)
+    drag_figure(study, tmp_path / "drag.png")
+    assert (tmp_path / "drag.png").stat().st_size > 10_000
+    with pytest.raises(InputError, match="not the paper's"):
+        drag_study(("R_aero",))

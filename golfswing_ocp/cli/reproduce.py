@@ -35,7 +35,8 @@ def planned_files(subjects: tuple[str, ...], golfers: tuple[str, ...], figures: 
     names = ["fig10_torques.png", "fig11_swing_motions.png", *(f"swing_{n}.png" for n in subjects)]
     names += ["summary.txt", "summary.json", "shaft_stiffening.png", "shaft_stiffening.txt",
               "shaft_stiffening.json", "ocp_paper_vs_stiffened.png", "ocp_paper_vs_stiffened.txt",
-              "ocp_paper_vs_stiffened.json"]  # fmt: skip
+              "ocp_paper_vs_stiffened.json", "shaft_drag.png", "shaft_drag.txt",
+              "shaft_drag.json"]  # fmt: skip
     for g in golfers:
         names += [f"fig{figures[g]}_{g}_impedance_errors.png", f"impedance_sampling_{g}.png",
                   f"impedance_motion_{g}.png"]  # fmt: skip
@@ -112,6 +113,20 @@ def run(args: argparse.Namespace) -> int:
     (out / "shaft_stiffening.json").write_text(json.dumps({"rows": stiff.rows}, indent=2))
     written += [out / "shaft_stiffening.txt", out / "shaft_stiffening.json"]
     print(stiff_text + "\n")
+
+    # issue 21: the paper's model, the truer shaft, and the truer shaft with air drag
+    from ..dragstudy import drag_study, format_drag_table
+    from ..plots.drag import drag_figure
+
+    drag = drag_study(SUBJECTS, paper_results=results)
+    save(drag_figure(drag), "shaft_drag.png")
+    drag_text = ("Paper model, truer shaft (geometric_stiffening = true) and truer shaft with the air "
+                 "drag of club_robot_aero.toml ([shaft.aero], [head.aero]):\n"
+                 + format_drag_table(drag.rows))  # fmt: skip
+    (out / "shaft_drag.txt").write_text(drag_text + "\n")
+    (out / "shaft_drag.json").write_text(json.dumps({"rows": drag.rows}, indent=2))
+    written += [out / "shaft_drag.txt", out / "shaft_drag.json"]
+    print(drag_text + "\n")
 
     # issue 19: is the paper model's optimal torque still optimal on the truer shaft?
     from ..ocp.shaftcompare import compare_shafts, format_comparison
