@@ -50,6 +50,11 @@ slow; all together it is within 0.02 % (``tests/test_replay.py``). ``B_qq`` then
 refusal of :data:`MASS_MARGIN_MIN` comes at about 0.29 m. :attr:`Model.points` (drawing only)
 keeps the second-order shortening.
 
+With a club's ``[shaft.aero]`` (issue 21) the air's drag on the shaft and the head enters as the
+generalised force ``Q = sum J^T F`` of :mod:`golfswing_ocp.aero`, added to the right-hand side
+last (so that zero drag is the drag-free graph bit for bit); :attr:`Model.drag` gives it and its
+power. Without the keys the graph is the drag-free one, unchanged.
+
 ``B``, ``h``, ``K q``, ``G`` and ``D q'`` are obtained from ``T``, ``V`` and the Rayleigh function
 by CasADi's differentiation. The forward dynamics solves ``B Q'' = rhs`` by block elimination:
 ``B_qq`` (the flexible block) is constant (with fourth-order kinematics it depends on q), so

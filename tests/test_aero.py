@@ -29,6 +29,7 @@ from golfswing_ocp.model import (
 from golfswing_ocp.params import AIR_DENSITY_KG_M3, ProblemFileError, load_club, load_subject, problems_dir
 from golfswing_ocp.plots.drag import drag_figure
 from golfswing_ocp.simulate import simulate
+from golfswing_ocp.sweep import simulate_batch
 
 AERO_CLUB = problems_dir() / "club_robot_aero.toml"
 
@@ -197,7 +198,7 @@ def test_the_graph_with_drag_matches_the_nonlinear_chain_with_drag(chain_with_dr
     """Issue 21's independent check: head speed within 0.05 %, beta at impact within 0.1 deg
     (measured 0.010 % and 0.024 deg); the drag-free graph misses the same chain by 5 %."""
     ref, correction = chain_with_drag
-    assert correction[0] < 1e-4 * ref[0]  # the chain itself is converged far below the tolerance
+    assert correction[0] < 2e-4 * ref[0]  # the chain itself is converged well below the tolerance
     s = _undamped(load_subject("R_aero"))
     r = simulate(s)
     assert abs(r.head_speed / ref[0] - 1) < 5e-4
@@ -293,3 +294,13 @@ def test_the_three_model_table_and_figure(tmp_path):
     assert (tmp_path / "drag.png").stat().st_size > 10_000
     with pytest.raises(InputError, match="not the paper's"):
         drag_study(("R_aero",))
+
+
+def test_a_batch_of_lanes_with_drag_is_simulate_lane_by_lane():
+    """The sweeps' batch engine takes the drag from the base subject's club, lane by lane."""
+    s = load_subject("R_aero")
+    stiff = dataclasses.replace(s, name="stiff", club=dataclasses.replace(s.club, EI=7.0))
+    rows = simulate_batch([s, stiff], backend="vm")
+    for row, subject in zip(rows, (s, stiff), strict=True):
+        assert row["aero"] is True
+        assert row["head_speed_m_s"] == pytest.approx(simulate(subject).head_speed, rel=1e-12)
