@@ -58,6 +58,11 @@ AERO_NODES = 8
 EPS_DRAG = 1e-6
 
 
+def _require_aero(club: Club) -> None:
+    if club.aero is None:
+        raise ValueError(f"club '{club.name}' has no [shaft.aero]: no drag parameters to give")
+
+
 def _upper_pairs(n: int) -> list[tuple[int, int]]:
     return [(i, j) for i in range(n) for j in range(i, n)]
 
@@ -83,7 +88,7 @@ def _nodes(length: float, nodes: int) -> tuple[np.ndarray, np.ndarray]:
 
 def station_values(club: Club, modes: ModeSet | ProfileModeSet, nodes: int = AERO_NODES) -> dict[str, float]:
     """The club's quadrature stations (``aw``, ``ax``, ``aphi``, ``adphi``, ``aS``) as named numbers."""
-    assert club.aero is not None, "a drag-free club has no drag stations"
+    _require_aero(club)
     x, w = _nodes(club.a3, nodes)
     weight = w * club.aero.width_at(x)
     phi, dphi = modes.shape(x), modes.shape(x, 1)
@@ -103,7 +108,7 @@ def station_values(club: Club, modes: ModeSet | ProfileModeSet, nodes: int = AER
 def aero_scalars(club: Club, eps_drag: float = EPS_DRAG) -> dict[str, float]:
     """The drag's scalars of a club with ``[shaft.aero]``: air density, the shaft's C_d, the
     head's drag area, and the head speed's regularisation ``eps_drag`` (m/s)."""
-    assert club.aero is not None, "a drag-free club has no drag parameters"
+    _require_aero(club)
     a = club.aero
     return {"rho_air": a.air_density, "cd": a.drag_coefficient, "cdA_head": a.head_drag_area,
             "eps_drag": eps_drag}  # fmt: skip

@@ -304,3 +304,20 @@ def test_a_batch_of_lanes_with_drag_is_simulate_lane_by_lane():
     for row, subject in zip(rows, (s, stiff), strict=True):
         assert row["aero"] is True
         assert row["head_speed_m_s"] == pytest.approx(simulate(subject).head_speed, rel=1e-12)
+
+
+@pytest.mark.parametrize("omega", [-40.0, 25.0])
+def test_a_straight_club_spinning_about_the_still_wrist_feels_the_analytic_drag_torque(omega):
+    """q = 0, theta' = 0, beta' = omega: a shaft point at rho from the wrist crosses the air at
+    rho |omega|, so Q_beta = -omega |omega| (1/2 rho_air C_d b [(a2 + L)^4 - a2^4] / 4
+    + 1/2 rho_air (C_d A)_head (a2 + L)^3); the quadrature is exact on that quartic."""
+    s = load_subject("R_aero")
+    m, p, club = model_for(s), parameter_vector(s), s.club
+    lay = m.layout
+    x = np.zeros(m.nx)
+    x[lay.theta], x[lay.beta], x[lay.beta_dot] = 2.0, 0.7, omega
+    Q = np.asarray(m.drag(x, p)[0]).ravel()
+    a, reach = club.aero, club.a2 + club.a3
+    shaft = 0.5 * a.air_density * a.drag_coefficient * a.width[0] * (reach**4 - club.a2**4) / 4
+    head = 0.5 * a.air_density * a.head_drag_area * reach**3
+    assert Q[lay.beta] == pytest.approx(-omega * abs(omega) * (shaft + head), rel=1e-9)
