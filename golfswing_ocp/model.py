@@ -106,6 +106,7 @@ __all__ = [
     "mass_margin_error",
     "model_for",
     "paper_model",
+    "drag_free_model",
     "require_drag_free",
     "second_order_tip_limit",
     "within_tip_limit",
@@ -741,6 +742,14 @@ def model_for(club: Club | Subject, contact: str = "hard") -> Model:
         contact, n_modes=club.modes, stiffening=club.geometric_stiffening, kinematics=club.kinematics,
         aero=club.aero is not None,
     )  # fmt: skip
+
+
+def drag_free_model(club: Club | Subject, what: str, contact: str = "hard") -> Model:
+    """:func:`model_for`, for a job (``what``) that does not model air drag yet: a club with
+    ``[shaft.aero]`` is an InputError naming the job (:func:`require_drag_free`), not a graph
+    that the job would use without its drag."""
+    require_drag_free(club, what)
+    return model_for(club, contact)
 
 
 def shaft_stations(club: Club, xs: np.ndarray) -> np.ndarray:

@@ -18,7 +18,7 @@ from dataclasses import dataclass, fields
 import casadi as ca
 
 from ..errors import InputError
-from ..model import model_for, parameter_vector, set_parameters
+from ..model import drag_free_model, parameter_vector, set_parameters
 from ..params import Club, ShaftProfile, Subject
 from ..sensors import SensorConfig, sensor_functions
 from .config import ImpedanceConfig
@@ -76,7 +76,7 @@ def _golfer_arm_functions(golfer: Subject) -> tuple[ca.Function, ca.Function]:
     whatever the club's model. The friction is the model's Rayleigh term on beta with the
     golfer's wrist damping.
     """
-    model = model_for(golfer)
+    model = drag_free_model(golfer, "impedance control")
     lay = model.layout
     p = parameter_vector(golfer)
     club_masses = {"Mc": 0.0, "ms": 0.0, "Su": 0.0} | {f"s{i}": 0.0 for i in range(1, lay.n_modes + 1)}

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from ..model import Model, check_layout, model_for
+from ..model import Model, check_layout, drag_free_model
 from ..params import Subject
 from ..sensors import sensor_functions
 from .config import ImpedanceConfig, config_error
@@ -38,7 +38,7 @@ def plant_period_function(config: ImpedanceConfig, robot: Subject, model: Model 
     ------
     ProblemFileError : the controller period is not a whole multiple of the robot's plant step.
     """
-    robot_model = model_for(robot)
+    robot_model = drag_free_model(robot, "impedance control")
     model = robot_model if model is None else model
     check_layout(robot_model.layout, model.layout, f"the model given for robot {robot.name}'s plant")
     sens, drv = config.sensors, config.driver
@@ -90,7 +90,7 @@ def tick_function(
     counts, ``controller.step`` and :func:`plant_period_function`), inlined into one graph.
     """
     sens = config.sensors
-    model = model_for(robot) if model is None else model
+    model = drag_free_model(robot, "impedance control") if model is None else model
     plant = plant_period_function(config, robot, model)
     lay = model.layout
     sf = sensor_functions(sens, lay)

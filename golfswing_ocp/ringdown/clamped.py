@@ -29,8 +29,8 @@ from ..model import (
     Model,
     check_layout,
     club_moments,
+    drag_free_model,
     layout_for,
-    model_for,
     parameter_vector,
     rk4,
     set_parameters,
@@ -175,7 +175,7 @@ def clamped_modes(club: Club | Subject, *, p: np.ndarray | None = None) -> Clamp
     -------
     ClampedModes
     """
-    model = model_for(club)
+    model = drag_free_model(club, "the clamped-club ring-down")
     lay = model.layout
     ang, p_club = clamp_point(club)
     p = p_club if p is None else p
@@ -209,7 +209,7 @@ def clamped_club_response(
     -------
     (t, tip_accel) sampled at ``sample_rate_hz``.
     """
-    model = model_for(club_subject)
+    model = drag_free_model(club_subject, "the clamped-club ring-down")
     lay = model.layout
     if len(q0) != lay.n_modes:
         raise InputError(f"q0 has {len(q0)} modal amplitudes; the club's model is of layout {lay.describe()}")
