@@ -2,8 +2,8 @@
 
 The integrator is the lean RK4 step of :mod:`golfswing_ocp.leanstep` (the model's dynamics,
 held against :attr:`Model.f` by a test) in an event step that carries each lane's events in
-the graph (:class:`Layout`): the first step whose end is at or past the ball angle, the last
-state in contact with the stopper, the peaks before impact and, for a stiffened shaft, the
+the graph (:class:`ChunkAccumulator`): the first step whose end is at or past the ball angle,
+the last state in contact with the stopper, the peaks before impact and, for a stiffened shaft, the
 first state beyond its validity. A chunk of steps is one call, over the *lanes* of a batch
 (subjects, parameter vectors, torques), never a Python loop per step or per lane-step: into
 CasADi's virtual machine (``Function.mapaccum``, mapped), or compiled, into the lane kernel
@@ -41,6 +41,7 @@ from .leanstep import LeanStep, derive_for, lean_step
 from .model import (
     MASS_MARGIN_MIN,
     NU,
+    Layout,
     Model,
     check_layout,
     check_state,
@@ -54,7 +55,6 @@ from .model import (
     set_parameters,
     within_tip_limit,
 )
-from .model import Layout as ModelLayout  # this module's own Layout is the chunk accumulator's
 from .params import Club, ProblemFileError, Subject, TorqueProfile, line_of
 from .stepsize import (
     MAX_STEPS,
@@ -74,7 +74,7 @@ from .stepsize import (
 __all__ = [
     "BufferedFunction",
     "LaneInputs",
-    "Layout",
+    "ChunkAccumulator",
     "ModelRangeWarning",
     "ResultFieldWarning",
     "NoImpactError",
@@ -509,7 +509,7 @@ def stage_inputs(
 # --------------------------------------------------------------------------------------------
 # The chunk Function: RK4 steps with the events tracked inside the graph
 # --------------------------------------------------------------------------------------------
-class Layout:
+class ChunkAccumulator:
     """The per-lane accumulator ``z`` that the chunk Function carries from step to step.
 
     ``x`` the state at step ``k``, held from the start of the step that crosses the ball angle
@@ -542,7 +542,7 @@ class Layout:
 @lru_cache(maxsize=16)
 def _event_step(model: Model, lean: LeanStep) -> ca.Function:
     """``(z, U, p, pd, h, ball) -> z_next``: one lean RK4 step and the event bookkeeping."""
-    L = Layout(model.nx, model.stiffening)
+    L = ChunkAccumulator(model.nx, model.stiffening)
     z, U = ca.SX.sym("z", L.nz), ca.SX.sym("U", NU, 3)
     p, pd = ca.SX.sym("p", model.step.size_in(2)), ca.SX.sym("pd", lean.n_pd)
     h, ball = ca.SX.sym("h"), ca.SX.sym("ball")
@@ -625,7 +625,7 @@ def chunk_function(
 ) -> ca.Function:
     """``n`` RK4 steps of one lane with its events: ``(z0, U, p, pd, h, ball) -> Z``.
 
-    ``Z`` holds the accumulator (:class:`Layout`) after each step (``trace``), or after every
+    ``Z`` holds the accumulator (:class:`ChunkAccumulator`) after each step (``trace``), or after every
     :data:`TRACE_STRIDE`-th one (``n`` a multiple of it); its last column is the chunk's end.
     """
     lean = _step_of(model) if lean is None else lean
@@ -778,7 +778,7 @@ def _kernel(model: Model, lean: LeanStep, scalar: bool):
 
     if not available():
         return None
-    L = Layout(model.nx, model.stiffening)
+    L = ChunkAccumulator(model.nx, model.stiffening)
     stop = (L["k_hit"], L["k_bad"]) if model.stiffening else (L["k_hit"],)
     try:
         return lane_kernel(_event_step(model, lean), 1 if scalar else BLOCK, stop, model.nx)
@@ -822,9 +822,9 @@ class SwingResult:
     ball_speed: float = math.nan  # after a square impact (m/s), see golfswing_ocp.impact
 
     @property
-    def layout(self) -> ModelLayout:
+    def layout(self) -> Layout:
         """The layout of the model the swing ran on, told by its parameter vector."""
-        return ModelLayout.of(self.p)
+        return Layout.of(self.p)
 
     @property
     def theta(self) -> np.ndarray:
@@ -1127,7 +1127,7 @@ def _advance(
     dt: float, n_max: int, ball: float, *, backend: str, threads: int, trace: bool, t0: float = 0.0,
 ) -> _Run:  # fmt: skip
     """The only simulation loop: chunks of all running lanes until each hits, fails or times out."""
-    L, lanes = Layout(model.nx, model.stiffening), x0.shape[0]
+    L, lanes = ChunkAccumulator(model.nx, model.stiffening), x0.shape[0]
     Z = np.zeros((lanes, L.nz))
     polar0, y0, tau0, margin0 = buffered(_mapped(_start_function(model), lanes, 1))(x0.T, P)[0].T
     Z[:, L["x"]], Z[:, L["x_last"]] = x0, x0
@@ -1251,7 +1251,7 @@ def run_lanes(
     n_max = int(math.ceil(t_max / dt - 1e-9))
     run = _advance(model, x0, P, PD, lean, inputs, dt, n_max, ball,
                    backend=backend, threads=threads, trace=trace)  # fmt: skip
-    L, Z = Layout(model.nx, model.stiffening), run.Z
+    L, Z = ChunkAccumulator(model.nx, model.stiffening), run.Z
     out: list[SwingResult | Exception | None] = [None] * lanes
     for i, s in enumerate(subjects):
         if model.stiffening and Z[i, L["k_bad"]] >= 0:
@@ -1277,7 +1277,7 @@ def run_lanes(
 def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, backend, threads, modes,
              check_shapes):  # fmt: skip
     """The impact and the release inside their steps, for all lanes that hit; their results."""
-    L, Z, nh = Layout(model.nx, model.stiffening), run.Z[hit], hit.size
+    L, Z, nh = ChunkAccumulator(model.nx, model.stiffening), run.Z[hit], hit.size
     k_hit, x_k = Z[:, L["k_hit"]].astype(int), Z[:, L["x"]]
     # the probe is mapped over all the batch's lanes, whichever hit: one map width per batch
     # size (mapping a compiled Function costs ~40 ms), the others compute throw-away steps
