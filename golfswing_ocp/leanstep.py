@@ -184,7 +184,8 @@ def _graph_step(model: Model, gravity: bool, diagonal: bool) -> LeanStep:
     x_next = rk4(model.f, x, U, p, h, paired=True)
     step = ca.Function("swing_lean_rk4", [x, U, p, h], [x_next], ["x", "U", "pd", "h"], ["x_next"],
                        {"cse": True})  # fmt: skip
-    return LeanStep(derive, f, step, gravity, diagonal, (("p", 0, p.numel()),))
+    i_ei = model.layout.param_index("EI")  # "K": the stiffness scale a co-design's ei replaces
+    return LeanStep(derive, f, step, gravity, diagonal, (("p", 0, p.numel()), ("K", i_ei, i_ei + 1)))
 
 
 def _dynamics(

@@ -237,13 +237,3 @@ def test_the_paper_vs_truer_shaft_comparison():
     assert row["speed_lost"] > -c.stiffened.resim_error - 0.005
     assert row["max_torque_difference_n_m"] > 0
     assert format_comparison([row]).splitlines()[1].startswith("R ")
-
-
-def test_a_fourth_order_club_is_refused_with_the_replay_route(tmp_path):
-    """The OCP runs the second-order shaft; a fourth-order club is refused before any work, and the
-    message names the route that does work (optimise second-order, replay the torque)."""
-    problem = ocp.load_problem(problems_dir() / "ocp" / "R_stiffened_max_head_speed.toml")
-    r = load_subject("R_stiffened")
-    fourth = replace(r, club=replace(r.club, kinematics="fourth_order"))
-    with pytest.raises(InputError, match="fourth_order.*--torque"):
-        ocp.solve(problem.with_subject(fourth))

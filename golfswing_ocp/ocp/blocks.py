@@ -26,7 +26,6 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..errors import InputError
 from ..leanstep import LeanStep, lean_step, orthogonal_modes
 from ..model import PAPER_LAYOUT, Layout, Model, build_model, rk4
 
@@ -66,16 +65,6 @@ def variant_of(p: np.ndarray, design: bool) -> Variant:
     when ``g0 != 0``, diagonal when the modes are orthogonal
     (:func:`golfswing_ocp.leanstep.orthogonal_modes`)."""
     layout = Layout.of(p)
-    if layout.fourth_order:
-        # its step is Model.f itself (6,195 operations for 2 modes against the lean 795): the
-        # OCP's exact Hessian of it would take minutes to compile. Until its derivatives are
-        # hand-made cheap (docs/shaft.md), the OCP is solved on the second-order shaft and its
-        # optimum replayed on this one (golfswing simulate SUBJECT --torque RESULT.csv).
-        raise InputError(
-            f"the OCP does not run [shaft] kinematics = \"fourth_order\" ({layout.describe()}) yet: "
-            "optimise on the club with kinematics = \"second_order\" (the default), then replay the "
-            "optimal torque on this club with golfswing simulate SUBJECT --torque RESULT.csv"
-        )
     P = np.asarray(p, dtype=float).reshape(layout.n_params, 1)
     g0 = P[layout.param_index("g0"), 0]
     return Variant(bool(g0 != 0.0), orthogonal_modes(model_of(layout), P), design, layout)

@@ -192,6 +192,13 @@ def pieces_for(substeps: int, v: Variant) -> Pieces:
 
 @lru_cache(maxsize=16)
 def _pieces(substeps: int, v: Variant, compiled: bool) -> Pieces:
+    if compiled and v.layout.fourth_order:
+        # the fourth-order step is Model.f's (~6,400 operations, ~8x the lean step's; no lean
+        # form yet): its exact second derivatives in C would take minutes to build, and the
+        # solve refines a second-order optimum in a few iterations (solver._second_order_optimum)
+        _say_once("fourth-order kinematics: the OCP evaluates its model functions uncompiled "
+                  "(CasADi's virtual machine), starting from the second-order optimum")  # fmt: skip
+        compiled = False
     base = _compiled_base(v) if compiled else None
     if base is None:
         return mx_pieces(substeps, v)

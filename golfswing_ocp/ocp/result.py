@@ -14,17 +14,24 @@ import numpy as np
 
 from ..errors import InputError
 from ..model import Layout
-from ..params import MAX_MODES
+from ..params import KINEMATICS, MAX_MODES
 from ..simulate import SwingResult
 from .blocks import head_fn
 
-__all__ = ["HORIZON_ACTIVE_RTOL", "OcpResult", "WarmStart", "load_warm_start", "result_paths", "torque_costs"]
+__all__ = ["HORIZON_ACTIVE_RTOL", "LEGACY_STRUCTURE", "OcpResult", "WarmStart", "load_warm_start",
+           "result_paths", "torque_costs"]  # fmt: skip
 
 
 #: Relative distance from a horizon bound within which the impact time is "at" it: IPOPT relaxes
 #: bounds by 1e-8 relative (its bound_relax_factor) and the shipped problems stop at tol 1e-8, while
 #: an inactive horizon is left by far more (H1_max_head_speed impacts at 0.437 s of 0.6 s).
 HORIZON_ACTIVE_RTOL = 1e-6
+
+
+#: the layout entries of a warm start's structure saved before they were recorded: the paper's
+#: layout (issue 18's results), then the second-order kinematics (every result before the OCP
+#: ran the fourth order)
+LEGACY_STRUCTURE = {"n_modes": 2, "stiffening": False, "kinematics": "second_order"}
 
 
 @dataclass(frozen=True)
@@ -38,18 +45,21 @@ class WarmStart:
     source: Path | None = None
 
     def layout(self) -> Layout:
-        """The model layout the warm start was saved on: its structure's ``n_modes`` and
-        ``stiffening`` (a result saved before they were recorded is of the paper's, the only
-        one the OCP then solved)."""
-        n, stiff = self.structure.get("n_modes", 2), self.structure.get("stiffening", False)
+        """The model layout the warm start was saved on: its structure's ``n_modes``,
+        ``stiffening`` and ``kinematics`` (a result saved before they were recorded is of the
+        layout the OCP then solved, :data:`LEGACY_STRUCTURE`)."""
+        saved = LEGACY_STRUCTURE | self.structure
+        n, stiff, kin = (saved[k] for k in ("n_modes", "stiffening", "kinematics"))
         n_ok = isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= MAX_MODES
-        if not n_ok or not isinstance(stiff, bool):
+        kin_ok = kin in KINEMATICS and (stiff is True or kin == "second_order")
+        if not n_ok or not isinstance(stiff, bool) or not kin_ok:
             src = self.source if self.source is not None else "the warm start"
             raise InputError(
-                f"{src}: warm_start.structure has n_modes = {n!r}, stiffening = {stiff!r}; "
-                f"expected an integer 1 to {MAX_MODES} and true/false"
+                f"{src}: warm_start.structure has n_modes = {n!r}, stiffening = {stiff!r}, kinematics = "
+                f"{kin!r}; expected an integer 1 to {MAX_MODES}, true/false and one of {KINEMATICS} "
+                "(fourth order only when stiffened)"
             )
-        return Layout(n, stiff)
+        return Layout(n, stiff, kin)
 
 
 @dataclass

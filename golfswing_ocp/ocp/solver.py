@@ -36,7 +36,7 @@ from .blocks import Pieces, variant_of
 from .compiled import pieces_for
 from .frequency import unit_frequencies
 from .problem import Objective, OcpError, OcpProblem, OcpVerificationError, SolverOptions, grid_too_big
-from .result import OcpResult, WarmStart
+from .result import LEGACY_STRUCTURE, OcpResult, WarmStart
 from .transcription import Constraints, Layout, Structure, bound_values, transcribe
 
 __all__ = ["MAX_STARTS", "WARM_START_MAX_ABS", "build_nlp", "check_starts", "failure_message", "nlp_for",
@@ -162,7 +162,7 @@ def _structure(problem: OcpProblem, guess: SwingResult, warm: WarmStart | None) 
             "layout cannot start it"
         )
     # a result saved before the layout was recorded is of the paper's (WarmStart.layout)
-    saved = None if warm is None else {"n_modes": 2, "stiffening": False} | warm.structure
+    saved = None if warm is None else LEGACY_STRUCTURE | warm.structure
     if warm is not None and saved != s.key():
         raise InputError(
             f"{warm.source}: the warm start does not fit this problem: saved structure "
@@ -373,6 +373,11 @@ def solve(
     """
     if start and warm_start is not None:
         raise InputError(f"{problem.name}: a perturbed start and a warm start exclude each other")
+    coarse = None
+    if warm_start is None and problem.subject.club.kinematics == "fourth_order":
+        coarse = _second_order_optimum(problem, start)
+        if coarse is not None:
+            warm_start, start = _as_fourth_order(coarse.warm), 0
     too_big = grid_too_big(problem.intervals, problem.substeps, problem.max_rk4_steps)
     if too_big is not None:  # a variant made in code (with_grid) is checked as a file is
         raise InputError(f"{problem.name}: {too_big}")
@@ -400,6 +405,9 @@ def solve(
     stats = nlp.solver.stats()
     result = _assemble(problem, s, lay, nlp, sol, stats, P, p, lbx, ubx, lbg, ubg, guess, v_req)
     result.meta["start"] = start
+    if coarse is not None:  # the refinement's first stage, for the report and the benchmarks
+        result.meta["second_order_start"] = {"iterations": coarse.iterations, "solve_time": coarse.solve_time,
+                                             "head_speed": coarse.head_speed}  # fmt: skip
     if not result.success:
         if raise_on_failure:
             diagnosis = _speed_diagnosis(problem, v_req, fastest)
@@ -410,6 +418,28 @@ def solve(
     if verify:
         _verify(problem, result, raise_on_failure)
     return result
+
+
+def _second_order_optimum(problem: OcpProblem, start: int) -> OcpResult | None:
+    """The optimum of ``problem`` on its club's second-order kinematics, or None if that fails.
+
+    A fourth-order problem starts from it: the two models differ by the shaft's fourth-order
+    terms only (the same states, inputs and constraints), so their optima are close (H1's soft
+    tapered co-design: 0.25 % in head speed), and from there IPOPT needs a few iterations of the
+    fourth-order graph (~12x the lean step's operations, left uncompiled: compiled.py) where a
+    cold start needs ~30. The refinement converges on the fourth-order NLP itself (its exact
+    Hessian, its own tolerance): the first stage only chooses where it starts.
+    """
+    club = replace(problem.subject.club, kinematics="second_order")
+    second = replace(problem, subject=replace(problem.subject, club=club))
+    result = solve(second, verify=False, raise_on_failure=False, start=start)
+    return result if result.success else None
+
+
+def _as_fourth_order(warm: WarmStart) -> WarmStart:
+    """A second-order optimum as the start of the same problem on fourth-order kinematics (the
+    decision vector and the multipliers have the same layout: only the model graph differs)."""
+    return replace(warm, structure=warm.structure | {"kinematics": "fourth_order"})
 
 
 def _assemble(problem, s, lay, nlp, sol, stats, P, p, lbx, ubx, lbg, ubg, guess, v_req) -> OcpResult:

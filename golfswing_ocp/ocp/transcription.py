@@ -101,7 +101,8 @@ class Structure:
         return {"n1": self.n1, "n2": self.n2, "substeps": self.substeps,
                 "piecewise_linear": self.piecewise_linear, "wrist": self.wrist,
                 "start0": list(self.start0), "design_ei": self.design_ei,
-                "n_modes": self.layout.n_modes, "stiffening": self.layout.stiffening}  # fmt: skip
+                "n_modes": self.layout.n_modes, "stiffening": self.layout.stiffening,
+                "kinematics": self.layout.kinematics}  # fmt: skip
 
 
 @dataclass(frozen=True)
