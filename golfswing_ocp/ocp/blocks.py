@@ -49,9 +49,15 @@ class Variant:
     @property
     def suffix(self) -> str:
         # the paper's layout keeps its names, so its compiled libraries stay valid
-        lay = self.layout
-        shaft = "" if lay == PAPER_LAYOUT else f"_m{lay.n_modes}s{int(lay.stiffening)}"
-        return f"_g{int(self.gravity)}d{int(self.diagonal)}{'_ei' if self.design else ''}{shaft}"
+        design = "_ei" if self.design else ""
+        return f"_g{int(self.gravity)}d{int(self.diagonal)}{design}{_shaft_suffix(self.layout)}"
+
+
+def _shaft_suffix(lay: Layout) -> str:
+    """``_m<n>s<0|1>`` (``4`` appended for fourth-order kinematics); empty for the paper's."""
+    if lay == PAPER_LAYOUT:
+        return ""
+    return f"_m{lay.n_modes}s{int(lay.stiffening)}{'4' if lay.fourth_order else ''}"
 
 
 def model_of(layout: Layout) -> Model:
@@ -153,8 +159,8 @@ def head_fn(layout: Layout = PAPER_LAYOUT) -> ca.Function:
     rel_y = -ca.sin(th) * r[0] + ca.cos(th) * r[1]
     phi = th + ca.atan2(rel_y, rel_x)
     # the squared speed: sqrt has no derivative at rest, which poisons mapped sensitivities
-    shaft = "" if layout == PAPER_LAYOUT else f"_m{layout.n_modes}s{int(layout.stiffening)}"
-    return ca.Function(f"head_phi_speed2_pconst{shaft}", [x, p], [phi, ca.sumsqr(v), y_tip], _options(2, 1))
+    name = f"head_phi_speed2_pconst{_shaft_suffix(layout)}"
+    return ca.Function(name, [x, p], [phi, ca.sumsqr(v), y_tip], _options(2, 1))
 
 
 @lru_cache(maxsize=8)
@@ -166,7 +172,7 @@ def margin_fn(layout: Layout) -> ca.Function | None:
         return None
     margin = model_of(layout).mass_margin
     x, p = ca.SX.sym("x", layout.nx), ca.SX.sym("p", layout.n_params)
-    name = f"mass_margin_m{layout.n_modes}"
+    name = f"mass_margin_m{layout.n_modes}{'s4' if layout.fourth_order else ''}"
     return ca.Function(name, [x, p], [margin(x, p)], ["x", "p"], ["margin"], _options(2, 1))
 
 
