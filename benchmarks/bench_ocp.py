@@ -31,7 +31,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--uncompiled", action="store_true", help="the fallback without a C compiler")
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON document")
+    ap.add_argument("--layouts", action="store_true",
+                    help="only issue 19's layout comparison: R_max_head_speed on the paper shaft and "
+                         "stiffened with 2, 3 and 4 modes, one grid, cold and warm, ratio to the paper's")
     args = ap.parse_args()
+    if args.layouts:
+        layouts()
+        return
     if args.uncompiled:
         os.environ["GOLFSWING_OCP_COMPILE"] = "0"
 
@@ -110,6 +116,50 @@ def main() -> None:
               f"{'met' if c['met'] else 'NOT met'}, warm {w['raw_s']:.3f} s "
               f"(scaled {w['normalised_s']:.3f} s) {'met' if w['met'] else 'NOT met'}")  # fmt: skip
     print("  (numbers on a shared machine are noisy; a failed solve above counts as not met)")
+
+
+#: the layout comparison's grid: 8 RK4 steps per interval keep max_omega_h = 2 for the fourth
+#: mode of the stiffened robot shaft (the shipped 3-mode problem needs 4 for the third)
+LAYOUT_GRID = (50, 8)
+
+
+def layouts() -> None:
+    """Issue 19 section 2: the same problem (R_max_head_speed on :data:`LAYOUT_GRID`) on each
+    shaft layout; per layout the pieces' first build (or cache load), the cold solve and the warm
+    re-solve after the torque bound is lowered by 1 % (IPOPT's t_wall, best of 3 after a first
+    solve), and their ratios to the paper shaft's. The 4-mode club is R_stiffened_3modes's with a
+    fourth mode damped as its third (an assumption of this benchmark only)."""
+    from dataclasses import replace
+
+    from golfswing_ocp.benchmark import format_machine, machine_info
+    from golfswing_ocp.model import parameter_vector
+    from golfswing_ocp.ocp import load_problem, solve
+    from golfswing_ocp.ocp.blocks import variant_of
+    from golfswing_ocp.ocp.compiled import pieces_for
+    from golfswing_ocp.params import load_subject, problems_dir
+
+    print(f"{format_machine(machine_info())}; load {os.getloadavg()[0]:.2f}; grid {LAYOUT_GRID}")
+    base = load_problem(problems_dir() / "ocp" / "R_max_head_speed.toml").with_grid(*LAYOUT_GRID)
+    three = load_subject("R_stiffened_3modes")
+    four = replace(three, club=replace(three.club, modes=4, d=(*three.club.d, three.club.d[-1])))
+    subjects = {"paper": load_subject("R"), "stiffened 2": load_subject("R_stiffened"),
+                "stiffened 3": three, "stiffened 4": four}  # fmt: skip
+    ref = None
+    for name, subject in subjects.items():
+        problem = base.with_subject(subject)
+        t0 = time.perf_counter()
+        pieces_for(problem.substeps, variant_of(parameter_vector(problem.subject), False))
+        build = time.perf_counter() - t0
+        first = solve(problem)
+        tighter = problem.with_torque_limits(max_torque=0.99 * problem.torque.max_torque)
+        cold = min(solve(problem).solve_time for _ in range(3))
+        warm = [solve(tighter, warm_start=first.warm) for _ in range(3)]
+        warm_s = min(w.solve_time for w in warm)
+        ref = ref or (cold, warm_s)
+        print(f"  {name:12s} pieces {build:6.1f} s | cold {first.iterations:3d} it {cold:.3f} s "
+              f"({cold / ref[0]:.2f}x) | warm {warm[0].iterations:2d} it {warm_s:.3f} s "
+              f"({warm_s / ref[1]:.2f}x) | {first.head_speed:.3f} m/s, resim {100 * first.resim_error:.3f} %",
+              flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -4,7 +4,10 @@ The dynamics are :mod:`golfswing_ocp.leanstep`'s: the model graph's ``f`` with i
 put to use (checked against :attr:`Model.f` to 1e-12 by ``tests/test_leanstep.py``), about
 half the operations of the graph as differentiated, and so about half the cost of every
 derivative IPOPT asks for. The step takes the derived parameters ``pd = derive(p)``, which
-the transcription evaluates once in its graph, not in every RK4 stage of every interval.
+the transcription evaluates once in its graph, not in every RK4 stage of every interval. A club
+with ``[shaft] kinematics = "fourth_order"`` has no lean form (its flexible mass block depends
+on q): its step is :attr:`Model.f` itself with ``pd = p`` (``leanstep._graph_step``), and a
+co-design's ``ei`` replaces the parameter EI.
 
 Which lean step a problem uses, its :class:`Variant`, is fixed by the parameters: without
 gravity in the swing plane (``g0 = 0``, the paper's plane) the step needs no sin/cos of
