@@ -77,7 +77,9 @@ def main() -> None:
             report["problems"].append({"problem": problem.name, "failed": failed})
             continue
         py_cold = time.perf_counter() - t0
-        st = solver.nlp_for(cold.meta["structure"], problem.solver, False).solver.stats()
+        # a fourth-order solve is a warm start from its second-order optimum: that NLP is the warm one
+        refined = "second_order_start" in cold.meta
+        st = solver.nlp_for(cold.meta["structure"], problem.solver, refined).solver.stats()
 
         def per_call(name: str, st=st) -> str:
             n = st.get(f"n_call_nlp_{name}", 0)
