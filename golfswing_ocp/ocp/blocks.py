@@ -4,7 +4,10 @@ The dynamics are :mod:`golfswing_ocp.leanstep`'s: the model graph's ``f`` with i
 put to use (checked against :attr:`Model.f` to 1e-12 by ``tests/test_leanstep.py``), about
 half the operations of the graph as differentiated, and so about half the cost of every
 derivative IPOPT asks for. The step takes the derived parameters ``pd = derive(p)``, which
-the transcription evaluates once in its graph, not in every RK4 stage of every interval.
+the transcription evaluates once in its graph, not in every RK4 stage of every interval. A club
+with ``[shaft] kinematics = "fourth_order"`` has no lean form (its flexible mass block depends
+on q): its step is :attr:`Model.f` itself with ``pd = p`` (``leanstep._graph_step``), and a
+co-design's ``ei`` replaces the parameter EI.
 
 Which lean step a problem uses, its :class:`Variant`, is fixed by the parameters: without
 gravity in the swing plane (``g0 = 0``, the paper's plane) the step needs no sin/cos of
@@ -26,7 +29,6 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..errors import InputError
 from ..leanstep import LeanStep, lean_step, orthogonal_modes
 from ..model import PAPER_LAYOUT, Layout, Model, build_model, rk4
 
@@ -50,9 +52,15 @@ class Variant:
     @property
     def suffix(self) -> str:
         # the paper's layout keeps its names, so its compiled libraries stay valid
-        lay = self.layout
-        shaft = "" if lay == PAPER_LAYOUT else f"_m{lay.n_modes}s{int(lay.stiffening)}"
-        return f"_g{int(self.gravity)}d{int(self.diagonal)}{'_ei' if self.design else ''}{shaft}"
+        design = "_ei" if self.design else ""
+        return f"_g{int(self.gravity)}d{int(self.diagonal)}{design}{_shaft_suffix(self.layout)}"
+
+
+def _shaft_suffix(lay: Layout) -> str:
+    """``_m<n>s<0|1>`` (``4`` appended for fourth-order kinematics); empty for the paper's."""
+    if lay == PAPER_LAYOUT:
+        return ""
+    return f"_m{lay.n_modes}s{int(lay.stiffening)}{'4' if lay.fourth_order else ''}"
 
 
 def model_of(layout: Layout) -> Model:
@@ -66,16 +74,6 @@ def variant_of(p: np.ndarray, design: bool) -> Variant:
     when ``g0 != 0``, diagonal when the modes are orthogonal
     (:func:`golfswing_ocp.leanstep.orthogonal_modes`)."""
     layout = Layout.of(p)
-    if layout.fourth_order:
-        # its step is Model.f itself (6,195 operations for 2 modes against the lean 795): the
-        # OCP's exact Hessian of it would take minutes to compile. Until its derivatives are
-        # hand-made cheap (docs/shaft.md), the OCP is solved on the second-order shaft and its
-        # optimum replayed on this one (golfswing simulate SUBJECT --torque RESULT.csv).
-        raise InputError(
-            f"the OCP does not run [shaft] kinematics = \"fourth_order\" ({layout.describe()}) yet: "
-            "optimise on the club with kinematics = \"second_order\" (the default), then replay the "
-            "optimal torque on this club with golfswing simulate SUBJECT --torque RESULT.csv"
-        )
     P = np.asarray(p, dtype=float).reshape(layout.n_params, 1)
     g0 = P[layout.param_index("g0"), 0]
     return Variant(bool(g0 != 0.0), orthogonal_modes(model_of(layout), P), design, layout)
@@ -164,8 +162,8 @@ def head_fn(layout: Layout = PAPER_LAYOUT) -> ca.Function:
     rel_y = -ca.sin(th) * r[0] + ca.cos(th) * r[1]
     phi = th + ca.atan2(rel_y, rel_x)
     # the squared speed: sqrt has no derivative at rest, which poisons mapped sensitivities
-    shaft = "" if layout == PAPER_LAYOUT else f"_m{layout.n_modes}s{int(layout.stiffening)}"
-    return ca.Function(f"head_phi_speed2_pconst{shaft}", [x, p], [phi, ca.sumsqr(v), y_tip], _options(2, 1))
+    name = f"head_phi_speed2_pconst{_shaft_suffix(layout)}"
+    return ca.Function(name, [x, p], [phi, ca.sumsqr(v), y_tip], _options(2, 1))
 
 
 @lru_cache(maxsize=8)
@@ -177,7 +175,7 @@ def margin_fn(layout: Layout) -> ca.Function | None:
         return None
     margin = model_of(layout).mass_margin
     x, p = ca.SX.sym("x", layout.nx), ca.SX.sym("p", layout.n_params)
-    name = f"mass_margin_m{layout.n_modes}"
+    name = f"mass_margin_m{layout.n_modes}{'s4' if layout.fourth_order else ''}"
     return ca.Function(name, [x, p], [margin(x, p)], ["x", "p"], ["margin"], _options(2, 1))
 
 
