@@ -29,6 +29,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from ..errors import InputError
 from ..leanstep import LeanStep, lean_step, orthogonal_modes
 from ..model import PAPER_LAYOUT, Layout, Model, build_model, rk4
 
@@ -74,6 +75,9 @@ def variant_of(p: np.ndarray, design: bool) -> Variant:
     when ``g0 != 0``, diagonal when the modes are orthogonal
     (:func:`golfswing_ocp.leanstep.orthogonal_modes`)."""
     layout = Layout.of(p)
+    if layout.aero:  # the transcription's lean step has no drag: it would be dropped silently
+        raise InputError(f"optimal control does not model air drag yet ({layout.describe()}): "
+                         "give a club without [shaft.aero] and [head.aero]")  # fmt: skip
     P = np.asarray(p, dtype=float).reshape(layout.n_params, 1)
     g0 = P[layout.param_index("g0"), 0]
     return Variant(bool(g0 != 0.0), orthogonal_modes(model_of(layout), P), design, layout)
