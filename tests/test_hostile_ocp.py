@@ -22,7 +22,7 @@ from golfswing_ocp.model import PAPER_LAYOUT, ModelValidityError, parameter_vect
 from golfswing_ocp.model import Layout as ModelLayout
 from golfswing_ocp.ocp import problem as problem_module
 from golfswing_ocp.ocp import solver
-from golfswing_ocp.ocp.transcription import Layout
+from golfswing_ocp.ocp.transcription import DecisionLayout
 from golfswing_ocp.params import problems_dir
 from golfswing_ocp.simulate import NoImpactError
 from golfswing_ocp.stepsize import StepSizeError
@@ -204,7 +204,7 @@ def test_a_warm_start_out_of_range_names_the_file_and_field(delayed, tmp_path, c
     problem, result, json_path = delayed
     key, name, value, expected = WARM_EDITS[case]
     doc = json.loads(json_path.read_text())
-    names = Layout(result.meta["structure"]).names()
+    names = DecisionLayout(result.meta["structure"]).names()
     i = 5 if name is None else next(k for k, n in enumerate(names) if n.startswith(name))
     doc["warm_start"][key][i] = value
     path = tmp_path / "warm.json"

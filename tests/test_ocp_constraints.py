@@ -18,7 +18,7 @@ from golfswing_ocp import ocp
 from golfswing_ocp.model import parameter_vector
 from golfswing_ocp.ocp import solver
 from golfswing_ocp.ocp.blocks import mx_pieces, variant_of
-from golfswing_ocp.ocp.transcription import Constraints, Layout, bound_values
+from golfswing_ocp.ocp.transcription import Constraints, DecisionLayout, bound_values
 from golfswing_ocp.params import problems_dir
 
 SHIPPED = problems_dir() / "ocp"
@@ -45,7 +45,7 @@ def test_reordered_constraint_blocks_give_the_same_problem(tmp_path):
     p = parameter_vector(problem.subject)
     guess = solver._guess_swing(problem, p)
     s = solver._structure(problem, guess, None)
-    lay = Layout(s)
+    lay = DecisionLayout(s)
     P = solver._nlp_parameters(problem, p)
     lbx, ubx = solver._variable_bounds(s, lay, problem)
     x0 = solver._initial_guess(s, lay, guess, problem)

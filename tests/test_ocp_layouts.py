@@ -169,8 +169,7 @@ def test_the_mass_margin_rows_bound_the_stiffened_shaft():
     shaft (margin identically 1) has none."""
     from golfswing_ocp.model import second_order_tip_limit
     from golfswing_ocp.ocp.blocks import mx_pieces
-    from golfswing_ocp.ocp.transcription import Layout as DecisionLayout
-    from golfswing_ocp.ocp.transcription import transcribe
+    from golfswing_ocp.ocp.transcription import DecisionLayout, transcribe
 
     problem = ocp.load_problem(problems_dir() / "ocp" / "R_max_head_speed.toml")
     for key, rows in (("paper", 0), ("stiffened", 8)):

@@ -37,7 +37,7 @@ from .compiled import pieces_for
 from .frequency import unit_frequencies
 from .problem import Objective, OcpError, OcpProblem, OcpVerificationError, SolverOptions, grid_too_big
 from .result import LEGACY_STRUCTURE, OcpResult, WarmStart
-from .transcription import Constraints, Layout, Structure, bound_values, transcribe
+from .transcription import Constraints, DecisionLayout, Structure, bound_values, transcribe
 
 __all__ = ["MAX_STARTS", "WARM_START_MAX_ABS", "build_nlp", "check_starts", "failure_message", "nlp_for",
            "replay", "solve", "solve_starts"]  # fmt: skip
@@ -171,7 +171,7 @@ def _structure(problem: OcpProblem, guess: SwingResult, warm: WarmStart | None) 
     return s
 
 
-def _initial_guess(s: Structure, lay: Layout, guess: SwingResult, problem: OcpProblem) -> np.ndarray:
+def _initial_guess(s: Structure, lay: DecisionLayout, guess: SwingResult, problem: OcpProblem) -> np.ndarray:
     t_rel = guess.release_time if guess.release_time is not None else guess.impact_time / 2
     T1 = min(max(t_rel, 0.05 * guess.impact_time), 0.95 * guess.impact_time)
     T2 = guess.impact_time - T1
@@ -191,7 +191,9 @@ def _initial_guess(s: Structure, lay: Layout, guess: SwingResult, problem: OcpPr
     return w
 
 
-def _perturbed(w: np.ndarray, s: Structure, lay: Layout, problem: OcpProblem, start: int) -> np.ndarray:
+def _perturbed(
+    w: np.ndarray, s: Structure, lay: DecisionLayout, problem: OcpProblem, start: int
+) -> np.ndarray:
     """The guess with each torque node scaled by U(0.5, 1.2) (wrist: U(-0.5, 0.5) of its bound)
     and the phase durations by U(0.85, 1.15), seeded by ``start``; states are left as they are
     (multiple shooting closes the gaps)."""
@@ -252,7 +254,7 @@ def _node_times(s: Structure, T1: float, T2: float) -> np.ndarray:
     return np.concatenate([T1 * np.arange(s.n1 + 1) / s.n1, T1 + T2 * np.arange(1, s.n2 + 1) / s.n2])
 
 
-def _variable_bounds(s: Structure, lay: Layout, problem: OcpProblem) -> tuple[np.ndarray, np.ndarray]:
+def _variable_bounds(s: Structure, lay: DecisionLayout, problem: OcpProblem) -> tuple[np.ndarray, np.ndarray]:
     """Bounds (lbx, ubx) of the decision vector (the constraint bounds travel with their rows)."""
     sub = problem.subject
     inf = np.inf
@@ -351,25 +353,46 @@ def solve(
 ) -> OcpResult:
     """Transcribe, solve with IPOPT and verify ``problem``.
 
+    A club with ``kinematics = "fourth_order"`` is solved first on its second-order shaft, and
+    that optimum refined on the fourth-order one (``result.meta["second_order_start"]``).
+
     Parameters
     ----------
-    problem : the OCP (see :func:`load_problem`).
-    warm_start : a previous solution of a problem of the same structure (primal and dual).
-    verify : re-simulate the optimal torque with the hard-law simulator (``problem.verify_dt``).
-    raise_on_failure : raise :class:`OcpError` when IPOPT fails or the verification disagrees
-        by more than ``problem.verify_tolerance``, or, before the main solve, when the required
-        head speed exceeds the maximum-head-speed optimum; otherwise return the result with
+    problem : OcpProblem
+        The OCP (see :func:`load_problem`).
+    warm_start : WarmStart, optional
+        A previous solution of a problem of the same structure (primal and dual).
+    verify : bool
+        Re-simulate the optimal torque with the hard-law simulator (``problem.verify_dt``).
+    raise_on_failure : bool
+        Raise :class:`OcpError` when IPOPT fails or the verification disagrees by more than
+        ``problem.verify_tolerance``, or, before the main solve, when the required head speed
+        exceeds the maximum-head-speed optimum; otherwise return the result with
         ``success = False``.
+    start : int
+        0 starts from the trapezoid guess; ``k > 0`` from that guess with its torques and phase
+        durations perturbed (seeded by ``k``), for a multi-start check (:func:`solve_starts`).
+
+    Returns
+    -------
+    OcpResult
+        The optimum, its re-simulation and IPOPT's statistics.
 
     Raises
     ------
-    OcpError : IPOPT did not converge (status, most violated constraints, a hint).
-    start : 0 starts from the trapezoid guess; ``k > 0`` from that guess with its torques and
-        phase durations perturbed (seeded by ``k``), for a multi-start check (:func:`solve_starts`).
+    OcpError
+        IPOPT did not converge (status, most violated constraints, a hint).
+    OcpVerificationError
+        The re-simulated head speed misses the OCP's by more than the tolerance.
+    InputError
+        A perturbed start with a warm start, or a grid beyond the step bound.
 
-    Raises
-    ------
-    OcpVerificationError : the re-simulated head speed misses the OCP's by more than the tolerance.
+    Examples
+    --------
+    >>> from golfswing_ocp.ocp import load_problem, solve
+    >>> result = solve(load_problem("R_max_head_speed"))
+    >>> result.resim_head_speed > result.trapezoid_head_speed  # beats the paper's feasible swing
+    True
     """
     if start and warm_start is not None:
         raise InputError(f"{problem.name}: a perturbed start and a warm start exclude each other")
@@ -388,7 +411,7 @@ def solve(
     s.check_parameters(p, f"{problem.name} (subject {problem.subject.name})")
     # a required speed above the fastest swing is an error in seconds, not after max_iter iterations
     fastest = _check_reachable(problem, v_req, guess) if raise_on_failure else None
-    lay = Layout(s)
+    lay = DecisionLayout(s)
     nlp = nlp_for(s, problem.solver, warm_start is not None)
     lbx, ubx = _variable_bounds(s, lay, problem)
     lbg, ubg = nlp.constraints.bounds(bound_values(problem, v_req))

@@ -23,14 +23,13 @@ import casadi as ca
 import numpy as np
 
 from ..errors import InputError
-from ..model import MASS_MARGIN_MIN
-from ..model import Layout as ModelLayout
+from ..model import MASS_MARGIN_MIN, Layout
 from .blocks import Pieces, Variant, dynamics_args
 
 if TYPE_CHECKING:
     from .problem import OcpProblem
 
-__all__ = ["Constraints", "Layout", "Structure", "Transcription", "transcribe"]
+__all__ = ["Constraints", "DecisionLayout", "Structure", "Transcription", "transcribe"]
 
 #: NLP parameters after the model's (whose number is the layout's): the rate limits, the
 #: objective weights and the highest shaft frequency per unit sqrt(EI) with the wrist locked
@@ -38,12 +37,12 @@ __all__ = ["Constraints", "Layout", "Structure", "Transcription", "transcribe"]
 EXTRA_PARAMETERS = ("rate1", "rate2", "w_speed", "w_effort", "w_change", "omega_locked", "omega_free")
 
 
-def n_parameters(layout: ModelLayout) -> int:
+def n_parameters(layout: Layout) -> int:
     """Length of the NLP parameter vector of a transcription on ``layout``."""
     return layout.n_params + len(EXTRA_PARAMETERS)
 
 
-def _extra(P: ca.MX, layout: ModelLayout, name: str) -> ca.MX:
+def _extra(P: ca.MX, layout: Layout, name: str) -> ca.MX:
     return P[layout.n_params + EXTRA_PARAMETERS.index(name)]
 #: the problem values a constraint bound may name (see :meth:`Constraints.bounds`)
 BOUND_VALUES = ("ball_angle", "max_tip_deflection", "required_head_speed", "t_min", "t_max", "max_omega_h")
@@ -67,14 +66,14 @@ class Structure:
     variant: Variant = Variant()
 
     @property
-    def layout(self) -> ModelLayout:
+    def layout(self) -> Layout:
         return self.variant.layout
 
     def check_parameters(self, p: np.ndarray, who: str) -> None:
         """Refuse model parameters ``p`` of another layout than the structure's (their length
         tells theirs), naming both: e.g. a stiffened subject's on a paper-shaft NLP."""
         try:
-            given = ModelLayout.of(p)
+            given = Layout.of(p)
         except ValueError as exc:
             built = self.layout.describe()
             raise InputError(f"{who}: {exc}; the problem's structure is built for {built}") from None
@@ -106,7 +105,7 @@ class Structure:
 
 
 @dataclass(frozen=True)
-class Layout:
+class DecisionLayout:
     """Where each block sits in the decision vector ``w = [T1, T2, EI?, X, tau1, tau2?]``."""
 
     s: Structure
@@ -238,7 +237,7 @@ def _rate_rows(u: ca.MX, h: ca.MX, rate: ca.MX, start0: bool, linear: bool):
 def transcribe(s: Structure, pieces: Pieces) -> Transcription:
     """The NLP expressions of structure ``s``, with the graph pieces ``pieces`` mapped over its nodes."""
     inf = np.inf
-    lay, ml = Layout(s), s.layout
+    lay, ml = DecisionLayout(s), s.layout
     if pieces.variant.layout != ml:
         got = pieces.variant.layout.describe()
         raise ValueError(f"pieces for {got} given to a structure of {ml.describe()}")
