@@ -11,6 +11,10 @@ Public entry points (stable; the population sweeps call them):
   :class:`OcpError` (an :class:`~golfswing_ocp.errors.InputError`) naming IPOPT's status, the
   most violated constraints and a hint.
 - :func:`load_warm_start` reads a saved result for a primal-dual warm start.
+- :class:`TorqueProblem` composes a problem in Python (rockit's style): named expressions (head
+  and ball speed, release and impact time, states and torques by name at a node, over the path,
+  at impact), ``minimize``/``maximize`` and ``subject_to``; it is solved by :func:`solve`, a
+  problem file being its front end (:meth:`TorqueProblem.from_problem`).
 
 The package has one module per job, importing toward the model: :mod:`.problem` (the problem
 file's schema and reader), :mod:`.blocks` (graph pieces from model.py, on the layout of the
@@ -18,11 +22,13 @@ subject's shaft: any modes, stiffening, profile), :mod:`.frequency` (each phase'
 frequency, for the RK4 step bound), :mod:`.compiled` (those pieces compiled to C once per layout,
 cached on disk), :mod:`.transcription` (layout, NLP expressions, each
 constraint with its bounds), :mod:`.result` (output, warm start), :mod:`.solver` (build, cache,
-IPOPT call, diagnostics, verification) and :mod:`.codesign` (EI studies).
+IPOPT call, diagnostics, verification), :mod:`.compose` (problems composed in Python) and
+:mod:`.codesign` (EI studies).
 """
 
 from ..errors import InputError
 from .codesign import FlexStudy, codesign_ei, ei_sweep, flex_study
+from .compose import TorqueProblem
 from .problem import (
     MAX_RK4_STEPS,
     InputBounds,
@@ -47,6 +53,7 @@ __all__ = [
     "OcpResult",
     "OcpVerificationError",
     "SolverOptions",
+    "TorqueProblem",
     "WarmStart",
     "codesign_ei",
     "ei_sweep",

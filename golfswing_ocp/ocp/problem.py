@@ -31,6 +31,7 @@ from ..simulate import phase_step_check
 from ..stepsize import unstable
 
 if TYPE_CHECKING:
+    from .compose import Terms
     from .result import OcpResult
 
 __all__ = [
@@ -95,7 +96,9 @@ class Objective:
     """``J = -w_speed v + w_effort int tau^2 dt + w_change int (dtau/dt)^2 dt``, ``v >= v_req``.
 
     ``required_head_speed`` is a number (m/s), ``'paper_swing'`` (the head speed of the
-    subject's own trapezoid swing, resolved at solve time) or None.
+    subject's own trapezoid swing, resolved at solve time) or None. ``kind`` is one of
+    :data:`OBJECTIVES`, or ``'composed'`` (all weights zero) for a problem whose objective is
+    composed in Python (:class:`~.compose.TorqueProblem`).
     """
 
     kind: str
@@ -155,6 +158,9 @@ class OcpProblem:
     ball_angle: float
     source: Path | None = None
     max_rk4_steps: int = MAX_RK4_STEPS
+    #: objective terms and constraints composed in Python (:class:`~.compose.TorqueProblem`), added
+    #: to the file's; None for a problem file's own
+    terms: Terms | None = None
 
     def with_subject(self, subject: Subject) -> OcpProblem:
         """The same problem for another robot or golfer (the problem's start, range and ball kept)."""

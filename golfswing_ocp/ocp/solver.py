@@ -154,6 +154,7 @@ def _structure(problem: OcpProblem, guess: SwingResult, warm: WarmStart | None) 
                 problem.wrist_torque.start_at_zero if problem.wrist_torque else False),
         design_ei=problem.ei_bounds is not None,
         variant=variant_of(guess.p, problem.ei_bounds is not None),
+        terms=problem.terms,
     )  # fmt: skip
     if warm is not None and warm.layout() != s.layout:
         raise InputError(
@@ -527,6 +528,8 @@ def _fastest_swing(problem: OcpProblem) -> OcpResult:
         problem,
         objective=Objective("max_head_speed", 1.0, 0.0, 0.0, None),
         solver=replace(problem.solver, max_iter=budget),
+        # a composed problem's constraints bound the fastest swing too; its objective terms do not
+        terms=None if problem.terms is None else problem.terms.without_objective(),
     )
     return solve(fastest, verify=False, raise_on_failure=False)
 

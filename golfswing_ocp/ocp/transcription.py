@@ -27,6 +27,7 @@ from ..model import MASS_MARGIN_MIN, Layout
 from .blocks import Pieces, Variant, dynamics_args
 
 if TYPE_CHECKING:
+    from .compose import Terms
     from .problem import OcpProblem
 
 __all__ = ["Constraints", "DecisionLayout", "Structure", "Transcription", "transcribe"]
@@ -64,6 +65,9 @@ class Structure:
     #: the lean step the parameters allow and the model's layout; of it, :meth:`key` holds the
     #: layout (a saved result of another layout cannot start this one), not the lean variant
     variant: Variant = Variant()
+    #: objective terms and constraints composed in Python (:class:`~.compose.Terms`), or None;
+    #: they change the NLP, so they are part of the structure (compared by their digest)
+    terms: Terms | None = None
 
     @property
     def layout(self) -> Layout:
@@ -97,11 +101,14 @@ class Structure:
         return self.n if self.piecewise_linear or start0 else self.n - 1
 
     def key(self) -> dict:
-        return {"n1": self.n1, "n2": self.n2, "substeps": self.substeps,
-                "piecewise_linear": self.piecewise_linear, "wrist": self.wrist,
-                "start0": list(self.start0), "design_ei": self.design_ei,
-                "n_modes": self.layout.n_modes, "stiffening": self.layout.stiffening,
-                "kinematics": self.layout.kinematics}  # fmt: skip
+        key = {"n1": self.n1, "n2": self.n2, "substeps": self.substeps,
+               "piecewise_linear": self.piecewise_linear, "wrist": self.wrist,
+               "start0": list(self.start0), "design_ei": self.design_ei,
+               "n_modes": self.layout.n_modes, "stiffening": self.layout.stiffening,
+               "kinematics": self.layout.kinematics}  # fmt: skip
+        if self.terms is not None:  # absent for a problem file's own, so its saved results still fit
+            key["terms"] = self.terms.key
+        return key
 
 
 @dataclass(frozen=True)
@@ -316,6 +323,10 @@ def transcribe(s: Structure, pieces: Pieces) -> Transcription:
     effort, change = _effort(U, h, s.piecewise_linear), _change(U, h, s.piecewise_linear)
     w_v, w_e, w_c = (_extra(P, ml, n) for n in ("w_speed", "w_effort", "w_change"))
     J = -w_v * speed + w_e * effort + w_c * change
+    if s.terms is not None:  # composed in Python: its terms on the same quantities, its rows in c
+        quantities = {"X": X, "tau1": u1, "tau2": u2, "release_time": T1, "impact_time": T1 + T2,
+                      "head_speed": speed}  # fmt: skip
+        J = J + s.terms.apply(quantities, c)
     return Transcription(w, P, J, c, (speed, effort, change), lay.names())
 
 
