@@ -14,7 +14,8 @@ Public entry points (stable; the population sweeps call them):
 - :class:`TorqueProblem` composes a problem in Python (rockit's style): named expressions (head
   and ball speed, release and impact time, states and torques by name at a node, over the path,
   at impact), ``minimize``/``maximize`` and ``subject_to``; it is solved by :func:`solve`, a
-  problem file being its front end (:meth:`TorqueProblem.from_problem`).
+  problem file being its front end (:meth:`TorqueProblem.from_problem`). :class:`SharedTorque`
+  finds one torque profile best for the weighted sum of several subjects' composed objectives.
 
 The package has one module per job, importing toward the model: :mod:`.problem` (the problem
 file's schema and reader), :mod:`.blocks` (graph pieces from model.py, on the layout of the
@@ -22,8 +23,8 @@ subject's shaft: any modes, stiffening, profile), :mod:`.frequency` (each phase'
 frequency, for the RK4 step bound), :mod:`.compiled` (those pieces compiled to C once per layout,
 cached on disk), :mod:`.transcription` (layout, NLP expressions, each
 constraint with its bounds), :mod:`.result` (output, warm start), :mod:`.solver` (build, cache,
-IPOPT call, diagnostics, verification), :mod:`.compose` (problems composed in Python) and
-:mod:`.codesign` (EI studies).
+IPOPT call, diagnostics, verification), :mod:`.compose` (problems composed in Python),
+:mod:`.shared` (one torque for several subjects) and :mod:`.codesign` (EI studies).
 """
 
 from ..errors import InputError
@@ -40,6 +41,7 @@ from .problem import (
     load_problem,
 )
 from .result import OcpResult, WarmStart, load_warm_start, torque_costs
+from .shared import SharedResult, SharedTorque
 from .solver import solve, solve_starts
 
 __all__ = [
@@ -52,6 +54,8 @@ __all__ = [
     "OcpProblem",
     "OcpResult",
     "OcpVerificationError",
+    "SharedResult",
+    "SharedTorque",
     "SolverOptions",
     "TorqueProblem",
     "WarmStart",

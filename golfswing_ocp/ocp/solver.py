@@ -39,8 +39,9 @@ from .problem import Objective, OcpError, OcpProblem, OcpVerificationError, Solv
 from .result import LEGACY_STRUCTURE, OcpResult, WarmStart
 from .transcription import Constraints, DecisionLayout, Structure, bound_values, transcribe
 
-__all__ = ["MAX_STARTS", "WARM_START_MAX_ABS", "build_nlp", "check_starts", "failure_message", "nlp_for",
-           "replay", "solve", "solve_starts"]  # fmt: skip
+__all__ = ["MAX_STARTS", "WARM_START_MAX_ABS", "Prepared", "assemble", "build_nlp", "check_starts",
+           "failure_message", "ipopt_options", "nlp_for", "prepare", "replay", "solve", "solve_starts",
+           "verify"]  # fmt: skip
 
 
 @dataclass
@@ -61,7 +62,8 @@ class Nlp:
         return self.constraints.names
 
 
-def _ipopt_options(opts: SolverOptions, warm: bool) -> dict[str, Any]:
+def ipopt_options(opts: SolverOptions, warm: bool) -> dict[str, Any]:
+    """IPOPT's options for ``opts``, a cold start or (``warm``) a restart near the optimum."""
     ipopt = {"print_level": opts.print_level, "sb": "yes", "max_iter": opts.max_iter,
              "tol": opts.tol, "hessian_approximation": opts.hessian,
              "mu_strategy": "adaptive", "mu_oracle": opts.mu_oracle,
@@ -88,7 +90,7 @@ def build_nlp(s: Structure, opts: SolverOptions, warm: bool, pieces: Pieces,
     c = tr.constraints if block_order is None else tr.constraints.reordered(block_order)
     g = c.g
     solver = ca.nlpsol("golf_ocp", "ipopt", {"x": tr.w, "p": tr.P, "f": tr.J, "g": g},
-                       {"ipopt": _ipopt_options(opts, warm), "print_time": False,
+                       {"ipopt": ipopt_options(opts, warm), "print_time": False,
                         "record_time": True})  # fmt: skip
     f_fn = ca.Function("ocp_f", [tr.w, tr.P], [tr.J])
     g_fn = ca.Function("ocp_g", [tr.w, tr.P], [g])
@@ -405,18 +407,13 @@ def solve(
     too_big = grid_too_big(problem.intervals, problem.substeps, problem.max_rk4_steps)
     if too_big is not None:  # a variant made in code (with_grid) is checked as a file is
         raise InputError(f"{problem.name}: {too_big}")
-    p = parameter_vector(problem.subject)
-    guess = _guess_swing(problem, p)
-    v_req = _required_speed(problem, guess, p)
-    s = _structure(problem, guess, warm_start)
-    s.check_parameters(p, f"{problem.name} (subject {problem.subject.name})")
+    prep = prepare(problem, warm_start)
+    p, guess, v_req, s, lay, lbx, ubx, P = (prep.p, prep.guess, prep.v_req, prep.s, prep.lay, prep.lbx,
+                                            prep.ubx, prep.P)  # fmt: skip
     # a required speed above the fastest swing is an error in seconds, not after max_iter iterations
     fastest = _check_reachable(problem, v_req, guess) if raise_on_failure else None
-    lay = DecisionLayout(s)
     nlp = nlp_for(s, problem.solver, warm_start is not None)
-    lbx, ubx = _variable_bounds(s, lay, problem)
-    lbg, ubg = nlp.constraints.bounds(bound_values(problem, v_req))
-    P = _nlp_parameters(problem, p)
+    lbg, ubg = prep.constraint_bounds(nlp.constraints)
     args: dict[str, Any] = {"p": P, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
     if warm_start is not None:
         _check_warm(warm_start, nlp, lbx, ubx, P)
@@ -427,7 +424,7 @@ def solve(
             args["x0"] = _perturbed(args["x0"], s, lay, problem, start)
     sol = nlp.solver(**args)
     stats = nlp.solver.stats()
-    result = _assemble(problem, s, lay, nlp, sol, stats, P, p, lbx, ubx, lbg, ubg, guess, v_req)
+    result = assemble(prep, nlp, sol, stats, lbg, ubg)
     result.meta["start"] = start
     if coarse is not None:  # the refinement's first stage, for the report and the benchmarks
         result.meta["second_order_start"] = {"iterations": coarse.iterations, "solve_time": coarse.solve_time,
@@ -440,8 +437,49 @@ def solve(
             raise OcpError(failure_message(result, diagnosis), result)
         return result
     if verify:
-        _verify(problem, result, raise_on_failure)
+        verify(problem, result, raise_on_failure)
     return result
+
+
+@dataclass
+class Prepared:
+    """What :func:`solve` makes of a problem before IPOPT: the model parameters ``p``, the
+    trapezoid ``guess``, the required speed ``v_req``, the structure ``s`` and its decision layout
+    ``lay``, the variable bounds ``lbx``/``ubx`` and the NLP parameters ``P``."""
+
+    problem: OcpProblem
+    p: np.ndarray
+    guess: SwingResult
+    v_req: float | None
+    s: Structure
+    lay: DecisionLayout
+    lbx: np.ndarray
+    ubx: np.ndarray
+    P: np.ndarray
+
+    def constraint_bounds(self, constraints: Constraints) -> tuple[np.ndarray, np.ndarray]:
+        """``(lbg, ubg)`` of the transcription's rows, the named bounds filled from the problem."""
+        return constraints.bounds(bound_values(self.problem, self.v_req))
+
+    def initial_guess(self) -> np.ndarray:
+        """The decision vector of the trapezoid guess (the start of a cold solve)."""
+        return _initial_guess(self.s, self.lay, self.guess, self.problem)
+
+
+def prepare(problem: OcpProblem, warm_start: WarmStart | None = None) -> Prepared:
+    """The numbers of ``problem`` for its NLP (see :class:`Prepared`), as :func:`solve` uses them.
+
+    Raises :class:`InputError` for a warm start of another structure or a subject's parameters
+    of another layout than the structure's, :class:`OcpError` when the guess swing fails.
+    """
+    p = parameter_vector(problem.subject)
+    guess = _guess_swing(problem, p)
+    v_req = _required_speed(problem, guess, p)
+    s = _structure(problem, guess, warm_start)
+    s.check_parameters(p, f"{problem.name} (subject {problem.subject.name})")
+    lay = DecisionLayout(s)
+    lbx, ubx = _variable_bounds(s, lay, problem)
+    return Prepared(problem, p, guess, v_req, s, lay, lbx, ubx, _nlp_parameters(problem, p))
 
 
 def _second_order_optimum(problem: OcpProblem, start: int) -> OcpResult | None:
@@ -466,7 +504,11 @@ def _as_fourth_order(warm: WarmStart) -> WarmStart:
     return replace(warm, structure=warm.structure | {"kinematics": "fourth_order"})
 
 
-def _assemble(problem, s, lay, nlp, sol, stats, P, p, lbx, ubx, lbg, ubg, guess, v_req) -> OcpResult:
+def assemble(prep: Prepared, nlp: Nlp, sol: dict, stats: dict, lbg: np.ndarray, ubg: np.ndarray) -> OcpResult:
+    """The :class:`OcpResult` of IPOPT's solution ``sol`` (``x``, ``f``, ``lam_x``, ``lam_g``) and
+    ``stats`` for the prepared problem, its violations measured against the bounds given."""
+    problem, s, lay, P, p = prep.problem, prep.s, prep.lay, prep.P, prep.p
+    lbx, ubx, guess, v_req = prep.lbx, prep.ubx, prep.guess, prep.v_req
     w = np.array(sol["x"]).ravel()
     v, effort, change = (float(a) for a in nlp.parts_fn(w, P))
     g = np.array(nlp.g_fn(w, P)).ravel()
@@ -630,7 +672,7 @@ def failure_message(r: OcpResult, diagnosis: str | None = None) -> str:
             f"most violated constraints: {listed}. Hint: {hint}.")  # fmt: skip
 
 
-def _verify(problem: OcpProblem, result: OcpResult, raise_on_failure: bool) -> None:
+def verify(problem: OcpProblem, result: OcpResult, raise_on_failure: bool) -> None:
     """Re-simulate with the hard contact law at ``verify_dt`` and compare head speeds.
 
     Any refusal of the simulator (no impact, the model's validity range, the step rule, any other
