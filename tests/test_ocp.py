@@ -192,7 +192,7 @@ def test_verification_disagreement_is_an_error(h1_fast):
     problem, r = h1_fast
     off = replace(r, head_speed=1.01 * r.head_speed, resim=None)
     with pytest.raises(ocp.OcpVerificationError, match=r"re-simulation \(dt = 0.0001 s\).*> 0.50 %"):
-        solver.verify(problem, off, raise_on_failure=True)
+        solver.verify_result(problem, off, raise_on_failure=True)
     assert not off.success and off.status == "Verification_Failed"
 
 

@@ -16,7 +16,7 @@ function everywhere; the subjects' own rate rows, implied by them, are left unbo
 
 The route is :func:`~.solver.solve`'s, its pieces shared: the same initial guesses, variable
 bounds, NLP parameters and IPOPT options per subject, the same result assembly, failure report
-and verification (:func:`~.solver._verify` on the shared profile).
+and verification (:func:`~.solver.verify_result` on the shared profile).
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from .compiled import pieces_for
 from .compose import TorqueProblem
 from .problem import OcpError, OcpProblem
 from .result import OcpResult
-from .solver import Nlp, Prepared, assemble, failure_message, ipopt_options, prepare, verify
+from .solver import Nlp, Prepared, assemble, failure_message, ipopt_options, prepare, verify_result
 from .transcription import Constraints, transcribe
 
 __all__ = ["SharedResult", "SharedTorque"]
@@ -295,11 +295,11 @@ class SharedTorque:
                         for p in self.problems], axis=0)  # fmt: skip
 
     def _verify(self, problem: OcpProblem, r: OcpResult, out: SharedResult, raise_on_failure: bool) -> None:
-        """:func:`~.solver._verify` on the shared profile itself (its knots, not the node chords)."""
+        """:func:`~.solver.verify_result` on the shared profile itself (its knots, not the node chords)."""
         shared = replace(r, t=out.t, tau1=out.tau1, tau2=out.tau2, parameterisation="piecewise_linear",
                          meta=dict(r.meta))  # fmt: skip
         try:
-            verify(problem, shared, raise_on_failure)
+            verify_result(problem, shared, raise_on_failure)
         finally:
             r.resim, r.success, r.status = shared.resim, shared.success, shared.status
             if "verification" in shared.meta:

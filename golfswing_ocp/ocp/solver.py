@@ -41,7 +41,7 @@ from .transcription import Constraints, DecisionLayout, Structure, bound_values,
 
 __all__ = ["MAX_STARTS", "WARM_START_MAX_ABS", "Prepared", "assemble", "build_nlp", "check_starts",
            "failure_message", "ipopt_options", "nlp_for", "prepare", "replay", "solve", "solve_starts",
-           "verify"]  # fmt: skip
+           "verify_result"]  # fmt: skip
 
 
 @dataclass
@@ -437,7 +437,7 @@ def solve(
             raise OcpError(failure_message(result, diagnosis), result)
         return result
     if verify:
-        verify(problem, result, raise_on_failure)
+        verify_result(problem, result, raise_on_failure)
     return result
 
 
@@ -672,7 +672,7 @@ def failure_message(r: OcpResult, diagnosis: str | None = None) -> str:
             f"most violated constraints: {listed}. Hint: {hint}.")  # fmt: skip
 
 
-def verify(problem: OcpProblem, result: OcpResult, raise_on_failure: bool) -> None:
+def verify_result(problem: OcpProblem, result: OcpResult, raise_on_failure: bool) -> None:
     """Re-simulate with the hard contact law at ``verify_dt`` and compare head speeds.
 
     Any refusal of the simulator (no impact, the model's validity range, the step rule, any other
