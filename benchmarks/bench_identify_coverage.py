@@ -9,12 +9,17 @@ unknown``). Cases:
 
 - ``round-averaged``: force samples are period means (``force_sampling: averaged``);
 - ``round-point``: point samples (``force_sampling: point``);
+- ``stiffened-3modes``: as ``round-averaged`` on the stiffened three-mode club
+  (``problems/R_stiffened_3modes.toml``), fitting c, d1, d2, d3 (d3's truth 0.2-0.8 too);
 - ``closed-loop``: the C loop's log, noise-free and quantised by its floor counters, made by the
   Python closed loop that the C loop equals to 1e-9 (``impedance.emulate`` of R emulating H1,
   ``codegen.emulation_log_columns``), with a random zero offset within +-1 count per seed (its
   truth is R's Table 1 damping).
 
-For each case it prints the hits per parameter (the truth inside the 95 % interval), the
+The open-loop logs are simulated at ``[swing] log_dt_s`` of ``problems/identify_synthetic.toml``
+(1e-5 s), ten times finer than the fit's RK4, so the fit meets a model error as on a robot.
+For each case it prints the hits per parameter (the truth inside a 95 % interval that is also
+reported identifiable: a covered interval flagged unidentifiable is no hit), the
 unidentifiable verdicts, the rms of (estimate - truth) / se, the median interval width and the
 fit time. After the closed-loop case it fits two single logs with zero offsets and
 ``angle_quantiser: floor`` stated, as the C harness knows them: the README's log (``golfswing
@@ -23,8 +28,8 @@ run on past the ball; a cached build of the same sources, so it needs a C compil
 numbers README.md and docs/identify.md quote; and the Python closed loop's log, which ends at the
 ball (387 rows, the same rows as the first 387 of sil.csv), the closed-loop case's log without
 the offsets.
-Goal (issue 11): c and d1 covered in >= 90 % of the logs of every case, d2 too or
-flagged unidentifiable.
+Goal (issues 11, 20): c and d1 covered in >= 90 % of the logs of every case, the higher modes'
+damping d2, d3 too or flagged unidentifiable.
 
     python benchmarks/bench_identify_coverage.py [--seeds 50] [--cases round-averaged,...]
         [--backend vm|compiled]
@@ -52,22 +57,25 @@ from golfswing_ocp.logs import Log, read_log
 from golfswing_ocp.params import load_subject
 
 PARAMS = ("c", "d1", "d2")
-CASES = ("round-averaged", "round-point", "closed-loop")
+CASES = ("round-averaged", "round-point", "stiffened-3modes", "closed-loop")
+#: each case's subject and fitted parameters (the closed loop's robot is R)
+CASE_SUBJECT = {"stiffened-3modes": "R_stiffened_3modes"}
+CASE_PARAMS = {"stiffened-3modes": ("c", "d1", "d2", "d3")}
 GOAL = 0.90
 #: the foreign logs' damping truths (issue 11) and their force noise
-TRUTH_RANGE = {"c": (0.015, 0.06), "d1": (0.1, 0.5), "d2": (0.2, 0.8)}
+TRUTH_RANGE = {"c": (0.015, 0.06), "d1": (0.1, 0.5), "d2": (0.2, 0.8), "d3": (0.2, 0.8)}
 FORCE_SIGMA_N = 0.05
 TORQUE_N_M = 22.0
 
 
-def open_loop_log(cfg, sampling: str, rng: np.random.Generator):
-    truth = {k: float(rng.uniform(*TRUTH_RANGE[k])) for k in PARAMS}
+def open_loop_log(cfg, subject, params, sampling: str, rng: np.random.Generator):
+    truth = {k: float(rng.uniform(*TRUTH_RANGE[k])) for k in params}
     sensor = replace(
         cfg.sensor, angle_quantiser="round", angle_offset_counts=tuple(rng.uniform(-1, 1, 2)),
         force_noise_sigma_n=FORCE_SIGMA_N, load_cell_noise_sigma_n=FORCE_SIGMA_N, force_sampling=sampling,
     )  # fmt: skip
-    torque = cfg.subject.torque.scaled(TORQUE_N_M)
-    cols, meta = synthetic_swing_log(cfg.subject, truth, sensor, rng, torque=torque)
+    torque = subject.torque.scaled(TORQUE_N_M)
+    cols, meta = synthetic_swing_log(subject, truth, sensor, rng, torque=torque, dt=cfg.log_dt)
     return synthetic_log(cols, meta), truth
 
 
@@ -90,25 +98,28 @@ def closed_loop_log(rng: np.random.Generator | None, golfer, robot, config):
 
 def run_case(case: str, seeds: int, backend: str) -> dict:
     cfg = load_synthetic_settings()
-    settings = load_identify_settings()
+    params = CASE_PARAMS.get(case, PARAMS)
+    settings = load_identify_settings().with_params(params)
+    subject = load_subject(CASE_SUBJECT[case]) if case in CASE_SUBJECT else cfg.subject
     if case == "closed-loop":
         golfer, robot, config = load_subject("H1"), load_subject("R"), load_impedance_config("impedance_R")
-    hits = dict.fromkeys(PARAMS, 0)
-    unident = dict.fromkeys(PARAMS, 0)
-    z2 = {k: [] for k in PARAMS}
-    width = {k: [] for k in PARAMS}
+    hits = dict.fromkeys(params, 0)
+    unident = dict.fromkeys(params, 0)
+    z2 = {k: [] for k in params}
+    width = {k: [] for k in params}
     times, warned = [], 0
     for seed in range(seeds):
         rng = np.random.default_rng(1000 + seed)
         if case == "closed-loop":
             log, truth = closed_loop_log(rng, golfer, robot, config)
         else:
-            log, truth = open_loop_log(cfg, case.split("-")[1], rng)
+            sampling = "point" if case == "round-point" else "averaged"
+            log, truth = open_loop_log(cfg, subject, params, sampling, rng)
         t0 = time.perf_counter()
         fit = identify_swing(log, settings, backend=backend)
         times.append(time.perf_counter() - t0)
         warned += bool(fit.warnings)
-        for k in PARAMS:
+        for k in params:
             if k in fit.unidentifiable:
                 unident[k] += 1
                 continue
@@ -117,7 +128,10 @@ def run_case(case: str, seeds: int, backend: str) -> dict:
             se_log = fit.std_errors[k] / fit.fit_values[k]
             z2[k].append((math.log(fit.fit_values[k] / truth[k]) / se_log) ** 2)
             width[k].append(hi / lo)
-    return {"hits": hits, "unident": unident, "z2": z2, "width": width, "times": times, "warned": warned}
+    return {
+        "params": params, "hits": hits, "unident": unident, "z2": z2, "width": width, "times": times,
+        "warned": warned,
+    }  # fmt: skip
 
 
 def main() -> None:
@@ -136,10 +150,10 @@ def main() -> None:
     for case in args.cases.split(","):
         t0 = time.perf_counter()
         res = run_case(case, args.seeds, args.backend)
-        for k in PARAMS:
+        for k in res["params"]:
             n_id = args.seeds - res["unident"][k]
-            # covered, or (d2 only) flagged unidentifiable: the goal of issue 11
-            good = res["hits"][k] + (res["unident"][k] if k == "d2" else 0)
+            # covered and identifiable, or (the higher modes only) flagged unidentifiable
+            good = res["hits"][k] + (res["unident"][k] if k in ("d2", "d3") else 0)
             rate = good / args.seeds
             met = rate >= GOAL
             all_met &= met

@@ -1,7 +1,8 @@
 """Swing identification: output-error least squares by multiple shooting on the model graph.
 
-The unknowns (``c, d1, d2`` by default; optionally ``J1``, ``EI`` or the clamped club's modal
-frequencies ``f1, f2``; see ``problems/identify_swing.toml``) and the initial state are estimated
+The unknowns (``c, d1, d2`` by default; any of ``c``, ``J1``, ``EI``, each mode's damping
+``d1 ... dN`` or the clamped club's modal frequencies ``f1 ... fN`` for a club of N modes, of any
+layout the model supports; see ``problems/identify_swing.toml``) and the initial state are estimated
 from a logged swing (SPEC section 6): the measured arm and club angles and, where the log has
 them, the force channels Fn, TX, TY, with the logged shoulder torque ``tau1`` as the input
 (first-order hold between samples). Positive quantities are estimated by their logarithms.
@@ -80,6 +81,7 @@ from .identify_engine import (
     Problem,
     Solution,
     Weights,
+    clamped_modes,
     gauss_newton,
     interval_graph,
     mapped,
@@ -90,9 +92,9 @@ from .identify_engine import (
     start_point,
     whiten_transpose,
 )
-from .identify_settings import IdentifySettings, fit_cost_text, load_identify_settings
+from .identify_settings import IdentifySettings, check_layout_params, fit_cost_text, load_identify_settings
 from .logs import FORCE_COLUMNS, Log, LogValueError
-from .model import Layout, paper_model, parameter_vector
+from .model import Layout, parameter_vector
 from .params import ProblemFileError, Subject, load_subject
 from .sensors import FORCE_SAMPLING, SensorConfig
 
@@ -410,19 +412,19 @@ def _suggestion(unidentifiable: Sequence[str], subject: Subject) -> str:
     """Which excitation would determine the parameters this log does not."""
     if not unidentifiable:
         return ""
-    from .model import club_modes
-
-    f = club_modes(subject.club).omega / (2 * math.pi)
+    # the clamped club's modes of the model itself (coupled assumed modes included)
+    f = clamped_modes(parameter_vector(subject))[0] / (2 * math.pi)
     tips = []
     for name in unidentifiable:
-        if name in ("d2", "f2"):
+        m = int(name[1:]) - 1 if name[0] in "df" and name[1:].isdigit() else None
+        if m is not None and m > 0:
             tips.append(
-                f"{name}: the second mode ({f[1]:.1f} Hz) barely moves theta, beta or the forces "
+                f"{name}: mode {m + 1} ({f[m]:.1f} Hz) barely moves theta, beta or the forces "
                 "in this swing; "
-                f"add shoulder torque at {f[1]:.0f} Hz (e.g. a 2 N m sine or a chirp through {f[1]:.0f} Hz "
+                f"add shoulder torque at {f[m]:.0f} Hz (e.g. a 2 N m sine or a chirp through {f[m]:.0f} Hz "
                 "on top of the trapezoid) or measure it in a ring-down test (golfswing ringdown)"
             )
-        elif name in ("d1", "f1", "EI"):
+        elif m == 0 or name == "EI":
             tips.append(
                 f"{name}: excite the first mode ({f[0]:.1f} Hz): a torque step or a sine at "
                 f"{f[0]:.1f} Hz after the release, or a ring-down test"
@@ -488,9 +490,10 @@ def identify_swing(
     t_start = time.perf_counter()
     _check_size(log, settings)
     setup = _log_setup(log, settings)
-    paper_model(setup.subject, "identification")
     names = settings.params
     p0 = parameter_vector(setup.subject)
+    # any club the model supports: its layout comes with the subject's club (model.layout_for)
+    check_layout_params(names, Layout.of(p0), setup.subject.club.name)
     th0 = np.log(nominal_unknowns(p0, names) if initial is None else np.array([initial[n] for n in names]))
     t, n = log.t, log.n
     if n < 3:

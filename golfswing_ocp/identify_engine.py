@@ -15,10 +15,11 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import casadi as ca
 import numpy as np
+import scipy.linalg
 
 from .fit_statistics import inverse_normal_matrix
 from .identify_settings import IdentifySettings
@@ -35,6 +36,8 @@ __all__ = [
     "Solution",
     "Weights",
     "apply_unknowns",
+    "clamped_modes",
+    "modal_input",
     "condensed",
     "sensitivities",
     "whiten_transpose",
@@ -55,46 +58,101 @@ __all__ = [
 ANGLES = ("theta", "beta")
 
 
-def _parameter_expression(pn, th, names: tuple[str, ...]):
-    """The model's parameter vector with the free entries written in the log-unknowns ``th``."""
-    at = Layout.of(np.zeros(pn.size1())).param_index
+def _mode_index(name: str) -> int | None:
+    """``i - 1`` for a modal unknown ``d<i>`` or ``f<i>``, else None."""
+    return int(name[1:]) - 1 if name[:1] in ("d", "f") and name[1:].isdigit() else None
+
+
+def clamped_modes(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The clamped club's modes in the model of ``p``: angular frequencies and shapes.
+
+    The model's own linearisation about rest with the grip held (theta, beta fixed, no rates,
+    so no geometric stiffening): ``Bq q'' + EI k q = 0``, its flexible mass block and bending
+    stiffness as ``p`` holds them. Solved as the generalised eigenproblem, so the frequencies
+    hold for coupled assumed modes too (a tapered shaft's Ritz modes need not diagonalise
+    ``Bq`` and ``k``), not only where ``omega_i^2 = EI k_ii / Bq_ii``.
+
+    Returns
+    -------
+    omega : (n,) rad/s, ascending.
+    V : (n, n) the modal vectors in the model's coordinates, columns ``Bq``-orthonormal
+        (``V^T Bq V = I``, so each mode's modal mass is 1 in these units).
+    """
+    lay = Layout.of(p)
+    n, at = lay.n_modes, lay.param_index
+
+    def sym(prefix: str) -> np.ndarray:
+        return np.array([[p[at(f"{prefix}{min(i, j)}{max(i, j)}")] for j in range(1, n + 1)]
+                         for i in range(1, n + 1)])  # fmt: skip
+
+    # EI > 0 and the positive definite k and Bq of a checked club give omega^2 > 0
+    w2, V = scipy.linalg.eigh(p[at("EI")] * sym("k"), sym("Bq"))
+    return np.sqrt(w2), V
+
+
+def modal_input(p: np.ndarray) -> np.ndarray:
+    """The graph's ``modal`` input of ``p``: ``[omega_m^2 (n), W column-major (n x n)]`` with
+    ``W = Bq V`` (:func:`clamped_modes`), what a fitted frequency is written through."""
+    omega, V = clamped_modes(p)
+    lay = Layout.of(p)
+    at, n = lay.param_index, lay.n_modes
+    Bq = np.array([[p[at(f"Bq{min(i, j)}{max(i, j)}")] for j in range(1, n + 1)] for i in range(1, n + 1)])
+    return np.concatenate([omega**2, (Bq @ V).ravel(order="F")])
+
+
+def _parameter_expression(pn, th, names: tuple[str, ...], modal):
+    """The model's parameter vector with the free entries written in the log-unknowns ``th``.
+
+    A modal frequency ``f<m>`` changes only mode m's eigenvalue of the clamped club and keeps
+    every mode shape (``modal``, :func:`modal_input`): ``EI k = EI k0 + sum_m (omega_m^2 -
+    omega_m0^2) w_m w_m^T`` with ``w_m = Bq v_m``, since ``V^T Bq V = I`` makes ``w_m^T v_l =
+    delta_ml``. Exact for coupled modes; for decoupled ones it is ``k_mm`` alone.
+    """
+    lay = Layout.of(np.zeros(pn.size1()))
+    at, n = lay.param_index, lay.n_modes
     parts = ca.vertsplit(pn)
+    w2 = modal[:n]
+    W = ca.reshape(modal[n:], n, n)
+    shift = {}
     for j, name in enumerate(names):
         v = ca.exp(th[j])
-        if name in ("f1", "f2"):
-            i = name[1]
-            # omega_i^2 = EI k_ii / Bq_ii for the decoupled clamped modes (SPEC 2)
-            parts[at(f"k{i}{i}")] = (2 * math.pi * v) ** 2 * pn[at(f"Bq{i}{i}")] / pn[at("EI")]
+        if name[0] == "f" and _mode_index(name) is not None:
+            m = _mode_index(name)
+            shift[m] = (2 * math.pi * v) ** 2 - w2[m]
         else:
             parts[at(name)] = v
+    pairs = [(a, b) for a in range(n) for b in range(a, n)] if shift else []
+    for i, j in pairs:
+        dk = sum(d * W[i, m] * W[j, m] for m, d in shift.items())
+        parts[at(f"k{i + 1}{j + 1}")] = pn[at(f"k{i + 1}{j + 1}")] + dk / pn[at("EI")]
     return ca.vertcat(*parts)
 
 
 def nominal_unknowns(p: np.ndarray, names: Sequence[str]) -> np.ndarray:
-    """The unknowns' values in a parameter vector ``p`` (the starting point of the fit)."""
+    """The unknowns' values in a parameter vector ``p`` (the starting point of the fit); a
+    modal frequency ``f<m>`` (Hz) is the clamped club's (:func:`clamped_modes`)."""
     at, out = Layout.of(p).param_index, []
+    omega = clamped_modes(p)[0] if any(n[0] == "f" for n in names) else None
     for name in names:
-        if name in ("f1", "f2"):
-            i = name[1]
-            out.append(math.sqrt(p[at("EI")] * p[at(f"k{i}{i}")] / p[at(f"Bq{i}{i}")]) / (2 * math.pi))
-        else:
-            out.append(float(p[at(name)]))
+        m = _mode_index(name)
+        out.append(omega[m] / (2 * math.pi) if name[0] == "f" and m is not None else float(p[at(name)]))
     return np.array(out)
 
 
 def apply_unknowns(p: np.ndarray, names: Sequence[str], values: Sequence[float]) -> np.ndarray:
     """``p`` with the unknowns set to ``values`` (the inverse of :func:`nominal_unknowns`)."""
     pn, th = ca.SX.sym("p", p.size), ca.SX.sym("th", len(names))
-    f = ca.Function("apply_unknowns", [pn, th], [_parameter_expression(pn, th, tuple(names))])
-    return np.array(f(p, np.log(np.asarray(values, dtype=float)))).ravel()
+    modal = ca.SX.sym("modal", modal_input(p).size)
+    f = ca.Function("apply_unknowns", [pn, th, modal], [_parameter_expression(pn, th, tuple(names), modal)])
+    return np.array(f(p, np.log(np.asarray(values, dtype=float)), modal_input(p))).ravel()
 
 
 @dataclass(frozen=True)
 class Graph:
-    interval: ca.Function  # (s, th, U, p, h) -> (out = [x_next; F], d out / d [s; th])
-    point: ca.Function | None  # (s, th, u, p) -> (F, dF / d [s; th]) at a sample instant
+    interval: ca.Function  # (s, th, U, p, h, modal) -> (out = [x_next; F], d out / d [s; th])
+    point: ca.Function | None  # (s, th, u, p, modal) -> (F, dF / d [s; th]) at a sample instant
     n_out: int
-    advance: ca.Function  # (s, th, U, p, h) -> (x_next, F): one interval, values only
+    advance: ca.Function  # (s, th, U, p, h, modal) -> (x_next, F): one interval, values only
 
 
 @lru_cache(maxsize=16)
@@ -108,7 +166,8 @@ def interval_graph(
     nth, nx = len(names), model.layout.nx
     s, th = ca.MX.sym("s", nx), ca.MX.sym("th", nth)
     U, pn, h = ca.MX.sym("U", 2, 3 * substeps), ca.MX.sym("p", model.layout.n_params), ca.MX.sym("h")
-    p = _parameter_expression(pn, th, names)
+    modal = ca.MX.sym("modal", layout.n_modes * (layout.n_modes + 1))  # see modal_input
+    p = _parameter_expression(pn, th, names, modal)
     z = ca.vertcat(s, th)
     x, forces = s, []
     law = sensor_functions(sensor, model.layout).forces if sensor is not None else None
@@ -124,11 +183,11 @@ def interval_graph(
         out = ca.vertcat(x, F)
         u = ca.MX.sym("u", 2)
         F0 = ca.vertcat(*law(s, u, p))
-        point = ca.Function("ident_point", [s, th, u, pn], [F0, ca.jacobian(F0, z)]).expand()
+        point = ca.Function("ident_point", [s, th, u, pn, modal], [F0, ca.jacobian(F0, z)]).expand()
     # expanded to SX: one flat instruction list, about 1.4x faster in the VM than the MX calls
-    interval = ca.Function("ident_interval", [s, th, U, pn, h], [out, ca.jacobian(out, z)]).expand()
+    interval = ca.Function("ident_interval", [s, th, U, pn, h, modal], [out, ca.jacobian(out, z)]).expand()
     advance = ca.Function(
-        "ident_advance", [s, th, U, pn, h], [x, out[nx:, :] if law is not None else ca.MX(0, 1)]
+        "ident_advance", [s, th, U, pn, h, modal], [x, out[nx:, :] if law is not None else ca.MX(0, 1)]
     ).expand()
     return Graph(interval, point, int(out.size1()), advance)
 
@@ -196,6 +255,11 @@ class Problem:
     t_wall: float = 0.0  # CasADi's own wall time, summed over calls
     n_eval: int = 0
 
+    @cached_property
+    def modal(self) -> np.ndarray:
+        """The clamped club's modes of ``p0``, the graph's ``modal`` input (:func:`modal_input`)."""
+        return modal_input(self.p0)
+
     @property
     def nx(self) -> int:
         """The state size of the model's layout (told by the parameter vector)."""
@@ -234,7 +298,7 @@ class Point:
 
 
 def evaluate(prob: Problem, S: np.ndarray, th: np.ndarray, off: np.ndarray) -> Point:
-    out, J = prob.fn(S[:-1].T, th, prob.U, prob.p0, prob.h)
+    out, J = prob.fn(S[:-1].T, th, prob.U, prob.p0, prob.h, prob.modal)
     prob.t_wall += float(prob.fn.stats().get("t_wall_total", 0.0))
     prob.n_eval += 1
     out = np.array(out).T
@@ -242,7 +306,7 @@ def evaluate(prob: Problem, S: np.ndarray, th: np.ndarray, off: np.ndarray) -> P
     F = np.zeros((prob.n, 3))
     J0 = np.zeros((3, prob.ng))
     if prob.graph.point is not None:
-        F0, J0 = prob.graph.point(S[0], th, prob.u0, prob.p0)
+        F0, J0 = prob.graph.point(S[0], th, prob.u0, prob.p0, prob.modal)
         F[0], J0 = np.array(F0).ravel(), np.array(J0)
         F[1:] = out[:, prob.nx :]
     return Point(S, th, np.asarray(off, dtype=float), F, Jk, J0)
@@ -335,13 +399,13 @@ def _rollout_fn(fn: ca.Function, n: int, backend: str) -> ca.Function:
 def rollout(prob: Problem, s0: np.ndarray, th: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Node states and model forces of the continuous trajectory from ``s0`` (values only)."""
     roll = _rollout_fn(prob.graph.advance, prob.n - 1, prob.backend)
-    X, F = roll(s0, th, prob.U, prob.p0, prob.h)
+    X, F = roll(s0, th, prob.U, prob.p0, prob.h, prob.modal)
     prob.t_wall += float(roll.stats().get("t_wall_total", 0.0))
     prob.n_eval += 1
     S = np.vstack([s0, np.array(X).T])
     Fm = np.zeros((prob.n, 3))
     if prob.graph.point is not None:
-        Fm[0] = np.array(prob.graph.point(s0, th, prob.u0, prob.p0)[0]).ravel()
+        Fm[0] = np.array(prob.graph.point(s0, th, prob.u0, prob.p0, prob.modal)[0]).ravel()
         Fm[1:] = np.array(F).T
     return S, Fm
 

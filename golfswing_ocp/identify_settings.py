@@ -14,12 +14,23 @@ __all__ = [
     "ESTIMABLE",
     "FIT_SECONDS_PER_STEP",
     "IdentifySettings",
+    "check_layout_params",
     "check_params",
+    "estimable",
     "fit_cost_text",
     "load_identify_settings",
 ]
 
-ESTIMABLE = ("c", "d1", "d2", "J1", "EI", "f1", "f2")
+def estimable(n_modes: int) -> tuple[str, ...]:
+    """What a fit on a club of ``n_modes`` modes can estimate: ``c, J1, EI``, each mode's
+    damping ``d<i>`` and the clamped club's modal frequencies ``f<i>`` (Hz)."""
+    idx = range(1, n_modes + 1)
+    return ("c", *(f"d{i}" for i in idx), "J1", "EI", *(f"f{i}" for i in idx))
+
+
+#: Every name some layout can estimate (a club of :data:`~golfswing_ocp.params.MAX_MODES` modes);
+#: :func:`check_layout_params` narrows it to the club of a log.
+ESTIMABLE = estimable(MAX_MODES)
 #: What a fit costs per logged sample and RK4 substep (s), for the messages of the size guards:
 #: measured on a 2-core VM, 1.3 ms (6,200 rows at 10 substeps in 78 s, issue 18) to 3.6 ms
 #: (the 326-row shipped log in 11.7 s with other jobs running); times vary 2-3x between machines.
@@ -90,11 +101,24 @@ def check_params(params: Sequence[str], where: str = "--params") -> tuple[str, .
         raise InputError(f"{where}: a parameter is listed twice: {list(params)}")
     if not params:
         raise InputError(f"{where}: give at least one parameter to estimate")
-    if "EI" in params and ({"f1", "f2"} & set(params)):
+    freqs = [p for p in params if p.startswith("f")]
+    if "EI" in params and freqs:
         raise InputError(
-            f"{where}: EI and the modal frequencies f1, f2 describe the same stiffness; pick one"
+            f"{where}: EI and the modal frequencies {', '.join(freqs)} describe the same stiffness; pick one"
         )
     return params
+
+
+def check_layout_params(params: Sequence[str], layout: Layout, club: str, where: str = "--params") -> None:
+    """An InputError naming the club and its layout for a modal unknown it lacks (``d3`` of a
+    two-mode club): the fit would otherwise fail on a parameter index."""
+    known = estimable(layout.n_modes)
+    missing = [p for p in params if p not in known]
+    if missing:
+        raise InputError(
+            f"{where}: {', '.join(missing)} not in club {club!r} of layout {layout.describe()}; "
+            f"it can estimate {', '.join(known)}"
+        )
 
 
 def _free_states(r: TableReader) -> tuple[str, ...]:

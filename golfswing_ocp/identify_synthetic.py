@@ -10,6 +10,7 @@ torque profiles. The truth and noise of the shipped logs come from
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -18,12 +19,12 @@ import numpy as np
 
 from .identify import SwingFit, identify_swing
 from .identify_engine import apply_unknowns, nominal_unknowns
-from .identify_settings import IdentifySettings, check_params, load_identify_settings
+from .identify_settings import IdentifySettings, check_layout_params, check_params, load_identify_settings
 from .logs import Log, format_log, parse_log
-from .model import paper_model, parameter_vector
+from .model import Layout, parameter_vector
 from .params import Subject, TableReader, find_problem, load_subject, read_toml
 from .sensors import SensorConfig, load_sensor_config, sample_swing
-from .simulate import simulate
+from .simulate import ResultFieldWarning, simulate
 
 __all__ = [
     "NOISE_FREE_COUNTS",
@@ -49,6 +50,7 @@ def synthetic_swing_log(
     torque: Callable[[np.ndarray], np.ndarray] | None = None,
     noise_free: bool = False,
     note: str = "",
+    dt: float | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, object]]:
     """Columns and metadata of a simulated, sensed swing (write it with ``logs.write_log``).
 
@@ -64,12 +66,25 @@ def synthetic_swing_log(
     rng : noise source of the force channels (None: noise-free forces).
     torque : shoulder torque tau1(t) (default: the subject's trapezoid).
     noise_free : also no quantisation (the counters get :data:`NOISE_FREE_COUNTS` counts/rev).
+    dt : the simulation's RK4 step (default the subject's ``[swing] dt_s``, the fit's own step
+        at 10 substeps per 1 kHz sample). A finer step (``SyntheticSettings.log_dt``, 1e-5 s)
+        makes the log a different computation from the fit, so the fit meets a model error as
+        on a real robot instead of its own integrator's output. The sensor period must be a
+        whole number of steps.
+
+    Any club the model supports (its layout from the subject's club) makes a log; the truth's
+    names are checked against that layout (``d3`` of a two-mode club is an InputError).
     """
     names = tuple(truth)
     check_params(names, where="truth")
-    paper_model(subject, "synthetic swing logs")
-    p = apply_unknowns(parameter_vector(subject), names, [truth[n] for n in names])
-    result = simulate(subject, torque=torque, p=p)
+    p0 = parameter_vector(subject)
+    check_layout_params(names, Layout.of(p0), subject.club.name, where="truth")
+    p = apply_unknowns(p0, names, [truth[n] for n in names])
+    with warnings.catch_warnings():
+        # a true f<i> changes k: the result's tip slope and ball speed (from the club's shapes)
+        # are NaN, and the sensors read neither (the states and the sensor forces only)
+        warnings.simplefilter("ignore", ResultFieldWarning)
+        result = simulate(subject, torque=torque, p=p, dt=dt)
     if noise_free:
         sensor = replace(
             sensor, resolver_counts_per_rev=NOISE_FREE_COUNTS, encoder_counts_per_rev=NOISE_FREE_COUNTS
@@ -161,6 +176,9 @@ class SyntheticSettings:
     swing_truth: dict[str, float]
     swing_seed: int
     ringdown: dict
+    #: the RK4 step of the tests' and benchmarks' logs (s): finer than the fit's, so that the
+    #: fit meets a model error (``[swing] log_dt_s``)
+    log_dt: float = 1e-5
 
 
 def load_synthetic_settings(name_or_path: str | Path = "identify_synthetic") -> SyntheticSettings:
@@ -185,7 +203,8 @@ def load_synthetic_settings(name_or_path: str | Path = "identify_synthetic") -> 
         "noise_sigma": r.number("noise_sigma_m_s2", nonneg=True),
         "seed": r.integer("seed"),
     }
-    out = SyntheticSettings(subject, sensor, truth, s.integer("seed"), ring)
+    log_dt = s.number("log_dt_s", positive=True)
+    out = SyntheticSettings(subject, sensor, truth, s.integer("seed"), ring, log_dt)
     for reader in (s, r, top):
         reader.finish()
     return out

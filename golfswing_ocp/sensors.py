@@ -219,27 +219,21 @@ def _samples_per_period(result: SwingResult, config: SensorConfig) -> int:
 
 
 def _check_layout(result: SwingResult) -> Layout:
-    """The swing's layout, told by its parameter vector and matched by its states. The sampled
-    logs feed the identification, which supports the paper's shaft only (its ``paper_model``
-    guard): refuse another layout by name, not by a casadi shape error inside the mapped call."""
+    """The swing's layout, told by its parameter vector and matched by its states: refuse a
+    mismatch by name, not by a casadi shape error inside the mapped call. Any layout the model
+    supports is sampled (its sensor laws are built on that layout's graph)."""
     n_states = result.x.shape[1] if result.x.ndim == 2 else -1
     try:
         got = Layout.of(result.p)
     except ValueError:
         raise InputError(
             f"this swing's parameter vector has {np.size(result.p)} entries, which is no model "
-            f"layout's; the sensor model is built for the paper's layout, {PAPER_LAYOUT.describe()}"
+            "layout's parameter vector"
         ) from None
     if n_states != got.nx:
         raise InputError(
             f"this swing's states have {n_states} entries, but its parameter vector is of layout "
             f"{got.describe()}: the states and the parameters come from different models"
-        )
-    if got != PAPER_LAYOUT:
-        raise InputError(
-            f"the sensor model is built for the paper's layout, {PAPER_LAYOUT.describe()}; this "
-            f"swing has {got.describe()}: simulate it with the paper's shaft ([shaft] modes = 2, "
-            "geometric_stiffening = false)"
         )
     return got
 
@@ -265,8 +259,8 @@ def sample_swing(
 
     Raises
     ------
-    InputError : the swing is not of the paper's layout (2 modes, no stiffening), or the
-        sensor period is not a whole multiple of its step.
+    InputError : the swing's states and parameters are of different layouts, or the sensor
+        period is not a whole multiple of its step.
     """
     layout = _check_layout(result)
     m = _samples_per_period(result, config)
