@@ -79,8 +79,9 @@ def open_loop_log(cfg, subject, params, sampling: str, rng: np.random.Generator)
     return synthetic_log(cols, meta), truth
 
 
-def closed_loop_log(rng: np.random.Generator | None, golfer, robot, config):
-    """The closed loop's log; with ``rng`` None its own (zero offsets, the floor counters stated)."""
+def closed_loop_log(rng: np.random.Generator | None, golfer, robot, config, driver: bool = True):
+    """The closed loop's log; with ``rng`` None its own (zero offsets, the floor counters stated);
+    ``driver``: with the driver's keys (:data:`~golfswing_ocp.logs.DRIVER_KEYS`)."""
     offsets = (0.0, 0.0) if rng is None else tuple(rng.uniform(-1, 1, 2))
     sensors = replace(config.sensors, angle_offset_counts=offsets)
     config = replace(config, sensors=sensors)
@@ -92,6 +93,10 @@ def closed_loop_log(rng: np.random.Generator | None, golfer, robot, config):
         "beta_counts_per_rev": sensors.encoder_counts_per_rev, "tau1_sampling": "averaged",
         "angle_quantiser": "unknown" if rng is not None else "floor",
     }  # fmt: skip
+    if driver:
+        # what the fit needs to model the driver's torque inside each period (logs.DRIVER_KEYS)
+        meta |= {"driver_kp_n_m_s_rad": config.driver.kp, "driver_ki_n_m_rad": config.driver.ki,
+                 "driver_rate_hz": 1.0 / robot.swing.dt}  # fmt: skip
     truth = {"c": robot.wrist.c, "d1": robot.club.d[0], "d2": robot.club.d[1]}
     return synthetic_log(cols, meta), truth
 

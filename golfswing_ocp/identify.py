@@ -78,6 +78,7 @@ from .fit_statistics import (
 )
 from .identify_engine import (
     ANGLES,
+    Driver,
     Problem,
     Solution,
     Weights,
@@ -93,7 +94,7 @@ from .identify_engine import (
     whiten_transpose,
 )
 from .identify_settings import IdentifySettings, check_layout_params, fit_cost_text, load_identify_settings
-from .logs import FORCE_COLUMNS, Log, LogValueError
+from .logs import DRIVER_KEYS, FORCE_COLUMNS, Log, LogValueError
 from .model import Layout, parameter_vector
 from .params import ProblemFileError, Subject, load_subject
 from .sensors import FORCE_SAMPLING, SensorConfig
@@ -120,6 +121,7 @@ class _LogSetup:
     prior_sigma: dict[str, float]
     unused: tuple[str, ...]  # logged columns that are not outputs of the open-loop model
     stated_sigma: dict[str, float]  # the noise the log states (or implies: a count / sqrt(12))
+    driver: Driver | None = None  # a closed loop's driver inside each period (DRIVER_KEYS)
 
 
 def _log_subject(log: Log) -> Subject:
@@ -194,12 +196,46 @@ def _log_setup(log: Log, settings: IdentifySettings) -> _LogSetup:
             if v is not None and v > 0:
                 prior[ch] = v
         channels += list(forces)
-    unused = tuple(c for c in log.columns if c not in ("t", "tau1", *channels))
+    driver = _log_driver(log, settings)
+    inputs = ("t", "tau1", "omega_ref") if driver is not None else ("t", "tau1")
+    unused = tuple(c for c in log.columns if c not in (*inputs, *channels))
     stated = {ch: st / math.sqrt(12.0) for ch, st in steps.items() if st is not None}
     for ch in forces:
         if prior[ch] != settings.prior_sigma[ch]:
             stated[ch] = prior[ch]
-    return _LogSetup(subject, sensor, tuple(channels), bias, steps, offsets, prior, unused, stated)
+    return _LogSetup(subject, sensor, tuple(channels), bias, steps, offsets, prior, unused, stated, driver)
+
+
+def _log_driver(log: Log, settings: IdentifySettings) -> Driver | None:
+    """The closed loop's driver a log states (:data:`~golfswing_ocp.logs.DRIVER_KEYS` and the
+    ``omega_ref`` column, with ``tau1_sampling: averaged``), or None.
+
+    All of them or none: a log with some is refused naming the missing one; the driver's rate
+    must be the fit's sub-step rate, where the driver's torque is held.
+    """
+    given = [k for k in DRIVER_KEYS if k in log.meta]
+    if not given:
+        return None
+    missing = [k for k in DRIVER_KEYS if k not in log.meta]
+    if missing or not log.has("omega_ref") or log.tau1_sampling != "averaged":
+        what = (f"key {missing[0]!r}" if missing else "the omega_ref column" if not log.has("omega_ref")
+                else "'tau1_sampling: averaged'")  # fmt: skip
+        raise log.error(
+            LogValueError, given[0], f"the log states its driver ({', '.join(given)}) but not {what}: "
+            f"the fit models the driver's torque inside each period from {', '.join(DRIVER_KEYS)}, the "
+            "omega_ref column and the period-mean tau1 (tau1_sampling: averaged); state them all or none",
+        )  # fmt: skip
+    rate = log.meta_float("driver_rate_hz", positive=True)
+    fit_rate = log.sample_rate_hz * settings.substeps
+    if abs(rate - fit_rate) > 1e-9 * rate:
+        raise log.error(
+            LogValueError, "driver_rate_hz", f"the driver runs at {rate:g} Hz, the fit's sub-steps at "
+            f"{fit_rate:g} Hz ({settings.substeps} per sample at {log.sample_rate_hz:g} Hz): set [fit] "
+            f"substeps_per_sample = {rate / log.sample_rate_hz:g} in a copy of the settings (--settings)",
+        )  # fmt: skip
+    kp = log.meta_float("driver_kp_n_m_s_rad", nonneg=True)
+    ki = log.meta_float("driver_ki_n_m_rad", nonneg=True)
+    return (kp, ki, settings.driver_passes)
 
 
 def _check_ranges(log: Log, setup: _LogSetup, settings: IdentifySettings) -> None:
@@ -560,10 +596,11 @@ def _fit(
     names, t, n = settings.params, log.t, log.n
     p0 = parameter_vector(setup.subject)
     layout = Layout.of(p0)
-    graph = interval_graph(names, settings.substeps, setup.sensor, layout)
+    graph = interval_graph(names, settings.substeps, setup.sensor, layout, setup.driver)
+    omega = log["omega_ref"] if setup.driver is not None else None
     prob = Problem(
         graph=graph, fn=mapped(graph.interval, n - 1, backend), p0=p0,
-        U=stage_inputs(t, log["tau1"], settings.substeps, log.tau1_sampling),
+        U=stage_inputs(t, log["tau1"], settings.substeps, log.tau1_sampling, omega),
         u0=np.array([log["tau1"][0], 0.0]),
         h=float(1.0 / (log.sample_rate_hz * settings.substeps)),
         y={ch: log[ch] for ch in setup.channels}, bias=setup.bias, channels=setup.channels,

@@ -30,6 +30,7 @@ from .simulate import on_backend
 
 __all__ = [
     "ANGLES",
+    "Driver",
     "Graph",
     "Point",
     "Problem",
@@ -155,26 +156,70 @@ class Graph:
     advance: ca.Function  # (s, th, U, p, h, modal) -> (x_next, F): one interval, values only
 
 
+#: A closed loop's motor driver inside each logged period (:func:`interval_graph`): its PI
+#: velocity gains ``(kp, ki)`` and the Picard passes that make its torque consistent with the
+#: interval's own arm rate.
+Driver = tuple[float, float, int]
+
+
+def _driver_torques(model, s, p, h, tau_bar, omega, substeps: int, driver: Driver) -> list:
+    """The driver's torque at each sub-step of one logged period, from what the log holds.
+
+    The driver (a PI velocity loop at the sub-step rate, its torque held over each sub-step)
+    gives ``tau_j = kp e_j + I_j``, ``e_j = omega - theta_dot_j``, ``I_{j+1} = I_j + ki h e_j``
+    with ``omega`` the command held over the period. Its integrator at the period's start is
+    not logged, but the period's mean torque ``tau_bar`` is, and it fixes it:
+    ``tau_j = tau_bar + kp (e_j - mean e) + ki h (E_j - mean E)``, ``E_j = sum_{i<j} e_i``.
+    The arm rates ``theta_dot_j`` are the interval's own, so the torques are found by Picard
+    passes from the held mean (the loop gain over a period, ``kp T / J`` ~ 0.3, makes each pass
+    about three times more accurate); the period's torque impulse is ``tau_bar`` exactly.
+    """
+    kp, ki, passes = driver
+    lay = model.layout
+    tau = [tau_bar] * substeps
+    for _ in range(passes):
+        x, e = s, []
+        for j in range(substeps):
+            e.append(omega - x[lay.theta_dot])
+            x = model.step(x, ca.repmat(ca.vertcat(tau[j], 0), 1, 3), p, h)
+        E = [sum(e[:j], ca.MX(0)) for j in range(substeps)]
+        e_mean, E_mean = sum(e[1:], e[0]) / substeps, sum(E[1:], E[0]) / substeps
+        tau = [tau_bar + kp * (e[j] - e_mean) + ki * h * (E[j] - E_mean) for j in range(substeps)]
+    return tau
+
+
 @lru_cache(maxsize=16)
 def interval_graph(
-    names: tuple[str, ...], substeps: int, sensor: SensorConfig | None, layout: Layout = PAPER_LAYOUT
-) -> Graph:
-    """The identification interval of the hard-contact model of ``layout`` (the paper's by default)."""
+    names: tuple[str, ...], substeps: int, sensor: SensorConfig | None, layout: Layout = PAPER_LAYOUT,
+    driver: Driver | None = None,
+) -> Graph:  # fmt: skip
+    """The identification interval of the hard-contact model of ``layout`` (the paper's by default).
+
+    ``driver`` (gains and passes): the log's ``tau1`` is a closed loop's period-mean motor torque
+    and ``U``'s third row the velocity command ``omega_ref`` held over the period; the torque
+    inside the period is the driver's (:func:`_driver_torques`), not the held mean.
+    """
     model = build_model(
         "hard", n_modes=layout.n_modes, stiffening=layout.stiffening, kinematics=layout.kinematics
     )
     nth, nx = len(names), model.layout.nx
     s, th = ca.MX.sym("s", nx), ca.MX.sym("th", nth)
-    U, pn, h = ca.MX.sym("U", 2, 3 * substeps), ca.MX.sym("p", model.layout.n_params), ca.MX.sym("h")
+    rows = 2 if driver is None else 3
+    U, pn, h = ca.MX.sym("U", rows, 3 * substeps), ca.MX.sym("p", model.layout.n_params), ca.MX.sym("h")
     modal = ca.MX.sym("modal", layout.n_modes * (layout.n_modes + 1))  # see modal_input
     p = _parameter_expression(pn, th, names, modal)
     z = ca.vertcat(s, th)
+    if driver is None:
+        inputs = [(U[:2, 3 * j : 3 * j + 3], U[:2, 3 * j + 2]) for j in range(substeps)]
+    else:
+        tau = _driver_torques(model, s, p, h, U[0, 0], U[2, 0], substeps, driver)
+        inputs = [(ca.repmat(ca.vertcat(t, 0), 1, 3), ca.vertcat(t, 0)) for t in tau]
     x, forces = s, []
     law = sensor_functions(sensor, model.layout).forces if sensor is not None else None
-    for j in range(substeps):
-        x = model.step(x, U[:, 3 * j : 3 * j + 3], p, h)
+    for stages, end in inputs:
+        x = model.step(x, stages, p, h)
         if law is not None:
-            forces.append(ca.vertcat(*law(x, U[:, 3 * j + 2], p)))
+            forces.append(ca.vertcat(*law(x, end, p)))
     point = None
     if law is None:
         out = x
@@ -213,21 +258,28 @@ def mapped(fn: ca.Function, n: int, backend: str) -> ca.Function:
     return _timed(_on_backend(fn, backend).map(n))
 
 
-def stage_inputs(t: np.ndarray, tau1: np.ndarray, substeps: int, sampling: str = "point") -> np.ndarray:
+def stage_inputs(
+    t: np.ndarray, tau1: np.ndarray, substeps: int, sampling: str = "point",
+    omega_ref: np.ndarray | None = None,
+) -> np.ndarray:  # fmt: skip
     """Inputs at the RK4 stage times of every sub-step (tau2 = 0).
 
     ``sampling`` is the log's ``tau1_sampling``: point samples are joined by a first-order hold;
     a period mean (the row at t_k holds the mean over (t_{k-1}, t_k]) is held over the period it
     averages, which keeps each period's torque impulse exact. Reading a period mean as a point
     sample shifts the torque by half a sample: on a closed-loop log that biased d1 by 47 %.
+    ``omega_ref`` (a closed loop's command, row k held over the period after it) adds a third
+    row for the driver's graph (:func:`interval_graph` with ``driver``).
     """
     T = np.diff(t)
     frac = (np.arange(substeps)[:, None] + np.array([0.0, 0.5, 1.0])[None, :]).ravel() / substeps
-    U = np.zeros((2, T.size * frac.size))
+    U = np.zeros((2 if omega_ref is None else 3, T.size * frac.size))
     if sampling == "averaged":
         U[0] = np.repeat(tau1[1:], frac.size)
     else:
         U[0] = np.interp((t[:-1, None] + T[:, None] * frac[None, :]).ravel(), t, tau1)
+    if omega_ref is not None:
+        U[2] = np.repeat(omega_ref[:-1], frac.size)
     return U
 
 

@@ -57,6 +57,8 @@ class IdentifySettings:
     decrease_tolerance: float
     reweight_passes: int
     max_log_step: float
+    #: Picard passes of a closed loop's driver torque inside each logged period
+    driver_passes: int
     prewhiten: bool
     #: names of the initial-state entries the fit estimates (indices: :meth:`free_state_indices`)
     free_states: tuple[str, ...]
@@ -170,6 +172,7 @@ def load_identify_settings(name_or_path: str | Path = "identify_swing") -> Ident
         decrease_tolerance=f.number("decrease_tolerance", positive=True),
         reweight_passes=int(f.number("reweight_passes", nonneg=True)),
         max_log_step=f.number("max_log_step", positive=True),
+        driver_passes=f.integer("driver_passes"),
         prewhiten=f.string("noise_model", ("white", "ar1")) == "ar1",
         free_states=_free_states(f),
         max_rho=f.number("max_rho", positive=True),

@@ -49,6 +49,7 @@ __all__ = [
     "LogValueError",
     "ANGLE_QUANTISERS",
     "MAX_LOG_BYTES",
+    "DRIVER_KEYS",
     "TAU1_SAMPLINGS",
     "format_log",
     "parse_log",
@@ -91,6 +92,12 @@ KINDS = ("swing", "ringdown")
 #: mean torque over the sample period that ends at the row's time (a driver's averaged torque
 #: monitor, and what the closed-loop C harness logs).
 TAU1_SAMPLINGS = ("point", "averaged")
+#: A closed loop's motor driver (optional metadata, all or none, with the ``omega_ref`` column and
+#: ``tau1_sampling: averaged``): its PI velocity gains and loop rate. The driver's torque varies
+#: inside each logged period (``kp`` times the arm's acceleration over it); with these keys the
+#: swing fit models it there (:func:`golfswing_ocp.identify_engine.interval_graph`) instead of
+#: holding the period's mean, which left c 2.7 sigma low on the C loop's own log.
+DRIVER_KEYS = ("driver_kp_n_m_s_rad", "driver_ki_n_m_rad", "driver_rate_hz")
 #: How a log's angle counters quantise (metadata key ``angle_quantiser``, SPEC 6): ``floor`` (a
 #: counter, the count below), ``round`` (the nearest count) or ``unknown`` (the default: then the
 #: zero offset of each angle channel is unknown, up to about a count, and a fit estimates it).
