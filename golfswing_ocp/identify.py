@@ -15,10 +15,13 @@ the log states its quantiser (``angle_quantiser``, SPEC 6): ``floor``, half a co
 within about a count) each angle channel's offset is a nuisance unknown of the fit, not
 reported, its uncertainty in everyone else's. theta's offset is left out where it is the same
 as another initial arm angle (theta0 free, no in-plane gravity). Each force sample is the mean
-of the sensor forces at the ``substeps_per_sample`` RK4 sub-steps of the period before it
-(``force_sampling: averaged``, SPEC 5) or the value at ``t_k`` (``point``). The input ``tau1``
-is read the same way (``tau1_sampling``, see :data:`golfswing_ocp.logs.TAU1_SAMPLINGS`): point
-samples joined by a first-order hold, or period means held over their periods. The
+of the sensor forces over the period before it, by the trapezoid rule on the
+``substeps_per_sample`` RK4 sub-steps (``force_sampling: averaged``, SPEC 5), or the value at
+``t_k`` (``point``). The input ``tau1`` is read the same way (``tau1_sampling``, see
+:data:`golfswing_ocp.logs.TAU1_SAMPLINGS`): point samples joined by a first-order hold, or period
+means held over their periods; a closed loop's log that states its motor driver
+(:data:`golfswing_ocp.logs.DRIVER_KEYS` and the ``omega_ref`` column) has the driver's PI torque
+modelled inside each period, its mean the logged one. The
 least-squares engine (multiple shooting with condensing, Gauss-Newton/Levenberg-Marquardt) is
 :mod:`golfswing_ocp.identify_engine`.
 

@@ -224,10 +224,17 @@ def interval_graph(
     if law is None:
         out = x
     else:
-        F = sum(forces[1:], forces[0]) / substeps if sensor.force_sampling == "averaged" else forces[-1]
-        out = ca.vertcat(x, F)
         u = ca.MX.sym("u", 2)
         F0 = ca.vertcat(*law(s, u, p))
+        if sensor.force_sampling == "averaged":
+            # the period's mean force by the trapezoid rule on the sub-steps, second order in
+            # the step: a right-endpoint sum lags the mean by half a sub-step, which a log of
+            # a finer simulation (or of a robot) shows as coloured force residuals
+            start = ca.vertcat(*law(s, inputs[0][0][:, 0], p))
+            F = sum(forces[:-1], 0.5 * (start + forces[-1])) / substeps
+        else:
+            F = forces[-1]
+        out = ca.vertcat(x, F)
         point = ca.Function("ident_point", [s, th, u, pn, modal], [F0, ca.jacobian(F0, z)]).expand()
     # expanded to SX: one flat instruction list, about 1.4x faster in the VM than the MX calls
     interval = ca.Function("ident_interval", [s, th, U, pn, h, modal], [out, ca.jacobian(out, z)]).expand()

@@ -254,8 +254,9 @@ def sample_swing(
     dict of 1-D arrays keyed by :data:`CHANNELS`: ``t`` (s), quantised ``theta`` and ``beta``
     (rad), ``tau1`` (N m, the commanded shoulder torque at the sample instant), ``Fn``, ``TX``,
     ``TY`` (N). Samples are taken at ``k / sample_rate_hz`` up to the impact. The force sample at
-    ``k >= 1`` is the mean of the fine-grid values in ``(t_k - T, t_k]`` (``'averaged'``) or
-    the value at ``t_k`` (``'point'``); the first sample, with no period before it, is a point.
+    ``k >= 1`` is the mean over ``[t_k - T, t_k]`` by the trapezoid rule on the fine grid
+    (``'averaged'``) or the value at ``t_k`` (``'point'``); the first sample, with no period
+    before it, is a point.
 
     Raises
     ------
@@ -271,8 +272,11 @@ def sample_swing(
     forces = np.array(ca.vertcat(*sf.forces.map(n_fine)(x_grid, u_grid, result.p)))
     sampled = forces[:, ks]
     if config.force_sampling == "averaged":
+        # the mean over the period by the trapezoid rule on the fine grid (second order in its
+        # step, as the fit's own average): the two ends weigh half a step each
         csum = np.concatenate([np.zeros((3, 1)), np.cumsum(forces, axis=1)], axis=1)
-        sampled[:, 1:] = (csum[:, ks[1:] + 1] - csum[:, ks[1:] + 1 - m]) / m
+        inner = csum[:, ks[1:] + 1] - csum[:, ks[1:] + 1 - m]
+        sampled[:, 1:] = (inner + 0.5 * (forces[:, ks[1:] - m] - forces[:, ks[1:]])) / m
     sampled = sampled + force_noise(config, ks.size, rng)
     tc, bc = sf.counts.map(ks.size)(result.x[ks].T)
     theta, beta = (np.array(a).ravel() for a in sf.angles.map(ks.size)(tc, bc))

@@ -46,7 +46,7 @@ def test_logs_all_lists_every_public_function():
 
 
 # --------------------------------------------------------------------------------------------
-# 13: a swing of another layout at the sensors
+# 13: a swing of another layout at the sensors (issue 20: any layout is sampled, a mismatch named)
 # --------------------------------------------------------------------------------------------
 @pytest.mark.parametrize(
     "modes, stiffening, layout",
@@ -58,11 +58,19 @@ def test_sampling_a_swing_of_another_layout_names_both_layouts(modes, stiffening
         subject.club, geometric_stiffening=stiffening, modes=modes, d=(subject.club.d + (0.0,))[:modes]
     )
     swing = simulate(dataclasses.replace(subject, club=club))
+    paper = simulate(subject)
+    cols = sample_swing(swing, load_sensor_config("impedance_R"))
+    # the same swing start and torque: the shaft options move the sensed forces, not the angles' start
+    assert cols["theta"][0] == sample_swing(paper, load_sensor_config("impedance_R"))["theta"][0]
+    assert all(np.all(np.isfinite(v)) for v in cols.values())
+    if modes == 2:
+        return  # the same 8 states: the stiffened parameters and these states are one model
+    mixed = dataclasses.replace(paper, p=swing.p)  # the paper's states, another model's parameters
     with pytest.raises(InputError) as err:
-        sample_swing(swing, load_sensor_config("impedance_R"))
+        sample_swing(mixed, load_sensor_config("impedance_R"))
     message = str(err.value)
-    assert "paper's layout, 8 states (2 modes, not stiffened)" in message, message
-    assert f"this swing has {layout}" in message, message
+    assert f"parameter vector is of layout {layout}" in message, message
+    assert "states have 8 entries" in message, message
 
 
 # --------------------------------------------------------------------------------------------

@@ -127,14 +127,15 @@ def test_wrist_identity_from_sensor_signs(config, swing):
 
 
 def test_averaging_window_lies_before_the_sample(config, swing):
-    """An averaged sample is the mean over (t - T, t]: for a smooth signal that is its value at
-    the window's centre t - (T - dt)/2 to second order, and not its value at t."""
+    """An averaged sample is the mean over [t - T, t] (the trapezoid rule on the fine grid): for a
+    smooth signal that is its value at the window's centre t - T/2 to second order, and not its
+    value at t."""
     avg = sample_swing(swing, config)
     pt = sample_swing(swing, replace(config, force_sampling="point"))
     assert avg["TX"][0] == pt["TX"][0]  # no period before the first sample: the same value, copied
     early = slice(1, 150)  # smooth part of the swing, before the release
     dt = swing.meta["dt"]
-    idx = np.rint(pt["t"][early] / dt).astype(int) - round(0.45e-3 / dt)
+    idx = np.rint(pt["t"][early] / dt).astype(int) - round(0.5e-3 / dt)
     centre = np.array(
         sensor_functions(config).forces.map(idx.size)(swing.x[idx].T, swing.u[idx].T, swing.p)[1]
     ).ravel()
