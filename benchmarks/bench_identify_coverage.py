@@ -27,7 +27,9 @@ codegen H1 --out gs --build; gs/gs_sil --log sil.csv``, the C loop's 450 ticks t
 run on past the ball; a cached build of the same sources, so it needs a C compiler), the one whose
 numbers README.md and docs/identify.md quote; and the Python closed loop's log, which ends at the
 ball (387 rows, the same rows as the first 387 of sil.csv), the closed-loop case's log without
-the offsets.
+the offsets. The closed loop's logs state the driver's gains and rate (``logs.DRIVER_KEYS``),
+so that the fit models the driver's torque inside each period; the README's log is fitted as
+the C loop writes it today and with those three header lines added.
 Goal (issues 11, 20): c and d1 covered in >= 90 % of the logs of every case, the higher modes'
 damping d2, d3 too or flagged unidentifiable.
 
@@ -186,6 +188,9 @@ def main() -> None:
             else:
                 title = "the README's log (gs/gs_sil --log sil.csv, 450 ticks)"
                 print_fit(title, log, truth, settings, args.backend)
+                # the same log with the three header lines the C loop must add (logs.DRIVER_KEYS)
+                title = "the README's log with the driver's keys in its header"
+                print_fit(title, with_driver_keys(log, robot, config), truth, settings, args.backend)
         log, _ = closed_loop_log(None, golfer, robot, config)
         title = f"the Python closed loop's log, to the ball ({log.n} rows)"
         print_fit(title, log, truth, settings, args.backend)
@@ -198,6 +203,15 @@ def readme_log(golfer, robot, directory: Path) -> Log:
     path = directory / "sil.csv"
     subprocess.run([str(built.sil), "--log", str(path)], cwd=directory, check=True, capture_output=True)
     return read_log(path)
+
+
+def with_driver_keys(log: Log, robot, config) -> Log:
+    """``log`` with the driver's gains and rate in its header (what ``gs_log.c`` must write)."""
+    meta = dict(log.meta) | {
+        "driver_kp_n_m_s_rad": config.driver.kp, "driver_ki_n_m_rad": config.driver.ki,
+        "driver_rate_hz": 1.0 / robot.swing.dt,
+    }  # fmt: skip
+    return synthetic_log(dict(log.columns), meta)
 
 
 def print_fit(title: str, log: Log, truth: dict[str, float], settings, backend: str) -> None:

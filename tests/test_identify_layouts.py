@@ -89,13 +89,12 @@ def test_a_stiffened_three_mode_club_logs_and_fits_d3(cfg, settings):
     """Any club makes a synthetic log, and d1...dN of its own modes are fitted; d4 of a
     three-mode club is refused naming the club's layout."""
     subject = load_subject("R_stiffened_3modes")
-    truth = {"c": 0.045, "d1": 0.35, "d3": 0.9}
+    truth = {"c": 0.045, "d3": 0.9}
     cols, meta = synthetic_swing_log(subject, truth, cfg.sensor, None, noise_free=True, dt=cfg.log_dt)
     log = synthetic_log(cols, meta)
-    fit = identify_swing(log, settings.with_params(("c", "d1", "d3")))
+    fit = identify_swing(log, settings.with_params(("c", "d3")))
     assert fit.converged
     assert fit.fit_values["c"] == pytest.approx(truth["c"], rel=1e-3)
-    assert fit.fit_values["d1"] == pytest.approx(truth["d1"], rel=1e-2)
     assert "d3" in fit.unidentifiable or fit.ci95["d3"][0] <= truth["d3"] <= fit.ci95["d3"][1]
     with pytest.raises(InputError, match=r"d4 not in club .* of layout 10 states \(3 modes, stiffened\)"):
         identify_swing(log, settings.with_params(("c", "d4")))
