@@ -569,6 +569,7 @@ def identify_swing(
     if known_sigma is None:
         warnings = _adequacy(log, setup, prob, resid, final, whiteness, settings)
         warnings += _sampling_check(log, setup, settings, prob, sol, w)
+        warnings += _driver_check(log, setup)
     return SwingFit(
         names=names, fit_values=values, std_errors=se, ci95=ci, correlation=corr,
         unidentifiable=unident, reasons=reasons, cost=0.5 * float(sol.r @ sol.r), s2=s2, sigma=sigma,
@@ -707,6 +708,21 @@ def _sampling_check(
         f"'{setup.sensor.force_sampling}', but as '{other}' the force residuals' sum of squares is "
         f"{base / cost_other:.3g}x smaller ({cost_other:.4g} against {base:.4g} N^2). If its forces "
         f"are {other} samples, add '# force_sampling: {other}' to the log and fit again",
+    }]  # fmt: skip
+
+
+def _driver_check(log: Log, setup: _LogSetup) -> list[dict]:
+    """A closed loop's log (period-mean torque and a command column) that does not state its
+    driver: the fit held each period's mean torque, which the driver's PI loop does not hold."""
+    if setup.driver is not None or not log.has("omega_ref") or log.tau1_sampling != "averaged":
+        return []
+    return [{
+        "kind": "driver_not_stated",
+        "channel": None,
+        "message": "the log has omega_ref and period-mean torques (a closed loop) but does not state "
+        f"its driver ({', '.join(DRIVER_KEYS)}): each period's mean torque was held over it, while "
+        "the driver's torque varies inside the period; add those keys to the log's header so the "
+        "fit models it (on the C loop's log the held mean left c 2.7 standard errors low)",
     }]  # fmt: skip
 
 

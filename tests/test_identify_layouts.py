@@ -126,3 +126,33 @@ def test_the_driver_torque_inside_a_period_is_the_emulated_drivers():
         spread = max(spread, float(np.ptp(true)))
     assert held > 0.5  # N m: the torque does vary inside a period
     assert worst < 0.005 * spread, (worst, spread)  # measured: 0.006 of 4.36 N m at 2 passes
+
+
+def _closed_loop_log(meta_extra: dict):
+    from golfswing_ocp.codegen import emulation_log_columns
+
+    golfer, robot, config = load_subject("H1"), load_subject("R"), load_impedance_config("impedance_R")
+    run = emulate(golfer, robot, config)
+    sens = config.sensors
+    meta = {
+        "subject": robot.name, "sample_rate_hz": sens.sample_rate_hz, "b_m": sens.lever_arm_b_m,
+        "ms_kg": robot.club.ms, "theta_counts_per_rev": sens.resolver_counts_per_rev,
+        "beta_counts_per_rev": sens.encoder_counts_per_rev, "tau1_sampling": "averaged",
+        "angle_quantiser": "floor",
+    } | meta_extra  # fmt: skip
+    return synthetic_log(emulation_log_columns(run, config, robot), meta)
+
+
+@pytest.mark.parametrize(
+    ("extra", "words"),
+    [
+        ({"driver_kp_n_m_s_rad": 67.0}, "but not key 'driver_ki_n_m_rad'"),
+        ({"driver_kp_n_m_s_rad": 67.0, "driver_ki_n_m_rad": 5300.0, "driver_rate_hz": 5000.0},
+         "the driver runs at 5000 Hz, the fit's sub-steps at 10000 Hz"),
+    ],
+)  # fmt: skip
+def test_a_driver_stated_in_part_or_at_another_rate_is_refused_before_the_fit(extra, words, settings):
+    from golfswing_ocp.logs import LogValueError
+
+    with pytest.raises(LogValueError, match=words):
+        identify_swing(_closed_loop_log(extra), settings)
