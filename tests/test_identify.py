@@ -50,12 +50,11 @@ def test_truth_inside_95_percent_intervals(cfg, settings):
     hits = total = 0
     for seed in range(5):
         cols, meta = synthetic_swing_log(
-            cfg.subject, cfg.swing_truth, cfg.sensor, np.random.default_rng(seed)
+            cfg.subject, cfg.swing_truth, cfg.sensor, np.random.default_rng(seed), dt=cfg.log_dt
         )
         fit = identify_swing(synthetic_log(cols, meta), settings)
         for k, v in cfg.swing_truth.items():
-            lo, hi = fit.ci95[k]
-            hits += lo <= v <= hi
+            hits += good(fit, k, v)
             total += 1
         assert fit.s2 == pytest.approx(1.0, abs=0.25)  # the re-estimated sigmas explain the residuals
         assert fit.sigma["TX"] == pytest.approx(cfg.sensor.force_noise_sigma_n, rel=0.2)
@@ -230,6 +229,14 @@ def test_angle_quantiser_is_read_and_validated(cfg):
     assert synthetic_swing_log(cfg.subject, cfg.swing_truth, offset, None)[1]["angle_quantiser"] == "unknown"
 
 
+def good(fit, name, truth):
+    """A verdict that holds: the truth inside an interval reported identifiable, or d2 flagged
+    unidentifiable (a wide interval flagged so is no hit for c and d1, which a log determines)."""
+    if name in fit.unidentifiable:
+        return name == "d2"
+    return fit.ci95[name][0] <= truth <= fit.ci95[name][1]
+
+
 def foreign_log(cfg, rng, sampling="averaged", state_sampling=True):
     """A log like issue 11's foreign ones: rounding counters with a random zero offset within a
     count, no other angle noise, 0.05 N of white force noise, 22 N m, damping truths drawn."""
@@ -238,7 +245,9 @@ def foreign_log(cfg, rng, sampling="averaged", state_sampling=True):
         cfg.sensor, angle_quantiser="round", angle_offset_counts=tuple(rng.uniform(-1, 1, 2)),
         force_noise_sigma_n=0.05, load_cell_noise_sigma_n=0.05, force_sampling=sampling,
     )  # fmt: skip
-    cols, meta = synthetic_swing_log(cfg.subject, truth, sensor, rng, torque=cfg.subject.torque.scaled(22.0))
+    # simulated at 1e-5 s, ten times finer than the fit: the fit meets a model error (issue 20)
+    torque = cfg.subject.torque.scaled(22.0)
+    cols, meta = synthetic_swing_log(cfg.subject, truth, sensor, rng, torque=torque, dt=cfg.log_dt)
     if not state_sampling:
         meta.pop("force_sampling")
     return cols, meta, truth
@@ -260,7 +269,7 @@ def test_intervals_cover_the_truth_on_foreign_logs(cfg, settings):
         assert "sandwich" in fit.covariance_method and not fit.warnings
         # the estimated offset is the generator's, within a count
         assert abs(fit.meta["offsets"]["beta"] / (2 * np.pi / 9000) - meta["true_beta_offset_counts"]) < 0.5
-        hits += sum(fit.ci95[k][0] <= v <= fit.ci95[k][1] for k, v in truth.items())
+        hits += sum(good(fit, k, v) for k, v in truth.items())
     assert hits >= 10, f"{hits}/12"
 
 
