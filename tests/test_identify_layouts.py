@@ -86,16 +86,19 @@ def test_f1_is_fitted_on_a_tapered_club_from_a_finer_log(cfg, settings):
 
 
 def test_a_stiffened_three_mode_club_logs_and_fits_d3(cfg, settings):
-    """Any club makes a synthetic log, and d1...dN of its own modes are fitted; d4 of a
-    three-mode club is refused naming the club's layout."""
+    """Any club makes a synthetic log, and d1...dN of its own modes are fitted (d3 of the
+    stiffened three-mode club); d4 of a three-mode club is refused naming the club's layout."""
     subject = load_subject("R_stiffened_3modes")
     truth = {"c": 0.045, "d3": 0.9}
     cols, meta = synthetic_swing_log(subject, truth, cfg.sensor, None, noise_free=True, dt=cfg.log_dt)
     log = synthetic_log(cols, meta)
     fit = identify_swing(log, settings.with_params(("c", "d3")))
     assert fit.converged
-    assert fit.fit_values["c"] == pytest.approx(truth["c"], rel=1e-3)
-    assert "d3" in fit.unidentifiable or fit.ci95["d3"][0] <= truth["d3"] <= fit.ci95["d3"][1]
+    # noise-free: what is left is the model error of the fit's 1e-4 s step against the log's
+    # 1e-5 s (measured: c 4e-7, d3 0.27 %, the third mode at 143 Hz)
+    assert fit.fit_values["c"] == pytest.approx(truth["c"], rel=1e-5)
+    assert fit.fit_values["d3"] == pytest.approx(truth["d3"], rel=1e-2)
+    assert abs(fit.fit_values["d3"] / truth["d3"] - 1) > 1e-4  # a different computation from the fit
     with pytest.raises(InputError, match=r"d4 not in club .* of layout 10 states \(3 modes, stiffened\)"):
         identify_swing(log, settings.with_params(("c", "d4")))
     with pytest.raises(InputError, match=r"truth: d3 not in club .* of layout 8 states \(2 modes"):
