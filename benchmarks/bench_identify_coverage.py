@@ -34,7 +34,7 @@ Goal (issues 11, 20): c and d1 covered in >= 90 % of the logs of every case, the
 damping d2, d3 too or flagged unidentifiable.
 
     python benchmarks/bench_identify_coverage.py [--seeds 50] [--cases round-averaged,...]
-        [--backend vm|compiled]
+        [--backend vm|compiled] [--first-seed 0]
 """
 
 from __future__ import annotations
@@ -103,7 +103,7 @@ def closed_loop_log(rng: np.random.Generator | None, golfer, robot, config, driv
     return synthetic_log(cols, meta), truth
 
 
-def run_case(case: str, seeds: int, backend: str) -> dict:
+def run_case(case: str, seeds: int, backend: str, first: int = 0) -> dict:
     cfg = load_synthetic_settings()
     params = CASE_PARAMS.get(case, PARAMS)
     settings = load_identify_settings().with_params(params)
@@ -115,7 +115,7 @@ def run_case(case: str, seeds: int, backend: str) -> dict:
     z2 = {k: [] for k in params}
     width = {k: [] for k in params}
     times, warned = [], 0
-    for seed in range(seeds):
+    for seed in range(first, first + seeds):
         rng = np.random.default_rng(1000 + seed)
         if case == "closed-loop":
             log, truth = closed_loop_log(rng, golfer, robot, config)
@@ -144,6 +144,7 @@ def run_case(case: str, seeds: int, backend: str) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=50)
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds first..first+seeds-1 (split a run)")
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--backend", choices=("vm", "compiled"), default="vm")
     args = ap.parse_args()
@@ -156,7 +157,7 @@ def main() -> None:
     all_met = True
     for case in args.cases.split(","):
         t0 = time.perf_counter()
-        res = run_case(case, args.seeds, args.backend)
+        res = run_case(case, args.seeds, args.backend, args.first_seed)
         for k in res["params"]:
             n_id = args.seeds - res["unident"][k]
             # covered and identifiable, or (the higher modes only) flagged unidentifiable
