@@ -35,3 +35,18 @@ numpydoc_class_members_toctree = False
 
 html_theme = "alabaster"  # Sphinx's own: no theme package to install
 html_title = f"golfswing_ocp {release}"
+
+
+def _skip_type_aliases(app, what, name, obj, skip, options):  # noqa: ANN001, ARG001
+    """Type aliases (``Weights = dict[...]``) are documented where they are used: autodoc would
+    format them as classes and fail on their generic signature."""
+    import types
+    import typing
+
+    if isinstance(obj, (types.GenericAlias, typing._GenericAlias)):  # noqa: SLF001
+        return True
+    return skip
+
+
+def setup(app):  # noqa: ANN001, ANN201
+    app.connect("autodoc-skip-member", _skip_type_aliases)
