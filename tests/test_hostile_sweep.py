@@ -64,7 +64,7 @@ def cli(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedPr
 def test_resume_from_another_version_is_refused_naming_both(tmp_path, tiny, monkeypatch, written_by):
     out = tmp_path / "out"
     if written_by == "another version":
-        monkeypatch.setattr(sw, "code_version", lambda: ("0.0.9", "0123456789abcdef"))
+        monkeypatch.setattr(sw.store, "code_version", lambda: ("0.0.9", "0123456789abcdef"))
     assert sw.run_sweep(tiny, out).complete
     if written_by == "another version":
         monkeypatch.undo()
@@ -87,7 +87,7 @@ def test_resume_from_another_version_is_refused_naming_both(tmp_path, tiny, monk
 def test_the_code_hash_covers_what_makes_rows_and_not_the_plots():
     _, code = sw.code_version()
     assert re.fullmatch(r"[0-9a-f]{16}", code)
-    root = Path(sw.__file__).parent
+    root = Path(sw.__file__).parent.parent  # sweep/__init__.py: the package is two up
     assert (root / "plots").is_dir() and (root / "cli").is_dir()  # the two folders it leaves out
 
 

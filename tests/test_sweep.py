@@ -255,10 +255,10 @@ def test_a_task_raising_loses_only_its_cases_and_resume_redoes_them(
             raise MemoryError("worker died")
         return real(sweep, ids, threads)
 
-    monkeypatch.setattr(sw, "run_task", flaky)
+    monkeypatch.setattr(sw.executors, "run_task", flaky)
     first = sw.run_sweep(small, tmp_path / "out")
     assert not first.complete and first.missing == 4 and "MemoryError" in first.lost[0]
-    monkeypatch.setattr(sw, "run_task", real)
+    monkeypatch.setattr(sw.executors, "run_task", real)
     second = sw.run_sweep(small, tmp_path / "out")
     assert second.complete and second.ran == 4  # only the lost task's cases
     # bit for bit: the same code on the same machine in one process (no other library's internals)
@@ -328,9 +328,9 @@ def test_dask_worker_raising_then_resume_with_the_same_command(
             raise RuntimeError("worker lost")
         return real(sweep, ids, threads)
 
-    monkeypatch.setattr(sw, "run_task", flaky)
+    monkeypatch.setattr(sw.executors, "run_task", flaky)
     first = sw.run_sweep(small, tmp_path / "out", scheduler=cluster.scheduler_address)
-    monkeypatch.setattr(sw, "run_task", real)
+    monkeypatch.setattr(sw.executors, "run_task", real)
     assert first.missing == 4 and "worker lost" in first.lost[0]
     cmd = ["sweep", str(small.source), "--out", str(tmp_path / "out"), "--json", "--no-plots"]
     assert main([*cmd, "--scheduler", cluster.scheduler_address]) == 0

@@ -1,0 +1,198 @@
+"""A block of cases in, rows out: case subjects and parameter vectors, the simulator's batch
+engine over a block (:func:`simulate_batch`) and the task that runs locally and on Dask
+workers alike (:func:`run_task`)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..model import (
+    Model,
+    layout_for,
+    model_for,
+    parameter_vector,
+    set_parameters,
+)
+from ..params import (
+    Subject,
+)
+from ..simulate import SwingResult, check_horizon, lane_step_rule, run_lanes, with_notes
+from .spec import OCP_OUTPUTS, Case, Sweep
+
+#: Errors that belong to a case (recorded in its row). Anything else is a failure of the
+#: machinery (a killed worker, a bug): the task's cases stay missing and are redone on resume.
+CASE_ERRORS = (InputError, FloatingPointError)
+
+
+def case_subject(sweep: Sweep, case: Case) -> Subject:
+    """The base subject with the case's axis values applied (named ``<sweep>#<case_id>``)."""
+    s, get = sweep.base, dict(case.params).get  # one dict, not one per Case.get
+    arm, wrist, club = s.arm, s.wrist, s.club
+    m1 = get("arm_mass_kg")
+    J1 = get("arm_inertia_kg_m2")
+    if m1 is not None:
+        arm = s.with_arm_mass(m1, inertia=J1).arm  # uniform rod (sweep's arm_inertia_rule) if J1 is None
+    elif J1 is not None:
+        arm = replace(arm, J1=J1)
+    if get("wrist_damping_n_m_s_rad") is not None:
+        wrist = replace(wrist, c=get("wrist_damping_n_m_s_rad"))
+    if get("shaft_ei_n_m2") is not None:
+        club = replace(club, EI=get("shaft_ei_n_m2"))
+    if get("head_mass_kg") is not None:
+        club = replace(club, mR=get("head_mass_kg"))
+    profile = sweep.profile(get("torque_profile", "subject"))
+    torque = profile.scaled(profile.peak * get("torque_scale", 1.0))
+    return replace(s, name=f"{sweep.name}#{case.case_id}", arm=arm, wrist=wrist, club=club, torque=torque)
+
+
+def _case_parameters(subject: Subject, base_ei: float) -> np.ndarray:
+    """``parameter_vector(subject)``, solving the modes once per head (EI enters K linearly)."""
+    p = parameter_vector(replace(subject, club=replace(subject.club, EI=base_ei)))
+    return set_parameters(p, EI=subject.club.EI)
+
+
+# ============================================================================================
+# Batch simulation: the simulator's batch engine over a block of cases
+# ============================================================================================
+def sweep_row(result: SwingResult) -> dict[str, Any]:
+    """A simulation case's outputs: :meth:`SwingResult.summary` with the first two natural
+    frequencies as columns (None where they were not computed) and the result's warnings
+    (``simulate()``'s: the step rule's and the linear shaft's range)."""
+    summary = result.summary()
+    w = [*summary.pop("omega_rad_s"), None, None]
+    return summary | {"omega1_rad_s": w[0], "omega2_rad_s": w[1]}
+
+
+def simulate_batch(
+    subjects: Sequence[Subject],
+    *,
+    ps: Sequence[np.ndarray] | None = None,
+    t_max: float | None = None,
+    model: Model | None = None,
+    backend: str = "compiled",
+    threads: int = 2,
+    omega: bool = True,
+) -> list[dict[str, Any] | Exception]:
+    """Simulate many subjects to impact in one batch: ``simulate(subject).summary()`` of each.
+
+    All subjects share the start state, step, horizon and ball of ``subjects[0].swing`` (a
+    sweep varies arm, wrist, club and torque, never the swing table). The batch is the
+    simulator's own engine (:func:`~golfswing_ocp.simulate.run_lanes`) behind simulate()'s own
+    checks: the step and horizon are refused for the whole batch as simulate() refuses them
+    (:func:`~golfswing_ocp.simulate.check_horizon`), a case whose modes the step cannot hold is
+    that case's ``StepSizeError``, and a row's ``warnings`` are the texts simulate() warns of
+    (step rule, linear shaft's range). What differs: they are carried in the row, not issued
+    as Python warnings (a sweep of thousands would repeat them thousands of times).
+
+    Parameters
+    ----------
+    subjects : the swings; they must share one swing table.
+    ps : their parameter vectors, if already known (default: ``parameter_vector`` of each; given,
+        they must be that, with any EI: the tip slope and ball speed use the clubs' shapes).
+    t_max : horizon in s (default: the swing table's).
+    model, backend : the model graph (default: hard stopper law) and 'compiled' or 'vm'.
+    threads : the lane kernel's threads (compiled) or CasADi's map threads (vm).
+    omega : also report the natural frequencies (``omega1_rad_s``, ``omega2_rad_s``) and the
+        tip slope; False skips them, since each new EI costs a mode solve (~50 ms), far more
+        than its swing.
+
+    Returns
+    -------
+    Per subject, either :func:`sweep_row` of its result or the exception that ``simulate``
+    would raise (:class:`NoImpactError`, ``FloatingPointError``, ``ModelValidityError``,
+    ``StepSizeError``).
+    """
+    model = model_for(subjects[0]) if model is None else model
+    swing = subjects[0].swing
+    for s in subjects:
+        if s.swing != swing:
+            raise InputError(f"{s.name}: a batch needs one swing table (start, dt, t_max, ball)")
+        if layout_for(s) != model.layout:
+            raise InputError(
+                f"{s.name}: a batch needs one shaft model (modes, geometric_stiffening, kinematics): "
+                f"its club's is of layout {layout_for(s).describe()}, the batch's {model.layout.describe()}"
+            )
+    P = np.stack([parameter_vector(s) if ps is None else ps[i] for i, s in enumerate(subjects)], 1)
+    t_max = swing.t_max if t_max is None else t_max
+    check_horizon(subjects[0], swing.dt, t_max)
+    rules = lane_step_rule(model, subjects, P, swing.dt)
+    run = np.array([i for i, r in enumerate(rules) if not isinstance(r, Exception)], dtype=int)
+    out: list[dict[str, Any] | Exception] = [r for r in rules]  # type: ignore[misc]
+    if run.size:
+        results = run_lanes(
+            model, [subjects[i] for i in run], P[:, run], dt=swing.dt, t_max=t_max,
+            backend=backend, threads=threads, modes=omega, check_shapes=False,
+        )  # fmt: skip
+        for i, r in zip(run, results, strict=True):
+            out[i] = r if isinstance(r, Exception) else sweep_row(with_notes(subjects[i], model, r, rules[i]))
+    return out
+
+
+# ============================================================================================
+# Tasks: a block of cases in, rows out (the same function runs locally and on Dask workers)
+# ============================================================================================
+def _row(sweep: Sweep, case: Case, result: dict[str, Any] | Exception) -> dict[str, Any]:
+    row: dict[str, Any] = {"case_id": case.case_id, **dict(case.params)}
+    if isinstance(result, Exception):
+        return row | {"status": "failed", **dict.fromkeys(sweep.outputs), "error": _error_text(result),
+                      "warnings": ""}  # fmt: skip
+    row |= {"status": "ok", **{k: result.get(k) for k in sweep.outputs}, "error": "",
+            "warnings": " | ".join(" ".join(w.split()) for w in result.get("warnings", []))}  # fmt: skip
+    y, limit = result.get("peak_tip_deflection_m"), sweep.max_tip_deflection
+    if limit is not None and y is not None and y > limit:
+        # the swing exists, but the shaft model does not hold there: keep the numbers, fail the row
+        row |= {"status": "failed", "error": (
+            f"ModelValidityError: peak tip deflection {y:.4g} m exceeds max_tip_deflection_m = "
+            f"{limit:g} m (linear assumed-mode shaft without foreshortening, SPEC 1)")}  # fmt: skip
+    return row
+
+
+def _error_text(exc: Exception) -> str:
+    return f"{type(exc).__name__}: " + " ".join(str(exc).split())
+
+
+def run_task(sweep: Sweep, case_ids: Sequence[int], threads: int = 1) -> list[dict[str, Any]]:
+    """Run the cases ``case_ids`` of ``sweep`` and return their rows (one per case, in order).
+
+    Case errors (:data:`CASE_ERRORS`) become rows with status 'failed'; any other exception
+    propagates, so the task counts as lost and its cases are redone on resume.
+    """
+    cases = [sweep.case(i) for i in case_ids]
+    if sweep.job.kind == "ocp":
+        return [_row(sweep, c, _solve_ocp(sweep, c)) for c in cases]
+    prepared: list[tuple[Case, Subject, np.ndarray] | tuple[Case, Exception]] = []
+    for c in cases:
+        try:
+            s = case_subject(sweep, c)
+            prepared.append((c, s, _case_parameters(s, sweep.base.club.EI)))
+        except CASE_ERRORS as exc:
+            prepared.append((c, exc))
+    runnable = [item for item in prepared if len(item) == 3]
+    results: dict[int, dict[str, Any] | Exception] = {}
+    if runnable:
+        batch = simulate_batch(
+            [s for _, s, _ in runnable], ps=[p for _, _, p in runnable], t_max=sweep.job.t_max,
+            backend=sweep.backend, threads=threads,
+            omega=any(o.startswith("omega") for o in sweep.outputs),
+        )  # fmt: skip
+        results = {c.case_id: r for (c, _, _), r in zip(runnable, batch, strict=True)}
+    return [_row(sweep, item[0], results.get(item[0].case_id, item[-1])) for item in prepared]
+
+
+def _solve_ocp(sweep: Sweep, case: Case) -> dict[str, Any] | Exception:
+    from .. import ocp
+
+    try:
+        problem = ocp.load_problem(sweep.job.problem).with_subject(case_subject(sweep, case))
+        if case.get("shaft_ei_n_m2") is not None:
+            problem = problem.with_ei(case.get("shaft_ei_n_m2"))
+        summary = ocp.solve(problem).summary()
+    except CASE_ERRORS as exc:
+        return exc
+    return {k: summary.get(k) for k in OCP_OUTPUTS}
+
