@@ -60,9 +60,10 @@ common-subexpression elimination that is the whole cost.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from functools import lru_cache
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -102,7 +103,9 @@ __all__ = [
     "paper_model",
     "second_order_tip_limit",
     "within_tip_limit",
+    "within_tip_limits",
     "param_names",
+    "parameter_block",
     "parameter_vector",
     "rk4",
     "set_parameters",
@@ -441,20 +444,98 @@ def parameter_vector(subject: Subject, *, eps_gap: float = 1e-4, eps_force: floa
     ``eps_gap`` (rad) and ``eps_force`` (N m) are the smoothing widths used only by the
     smooth contact model (optimisation); the hard model ignores them.
     """
-    values = dict(club_moments(subject.club)) | {
-        "J1": subject.arm.J1,
-        "m1l1": subject.arm.m1 * subject.arm.l1,
-        "a1": subject.arm.a1,
+    values = dict(club_moments(subject.club)) | _body_entries(subject, eps_gap, eps_force)
+    names = layout_for(subject.club).param_names
+    return np.array([float(values[n]) for n in names])
+
+
+def _body_entries(subject: Any, eps_gap: Any, eps_force: Any) -> dict[str, Any]:
+    """The entries of ``p`` that are not the club's: arm, swing, wrist and smoothing widths. Written
+    once for :func:`parameter_vector` (a Subject) and :func:`parameter_block` (a :class:`_Columns`,
+    whose fields are arrays over the subjects, so each entry is the same expression elementwise)."""
+    arm, wrist = subject.arm, subject.wrist
+    return {
+        "J1": arm.J1,
+        "m1l1": arm.m1 * arm.l1,
+        "a1": arm.a1,
         "g0": subject.swing.g0,
-        "c": subject.wrist.c,
-        "k_s": subject.wrist.k_s,
-        "c_s": subject.wrist.c_s,
-        "beta_s": subject.wrist.beta_s,
+        "c": wrist.c,
+        "k_s": wrist.k_s,
+        "c_s": wrist.c_s,
+        "beta_s": wrist.beta_s,
         "eps_gap": eps_gap,
         "eps_force": eps_force,
     }
-    names = layout_for(subject.club).param_names
-    return np.array([float(values[n]) for n in names])
+
+
+class _Columns:
+    """A field of many objects as an array (``_Columns(subjects).arm.m1``), built on first use."""
+
+    def __init__(self, objects: Sequence[Any]):
+        self._objects = objects
+
+    def __getattr__(self, name: str) -> Any:
+        values = [getattr(o, name) for o in self._objects]
+        if values and all(isinstance(v, float | int) and not isinstance(v, bool) for v in values):
+            out: Any = np.array(values, dtype=float)
+        else:
+            out = _Columns(values)
+        setattr(self, name, out)
+        return out
+
+
+def parameter_block(
+    subjects: Sequence[Subject], *, shared_ei: float | None = None, eps_gap: float = 1e-4,
+    eps_force: float = 0.05,
+) -> np.ndarray:
+    """``parameter_vector`` of each subject, as the columns of one array, built row by row.
+
+    The arm, swing and wrist entries are :func:`parameter_vector`'s own expressions evaluated on
+    arrays over the subjects (the same numbers elementwise); the club's entries come from one
+    :func:`club_moments` per distinct club.
+
+    Parameters
+    ----------
+    subjects : the subjects; their clubs must share one layout.
+    shared_ei : if given, the clubs' moments are taken at this EI and the ``EI`` entry is each
+        club's own: clubs differing only in EI then share one modal solve. That holds where EI
+        scales the stiffness alone: a uniform shaft (its shapes and integrals do not read EI) or a
+        tapered one whose EI(x) profile the EI scales (the shapes of a scaled profile are the
+        same; only the frequencies scale, by sqrt of the ratio). Head mass and inertia change the
+        tip's boundary condition and so the shapes: each head is its own solve.
+    eps_gap, eps_force : as for :func:`parameter_vector`.
+
+    Returns
+    -------
+    ``(n_p, len(subjects))`` array; column i equals ``parameter_vector(subjects[i])`` (with
+    ``shared_ei``: that of the club at ``shared_ei`` with its EI entry replaced).
+    """
+    layout = layout_for(subjects[0].club)
+    for s in subjects:
+        if layout_for(s.club) != layout:
+            raise InputError(f"{s.name}: a parameter block needs one layout: its club's is "
+                             f"{layout_for(s.club).describe()}, the block's {layout.describe()}")  # fmt: skip
+    names = layout.param_names
+    P = np.empty((len(names), len(subjects)))
+    body = _body_entries(_Columns(subjects), eps_gap, eps_force)
+    groups: dict[Club, list[int]] = {}
+    at_shared: dict[int, Club] = {}  # by the club object: a sweep's cases share a few clubs
+    for i, s in enumerate(subjects):
+        club = s.club
+        if shared_ei is not None and club.EI != shared_ei:
+            if id(club) not in at_shared:
+                at_shared[id(club)] = replace(club, EI=shared_ei)
+            club = at_shared[id(club)]
+        groups.setdefault(club, []).append(i)
+    for club, idx in groups.items():
+        moments = club_moments(club)
+        P[:, idx] = np.array([float(moments[n]) if n in moments else 0.0 for n in names])[:, None]
+    for row, n in enumerate(names):
+        if n in body:
+            P[row] = body[n]
+    if shared_ei is not None:
+        P[names.index("EI")] = _Columns(subjects).club.EI
+    return P
 
 
 def set_parameters(p: np.ndarray, **values: float) -> np.ndarray:
@@ -615,7 +696,7 @@ def second_order_tip_limit(subject: Subject) -> float:
     # every name, torque and wrist (a sweep's cases differ in them; the margin does not): the
     # key is the arm and the club without EI, found without building a subject (a sweep asks
     # once per case)
-    key = (subject.arm, subject.swing, tuple(v for k, v in vars(subject.club).items() if k != "EI"))
+    key = _limit_key(subject)
     if key not in _TIP_LIMITS:
         club = replace(subject.club, EI=1.0)
         if len(_TIP_LIMITS) >= 256:
@@ -632,15 +713,48 @@ def within_tip_limit(subject: Subject, deflection: float) -> bool:
     call at that deflection instead of the limit's bisection (40 calls): the margin falls as the
     shaft bends, so it is above :data:`MASS_MARGIN_MIN` at every wrist angle exactly while the
     deflection is below the limit. A sweep asks this of every case, and most bend far less."""
-    # the margin does not involve EI: the club's modes at EI = 1 serve every stiffness (cached)
-    excess, tip, q_max = _margin_excess(replace(subject, name="", club=replace(subject.club, EI=1.0)))
-    q1 = min(abs(deflection) / abs(tip), q_max)  # past the shaft's length: inside where the limit is inf
-    return bool((excess(np.full(2 * _LIMIT_BETAS.size, q1)) > 0).all())
+    return bool(within_tip_limits([subject], [deflection])[0])
+
+
+def within_tip_limits(subjects: Sequence[Subject], deflections: Sequence[float]) -> np.ndarray:
+    """:func:`within_tip_limit` of each (subject, deflection) pair, as a boolean array: one mapped
+    margin call per distinct arm and club without EI (the margin does not involve EI, torque or
+    name), so a sweep's block costs a call per club instead of one per case. Column for column
+    the same numbers as the scalar call."""
+    groups: dict[tuple, list[int]] = {}
+    for i, s in enumerate(subjects):
+        groups.setdefault(_limit_key(s), []).append(i)
+    out = np.zeros(len(subjects), dtype=bool)
+    for key, idx in groups.items():
+        excess, tip, q_max = _excess_of(key, subjects[idx[0]])
+        q1 = np.minimum(np.abs(np.asarray([deflections[i] for i in idx], dtype=float)) / abs(tip), q_max)
+        # past the shaft's length (q_max): inside where the limit is inf
+        e = excess(np.repeat(q1, 2 * _LIMIT_BETAS.size)).reshape(len(idx), -1)
+        out[idx] = (e > 0).all(axis=1)
+    return out
+
+
+def _limit_key(subject: Subject) -> tuple:
+    """What the mass margin depends on: the arm, the swing and the club without EI."""
+    return (subject.arm, subject.swing, tuple(v for k, v in vars(subject.club).items() if k != "EI"))
+
+
+def _excess_of(key: tuple, subject: Subject) -> tuple[Callable[[np.ndarray], np.ndarray], float, float]:
+    """:func:`_margin_excess` of the club at EI = 1 (every stiffness alike), cached by ``key``."""
+    if key not in _EXCESS:
+        if len(_EXCESS) >= 256:
+            _EXCESS.clear()
+        _EXCESS[key] = _margin_excess(replace(subject, name="", club=replace(subject.club, EI=1.0)))
+    return _EXCESS[key]
+
+
+_EXCESS: dict[tuple, tuple[Callable[[np.ndarray], np.ndarray], float, float]] = {}
 
 
 def _margin_excess(subject: Subject) -> tuple[Callable[[np.ndarray], np.ndarray], float, float]:
     """The stiffened club's mass margin less :data:`MASS_MARGIN_MIN` as a function of the first
-    mode's amplitude, at every (wrist angle, sign) at once; the first mode's tip value; the
+    mode's amplitude, at every (wrist angle, sign) at once (k times that many amplitudes: k
+    blocks of them, evaluated by CasADi block by block); the first mode's tip value; the
     amplitude of a tip deflection of the shaft's length."""
     club = replace(subject.club, geometric_stiffening=True)
     stiff = replace(subject, club=club)
@@ -653,8 +767,9 @@ def _margin_excess(subject: Subject) -> tuple[Callable[[np.ndarray], np.ndarray]
     margin = model.mass_margin.map(beta.size)
 
     def excess(q1: np.ndarray) -> np.ndarray:
-        x = np.zeros((model.nx, beta.size))
-        x[1], x[2] = beta, sign * q1
+        k = q1.size // beta.size
+        x = np.zeros((model.nx, q1.size))
+        x[1], x[2] = np.tile(beta, k), np.tile(sign, k) * q1
         return np.array(margin(x, p)).ravel() - MASS_MARGIN_MIN
 
     return excess, tip, club.a3 / abs(tip)  # the last: a tip deflection of the shaft's length

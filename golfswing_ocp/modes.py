@@ -56,12 +56,17 @@ def frequency_determinant(z: float, mu: float, eta: float) -> float:
     Zero at the dimensionless wavenumbers ``z = lam L``. For ``mu = eta = 0`` it reduces to
     ``-2 (1 + cos z cosh z) / cosh(z)^2``, the classic cantilever equation.
     """
+    return float(_determinant(z, mu, eta))
+
+
+def _determinant(z: float | np.ndarray, mu: float, eta: float) -> float | np.ndarray:
+    """:func:`frequency_determinant` elementwise: the root scan evaluates a whole grid at once."""
     s, c, S, C = np.sin(z), np.cos(z), np.sinh(z), np.cosh(z)
     a11 = -(s + S) - eta * z**3 * (c - C)
     a12 = -(c + C) + eta * z**3 * (s + S)
     a21 = -(c + C) + mu * z * (s - S)
     a22 = (s - S) + mu * z * (c - C)
-    return float((a11 * a22 - a12 * a21) / C**2)
+    return (a11 * a22 - a12 * a21) / C**2
 
 
 def wavenumbers(mu: float, eta: float, n: int = 2) -> np.ndarray:
@@ -70,7 +75,7 @@ def wavenumbers(mu: float, eta: float, n: int = 2) -> np.ndarray:
         raise ValueError(f"tip mass and inertia ratios must be >= 0, got mu={mu}, eta={eta}")
     roots: list[float] = []
     grid = np.linspace(1e-3, 4.0 * (n + 2), 4000 * (n + 2))
-    vals = np.array([frequency_determinant(z, mu, eta) for z in grid])
+    vals = _determinant(grid, mu, eta)  # only its signs are used: the roots come from brentq
     for k in np.flatnonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) < 0):
         roots.append(brentq(frequency_determinant, grid[k], grid[k + 1], args=(mu, eta), xtol=1e-15))
         if len(roots) == n:

@@ -428,11 +428,14 @@ def lane_step_rule(
 
 
 def with_notes(
-    subject: Subject, model: Model, result: SwingResult, step_warnings: Sequence[str]
+    subject: Subject, model: Model, result: SwingResult, step_warnings: Sequence[str],
+    inside: bool | None = None,
 ) -> SwingResult:
     """``result`` with every note :func:`simulate` gives it: the step rule's, its own (fields the
-    parameters cannot give) and the linear shaft's range (:class:`ModelRangeWarning`)."""
-    ranges = _linear_range_warnings(subject, model, result)
+    parameters cannot give) and the linear shaft's range (:class:`ModelRangeWarning`).
+    ``inside``: :func:`~golfswing_ocp.model.within_tip_limit` of its peak deflection if known
+    (a batch asks :func:`~golfswing_ocp.model.within_tip_limits` once for all its lanes)."""
+    ranges = _linear_range_warnings(subject, model, result, inside)
     return replace(result, warnings=(*step_warnings, *result.warnings, *ranges))
 
 
@@ -1517,10 +1520,14 @@ class ModelRangeWarning(AccuracyWarning):
     :func:`~golfswing_ocp.model.second_order_tip_limit`): its numbers are not physical."""
 
 
-def _linear_range_warnings(subject: Subject, model: Model, result: SwingResult) -> list[str]:
+def _linear_range_warnings(
+    subject: Subject, model: Model, result: SwingResult, inside: bool | None = None
+) -> list[str]:
     """The linear shaft has no guard of its own (the stiffened one refuses such swings): warn where
     its peak tip deflection passes the bound of the second-order model of the same club."""
-    if model.stiffening or within_tip_limit(subject, result.peak_tip_deflection):
+    if inside is None and not model.stiffening:
+        inside = within_tip_limit(subject, result.peak_tip_deflection)
+    if model.stiffening or inside:
         return []
     limit = second_order_tip_limit(subject)  # for the message: bisected only where it is passed
     return [

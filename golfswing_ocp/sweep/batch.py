@@ -15,8 +15,8 @@ from ..model import (
     Model,
     layout_for,
     model_for,
-    parameter_vector,
-    set_parameters,
+    parameter_block,
+    within_tip_limits,
 )
 from ..params import (
     Subject,
@@ -31,29 +31,53 @@ CASE_ERRORS = (InputError, FloatingPointError)
 
 def case_subject(sweep: Sweep, case: Case) -> Subject:
     """The base subject with the case's axis values applied (named ``<sweep>#<case_id>``)."""
-    s, get = sweep.base, dict(case.params).get  # one dict, not one per Case.get
-    arm, wrist, club = s.arm, s.wrist, s.club
-    m1 = get("arm_mass_kg")
-    J1 = get("arm_inertia_kg_m2")
-    if m1 is not None:
-        arm = s.with_arm_mass(m1, inertia=J1).arm  # uniform rod (sweep's arm_inertia_rule) if J1 is None
-    elif J1 is not None:
-        arm = replace(arm, J1=J1)
-    if get("wrist_damping_n_m_s_rad") is not None:
-        wrist = replace(wrist, c=get("wrist_damping_n_m_s_rad"))
-    if get("shaft_ei_n_m2") is not None:
-        club = replace(club, EI=get("shaft_ei_n_m2"))
-    if get("head_mass_kg") is not None:
-        club = replace(club, mR=get("head_mass_kg"))
-    profile = sweep.profile(get("torque_profile", "subject"))
-    torque = profile.scaled(profile.peak * get("torque_scale", 1.0))
-    return replace(s, name=f"{sweep.name}#{case.case_id}", arm=arm, wrist=wrist, club=club, torque=torque)
+    return case_subjects(sweep, [case])[0]
+
+
+def case_subjects(sweep: Sweep, cases: Sequence[Case]) -> list[Subject]:
+    """:func:`case_subject` of each case. A block's cases share a few arms, clubs and torques
+    (one per axis value): each is built once and shared, equal to what a case alone builds."""
+    s = sweep.base
+    parts: dict[tuple, Any] = {}
+
+    def part(make: Any, *args: Any) -> Any:
+        key = (make, *args)
+        if key not in parts:
+            parts[key] = make(*args)
+        return parts[key]
+
+    def arm_of(m1: float | None, J1: float | None) -> Any:
+        if m1 is not None:
+            return s.with_arm_mass(m1, inertia=J1).arm  # uniform rod (sweep's arm_inertia_rule) if J1 is None
+        return s.arm if J1 is None else replace(s.arm, J1=J1)
+
+    def wrist_of(c: float | None) -> Any:
+        return s.wrist if c is None else replace(s.wrist, c=c)
+
+    def club_of(ei: float | None, m_r: float | None) -> Any:
+        club = s.club if ei is None else replace(s.club, EI=ei)
+        return club if m_r is None else replace(club, mR=m_r)
+
+    def torque_of(name: str, scale: float) -> Any:
+        profile = sweep.profile(name)
+        return profile.scaled(profile.peak * scale)
+
+    out = []
+    for case in cases:
+        get = dict(case.params).get  # one dict, not one per Case.get
+        m1, J1, c = get("arm_mass_kg"), get("arm_inertia_kg_m2"), get("wrist_damping_n_m_s_rad")
+        ei, m_r = get("shaft_ei_n_m2"), get("head_mass_kg")
+        name, scale = get("torque_profile", "subject"), get("torque_scale", 1.0)
+        arm, wrist = part(arm_of, m1, J1), part(wrist_of, c)
+        club, torque = part(club_of, ei, m_r), part(torque_of, name, scale)
+        out.append(replace(s, name=f"{sweep.name}#{case.case_id}", arm=arm, wrist=wrist, club=club,
+                           torque=torque))  # fmt: skip
+    return out
 
 
 def _case_parameters(subject: Subject, base_ei: float) -> np.ndarray:
     """``parameter_vector(subject)``, solving the modes once per head (EI enters K linearly)."""
-    p = parameter_vector(replace(subject, club=replace(subject.club, EI=base_ei)))
-    return set_parameters(p, EI=subject.club.EI)
+    return parameter_block([subject], shared_ei=base_ei)[:, 0]
 
 
 # ============================================================================================
@@ -71,7 +95,7 @@ def sweep_row(result: SwingResult) -> dict[str, Any]:
 def simulate_batch(
     subjects: Sequence[Subject],
     *,
-    ps: Sequence[np.ndarray] | None = None,
+    ps: np.ndarray | Sequence[np.ndarray] | None = None,
     t_max: float | None = None,
     model: Model | None = None,
     backend: str = "compiled",
@@ -92,8 +116,10 @@ def simulate_batch(
     Parameters
     ----------
     subjects : the swings; they must share one swing table.
-    ps : their parameter vectors, if already known (default: ``parameter_vector`` of each; given,
-        they must be that, with any EI: the tip slope and ball speed use the clubs' shapes).
+    ps : their parameter vectors, if already known: a sequence of vectors or the ``(n_p, n)``
+        array of them as columns (default: ``parameter_block``, i.e. ``parameter_vector`` of
+        each; given, they must be that, with any EI: the tip slope and ball speed use the clubs'
+        shapes).
     t_max : horizon in s (default: the swing table's).
     model, backend : the model graph (default: hard stopper law) and 'compiled' or 'vm'.
     threads : the lane kernel's threads (compiled) or CasADi's map threads (vm).
@@ -117,7 +143,10 @@ def simulate_batch(
                 f"{s.name}: a batch needs one shaft model (modes, geometric_stiffening, kinematics): "
                 f"its club's is of layout {layout_for(s).describe()}, the batch's {model.layout.describe()}"
             )
-    P = np.stack([parameter_vector(s) if ps is None else ps[i] for i, s in enumerate(subjects)], 1)
+    if ps is None:
+        P = parameter_block(subjects)
+    else:
+        P = ps if isinstance(ps, np.ndarray) and ps.ndim == 2 else np.stack(list(ps), 1)
     t_max = swing.t_max if t_max is None else t_max
     check_horizon(subjects[0], swing.dt, t_max)
     rules = lane_step_rule(model, subjects, P, swing.dt)
@@ -128,8 +157,14 @@ def simulate_batch(
             model, [subjects[i] for i in run], P[:, run], dt=swing.dt, t_max=t_max,
             backend=backend, threads=threads, modes=omega, check_shapes=False,
         )  # fmt: skip
+        done = [(i, r) for i, r in zip(run, results, strict=True) if not isinstance(r, Exception)]
         for i, r in zip(run, results, strict=True):
-            out[i] = r if isinstance(r, Exception) else sweep_row(with_notes(subjects[i], model, r, rules[i]))
+            out[i] = r
+        # the linear shaft's range: one mapped margin call per club, not one per lane
+        lanes, peaks = [subjects[i] for i, _ in done], [r.peak_tip_deflection for _, r in done]
+        inside = np.ones(len(done), dtype=bool) if model.stiffening else within_tip_limits(lanes, peaks)
+        for (i, r), ok in zip(done, inside, strict=True):
+            out[i] = sweep_row(with_notes(subjects[i], model, r, rules[i], inside=bool(ok)))
     return out
 
 
@@ -165,23 +200,35 @@ def run_task(sweep: Sweep, case_ids: Sequence[int], threads: int = 1) -> list[di
     cases = [sweep.case(i) for i in case_ids]
     if sweep.job.kind == "ocp":
         return [_row(sweep, c, _solve_ocp(sweep, c)) for c in cases]
-    prepared: list[tuple[Case, Subject, np.ndarray] | tuple[Case, Exception]] = []
+    results: dict[int, dict[str, Any] | Exception] = {}
+    try:
+        subjects = case_subjects(sweep, cases)
+        P = parameter_block(subjects, shared_ei=sweep.base.club.EI)
+    except CASE_ERRORS:
+        subjects, P = _one_by_one(sweep, cases, results)  # which cases raise: each its own row
+    if subjects:
+        batch = simulate_batch(
+            subjects, ps=P, t_max=sweep.job.t_max, backend=sweep.backend, threads=threads,
+            omega=any(o.startswith("omega") for o in sweep.outputs),
+        )  # fmt: skip
+        live = [c for c in cases if c.case_id not in results]
+        results |= {c.case_id: r for c, r in zip(live, batch, strict=True)}
+    return [_row(sweep, c, results[c.case_id]) for c in cases]
+
+
+def _one_by_one(
+    sweep: Sweep, cases: Sequence[Case], errors: dict[int, dict[str, Any] | Exception]
+) -> tuple[list[Subject], np.ndarray | None]:
+    """The block's subjects and parameters case by case: a case that raises goes into ``errors``."""
+    subjects, ps = [], []
     for c in cases:
         try:
             s = case_subject(sweep, c)
-            prepared.append((c, s, _case_parameters(s, sweep.base.club.EI)))
+            ps.append(_case_parameters(s, sweep.base.club.EI))
+            subjects.append(s)
         except CASE_ERRORS as exc:
-            prepared.append((c, exc))
-    runnable = [item for item in prepared if len(item) == 3]
-    results: dict[int, dict[str, Any] | Exception] = {}
-    if runnable:
-        batch = simulate_batch(
-            [s for _, s, _ in runnable], ps=[p for _, _, p in runnable], t_max=sweep.job.t_max,
-            backend=sweep.backend, threads=threads,
-            omega=any(o.startswith("omega") for o in sweep.outputs),
-        )  # fmt: skip
-        results = {c.case_id: r for (c, _, _), r in zip(runnable, batch, strict=True)}
-    return [_row(sweep, item[0], results.get(item[0].case_id, item[-1])) for item in prepared]
+            errors[c.case_id] = exc
+    return subjects, np.stack(ps, 1) if ps else None
 
 
 def _solve_ocp(sweep: Sweep, case: Case) -> dict[str, Any] | Exception:
