@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -16,7 +17,7 @@ from scipy.optimize import brentq
 
 from golfswing_ocp import sweep as sw
 from golfswing_ocp.cli import main
-from golfswing_ocp.model import parameter_vector
+from golfswing_ocp.model import layout_for, parameter_vector
 from golfswing_ocp.params import ProblemFileError, load_subject
 from golfswing_ocp.simulate import newton_lanes, simulate
 
@@ -479,3 +480,103 @@ def test_shipped_sweep_files_load():
     for name in ("demo", "population"):
         sweep = sw.load_sweep(REPO / "problems" / "sweeps" / f"{name}.toml")
         assert len(sweep.cases()) > 0
+
+
+# --------------------------------------------------------------------------------------------
+# Issue 22: nothing changes but the speed (block-wise parameters, one range check per club)
+# --------------------------------------------------------------------------------------------
+def _varied(name: str) -> list:
+    """Subjects of one club layout differing in arm, wrist, head, EI and torque."""
+    base = load_subject(name)
+    out = []
+    for i, (m1, c, mR, ei) in enumerate([(3.0, 0.0, 0.05, 3.0), (7.0, 0.2, 0.06, 9.5), (5.5, 0.1, 0.05, 4.0),
+                                         (8.0, 0.0, 0.08, 3.0)]):  # fmt: skip
+        s = base.with_arm_mass(m1)
+        out.append(replace(s, name=f"v{i}", wrist=replace(s.wrist, c=c), torque=base.torque.scaled(20.0 + i),
+                           club=replace(s.club, mR=mR, EI=ei)))  # fmt: skip
+    return out
+
+
+@pytest.mark.parametrize("name", ["H1", "H1_tapered", "R_stiffened_3modes"])
+def test_parameter_block_is_parameter_vector_per_subject(name):
+    from golfswing_ocp.model import parameter_block
+
+    subjects = _varied(name)
+    P = parameter_block(subjects)
+    # exact: the block evaluates parameter_vector's own expressions, elementwise, in this process
+    for i, s in enumerate(subjects):
+        assert np.array_equal(P[:, i], parameter_vector(s)), (name, s.name)
+    # one modal solve per head at the sweep's EI: parameter_vector's numbers with each club's EI.
+    # Uniform shafts: exact (their shapes and integrals never read EI). A tapered shaft's scaled
+    # profile has the same shapes in exact arithmetic; its FE eigen-solve at another EI agrees to
+    # its own round-off (measured ~2e-8 relative; the modal off-diagonals, zero in exact
+    # arithmetic, against the diagonal's scale)
+    shared = parameter_block(subjects, shared_ei=subjects[0].club.EI)
+    names = list(layout_for(subjects[0].club).param_names)
+    for i, s in enumerate(subjects):
+        p = parameter_vector(s)
+        if s.club.profile is None:
+            assert np.array_equal(shared[:, i], p), (name, s.name)
+            continue
+        scale = np.abs(p).copy()
+        for j, n in enumerate(names):
+            if n[:-2] in ("k", "Bq", "M") and n[-2:].isdigit() and n[-2] != n[-1]:  # off-diagonal ij
+                ii, jj = (names.index(n[:-2] + 2 * c) for c in n[-2:])
+                scale[j] = math.sqrt(abs(p[ii] * p[jj]))
+        assert np.all(np.abs(shared[:, i] - p) <= 1e-7 * scale), (name, s.name)
+
+
+def test_a_parameter_block_of_two_layouts_names_both():
+    from golfswing_ocp.model import parameter_block
+
+    with pytest.raises(sw.InputError, match="one layout") as err:
+        parameter_block([load_subject("H1"), load_subject("R_stiffened_3modes")])
+    assert str(err.value).count("modes") >= 2
+
+
+def test_the_blockwise_range_check_is_the_scalar_one_per_lane():
+    from golfswing_ocp.model import second_order_tip_limit, within_tip_limit, within_tip_limits
+
+    subjects = _varied("H1")
+    limits = [second_order_tip_limit(s) for s in subjects]
+    lanes, peaks = [], []
+    for s, limit in zip(subjects, limits, strict=True):  # either side of the limit, and beyond the shaft
+        for d in (0.0, 0.5 * limit, -0.999 * limit, 1.001 * limit, 3.0 * s.club.a3, math.nan):
+            lanes.append(s)
+            peaks.append(d)
+    got = within_tip_limits(lanes, peaks)
+    assert got.dtype == bool and got.shape == (len(lanes),)
+    assert got.tolist() == [within_tip_limit(s, d) for s, d in zip(lanes, peaks, strict=True)]
+    assert got.any() and not got.all()  # both verdicts occur: the comparison can fail
+
+
+def test_the_vectorised_root_scan_is_the_scalar_determinant():
+    from golfswing_ocp.modes import _determinant, frequency_determinant, wavenumbers
+
+    z = np.linspace(1e-3, 16.0, 2001)
+    for mu, eta in ((0.0, 0.0), (0.3, 0.0), (1.7, 0.02)):
+        scalar = np.array([frequency_determinant(v, mu, eta) for v in z])
+        assert np.allclose(_determinant(z, mu, eta), scalar, rtol=1e-12, atol=1e-300)
+    # the classic cantilever (mu = eta = 0): 1 + cos z cosh z = 0, found by an independent bracket
+    first = brentq(lambda v: 1.0 + math.cos(v) * math.cosh(v), 1.0, 3.0, xtol=1e-15)
+    assert wavenumbers(0.0, 0.0, 1)[0] == pytest.approx(first, rel=1e-12)
+
+
+def test_block_rows_are_simulate_per_case(small):
+    """A task's rows (subjects shared per block, parameters block-wise, one range check per club)
+    against simulate() case by case (parameter_vector and the scalar range check), to 1e-12."""
+    rows = sw.run_task(small, list(range(small.n_cases)), threads=2)
+    assert {r["status"] for r in rows} == {"ok", "failed"}
+    assert any(r["warnings"] for r in rows)  # the range warning is compared too
+    for r in rows:
+        s = sw.case_subject(small, small.case(r["case_id"]))
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # the row carries them as text; compared below
+                ref = simulate(s, t_max=0.45, backend="compiled").summary()
+        except Exception as exc:
+            assert r["status"] == "failed" and r["error"].startswith(type(exc).__name__), r
+            continue
+        for key in small.outputs:
+            assert r[key] == pytest.approx(ref[key], rel=1e-12, abs=1e-15), (r["case_id"], key)
+        assert r["warnings"] == " | ".join(" ".join(w.split()) for w in ref["warnings"]), r["case_id"]
