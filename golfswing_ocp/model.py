@@ -60,7 +60,7 @@ common-subexpression elimination that is the whole cost.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from functools import lru_cache
 from typing import Any
@@ -102,6 +102,7 @@ __all__ = [
     "model_for",
     "paper_model",
     "second_order_tip_limit",
+    "second_order_tip_limits",
     "within_tip_limit",
     "within_tip_limits",
     "param_names",
@@ -692,17 +693,27 @@ def second_order_tip_limit(subject: Subject) -> float:
     where the margin stays above the limit up to a tip deflection of the shaft's length. The
     margin involves the masses and the mode shapes only, not EI.
     """
+    return second_order_tip_limits([subject])[0]
+
+
+def second_order_tip_limits(subjects: Sequence[Subject]) -> list[float]:
+    """:func:`second_order_tip_limit` of each subject, the clubs not yet known bisected together
+    (one mapped margin call per bisection step for all of them, column for column the numbers
+    of one club's bisection)."""
     # one solve serves every stiffness of a club (an EI sweep re-simulates the same masses), and
     # every name, torque and wrist (a sweep's cases differ in them; the margin does not): the
-    # key is the arm and the club without EI, found without building a subject (a sweep asks
-    # once per case)
-    key = _limit_key(subject)
-    if key not in _TIP_LIMITS:
-        club = replace(subject.club, EI=1.0)
-        if len(_TIP_LIMITS) >= 256:
-            _TIP_LIMITS.clear()
-        _TIP_LIMITS[key] = _tip_limit(replace(subject, name="", club=club))
-    return _TIP_LIMITS[key]
+    # key is the arm and the club without EI, found without building a subject
+    keys = [_limit_key(s) for s in subjects]
+    if len(_TIP_LIMITS | dict.fromkeys(keys)) > 256:
+        _TIP_LIMITS.clear()
+    by_model: dict[Model, dict[tuple, tuple[np.ndarray, float, float]]] = {}
+    for k, s in zip(keys, subjects, strict=True):
+        if k not in _TIP_LIMITS:
+            model, *parts = _margin_parts(k, s)
+            by_model.setdefault(model, {})[k] = tuple(parts)
+    for model, group in by_model.items():
+        _TIP_LIMITS.update(zip(group, _tip_limits(model, list(group.values())), strict=True))
+    return [_TIP_LIMITS[k] for k in keys]
 
 
 _TIP_LIMITS: dict[tuple, float] = {}
@@ -718,18 +729,22 @@ def within_tip_limit(subject: Subject, deflection: float) -> bool:
 
 def within_tip_limits(subjects: Sequence[Subject], deflections: Sequence[float]) -> np.ndarray:
     """:func:`within_tip_limit` of each (subject, deflection) pair, as a boolean array: one mapped
-    margin call per distinct arm and club without EI (the margin does not involve EI, torque or
-    name), so a sweep's block costs a call per club instead of one per case. Column for column
-    the same numbers as the scalar call."""
-    groups: dict[tuple, list[int]] = {}
+    margin call per shaft model for all pairs (each column its own club's parameters), instead of
+    one per pair. Column for column the same numbers as the scalar call."""
+    n = 2 * _LIMIT_BETAS.size
+    by_model: dict[Model, list[int]] = {}
+    parts = []
     for i, s in enumerate(subjects):
-        groups.setdefault(_limit_key(s), []).append(i)
+        model, *rest = _margin_parts(_limit_key(s), s)
+        parts.append(rest)
+        by_model.setdefault(model, []).append(i)
     out = np.zeros(len(subjects), dtype=bool)
-    for key, idx in groups.items():
-        excess, tip, q_max = _excess_of(key, subjects[idx[0]])
-        q1 = np.minimum(np.abs(np.asarray([deflections[i] for i in idx], dtype=float)) / abs(tip), q_max)
-        # past the shaft's length (q_max): inside where the limit is inf
-        e = excess(np.repeat(q1, 2 * _LIMIT_BETAS.size)).reshape(len(idx), -1)
+    for model, idx in by_model.items():
+        P = np.stack([parts[i][0] for i in idx], 1)
+        tip, q_max = (np.array([parts[i][j] for i in idx]) for j in (1, 2))
+        d = np.abs(np.asarray([deflections[i] for i in idx], dtype=float))
+        q1 = np.minimum(d / np.abs(tip), q_max)  # past the shaft's length: inside where the limit is inf
+        e = _excess(model, np.repeat(P, n, axis=1), np.repeat(q1, n)).reshape(len(idx), n)
         out[idx] = (e > 0).all(axis=1)
     return out
 
@@ -739,54 +754,55 @@ def _limit_key(subject: Subject) -> tuple:
     return (subject.arm, subject.swing, tuple(v for k, v in vars(subject.club).items() if k != "EI"))
 
 
-def _excess_of(key: tuple, subject: Subject) -> tuple[Callable[[np.ndarray], np.ndarray], float, float]:
-    """:func:`_margin_excess` of the club at EI = 1 (every stiffness alike), cached by ``key``."""
-    if key not in _EXCESS:
-        if len(_EXCESS) >= 256:
-            _EXCESS.clear()
-        _EXCESS[key] = _margin_excess(replace(subject, name="", club=replace(subject.club, EI=1.0)))
-    return _EXCESS[key]
+def _margin_parts(key: tuple, subject: Subject) -> tuple[Model, np.ndarray, float, float]:
+    """The stiffened club's model and parameters at EI = 1 (the margin does not involve EI, so
+    every stiffness alike), the first mode's tip value and the amplitude of a tip deflection of
+    the shaft's length; cached by ``key`` (:func:`_limit_key`)."""
+    if key not in _PARTS:
+        if len(_PARTS) >= 256:
+            _PARTS.clear()
+        club = replace(subject.club, EI=1.0, geometric_stiffening=True)
+        stiff = replace(subject, name="", club=club)
+        tip = float(club_modes(club).tip[0])
+        _PARTS[key] = (model_for(stiff), parameter_vector(stiff), tip, club.a3 / abs(tip))
+    return _PARTS[key]
 
 
-_EXCESS: dict[tuple, tuple[Callable[[np.ndarray], np.ndarray], float, float]] = {}
+_PARTS: dict[tuple, tuple[Model, np.ndarray, float, float]] = {}
 
 
-def _margin_excess(subject: Subject) -> tuple[Callable[[np.ndarray], np.ndarray], float, float]:
-    """The stiffened club's mass margin less :data:`MASS_MARGIN_MIN` as a function of the first
-    mode's amplitude, at every (wrist angle, sign) at once (k times that many amplitudes: k
-    blocks of them, evaluated by CasADi block by block); the first mode's tip value; the
-    amplitude of a tip deflection of the shaft's length."""
-    club = replace(subject.club, geometric_stiffening=True)
-    stiff = replace(subject, club=club)
-    model, p = model_for(stiff), parameter_vector(stiff)
-    tip = float(club_modes(club).tip[0])
-    # every (wrist angle, sign) at once: one mapped margin call per bisection step (a sweep
-    # meets one new arm and head after another, and scalar root finds cost ~60 ms each)
+@lru_cache(maxsize=8)
+def _margin_map(model: Model) -> ca.Function:
+    return model.mass_margin.map(2 * _LIMIT_BETAS.size)
+
+
+def _excess(model: Model, P: np.ndarray, q1: np.ndarray) -> np.ndarray:
+    """The stiffened club's mass margin less :data:`MASS_MARGIN_MIN` at first-mode amplitudes
+    ``q1``, in blocks of every (wrist angle, sign) at once (``q1`` holds k such blocks; ``P`` one
+    parameter column, or one per entry of ``q1``), each block one mapped call inside CasADi."""
     beta = np.repeat(_LIMIT_BETAS, 2)
     sign = np.tile([1.0, -1.0], _LIMIT_BETAS.size)
-    margin = model.mass_margin.map(beta.size)
-
-    def excess(q1: np.ndarray) -> np.ndarray:
-        k = q1.size // beta.size
-        x = np.zeros((model.nx, q1.size))
-        x[1], x[2] = np.tile(beta, k), np.tile(sign, k) * q1
-        return np.array(margin(x, p)).ravel() - MASS_MARGIN_MIN
-
-    return excess, tip, club.a3 / abs(tip)  # the last: a tip deflection of the shaft's length
+    k = q1.size // beta.size
+    x = np.zeros((model.nx, q1.size))
+    x[1], x[2] = np.tile(beta, k), np.tile(sign, k) * q1
+    return np.array(_margin_map(model)(x, P)).ravel() - MASS_MARGIN_MIN
 
 
-def _tip_limit(subject: Subject) -> float:
-    excess, tip, q_max = _margin_excess(subject)
-    beta = np.repeat(_LIMIT_BETAS, 2)
-    crossing = excess(np.full(beta.size, q_max)) < 0  # the margin falls below the limit there
-    if not crossing.any():
-        return math.inf
-    lo, hi = np.zeros(beta.size), np.full(beta.size, q_max)
+def _tip_limits(model: Model, parts: Sequence[tuple[np.ndarray, float, float]]) -> list[float]:
+    """The bisected limits of clubs ``parts`` = (p, tip, q_max) of one model, all at once."""
+    n, k = 2 * _LIMIT_BETAS.size, len(parts)
+    P = np.repeat(np.stack([p for p, _, _ in parts], 1), n, axis=1)
+    tip = np.array([t for _, t, _ in parts])
+    q_max = np.repeat([q for _, _, q in parts], n)
+    crossing = (_excess(model, P, q_max) < 0).reshape(k, n)  # the margin falls below the limit there
+    lo, hi = np.zeros(n * k), q_max.copy()
     for _ in range(40):  # q_max / 2^40 (~1e-12 m): far below any deflection's meaning
         mid = 0.5 * (lo + hi)
-        above = excess(mid) > 0
+        above = _excess(model, P, mid) > 0
         lo, hi = np.where(above, mid, lo), np.where(above, hi, mid)
-    return float((0.5 * (lo + hi))[crossing].min()) * abs(tip)
+    found = (0.5 * (lo + hi)).reshape(k, n)
+    return [float(found[j][crossing[j]].min()) * abs(float(tip[j])) if crossing[j].any() else math.inf
+            for j in range(k)]  # fmt: skip
 
 
 def paper_model(club: Club | Subject, what: str, contact: str = "hard") -> Model:
