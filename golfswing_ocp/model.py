@@ -729,23 +729,20 @@ def within_tip_limit(subject: Subject, deflection: float) -> bool:
 
 def within_tip_limits(subjects: Sequence[Subject], deflections: Sequence[float]) -> np.ndarray:
     """:func:`within_tip_limit` of each (subject, deflection) pair, as a boolean array: one mapped
-    margin call per shaft model for all pairs (each column its own club's parameters), instead of
-    one per pair. Column for column the same numbers as the scalar call."""
+    margin call per distinct arm and club without EI (the margin does not involve EI, torque or
+    name) instead of one per pair. Column for column the same numbers as the scalar call."""
     n = 2 * _LIMIT_BETAS.size
-    by_model: dict[Model, list[int]] = {}
-    parts = []
+    groups: dict[tuple, list[int]] = {}
     for i, s in enumerate(subjects):
-        model, *rest = _margin_parts(_limit_key(s), s)
-        parts.append(rest)
-        by_model.setdefault(model, []).append(i)
+        groups.setdefault(_limit_key(s), []).append(i)
     out = np.zeros(len(subjects), dtype=bool)
-    for model, idx in by_model.items():
-        P = np.stack([parts[i][0] for i in idx], 1)
-        tip, q_max = (np.array([parts[i][j] for i in idx]) for j in (1, 2))
+    for key, idx in groups.items():
+        # one call per club with its parameter column broadcast: a column per lane costs more
+        # in converting the parameter block than the margin's own evaluation
+        model, p, tip, q_max = _margin_parts(key, subjects[idx[0]])
         d = np.abs(np.asarray([deflections[i] for i in idx], dtype=float))
-        q1 = np.minimum(d / np.abs(tip), q_max)  # past the shaft's length: inside where the limit is inf
-        e = _excess(model, np.repeat(P, n, axis=1), np.repeat(q1, n)).reshape(len(idx), n)
-        out[idx] = (e > 0).all(axis=1)
+        q1 = np.minimum(d / abs(tip), q_max)  # past the shaft's length: inside where the limit is inf
+        out[idx] = (_excess(model, p, np.repeat(q1, n)).reshape(len(idx), n) > 0).all(axis=1)
     return out
 
 

@@ -580,3 +580,29 @@ def test_block_rows_are_simulate_per_case(small):
         for key in small.outputs:
             assert r[key] == pytest.approx(ref[key], rel=1e-12, abs=1e-15), (r["case_id"], key)
         assert r["warnings"] == " | ".join(" ".join(w.split()) for w in ref["warnings"]), r["case_id"]
+
+
+def test_the_pipelined_batch_gives_the_rows_of_one_part_in_order():
+    """256 lanes on 2 threads run as pipeline parts (step checks and rows in this thread, kernels on
+    the others); one thread runs them as one part. Same rows, same order, same errors."""
+    from golfswing_ocp.sweep.batch import _parts
+
+    H1 = load_subject("H1")
+    rng = np.random.default_rng(22)
+    n = 256
+    draws = zip(rng.uniform(3, 8, n), rng.uniform(2, 10, n), rng.choice([0.2, 1.0, 1.1], n), strict=True)
+    subjects = [replace(H1.with_arm_mass(float(m)), name=f"g{i}", club=replace(H1.club, EI=float(e)),
+                        torque=H1.torque.scaled(float(25.0 * k)))
+                for i, (m, e, k) in enumerate(draws)]  # fmt: skip
+    assert len(_parts(256, 2, "compiled")) >= 4 and len(_parts(256, 1, "compiled")) == 1
+    two = sw.simulate_batch(subjects, t_max=0.45, threads=2, omega=False)
+    one = sw.simulate_batch(subjects, t_max=0.45, threads=1, omega=False)
+    assert any(isinstance(r, Exception) for r in one) and not all(isinstance(r, Exception) for r in one)
+    for a, b in zip(two, one, strict=True):
+        if isinstance(b, Exception):
+            assert type(a) is type(b) and str(a) == str(b)
+            continue
+        assert a["warnings"] == b["warnings"]
+        for key, value in b.items():
+            if isinstance(value, float):
+                assert a[key] == pytest.approx(value, rel=1e-12, abs=1e-15), key

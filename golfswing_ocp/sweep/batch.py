@@ -5,6 +5,7 @@ workers alike (:func:`run_task`)."""
 from __future__ import annotations
 
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from typing import Any
 
@@ -22,7 +23,7 @@ from ..model import (
 from ..params import (
     Subject,
 )
-from ..simulate import SwingResult, check_horizon, lane_step_rule, run_lanes, with_notes
+from ..simulate import SPLIT_LANES, SwingResult, check_horizon, lane_step_rule, run_lanes, with_notes
 from .spec import OCP_OUTPUTS, Case, Sweep
 
 #: Errors that belong to a case (recorded in its row). Anything else is a failure of the
@@ -150,24 +151,69 @@ def simulate_batch(
         P = ps if isinstance(ps, np.ndarray) and ps.ndim == 2 else np.stack(list(ps), 1)
     t_max = swing.t_max if t_max is None else t_max
     check_horizon(subjects[0], swing.dt, t_max)
-    rules = lane_step_rule(model, subjects, P, swing.dt)
+    parts = _parts(len(subjects), threads, backend)
+    if len(parts) == 1:
+        return _finish(model, subjects, _run_part(model, subjects, P, t_max, backend, threads, omega))
+    # a pipeline: this thread checks the steps of part k + 1 and writes the rows of finished parts
+    # while the kernel threads step earlier parts (the kernel releases the GIL), so the Python
+    # around the kernel no longer waits for it nor it for the Python
+    out: list[dict[str, Any] | Exception] = []
+    with ThreadPoolExecutor(threads) as pool:
+        futures = [pool.submit(_run_part, model, [subjects[i] for i in idx], P[:, idx], t_max, backend, 1,
+                               omega, lane_step_rule(model, [subjects[i] for i in idx], P[:, idx], swing.dt))
+                   for idx in parts]  # fmt: skip
+        for idx, fut in zip(parts, futures, strict=True):
+            out += _finish(model, [subjects[i] for i in idx], fut.result())
+    return out
+
+
+#: Lanes per pipeline part (:func:`simulate_batch`): at least the lane kernel's split width per
+#: thread, few enough parts that the per-call costs stay small against the stepping.
+PART_LANES = 128
+
+
+def _parts(lanes: int, threads: int, backend: str) -> list[np.ndarray]:
+    """The lanes in pipeline parts: one part unless compiled on several threads with lanes enough
+    for two parts per thread."""
+    if backend != "compiled" or threads < 2 or lanes < 2 * threads * SPLIT_LANES:
+        return [np.arange(lanes)]
+    return np.array_split(np.arange(lanes), max(2 * threads, lanes // PART_LANES))
+
+
+def _run_part(
+    model: Model, subjects: Sequence[Subject], P: np.ndarray, t_max: float, backend: str, threads: int,
+    omega: bool, rules: list | None = None,
+) -> tuple[list, list]:
+    """The step rule's verdict and the engine's result of each lane (the rule's error where it
+    refuses the step)."""
+    if rules is None:
+        rules = lane_step_rule(model, subjects, P, subjects[0].swing.dt)
     run = np.array([i for i, r in enumerate(rules) if not isinstance(r, Exception)], dtype=int)
-    out: list[dict[str, Any] | Exception] = [r for r in rules]  # type: ignore[misc]
+    out: list = list(rules)
     if run.size:
         results = run_lanes(
-            model, [subjects[i] for i in run], P[:, run], dt=swing.dt, t_max=t_max,
+            model, [subjects[i] for i in run], P[:, run], dt=subjects[0].swing.dt, t_max=t_max,
             backend=backend, threads=threads, modes=omega, check_shapes=False,
         )  # fmt: skip
-        done = [(i, r) for i, r in zip(run, results, strict=True) if not isinstance(r, Exception)]
         for i, r in zip(run, results, strict=True):
             out[i] = r
-        # the linear shaft's range: one mapped margin call per club, not one per lane
-        lanes, peaks = [subjects[i] for i, _ in done], [r.peak_tip_deflection for _, r in done]
-        inside = np.ones(len(done), dtype=bool) if model.stiffening else within_tip_limits(lanes, peaks)
-        # the limits the warnings state, of all clubs passing theirs bisected at once (then cached)
-        second_order_tip_limits([s for s, ok in zip(lanes, inside, strict=True) if not ok])
-        for (i, r), ok in zip(done, inside, strict=True):
-            out[i] = sweep_row(with_notes(subjects[i], model, r, rules[i], inside=bool(ok)))
+    return rules, out
+
+
+def _finish(
+    model: Model, subjects: Sequence[Subject], ran: tuple[list, list]
+) -> list[dict[str, Any] | Exception]:
+    """Rows of :func:`_run_part`'s results: each swing with simulate()'s notes, or its error."""
+    rules, results = ran
+    out: list[dict[str, Any] | Exception] = list(results)
+    done = [(i, r) for i, r in enumerate(results) if not isinstance(r, Exception)]
+    # the linear shaft's range: one mapped margin call per club, not one per lane
+    lanes, peaks = [subjects[i] for i, _ in done], [r.peak_tip_deflection for _, r in done]
+    inside = np.ones(len(done), dtype=bool) if model.stiffening else within_tip_limits(lanes, peaks)
+    # the limits the warnings state, of all clubs passing theirs bisected at once (then cached)
+    second_order_tip_limits([s for s, ok in zip(lanes, inside, strict=True) if not ok])
+    for (i, r), ok in zip(done, inside, strict=True):
+        out[i] = sweep_row(with_notes(subjects[i], model, r, rules[i], inside=bool(ok)))
     return out
 
 
