@@ -31,7 +31,12 @@ def heatmap_figure(sweep: Sweep, rows: Sequence[dict[str, Any]]) -> Figure:
     cell_kinds, totals, notes = _failures(rows, masses, eis)
     with np.errstate(invalid="ignore"):
         rel = 100.0 * v / np.nanmax(np.where(np.isfinite(v), v, -np.inf), axis=1, keepdims=True)
-    fig = Figure(figsize=(12.0, 4.8 + 0.16 * len(notes)), layout="constrained")
+    height = 4.8 + 0.16 * len(notes)
+    fig = Figure(figsize=(12.0, height))
+    # fixed margins (inches over the figure's size), not constrained layout: that solver costs a
+    # second draw of every text, more than the picture itself (issue 22)
+    fig.subplots_adjust(left=0.055, right=0.985, top=1.0 - 0.55 / height,
+                        bottom=(0.9 + 0.16 * len(notes)) / height, wspace=0.22)  # fmt: skip
     best = np.array([np.nanargmax(r) if np.isfinite(r).any() else -1 for r in v])
     for k, (data, label, fmt) in enumerate(
         ((v, "mean head speed at impact (m/s)", "{:.1f}"), (rel, "% of the arm mass's best shaft", "{:.1f}"))
@@ -65,7 +70,7 @@ def heatmap_figure(sweep: Sweep, rows: Sequence[dict[str, Any]]) -> Figure:
             fig.colorbar(im, ax=ax, label=label)
     fig.suptitle(f"sweep '{sweep.name}': head speed over arm mass x shaft EI (mean over the other axes)")
     if notes:
-        fig.supxlabel("failed cases: " + "\n".join(notes), fontsize=7, ha="left", x=0.01)
+        fig.supxlabel("failed cases: " + "\n".join(notes), fontsize=7, ha="left", va="bottom", x=0.01, y=0.01)
     return fig
 
 
@@ -115,7 +120,8 @@ def optimal_ei_figure(sweep: Sweep, rows: Sequence[dict[str, Any]]) -> Figure:
     """Which flex for which golfer: the best EI (grid and refined) against arm mass."""
     best = [b for b in optimal_ei(sweep, rows) if b["ei_grid_n_m2"] is not None]
     eis = head_speed_grid(sweep, rows)[1]
-    fig = Figure(figsize=(6.4, 4.4), layout="constrained")
+    fig = Figure(figsize=(6.4, 4.4))
+    fig.subplots_adjust(left=0.13, right=0.97, top=0.92, bottom=0.12)  # fixed: see heatmap_figure
     ax = fig.add_subplot()
     m = np.array([b["arm_mass_kg"] for b in best])
     ax.plot(m, [b["ei_grid_n_m2"] for b in best], "o", mfc="none", label="best grid EI")
