@@ -229,7 +229,11 @@ def lane_modes(model: Model, subjects: Sequence[Subject], P: np.ndarray) -> list
     """:class:`LinearModes` of each lane (parameters ``P``, one column each): one mapped Jacobian
     call and one stacked eigen-solve for the whole batch."""
     X = np.stack([initial_state(s) for s in subjects], 1)
-    return _lane_modes(model, X, np.array([s.wrist.beta_s for s in subjects]), np.asarray(P, dtype=float))
+    beta_s, P = np.array([s.wrist.beta_s for s in subjects]), np.asarray(P, dtype=float)
+    # lanes of equal start, stopper and parameters (a sweep's torque draws) share one linearisation
+    _, first, back = np.unique(np.vstack([X, beta_s, P]), axis=1, return_index=True, return_inverse=True)
+    modes = _lane_modes(model, X[:, first], beta_s[first], P[:, first])
+    return [modes[j] for j in back.ravel()]
 
 
 def _lane_modes(model: Model, X: np.ndarray, beta_s: np.ndarray, P: np.ndarray) -> list[LinearModes]:
