@@ -29,6 +29,8 @@ import json
 import logging
 import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -79,6 +81,72 @@ samples = {n}
 [execution]
 block_cases = {block}
 """
+
+
+#: The user's sweep of issue 22: 8 arm masses x 8 EIs x 4 head masses x DRAWS torque draws of H1
+#: (32 clubs); 4 draws are 1,024 cases, 16 are 4,096, 64 are 16,384.
+USER_SWEEP = """
+name = "user{n}"
+description = "issue 22: arm mass 3-8 kg x EI 3-10 N m^2 x head 0.05-0.08 kg x torque draws, H1"
+subject = "H1"
+arm_inertia_rule = "uniform_rod"
+[job]
+kind = "simulate"
+[outputs]
+collect = ["head_speed_m_s", "impact_time_s", "release_time_s", "theta_impact_deg", "beta_impact_deg",
+           "peak_tip_deflection_m", "peak_stopper_torque_n_m"]
+max_tip_deflection_m = 0.1
+[axes.arm_mass_kg]
+linspace = [3.0, 8.0, 8]
+[axes.shaft_ei_n_m2]
+linspace = [3.0, 10.0, 8]
+[axes.head_mass_kg]
+linspace = [0.05, 0.08, 4]
+[axes.torque_scale]
+random = "uniform"
+low = 0.9
+high = 1.1
+[sampling]
+seed = 1
+samples = {draws}
+"""
+USER_RATIO_GOAL = 3700.0  # swings/s of the user's 1,024-swing sweep over the numpy loop's (issue 22)
+USER_WALL_GOAL_S, USER_PLOTS_GOAL_S = 2.5, 0.5  # the whole command, and its figures (issue 22)
+
+
+def user_sweep(draws: int, workers: int, tmp: str, plots: bool) -> dict:
+    """``golfswing sweep`` of the user's sweep in a fresh process: its --json and its wall time."""
+    path = Path(tmp) / f"user{draws}.toml"
+    path.write_text(USER_SWEEP.format(n=32 * draws, draws=draws), encoding="utf-8")
+    out = Path(tmp) / f"user{draws}_{workers}_{int(plots)}"
+    cmd = [sys.executable, "-m", "golfswing_ocp.cli", "sweep", str(path), "--out", str(out), "--json",
+           "--workers", str(workers), *([] if plots else ["--no-plots"])]  # fmt: skip
+    t0 = time.perf_counter()
+    done = subprocess.run(cmd, capture_output=True, text=True, check=True)
+    wall = time.perf_counter() - t0
+    return json.loads(done.stdout) | {"wall_s": wall}
+
+
+def user_rates(gauge_s: float) -> dict:
+    """The user's sweep from a fresh process: swings/s at 1,024, 4,096 and 16,384 cases (the cost
+    per swing must not grow), 1 and 2 threads at 1,024, the whole command and its figures."""
+    out: dict = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        user_sweep(1, 2, tmp, plots=False)  # builds the kernel once if the cache lacks it, untimed
+        for draws in (4, 16, 64):
+            r = user_sweep(draws, 2, tmp, plots=draws == 4)
+            out[f"user_{32 * draws}_cases_2_threads_swings_per_s"] = r["swings_per_s"]
+            if draws == 4:
+                out["user_1024_cases_command_wall_s"], out["user_1024_cases_plots_s"] = r["wall_s"], r["plots_s"]
+        one = user_sweep(4, 1, tmp, plots=False)
+        out["user_1024_cases_1_thread_swings_per_s"] = one["swings_per_s"]
+    rate = out["user_1024_cases_2_threads_swings_per_s"]
+    out["user_thread_speedup"] = rate / out["user_1024_cases_1_thread_swings_per_s"]
+    out["user_1024_ratio_numpy_loop"] = gauge_s * rate
+    out["goal_user_ratio_met"] = out["user_1024_ratio_numpy_loop"] >= USER_RATIO_GOAL
+    out["goal_user_wall_met"] = out["user_1024_cases_command_wall_s"] <= USER_WALL_GOAL_S
+    out["goal_user_plots_met"] = out["user_1024_cases_plots_s"] <= USER_PLOTS_GOAL_S
+    return out
 
 
 def h1_like(n: int, seed: int = 0) -> list:
@@ -232,11 +300,18 @@ def main() -> None:
     ap.add_argument("--block", type=int, default=512)
     ap.add_argument("--no-dask", action="store_true", help="skip the Dask LocalCluster runs")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--user-only", action="store_true",
+                    help="only the user's sweep of issue 22 (fresh processes), with the gauge")  # fmt: skip
     args = ap.parse_args()
     load0 = os.getloadavg()
     machine = machine_info()
     if not args.json:
         print(format_machine(machine), flush=True)
+    if args.user_only:
+        r = user_rates(machine["numpy_gauge_s"]) | {"loadavg_before_after": [load0[0], os.getloadavg()[0]],
+                                                    "machine": machine}  # fmt: skip
+        print(json.dumps(r, indent=1) if args.json else "\n".join(f"{k:45s} {v}" for k, v in r.items()))
+        return
     subjects = h1_like(args.cases)
     ref = simulate(subjects[0])
     r: dict = {"cases": args.cases, "block": args.block, "dt_s": 1e-4,

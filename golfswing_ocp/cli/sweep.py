@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 from ..errors import InputError
@@ -63,13 +64,16 @@ def _run(args: argparse.Namespace) -> int:
     finally:
         if client is not None:
             client.close()
+    t0 = time.perf_counter()
     plots = [] if args.no_plots else _plots(sweep, out)
+    plots_s = time.perf_counter() - t0  # the figures' share of the command (issue 22)
     for w in report.warnings:
         print(f"golfswing sweep: warning: {w}", file=sys.stderr)
     for lost in report.lost:
         print(f"golfswing sweep: lost task ({lost}); rerun the same command to redo it", file=sys.stderr)
     if args.json:
-        print(json.dumps(report.as_dict() | {"plots": [str(p) for p in plots]}, indent=1, default=float))
+        extra = {"plots": [str(p) for p in plots], "plots_s": plots_s}
+        print(json.dumps(report.as_dict() | extra, indent=1, default=float))
     else:
         print(summary_table(report.summary))
         for line in _failures(sweep, out):
