@@ -28,6 +28,7 @@ nb_execution_timeout = 900
 nb_execution_raise_on_error = True
 
 autosummary_generate = True
+autosummary_ignore_module_all = False  # a module's __all__ is its API: private helpers stay out
 autodoc_default_options = {"members": True, "show-inheritance": True}
 autodoc_typehints = "none"  # numpydoc's Parameters section says the types; the signature stays short
 numpydoc_show_class_members = False  # autodoc lists them; numpydoc's table would repeat it

@@ -65,9 +65,10 @@ common-subexpression elimination that is the whole cost.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from functools import lru_cache
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -109,8 +110,11 @@ __all__ = [
     "drag_free_model",
     "require_drag_free",
     "second_order_tip_limit",
+    "second_order_tip_limits",
     "within_tip_limit",
+    "within_tip_limits",
     "param_names",
+    "parameter_block",
     "parameter_vector",
     "rk4",
     "set_parameters",
@@ -462,22 +466,107 @@ def parameter_vector(
     smooth contact model (optimisation); the hard model ignores them. ``eps_drag`` (m/s) is the
     head speed's regularisation of a club with air drag (:mod:`golfswing_ocp.aero`).
     """
-    values = dict(club_moments(subject.club)) | {
-        "J1": subject.arm.J1,
-        "m1l1": subject.arm.m1 * subject.arm.l1,
-        "a1": subject.arm.a1,
+    values = _club_entries(subject.club, eps_drag) | _body_entries(subject, eps_gap, eps_force)
+    names = layout_for(subject.club).param_names
+    return np.array([float(values[n]) for n in names])
+
+
+def _club_entries(club: Club, eps_drag: float) -> dict[str, float]:
+    """The club's entries of ``p``: its shaft's moments and, with ``[shaft.aero]``, the drag's
+    scalars (not shape entries: a fit may change them, club_moments' are fixed)."""
+    out = dict(club_moments(club))
+    if club.aero is not None:
+        out |= _aero.aero_scalars(club, eps_drag)
+    return out
+
+
+def _body_entries(subject: Any, eps_gap: Any, eps_force: Any) -> dict[str, Any]:
+    """The entries of ``p`` that are not the club's: arm, swing, wrist and smoothing widths. Written
+    once for :func:`parameter_vector` (a Subject) and :func:`parameter_block` (a :class:`_Columns`,
+    whose fields are arrays over the subjects, so each entry is the same expression elementwise)."""
+    arm, wrist = subject.arm, subject.wrist
+    return {
+        "J1": arm.J1,
+        "m1l1": arm.m1 * arm.l1,
+        "a1": arm.a1,
         "g0": subject.swing.g0,
-        "c": subject.wrist.c,
-        "k_s": subject.wrist.k_s,
-        "c_s": subject.wrist.c_s,
-        "beta_s": subject.wrist.beta_s,
+        "c": wrist.c,
+        "k_s": wrist.k_s,
+        "c_s": wrist.c_s,
+        "beta_s": wrist.beta_s,
         "eps_gap": eps_gap,
         "eps_force": eps_force,
     }
-    if subject.club.aero is not None:  # not shape entries: a fit may change them (club_moments' are fixed)
-        values |= _aero.aero_scalars(subject.club, eps_drag)
-    names = layout_for(subject.club).param_names
-    return np.array([float(values[n]) for n in names])
+
+
+class _Columns:
+    """A field of many objects as an array (``_Columns(subjects).arm.m1``), built on first use."""
+
+    def __init__(self, objects: Sequence[Any]):
+        self._objects = objects
+
+    def __getattr__(self, name: str) -> Any:
+        values = [getattr(o, name) for o in self._objects]
+        if values and all(isinstance(v, float | int) and not isinstance(v, bool) for v in values):
+            out: Any = np.array(values, dtype=float)
+        else:
+            out = _Columns(values)
+        setattr(self, name, out)
+        return out
+
+
+def parameter_block(
+    subjects: Sequence[Subject], *, shared_ei: float | None = None, eps_gap: float = 1e-4,
+    eps_force: float = 0.05, eps_drag: float = _aero.EPS_DRAG,
+) -> np.ndarray:
+    """``parameter_vector`` of each subject, as the columns of one array, built row by row.
+
+    The arm, swing and wrist entries are :func:`parameter_vector`'s own expressions evaluated on
+    arrays over the subjects (the same numbers elementwise); the club's entries come from one
+    :func:`club_moments` per distinct club.
+
+    Parameters
+    ----------
+    subjects : the subjects; their clubs must share one layout.
+    shared_ei : if given, the clubs' moments are taken at this EI and the ``EI`` entry is each
+        club's own: clubs differing only in EI then share one modal solve. That holds where EI
+        scales the stiffness alone: a uniform shaft (its shapes and integrals do not read EI) or a
+        tapered one whose EI(x) profile the EI scales (the shapes of a scaled profile are the
+        same; only the frequencies scale, by sqrt of the ratio). Head mass and inertia change the
+        tip's boundary condition and so the shapes: each head is its own solve.
+    eps_gap, eps_force, eps_drag : as for :func:`parameter_vector`.
+
+    Returns
+    -------
+    ``(n_p, len(subjects))`` array; column i equals ``parameter_vector(subjects[i])`` (with
+    ``shared_ei``: that of the club at ``shared_ei`` with its EI entry replaced).
+    """
+    layout = layout_for(subjects[0].club)
+    for s in subjects:
+        if layout_for(s.club) != layout:
+            raise InputError(f"{s.name}: a parameter block needs one layout: its club's is "
+                             f"{layout_for(s.club).describe()}, the block's {layout.describe()}")  # fmt: skip
+    names = layout.param_names
+    P = np.empty((len(names), len(subjects)))
+    body = _body_entries(_Columns(subjects), eps_gap, eps_force)
+    groups: dict[Club, list[int]] = {}
+    at_shared: dict[int, Club] = {}  # by the club object: a sweep's cases share a few clubs
+    for i, s in enumerate(subjects):
+        club = s.club
+        if shared_ei is not None and club.EI != shared_ei:
+            if id(club) not in at_shared:
+                at_shared[id(club)] = replace(club, EI=shared_ei)
+            club = at_shared[id(club)]
+        groups.setdefault(club, []).append(i)
+    for club, idx in groups.items():
+        entries = _club_entries(club, eps_drag)
+        P[:, idx] = np.array([float(entries[n]) if n in entries else 0.0 for n in names])[:, None]
+    for row, n in enumerate(names):
+        if n in body:
+            P[row] = body[n]
+    if shared_ei is not None:
+        P[names.index("EI")] = _Columns(subjects).club.EI
+    return P
 
 
 def set_parameters(p: np.ndarray, **values: float) -> np.ndarray:
@@ -638,17 +727,27 @@ def second_order_tip_limit(subject: Subject) -> float:
     where the margin stays above the limit up to a tip deflection of the shaft's length. The
     margin involves the masses and the mode shapes only, not EI.
     """
+    return second_order_tip_limits([subject])[0]
+
+
+def second_order_tip_limits(subjects: Sequence[Subject]) -> list[float]:
+    """:func:`second_order_tip_limit` of each subject, the clubs not yet known bisected together
+    (one mapped margin call per bisection step for all of them, column for column the numbers
+    of one club's bisection)."""
     # one solve serves every stiffness of a club (an EI sweep re-simulates the same masses), and
     # every name, torque and wrist (a sweep's cases differ in them; the margin does not): the
-    # key is the arm and the club without EI, found without building a subject (a sweep asks
-    # once per case)
-    key = (subject.arm, subject.swing, tuple(v for k, v in vars(subject.club).items() if k != "EI"))
-    if key not in _TIP_LIMITS:
-        club = replace(subject.club, EI=1.0)
-        if len(_TIP_LIMITS) >= 256:
-            _TIP_LIMITS.clear()
-        _TIP_LIMITS[key] = _tip_limit(replace(subject, name="", club=club))
-    return _TIP_LIMITS[key]
+    # key is the arm and the club without EI, found without building a subject
+    keys = [_limit_key(s) for s in subjects]
+    if len(_TIP_LIMITS | dict.fromkeys(keys)) > 256:
+        _TIP_LIMITS.clear()
+    by_model: dict[Model, dict[tuple, tuple[np.ndarray, float, float]]] = {}
+    for k, s in zip(keys, subjects, strict=True):
+        if k not in _TIP_LIMITS:
+            model, *parts = _margin_parts(k, s)
+            by_model.setdefault(model, {})[k] = tuple(parts)
+    for model, group in by_model.items():
+        _TIP_LIMITS.update(zip(group, _tip_limits(model, list(group.values())), strict=True))
+    return [_TIP_LIMITS[k] for k in keys]
 
 
 _TIP_LIMITS: dict[tuple, float] = {}
@@ -659,46 +758,82 @@ def within_tip_limit(subject: Subject, deflection: float) -> bool:
     call at that deflection instead of the limit's bisection (40 calls): the margin falls as the
     shaft bends, so it is above :data:`MASS_MARGIN_MIN` at every wrist angle exactly while the
     deflection is below the limit. A sweep asks this of every case, and most bend far less."""
-    # the margin does not involve EI: the club's modes at EI = 1 serve every stiffness (cached)
-    excess, tip, q_max = _margin_excess(replace(subject, name="", club=replace(subject.club, EI=1.0)))
-    q1 = min(abs(deflection) / abs(tip), q_max)  # past the shaft's length: inside where the limit is inf
-    return bool((excess(np.full(2 * _LIMIT_BETAS.size, q1)) > 0).all())
+    return bool(within_tip_limits([subject], [deflection])[0])
 
 
-def _margin_excess(subject: Subject) -> tuple[Callable[[np.ndarray], np.ndarray], float, float]:
-    """The stiffened club's mass margin less :data:`MASS_MARGIN_MIN` as a function of the first
-    mode's amplitude, at every (wrist angle, sign) at once; the first mode's tip value; the
-    amplitude of a tip deflection of the shaft's length."""
-    club = replace(subject.club, geometric_stiffening=True)
-    stiff = replace(subject, club=club)
-    model, p = model_for(stiff), parameter_vector(stiff)
-    tip = float(club_modes(club).tip[0])
-    # every (wrist angle, sign) at once: one mapped margin call per bisection step (a sweep
-    # meets one new arm and head after another, and scalar root finds cost ~60 ms each)
+def within_tip_limits(subjects: Sequence[Subject], deflections: Sequence[float]) -> np.ndarray:
+    """:func:`within_tip_limit` of each (subject, deflection) pair, as a boolean array: one mapped
+    margin call per distinct arm and club without EI (the margin does not involve EI, torque or
+    name) instead of one per pair. Column for column the same numbers as the scalar call."""
+    n = 2 * _LIMIT_BETAS.size
+    groups: dict[tuple, list[int]] = {}
+    for i, s in enumerate(subjects):
+        groups.setdefault(_limit_key(s), []).append(i)
+    out = np.zeros(len(subjects), dtype=bool)
+    for key, idx in groups.items():
+        # one call per club with its parameter column broadcast: a column per lane costs more
+        # in converting the parameter block than the margin's own evaluation
+        model, p, tip, q_max = _margin_parts(key, subjects[idx[0]])
+        d = np.abs(np.asarray([deflections[i] for i in idx], dtype=float))
+        q1 = np.minimum(d / abs(tip), q_max)  # past the shaft's length: inside where the limit is inf
+        out[idx] = (_excess(model, p, np.repeat(q1, n)).reshape(len(idx), n) > 0).all(axis=1)
+    return out
+
+
+def _limit_key(subject: Subject) -> tuple:
+    """What the mass margin depends on: the arm, the swing and the club without EI."""
+    return (subject.arm, subject.swing, tuple(v for k, v in vars(subject.club).items() if k != "EI"))
+
+
+def _margin_parts(key: tuple, subject: Subject) -> tuple[Model, np.ndarray, float, float]:
+    """The stiffened club's model and parameters at EI = 1 (the margin does not involve EI, so
+    every stiffness alike), the first mode's tip value and the amplitude of a tip deflection of
+    the shaft's length; cached by ``key`` (:func:`_limit_key`)."""
+    if key not in _PARTS:
+        if len(_PARTS) >= 256:
+            _PARTS.clear()
+        club = replace(subject.club, EI=1.0, geometric_stiffening=True)
+        stiff = replace(subject, name="", club=club)
+        tip = float(club_modes(club).tip[0])
+        _PARTS[key] = (model_for(stiff), parameter_vector(stiff), tip, club.a3 / abs(tip))
+    return _PARTS[key]
+
+
+_PARTS: dict[tuple, tuple[Model, np.ndarray, float, float]] = {}
+
+
+@lru_cache(maxsize=8)
+def _margin_map(model: Model) -> ca.Function:
+    return model.mass_margin.map(2 * _LIMIT_BETAS.size)
+
+
+def _excess(model: Model, P: np.ndarray, q1: np.ndarray) -> np.ndarray:
+    """The stiffened club's mass margin less :data:`MASS_MARGIN_MIN` at first-mode amplitudes
+    ``q1``, in blocks of every (wrist angle, sign) at once (``q1`` holds k such blocks; ``P`` one
+    parameter column, or one per entry of ``q1``), each block one mapped call inside CasADi."""
     beta = np.repeat(_LIMIT_BETAS, 2)
     sign = np.tile([1.0, -1.0], _LIMIT_BETAS.size)
-    margin = model.mass_margin.map(beta.size)
-
-    def excess(q1: np.ndarray) -> np.ndarray:
-        x = np.zeros((model.nx, beta.size))
-        x[1], x[2] = beta, sign * q1
-        return np.array(margin(x, p)).ravel() - MASS_MARGIN_MIN
-
-    return excess, tip, club.a3 / abs(tip)  # the last: a tip deflection of the shaft's length
+    k = q1.size // beta.size
+    x = np.zeros((model.nx, q1.size))
+    x[1], x[2] = np.tile(beta, k), np.tile(sign, k) * q1
+    return np.array(_margin_map(model)(x, P)).ravel() - MASS_MARGIN_MIN
 
 
-def _tip_limit(subject: Subject) -> float:
-    excess, tip, q_max = _margin_excess(subject)
-    beta = np.repeat(_LIMIT_BETAS, 2)
-    crossing = excess(np.full(beta.size, q_max)) < 0  # the margin falls below the limit there
-    if not crossing.any():
-        return math.inf
-    lo, hi = np.zeros(beta.size), np.full(beta.size, q_max)
+def _tip_limits(model: Model, parts: Sequence[tuple[np.ndarray, float, float]]) -> list[float]:
+    """The bisected limits of clubs ``parts`` = (p, tip, q_max) of one model, all at once."""
+    n, k = 2 * _LIMIT_BETAS.size, len(parts)
+    P = np.repeat(np.stack([p for p, _, _ in parts], 1), n, axis=1)
+    tip = np.array([t for _, t, _ in parts])
+    q_max = np.repeat([q for _, _, q in parts], n)
+    crossing = (_excess(model, P, q_max) < 0).reshape(k, n)  # the margin falls below the limit there
+    lo, hi = np.zeros(n * k), q_max.copy()
     for _ in range(40):  # q_max / 2^40 (~1e-12 m): far below any deflection's meaning
         mid = 0.5 * (lo + hi)
-        above = excess(mid) > 0
+        above = _excess(model, P, mid) > 0
         lo, hi = np.where(above, mid, lo), np.where(above, hi, mid)
-    return float((0.5 * (lo + hi))[crossing].min()) * abs(tip)
+    found = (0.5 * (lo + hi)).reshape(k, n)
+    return [float(found[j][crossing[j]].min()) * abs(float(tip[j])) if crossing[j].any() else math.inf
+            for j in range(k)]  # fmt: skip
 
 
 def require_drag_free(club: Club | Subject, what: str) -> None:
