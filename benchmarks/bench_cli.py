@@ -25,7 +25,7 @@ import time
 
 from golfswing_ocp.benchmark import format_machine, goal_verdict, machine_info
 
-GOAL_S = 0.5  # the command line's answer before any work (the README's speed table)
+GOAL_S = 0.5  # the command line's answer before any work (the speed table of docs/speed.md)
 CASES = {
     "help": ["-m", "golfswing_ocp.cli", "--help"],
     "simulate_help": ["-m", "golfswing_ocp.cli", "simulate", "--help"],

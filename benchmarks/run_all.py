@@ -1,6 +1,6 @@
-"""Run the README speed table's commands in sequence and write one text report.
+"""Run the commands of the speed table (docs/speed.md) in sequence and write one text report.
 
-Each command is one benchmark of the table (README.md, "Speed"), run once, one after the other
+Each command is one benchmark of the table (docs/speed.md), run once, one after the other
 (never in parallel: the machine's 2 cores are the thing measured). Every one prints its own
 machine header first (CPU, ISA, load average and the numpy gauge of the same run, from
 ``golfswing_ocp.benchmark.machine_info``), so each figure in the report comes with the gauge it
@@ -8,7 +8,7 @@ is to be read against. The report starts with the date, the commit and the machi
 each command with its exit status and its wall time.
 
 Run on a quiet machine: ``python benchmarks/run_all.py REPORT.txt [--only ocp,sweep] [--force]``
-(``--list`` prints the commands). About 6 minutes on the 2-core machine of the README when quiet.
+(``--list`` prints the commands). About 6 minutes on the 2-core machine of docs/speed.md when quiet.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 PY = sys.executable
 
-#: name -> the README speed table's command (quick options where the full run adds nothing to
+#: name -> the speed table's (docs/speed.md) command (quick options where the full run adds nothing to
 #: the table's figures; each still times every row the table quotes)
 COMMANDS: dict[str, list[str]] = {
     "bench": [PY, "-m", "golfswing_ocp.cli", "bench", "--repeats", "10"],
@@ -46,7 +46,7 @@ def _commit() -> str:
 
 
 def _shown(cmd: list[str]) -> str:
-    """The command as the README writes it."""
+    """The command as docs/speed.md writes it."""
     return " ".join("python" if c == PY else os.path.relpath(c, HERE.parent) if c.startswith(str(HERE)) else c
                     for c in cmd)  # fmt: skip
 

@@ -43,7 +43,9 @@ import numpy as np
 from .modes import ModeSet, ProfileModeSet
 from .params import Club
 
-__all__ = ["AERO_NODES", "EPS_DRAG", "aero_scalars", "drag_force", "param_names", "station_values"]
+__all__ = [
+    "AERO_NODES", "EPS_DRAG", "aero_scalars", "drag_force", "drag_loads", "param_names", "station_values",
+]  # fmt: skip
 
 #: Gauss-Legendre nodes of the shaft's drag integral, chosen by convergence on R_aero's swing
 #: (tests/test_aero.py::test_quadrature_converges, docs/aero.md): the largest error of the
@@ -141,9 +143,34 @@ def drag_force(
     -------
     The ``2 + n_modes`` generalised forces (N m on the angles, N on the modal amplitudes).
     """
+    return drag_loads(P, Q, Qd, W, e_ps, n_ps, r_head, n_modes, stiffening, nodes)[0]
+
+
+def drag_loads(
+    P: dict[str, ca.SX],
+    Q: ca.SX,
+    Qd: ca.SX,
+    W: ca.SX,
+    e_ps: ca.SX,
+    n_ps: ca.SX,
+    r_head: ca.SX,
+    n_modes: int,
+    stiffening: bool,
+    nodes: int = AERO_NODES,
+) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """The drag's generalised force and its resultant on the club, from the same point forces.
+
+    Arguments as :func:`drag_force`. Returns ``(Q_drag, F, M_O)``: the generalised force of
+    :func:`drag_force`, the sum of the drag forces on the club (world frame, N) and their moment
+    about the shoulder O, the origin (N m). Newton-Euler on the club needs the last two: the
+    club's momentum changes under the wrist's force, gravity and the drag, so the loads the
+    wrist and its sensor carry (:attr:`golfswing_ocp.model.Model.loads`) are the momentum's
+    rate less gravity less the drag.
+    """
     q = Q[2:]
     half_rho = 0.5 * P["rho_air"]
     total = ca.SX.zeros(Q.numel())
+    resultant, moment = ca.SX.zeros(2), ca.SX.zeros(1)
     for k in range(1, nodes + 1):
         phi = ca.vertcat(*(P[f"aphi{i + 1}_{k}"] for i in range(n_modes)))
         dphi = ca.vertcat(*(P[f"adphi{i + 1}_{k}"] for i in range(n_modes)))
@@ -162,8 +189,14 @@ def drag_force(
         v_n = ca.dot(ca.mtimes(J, Qd), normal)
         force = -half_rho * P["cd"] * P[f"aw{k}"] * ca.fabs(v_n) * v_n * normal
         total = total + ca.mtimes(J.T, force)
+        resultant, moment = resultant + force, moment + _cross(r, force)
     J = ca.jacobian(r_head, Q)
     v_head = ca.mtimes(J, Qd)
     speed = ca.sqrt(ca.dot(v_head, v_head) + P["eps_drag"] ** 2)  # module docstring: why eps_drag
     force = -half_rho * P["cdA_head"] * speed * v_head
-    return total + ca.mtimes(J.T, force)
+    return total + ca.mtimes(J.T, force), resultant + force, moment + _cross(r_head, force)
+
+
+def _cross(a: ca.SX, b: ca.SX) -> ca.SX:
+    """The z-component of the planar cross product ``a x b``."""
+    return a[0] * b[1] - a[1] * b[0]

@@ -636,7 +636,8 @@ class Model:
         the non-conservative generalised forces (torques, stopper) and the Rayleigh dissipation.
     loads : ``(x, u, p) -> (club_torque_on_arm, F_wrist_on_arm, TX, TY, tau_stop, qdd)``:
         the club assembly's torque about O and force at the wrist on the arm (Newton-Euler, from
-        the club's momentum), the sensor-face force on the club in grip axes, the stopper torque.
+        the club's momentum, less the air's drag with [shaft.aero]), the sensor-face force on the
+        club in grip axes, the stopper torque.
     points : ``(x, p, station) -> (wrist, grip_end, shaft_point)`` for drawing, where
         ``station`` is one point along the shaft (a column of :func:`shaft_stations`; map it).
     n_modes, stiffening, kinematics : the shaft options the graph was built for.
@@ -1047,7 +1048,7 @@ def _build_model(contact: str, n_modes: int, stiffening: bool, kinematics: str, 
         reach = reach - _quartic(P, "rL", q, n) / 8
     r_head = W + reach * e_ps + y_tip * n_ps
     if aero:  # added last, so that with C_d = 0 and no drag area rhs is the drag-free one bit for bit
-        Q_drag = _aero.drag_force(P, Q, Qd, W, e_ps, n_ps, r_head, n, stiffening)
+        Q_drag, F_drag, M_drag = _aero.drag_loads(P, Q, Qd, W, e_ps, n_ps, r_head, n, stiffening)
         rhs = rhs + Q_drag
 
     # block solve: B = [[A, C], [C^T, E]] with E = B_qq constant
@@ -1115,6 +1116,9 @@ def _build_model(contact: str, n_modes: int, stiffening: bool, kinematics: str, 
     # sensor face on the rest of the club (grip, shaft, head): the sensor body excluded
     P_rest = P_club - P["ms"] * Wd
     F_face = ddt(P_rest) - (P["Mc"] - P["ms"]) * g_vec
+    if aero:  # the air pushes on the shaft and head too: the wrist and its sensor carry the rest
+        F_arm_on_club, F_face = F_arm_on_club - F_drag, F_face - F_drag
+        club_torque_on_arm = club_torque_on_arm + M_drag
     loads = ca.Function(
         "swing_loads", [x, u, p],
         [club_torque_on_arm, -F_arm_on_club, ca.dot(F_face, e_ps), ca.dot(F_face, n_ps),

@@ -168,7 +168,8 @@ class SensorFunctions:
 def sensor_functions(config: SensorConfig, layout: Layout = PAPER_LAYOUT) -> SensorFunctions:
     """The sensor laws of ``config`` on the (hard-contact) model graph of ``layout``, cached."""
     model = build_model(
-        "hard", n_modes=layout.n_modes, stiffening=layout.stiffening, kinematics=layout.kinematics
+        "hard", n_modes=layout.n_modes, stiffening=layout.stiffening, kinematics=layout.kinematics,
+        aero=layout.aero,
     )
     lay = model.layout
     x = ca.SX.sym("x", lay.nx)

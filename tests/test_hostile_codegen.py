@@ -272,7 +272,7 @@ def test_gs_sil_names_the_cpus_a_machine_has(built, workdir):
 
 
 def test_real_time_docs_use_a_cpu_that_exists_and_name_cyclictests_package():
-    for doc in (REPO / "README.md", REPO / "docs" / "codegen.md"):
+    for doc in (REPO / "README.md", REPO / "docs" / "codegen.md", REPO / "docs" / "robot.md"):
         text = doc.read_text()
         assert "--cpu 3" not in text and "isolcpus=3" not in text, doc
         if "cyclictest" in text:

@@ -192,7 +192,7 @@ def test_regenerate_writes_only_logs_that_differ_beyond_round_off(tmp_path, caps
 
 
 # --------------------------------------------------------------------------------------------
-# 17: the README's SIL identification is what its command prints
+# 17: the documented SIL identification is what its command prints
 # --------------------------------------------------------------------------------------------
 SIL_COMMAND = "`golfswing codegen H1 --out gs --build; gs/gs_sil --log sil.csv; golfswing identify sil.csv`"
 QUOTED = re.compile(
@@ -201,7 +201,7 @@ QUOTED = re.compile(
 
 
 def quoted_sil_fit(path: Path) -> list[float]:
-    """c, d1, d2 and their intervals as ``path`` quotes them for the README's SIL command."""
+    """c, d1, d2 and their intervals as ``path`` quotes them for the documented SIL command."""
     text = path.read_text(encoding="utf-8")
     after = text[text.index(SIL_COMMAND) :]
     assert "angle_quantiser: floor" in after[:400], f"{path.name} must say the log states floor"
@@ -216,8 +216,7 @@ def test_readme_and_docs_quote_what_the_sil_command_prints(tmp_path):
     from golfswing_ocp.cbuild import CompilerMissing
     from golfswing_ocp.codegen import cached_build
 
-    readme, docs = quoted_sil_fit(REPO / "README.md"), quoted_sil_fit(REPO / "docs" / "identify.md")
-    assert readme == docs
+    quoted = quoted_sil_fit(REPO / "docs" / "identify.md")  # the one document that quotes it
     try:
         built = cached_build(load_subject("H1"), load_subject("R"))
     except CompilerMissing as exc:
@@ -229,7 +228,7 @@ def test_readme_and_docs_quote_what_the_sil_command_prints(tmp_path):
     fit = identify_swing(log, load_identify_settings())
     got = [v for k in ("c", "d1", "d2") for v in (fit.fit_values[k], *fit.ci95[k])]
     # the documents print 6 significant digits; 1e-4 leaves room for another CPU's round-off
-    np.testing.assert_allclose(got, readme, rtol=1e-4)
+    np.testing.assert_allclose(got, quoted, rtol=1e-4)
 
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")  # numpy's, on the singular fit it stops
