@@ -28,6 +28,7 @@ nb_execution_timeout = 900
 nb_execution_raise_on_error = True
 
 autosummary_generate = True
+autosummary_ignore_module_all = False  # a module's __all__ is its API: private helpers stay out
 autodoc_default_options = {"members": True, "show-inheritance": True}
 autodoc_typehints = "none"  # numpydoc's Parameters section says the types; the signature stays short
 numpydoc_show_class_members = False  # autodoc lists them; numpydoc's table would repeat it
@@ -35,3 +36,18 @@ numpydoc_class_members_toctree = False
 
 html_theme = "alabaster"  # Sphinx's own: no theme package to install
 html_title = f"golfswing_ocp {release}"
+
+
+def _skip_type_aliases(app, what, name, obj, skip, options):  # noqa: ANN001, ARG001
+    """Type aliases (``Weights = dict[...]``) are documented where they are used: autodoc would
+    format them as classes and fail on their generic signature."""
+    import types
+    import typing
+
+    if isinstance(obj, (types.GenericAlias, typing._GenericAlias)):  # noqa: SLF001
+        return True
+    return skip
+
+
+def setup(app):  # noqa: ANN001, ANN201
+    app.connect("autodoc-skip-member", _skip_type_aliases)

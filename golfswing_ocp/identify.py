@@ -1,7 +1,8 @@
 """Swing identification: output-error least squares by multiple shooting on the model graph.
 
-The unknowns (``c, d1, d2`` by default; optionally ``J1``, ``EI`` or the clamped club's modal
-frequencies ``f1, f2``; see ``problems/identify_swing.toml``) and the initial state are estimated
+The unknowns (``c, d1, d2`` by default; any of ``c``, ``J1``, ``EI``, each mode's damping
+``d1 ... dN`` or the clamped club's modal frequencies ``f1 ... fN`` for a club of N modes, of any
+layout the model supports; see ``problems/identify_swing.toml``) and the initial state are estimated
 from a logged swing (SPEC section 6): the measured arm and club angles and, where the log has
 them, the force channels Fn, TX, TY, with the logged shoulder torque ``tau1`` as the input
 (first-order hold between samples). Positive quantities are estimated by their logarithms.
@@ -14,10 +15,13 @@ the log states its quantiser (``angle_quantiser``, SPEC 6): ``floor``, half a co
 within about a count) each angle channel's offset is a nuisance unknown of the fit, not
 reported, its uncertainty in everyone else's. theta's offset is left out where it is the same
 as another initial arm angle (theta0 free, no in-plane gravity). Each force sample is the mean
-of the sensor forces at the ``substeps_per_sample`` RK4 sub-steps of the period before it
-(``force_sampling: averaged``, SPEC 5) or the value at ``t_k`` (``point``). The input ``tau1``
-is read the same way (``tau1_sampling``, see :data:`golfswing_ocp.logs.TAU1_SAMPLINGS`): point
-samples joined by a first-order hold, or period means held over their periods. The
+of the sensor forces over the period before it, by the trapezoid rule on the
+``substeps_per_sample`` RK4 sub-steps (``force_sampling: averaged``, SPEC 5), or the value at
+``t_k`` (``point``). The input ``tau1`` is read the same way (``tau1_sampling``, see
+:data:`golfswing_ocp.logs.TAU1_SAMPLINGS`): point samples joined by a first-order hold, or period
+means held over their periods; a closed loop's log that states its motor driver
+(:data:`golfswing_ocp.logs.DRIVER_KEYS` and the ``omega_ref`` column) has the driver's PI torque
+modelled inside each period, its mean the logged one. The
 least-squares engine (multiple shooting with condensing, Gauss-Newton/Levenberg-Marquardt) is
 :mod:`golfswing_ocp.identify_engine`.
 
@@ -77,9 +81,11 @@ from .fit_statistics import (
 )
 from .identify_engine import (
     ANGLES,
+    Driver,
     Problem,
     Solution,
     Weights,
+    clamped_modes,
     gauss_newton,
     interval_graph,
     mapped,
@@ -90,9 +96,9 @@ from .identify_engine import (
     start_point,
     whiten_transpose,
 )
-from .identify_settings import IdentifySettings, fit_cost_text, load_identify_settings
-from .logs import FORCE_COLUMNS, Log, LogValueError
-from .model import Layout, paper_model, parameter_vector
+from .identify_settings import IdentifySettings, check_layout_params, fit_cost_text, load_identify_settings
+from .logs import DRIVER_KEYS, FORCE_COLUMNS, Log, LogValueError
+from .model import Layout, parameter_vector, require_drag_free
 from .params import ProblemFileError, Subject, load_subject
 from .sensors import FORCE_SAMPLING, SensorConfig
 
@@ -118,6 +124,7 @@ class _LogSetup:
     prior_sigma: dict[str, float]
     unused: tuple[str, ...]  # logged columns that are not outputs of the open-loop model
     stated_sigma: dict[str, float]  # the noise the log states (or implies: a count / sqrt(12))
+    driver: Driver | None = None  # a closed loop's driver inside each period (DRIVER_KEYS)
 
 
 def _log_subject(log: Log) -> Subject:
@@ -127,6 +134,10 @@ def _log_subject(log: Log) -> Subject:
         raise log.error(
             LogValueError, "subject", f"the subject is not a usable problem file: {exc}"
         ) from None
+    try:  # the fit's graph has no drag (issue 21): never a fit that drops it silently
+        require_drag_free(subject, "identification")
+    except InputError as exc:
+        raise log.error(LogValueError, "subject", str(exc)) from None
     return subject
 
 
@@ -192,12 +203,46 @@ def _log_setup(log: Log, settings: IdentifySettings) -> _LogSetup:
             if v is not None and v > 0:
                 prior[ch] = v
         channels += list(forces)
-    unused = tuple(c for c in log.columns if c not in ("t", "tau1", *channels))
+    driver = _log_driver(log, settings)
+    inputs = ("t", "tau1", "omega_ref") if driver is not None else ("t", "tau1")
+    unused = tuple(c for c in log.columns if c not in (*inputs, *channels))
     stated = {ch: st / math.sqrt(12.0) for ch, st in steps.items() if st is not None}
     for ch in forces:
         if prior[ch] != settings.prior_sigma[ch]:
             stated[ch] = prior[ch]
-    return _LogSetup(subject, sensor, tuple(channels), bias, steps, offsets, prior, unused, stated)
+    return _LogSetup(subject, sensor, tuple(channels), bias, steps, offsets, prior, unused, stated, driver)
+
+
+def _log_driver(log: Log, settings: IdentifySettings) -> Driver | None:
+    """The closed loop's driver a log states (:data:`~golfswing_ocp.logs.DRIVER_KEYS` and the
+    ``omega_ref`` column, with ``tau1_sampling: averaged``), or None.
+
+    All of them or none: a log with some is refused naming the missing one; the driver's rate
+    must be the fit's sub-step rate, where the driver's torque is held.
+    """
+    given = [k for k in DRIVER_KEYS if k in log.meta]
+    if not given:
+        return None
+    missing = [k for k in DRIVER_KEYS if k not in log.meta]
+    if missing or not log.has("omega_ref") or log.tau1_sampling != "averaged":
+        what = (f"key {missing[0]!r}" if missing else "the omega_ref column" if not log.has("omega_ref")
+                else "'tau1_sampling: averaged'")  # fmt: skip
+        raise log.error(
+            LogValueError, given[0], f"the log states its driver ({', '.join(given)}) but not {what}: "
+            f"the fit models the driver's torque inside each period from {', '.join(DRIVER_KEYS)}, the "
+            "omega_ref column and the period-mean tau1 (tau1_sampling: averaged); state them all or none",
+        )  # fmt: skip
+    rate = log.meta_float("driver_rate_hz", positive=True)
+    fit_rate = log.sample_rate_hz * settings.substeps
+    if abs(rate - fit_rate) > 1e-9 * rate:
+        raise log.error(
+            LogValueError, "driver_rate_hz", f"the driver runs at {rate:g} Hz, the fit's sub-steps at "
+            f"{fit_rate:g} Hz ({settings.substeps} per sample at {log.sample_rate_hz:g} Hz): set [fit] "
+            f"substeps_per_sample = {rate / log.sample_rate_hz:g} in a copy of the settings (--settings)",
+        )  # fmt: skip
+    kp = log.meta_float("driver_kp_n_m_s_rad", nonneg=True)
+    ki = log.meta_float("driver_ki_n_m_rad", nonneg=True)
+    return (kp, ki, settings.driver_passes)
 
 
 def _check_ranges(log: Log, setup: _LogSetup, settings: IdentifySettings) -> None:
@@ -410,19 +455,19 @@ def _suggestion(unidentifiable: Sequence[str], subject: Subject) -> str:
     """Which excitation would determine the parameters this log does not."""
     if not unidentifiable:
         return ""
-    from .model import club_modes
-
-    f = club_modes(subject.club).omega / (2 * math.pi)
+    # the clamped club's modes of the model itself (coupled assumed modes included)
+    f = clamped_modes(parameter_vector(subject))[0] / (2 * math.pi)
     tips = []
     for name in unidentifiable:
-        if name in ("d2", "f2"):
+        m = int(name[1:]) - 1 if name[0] in "df" and name[1:].isdigit() else None
+        if m is not None and m > 0:
             tips.append(
-                f"{name}: the second mode ({f[1]:.1f} Hz) barely moves theta, beta or the forces "
+                f"{name}: mode {m + 1} ({f[m]:.1f} Hz) barely moves theta, beta or the forces "
                 "in this swing; "
-                f"add shoulder torque at {f[1]:.0f} Hz (e.g. a 2 N m sine or a chirp through {f[1]:.0f} Hz "
+                f"add shoulder torque at {f[m]:.0f} Hz (e.g. a 2 N m sine or a chirp through {f[m]:.0f} Hz "
                 "on top of the trapezoid) or measure it in a ring-down test (golfswing ringdown)"
             )
-        elif name in ("d1", "f1", "EI"):
+        elif m == 0 or name == "EI":
             tips.append(
                 f"{name}: excite the first mode ({f[0]:.1f} Hz): a torque step or a sine at "
                 f"{f[0]:.1f} Hz after the release, or a ring-down test"
@@ -488,9 +533,10 @@ def identify_swing(
     t_start = time.perf_counter()
     _check_size(log, settings)
     setup = _log_setup(log, settings)
-    paper_model(setup.subject, "identification")
     names = settings.params
     p0 = parameter_vector(setup.subject)
+    # any club the model supports: its layout comes with the subject's club (model.layout_for)
+    check_layout_params(names, Layout.of(p0), setup.subject.club.name)
     th0 = np.log(nominal_unknowns(p0, names) if initial is None else np.array([initial[n] for n in names]))
     t, n = log.t, log.n
     if n < 3:
@@ -527,6 +573,7 @@ def identify_swing(
     if known_sigma is None:
         warnings = _adequacy(log, setup, prob, resid, final, whiteness, settings)
         warnings += _sampling_check(log, setup, settings, prob, sol, w)
+        warnings += _driver_check(log, setup)
     return SwingFit(
         names=names, fit_values=values, std_errors=se, ci95=ci, correlation=corr,
         unidentifiable=unident, reasons=reasons, cost=0.5 * float(sol.r @ sol.r), s2=s2, sigma=sigma,
@@ -557,10 +604,11 @@ def _fit(
     names, t, n = settings.params, log.t, log.n
     p0 = parameter_vector(setup.subject)
     layout = Layout.of(p0)
-    graph = interval_graph(names, settings.substeps, setup.sensor, layout)
+    graph = interval_graph(names, settings.substeps, setup.sensor, layout, setup.driver)
+    omega = log["omega_ref"] if setup.driver is not None else None
     prob = Problem(
         graph=graph, fn=mapped(graph.interval, n - 1, backend), p0=p0,
-        U=stage_inputs(t, log["tau1"], settings.substeps, log.tau1_sampling),
+        U=stage_inputs(t, log["tau1"], settings.substeps, log.tau1_sampling, omega),
         u0=np.array([log["tau1"][0], 0.0]),
         h=float(1.0 / (log.sample_rate_hz * settings.substeps)),
         y={ch: log[ch] for ch in setup.channels}, bias=setup.bias, channels=setup.channels,
@@ -664,6 +712,21 @@ def _sampling_check(
         f"'{setup.sensor.force_sampling}', but as '{other}' the force residuals' sum of squares is "
         f"{base / cost_other:.3g}x smaller ({cost_other:.4g} against {base:.4g} N^2). If its forces "
         f"are {other} samples, add '# force_sampling: {other}' to the log and fit again",
+    }]  # fmt: skip
+
+
+def _driver_check(log: Log, setup: _LogSetup) -> list[dict]:
+    """A closed loop's log (period-mean torque and a command column) that does not state its
+    driver: the fit held each period's mean torque, which the driver's PI loop does not hold."""
+    if setup.driver is not None or not log.has("omega_ref") or log.tau1_sampling != "averaged":
+        return []
+    return [{
+        "kind": "driver_not_stated",
+        "channel": None,
+        "message": "the log has omega_ref and period-mean torques (a closed loop) but does not state "
+        f"its driver ({', '.join(DRIVER_KEYS)}): each period's mean torque was held over it, while "
+        "the driver's torque varies inside the period; add those keys to the log's header so the "
+        "fit models it (on the C loop's log the held mean left c 2.7 standard errors low)",
     }]  # fmt: skip
 
 

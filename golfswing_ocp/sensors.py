@@ -14,7 +14,7 @@ Gaussian noise of the configured sigma is added to each delivered force sample w
 generator is given.
 
 The sensor laws are written once, as casadi expressions (:func:`sensor_functions`), and used by
-both the open-loop sampler :func:`sample_swing` and the closed loop of :mod:`.impedance`.
+both the open-loop sampler :func:`sample_swing` and the closed loop of :mod:`golfswing_ocp.impedance`.
 All numbers come from a problem file (``problems/impedance_R.toml``, table ``[sensors]``).
 """
 
@@ -168,7 +168,8 @@ class SensorFunctions:
 def sensor_functions(config: SensorConfig, layout: Layout = PAPER_LAYOUT) -> SensorFunctions:
     """The sensor laws of ``config`` on the (hard-contact) model graph of ``layout``, cached."""
     model = build_model(
-        "hard", n_modes=layout.n_modes, stiffening=layout.stiffening, kinematics=layout.kinematics
+        "hard", n_modes=layout.n_modes, stiffening=layout.stiffening, kinematics=layout.kinematics,
+        aero=layout.aero,
     )
     lay = model.layout
     x = ca.SX.sym("x", lay.nx)
@@ -220,27 +221,21 @@ def _samples_per_period(result: SwingResult, config: SensorConfig) -> int:
 
 
 def _check_layout(result: SwingResult) -> Layout:
-    """The swing's layout, told by its parameter vector and matched by its states. The sampled
-    logs feed the identification, which supports the paper's shaft only (its ``paper_model``
-    guard): refuse another layout by name, not by a casadi shape error inside the mapped call."""
+    """The swing's layout, told by its parameter vector and matched by its states: refuse a
+    mismatch by name, not by a casadi shape error inside the mapped call. Any layout the model
+    supports is sampled (its sensor laws are built on that layout's graph)."""
     n_states = result.x.shape[1] if result.x.ndim == 2 else -1
     try:
         got = Layout.of(result.p)
     except ValueError:
         raise InputError(
             f"this swing's parameter vector has {np.size(result.p)} entries, which is no model "
-            f"layout's; the sensor model is built for the paper's layout, {PAPER_LAYOUT.describe()}"
+            "layout's parameter vector"
         ) from None
     if n_states != got.nx:
         raise InputError(
             f"this swing's states have {n_states} entries, but its parameter vector is of layout "
             f"{got.describe()}: the states and the parameters come from different models"
-        )
-    if got != PAPER_LAYOUT:
-        raise InputError(
-            f"the sensor model is built for the paper's layout, {PAPER_LAYOUT.describe()}; this "
-            f"swing has {got.describe()}: simulate it with the paper's shaft ([shaft] modes = 2, "
-            "geometric_stiffening = false)"
         )
     return got
 
@@ -261,13 +256,14 @@ def sample_swing(
     dict of 1-D arrays keyed by :data:`CHANNELS`: ``t`` (s), quantised ``theta`` and ``beta``
     (rad), ``tau1`` (N m, the commanded shoulder torque at the sample instant), ``Fn``, ``TX``,
     ``TY`` (N). Samples are taken at ``k / sample_rate_hz`` up to the impact. The force sample at
-    ``k >= 1`` is the mean of the fine-grid values in ``(t_k - T, t_k]`` (``'averaged'``) or
-    the value at ``t_k`` (``'point'``); the first sample, with no period before it, is a point.
+    ``k >= 1`` is the mean over ``[t_k - T, t_k]`` by the trapezoid rule on the fine grid
+    (``'averaged'``) or the value at ``t_k`` (``'point'``); the first sample, with no period
+    before it, is a point.
 
     Raises
     ------
-    InputError : the swing is not of the paper's layout (2 modes, no stiffening), or the
-        sensor period is not a whole multiple of its step.
+    InputError : the swing's states and parameters are of different layouts, or the sensor
+        period is not a whole multiple of its step.
     """
     layout = _check_layout(result)
     m = _samples_per_period(result, config)
@@ -278,8 +274,11 @@ def sample_swing(
     forces = np.array(ca.vertcat(*sf.forces.map(n_fine)(x_grid, u_grid, result.p)))
     sampled = forces[:, ks]
     if config.force_sampling == "averaged":
+        # the mean over the period by the trapezoid rule on the fine grid (second order in its
+        # step, as the fit's own average): the two ends weigh half a step each
         csum = np.concatenate([np.zeros((3, 1)), np.cumsum(forces, axis=1)], axis=1)
-        sampled[:, 1:] = (csum[:, ks[1:] + 1] - csum[:, ks[1:] + 1 - m]) / m
+        inner = csum[:, ks[1:] + 1] - csum[:, ks[1:] + 1 - m]
+        sampled[:, 1:] = (inner + 0.5 * (forces[:, ks[1:] - m] - forces[:, ks[1:]])) / m
     sampled = sampled + force_noise(config, ks.size, rng)
     tc, bc = sf.counts.map(ks.size)(result.x[ks].T)
     theta, beta = (np.array(a).ravel() for a in sf.angles.map(ks.size)(tc, bc))
