@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from golfswing_ocp.errors import InputError
-from golfswing_ocp.ocp import TorqueProblem, load_problem, solve
+from golfswing_ocp.ocp import SharedTorque, TorqueProblem, load_problem, solve
 from golfswing_ocp.ocp.solver import nlp_for
 
 # R's maximum head speed on a coarse grid (20 x 5 RK4 steps of ~3 ms: verified within 0.5 %)
@@ -124,3 +124,65 @@ def test_an_expression_of_another_problem_is_refused(base):
     one, other = TorqueProblem("R", settings=base), TorqueProblem("R", settings=base)
     with pytest.raises(InputError, match="uses the symbol 'head_speed', which is not one of this problem's"):
         one.maximize(other.head_speed)
+
+
+# --------------------------------------------------------------------------------------------
+# One torque for several golfers (SharedTorque)
+# --------------------------------------------------------------------------------------------
+GOLFERS = ("H1", "H2", "H3")
+
+
+@pytest.fixture(scope="module")
+def golfer_settings():
+    return load_problem("H1_max_head_speed").with_grid(20, 5)
+
+
+def _fastest(subject, settings):
+    tp = TorqueProblem(subject, settings=settings)
+    tp.maximize(tp.head_speed)
+    return tp
+
+
+@pytest.fixture(scope="module")
+def own_optima(golfer_settings):
+    return {h: _fastest(h, golfer_settings).solve() for h in GOLFERS}
+
+
+@pytest.fixture(scope="module")
+def shared(golfer_settings):
+    return SharedTorque([_fastest(h, golfer_settings) for h in GOLFERS]).solve()
+
+
+def test_the_shared_torque_is_verified_for_every_golfer(shared, golfer_settings):
+    assert shared.success and set(shared.results) == set(GOLFERS)
+    for h, r in shared.results.items():
+        assert abs(r.resim_head_speed / r.head_speed - 1) < golfer_settings.verify_tolerance, h
+        # the subject's node torques are the shared profile at its node times
+        np.testing.assert_allclose(r.tau1, shared.torque_function(1)(r.t), atol=1e-9)
+    mean = np.mean([r.head_speed for r in shared.results.values()])
+    assert -shared.objective == pytest.approx(mean, rel=1e-9)  # equal weights: the average
+
+
+def test_no_golfer_beats_its_own_optimum_with_the_shared_torque(shared, own_optima):
+    """Each golfer's own optimum bounds what any one profile gives it (the shared one included),
+    and the shared profile costs each golfer little (measured 0.3-0.4 % on this grid)."""
+    for h in GOLFERS:
+        own, mine = own_optima[h].resim_head_speed, shared.results[h].resim_head_speed
+        assert mine <= own * (1 + 1e-3), h  # 0.1 %: the two verifications' tolerance
+        assert mine >= own * (1 - 0.02), h
+
+
+@pytest.mark.parametrize(
+    ("build", "match"),
+    [
+        (lambda s: SharedTorque([_fastest("H1", s)]), "at least two subjects"),
+        (lambda s: SharedTorque([_fastest("H1", s), _fastest("H1", s)]), "subjects must differ"),
+        (lambda s: SharedTorque([_fastest("H1", s), _fastest("H2", s)], weights=[1.0]), "weights must be 2"),
+        (lambda s: SharedTorque([_fastest("H1", s), _fastest("H2", s)], weights=[1.0, -1.0]),
+         "non-negative"),
+        (lambda s: SharedTorque([_fastest("H1", s), _fastest("H2", s.with_grid(30, 5))]), "differs from"),
+    ],
+)  # fmt: skip
+def test_bad_shared_input_is_named(golfer_settings, build, match):
+    with pytest.raises(InputError, match=match):
+        build(golfer_settings)
