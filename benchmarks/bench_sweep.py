@@ -52,7 +52,7 @@ from golfswing_ocp.simulate import (
     simulate,
     stage_inputs,
 )  # fmt: skip
-from golfswing_ocp.sweep import _case_parameters, load_sweep, run_sweep, simulate_batch
+from golfswing_ocp.sweep import case_parameters, load_sweep, run_sweep, simulate_batch
 
 SWEEP = """
 name = "bench"
@@ -187,7 +187,7 @@ def batch_rate(subjects: list, threads: int, block: int, repeats: int) -> float:
     def run() -> None:
         for i in range(0, len(subjects), block):
             group = subjects[i : i + block]
-            ps = [_case_parameters(s, base_ei) for s in group]  # as run_task does
+            ps = [case_parameters(s, base_ei) for s in group]  # as run_task does
             simulate_batch(group, ps=ps, threads=threads, omega=False)
 
     return len(subjects) / best_of(run, repeats)

@@ -6,8 +6,10 @@ Python's wall time of a whole ``simulate()`` call (and its CPU time, ``*_cpu_ms`
 machine's other work inflates less), CasADi's own ``t_wall`` of the chunk calls of one swing
 (the virtual machine's route; compiled, the CasADi chunk is the route where the lane kernel does
 not build), the C time of the scalar lane kernel that the compiled route steps in
-(``kernel_c_ms``), and the step's size in operations (the lean step of :mod:`.leanstep` and, for
-comparison, the model's own). The machine's speed is measured in the same run by two
+(``kernel_c_ms``), the step's size in operations (the lean step of :mod:`.leanstep` and, for
+comparison, the model's own), and the per-call costs that the engine's design choices avoid or
+pay (``overheads``: cache keys, the lean step's derive, tip slopes, mode solves, buffers, maps),
+which the comments at those choices refer to. The machine's speed is measured in the same run by two
 yardsticks that do not depend on this package's engine: a plain numpy RK4 loop over the swing's
 steps whose stages call ``Model.f`` (``numpy_rk4_loop_ms``), and a Python loop calling the
 model's RK4 step Function once per step. Ratios to the first carry across machines; absolute
@@ -36,10 +38,10 @@ from .params import Subject, load_subject
 from .simulate import (
     CHUNK,
     SCALAR_LANES,
+    ChunkAccumulator,
     LaneInputs,
-    Layout,
-    _kernel,
     chunk_function,
+    compiled_lane_kernel,
     initial_state,
     simulate,
     stage_inputs,
@@ -172,7 +174,7 @@ def _casadi_wall_ms(subject: Subject, backend: str, n_steps: int, repeats: int) 
     args = fn.mx_in()
     timed = ca.Function("timed", args, fn.call(args), {"record_time": True})
     U = stage_inputs(subject.torque, None, 0.0, 1e-4, n_steps)
-    L = Layout(model.nx, model.stiffening)
+    L = ChunkAccumulator(model.nx, model.stiffening)
     walls = []
     for _ in range(repeats + 1):
         z = np.zeros(L.nz)
@@ -192,11 +194,11 @@ def _kernel_ms(subject: Subject, n_steps: int, repeats: int) -> float | None:
     beforehand). None where the kernel does not build."""
     model, p = model_for(subject), parameter_vector(subject)
     lean, pd = derive_for(model, p)
-    kernel = _kernel(model, lean, 1 < SCALAR_LANES)
+    kernel = compiled_lane_kernel(model, lean, 1 < SCALAR_LANES)
     if kernel is None:
         return None
     table, group, scale = LaneInputs([subject.torque], [None]).table(0.0, 1e-4, n_steps, np.array([0]))
-    L = Layout(model.nx, model.stiffening)
+    L = ChunkAccumulator(model.nx, model.stiffening)
     z = np.zeros(L.nz)
     z[L["x"]], z[L["k_hit"]], z[L["last"]] = initial_state(subject), -1, -1
     if model.stiffening:
@@ -209,6 +211,64 @@ def _kernel_ms(subject: Subject, n_steps: int, repeats: int) -> float | None:
         kernel.run(Z, table, group, scale, rest, 1)
         walls.append(time.perf_counter() - t0)
     return 1e3 * statistics.median(walls[1:])
+
+
+def _per_call_us(fn, calls: int, repeats: int = 5) -> float:
+    """Median over ``repeats`` of the mean wall time of ``calls`` calls of ``fn``, in us."""
+    fn()  # warm-up
+    means = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        means.append((time.perf_counter() - t0) / calls)
+    return 1e6 * statistics.median(means)
+
+
+def _overheads(subject: Subject, has_cc: bool) -> dict[str, float]:
+    """What the engine's design choices avoid or pay per call, in us (``_ms``: ms), to be read
+    against the swing itself: the comments at those choices point here instead of quoting
+    numbers that go stale.
+
+    - ``model_hash_fields_us`` / ``model_hash_identity_us``: a cache lookup keyed by a Model
+      hashing its casadi Functions field by field, against its identity hash (``Model``,
+      ``eq=False``);
+    - ``derive_call_us`` / ``derive_cached_us``: one SWIG call of the lean step's ``derive``,
+      against the per-swing cache of :func:`~golfswing_ocp.leanstep.derive_for`;
+    - ``tip_slopes_mode_cache_us`` / ``tip_slopes_shared_ei_us`` / ``tip_slopes_cached_us``: a
+      club's tip slopes through the mode cache, through the entry shared by the clubs that differ
+      only in EI, and from the per-club cache (:func:`~golfswing_ocp.impact.tip_slope`);
+    - ``mode_solve_ms``: the mode solve of a new EI (what a sweep's ``tip_limits`` pay per EI);
+    - ``buffered_build_us``: binding a :class:`~golfswing_ocp.simulate.BufferedFunction` to the
+      chunk Function (hence one per thread and Function, :func:`~golfswing_ocp.simulate.buffered`);
+    - ``map_build_ms``: mapping the chunk Function over a new number of lanes (compiled where a
+      C compiler is, else the virtual machine's; hence map widths in steps of ``LANE_STEP``).
+    """
+    from . import impact
+    from .model import club_modes
+    from .simulate import BufferedFunction
+
+    model, p = model_for(subject), parameter_vector(subject)
+    lean, _ = derive_for(model, p)
+    club = subject.club
+    fields = dataclasses.fields(model)
+    fresh = iter(range(1, 1_000_000))
+    fn = chunk_function(model, CHUNK, "compiled" if has_cc else "vm", True, lean)
+    return {
+        "model_hash_fields_us": _per_call_us(
+            lambda: hash(tuple(getattr(model, f.name) for f in fields)), 200),
+        "model_hash_identity_us": _per_call_us(lambda: hash(model), 200),
+        "derive_call_us": _per_call_us(lambda: lean.derive(p), 200),
+        "derive_cached_us": _per_call_us(lambda: derive_for(model, p), 200),
+        "tip_slopes_mode_cache_us": _per_call_us(
+            lambda: club_modes(dataclasses.replace(club, EI=1.0)).tip_slope, 100),
+        "tip_slopes_shared_ei_us": _per_call_us(lambda: impact._tip_slopes.__wrapped__(club), 100),  # noqa: SLF001
+        "tip_slopes_cached_us": _per_call_us(lambda: impact._tip_slopes(club), 200),  # noqa: SLF001
+        "mode_solve_ms": 1e-3 * _per_call_us(
+            lambda: club_modes(dataclasses.replace(club, EI=club.EI * (1 + 1e-9 * next(fresh)))), 1, 3),
+        "buffered_build_us": _per_call_us(lambda: BufferedFunction(fn), 20),
+        "map_build_ms": 1e-3 * _per_call_us(lambda: fn.map(2 + next(fresh)), 1, 3),
+    }
 
 
 def _numpy_rk4_ms(subject: Subject, n_steps: int, repeats: int) -> float:
@@ -274,6 +334,7 @@ def run_benchmark(repeats: int = 20) -> dict:
             x = model.step(x, U[:, 3 * k : 3 * k + 3], p, 1e-4)
 
     out["swing_python_loop_ms"] = _median_ms(python_loop, max(3, repeats // 5))
+    out["overheads"] = _overheads(subject, has_cc)
     base = out["numpy_rk4_loop_ms"]
     out["ratio_numpy_loop_over_vm"] = base / out["swing_vm_ms"]
     out["ratio_numpy_loop_over_compiled"] = base / out["swing_compiled_ms"] if has_cc else None
@@ -330,6 +391,18 @@ def format_report(r: dict) -> str:
             if r["ratio_vm_over_compiled"]
             else ""
         ),
+    ]
+    o = r["overheads"]
+    lines += [
+        "  per-call costs behind the engine's design choices (read against the swings above):",
+        f"    cache key: a Model hashed by its fields {o['model_hash_fields_us']:.2f} us, by identity "
+        f"{o['model_hash_identity_us']:.2f} us; lean derive: one call {o['derive_call_us']:.1f} us, "
+        f"cached per swing {o['derive_cached_us']:.1f} us",
+        f"    tip slopes: through the mode cache {o['tip_slopes_mode_cache_us']:.1f} us, shared across "
+        f"EI {o['tip_slopes_shared_ei_us']:.1f} us, cached per club {o['tip_slopes_cached_us']:.1f} us; "
+        f"a new EI's mode solve {o['mode_solve_ms']:.1f} ms",
+        f"    binding a BufferedFunction {o['buffered_build_us']:.0f} us; mapping the chunk Function "
+        f"over a new lane count {o['map_build_ms']:.1f} ms",
     ]
     for backend, goal_ms in SWING_GOALS_MS.items():
         v = r[f"goal_swing_{backend}"]

@@ -83,8 +83,8 @@ def newey_west_covariance(J: np.ndarray, r: np.ndarray, lag: int) -> np.ndarray:
     S = g.T @ g
     if lag > 0:
         # the weighted sum over lags is g^T (w * g), w the Bartlett window: one FFT convolution
-        # per column, so the cost no longer grows with the lag (a loop over lags took 17 s for
-        # 100000 samples and 1000 lags; a 0.5 s window at 20 kHz is 10000 lags)
+        # per column, so the cost no longer grows with the lag (a loop over lags is quadratic in it;
+        # a 0.5 s window at 20 kHz is 10000 lags)
         w = 1.0 - np.abs(np.arange(-lag, lag + 1)) / (lag + 1.0)
         S = g.T @ signal.fftconvolve(g, w[:, None], mode="same", axes=0)
         S = 0.5 * (S + S.T)  # symmetric but for rounding

@@ -88,11 +88,11 @@ from .identify_engine import (
     clamped_modes,
     gauss_newton,
     interval_graph,
+    interval_inputs,
     mapped,
     model_outputs,
     noise_model,
     nominal_unknowns,
-    stage_inputs,
     start_point,
     whiten_transpose,
 )
@@ -608,7 +608,7 @@ def _fit(
     omega = log["omega_ref"] if setup.driver is not None else None
     prob = Problem(
         graph=graph, fn=mapped(graph.interval, n - 1, backend), p0=p0,
-        U=stage_inputs(t, log["tau1"], settings.substeps, log.tau1_sampling, omega),
+        U=interval_inputs(t, log["tau1"], settings.substeps, log.tau1_sampling, omega),
         u0=np.array([log["tau1"][0], 0.0]),
         h=float(1.0 / (log.sample_rate_hz * settings.substeps)),
         y={ch: log[ch] for ch in setup.channels}, bias=setup.bias, channels=setup.channels,

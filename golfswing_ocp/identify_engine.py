@@ -45,13 +45,13 @@ __all__ = [
     "evaluate",
     "gauss_newton",
     "interval_graph",
+    "interval_inputs",
     "mapped",
     "model_outputs",
     "noise_model",
     "nominal_unknowns",
     "residuals",
     "rollout",
-    "stage_inputs",
     "start_point",
 ]
 
@@ -265,12 +265,15 @@ def mapped(fn: ca.Function, n: int, backend: str) -> ca.Function:
     return _timed(_on_backend(fn, backend).map(n))
 
 
-def stage_inputs(
+def interval_inputs(
     t: np.ndarray, tau1: np.ndarray, substeps: int, sampling: str = "point",
     omega_ref: np.ndarray | None = None,
 ) -> np.ndarray:  # fmt: skip
-    """Inputs at the RK4 stage times of every sub-step (tau2 = 0).
+    """The inputs of a log's intervals: at the RK4 stage times of every sub-step (tau2 = 0),
+    interval after interval, ``3 substeps`` columns each (the mapped interval's ``U``).
 
+    Not :func:`golfswing_ocp.simulate.stage_inputs`, which evaluates torque laws at the stages of
+    a swing's steps: these are a log's sampled torques, held or joined between its rows.
     ``sampling`` is the log's ``tau1_sampling``: point samples are joined by a first-order hold;
     a period mean (the row at t_k holds the mean over (t_{k-1}, t_k]) is held over the period it
     averages, which keeps each period's torque impulse exact. Reading a period mean as a point

@@ -47,10 +47,10 @@ def tip_slope(club: Club, x: np.ndarray) -> float:
 @lru_cache(maxsize=256)
 def _tip_slopes(club: Club) -> np.ndarray:
     """``phi_i'(L)`` of the club's modes (read-only), kept per club: finding them through the
-    mode cache costs ~45 us, a tenth of a compiled swing."""
+    mode cache is a sizeable part of a compiled swing (`golfswing bench`: its per-call costs)."""
     # The normalised shapes do not depend on EI (a uniform scale of the stiffness, the profile's
     # included, only scales the frequencies), so one mode solve serves every EI of a sweep: the
-    # clubs that differ only in EI share an entry (found without building a club, ~7 us).
+    # clubs that differ only in EI share an entry (found without building a club).
     key = tuple(v for k, v in vars(club).items() if k != "EI")
     if key not in _UNIT_STIFFNESS_SLOPES:
         slopes = club_modes(replace(club, EI=1.0)).tip_slope

@@ -52,7 +52,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .model import NU, Layout, Model, _inv2, _sym, param_names, rk4, stopper_torque
+from .model import NU, Layout, Model, explicit_inverse, param_names, rk4, stopper_torque, symmetric_matrix
 
 __all__ = ["ORTHOGONAL_RTOL", "LeanStep", "derive_for", "lean_step", "orthogonal_modes"]
 
@@ -115,15 +115,15 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
     P = {name: p[i] for i, name in enumerate(names)}
     s = ca.vertcat(*(P[f"s{i}"] for i in range(1, n + 1)))
     r = ca.vertcat(*(P[f"r{i}"] for i in range(1, n + 1)))
-    E = _sym(P, "Bq", n)
+    E = symmetric_matrix(P, "Bq", n)
     if diagonal:
         E = ca.diag(ca.diag(E))
         Ei = ca.diag(1.0 / ca.diag(E))
     else:
-        Ei = 1.0 / E if n == 1 else (_inv2(E) if n == 2 else ca.inv(E))
+        Ei = explicit_inverse(E)
     Es, Er = Ei @ s, Ei @ r
     a1, g0 = P["a1"], P["g0"]
-    Mq = _sym(P, "M", n)
+    Mq = symmetric_matrix(P, "M", n)
     # name -> expression in p; the step reads them back by name, with their shapes
     terms: dict[str, ca.SX] = {
         "A0": P["J1"] + P["Mc"] * a1**2,
@@ -136,19 +136,19 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
         "Er": Er, "a1Es": a1 * Es,
         # diagonal: E^-1 and K as their diagonals, applied elementwise in the step
         "Ei": ca.diag(Ei) if diagonal else Ei,
-        "K": P["EI"] * (ca.diag(_sym(P, "k", n)) if diagonal else _sym(P, "k", n)),
-        "N": Mq - _sym(P, "sc", n) if stiff else Mq,
+        "K": P["EI"] * (ca.diag(symmetric_matrix(P, "k", n)) if diagonal else symmetric_matrix(P, "k", n)),
+        "N": Mq - symmetric_matrix(P, "sc", n) if stiff else Mq,
         # the constant parts of S01 (without stiffening) and of S11 = Ic(q) - r.E^-1 r, summed once
         "a1Su_sEr": a1 * P["Su"] - a1 * ca.dot(s, Er), "Ic_rEr": P["Ic"] - ca.dot(r, Er),
     }  # fmt: skip
     if stiff:
-        Sa = _sym(P, "sa", n)
+        Sa = symmetric_matrix(P, "sa", n)
         terms |= {"a1Sa": a1 * Sa, "a1EiSa": a1 * (Ei @ Sa), "a1SaEr": a1 * (Sa @ Er)}
     if gravity:
         terms |= {"g_arm": g0 * (P["m1l1"] + P["Mc"] * a1), "g0Su": g0 * P["Su"], "g0_a1": g0 / a1,
                   "g0s": g0 * s}  # fmt: skip
         if stiff:
-            terms |= {"g0Sa": g0 * _sym(P, "sa", n)}
+            terms |= {"g0Sa": g0 * symmetric_matrix(P, "sa", n)}
     flat = ca.vertcat(*(ca.vec(v) for v in terms.values()))
     derive = ca.Function("swing_derive", [p], [flat], ["p"], ["pd"], {"cse": True})
 
@@ -268,7 +268,7 @@ def derive_for(model: Model, p: np.ndarray) -> tuple[LeanStep, np.ndarray]:
     """
     p = np.asarray(p, dtype=float)
     P = p.reshape(model.layout.n_params, -1)
-    if P.shape[1] == 1:  # one swing: its p is derived once, not per call (~40 us of SWIG each)
+    if P.shape[1] == 1:  # one swing: p derived once, not per call (`golfswing bench`)
         lean, pd = _derive_one(model, P.tobytes())
         pd = pd.copy()
         return lean, pd if p.ndim == 1 else pd[:, None]

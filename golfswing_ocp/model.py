@@ -108,6 +108,7 @@ __all__ = [
     "model_for",
     "paper_model",
     "drag_free_model",
+    "explicit_inverse",
     "require_drag_free",
     "second_order_tip_limit",
     "second_order_tip_limits",
@@ -121,6 +122,7 @@ __all__ = [
     "shaft_stations",
     "state_names",
     "stopper_torque",
+    "symmetric_matrix",
 ]
 
 def state_names(n_modes: int = 2) -> tuple[str, ...]:
@@ -615,8 +617,8 @@ def _cross(a, b):
 
 
 # eq=False: identity hash and equality. A Model is built only by the cached build_model, so an
-# equal one is the same object; hashing its casadi Functions field by field cost ~4.5 us on
-# every cache lookup keyed by it (several per simulate()).
+# equal one is the same object; hashing its casadi Functions field by field would be paid on
+# every cache lookup keyed by it, several per simulate() (`golfswing bench`: its per-call costs).
 @dataclass(frozen=True, eq=False)
 class Model:
     """The casadi.Functions of the swing model. All take the parameter vector ``p``.
@@ -900,8 +902,25 @@ def shaft_stations(club: Club, xs: np.ndarray) -> np.ndarray:
     return np.vstack(rows)
 
 
-def _sym(P: dict, prefix: str, n: int) -> ca.SX:
-    """The symmetric matrix of the parameters ``<prefix><ij>`` (upper triangle)."""
+def symmetric_matrix(P: dict, prefix: str, n: int) -> ca.SX:
+    """The symmetric ``n x n`` matrix of the parameters ``<prefix><ij>``.
+
+    Parameters
+    ----------
+    P : dict
+        Parameter name -> its symbol (or value), as the graph builders hold them; only the
+        upper triangle's names ``<prefix><ij>`` with ``i <= j`` (1-based) are read.
+    prefix : str
+        The matrix's name in :func:`param_names`, e.g. ``"Bq"`` (the flexible mass block),
+        ``"k"`` (the stiffness per unit EI), ``"M"``, ``"sc"``, ``"sa"``.
+    n : int
+        The number of modes.
+
+    Returns
+    -------
+    casadi.SX
+        Entry ``(i, j)`` is ``P[f"{prefix}{min(i, j) + 1}{max(i, j) + 1}"]``.
+    """
     return ca.blockcat([[P[f"{prefix}{min(i, j) + 1}{max(i, j) + 1}"] for j in range(n)] for i in range(n)])
 
 
@@ -959,8 +978,8 @@ def _build_model(contact: str, n_modes: int, stiffening: bool, kinematics: str, 
     a1 = P["a1"]
     s = ca.vertcat(*(P[f"s{i}"] for i in range(1, n + 1)))
     r = ca.vertcat(*(P[f"r{i}"] for i in range(1, n + 1)))
-    Mqq, Bqq = _sym(P, "M", n), _sym(P, "Bq", n)
-    Kqq = P["EI"] * _sym(P, "k", n)
+    Mqq, Bqq = symmetric_matrix(P, "M", n), symmetric_matrix(P, "Bq", n)
+    Kqq = P["EI"] * symmetric_matrix(P, "k", n)
 
     # frames and the wrist
     e_th = ca.vertcat(ca.cos(th), ca.sin(th))
@@ -975,10 +994,10 @@ def _build_model(contact: str, n_modes: int, stiffening: bool, kinematics: str, 
     if stiffening and not fourth:
         # int xi dm along the grip axis and its rate, with int u dm = -1/2 q^T sa q; the
         # centrifugal tension lowers the spin inertia by q^T sc q (2 int (a2 + x) u dm)
-        Sa = _sym(P, "sa", n)
+        Sa = symmetric_matrix(P, "sa", n)
         Su = P["Su"] - 0.5 * ca.bilin(Sa, q, q)
         Sud = -ca.bilin(Sa, q, qd)
-        Ic = P["Ic"] + ca.bilin(Mqq - _sym(P, "sc", n), q, q)
+        Ic = P["Ic"] + ca.bilin(Mqq - symmetric_matrix(P, "sc", n), q, q)
     elif stiffening:
         # as above with int u dm = -1/2 q^T sa q + int u4 dm; then 1/2 psi'^2 int u^2 dm,
         # psi' int (v' u - v u') dm and 1/2 int u'^2 dm complete T to fourth order
@@ -990,10 +1009,10 @@ def _build_model(contact: str, n_modes: int, stiffening: bool, kinematics: str, 
                            for b in range(len(pairs))] for a in range(len(pairs))])  # fmt: skip
         VU = ca.blockcat([[P[f"vu{i + 1}{_pair(pr)}"] for pr in pairs] for i in range(n)])
         u4_mass, u4_moment = -_quartic(P, "ra", q, n) / 8, -_quartic(P, "rc", q, n) / 8
-        Sa = _sym(P, "sa", n)
+        Sa = symmetric_matrix(P, "sa", n)
         Su = P["Su"] - 0.5 * ca.bilin(Sa, q, q) + u4_mass
         Sud = -ca.bilin(Sa, q, qd) + ca.jtimes(u4_mass, q, qd)
-        Ic = (P["Ic"] + ca.bilin(Mqq - _sym(P, "sc", n), q, q) + 2 * u4_moment
+        Ic = (P["Ic"] + ca.bilin(Mqq - symmetric_matrix(P, "sc", n), q, q) + 2 * u4_moment
               + 0.25 * ca.bilin(UU, sig, sig))  # fmt: skip
         # psi' int (v' u2 - v u2') dm, the Coriolis coupling of bending and shortening
         spin_q = 0.5 * (ca.bilin(VU, q, sigd) - ca.bilin(VU, qd, sig))
@@ -1043,7 +1062,7 @@ def _build_model(contact: str, n_modes: int, stiffening: bool, kinematics: str, 
     y_tip = _sum([P[f"phi{i + 1}L"] * q[i] for i in range(n)])
     reach = P["a2"] + P["a3"]
     if stiffening:
-        reach = reach - 0.5 * ca.bilin(_sym(P, "sL", n), q, q)
+        reach = reach - 0.5 * ca.bilin(symmetric_matrix(P, "sL", n), q, q)
     if fourth:
         reach = reach - _quartic(P, "rL", q, n) / 8
     r_head = W + reach * e_ps + y_tip * n_ps
@@ -1053,10 +1072,10 @@ def _build_model(contact: str, n_modes: int, stiffening: bool, kinematics: str, 
 
     # block solve: B = [[A, C], [C^T, E]] with E = B_qq constant
     A, C, E = B[:2, :2], B[:2, 2:], B[2:, 2:]
-    Einv = _inv2(E) if n == 2 else (1.0 / E if n == 1 else ca.inv(E))
+    Einv = explicit_inverse(E)
     CEi = ca.mtimes(C, Einv)
     S_schur = A - ca.mtimes(CEi, C.T)
-    qdd_r = ca.mtimes(_inv2(S_schur), rhs[:2] - ca.mtimes(CEi, rhs[2:]))
+    qdd_r = ca.mtimes(explicit_inverse(S_schur), rhs[:2] - ca.mtimes(CEi, rhs[2:]))
     qdd_q = ca.mtimes(Einv, rhs[2:] - ca.mtimes(C.T, qdd_r))
     schur_det = S_schur[0, 0] * S_schur[1, 1] - S_schur[0, 1] * S_schur[1, 0]
     mass_margin = ca.Function(
@@ -1170,7 +1189,28 @@ def rk4(dyn, x, U, p, h, *, paired: bool = False):
     return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-def _inv2(M):
-    """Explicit inverse of a 2x2 symbolic matrix."""
+def explicit_inverse(M):
+    """The inverse of a square symbolic matrix, by its formula where it is small.
+
+    A 1x1 matrix is inverted as ``1 / M`` and a 2x2 one by its adjugate over its determinant,
+    so that the graph holds a few products instead of a general LU solve; larger ones by
+    ``casadi.inv``. The model's block solve and the lean step (:mod:`golfswing_ocp.leanstep`)
+    invert the same blocks with it.
+
+    Parameters
+    ----------
+    M : casadi.SX or casadi.MX
+        A square matrix.
+
+    Returns
+    -------
+    casadi.SX or casadi.MX
+        ``M^-1`` (no check that ``M`` is regular: a singular 2x2 block divides by zero).
+    """
+    n = M.shape[0]
+    if n == 1:
+        return 1.0 / M
+    if n != 2:
+        return ca.inv(M)
     det = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
     return ca.blockcat([[M[1, 1], -M[0, 1]], [-M[1, 0], M[0, 0]]]) / det

@@ -40,7 +40,7 @@ __all__ = [
     "stiffened",
     "stiffening_study",
     "strobe_frames",
-    "summary_table",
+    "summary_rows",
     "tip_deflection_history",
 ]
 
@@ -112,13 +112,14 @@ def fig11_observation(results: dict[str, SwingResult], dt: float = 1e-3) -> dict
     return {"window_s": [0.0, float(t[-1])], "pairs": pairs, "holds": bool(holds)}
 
 
-def summary_table(results: dict[str, SwingResult]) -> list[dict]:
-    """One row per subject: impact time, head speed, angles at impact, release, frequencies."""
+def summary_rows(results: dict[str, SwingResult]) -> list[dict]:
+    """The paper's summary table as rows, one per subject (:meth:`SwingResult.summary`: impact
+    time, head speed, angles at impact, release, frequencies); :func:`format_table` prints them."""
     return [r.summary() for r in results.values()]
 
 
 def format_table(rows: list[dict]) -> str:
-    """The summary table as aligned text: the tip deflection both at its peak before impact and
+    """The rows of :func:`summary_rows` as aligned text: the tip deflection both at its peak before impact and
     at impact; a swing whose wrist never rested on the stopper has no release ("no contact")."""
     head = (
         f"{'subject':8}{'impact s':>10}{'head m/s':>10}{'theta deg':>11}{'beta deg':>10}"

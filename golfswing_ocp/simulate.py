@@ -85,6 +85,7 @@ __all__ = [
     "check_horizon",
     "check_step",
     "clamped_omega",
+    "compiled_lane_kernel",
     "chunk_function",
     "crossing_step",
     "impact_in_step",
@@ -711,8 +712,8 @@ _BUFFERS = threading.local()
 
 
 def buffered(fn: ca.Function) -> BufferedFunction:
-    """The calling thread's :class:`BufferedFunction` of ``fn``, bound once (20-50 us a build,
-    as much as a swing's event location): a thread's runs take turns, they never nest."""
+    """The calling thread's :class:`BufferedFunction` of ``fn``, bound once (a build costs as much
+    as a swing's event location: `golfswing bench`): a thread's runs take turns, they never nest."""
     cache = _BUFFERS.__dict__.setdefault("cache", {})
     if fn not in cache:
         if len(cache) >= 64:  # as many as the Function caches above hold alive
@@ -777,10 +778,29 @@ SCALAR_LANES = 16
 
 
 @lru_cache(maxsize=16)
-def _kernel(model: Model, lean: LeanStep, scalar: bool):
-    """The compiled lane kernel of the event step (``scalar``: blocks of one lane); None without
-    a C compiler, or where it does not build (no vector math library): the batch then maps the
-    compiled chunk Function."""
+def compiled_lane_kernel(model: Model, lean: LeanStep, scalar: bool):
+    """The compiled lane kernel of the event step, the stepping of the compiled backend.
+
+    Built once per model graph and variant (cached), from the event step's C
+    (:mod:`golfswing_ocp.lanekernel`).
+
+    Parameters
+    ----------
+    model : Model
+        The model graph.
+    lean : LeanStep
+        Its lean step (:func:`~golfswing_ocp.leanstep.derive_for`), the variant of the lanes'
+        parameters.
+    scalar : bool
+        Blocks of one lane (libm's sincos) instead of vector blocks: below
+        :data:`SCALAR_LANES` lanes.
+
+    Returns
+    -------
+    golfswing_ocp.lanekernel.LaneKernel or None
+        None without a C compiler, or where it does not build (no vector math library; with a
+        warning): a batch then maps the compiled chunk Function.
+    """
     from .lanekernel import BLOCK, available, lane_kernel
 
     if not available():
@@ -874,7 +894,7 @@ def _unwrap_near(angle: np.ndarray, reference: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 class _Floats:
     """The array operations :func:`newton_lanes` uses, on Python floats: a single swing's root
-    find in ~1 us a step instead of numpy's ~20 us on arrays of one element."""
+    find without numpy's per-call cost on arrays of one element, which is most of the time there."""
 
     where = staticmethod(lambda c, a, b: a if c else b)
     abs, minimum, maximum, all = staticmethod(abs), staticmethod(min), staticmethod(max), staticmethod(bool)
@@ -1040,7 +1060,7 @@ class LaneInputs:
             if isinstance(tau1, TorqueProfile) and tau2 is None:
                 key: Any = (tau1.rise_end, tau1.hold_end, tau1.fall_end)  # a trapezoid's shape
                 if key not in unit:
-                    unit[key] = tau1.scaled(1.0)  # once per shape: ~7 us a profile
+                    unit[key] = tau1.scaled(1.0)  # once per shape, not per lane
                 self.peak[lane] = tau1.peak
             else:
                 key = (tau1, tau2)
@@ -1148,7 +1168,7 @@ def _advance(
     running = np.ones(lanes, dtype=bool)
     runners: dict[tuple[int, int], BufferedFunction] = {}
     done = 0
-    kernel = _kernel(model, lean, lanes < SCALAR_LANES) if backend == "compiled" else None
+    kernel = compiled_lane_kernel(model, lean, lanes < SCALAR_LANES) if backend == "compiled" else None
     while done < n_max and running.any():
         n = min(CHUNK if kernel is None else KERNEL_SPAN, n_max - done)
         idx = np.flatnonzero(running)  # lanes that hit drop out: no work after impact
@@ -1287,10 +1307,11 @@ def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, 
     L, Z, nh = ChunkAccumulator(model.nx, model.stiffening), run.Z[hit], hit.size
     k_hit, x_k = Z[:, L["k_hit"]].astype(int), Z[:, L["x"]]
     # the probe is mapped over all the batch's lanes, whichever hit: one map width per batch
-    # size (mapping a compiled Function costs ~40 ms), the others compute throw-away steps
+    # size (mapping a compiled Function costs far more than a probe: `golfswing bench`), the
+    # others compute throw-away steps
     width = len(subjects)
     lanes = np.concatenate([hit, np.full(width - nh, hit[0])])
-    # serial: CasADi's thread map costs ~5 us a lane per call here, ten times the probe itself
+    # serial: CasADi's thread map costs more per lane and call than the probe itself
     probe = buffered(_mapped(probe_function(model, backend, lean), width, 1))
     args = probe.args
     args[2][:], args[3][:] = P[:, lanes].ravel(order="F"), PD[:, lanes].ravel(order="F")

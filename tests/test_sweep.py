@@ -153,7 +153,7 @@ def test_case_subjects_and_their_parameters(small):
     assert s.club.EI == 9.0 and s.torque.peak == 25.0
     # EI enters K linearly: one mode solve per head mass gives parameter_vector's numbers exactly
     # (both sides are parameter_vector's code on the same machine in one process)
-    assert np.array_equal(sw._case_parameters(s, small.base.club.EI), parameter_vector(s))
+    assert np.array_equal(sw.case_parameters(s, small.base.club.EI), parameter_vector(s))
 
 
 def test_every_axis_reaches_the_subject(tmp_path):
@@ -195,7 +195,7 @@ values = [0.07]
     assert h3.torque == load_subject("H3").torque.scaled(0.5 * 17.0)
     # exact: both sides are parameter_vector's code on the same machine in one process; the modes'
     # integrals never read EI, which enters p as itself
-    assert np.array_equal(sw._case_parameters(fast, sweep.base.club.EI), parameter_vector(fast))
+    assert np.array_equal(sw.case_parameters(fast, sweep.base.club.EI), parameter_vector(fast))
 
 
 def test_a_base_club_file_replaces_the_subjects_club(tmp_path):
@@ -209,7 +209,7 @@ def test_a_base_club_file_replaces_the_subjects_club(tmp_path):
     assert sweep.base.club.mR == s.club.mR == 0.09 and s.club.EI == 3.0
     # exact: both sides are parameter_vector's code on the same machine in one process; the modes'
     # integrals never read EI, which enters p as itself
-    assert np.array_equal(sw._case_parameters(s, sweep.base.club.EI), parameter_vector(s))
+    assert np.array_equal(sw.case_parameters(s, sweep.base.club.EI), parameter_vector(s))
 
 
 # --------------------------------------------------------------------------------------------

@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
         format_table,
         simulate_cases,
         stiffening_study,
-        summary_table,
+        summary_rows,
     )
     from ..params import load_subject
     from ..plots import impedance, shaft, swing
@@ -94,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
     save(swing.fig11_motions({g: results[g] for g in GOLFERS}), "fig11_swing_motions.png")
     for n in SUBJECTS:
         save(swing.stroboscope(subjects[n], results[n]), f"swing_{n}.png")
-    rows = summary_table(results)
+    rows = summary_rows(results)
     observation = fig11_observation(results)
     text = format_table(rows) + "\n\n" + _observation_text(observation) + "\n"
     (out / "summary.txt").write_text(text)

@@ -22,7 +22,7 @@ from scipy.optimize import least_squares
 
 from ..errors import InputError
 from ..fit_statistics import ljung_box, newey_west_covariance
-from .result import RingdownFit, _modal_summary
+from .result import RingdownFit, ringdown_fit_from_parameters
 from .settings import RingdownSettings
 
 __all__ = ["amplitude_spectrum", "fit_damped_sinusoids"]
@@ -209,7 +209,7 @@ def fit_damped_sinusoids(
     lag = int(round(settings.hac_lag_s / step))
     cov_hac = newey_west_covariance(J, r, lag) * tt.size / dof
     fitted = scale * _model_and_jacobian(beta, t - t0, settings.n_modes, n_drift)[0]
-    return _modal_summary(
+    return ringdown_fit_from_parameters(
         beta, cov_hac, cov_white, settings, n_drift, t0=t0, residual_rms=scale * math.sqrt(s2),
         whiteness=ljung_box(r), t=t, y=y, mask=mask, fitted=fitted, scale=scale,
         column=column, resampled=resampled, n_iter=int(sol.nfev), dof=dof, origin=origin, warnings=warned,

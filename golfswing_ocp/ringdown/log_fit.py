@@ -19,8 +19,8 @@ from .settings import RingdownSettings, load_ringdown_settings
 from .signal import (
     BYTES_PER_SAMPLE,
     SECONDS_PER_SAMPLE,
-    _check_resampling,
-    _free_decay_window,
+    check_resampling,
+    free_decay_window,
     uniform_signal,
 )
 
@@ -90,9 +90,9 @@ def identify_ringdown(log: Log, settings: RingdownSettings | None = None) -> Rin
         )
     settings = load_ringdown_settings() if settings is None else settings
     if log.sample_rate_hz is None:
-        _check_resampling(log, settings)
+        check_resampling(log, settings)
     sig = uniform_signal(log, settings.resample_rate_hz)
-    mask = _free_decay_window(sig, settings)
+    mask = free_decay_window(sig, settings)
     n_fit = int(mask.sum())
     if n_fit > settings.max_samples:
         raise settings.error(

@@ -25,7 +25,7 @@ import numpy as np
 from ..fit_statistics import Whiteness, t_quantile
 from .settings import RingdownSettings
 
-__all__ = ["RingdownFit"]
+__all__ = ["RingdownFit", "ringdown_fit_from_parameters"]
 
 
 @dataclass(frozen=True)
@@ -98,12 +98,48 @@ class RingdownFit:
         }
 
 
-def _modal_summary(
+def ringdown_fit_from_parameters(
     beta, cov_hac, cov_white, settings, n_drift, *, dof, n_iter, scale, origin, **kw
 ) -> RingdownFit:
-    """Frequencies, damping ratios and their delta-method uncertainty, lowest mode first.
+    """The :class:`RingdownFit` of fitted damped-sinusoid parameters: frequencies, damping
+    ratios and their delta-method uncertainty, lowest mode first.
 
-    ``beta`` and the covariances are of the signal divided by ``scale``: amplitudes are scaled back.
+    The least-squares fit (:func:`~golfswing_ocp.ringdown.fit.fit_damped_sinusoids`) ends here;
+    the modes are checked to be in the data (module docstring) before the result is built.
+
+    Parameters
+    ----------
+    beta : numpy.ndarray
+        The fitted parameters: ``n_drift`` offset and drift terms, then per mode
+        ``(a, b, log sigma, omega_d)`` (the cosine and sine amplitudes, the log of the decay
+        rate, the damped angular frequency).
+    cov_hac, cov_white : numpy.ndarray
+        Their Newey-West and white-noise covariances.
+    settings : RingdownSettings
+        The fit's settings (``n_modes``, ``confidence`` and the checks' bounds).
+    n_drift : int
+        The number of offset and drift terms ahead of the modes in ``beta``.
+    dof : int
+        The residual degrees of freedom ``N - n_par`` (for the t quantile).
+    n_iter : int
+        The solver's iterations, kept in the result.
+    scale : float
+        The signal was divided by it for the fit: ``beta`` and the covariances are of the
+        scaled signal, and the amplitudes are scaled back.
+    origin : str
+        What the data are (a log's path), for the refusal's message.
+    **kw
+        The remaining :class:`RingdownFit` fields (``t0``, ``t``, ``mask``, ``y``, ``fitted``,
+        ``residual_rms``, ``whiteness``, ``column``, ``resampled``, ``warnings``).
+
+    Returns
+    -------
+    RingdownFit
+
+    Raises
+    ------
+    InputError
+        A fitted mode is not in the data (``n_modes`` above the record's modes).
     """
     n = settings.n_modes
     f, z, amp = np.empty(n), np.empty(n), np.empty(n)

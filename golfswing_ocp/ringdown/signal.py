@@ -18,7 +18,15 @@ import numpy as np
 from ..logs import RINGDOWN_SIGNALS, Log, LogValueError
 from .settings import RingdownSettings
 
-__all__ = ["NonUniformSamplingWarning", "UniformSignal", "uniform_signal"]
+__all__ = [
+    "BYTES_PER_SAMPLE",
+    "SECONDS_PER_SAMPLE",
+    "NonUniformSamplingWarning",
+    "UniformSignal",
+    "check_resampling",
+    "free_decay_window",
+    "uniform_signal",
+]
 
 
 class NonUniformSamplingWarning(UserWarning):
@@ -80,8 +88,25 @@ SECONDS_PER_SAMPLE = 3e-5
 BYTES_PER_SAMPLE = 1200
 
 
-def _check_resampling(log: Log, settings: RingdownSettings) -> None:
-    """Refuse a non-uniform log the resampling grid cannot represent, before any allocation."""
+def check_resampling(log: Log, settings: RingdownSettings) -> None:
+    """Refuse a non-uniform log the resampling grid cannot represent, before any allocation.
+
+    Parameters
+    ----------
+    log : Log
+        A ring-down log without a stated sample rate (its times are resampled).
+    settings : RingdownSettings
+        The fit's ``max_gap_s``, ``resample_rate_hz``, ``band_hz``, ``n_modes`` and
+        ``max_samples``.
+
+    Raises
+    ------
+    LogValueError
+        The log's time jumps by more than ``max_gap_s`` (two records joined?).
+    InputError
+        ``resample_rate_hz`` is too low for ``band_hz`` or for the modes, or its grid holds
+        more than ``max_samples`` samples (naming the settings key).
+    """
     t = log.t
     dt = np.diff(t)
     if dt.size:
@@ -115,8 +140,22 @@ def _check_resampling(log: Log, settings: RingdownSettings) -> None:
         )
 
 
-def _free_decay_window(sig: UniformSignal, settings: RingdownSettings) -> np.ndarray:
-    """Mask of the grid points used by the fit: from the start of the free decay on."""
+def free_decay_window(sig: UniformSignal, settings: RingdownSettings) -> np.ndarray:
+    """Mask of the grid points used by the fit: from the start of the free decay on.
+
+    Parameters
+    ----------
+    sig : UniformSignal
+        The signal on its uniform grid.
+    settings : RingdownSettings
+        ``start`` (the window's start in s; None: ``start_after_peak_s`` after the largest
+        deviation from the median, the strike) and ``duration_s`` (0: to the end).
+
+    Returns
+    -------
+    numpy.ndarray
+        Boolean, one per grid point: valid samples inside the window.
+    """
     if settings.start is None:
         yv = sig.y[sig.valid]
         peak = sig.t[sig.valid][int(np.argmax(np.abs(yv - np.median(yv))))]

@@ -31,7 +31,7 @@ of the pictures in :mod:`golfswing_ocp.plots.sweep`.
 from __future__ import annotations
 
 from ..errors import InputError
-from .batch import CASE_ERRORS, _case_parameters, case_subject, run_task, simulate_batch, sweep_row
+from .batch import CASE_ERRORS, case_parameters, case_subject, run_task, simulate_batch, sweep_row
 from .executors import KILL_AFTER_ENV, SweepReport, check_workers, dask_client, run_sweep
 from .spec import (
     AXES,
@@ -76,7 +76,7 @@ __all__ = [
     "OCP_OUTPUTS",
     "RESULTS",
     "SIM_OUTPUTS",
-    "_case_parameters",
+    "case_parameters",
     "head_speed_grid",
     "optimal_ei",
     "summary_table",

@@ -26,6 +26,18 @@ from ..params import (
 from ..simulate import SPLIT_LANES, SwingResult, check_horizon, lane_step_rule, run_lanes, with_notes
 from .spec import OCP_OUTPUTS, Case, Sweep
 
+__all__ = [
+    "CASE_ERRORS",
+    "PART_LANES",
+    "case_parameters",
+    "case_subject",
+    "case_subjects",
+    "error_text",
+    "run_task",
+    "simulate_batch",
+    "sweep_row",
+]
+
 #: Errors that belong to a case (recorded in its row). Anything else is a failure of the
 #: machinery (a killed worker, a bug): the task's cases stay missing and are redone on resume.
 CASE_ERRORS = (InputError, FloatingPointError)
@@ -77,8 +89,26 @@ def case_subjects(sweep: Sweep, cases: Sequence[Case]) -> list[Subject]:
     return out
 
 
-def _case_parameters(subject: Subject, base_ei: float) -> np.ndarray:
-    """``parameter_vector(subject)``, solving the modes once per head (EI enters K linearly)."""
+def case_parameters(subject: Subject, base_ei: float) -> np.ndarray:
+    """``parameter_vector(subject)`` of a sweep's case, its modes solved at the sweep's EI.
+
+    EI enters the stiffness linearly and scales the frequencies by ``sqrt(EI / base_ei)``, so
+    the modes are solved once per head at ``base_ei`` and every EI of the sweep reuses them
+    (:func:`~golfswing_ocp.model.parameter_block` with ``shared_ei``); equal to
+    ``parameter_vector(subject)`` (tests/test_sweep.py).
+
+    Parameters
+    ----------
+    subject : Subject
+        The case's subject (:func:`case_subject`).
+    base_ei : float
+        The EI the modes are solved at: the sweep's base club's.
+
+    Returns
+    -------
+    numpy.ndarray
+        The parameter vector of the case.
+    """
     return parameter_block([subject], shared_ei=base_ei)[:, 0]
 
 
@@ -126,8 +156,8 @@ def simulate_batch(
     model, backend : the model graph (default: hard stopper law) and 'compiled' or 'vm'.
     threads : the lane kernel's threads (compiled) or CasADi's map threads (vm).
     omega : also report the natural frequencies (``omega1_rad_s``, ``omega2_rad_s``) and the
-        tip slope; False skips them, since each new EI costs a mode solve (~50 ms), far more
-        than its swing.
+        tip slope; False skips them, since each new EI costs a mode solve, far more than its
+        swing (``golfswing bench``: its per-call costs).
 
     Returns
     -------
@@ -223,7 +253,7 @@ def _finish(
 def _row(sweep: Sweep, case: Case, result: dict[str, Any] | Exception) -> dict[str, Any]:
     row: dict[str, Any] = {"case_id": case.case_id, **dict(case.params)}
     if isinstance(result, Exception):
-        return row | {"status": "failed", **dict.fromkeys(sweep.outputs), "error": _error_text(result),
+        return row | {"status": "failed", **dict.fromkeys(sweep.outputs), "error": error_text(result),
                       "warnings": ""}  # fmt: skip
     row |= {"status": "ok", **{k: result.get(k) for k in sweep.outputs}, "error": "",
             "warnings": " | ".join(" ".join(w.split()) for w in result.get("warnings", []))}  # fmt: skip
@@ -236,7 +266,8 @@ def _row(sweep: Sweep, case: Case, result: dict[str, Any] | Exception) -> dict[s
     return row
 
 
-def _error_text(exc: Exception) -> str:
+def error_text(exc: Exception) -> str:
+    """A case's or a task's error as one line of a result row: its type and its message."""
     return f"{type(exc).__name__}: " + " ".join(str(exc).split())
 
 
@@ -273,7 +304,7 @@ def _one_by_one(
     for c in cases:
         try:
             s = case_subject(sweep, c)
-            ps.append(_case_parameters(s, sweep.base.club.EI))
+            ps.append(case_parameters(s, sweep.base.club.EI))
             subjects.append(s)
         except CASE_ERRORS as exc:
             errors[c.case_id] = exc

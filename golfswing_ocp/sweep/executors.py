@@ -14,7 +14,7 @@ from typing import Any, TextIO
 
 from ..cbuild import CacheError, cache_dir, find_compiler
 from ..errors import InputError
-from .batch import _error_text, run_task
+from .batch import error_text, run_task
 from .spec import Sweep
 from .store import ResultStore, code_version
 from .summary import summarize
@@ -149,7 +149,7 @@ def check_workers(client: Any) -> None:
     try:
         theirs = client.run(code_version)
     except Exception as exc:  # e.g. a worker without the package: nothing of it would run
-        raise InputError(f"the Dask workers cannot run golfswing_ocp: {_error_text(exc)}") from exc
+        raise InputError(f"the Dask workers cannot run golfswing_ocp: {error_text(exc)}") from exc
     for worker, there in sorted(theirs.items()):
         if tuple(there) != here:
             raise InputError(
@@ -211,7 +211,7 @@ def _run(sweep: Sweep, store: ResultStore, client: Any, workers: int | None,
 
 
 def _lost(task: Sequence[int], exc: BaseException) -> str:
-    return f"cases {task[0]}..{task[-1]}: {_error_text(exc)}"  # type: ignore[arg-type]
+    return f"cases {task[0]}..{task[-1]}: {error_text(exc)}"  # type: ignore[arg-type]
 
 
 def _run_local(sweep: Sweep, tasks, threads: int, take, lost: list[str]) -> None:

@@ -32,7 +32,7 @@ from ..shipped import find_toml
 #: swings, ``club`` axes what is swung; the summary ranks clubs within golfer classes.
 #: ``shaft_ei_n_m2`` of a tapered shaft ([shaft.profile]) is its length-mean EI: the axis scales
 #: the whole EI(x) profile by value / mean, which leaves the mode shapes as they are (so
-#: :func:`_case_parameters` solves them once) and scales every frequency by sqrt(value / mean).
+#: :func:`case_parameters` solves them once) and scales every frequency by sqrt(value / mean).
 AXES: dict[str, tuple[str, str]] = {
     "arm_mass_kg": ("golfer", "positive"),
     "arm_inertia_kg_m2": ("golfer", "positive"),
