@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from golfswing_ocp.benchmark import format_machine, goal_verdict, machine_info
+from golfswing_ocp.fit_statistics import quadratic_form_quantised, rounding_error_covariance
 from golfswing_ocp.identify import identify_swing, load_identify_settings
 from golfswing_ocp.identify_synthetic import load_synthetic_settings, synthetic_log, synthetic_swing_log
 from golfswing_ocp.logs import read_log
@@ -84,6 +85,7 @@ def main() -> None:
             f"iterations, {fit.meta['n_evaluations']} evaluations, goal {GOAL_S:g} s on the reference "
             f"machine: {'met' if v['met'] else 'NOT met'} (scaled {v['normalised_s']:.3f} s)"
         )
+    report["rounding_kernel"] = _rounding_kernel(say)
     if REAL.is_file():
         rlog = read_log(REAL)
         with warnings.catch_warnings():
@@ -98,6 +100,28 @@ def main() -> None:
         )
     if args.json:
         print(json.dumps(report, indent=1))
+
+
+def _rounding_kernel(say, n: int = 20_000, p: int = 4, block: int = 1024) -> dict:
+    """The rounding-error contraction ``A^T Omega A`` of one ``n``-sample channel: the sorted
+    O(n log n) form the fit uses, against the dense O(n^2) form built in row blocks (the
+    reference route, as the fit computed it before issue 22), with their largest difference."""
+    rng = np.random.default_rng(0)
+    q = 2 * np.pi / 9000  # an encoder of 9,000 counts a turn
+    x = np.cumsum(rng.uniform(0, 3 * q, n))
+    A = rng.standard_normal((n, p))
+    t0 = time.perf_counter()
+    fast = quadratic_form_quantised(A, x, q)
+    t_fast = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    dense = np.zeros((p, p))
+    for i in range(0, n, block):
+        dense += A[i : i + block].T @ (rounding_error_covariance(x[i : i + block], x, q) @ A)
+    t_dense = time.perf_counter() - t0
+    rel = float(np.max(np.abs(fast - dense)) / np.max(np.abs(dense)))
+    say(f"rounding-error contraction, {n:,} samples x {p} columns: sorted {1e3 * t_fast:.1f} ms, dense "
+        f"O(n^2) {t_dense:.2f} s ({t_dense / t_fast:,.0f}x), largest difference {rel:.1e}")  # fmt: skip
+    return {"n": n, "sorted_s": t_fast, "dense_s": t_dense, "max_rel_difference": rel}
 
 
 if __name__ == "__main__":

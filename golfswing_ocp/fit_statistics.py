@@ -7,7 +7,7 @@
   directions; :func:`pseudo_inverse`, ``J^+``, for sandwich covariances ``J^+ Omega J^+T``;
 - :func:`rounding_error_covariance`: the exact covariance of quantisation errors whose
   sub-count phase is unknown, and :func:`quadratic_form_quantised`, ``A^T Omega A`` with it,
-  blocked for long logs; :func:`tapered_autocorrelation_form`, the same with a coloured
+  in O(n log n) by sorting the phases; :func:`tapered_autocorrelation_form`, the same with a coloured
   residual's own (Bartlett-tapered) autocorrelation.
 """
 
@@ -126,22 +126,58 @@ def rounding_error_covariance(x_i: np.ndarray, x_j: np.ndarray, step: float) -> 
     return step * step * (1.0 / 12.0 - 0.5 * d * (1.0 - d))
 
 
-def quadratic_form_quantised(
-    A: np.ndarray, x: np.ndarray, step: float, white_var: float = 0.0, block: int = 1024
-) -> np.ndarray:
+def quadratic_form_quantised(A: np.ndarray, x: np.ndarray, step: float, white_var: float = 0.0) -> np.ndarray:
     """``A^T Omega A`` for ``Omega`` = :func:`rounding_error_covariance` of samples ``x``, plus
-    ``white_var I`` (independent noise on top of the quantisation).
+    ``white_var I`` (independent noise on top of the quantisation), exact in O(n log n + n p^2).
 
     ``Omega`` is n x n and dense (the errors of samples a whole count apart are equal, however
-    far apart in time), so it is never formed: it is built and contracted in blocks of
-    ``block`` rows, O(block n) memory and O(n^2 p) time for ``A`` of shape (n, p).
+    far apart in time), so it is never formed. With the phases ``u = frac(x / q)`` in [0, 1) and
+    ``delta = u_j - u_i``, ``d (1 - d) = |delta| - delta^2`` for ``d = frac(delta)``, so
+    ``Omega_ij = q^2 (1/12 - |u_j - u_i| / 2 + (u_j - u_i)^2 / 2)``: the constant and the square
+    are sums of rank-one terms in ``sum A``, ``sum u A`` and ``sum u^2 A``; the absolute value
+    is, once the samples are sorted by phase, ``M + M^T`` with
+    ``M = sum_i A_i^T (u_i P0_i - P1_i)``, where ``P0_i`` and ``P1_i`` are the prefix sums of
+    ``A`` and ``u A`` over the samples of lower phase. Equal to the dense form to rounding
+    (tests/test_fit_statistics.py, against :func:`rounding_error_covariance`).
+
+    Parameters
+    ----------
+    A : numpy.ndarray
+        Shape (n, p): one row per sample.
+    x : numpy.ndarray
+        The n quantised samples (or the values they quantise), in units of ``step``'s.
+    step : float
+        The quantiser's step ``q``.
+    white_var : float, optional
+        The variance of independent noise added to each sample.
+
+    Returns
+    -------
+    numpy.ndarray
+        The symmetric p x p matrix.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from golfswing_ocp.fit_statistics import quadratic_form_quantised, rounding_error_covariance
+    >>> x, A = np.array([0.0, 0.25, 1.0, 1.6]), np.ones((4, 1))
+    >>> dense = A.T @ rounding_error_covariance(x, x, 1.0) @ A
+    >>> bool(np.allclose(quadratic_form_quantised(A, x, 1.0), dense, rtol=1e-14, atol=0))
+    True
     """
     A = np.asarray(A, dtype=float)
-    x = np.asarray(x, dtype=float)
-    out = white_var * (A.T @ A)
-    for i in range(0, x.size, block):
-        rows = slice(i, min(i + block, x.size))
-        out += A[rows].T @ (rounding_error_covariance(x[rows], x, step) @ A)
+    A = A.reshape(A.shape[0], -1)
+    u = np.mod(np.asarray(x, dtype=float).ravel() / step, 1.0)
+    order = np.argsort(u, kind="stable")
+    u, As = u[order], A[order]
+    s0, s1, s2 = As.sum(axis=0), (u[:, None] * As).sum(axis=0), ((u * u)[:, None] * As).sum(axis=0)
+    # prefix sums over the samples of strictly lower phase (ties add |delta| = 0 either way)
+    P0 = np.cumsum(As, axis=0) - As
+    P1 = np.cumsum(u[:, None] * As, axis=0) - u[:, None] * As
+    M = As.T @ (u[:, None] * P0 - P1)
+    square = np.outer(s0, s2) - 2.0 * np.outer(s1, s1) + np.outer(s2, s0)
+    out = step * step * (np.outer(s0, s0) / 12.0 - 0.5 * (M + M.T) + 0.5 * square)
+    out += white_var * (A.T @ A)
     return 0.5 * (out + out.T)
 
 

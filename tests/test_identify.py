@@ -204,10 +204,10 @@ def test_rounding_error_kernel_against_monte_carlo():
     empirical = np.cov(e, rowvar=False)
     # 2e5 draws: the standard error of each entry is about q^2 / 12 / sqrt(1e5), below 1e-2 q^2 / 12
     np.testing.assert_allclose(empirical, rounding_error_covariance(x, x, q), atol=1e-2 * q * q / 12)
-    # the blocked contraction equals the dense one (blocks of 5 rows do not divide 12)
+    # the O(n log n) contraction equals the dense one
     A = rng.standard_normal((12, 3))
     dense = A.T @ (rounding_error_covariance(x, x, q) + 0.3 * q * q * np.eye(12)) @ A
-    np.testing.assert_allclose(quadratic_form_quantised(A, x, q, 0.3 * q * q, block=5), dense, rtol=1e-12)
+    np.testing.assert_allclose(quadratic_form_quantised(A, x, q, 0.3 * q * q), dense, rtol=1e-12)
     # the sandwich's transpose of the AR(1) prewhitening is the explicit matrix's transpose
     from golfswing_ocp.identify_engine import _whiten, whiten_transpose
 
