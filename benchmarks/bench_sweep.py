@@ -45,14 +45,14 @@ from golfswing_ocp.model import build_model, parameter_vector
 from golfswing_ocp.params import load_subject
 from golfswing_ocp.simulate import (
     CHUNK,
-    Layout,
-    _mapped,
+    ChunkAccumulator,
     chunk_function,
     initial_state,
     simulate,
     stage_inputs,
-)  # fmt: skip
+)
 from golfswing_ocp.sweep import case_parameters, load_sweep, run_sweep, simulate_batch
+from golfswing_ocp.swing.graph import mapped
 
 SWEEP = """
 name = "bench"
@@ -216,10 +216,10 @@ def casadi_t_wall(lanes: int, threads: int, repeats: int = 5) -> float:
     H1 = load_subject("H1")
     model, p = build_model(), parameter_vector(H1)
     lean, pd = derive_for(model, p)
-    fn = _mapped(chunk_function(model, CHUNK, "compiled", False, lean), lanes, threads)
+    fn = mapped(chunk_function(model, CHUNK, "compiled", False, lean), lanes, threads)
     args = fn.mx_in()
     timed = ca.Function("timed", args, fn.call(args), {"record_time": True})
-    layout = Layout(model.nx, model.stiffening)
+    layout = ChunkAccumulator(model.nx, model.stiffening)
     z0 = np.zeros(layout.nz)
     z0[layout["x"]], z0[layout["k_hit"]], z0[layout["last"]] = initial_state(H1), -1, -1
     Z0 = np.tile(z0[:, None], (1, lanes))

@@ -1,7 +1,7 @@
 """The compiled engine: the chunk's event step in C with the lanes as the inner loop.
 
 CasADi's ``map`` runs one lane's whole chunk after the other: each lane is scalar code. Here
-the C that CasADi generates for the event step (``golfswing_ocp.simulate._event_step``,
+the C that CasADi generates for the event step (``golfswing_ocp.swing.graph._event_step``,
 the lean RK4 step and its event bookkeeping: straight-line code on local scalars) is wrapped as
 an inline function whose inputs and outputs are addressed with a lane stride, and called in a
 ``#pragma omp simd`` loop over a block of lanes, once per step. gcc then evaluates several

@@ -23,7 +23,8 @@ from golfswing_ocp.errors import InputError
 from golfswing_ocp.logs import LogSizeError, LogTornRowError, format_log, parse_log, read_log
 from golfswing_ocp.model import build_model, club_modes, parameter_vector, rk4
 from golfswing_ocp.params import ProblemFileError, load_subject, problems_dir
-from golfswing_ocp.simulate import NonFiniteStateError, _state_jacobian, initial_state, linear_rates, simulate
+from golfswing_ocp.simulate import NonFiniteStateError, initial_state, linear_rates, simulate
+from golfswing_ocp.swing.stepcheck import _state_jacobian
 
 RK4_POLY = np.array([1 / 24, 1 / 6, 1 / 2, 1, 1])  # z^4/24 + z^3/6 + z^2/2 + z + 1, for np.polyval
 PROBLEMS = problems_dir()
