@@ -14,9 +14,7 @@ RINGDOWN_LOG = str(REPO / "data" / "ringdown_R_synthetic.csv")
 
 
 @pytest.mark.parametrize("argv, job", [
-    (["emulate", "H1", "--club", "club_robot_aero"], "impedance control"),
     (["ringdown", RINGDOWN_LOG, "--club", "club_robot_aero"], "the clamped-club ring-down"),
-    (["codegen", "H1", "--club", "club_robot_aero", "--out", "{tmp}/c"], "code generation"),
 ])  # fmt: skip
 def test_a_job_without_drag_refuses_a_drag_club(argv, job, workdir: Path, capsys) -> None:
     argv = [a.replace("{tmp}", str(workdir)) for a in argv]

@@ -1,7 +1,8 @@
 """The generated C on any club, its build cache's key and its templates (issue 20, items 4 and 5).
 
-- SIL on the truer plant: the robot R holding the stiffened 3-mode club, its C loop against the
-  Python closed loop on the same club, every logged channel to 1e-9 (issue 3's tolerance);
+- SIL on the truer plant: the robot R holding the stiffened 3-mode club, a tapered one, or the
+  club with air drag (club_robot_aero, issue 21), its C loop against the Python closed loop on the
+  same club, every logged channel to 1e-9 (issue 3's tolerance);
 - the tables: the robot's parameter vector and start state as the C holds them, read back from
   the text, are the model's own (any layout);
 - the cache key: an entry built for another CPU's instruction sets (or another compiler, casadi,
@@ -27,7 +28,7 @@ from golfswing_ocp.codegen.emit import tables_source
 from golfswing_ocp.codegen.project import GeneratedCode
 from golfswing_ocp.impedance import emulate, load_impedance_config
 from golfswing_ocp.logs import read_log
-from golfswing_ocp.model import Layout, parameter_vector
+from golfswing_ocp.model import Layout, parameter_vector, set_parameters
 from golfswing_ocp.params import find_problem, load_subject
 from golfswing_ocp.simulate import initial_state
 from golfswing_ocp.templates import render
@@ -59,6 +60,7 @@ def three_modes():
 @pytest.mark.parametrize("club", [
     pytest.param("R_stiffened_3modes", id="stiffened-3-modes"),
     pytest.param("tapered", id="tapered-profile"),
+    pytest.param("R_aero", id="air-drag"),
 ])  # fmt: skip
 def test_sil_equals_python_on_another_club(club, tmp_path):
     """The C loop on the robot's own club against the Python closed loop on it, every logged
@@ -82,9 +84,13 @@ def test_sil_equals_python_on_another_club(club, tmp_path):
     np.testing.assert_allclose(res.x_final, run.x[m * (run.t_ticks.size - 1)], rtol=0, atol=TOL)
     assert res.x_final.size == lay.nx
     # the C plant holds this club, not the paper's: with the paper club's vector passed in, the
-    # same build swings otherwise; a third mode is there, and moves
+    # same build swings otherwise; a third mode is there, and moves; the drag is there, and
+    # without it (C_d = 0, no head drag area) the same build swings otherwise
     paper = parameter_vector(load_subject("R"))
-    if lay.n_params == paper.size:
+    if lay.aero:
+        still = set_parameters(parameter_vector(robot), cd=0.0, cdA_head=0.0)
+        assert np.max(np.abs(lib.run(run.t_ticks.size, p=still).x_final - res.x_final)) > 1e-3
+    elif lay.n_params == paper.size:
         assert np.max(np.abs(lib.run(run.t_ticks.size, p=paper).x_final - res.x_final)) > 1e-4
     else:
         assert abs(res.x_final[lay.q_dot[2]]) > 1e-6

@@ -20,7 +20,7 @@ from pathlib import Path
 from ..cbuild import find_compiler
 from ..errors import InputError
 from ..impedance import check_velocity_loop
-from ..model import Layout, require_drag_free
+from ..model import Layout
 from ..params import ProblemFileError, Subject
 from . import emit
 from .config import MAX_RUN_S, CodegenConfig, check_kinds, robot_codegen_config, swing_cost
@@ -218,8 +218,6 @@ def generate(
         :func:`~golfswing_ocp.impedance.build_controller`).
     """
     out = Path(out_dir)
-    for subject in (robot, golfer):  # the C plant and controller would drop a club's drag
-        require_drag_free(subject, "code generation")
     previous = check_project_dir(out, force=force)
     check_kinds(golfer, robot)
     cfg = robot_codegen_config(robot) if config is None else config

@@ -5,9 +5,12 @@ the load cell's Fn and the 6-D sensor's TX, TY, the golfer's torque command and 
 Eq. 35 integrates the golfer's virtual arm (J1h, f_gh) under the golfer's torque, the club's
 reaction reconstructed from the force sensors (Eqs. 36 and 41) and, optionally, the modelled
 wrist friction ``-c beta'``. The shaft's model enters nowhere: the sensors measure the club's
-reaction, whatever the shaft does. What the controller takes from the club is the sensor body's
-mass ``ms`` (Eq. 41) and nothing else; the golfer's arm gravity and wrist friction are read from
-the model graph with the club removed.
+reaction, whatever the shaft does; with a club's air drag (``[shaft.aero]``) that reaction is
+the momentum's rate less gravity less the drag (:attr:`~golfswing_ocp.model.Model.loads`), so
+the virtual arm feels the drag through the wrist as the golfer's arm would, with no drag term
+here. What the controller takes from the club is the sensor body's mass ``ms`` (Eq. 41) and
+nothing else; the golfer's arm gravity and wrist friction are read from the model graph with
+the club removed.
 """
 
 from __future__ import annotations
@@ -18,8 +21,8 @@ from dataclasses import dataclass, fields
 import casadi as ca
 
 from ..errors import InputError
-from ..model import drag_free_model, parameter_vector, set_parameters
-from ..params import Club, ShaftProfile, Subject
+from ..model import model_for, parameter_vector, set_parameters
+from ..params import AERO_SECTIONS, Aero, Club, ShaftProfile, Subject
 from ..sensors import SensorConfig, sensor_functions
 from .config import ImpedanceConfig
 from .design import KalmanDesign, design_kalman
@@ -76,7 +79,7 @@ def _golfer_arm_functions(golfer: Subject) -> tuple[ca.Function, ca.Function]:
     whatever the club's model. The friction is the model's Rayleigh term on beta with the
     golfer's wrist damping.
     """
-    model = drag_free_model(golfer, "impedance control")
+    model = model_for(golfer)
     lay = model.layout
     p = parameter_vector(golfer)
     club_masses = {"Mc": 0.0, "ms": 0.0, "Su": 0.0} | {f"s{i}": 0.0 for i in range(1, lay.n_modes + 1)}
@@ -97,7 +100,7 @@ _CLUB_KEYS = {
     "EI": "shaft EI (area_moment_m4 * youngs_modulus_pa)", "d": "shaft.mode_damping_n_s_m",
     "mR": "head.mass_kg", "JR": "head.inertia_kg_m2", "R": "head.radius_m", "ms": "sensor.mass_kg",
     "profile": "shaft.profile", "modes": "shaft.modes", "geometric_stiffening": "shaft.geometric_stiffening",
-    "kinematics": "shaft.kinematics",
+    "kinematics": "shaft.kinematics", "aero": "shaft.aero and head.aero",
     "ball_mass": "impact.ball_mass_kg", "restitution": "impact.restitution",
 }  # fmt: skip
 
@@ -113,7 +116,17 @@ def _club_differences(golfer_club: Club, robot_club: Club) -> list[tuple[str, st
             return "[" + ", ".join(text(x) for x in v) + "]"
         if isinstance(v, ShaftProfile):
             return f"a profile of {len(v.x)} stations"
-        return "none (uniform)" if v is None else repr(v)
+        if isinstance(v, Aero):  # the keys of [shaft.aero] and [head.aero]
+            key = AERO_SECTIONS[v.section]
+            width = repr(v.width[0]) if len(set(v.width)) == 1 else f"a profile of {len(v.x)} stations"
+            return (f"section {v.section!r}, {key} {width}, drag_coefficient {v.drag_coefficient!r}, "
+                    f"air_density_kg_m3 {v.air_density!r}, head drag_area_m2 {v.head_drag_area!r}")  # fmt: skip
+        return repr(v)
+
+    def value(name: str, v: object) -> str:
+        if v is None:  # the two optional tables: a uniform shaft, a club without drag
+            return "none (no drag)" if name == "aero" else "none (uniform)"
+        return text(v)
 
     out = []
     for f in fields(golfer_club):
@@ -121,8 +134,8 @@ def _club_differences(golfer_club: Club, robot_club: Club) -> list[tuple[str, st
             continue
         g, r = getattr(golfer_club, f.name), getattr(robot_club, f.name)
         if g != r:
-            gt, rt = text(g), text(r)
-            if gt == rt:  # two profiles of as many stations: their values differ
+            gt, rt = value(f.name, g), value(f.name, r)
+            if gt == rt:  # two profiles (or drag widths) of as many stations: their values differ
                 gt, rt = f"{gt} (other values)", f"{rt} (other values)"
             out.append((_CLUB_KEYS.get(f.name, f.name), gt, rt))
     return out

@@ -19,7 +19,7 @@ import casadi as ca
 import control
 import numpy as np
 
-from ..model import Layout, drag_free_model, parameter_vector
+from ..model import Layout, model_for, parameter_vector
 from ..params import Subject
 from ..sensors import SensorConfig
 from ..simulate import initial_state
@@ -109,7 +109,7 @@ def arm_inertia(subject: Subject, point: str) -> float:
     Locked wrist: the whole body rigid, ``B_tt``. Free wrist: the club turns freely about the
     wrist, ``B_tt - B_tb^2 / B_bb``.
     """
-    model = drag_free_model(subject, "impedance control")
+    model = model_for(subject)
     th, be = model.layout.theta, model.layout.beta  # rows of B are the generalised coordinates
     B = np.array(model.terms(_operating_state(subject, point, model.layout), parameter_vector(subject))[0])
     return float(B[th, th] if point == "locked" else B[th, th] - B[th, be] ** 2 / B[be, be])
@@ -122,7 +122,7 @@ def linearised_arm_plant(subject: Subject, point: str) -> control.StateSpace:
     gravity, the club angle of a free wrist) are pure integrators of their rates that nothing
     observes; they are dropped, which is exact, so closed-loop poles at z = 1 mean instability.
     """
-    model = drag_free_model(subject, "impedance control")
+    model = model_for(subject)
     lay = model.layout
     x, u = ca.SX.sym("x", lay.nx), ca.SX.sym("u", 2)
     p = parameter_vector(subject)

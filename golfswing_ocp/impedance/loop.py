@@ -1,18 +1,21 @@
 """The closed loop's plant and one controller tick, as casadi Functions.
 
 The plant is the robot through its club's model graph (:func:`~golfswing_ocp.model.model_for`:
-the paper's shaft, or the stiffened, tapered or N-mode one the club file asks for), stepped by
+the paper's shaft, or the stiffened, tapered or N-mode one the club file asks for, with the air's
+drag on the shaft and the head when it has ``[shaft.aero]``: the drag acts on the robot's real
+club, so the plant, and the generated C plant of :mod:`golfswing_ocp.codegen`, carry it), stepped by
 the model's own RK4 (``model.step``) at the robot's ``dt`` under the motor driver's PI velocity
 loop (torque limit, anti-windup) at that rate, its torque held over each plant step. The driver's
 velocity feedback is the true arm rate (assumption: the driver's own velocity estimate is fast
-and clean compared with everything else here). The force sensors read the model's loads.
+and clean compared with everything else here). The force sensors read the model's loads (with
+drag, what the wrist carries: the club's momentum rate less gravity less the drag).
 """
 
 from __future__ import annotations
 
 import casadi as ca
 
-from ..model import Model, check_layout, drag_free_model
+from ..model import Model, check_layout, model_for
 from ..params import Subject
 from ..sensors import sensor_functions
 from .config import ImpedanceConfig, config_error
@@ -38,7 +41,7 @@ def plant_period_function(config: ImpedanceConfig, robot: Subject, model: Model 
     ------
     ProblemFileError : the controller period is not a whole multiple of the robot's plant step.
     """
-    robot_model = drag_free_model(robot, "impedance control")
+    robot_model = model_for(robot)
     model = robot_model if model is None else model
     check_layout(robot_model.layout, model.layout, f"the model given for robot {robot.name}'s plant")
     sens, drv = config.sensors, config.driver
@@ -90,7 +93,7 @@ def tick_function(
     counts, ``controller.step`` and :func:`plant_period_function`), inlined into one graph.
     """
     sens = config.sensors
-    model = drag_free_model(robot, "impedance control") if model is None else model
+    model = model_for(robot) if model is None else model
     plant = plant_period_function(config, robot, model)
     lay = model.layout
     sf = sensor_functions(sens, lay)

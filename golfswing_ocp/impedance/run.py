@@ -14,7 +14,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..model import MASS_MARGIN_MIN, Model, drag_free_model, mass_margin_error, parameter_vector
+from ..model import MASS_MARGIN_MIN, Model, mass_margin_error, model_for, parameter_vector
 from ..params import Subject
 from ..sensors import force_noise, sensor_functions
 from ..simulate import (
@@ -93,7 +93,7 @@ def emulate(
         raise config_error(
             config.source, "robot", f"this file is for robot {config.robot!r}, not {robot.name!r}"
         )
-    model = drag_free_model(robot, "impedance control")
+    model = model_for(robot)
     p = parameter_vector(robot)
     Ts, h = config.sensors.sample_time, robot.swing.dt
     t_max = robot.swing.t_max if t_max is None else t_max
