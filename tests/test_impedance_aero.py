@@ -6,16 +6,18 @@
 - with C_d = 0 and no head drag area the loads and the sensors' forces are the drag-free graph's;
 - the closed loop on the drag club tracks the golfer holding the same club in the same air, by
   far closer than the drag-free golfer's swing: the plant carries the drag and the wrist sensor
-  hands its share to the virtual arm. (SIL equals this loop on the drag club:
-  tests/test_codegen_club.py.)
+  hands its share to the virtual arm; `golfswing emulate H1 --club club_robot_aero` runs it.
+  (SIL equals this loop on the drag club: tests/test_codegen_club.py.)
 """
 
+import json
 import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from golfswing_ocp.cli import main
 from golfswing_ocp.impedance import emulation_report, load_impedance_config
 from golfswing_ocp.impedance.report import compare_swings, error_table
 from golfswing_ocp.model import model_for, parameter_vector, set_parameters
@@ -89,7 +91,8 @@ def test_zero_drag_gives_the_drag_free_loads_and_sensor_forces(aero):
             np.testing.assert_array_equal(np.array(got), np.array(want))
         for got, want in zip(forces(x, u, p0), forces_free(x, u, p_free), strict=True):
             np.testing.assert_array_equal(np.array(got), np.array(want))
-        assert np.max(np.abs(np.array(model.loads(x, u, p)[1]) - np.array(free.loads(x, u, p_free)[1]))) > 1e-3
+        drag_share = np.array(model.loads(x, u, p)[1]) - np.array(free.loads(x, u, p_free)[1])
+        assert np.max(np.abs(drag_share)) > 1e-3  # N: with its C_d the drag moves the wrist force
 
 
 ARM_BOUND_DEG, CLUB_BOUND_DEG = 1.0, 2.0  # SPEC 5's bounds, as tests/test_impedance_truer.py
@@ -106,13 +109,19 @@ def _emulation(club):
     return emulation_report(golfer, robot, load_impedance_config("impedance_R"), seed=0)
 
 
-def test_emulation_on_the_drag_club_tracks_the_golfer_in_the_same_air():
+@pytest.fixture(scope="module")
+def drag_emulation():
+    """(summary, curves) of R emulating H1 on club_robot_aero, noise on, seed 0."""
+    return _emulation(load_subject("R_aero").club)
+
+
+def test_emulation_on_the_drag_club_tracks_the_golfer_in_the_same_air(drag_emulation):
     """R emulating H1, both holding the drag club: within SPEC 5's bounds of the golfer's own
     swing (open loop, ``simulate``, no sensor or controller in it), at the golfer's head speed
     and impact time, and as accurate as the same emulation on the club without drag. The
     drag-free golfer's swing is far further away (the drag slows the head): a plant without the
     drag, or a wrist sensor without its share, could not pass."""
-    summary, curves = _emulation(load_subject("R_aero").club)
+    summary, curves = drag_emulation
     still, still_curves = _emulation(load_subject("R_stiffened").club)
     assert "air drag" in summary["layout"] and "air drag" not in still["layout"]
     club_err = summary["max_abs_error_beta_deg"]
@@ -126,3 +135,14 @@ def test_emulation_on_the_drag_club_tracks_the_golfer_in_the_same_air():
     golfer_free, robot_run = still_curves["golfer"], curves["robot"]
     off = error_table(compare_swings(golfer_free.t, golfer_free.x, robot_run.t, robot_run.x))
     assert off["max_abs_error_beta_deg"] > 10 * club_err
+
+
+def test_the_emulate_command_runs_on_the_drag_club(drag_emulation, capsys):
+    """`golfswing emulate H1 --club club_robot_aero --json` (refused before issue 21 section 3):
+    exit 0, the drag layout named, and the library's numbers for the same club and seed."""
+    assert main(["emulate", "H1", "--club", "club_robot_aero", "--json"]) == 0
+    said = json.loads(capsys.readouterr().out)
+    summary, _ = drag_emulation
+    assert said["layout"] == "8 states (2 modes, stiffened, air drag)" == summary["layout"]
+    for key in ("max_abs_error_beta_deg", "robot_head_speed_m_s", "golfer_head_speed_m_s"):
+        assert said[key] == pytest.approx(summary[key], rel=1e-12), key

@@ -120,7 +120,8 @@ def _club_differences(golfer_club: Club, robot_club: Club) -> list[tuple[str, st
             key = AERO_SECTIONS[v.section]
             width = repr(v.width[0]) if len(set(v.width)) == 1 else f"a profile of {len(v.x)} stations"
             return (f"section {v.section!r}, {key} {width}, drag_coefficient {v.drag_coefficient!r}, "
-                    f"air_density_kg_m3 {v.air_density!r}, head drag_area_m2 {v.head_drag_area!r}")  # fmt: skip
+                    f"air_density_kg_m3 {v.air_density!r}, head drag_area_m2 "
+                    f"{v.head_drag_area!r}")  # fmt: skip
         return repr(v)
 
     def value(name: str, v: object) -> str:
