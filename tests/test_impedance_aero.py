@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 from golfswing_ocp.cli import main
-from golfswing_ocp.impedance import emulation_report, load_impedance_config
+from golfswing_ocp.errors import InputError
+from golfswing_ocp.impedance import build_controller, emulation_report, load_impedance_config
 from golfswing_ocp.impedance.report import compare_swings, error_table
 from golfswing_ocp.model import model_for, parameter_vector, set_parameters
 from golfswing_ocp.params import load_subject
@@ -146,3 +147,21 @@ def test_the_emulate_command_runs_on_the_drag_club(drag_emulation, capsys):
     assert said["layout"] == "8 states (2 modes, stiffened, air drag)" == summary["layout"]
     for key in ("max_abs_error_beta_deg", "robot_head_speed_m_s", "golfer_head_speed_m_s"):
         assert said[key] == pytest.approx(summary[key], rel=1e-12), key
+
+
+def test_a_golfer_holding_another_clubs_drag_is_refused_naming_its_keys():
+    """Eq. 41 needs the robot's club in the golfer's hands: a golfer whose club has no drag, or
+    another C_d, is refused, the message giving both clubs' drag keys."""
+    config = load_impedance_config("impedance_R")
+    club = load_subject("R_aero").club
+    robot = replace(load_subject("R"), club=club)
+    bare = replace(load_subject("H1"), club=replace(club, aero=None))
+    with pytest.raises(InputError) as e:
+        build_controller(bare, robot, config)
+    said = str(e.value)
+    assert "shaft.aero and head.aero = none (no drag)" in said
+    assert "section 'flat_bar', width_m 0.0298, drag_coefficient 1.5" in said
+    thinner = replace(load_subject("H1"), club=replace(club, aero=replace(club.aero, drag_coefficient=1.2)))
+    with pytest.raises(InputError, match="drag_coefficient 1.2") as e:
+        build_controller(thinner, robot, config)
+    assert "drag_coefficient 1.5" in str(e.value)
