@@ -76,8 +76,9 @@ def _golfer_arm_functions(golfer: Subject) -> tuple[ca.Function, ca.Function]:
     The arm's gravity torque is the model's gravity force on theta with the club removed
     (its masses zeroed in the golfer's parameter vector) and the shaft straight (q = 0, where a
     stiffened shaft's shortening terms, quadratic in q, vanish too): the golfer's arm alone,
-    whatever the club's model. The friction is the model's Rayleigh term on beta with the
-    golfer's wrist damping.
+    whatever the club's model (a club's air drag is not in ``terms`` but in ``model.drag``: the
+    arm alone has none). The friction is the model's Rayleigh term on beta with the golfer's
+    wrist damping.
     """
     model = model_for(golfer)
     lay = model.layout

@@ -121,6 +121,7 @@ def linearised_arm_plant(subject: Subject, point: str) -> control.StateSpace:
     Position states that the dynamics do not depend on at this point (the arm angle without
     gravity, the club angle of a free wrist) are pure integrators of their rates that nothing
     observes; they are dropped, which is exact, so closed-loop poles at z = 1 mean instability.
+    A club's air drag drops out too: the drag and its Jacobian vanish at rest (``|v| v``).
     """
     model = model_for(subject)
     lay = model.layout
