@@ -105,9 +105,10 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
     ``diagonal=True`` takes the flexible mass block ``Bq`` and the stiffness ``k`` as diagonal
     (their off-diagonal parameters are ignored): for modes orthogonal under both, as the
     eigenmodes are. :func:`derive_for` picks the variant from ``p``. A fourth-order shaft's
-    step is the graph's own (:func:`_graph_step`).
+    step, and a step with air drag (whose quadrature the hand-worked terms do not hold), is the
+    graph's own (:func:`_graph_step`).
     """
-    if model.layout.fourth_order:
+    if model.layout.fourth_order or model.layout.aero:
         return _graph_step(model, gravity, diagonal)
     n, stiff = model.n_modes, model.stiffening
     names = param_names(n, stiff)
@@ -169,12 +170,13 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
 
 
 def _graph_step(model: Model, gravity: bool, diagonal: bool) -> LeanStep:
-    """The fourth-order shaft's step: the graph's own ``Model.f`` with ``pd = p``.
+    """The fourth-order shaft's step, and air drag's: the graph's own ``Model.f`` with ``pd = p``.
 
-    Its flexible mass block ``B_qq(q)`` is not constant (the term ``1/2 int u'^2 dm``), so the
-    lean step's premise (``E^-1`` once per swing) fails; CSE on the differentiated ``T`` is then
-    the whole saving. ``gravity`` and ``diagonal`` name the variant for the caches only: the
-    graph holds every term.
+    A fourth-order shaft's flexible mass block ``B_qq(q)`` is not constant (the term
+    ``1/2 int u'^2 dm``), so the lean step's premise (``E^-1`` once per swing) fails; CSE on the
+    differentiated ``T`` is then the whole saving. Air drag's generalised force
+    (:mod:`golfswing_ocp.aero`) is a quadrature the hand-worked terms do not hold. ``gravity``
+    and ``diagonal`` name the variant for the caches only: the graph holds every term.
     """
     p = ca.SX.sym("p", model.layout.n_params)
     derive = ca.Function("swing_derive", [p], [p], ["p"], ["pd"], {"cse": True})

@@ -26,26 +26,6 @@ def test_a_job_without_drag_refuses_a_drag_club(argv, job, workdir: Path, capsys
     assert not (workdir / "c").exists(), "nothing is written before the refusal"
 
 
-def test_the_ocp_refuses_a_drag_club_at_its_subject_key(workdir: Path, capsys) -> None:
-    src = (REPO / "problems" / "ocp" / "R_max_head_speed.toml").read_text(encoding="utf-8")
-    problem = workdir / "R_aero_max.toml"
-    problem.write_text(src.replace('subject = "R"', 'subject = "R_aero"', 1), encoding="utf-8")
-    assert main(["optimize", str(problem), "--out", str(workdir / "ocp")]) == 2
-    err = capsys.readouterr().err
-    assert "key 'subject': optimal control does not model air drag yet" in err
-    assert not (workdir / "ocp").exists()
-
-
-def test_the_transcription_refuses_drag_parameters() -> None:
-    from golfswing_ocp.errors import InputError
-    from golfswing_ocp.model import parameter_vector
-    from golfswing_ocp.ocp.blocks import variant_of
-    from golfswing_ocp.params import load_subject
-
-    with pytest.raises(InputError, match="optimal control does not model air drag yet"):
-        variant_of(parameter_vector(load_subject("R_aero")), design=False)
-
-
 def test_identification_refuses_a_log_of_a_drag_club(workdir: Path, capsys) -> None:
     """The fit's graph has no drag: a log whose subject has [shaft.aero] is refused at its
     ``subject`` key, on stderr with exit 2, before any fit."""

@@ -7,7 +7,9 @@ derivative IPOPT asks for. The step takes the derived parameters ``pd = derive(p
 the transcription evaluates once in its graph, not in every RK4 stage of every interval. A club
 with ``[shaft] kinematics = "fourth_order"`` has no lean form (its flexible mass block depends
 on q): its step is :attr:`Model.f` itself with ``pd = p`` (``leanstep._graph_step``), and a
-co-design's ``ei`` replaces the parameter EI.
+co-design's ``ei`` replaces the parameter EI. A club with air drag (``[shaft.aero]``,
+:mod:`golfswing_ocp.aero`) takes the graph's ``f`` too: the lean step's hand-worked terms have no
+drag, and its quadrature is most of the step's operations anyway.
 
 Which lean step a problem uses, its :class:`Variant`, is fixed by the parameters: without
 gravity in the swing plane (``g0 = 0``, the paper's plane) the step needs no sin/cos of
@@ -29,7 +31,6 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..errors import InputError
 from ..leanstep import LeanStep, lean_step, orthogonal_modes
 from ..model import PAPER_LAYOUT, Layout, Model, build_model, rk4
 
@@ -58,16 +59,19 @@ class Variant:
 
 
 def _shaft_suffix(lay: Layout) -> str:
-    """``_m<n>s<0|1>`` (``4`` appended for fourth-order kinematics); empty for the paper's."""
+    """``_m<n>s<0|1>`` (``4`` appended for fourth-order kinematics, ``a`` for air drag); empty for
+    the paper's."""
     if lay == PAPER_LAYOUT:
         return ""
-    return f"_m{lay.n_modes}s{int(lay.stiffening)}{'4' if lay.fourth_order else ''}"
+    return f"_m{lay.n_modes}s{int(lay.stiffening)}{'4' if lay.fourth_order else ''}{'a' if lay.aero else ''}"
 
 
 def model_of(layout: Layout) -> Model:
-    """The hard-law model graph of ``layout`` (cached by :func:`~golfswing_ocp.model.build_model`)."""
+    """The hard-law model graph of ``layout``, air drag included where the layout has it (cached by
+    :func:`~golfswing_ocp.model.build_model`)."""
     lay = layout
-    return build_model("hard", n_modes=lay.n_modes, stiffening=lay.stiffening, kinematics=lay.kinematics)
+    return build_model("hard", n_modes=lay.n_modes, stiffening=lay.stiffening, kinematics=lay.kinematics,
+                       aero=lay.aero)  # fmt: skip
 
 
 def variant_of(p: np.ndarray, design: bool) -> Variant:
@@ -75,9 +79,6 @@ def variant_of(p: np.ndarray, design: bool) -> Variant:
     when ``g0 != 0``, diagonal when the modes are orthogonal
     (:func:`golfswing_ocp.leanstep.orthogonal_modes`)."""
     layout = Layout.of(p)
-    if layout.aero:  # the transcription's lean step has no drag: it would be dropped silently
-        raise InputError(f"optimal control does not model air drag yet ({layout.describe()}): "
-                         "give a club without [shaft.aero] and [head.aero]")  # fmt: skip
     P = np.asarray(p, dtype=float).reshape(layout.n_params, 1)
     g0 = P[layout.param_index("g0"), 0]
     return Variant(bool(g0 != 0.0), orthogonal_modes(model_of(layout), P), design, layout)
@@ -179,7 +180,7 @@ def margin_fn(layout: Layout) -> ca.Function | None:
         return None
     margin = model_of(layout).mass_margin
     x, p = ca.SX.sym("x", layout.nx), ca.SX.sym("p", layout.n_params)
-    name = f"mass_margin_m{layout.n_modes}{'s4' if layout.fourth_order else ''}"
+    name = f"mass_margin{_shaft_suffix(layout)}"
     return ca.Function(name, [x, p], [margin(x, p)], ["x", "p"], ["margin"], _options(2, 1))
 
 

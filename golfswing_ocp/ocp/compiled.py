@@ -199,6 +199,12 @@ def _pieces(substeps: int, v: Variant, compiled: bool) -> Pieces:
         _say_once("fourth-order kinematics: the OCP evaluates its model functions uncompiled "
                   "(CasADi's virtual machine), starting from the second-order optimum")  # fmt: skip
         compiled = False
+    if compiled and v.layout.aero:
+        # the drag's step is Model.f's too (its quadrature has no lean form), and its locked
+        # dynamics keep the wrist torque u[1] as a structural (numerically zero) dependence that
+        # _jacobian_of_adjoint's sparsity check rightly refuses to cut: left uncompiled
+        _say_once("air drag: the OCP evaluates its model functions uncompiled (CasADi's virtual machine)")
+        compiled = False
     base = _compiled_base(v) if compiled else None
     if base is None:
         return mx_pieces(substeps, v)

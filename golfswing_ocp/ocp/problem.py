@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import InputError
-from ..model import require_drag_free
 from ..params import Subject, TableReader, load_subject, read_toml
 from ..shipped import find_toml
 from ..simulate import phase_step_check
@@ -288,11 +287,7 @@ def load_problem(path: str | Path) -> OcpProblem:
     top.expect_kind("an OCP problem")
     name = top.stem("name")  # the output files are <name>.csv and <name>.json
     top.string("description")
-    subject = _resolve_subject(top, path)
-    try:
-        require_drag_free(subject, "optimal control")
-    except InputError as exc:
-        raise top.error("subject", str(exc)) from None
+    subject = _resolve_subject(top, path)  # a club with [shaft.aero] brings its drag (blocks.py)
 
     h = top.sub("horizon")
     t_min, t_max = h.number("t_min_s", positive=True), h.number("t_max_s", positive=True)

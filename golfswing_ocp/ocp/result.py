@@ -30,8 +30,8 @@ HORIZON_ACTIVE_RTOL = 1e-6
 
 #: the layout entries of a warm start's structure saved before they were recorded: the paper's
 #: layout (issue 18's results), then the second-order kinematics (every result before the OCP
-#: ran the fourth order)
-LEGACY_STRUCTURE = {"n_modes": 2, "stiffening": False, "kinematics": "second_order"}
+#: ran the fourth order), then no drag (every result before the OCP modelled it, issue 21)
+LEGACY_STRUCTURE = {"n_modes": 2, "stiffening": False, "kinematics": "second_order", "aero": False}
 
 
 @dataclass(frozen=True)
@@ -46,20 +46,20 @@ class WarmStart:
 
     def layout(self) -> Layout:
         """The model layout the warm start was saved on: its structure's ``n_modes``,
-        ``stiffening`` and ``kinematics`` (a result saved before they were recorded is of the
-        layout the OCP then solved, :data:`LEGACY_STRUCTURE`)."""
+        ``stiffening``, ``kinematics`` and ``aero`` (a result saved before they were recorded is
+        of the layout the OCP then solved, :data:`LEGACY_STRUCTURE`)."""
         saved = LEGACY_STRUCTURE | self.structure
-        n, stiff, kin = (saved[k] for k in ("n_modes", "stiffening", "kinematics"))
+        n, stiff, kin, aero = (saved[k] for k in ("n_modes", "stiffening", "kinematics", "aero"))
         n_ok = isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= MAX_MODES
         kin_ok = kin in KINEMATICS and (stiff is True or kin == "second_order")
-        if not n_ok or not isinstance(stiff, bool) or not kin_ok:
+        if not n_ok or not isinstance(stiff, bool) or not kin_ok or not isinstance(aero, bool):
             src = self.source if self.source is not None else "the warm start"
             raise InputError(
                 f"{src}: warm_start.structure has n_modes = {n!r}, stiffening = {stiff!r}, kinematics = "
-                f"{kin!r}; expected an integer 1 to {MAX_MODES}, true/false and one of {KINEMATICS} "
-                "(fourth order only when stiffened)"
+                f"{kin!r}, aero = {aero!r}; expected an integer 1 to {MAX_MODES}, true/false, one of "
+                f"{KINEMATICS} (fourth order only when stiffened) and true/false"
             )
-        return Layout(n, stiff, kin)
+        return Layout(n, stiff, kin, aero)
 
 
 @dataclass
@@ -144,6 +144,8 @@ class OcpResult:
             "resim_impact_time_s": None if r is None else r.impact_time,
             "resim_release_time_s": None if r is None else r.release_time,
             "resim_relative_error": self.resim_error,
+            "resim_beta_impact_deg": None if r is None else r.summary()["beta_impact_deg"],
+            "resim_tip_deflection_impact_m": None if r is None else r.tip_deflection_impact,
             "trapezoid_head_speed_m_s": self.trapezoid_head_speed,
             "required_head_speed_m_s": self.required_head_speed,
             "effort_n2_m2_s": self.effort,
@@ -155,6 +157,8 @@ class OcpResult:
             "setup_time_s": self.setup_time,
             "intervals": [int(self.warm.structure["n1"]), int(self.warm.structure["n2"])],
             "layout": Layout.of(self.meta["p"]).describe() if "p" in self.meta else None,
+            # air drag on the club ([shaft.aero]): the transcription's step then holds it (blocks.py)
+            "aero": Layout.of(self.meta["p"]).aero if "p" in self.meta else None,
             "most_violated": [{"constraint": n, "violation": v} for n, v in self.violations[:5]],
         }
 

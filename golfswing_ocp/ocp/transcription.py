@@ -101,7 +101,7 @@ class Structure:
                 "piecewise_linear": self.piecewise_linear, "wrist": self.wrist,
                 "start0": list(self.start0), "design_ei": self.design_ei,
                 "n_modes": self.layout.n_modes, "stiffening": self.layout.stiffening,
-                "kinematics": self.layout.kinematics}  # fmt: skip
+                "kinematics": self.layout.kinematics, "aero": self.layout.aero}  # fmt: skip
 
 
 @dataclass(frozen=True)
