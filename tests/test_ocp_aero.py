@@ -21,6 +21,7 @@ from golfswing_ocp import ocp
 from golfswing_ocp.errors import InputError
 from golfswing_ocp.model import Layout, model_for, parameter_vector, set_parameters
 from golfswing_ocp.ocp.blocks import dynamics_args, interval_fn, variant_of
+from golfswing_ocp.ocp.result import WarmStart
 from golfswing_ocp.ocp.solver import replay
 from golfswing_ocp.params import load_subject
 
@@ -114,3 +115,16 @@ def test_a_drag_free_warm_start_is_refused_naming_both_layouts(optima):
         ocp.solve(aero, warm_start=r_free.warm)
     text = str(err.value)
     assert "8 states (2 modes, stiffened);" in text and "8 states (2 modes, stiffened, air drag)" in text
+
+
+def test_a_warm_starts_drag_flag_is_read_and_checked(optima):
+    """A result saved before drag was recorded (no ``aero`` in its structure) is drag-free; a
+    drag result's structure keeps ``aero = true``; a flag that is not a boolean is refused."""
+    _, r, _, r_free = optima
+    assert r.warm.structure["aero"] is True and r.warm.layout().aero
+    legacy = WarmStart({k: v for k, v in r_free.warm.structure.items() if k != "aero"}, r_free.warm.w,
+                       r_free.warm.lam_x, r_free.warm.lam_g)  # fmt: skip
+    assert legacy.layout() == r_free.warm.layout() and not legacy.layout().aero
+    bad = WarmStart(r.warm.structure | {"aero": "yes"}, r.warm.w, r.warm.lam_x, r.warm.lam_g)
+    with pytest.raises(InputError, match="aero = 'yes'"):
+        bad.layout()
