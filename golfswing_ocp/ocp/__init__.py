@@ -14,7 +14,7 @@ Public entry points (stable; the population sweeps call them):
 
 The package has one module per job, importing toward the model: :mod:`.problem` (the problem
 file's schema and reader), :mod:`.blocks` (graph pieces from model.py, on the layout of the
-subject's shaft: any modes, stiffening, profile), :mod:`.frequency` (each phase's highest
+subject's shaft: any modes, stiffening, profile, air drag), :mod:`.frequency` (each phase's highest
 frequency, for the RK4 step bound), :mod:`.compiled` (those pieces compiled to C once per layout,
 cached on disk), :mod:`.transcription` (layout, NLP expressions, each
 constraint with its bounds), :mod:`.result` (output, warm start), :mod:`.solver` (build, cache,
