@@ -105,7 +105,7 @@ class Structure:
                "piecewise_linear": self.piecewise_linear, "wrist": self.wrist,
                "start0": list(self.start0), "design_ei": self.design_ei,
                "n_modes": self.layout.n_modes, "stiffening": self.layout.stiffening,
-               "kinematics": self.layout.kinematics}  # fmt: skip
+               "kinematics": self.layout.kinematics, "aero": self.layout.aero}  # fmt: skip
         if self.terms is not None:  # absent for a problem file's own, so its saved results still fit
             key["terms"] = self.terms.key
         return key
