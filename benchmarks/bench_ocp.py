@@ -89,9 +89,11 @@ def main() -> None:
         warm = solve(tighter, warm_start=cold.warm)
         vc = goal_verdict(cold.solve_time, COLD_GOAL_S, gauge)
         vw = goal_verdict(warm.solve_time, WARM_GOAL_S, gauge)
-        # the goals are the paper problems'; a fourth-order shaft (issue 19 section 3) has none
-        goals.append((problem.name, vc, vw) if problem.subject.club.kinematics != "fourth_order"
-                     else (problem.name, "fourth", None))  # fmt: skip
+        # the goals are the paper problems'; a fourth-order shaft (issue 19 section 3) and air
+        # drag (issue 21, its step uncompiled: docs/optimize.md) have none
+        club = problem.subject.club
+        exempt = "fourth" if club.kinematics == "fourth_order" else "aero" if club.aero is not None else None
+        goals.append((problem.name, vc, vw) if exempt is None else (problem.name, exempt, None))
         report["problems"].append({"problem": problem.name, "intervals": problem.intervals,
                                    "build_s": cold.setup_time, "iterations": cold.iterations,
                                    "python_cold_s": py_cold, "warm_iterations": warm.iterations,
@@ -118,6 +120,9 @@ def main() -> None:
             continue
         if c == "fourth":
             print(f"  {name}: fourth-order kinematics, no time goal (uncompiled, from the second order)")
+            continue
+        if c == "aero":
+            print(f"  {name}: air drag, no time goal (its step uncompiled)")
             continue
         print(f"  {name}: cold {c['raw_s']:.3f} s (scaled {c['normalised_s']:.3f} s) "
               f"{'met' if c['met'] else 'NOT met'}, warm {w['raw_s']:.3f} s "
