@@ -44,7 +44,7 @@ from .modes import ModeSet, ProfileModeSet
 from .params import Club
 
 __all__ = [
-    "AERO_NODES", "EPS_DRAG", "aero_scalars", "drag_force", "drag_loads", "param_names", "station_values",
+    "AERO_NODES", "EPS_DRAG", "aero_scalars", "drag_loads", "param_names", "station_values",
 ]  # fmt: skip
 
 #: Gauss-Legendre nodes of the shaft's drag integral, chosen by convergence on R_aero's swing
@@ -116,36 +116,6 @@ def aero_scalars(club: Club, eps_drag: float = EPS_DRAG) -> dict[str, float]:
             "eps_drag": eps_drag}  # fmt: skip
 
 
-def drag_force(
-    P: dict[str, ca.SX],
-    Q: ca.SX,
-    Qd: ca.SX,
-    W: ca.SX,
-    e_ps: ca.SX,
-    n_ps: ca.SX,
-    r_head: ca.SX,
-    n_modes: int,
-    stiffening: bool,
-    nodes: int = AERO_NODES,
-) -> ca.SX:
-    """The drag's generalised force ``Q = sum_k J_k^T F_k`` on the coordinates ``Q``.
-
-    Parameters
-    ----------
-    P : the model's parameters by name (with :func:`param_names`).
-    Q, Qd : generalised coordinates ``(theta, beta, q)`` and their rates.
-    W, e_ps, n_ps : the wrist and the grip frame, as the model builds them.
-    r_head : the head point of the model (shaft tip, bending and shortening included).
-    n_modes, stiffening : the shaft options of the graph.
-    nodes : the quadrature's nodes (:data:`AERO_NODES`; others for the convergence study).
-
-    Returns
-    -------
-    The ``2 + n_modes`` generalised forces (N m on the angles, N on the modal amplitudes).
-    """
-    return drag_loads(P, Q, Qd, W, e_ps, n_ps, r_head, n_modes, stiffening, nodes)[0]
-
-
 def drag_loads(
     P: dict[str, ca.SX],
     Q: ca.SX,
@@ -158,14 +128,27 @@ def drag_loads(
     stiffening: bool,
     nodes: int = AERO_NODES,
 ) -> tuple[ca.SX, ca.SX, ca.SX]:
-    """The drag's generalised force and its resultant on the club, from the same point forces.
+    """The drag's generalised force ``Q = sum_k J_k^T F_k`` on the coordinates ``Q``, and its
+    resultant on the club, from the same point forces.
 
-    Arguments as :func:`drag_force`. Returns ``(Q_drag, F, M_O)``: the generalised force of
-    :func:`drag_force`, the sum of the drag forces on the club (world frame, N) and their moment
-    about the shoulder O, the origin (N m). Newton-Euler on the club needs the last two: the
-    club's momentum changes under the wrist's force, gravity and the drag, so the loads the
-    wrist and its sensor carry (:attr:`golfswing_ocp.model.Model.loads`) are the momentum's
-    rate less gravity less the drag.
+    Newton-Euler on the club needs the resultant and its moment: the club's momentum changes
+    under the wrist's force, gravity and the drag, so the loads the wrist and its sensor carry
+    (:attr:`golfswing_ocp.model.Model.loads`) are the momentum's rate less gravity less the drag.
+
+    Parameters
+    ----------
+    P : the model's parameters by name (with :func:`param_names`).
+    Q, Qd : generalised coordinates ``(theta, beta, q)`` and their rates.
+    W, e_ps, n_ps : the wrist and the grip frame, as the model builds them.
+    r_head : the head point of the model (shaft tip, bending and shortening included).
+    n_modes, stiffening : the shaft options of the graph.
+    nodes : the quadrature's nodes (:data:`AERO_NODES`; others for the convergence study).
+
+    Returns
+    -------
+    ``(Q_drag, F, M_O)``: the ``2 + n_modes`` generalised forces (N m on the angles, N on the
+    modal amplitudes), the sum of the drag forces on the club (world frame, N) and their moment
+    about the shoulder O, the origin (N m).
     """
     q = Q[2:]
     half_rho = 0.5 * P["rho_air"]

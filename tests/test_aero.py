@@ -208,7 +208,7 @@ def test_the_graph_with_drag_matches_the_nonlinear_chain_with_drag(chain_with_dr
 
 
 def _shaft_drag(subject, nodes):
-    """The graph's shaft drag law (:func:`aero.drag_force`, head drag off) with ``nodes`` nodes,
+    """The graph's shaft drag law (:func:`aero.drag_loads`, head drag off) with ``nodes`` nodes,
     as a function of the states (columns)."""
     club = subject.club
     n, stiff = club.modes, club.geometric_stiffening
@@ -220,7 +220,7 @@ def _shaft_drag(subject, nodes):
     th, psi = Q[0], Q[0] - Q[1]
     W = P["a1"] * ca.vertcat(ca.cos(th), ca.sin(th))
     e_ps, n_ps = ca.vertcat(ca.cos(psi), ca.sin(psi)), ca.vertcat(-ca.sin(psi), ca.cos(psi))
-    F = ca.Function("shaft_drag", [x, p], [aero.drag_force(P, Q, Qd, W, e_ps, n_ps, W, n, stiff, nodes)])
+    F = ca.Function("shaft_drag", [x, p], [aero.drag_loads(P, Q, Qd, W, e_ps, n_ps, W, n, stiff, nodes)[0]])
     values = {"a1": subject.arm.a1, "a2": club.a2} | aero.station_values(club, club_modes(club), nodes)
     values |= aero.aero_scalars(club) | {"cdA_head": 0.0}
     pv = np.array([values[k] for k in names])
