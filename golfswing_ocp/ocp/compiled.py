@@ -40,7 +40,8 @@ __all__ = ["COMPILE_ENV", "FLAGS", "pieces_for"]
 
 #: set to 0 to solve with the uncompiled pieces (CasADi's virtual machine)
 COMPILE_ENV = "GOLFSWING_OCP_COMPILE"
-#: -O1: measured on R_max_head_speed, -O3 solves no faster (0.388 s both) and compiles slower
+#: -O1: on R_max_head_speed -O3 solves no faster and compiles slower (benchmarks/bench_ocp.py,
+#: docs/speed.md)
 FLAGS = ("-O1",)
 
 
@@ -118,7 +119,8 @@ def _derivative_recipe() -> str:
 
 
 def _key(fn: ca.Function) -> tuple[str, ...]:
-    """What the library of ``fn`` is generated from (5 ms for the four; generating C takes s)."""
+    """What the library of ``fn`` is generated from: its serialisation, far cheaper than generating
+    its C."""
     return (fn.name(), hashlib.sha256(fn.serialize().encode()).hexdigest(), _derivative_recipe())
 
 

@@ -416,7 +416,8 @@ def grid_too_big(intervals: int, substeps: int, max_steps: int) -> str | None:
         return None
     return (
         f"intervals x substeps = {intervals:,} x {substeps:,} = {intervals * substeps:,} RK4 steps, "
-        f"beyond the bound of {max_steps:,} (the shipped problems use 100-160; 1000 take ~50 s); "
+        f"beyond the bound of {max_steps:,} (the shipped problems use 100-160, and the solve time "
+        "grows with them); "
         "lower grid.intervals or grid.substeps, or raise the bound with grid.max_rk4_steps"
     )
 
