@@ -530,9 +530,18 @@ class Subject:
 
 
 
-def open_problem(name_or_path: str | Path, kind: str | None) -> TableReader:
+def open_problem(
+    name_or_path: str | Path,
+    kind: str | None,
+    *,
+    reader: type[TableReader] | None = None,
+    find: Callable[[str | Path], Path] | None = None,
+) -> TableReader:
     """Find a problem file (a path, or a shipped file's name: :func:`find_problem`), read it and
     refuse a file of another kind: the reader of its top level, every later error pointing into it.
+
+    The one opening of every TOML reader of the package (subjects, clubs, sensors, OCP problems,
+    sweeps, identification settings).
 
     Parameters
     ----------
@@ -541,15 +550,33 @@ def open_problem(name_or_path: str | Path, kind: str | None) -> TableReader:
     kind : str or None
         What the caller reads, as :func:`kind_of` names it (``"a club file"`` ...); None reads a
         file of any kind.
+    reader : type, optional
+        A :class:`TableReader` subclass with the caller's own key readers (default TableReader).
+    find : callable, optional
+        How a name becomes a path (default :func:`find_problem`; the OCP and sweep readers pass
+        :func:`golfswing_ocp.shipped.find_toml`, which also finds the shipped files of the
+        subfolders by name).
+
+    Returns
+    -------
+    TableReader
+        The reader of the file's top level (``reader.path`` is the file found).
 
     Raises
     ------
     ProblemFileError
         The file is missing, unreadable, not TOML, or of another kind (naming both).
+
+    Examples
+    --------
+    >>> from golfswing_ocp.params import open_problem
+    >>> top = open_problem("H1", "a subject file")
+    >>> top.path.name
+    'H1.toml'
     """
-    path = find_problem(name_or_path)
+    path = (find or find_problem)(name_or_path)
     text, data = read_toml(path)
-    top = TableReader(path, text, data)
+    top = (reader or TableReader)(path, text, data)
     if kind is not None:
         top.expect_kind(kind)
     return top

@@ -30,7 +30,7 @@ import numpy as np
 
 from .errors import InputError
 from .model import PAPER_LAYOUT, Layout, build_model
-from .params import TableReader, find_problem, read_toml
+from .params import TableReader, open_problem
 from .simulate import SwingResult
 
 __all__ = [
@@ -120,9 +120,7 @@ def load_sensor_config(path_or_name: str | Path) -> SensorConfig:
     ------
     ProblemFileError : the file is missing or malformed; the message names file, line and key.
     """
-    path = find_problem(path_or_name)
-    text, data = read_toml(path)
-    return read_sensor_table(TableReader(path, text, data).sub("sensors"))
+    return read_sensor_table(open_problem(path_or_name, None).sub("sensors"))
 
 
 # --------------------------------------------------------------------------------------------

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import InputError
-from ..params import Subject, TableReader, load_subject, read_toml
+from ..params import Subject, TableReader, load_subject, open_problem
 from ..shipped import find_toml
 from ..simulate import phase_step_check
 from ..stepsize import unstable
@@ -287,10 +287,8 @@ def load_problem(path: str | Path) -> OcpProblem:
     """Read an OCP problem file; every defect raises :class:`ProblemFileError` (file, line, key).
 
     ``path`` may be a shipped problem's name (``golfswing list problems``)."""
-    path = find_toml(path)  # a shipped file by its name, from any folder
-    text, data = read_toml(path)
-    top = _OcpReader(path, text, data)
-    top.expect_kind("an OCP problem")
+    top = open_problem(path, "an OCP problem", reader=_OcpReader, find=find_toml)  # by name from any folder
+    path = top.path
     name = top.stem("name")  # the output files are <name>.csv and <name>.json
     top.string("description")
     subject = _resolve_subject(top, path)  # a club with [shaft.aero] brings its drag (blocks.py)

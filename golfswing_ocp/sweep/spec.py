@@ -23,8 +23,8 @@ from ..params import (
     find_problem,
     load_club,
     load_subject,
+    open_problem,
     problems_dir,
-    read_toml,
 )
 from ..shipped import find_toml
 
@@ -309,10 +309,8 @@ def load_sweep(path: str | Path) -> Sweep:
     """Read a sweep file. Every defect raises :class:`ProblemFileError` naming file, line, key.
 
     ``path`` may be a shipped sweep's name (``golfswing list sweeps``)."""
-    path = find_toml(path)  # a shipped file by its name, from any folder
-    text, data = read_toml(path)
-    top = _SweepReader(path, text, data)
-    top.expect_kind("a sweep file")
+    top = open_problem(path, "a sweep file", reader=_SweepReader, find=find_toml)  # by name from any folder
+    path = top.path
     name = top.stem("name")  # the default results folder is out/sweeps/<name>
     top.string("description")
     base = load_subject(_resolve(path, top.string("subject"), top, "subject"))
