@@ -81,6 +81,21 @@ def clear_caches() -> int:
 
     The next call of a cached function rebuilds its value (a graph, a modal solve), so it is
     slower once; no result changes. The on-disk build cache is left alone (see the module doc).
+
+    Returns
+    -------
+    int
+        The number of in-memory caches emptied (those of the modules loaded so far).
+
+    Examples
+    --------
+    >>> from golfswing_ocp import build_model, clear_caches
+    >>> from golfswing_ocp.caches import cache_report
+    >>> model = build_model()
+    >>> clear_caches() == len(cache_report())
+    True
+    >>> build_model() is model   # built again: an equal graph, not the cached object
+    False
     """
     count = 0
     for _, _, fn in _cached_functions():

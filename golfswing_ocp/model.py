@@ -203,6 +203,22 @@ class Layout:
     ``layout`` (or builds one with :meth:`of` from a parameter vector) and takes every size,
     name and index from it. :data:`PAPER_LAYOUT` is the paper's instance (SPEC 1).
 
+    Parameters
+    ----------
+    n_modes : int
+        The shaft's assumed modes, 1 to :data:`MAX_MODES`.
+    stiffening : bool
+        The shaft's geometric stiffening (its shortening under bending).
+    kinematics : str
+        ``"second_order"`` or, with stiffening, ``"fourth_order"``.
+    aero : bool
+        Air drag on the shaft and the head.
+
+    Raises
+    ------
+    ValueError
+        ``n_modes`` out of range, an unknown ``kinematics``, or fourth order without stiffening.
+
     Examples
     --------
     >>> lay = Layout(n_modes=3, stiffening=True)
@@ -393,6 +409,29 @@ def club_modes(club: Club) -> ModeSet | ProfileModeSet:
 
     A tapered shaft's stiffness profile is scaled by ``club.EI`` over its mean, so that changing
     ``EI`` (a sweep's or the co-design's axis) scales the whole profile.
+
+    Parameters
+    ----------
+    club : Club
+        The club (:func:`~golfswing_ocp.params.load_club`, or ``subject.club``).
+
+    Returns
+    -------
+    ModeSet or ProfileModeSet
+        The clamped club's modes (natural angular frequencies ``omega`` in rad/s, shapes, modal
+        integrals): analytic for a uniform shaft, finite elements for a stiffness profile.
+
+    Raises
+    ------
+    ValueError
+        A shaft too coarse for its modes (a profile with fewer elements than ``club.modes``).
+
+    Examples
+    --------
+    >>> from golfswing_ocp import club_modes, load_club
+    >>> modes = club_modes(load_club("club_robot"))
+    >>> [round(float(w), 1) for w in modes.omega]   # rad/s, the robot's clamped shaft with its head
+    [35.7, 297.3]
     """
     pr = club.profile
     if pr is None:
@@ -467,6 +506,32 @@ def parameter_vector(
     ``eps_gap`` (rad) and ``eps_force`` (N m) are the smoothing widths used only by the
     smooth contact model (optimisation); the hard model ignores them. ``eps_drag`` (m/s) is the
     head speed's regularisation of a club with air drag (:mod:`golfswing_ocp.aero`).
+
+    Parameters
+    ----------
+    subject : Subject
+        The robot or golfer (:func:`~golfswing_ocp.params.load_subject`).
+    eps_gap : float
+        The smooth stopper's gap smoothing width (rad).
+    eps_force : float
+        The smooth stopper's force smoothing width (N m).
+    eps_drag : float
+        The drag's head-speed regularisation (m/s); unused without air drag.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``p``, in the order of ``layout_for(subject).param_names`` (its length is the layout's
+        ``n_params``: each layout has its own).
+
+    Examples
+    --------
+    >>> from golfswing_ocp import load_subject, model_for, parameter_vector
+    >>> h1 = load_subject("H1")
+    >>> p = parameter_vector(h1)
+    >>> lay = model_for(h1).layout
+    >>> p.size == lay.n_params, float(p[lay.param_index("EI")])
+    (True, 4.725)
     """
     values = _club_entries(subject.club, eps_drag) | _body_entries(subject, eps_gap, eps_force)
     names = layout_for(subject.club).param_names
@@ -575,6 +640,35 @@ def set_parameters(p: np.ndarray, **values: float) -> np.ndarray:
     """A copy of ``p`` with named entries replaced (``set_parameters(p, c=0.0, EI=10.0)``).
 
     The layout (number of modes, stiffening) is the one of ``p``: each has its own length.
+
+    Parameters
+    ----------
+    p : numpy.ndarray
+        A parameter vector (:func:`parameter_vector`); it is not modified.
+    **values : float
+        New values by parameter name (:attr:`Layout.param_names`).
+
+    Returns
+    -------
+    numpy.ndarray
+        The copy, of the same layout.
+
+    Raises
+    ------
+    KeyError
+        A name that is not a parameter of ``p``'s layout (the message lists the known ones).
+    ValueError
+        ``p`` has a length that matches no model layout.
+
+    Examples
+    --------
+    >>> from golfswing_ocp import load_subject, parameter_vector, set_parameters
+    >>> from golfswing_ocp.model import Layout
+    >>> p = parameter_vector(load_subject("H1"))
+    >>> stiff = set_parameters(p, EI=10.0, c=0.0)
+    >>> i = Layout.of(p).param_index("EI")
+    >>> float(stiff[i]), float(p[i])   # a copy: p keeps the robot shaft's 4.725 N m^2
+    (10.0, 4.725)
     """
     out = np.array(p, dtype=float, copy=True)
     names = Layout.of(out).param_names
@@ -874,7 +968,34 @@ def layout_for(club: Club | Subject) -> Layout:
 
 
 def model_for(club: Club | Subject, contact: str = "hard") -> Model:
-    """The model graph of a club's shaft options (or a subject's club), cached."""
+    """The model graph of a club's shaft options (or a subject's club), cached.
+
+    Parameters
+    ----------
+    club : Club or Subject
+        The club, or a subject whose club it is; its ``modes``, ``geometric_stiffening``,
+        ``kinematics`` and air drag choose the graph.
+    contact : str
+        ``'hard'`` (simulation) or ``'smooth'`` (optimisation), as for :func:`build_model`.
+
+    Returns
+    -------
+    Model
+        The cached graph of :func:`build_model` for those options.
+
+    Raises
+    ------
+    ValueError
+        ``contact`` is neither ``'hard'`` nor ``'smooth'``.
+
+    Examples
+    --------
+    >>> from golfswing_ocp import build_model, load_subject, model_for
+    >>> model_for(load_subject("R_stiffened")).layout.describe()
+    '8 states (2 modes, stiffened)'
+    >>> model_for(load_subject("H1")) is build_model()   # the paper's club: the paper's graph
+    True
+    """
     club = club.club if isinstance(club, Subject) else club
     return build_model(
         contact, n_modes=club.modes, stiffening=club.geometric_stiffening, kinematics=club.kinematics,
@@ -956,6 +1077,42 @@ def build_model(
     :mod:`golfswing_ocp.aero`; the default is the paper's model. :func:`model_for` picks them
     from a club. Cached on the options' values, however they are passed, so one layout has one
     graph.
+
+    Parameters
+    ----------
+    contact : str
+        The stopper law: ``'hard'`` (simulation) or ``'smooth'`` (optimisation).
+    n_modes : int
+        The shaft's assumed modes, 1 to :data:`MAX_MODES`.
+    stiffening : bool
+        The shaft's geometric stiffening.
+    kinematics : str
+        ``"second_order"`` or, with stiffening, ``"fourth_order"``.
+    aero : bool
+        Air drag on the shaft and the head.
+
+    Returns
+    -------
+    Model
+        The Functions (``f``, ``step``, ``head``, ``energy`` ...) of that variant; its
+        ``layout`` gives every size and index.
+
+    Raises
+    ------
+    ValueError
+        An unknown ``contact`` or ``kinematics``, ``n_modes`` out of range, or fourth order
+        without stiffening.
+
+    Examples
+    --------
+    >>> from golfswing_ocp import build_model
+    >>> model = build_model()
+    >>> model.layout.describe()
+    '8 states (2 modes, not stiffened)'
+    >>> model.f.size1_in(0), model.f.size1_in(2)   # the states x and the parameters p of xdot = f(x, u, p)
+    (8, 34)
+    >>> build_model(n_modes=3, stiffening=True).layout.describe()
+    '10 states (3 modes, stiffened)'
     """
     return _build_model(contact, n_modes, stiffening, kinematics, aero)
 

@@ -556,7 +556,32 @@ def open_problem(name_or_path: str | Path, kind: str | None) -> TableReader:
 
 
 def load_club(name_or_path: str | Path) -> Club:
-    """Read a club file by name (``'club_robot'``) or path (see ``problems/club_robot.toml``)."""
+    """Read a club file by name (``'club_robot'``) or path (see ``problems/club_robot.toml``).
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A shipped club's name (``golfswing list clubs``) or the path of a club file.
+
+    Returns
+    -------
+    Club
+        The grip, shaft (modes, stiffening, kinematics, optional stiffness profile and air drag),
+        head, sensor and ball of the file.
+
+    Raises
+    ------
+    ProblemFileError
+        The file is missing, not TOML, not a club file, or a key is missing, mistyped or out of
+        range (the message names the file, line and key).
+
+    Examples
+    --------
+    >>> from golfswing_ocp import load_club
+    >>> club = load_club("club_robot")
+    >>> club.modes, club.EI   # the robot's shaft: E I of the paper's Table 1, in N m^2
+    (2, 4.725)
+    """
     top = open_problem(name_or_path, "a club file")
     path = top.path
     name = top.string("name")
@@ -706,7 +731,32 @@ def _shaft_profile(s: TableReader, length: float) -> ShaftProfile:
 
 
 def load_subject(name_or_path: str | Path) -> Subject:
-    """Read a robot or golfer file by name (``'H1'``) or path."""
+    """Read a robot or golfer file by name (``'H1'``) or path.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A shipped subject's name (``golfswing list subjects``) or the path of a subject file; its
+        ``club`` key names the club file, relative to the subject file.
+
+    Returns
+    -------
+    Subject
+        The arm, wrist, club (:func:`load_club`), swing table and torque profile of the file.
+
+    Raises
+    ------
+    ProblemFileError
+        The file or its club file is missing, not TOML, of another kind, or a key is missing,
+        mistyped or out of range (the message names the file, line and key).
+
+    Examples
+    --------
+    >>> from golfswing_ocp import load_subject
+    >>> h1 = load_subject("H1")
+    >>> h1.kind, h1.club.name, h1.arm.m1   # the paper's golfer H1: a 7 kg arm on the robot's club
+    ('golfer', 'robot club', 7.0)
+    """
     top = open_problem(name_or_path, "a subject file")
     path = top.path
     name = top.string("name")

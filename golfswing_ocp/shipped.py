@@ -115,10 +115,27 @@ def _catalogue() -> dict[str, dict[str, Path]]:
 def shipped_files(category: str) -> dict[str, Path]:
     """The shipped files of ``category`` (a key of :data:`CATEGORIES`), by name, sorted.
 
+    Parameters
+    ----------
+    category : str
+        ``"subjects"``, ``"clubs"``, ``"problems"``, ``"sweeps"``, ``"settings"`` or ``"logs"``.
+
+    Returns
+    -------
+    dict of str to Path
+        Each shipped file's name (its stem) and path, sorted by path; a new dict per call.
+
     Raises
     ------
     ValueError
         ``category`` is not one of :data:`CATEGORIES`.
+
+    Examples
+    --------
+    >>> from golfswing_ocp import shipped_files
+    >>> subjects = shipped_files("subjects")
+    >>> "H1" in subjects, subjects["H1"].name, "demo" in shipped_files("sweeps")
+    (True, 'H1.toml', True)
     """
     if category not in CATEGORIES:
         raise ValueError(f"unknown category {category!r}; known: {', '.join(CATEGORIES)}")
@@ -148,10 +165,33 @@ def find_log(name_or_path: str | Path) -> Path:
     A path with a folder is never replaced by a shipped file of the same name: the path is
     returned as given and its reader reports it missing.
 
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A log's path, or the name of a shipped log (``golfswing list logs``).
+
+    Returns
+    -------
+    Path
+        The path as given, or the shipped log's.
+
     Raises
     ------
     InputError
         a bare name that is neither a file here nor a shipped log (the message lists the shipped ones).
+
+    Examples
+    --------
+    >>> from golfswing_ocp import InputError, find_log
+    >>> find_log("swing_R_noisy").name
+    'swing_R_noisy.csv'
+    >>> find_log("my_logs/swing.csv").as_posix()   # a path with a folder: as given, for its reader
+    'my_logs/swing.csv'
+    >>> try:
+    ...     find_log("swing_X")
+    ... except InputError as exc:
+    ...     print("swing_R_noisy" in str(exc))   # the message lists the shipped logs
+    True
     """
     path = Path(name_or_path)
     if path.exists() or len(path.parts) != 1:

@@ -207,28 +207,60 @@ def simulate(
 
     Parameters
     ----------
-    subject : the robot or golfer (problem file data).
-    torque : shoulder torque tau1(t), vectorised; default the subject's trapezoid.
-    wrist_torque : optional active wrist torque tau2(t).
-    p : model parameter vector; default :func:`parameter_vector` of the subject.
-    dt, t_max : step and horizon; default from the subject's [swing] table.
-    model : the model Functions; default the hard-contact model of the subject's club.
-    backend : ``'vm'`` (CasADi virtual machine) or ``'compiled'`` (generated C, -O3, cached).
-    max_steps : the most RK4 steps ``t_max / dt`` may take (:data:`.stepsize.MAX_STEPS`).
+    subject : Subject
+        The robot or golfer (problem file data, :func:`~golfswing_ocp.params.load_subject`).
+    torque : callable, optional
+        Shoulder torque tau1(t), vectorised; default the subject's trapezoid.
+    wrist_torque : callable, optional
+        Active wrist torque tau2(t); default none.
+    p : numpy.ndarray, optional
+        Model parameter vector; default :func:`parameter_vector` of the subject.
+    dt, t_max : float, optional
+        Step and horizon; default from the subject's [swing] table.
+    model : Model, optional
+        The model Functions; default the hard-contact model of the subject's club.
+    backend : str
+        ``'vm'`` (CasADi virtual machine) or ``'compiled'`` (generated C, -O3, cached).
+    max_steps : int
+        The most RK4 steps ``t_max / dt`` may take (:data:`.stepsize.MAX_STEPS`).
+
+    Returns
+    -------
+    SwingResult
+        The trajectory to impact (times, states, torques), the impact time, head speed and
+        ball speed, the release and the warnings (``summary()`` gives its numbers).
 
     Warns
     -----
-    AccuracyWarning : the step resolves the club's vibration or the stopper contact poorly
-        (also in ``result.warnings``).
-    ModelRangeWarning : the paper's linear shaft bent beyond the range of any shaft model here
-        (also in ``result.warnings``).
+    AccuracyWarning
+        The step resolves the club's vibration or the stopper contact poorly (also in
+        ``result.warnings``).
+    ResultFieldWarning
+        A field of the result that the given parameters cannot give (it is NaN).
+    ModelRangeWarning
+        The paper's linear shaft bent beyond the range of any shaft model here (also in
+        ``result.warnings``).
 
     Raises
     ------
-    StepSizeError : a step RK4 cannot take (see :func:`check_step`).
-    NoImpactError : the head does not reach the ball angle within ``t_max``.
-    NonFiniteStateError : the state overflowed (inputs far beyond the model's range).
-    ModelValidityError : a stiffened shaft bent beyond its second-order model.
+    StepSizeError
+        A step RK4 cannot take (see :func:`check_step`).
+    NoImpactError
+        The head does not reach the ball angle within ``t_max``.
+    NonFiniteStateError
+        The state overflowed (inputs far beyond the model's range).
+    ModelValidityError
+        A stiffened shaft bent beyond its second-order model.
+    InputError
+        ``p`` of another layout than the model's.
+
+    Examples
+    --------
+    >>> from golfswing_ocp import load_subject
+    >>> from golfswing_ocp.simulate import simulate
+    >>> swing = simulate(load_subject("H1"))   # the paper's golfer H1 with its trapezoid torque
+    >>> round(swing.head_speed, 2), round(swing.impact_time, 3)   # m/s, s
+    (16.19, 0.386)
     """
     model = model_for(subject.club) if model is None else model
     given = p is not None  # the subject's own p holds its club's shapes by construction

@@ -201,21 +201,45 @@ def generate(
 
     Parameters
     ----------
-    golfer, robot : the subjects (``robot`` is the plant of the software in the loop, on any
-        club the model supports: the plant period is its own club's model graph).
-    out_dir : a new or empty folder, or one that ``generate`` wrote (see :func:`check_project_dir`).
-    config : the real-time target; default ``problems/codegen_<robot>.toml``.
-    force : also write into a non-empty folder that codegen did not write, or over files of its
+    golfer : Subject
+        The golfer the robot emulates (its arm and torque profile).
+    robot : Subject
+        The plant of the software in the loop, on any club the model supports: the plant
+        period is its own club's model graph.
+    out_dir : str or Path
+        A new or empty folder, or one that ``generate`` wrote (see :func:`check_project_dir`).
+    config : CodegenConfig, optional
+        The real-time target; default ``problems/codegen_<robot>.toml``.
+    force : bool
+        Also write into a non-empty folder that codegen did not write, or over files of its
         own edited since (files of the generated names are replaced, the stale build products
         removed, the rest kept).
 
+    Returns
+    -------
+    GeneratedCode
+        The folder, the files written and the names of the generated C functions; nothing is
+        compiled (``make -C out_dir`` builds it).
+
     Raises
     ------
-    InputError : ``out_dir`` is a file, a foreign non-empty folder or one whose generated files
-        were edited (without ``force``), a golfer as the robot or a robot as the golfer, a config
+    InputError
+        ``out_dir`` is a file, a foreign non-empty folder or one whose generated files were
+        edited (without ``force``), a golfer as the robot or a robot as the golfer, a config
         for another robot, a swing or a torque profile longer than :data:`MAX_RUN_S`, unstable
         driver gains, a golfer the controller refuses (see
         :func:`~golfswing_ocp.impedance.build_controller`).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from golfswing_ocp import generate, load_subject
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     code = generate(load_subject("H1"), load_subject("R"), Path(tmp) / "c_H1_R")
+    ...     on_disk = all((code.directory / name).is_file() for name in code.files)
+    >>> on_disk, "Makefile" in code.files, "gs_config.h" in code.files
+    (True, True, True)
     """
     out = Path(out_dir)
     previous = check_project_dir(out, force=force)

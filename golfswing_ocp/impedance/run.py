@@ -75,19 +75,50 @@ def emulate(
 
     Parameters
     ----------
-    golfer : whose arm (J1h, f_gh) and shoulder torque profile the robot emulates.
-    robot : the plant (its model parameters, start state and plant step).
-    config : sensors, driver, Kalman filter and controller options.
-    rng : force-sensor noise source; ``None`` runs noise-free (quantisation stays).
-    t_max : horizon; default the robot's ``t_max``.
+    golfer : Subject
+        Whose arm (J1h, f_gh) and shoulder torque profile the robot emulates.
+    robot : Subject
+        The plant (its model parameters, start state and plant step).
+    config : ImpedanceConfig
+        Sensors, driver, Kalman filter and controller options
+        (:func:`~golfswing_ocp.impedance.load_impedance_config`).
+    rng : numpy.random.Generator, optional
+        Force-sensor noise source; ``None`` runs noise-free (quantisation stays).
+    t_max : float, optional
+        Horizon; default the robot's ``t_max``.
+
+    Returns
+    -------
+    EmulationResult
+        The plant's trajectory to impact, the motor torque, the controller's per-tick log, the
+        impact time and head speed, the velocity loop's analysis and the Kalman design.
+
+    Warns
+    -----
+    AccuracyWarning
+        The plant step resolves the club's vibration or the stopper contact poorly.
 
     Raises
     ------
-    InputError : bad golfer (J1h <= 0), unstable PI gains, a config for another robot, a plant
-        step beyond RK4's stability for the club's modes (StepSizeError), or no impact within
+    InputError
+        Bad golfer (J1h <= 0), unstable PI gains, a config for another robot, a plant step
+        beyond RK4's stability for the club's modes (StepSizeError), or no impact within
         ``t_max``.
-    ModelValidityError : a stiffened shaft bent beyond its model's range
+    ModelValidityError
+        A stiffened shaft bent beyond its model's range
         (:data:`~golfswing_ocp.model.MASS_MARGIN_MIN`).
+
+    Examples
+    --------
+    >>> from golfswing_ocp import emulate, load_subject
+    >>> from golfswing_ocp.impedance import load_impedance_config
+    >>> from golfswing_ocp.simulate import simulate
+    >>> h1 = load_subject("H1")
+    >>> run = emulate(h1, load_subject("R"), load_impedance_config("impedance_R"))
+    >>> round(run.head_speed, 1)   # m/s: the robot R swinging as the golfer H1
+    16.2
+    >>> abs(run.head_speed - simulate(h1).head_speed) < 0.1   # H1's own swing, simulated
+    True
     """
     if config.robot != robot.name:
         raise config_error(

@@ -286,7 +286,38 @@ def _posed(subject: Subject, theta0: float, beta0: float, beta_min: float, ball_
 def load_problem(path: str | Path) -> OcpProblem:
     """Read an OCP problem file; every defect raises :class:`ProblemFileError` (file, line, key).
 
-    ``path`` may be a shipped problem's name (``golfswing list problems``)."""
+    ``path`` may be a shipped problem's name (``golfswing list problems``).
+
+    Parameters
+    ----------
+    path : str or Path
+        A shipped problem's name or the path of an OCP problem file; its subject is found
+        relative to it.
+
+    Returns
+    -------
+    OcpProblem
+        The subject, horizon, shooting grid, torque bounds, objective, constraints and solver
+        and verification options (:func:`~golfswing_ocp.ocp.solver.solve` solves it;
+        :meth:`OcpProblem.with_grid` and the other ``with_*`` methods make variants).
+
+    Raises
+    ------
+    ProblemFileError
+        The file is missing or not an OCP problem, a key is missing, mistyped or out of range,
+        the grid needs more RK4 steps than its bound, or the start or ball angles do not fit the
+        subject (the message names the file, line and key).
+
+    Examples
+    --------
+    >>> from golfswing_ocp import load_problem, solve
+    >>> problem = load_problem("R_max_head_speed")
+    >>> problem.subject.name, problem.intervals, problem.substeps
+    ('R', 50, 2)
+    >>> result = solve(problem.with_grid(20, 5))   # a coarse grid: about a second
+    >>> result.success, result.resim_head_speed > result.trapezoid_head_speed
+    (True, True)
+    """
     path = find_toml(path)  # a shipped file by its name, from any folder
     text, data = read_toml(path)
     top = _OcpReader(path, text, data)

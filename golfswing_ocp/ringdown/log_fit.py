@@ -76,13 +76,39 @@ def identify_ringdown(log: Log, settings: RingdownSettings | None = None) -> Rin
 
     Parameters
     ----------
-    log : a ``kind: ringdown`` log.
-    settings : the fit's settings (default: the shipped ones); their ``n_modes`` modes are fitted
+    log : Log
+        A ``kind: ringdown`` log (:func:`~golfswing_ocp.logs.read_log`).
+    settings : RingdownSettings, optional
+        The fit's settings (default: the shipped ones); their ``n_modes`` modes are fitted
         (:func:`settings_for_club` sets them to a club's).
 
     Returns
     -------
     RingdownFit
+        The modes' natural frequencies and damping ratios, lowest first, with their standard
+        errors and confidence intervals.
+
+    Raises
+    ------
+    LogValueError
+        The log is not a ring-down log, or a non-uniform one has gaps too long to resample.
+    ProblemFileError
+        The fit would use more than the settings' ``max_samples``, or its modes do not describe
+        the signal (``max_residual_fraction``); named by the settings file and key.
+    InputError
+        Too few samples in the free decay, or a constant signal.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from golfswing_ocp import club_modes, find_log, identify_ringdown, load_club
+    >>> from golfswing_ocp.logs import read_log
+    >>> fit = identify_ringdown(read_log(find_log("ringdown_R_synthetic")))
+    >>> [round(float(f), 1) for f in fit.frequencies_hz]   # Hz: a synthetic free decay of R's club
+    [5.7, 47.3]
+    >>> model_hz = club_modes(load_club("club_robot")).omega / (2 * np.pi)
+    >>> bool(np.allclose(fit.frequencies_hz, model_hz, rtol=1e-3))   # the club model's own modes
+    True
     """
     if log.kind != "ringdown":
         raise log.error(

@@ -147,23 +147,51 @@ def simulate_batch(
 
     Parameters
     ----------
-    subjects : the swings; they must share one swing table.
-    ps : their parameter vectors, if already known: a sequence of vectors or the ``(n_p, n)``
+    subjects : sequence of Subject
+        The swings; they must share one swing table.
+    ps : numpy.ndarray or sequence of numpy.ndarray, optional
+        Their parameter vectors, if already known: a sequence of vectors or the ``(n_p, n)``
         array of them as columns (default: ``parameter_block``, i.e. ``parameter_vector`` of
         each; given, they must be that, with any EI: the tip slope and ball speed use the clubs'
         shapes).
-    t_max : horizon in s (default: the swing table's).
-    model, backend : the model graph (default: hard stopper law) and 'compiled' or 'vm'.
-    threads : the lane kernel's threads (compiled) or CasADi's map threads (vm).
-    omega : also report the natural frequencies (``omega1_rad_s``, ``omega2_rad_s``) and the
-        tip slope; False skips them, since each new EI costs a mode solve, far more than its
-        swing (``golfswing bench``: its per-call costs).
+    t_max : float, optional
+        Horizon in s (default: the swing table's).
+    model : Model, optional
+        The model graph (default: the subjects' club's, hard stopper law).
+    backend : str
+        ``'compiled'`` (the lane kernel) or ``'vm'`` (CasADi's virtual machine).
+    threads : int
+        The lane kernel's threads (compiled) or CasADi's map threads (vm).
+    omega : bool
+        Also report the natural frequencies (``omega1_rad_s``, ``omega2_rad_s``) and the tip
+        slope; False skips them, since each new EI costs a mode solve, far more than its swing
+        (``golfswing bench``: its per-call costs).
 
     Returns
     -------
-    Per subject, either :func:`sweep_row` of its result or the exception that ``simulate``
-    would raise (:class:`NoImpactError`, ``FloatingPointError``, ``ModelValidityError``,
-    ``StepSizeError``).
+    list of dict or Exception
+        Per subject, either :func:`sweep_row` of its result or the exception that ``simulate``
+        would raise (:class:`NoImpactError`, ``FloatingPointError``, ``ModelValidityError``,
+        ``StepSizeError``).
+
+    Raises
+    ------
+    InputError
+        Subjects of different swing tables or shaft layouts.
+    StepSizeError
+        A step or horizon that simulate() refuses, for the whole batch
+        (:func:`~golfswing_ocp.simulate.check_horizon`).
+
+    Examples
+    --------
+    >>> from golfswing_ocp import load_subject, simulate_batch
+    >>> from golfswing_ocp.simulate import simulate
+    >>> h1, h2 = load_subject("H1"), load_subject("H2")
+    >>> rows = simulate_batch([h1, h2], backend="vm")
+    >>> [round(row["head_speed_m_s"], 2) for row in rows]   # the paper's golfers H1 and H2
+    [16.19, 14.94]
+    >>> rows[0]["head_speed_m_s"] == simulate(h1).head_speed   # simulate's engine, bit for bit on the VM
+    True
     """
     model = model_for(subjects[0]) if model is None else model
     swing = subjects[0].swing

@@ -98,19 +98,69 @@ def run_sweep(
 ) -> SweepReport:
     """Run (or resume) ``sweep``, writing rows to ``out``; only cases without a row are run.
 
-    Parameters
-    ----------
-    scheduler : a Dask scheduler address (``tcp://host:8786``) or a ``distributed.Client``;
-        None runs locally.
-    workers : locally, the threads of a simulation block (lane kernel threads compiled, CasADi
-        map threads on the VM; default 2, the cores) or the processes of the OCP pool; on Dask,
-        the threads inside each task (default 1: Dask's workers are the parallelism).
-    progress : stream for the progress line (stderr in the CLI), None for silence.
-
     Everything that can refuse the run (Dask missing or unreachable, Dask workers of another
     code version, a folder of another sweep, version or run) does so before a file is written.
     With :data:`KILL_AFTER_ENV` set to k, the process kills itself after the k-th task's rows
     are written (a test hook).
+
+    Parameters
+    ----------
+    sweep : Sweep
+        The sweep (:func:`load_sweep`).
+    out : str or Path
+        The results folder (created): ``results.csv``, the manifest ``sweep.json`` and a lock.
+    scheduler : str or distributed.Client, optional
+        A Dask scheduler address (``tcp://host:8786``) or a ``distributed.Client``; None runs
+        locally.
+    workers : int, optional
+        Locally, the threads of a simulation block (lane kernel threads compiled, CasADi map
+        threads on the VM; default 2, the cores) or the processes of the OCP pool; on Dask, the
+        threads inside each task (default 1: Dask's workers are the parallelism).
+    progress : TextIO, optional
+        Stream for the progress line (stderr in the CLI), None for silence.
+
+    Returns
+    -------
+    SweepReport
+        The case counts (done, failed, missing, run now), the speed, the folder and the summary
+        (:func:`summarize`). A failed case is a row with its error, never an exception.
+
+    Raises
+    ------
+    InputError
+        Dask missing or unreachable, Dask workers of another code version, ``out`` holding
+        results of another sweep or code version or being written by another run, a malformed
+        ``results.csv``, or :data:`KILL_AFTER_ENV` not a positive number.
+    CacheError
+        The build cache of the compiled kernels cannot be used (a compiled run).
+
+    Examples
+    --------
+    A sweep of two shafts for H1, written into a temporary folder, then run again: the second
+    run resumes, and finds every case done.
+
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from golfswing_ocp import load_sweep, run_sweep
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     file = Path(tmp) / "tiny.toml"
+    ...     _ = file.write_text('''
+    ... name = "tiny"
+    ... description = "H1 on two shafts"
+    ... subject = "H1"
+    ... [job]
+    ... kind = "simulate"
+    ... [outputs]
+    ... collect = ["head_speed_m_s"]
+    ... [axes.shaft_ei_n_m2]
+    ... values = [4.725, 10.0]
+    ... [execution]
+    ... backend = "vm"
+    ... ''')
+    ...     first = run_sweep(load_sweep(file), Path(tmp) / "out")
+    ...     again = run_sweep(load_sweep(file), Path(tmp) / "out")
+    >>> first.cases, first.done, first.failed, again.ran
+    (2, 2, 0, 0)
     """
     kill_after = _kill_after()
     client = None if scheduler is None else dask_client(scheduler)  # before anything is written

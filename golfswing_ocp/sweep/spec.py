@@ -308,7 +308,34 @@ def _check_problem(top: _SweepReader, problem: Path, base: Subject) -> None:
 def load_sweep(path: str | Path) -> Sweep:
     """Read a sweep file. Every defect raises :class:`ProblemFileError` naming file, line, key.
 
-    ``path`` may be a shipped sweep's name (``golfswing list sweeps``)."""
+    ``path`` may be a shipped sweep's name (``golfswing list sweeps``).
+
+    Parameters
+    ----------
+    path : str or Path
+        A shipped sweep's name or the path of a sweep file; its subject, club and OCP problem
+        are found relative to it.
+
+    Returns
+    -------
+    Sweep
+        The base subject, job, axes, outputs and execution options; :meth:`Sweep.cases` expands
+        them into numbered cases.
+
+    Raises
+    ------
+    ProblemFileError
+        The file is missing or not a sweep file, a key is missing, mistyped or out of range, the
+        axes would make more than ``max_cases`` cases, or the OCP problem of an ``ocp`` job
+        cannot take the sweep's subject (the message names the file, line and key).
+
+    Examples
+    --------
+    >>> from golfswing_ocp import load_sweep
+    >>> sweep = load_sweep("demo")   # problems/sweeps/demo.toml: 3 arm masses x 4 shafts
+    >>> sweep.job.kind, [axis.name for axis in sweep.axes], len(sweep.cases())
+    ('simulate', ['arm_mass_kg', 'shaft_ei_n_m2'], 12)
+    """
     path = find_toml(path)  # a shipped file by its name, from any folder
     text, data = read_toml(path)
     top = _SweepReader(path, text, data)
