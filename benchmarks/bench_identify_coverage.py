@@ -11,30 +11,37 @@ unknown``). Cases:
 - ``round-point``: point samples (``force_sampling: point``);
 - ``stiffened-3modes``: as ``round-averaged`` on the stiffened three-mode club
   (``problems/R_stiffened_3modes.toml``), fitting c, d1, d2, d3 (d3's truth 0.2-0.8 too);
+- ``aero``: as ``round-averaged`` on the robot's club with air drag (``problems/R_aero.toml``,
+  issue 21), the shaft's drag coefficient's truth drawn in 1.2-2.0 (the plate C_d range of
+  ``club_robot_aero.toml``), fitted with the drag in the fit's graph: c, d1, d2 and cd;
+- ``aero-nodrag``: the same logs fitted with the model without the drag (``R_stiffened``: the
+  same robot and club without ``[shaft.aero]``, ``identify_swing(..., subject=...)``), c, d1, d2:
+  the bias study, whose ``median bias`` column is the median of (estimate - truth) / truth;
 - ``closed-loop``: the C loop's log, noise-free and quantised by its floor counters, made by the
   Python closed loop that the C loop equals to 1e-9 (``impedance.emulate`` of R emulating H1,
   ``codegen.emulation_log_columns``), with a random zero offset within +-1 count per seed (its
   truth is R's Table 1 damping).
 
 The open-loop logs are simulated at ``[swing] log_dt_s`` of ``problems/identify_synthetic.toml``
-(1e-5 s), ten times finer than the fit's RK4, so the fit meets a model error as on a robot.
-For each case it prints the hits per parameter (the truth inside a 95 % interval that is also
-reported identifiable: a covered interval flagged unidentifiable is no hit), the
-unidentifiable verdicts, the rms of (estimate - truth) / se, the median interval width and the
-fit time. After the closed-loop case it fits two single logs with zero offsets and
-``angle_quantiser: floor`` stated, as the C harness knows them: the README's log (``golfswing
-codegen H1 --out gs --build; gs/gs_sil --log sil.csv``, the C loop's 450 ticks to 0.45 s, which
-run on past the ball; a cached build of the same sources, so it needs a C compiler), the one whose
-numbers README.md and docs/identify.md quote; and the Python closed loop's log, which ends at the
-ball (387 rows, the same rows as the first 387 of sil.csv), the closed-loop case's log without
-the offsets. The closed loop's logs state the driver's gains and rate (``logs.DRIVER_KEYS``),
-so that the fit models the driver's torque inside each period; the README's log is fitted as
-the C loop writes it today and with those three header lines added.
+(1e-5 s), ten times finer than the fit's RK4, so the fit meets a model error as on a robot. For
+each case it prints the hits per parameter (the truth inside a 95 % interval that is also
+reported identifiable: a covered interval flagged unidentifiable is no hit), the unidentifiable
+verdicts, the rms of (estimate - truth) / se, the median interval width (hi/lo), the median
+relative bias (estimate - truth) / truth and the fit time. After the closed-loop case it fits two
+single logs with zero offsets and ``angle_quantiser: floor`` stated, as the C harness knows them:
+the README's log (``golfswing codegen H1 --out gs --build; gs/gs_sil --log sil.csv``, the C
+loop's 450 ticks to 0.45 s, which run on past the ball; a cached build of the same sources, so it
+needs a C compiler), the one whose numbers README.md and docs/identify.md quote; and the Python
+closed loop's log, which ends at the ball (387 rows, the same rows as the first 387 of sil.csv),
+the closed-loop case's log without the offsets. The closed loop's logs state the driver's gains
+and rate (``logs.DRIVER_KEYS``), so that the fit models the driver's torque inside each period;
+the README's log is fitted as the C loop writes it today and with those three header lines added.
 Goal (issues 11, 20): c and d1 covered in >= 90 % of the logs of every case, the higher modes'
-damping d2, d3 too or flagged unidentifiable.
+damping d2, d3 too or flagged unidentifiable. ``aero-nodrag`` is a study, not a case with a goal:
+a model without the drag is expected to miss (its line says ``bias study``).
 
     python benchmarks/bench_identify_coverage.py [--seeds 50] [--cases round-averaged,...]
-        [--backend vm|compiled] [--first-seed 0]
+        [--backend vm|compiled] [--first-seed 0]    (cases: see CASES)
 """
 
 from __future__ import annotations
@@ -59,13 +66,21 @@ from golfswing_ocp.logs import Log, read_log
 from golfswing_ocp.params import load_subject
 
 PARAMS = ("c", "d1", "d2")
-CASES = ("round-averaged", "round-point", "stiffened-3modes", "closed-loop")
-#: each case's subject and fitted parameters (the closed loop's robot is R)
-CASE_SUBJECT = {"stiffened-3modes": "R_stiffened_3modes"}
-CASE_PARAMS = {"stiffened-3modes": ("c", "d1", "d2", "d3")}
+CASES = ("round-averaged", "round-point", "stiffened-3modes", "aero", "aero-nodrag", "closed-loop")
+#: each case's subject (the closed loop's robot is R), the truths its logs draw and the
+#: parameters the fit estimates (default: PARAMS for both)
+CASE_SUBJECT = {"stiffened-3modes": "R_stiffened_3modes", "aero": "R_aero", "aero-nodrag": "R_aero"}
+CASE_TRUTH = {"stiffened-3modes": ("c", "d1", "d2", "d3"), "aero": ("c", "d1", "d2", "cd"),
+              "aero-nodrag": ("c", "d1", "d2", "cd")}  # fmt: skip
+CASE_PARAMS = {"stiffened-3modes": ("c", "d1", "d2", "d3"), "aero": ("c", "d1", "d2", "cd")}
+#: the model a case fits with, where it is not the log's subject (the bias study: no drag)
+CASE_FIT_SUBJECT = {"aero-nodrag": "R_stiffened"}
+#: the cases that measure a bias rather than hold a goal
+STUDIES = ("aero-nodrag",)
 GOAL = 0.90
-#: the foreign logs' damping truths (issue 11) and their force noise
-TRUTH_RANGE = {"c": (0.015, 0.06), "d1": (0.1, 0.5), "d2": (0.2, 0.8), "d3": (0.2, 0.8)}
+#: the foreign logs' damping truths (issue 11) and their force noise; the drag coefficient's is
+#: the flat plate's range of club_robot_aero.toml (Hoerner 1965; issue 21: 1.2-2.0)
+TRUTH_RANGE = {"c": (0.015, 0.06), "d1": (0.1, 0.5), "d2": (0.2, 0.8), "d3": (0.2, 0.8), "cd": (1.2, 2.0)}
 FORCE_SIGMA_N = 0.05
 TORQUE_N_M = 22.0
 
@@ -108,12 +123,14 @@ def run_case(case: str, seeds: int, backend: str, first: int = 0) -> dict:
     params = CASE_PARAMS.get(case, PARAMS)
     settings = load_identify_settings().with_params(params)
     subject = load_subject(CASE_SUBJECT[case]) if case in CASE_SUBJECT else cfg.subject
+    model = load_subject(CASE_FIT_SUBJECT[case]) if case in CASE_FIT_SUBJECT else None
     if case == "closed-loop":
         golfer, robot, config = load_subject("H1"), load_subject("R"), load_impedance_config("impedance_R")
     hits = dict.fromkeys(params, 0)
     unident = dict.fromkeys(params, 0)
     z2 = {k: [] for k in params}
     width = {k: [] for k in params}
+    bias = {k: [] for k in params}
     times, warned = [], 0
     for seed in range(first, first + seeds):
         rng = np.random.default_rng(1000 + seed)
@@ -121,12 +138,13 @@ def run_case(case: str, seeds: int, backend: str, first: int = 0) -> dict:
             log, truth = closed_loop_log(rng, golfer, robot, config)
         else:
             sampling = "point" if case == "round-point" else "averaged"
-            log, truth = open_loop_log(cfg, subject, params, sampling, rng)
+            log, truth = open_loop_log(cfg, subject, CASE_TRUTH.get(case, params), sampling, rng)
         t0 = time.perf_counter()
-        fit = identify_swing(log, settings, backend=backend)
+        fit = identify_swing(log, settings, backend=backend, subject=model)
         times.append(time.perf_counter() - t0)
         warned += bool(fit.warnings)
         for k in params:
+            bias[k].append(fit.fit_values[k] / truth[k] - 1.0)
             if k in fit.unidentifiable:
                 unident[k] += 1
                 continue
@@ -136,8 +154,8 @@ def run_case(case: str, seeds: int, backend: str, first: int = 0) -> dict:
             z2[k].append((math.log(fit.fit_values[k] / truth[k]) / se_log) ** 2)
             width[k].append(hi / lo)
     return {
-        "params": params, "hits": hits, "unident": unident, "z2": z2, "width": width, "times": times,
-        "warned": warned,
+        "params": params, "hits": hits, "unident": unident, "z2": z2, "width": width, "bias": bias,
+        "times": times, "warned": warned,
     }  # fmt: skip
 
 
@@ -152,7 +170,7 @@ def main() -> None:
     print(f"{args.seeds} logs per case, {int(100 * settings.confidence)} % intervals, backend {args.backend}")
     print(
         f"{'case':<15} {'param':<5} {'hits':>7} {'unident':>8} {'rate':>6} {'rms z':>6} "
-        f"{'median hi/lo':>12}  goal"
+        f"{'median hi/lo':>12} {'median bias':>11}  goal"
     )
     all_met = True
     for case in args.cases.split(","):
@@ -164,18 +182,20 @@ def main() -> None:
             good = res["hits"][k] + (res["unident"][k] if k in ("d2", "d3") else 0)
             rate = good / args.seeds
             met = rate >= GOAL
-            all_met &= met
+            all_met &= met or case in STUDIES
             rms = math.sqrt(statistics.fmean(res["z2"][k])) if res["z2"][k] else float("nan")
             wid = statistics.median(res["width"][k]) if res["width"][k] else float("nan")
+            verdict = "bias study" if case in STUDIES else "met" if met else "NOT met"
             print(
                 f"{case:<15} {k:<5} {res['hits'][k]:>3}/{n_id:<3} {res['unident'][k]:>8} {rate:>6.2f} "
-                f"{rms:>6.2f} {wid:>12.5g}  {'met' if met else 'NOT met'}"
+                f"{rms:>6.2f} {wid:>12.5g} {statistics.median(res['bias'][k]):>+11.3%}  {verdict}"
             )
         print(
             f"{case:<15} fit time median {statistics.median(res['times']):.2f} s, logs with a warning "
             f"{res['warned']}/{args.seeds}, case wall {time.perf_counter() - t0:.0f} s"
         )
-    print(f"goal (>= {GOAL:.0%} per parameter and case): {'met' if all_met else 'NOT met'}")
+    verdict = "met" if all_met else "NOT met"
+    print(f"goal (>= {GOAL:.0%} per parameter and case, the studies aside): {verdict}")
     if "closed-loop" in args.cases:
         # single logs, not cases: the C loop's own, as its harness writes it (floor counters,
         # zero offsets known), where the error that remains is the model's, not the counters'

@@ -2,10 +2,12 @@
 
 The unknowns (``c, d1, d2`` by default; any of ``c``, ``J1``, ``EI``, each mode's damping
 ``d1 ... dN`` or the clamped club's modal frequencies ``f1 ... fN`` for a club of N modes, of any
-layout the model supports; see ``problems/identify_swing.toml``) and the initial state are estimated
-from a logged swing (SPEC section 6): the measured arm and club angles and, where the log has
-them, the force channels Fn, TX, TY, with the logged shoulder torque ``tau1`` as the input
-(first-order hold between samples). Positive quantities are estimated by their logarithms.
+layout the model supports, and the shaft's drag coefficient ``cd`` for a club with
+``[shaft.aero]``, whose air drag the fit's graph carries (issue 21); see
+``problems/identify_swing.toml``) and the initial state are estimated from a logged swing
+(SPEC section 6): the measured arm and club angles and, where the log has them, the force
+channels Fn, TX, TY, with the logged shoulder torque ``tau1`` as the input (first-order hold
+between samples). Positive quantities are estimated by their logarithms.
 
 Model of the measurements (the sensor laws of :mod:`golfswing_ocp.sensors`, written once):
 ``theta_k = theta(t_k) + o_theta + e``, likewise ``beta_k``, with ``e`` the quantisation error
@@ -96,9 +98,15 @@ from .identify_engine import (
     start_point,
     whiten_transpose,
 )
-from .identify_settings import IdentifySettings, check_layout_params, fit_cost_text, load_identify_settings
+from .identify_settings import (
+    DRAG_PARAM,
+    IdentifySettings,
+    check_layout_params,
+    fit_cost_text,
+    load_identify_settings,
+)
 from .logs import DRIVER_KEYS, FORCE_COLUMNS, Log, LogValueError
-from .model import Layout, parameter_vector, require_drag_free
+from .model import Layout, parameter_vector
 from .params import ProblemFileError, Subject, load_subject
 from .sensors import FORCE_SAMPLING, SensorConfig
 
@@ -134,10 +142,6 @@ def _log_subject(log: Log) -> Subject:
         raise log.error(
             LogValueError, "subject", f"the subject is not a usable problem file: {exc}"
         ) from None
-    try:  # the fit's graph has no drag (issue 21): never a fit that drops it silently
-        require_drag_free(subject, "identification")
-    except InputError as exc:
-        raise log.error(LogValueError, "subject", str(exc)) from None
     return subject
 
 
@@ -146,12 +150,12 @@ def _count_step(log: Log, key: str) -> float | None:
     return None if counts is None else 2 * math.pi / counts
 
 
-def _log_setup(log: Log, settings: IdentifySettings) -> _LogSetup:
+def _log_setup(log: Log, settings: IdentifySettings, subject: Subject | None = None) -> _LogSetup:
     if log.kind != "swing":
         raise log.error(
             LogValueError, "kind", f"swing identification needs a swing log, this is {log.kind!r}"
         )
-    subject = _log_subject(log)
+    subject = _log_subject(log) if subject is None else subject
     rate = log.sample_rate_hz
     channels = list(ANGLES)
     bias: dict[str, float] = {}
@@ -477,6 +481,11 @@ def _suggestion(unidentifiable: Sequence[str], subject: Subject) -> str:
                 "c: the wrist must move fast for long: a larger peak torque and a longer log "
                 "after the release"
             )
+        elif name == DRAG_PARAM:
+            tips.append(
+                f"{DRAG_PARAM}: the drag grows with the square of the shaft's speed: a larger peak "
+                "torque (a faster swing) and a longer log after the release"
+            )
         else:
             tips.append(f"{name}: vary the shoulder acceleration more (a torque with several levels)")
     return "; ".join(tips)
@@ -517,6 +526,7 @@ def identify_swing(
     backend: str = "vm",
     initial: dict[str, float] | None = None,
     known_sigma: dict[str, float] | None = None,
+    subject: Subject | None = None,
 ) -> SwingFit:
     """Estimate ``settings.params`` and the initial state from a swing log.
 
@@ -528,15 +538,20 @@ def identify_swing(
     initial : starting values of the unknowns (default: the log subject's problem-file values).
     known_sigma : the channels' noise sigmas, if known (e.g. for a predicted covariance of a
         noise-free log): then the weights are ``1 / sigma`` throughout and ``s^2 = 1``.
+    subject : the model to fit the log with, instead of the log's own ``subject`` (default):
+        the bias study of issue 21 fits a log of a club with air drag (``R_aero``) with the same
+        robot and club without ``[shaft.aero]`` (``R_stiffened``). Its club's sensor body must
+        be the log's (``ms_kg``); the result's ``subject`` names it.
     """
     settings = load_identify_settings() if settings is None else settings
     t_start = time.perf_counter()
     _check_size(log, settings)
-    setup = _log_setup(log, settings)
+    setup = _log_setup(log, settings, subject)
     names = settings.params
     p0 = parameter_vector(setup.subject)
-    # any club the model supports: its layout comes with the subject's club (model.layout_for)
-    check_layout_params(names, Layout.of(p0), setup.subject.club.name)
+    # any club the model supports: its layout comes with the subject's club (model.layout_for),
+    # with the drag's cd where the club has [shaft.aero]
+    check_layout_params(names, Layout.of(p0), setup.subject.club)
     th0 = np.log(nominal_unknowns(p0, names) if initial is None else np.array([initial[n] for n in names]))
     t, n = log.t, log.n
     if n < 3:

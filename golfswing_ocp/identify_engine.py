@@ -200,8 +200,9 @@ def interval_graph(
     inside the period is the driver's (:func:`_driver_torques`), not the held mean.
     """
     model = build_model(
-        "hard", n_modes=layout.n_modes, stiffening=layout.stiffening, kinematics=layout.kinematics
-    )
+        "hard", n_modes=layout.n_modes, stiffening=layout.stiffening, kinematics=layout.kinematics,
+        aero=layout.aero,
+    )  # fmt: skip
     nth, nx = len(names), model.layout.nx
     s, th = ca.MX.sym("s", nx), ca.MX.sym("th", nth)
     rows = 2 if driver is None else 3

@@ -8,9 +8,10 @@ from pathlib import Path
 
 from .errors import InputError
 from .model import Layout, state_names
-from .params import MAX_MODES, TableReader, find_problem, read_toml
+from .params import MAX_MODES, Club, TableReader, find_problem, read_toml
 
 __all__ = [
+    "DRAG_PARAM",
     "ESTIMABLE",
     "FIT_SECONDS_PER_STEP",
     "IdentifySettings",
@@ -21,16 +22,23 @@ __all__ = [
     "load_identify_settings",
 ]
 
-def estimable(n_modes: int) -> tuple[str, ...]:
+#: The air drag's unknown (issue 21): the shaft's cross-flow drag coefficient, the ``cd`` entry
+#: of the parameter vector (:func:`golfswing_ocp.aero.param_names`) of a club with ``[shaft.aero]``.
+DRAG_PARAM = "cd"
+
+
+def estimable(n_modes: int, aero: bool = False) -> tuple[str, ...]:
     """What a fit on a club of ``n_modes`` modes can estimate: ``c, J1, EI``, each mode's
-    damping ``d<i>`` and the clamped club's modal frequencies ``f<i>`` (Hz)."""
+    damping ``d<i>``, the clamped club's modal frequencies ``f<i>`` (Hz) and, for a club with
+    air drag (``aero``), the shaft's drag coefficient :data:`DRAG_PARAM`."""
     idx = range(1, n_modes + 1)
-    return ("c", *(f"d{i}" for i in idx), "J1", "EI", *(f"f{i}" for i in idx))
+    drag = (DRAG_PARAM,) if aero else ()
+    return ("c", *(f"d{i}" for i in idx), "J1", "EI", *(f"f{i}" for i in idx), *drag)
 
 
-#: Every name some layout can estimate (a club of :data:`~golfswing_ocp.params.MAX_MODES` modes);
-#: :func:`check_layout_params` narrows it to the club of a log.
-ESTIMABLE = estimable(MAX_MODES)
+#: Every name some layout can estimate (a club of :data:`~golfswing_ocp.params.MAX_MODES` modes
+#: with air drag); :func:`check_layout_params` narrows it to the club of a log.
+ESTIMABLE = estimable(MAX_MODES, aero=True)
 #: What a fit costs per logged sample and RK4 substep (s), for the messages of the size guards:
 #: measured on a 2-core VM, 1.3 ms (6,200 rows at 10 substeps in 78 s, issue 18) to 3.6 ms
 #: (the 326-row shipped log in 11.7 s with other jobs running); times vary 2-3x between machines.
@@ -111,14 +119,22 @@ def check_params(params: Sequence[str], where: str = "--params") -> tuple[str, .
     return params
 
 
-def check_layout_params(params: Sequence[str], layout: Layout, club: str, where: str = "--params") -> None:
-    """An InputError naming the club and its layout for a modal unknown it lacks (``d3`` of a
-    two-mode club): the fit would otherwise fail on a parameter index."""
-    known = estimable(layout.n_modes)
+def check_layout_params(params: Sequence[str], layout: Layout, club: Club, where: str = "--params") -> None:
+    """An InputError naming the club (and its file) and its layout for an unknown it lacks: a modal
+    unknown (``d3`` of a two-mode club), or the drag's ``cd`` of a club without ``[shaft.aero]``;
+    the fit would otherwise fail on a parameter index."""
+    known = estimable(layout.n_modes, layout.aero)
+    named = f"club {club.name!r}" + (f" ({club.source})" if club.source else "")
+    if DRAG_PARAM in params and not layout.aero:
+        raise InputError(
+            f"{where}: {DRAG_PARAM} is the shaft's air-drag coefficient, but {named} has no "
+            "[shaft.aero]: its model has no air drag to fit; give a log whose subject's club has "
+            f"[shaft.aero] (e.g. R_aero), or leave {DRAG_PARAM} out (it can estimate {', '.join(known)})"
+        )
     missing = [p for p in params if p not in known]
     if missing:
         raise InputError(
-            f"{where}: {', '.join(missing)} not in club {club!r} of layout {layout.describe()}; "
+            f"{where}: {', '.join(missing)} not in {named} of layout {layout.describe()}; "
             f"it can estimate {', '.join(known)}"
         )
 

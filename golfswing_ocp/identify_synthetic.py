@@ -21,7 +21,7 @@ from .identify import SwingFit, identify_swing
 from .identify_engine import apply_unknowns, nominal_unknowns
 from .identify_settings import IdentifySettings, check_layout_params, check_params, load_identify_settings
 from .logs import Log, format_log, parse_log
-from .model import Layout, parameter_vector, require_drag_free
+from .model import Layout, parameter_vector
 from .params import Subject, TableReader, find_problem, load_subject, read_toml
 from .sensors import SensorConfig, load_sensor_config, sample_swing
 from .simulate import ResultFieldWarning, simulate
@@ -75,11 +75,10 @@ def synthetic_swing_log(
     Any club the model supports (its layout from the subject's club) makes a log; the truth's
     names are checked against that layout (``d3`` of a two-mode club is an InputError).
     """
-    require_drag_free(subject, "a synthetic identification log")  # its sensors' graph has no drag
     names = tuple(truth)
     check_params(names, where="truth")
     p0 = parameter_vector(subject)
-    check_layout_params(names, Layout.of(p0), subject.club.name, where="truth")
+    check_layout_params(names, Layout.of(p0), subject.club, where="truth")
     p = apply_unknowns(p0, names, [truth[n] for n in names])
     with warnings.catch_warnings():
         # a true f<i> changes k: the result's tip slope and ball speed (from the club's shapes)

@@ -44,26 +44,3 @@ def test_the_transcription_refuses_drag_parameters() -> None:
 
     with pytest.raises(InputError, match="optimal control does not model air drag yet"):
         variant_of(parameter_vector(load_subject("R_aero")), design=False)
-
-
-def test_identification_refuses_a_log_of_a_drag_club(workdir: Path, capsys) -> None:
-    """The fit's graph has no drag: a log whose subject has [shaft.aero] is refused at its
-    ``subject`` key, on stderr with exit 2, before any fit."""
-    src = (REPO / "data" / "swing_R_noisy.csv").read_text(encoding="utf-8")
-    assert "# subject: R\n" in src
-    log = workdir / "swing_R_aero.csv"
-    log.write_text(src.replace("# subject: R\n", "# subject: R_aero\n", 1), encoding="utf-8")
-    assert main(["identify", str(log)]) == 2
-    err = capsys.readouterr().err
-    assert "identification does not model air drag yet" in err and "subject" in err
-    assert "swing_R_aero.csv" in err
-
-
-def test_a_synthetic_log_refuses_a_drag_club() -> None:
-    from golfswing_ocp.errors import InputError
-    from golfswing_ocp.identify_synthetic import synthetic_swing_log
-    from golfswing_ocp.params import load_subject
-    from golfswing_ocp.sensors import load_sensor_config
-
-    with pytest.raises(InputError, match="a synthetic identification log does not model air drag"):
-        synthetic_swing_log(load_subject("R_aero"), {}, load_sensor_config("impedance_R"), None)
