@@ -551,7 +551,7 @@ def identify_swing(
     p0 = parameter_vector(setup.subject)
     # any club the model supports: its layout comes with the subject's club (model.layout_for),
     # with the drag's cd where the club has [shaft.aero]
-    check_layout_params(names, Layout.of(p0), setup.subject.club)
+    check_layout_params(names, Layout.of(p0), setup.subject.club, where=settings.params_source)
     th0 = np.log(nominal_unknowns(p0, names) if initial is None else np.array([initial[n] for n in names]))
     t, n = log.t, log.n
     if n < 3:

@@ -84,10 +84,13 @@ class IdentifySettings:
     max_abs: dict[str, float]
     prior_sigma: dict[str, float]
     source: Path | None = None
+    #: where :attr:`params` came from, as messages name it: the settings file's key, or
+    #: ``--params`` once :meth:`with_params` replaced them
+    params_source: str = "--params"
 
     def with_params(self, params: Sequence[str]) -> IdentifySettings:
         """The same settings with other free parameters (checked)."""
-        return replace(self, params=check_params(params))
+        return replace(self, params=check_params(params), params_source="--params")
 
     def free_state_indices(self, layout: Layout) -> tuple[int, ...]:
         """Where the free initial-state entries sit in the state of a model of ``layout``."""
@@ -137,6 +140,12 @@ def check_layout_params(params: Sequence[str], layout: Layout, club: Club, where
             f"{where}: {', '.join(missing)} not in {named} of layout {layout.describe()}; "
             f"it can estimate {', '.join(known)}"
         )
+
+
+def _key_place(r: TableReader, key: str) -> str:
+    """``file, line N, key 'table.key'``: how a later message (about the log's club) names a key."""
+    err = r.error(key, "")
+    return f"{err.path}" + (f", line {err.line}" if err.line else "") + f", key '{err.key}'"
 
 
 def _free_states(r: TableReader) -> tuple[str, ...]:
@@ -218,6 +227,7 @@ def load_identify_settings(name_or_path: str | Path = "identify_swing") -> Ident
             "TY": n.number("force_n", positive=True),
         },
         source=path,
+        params_source=_key_place(e, "params"),
     )
     for reader in (e, f, r, n, a, top):
         reader.finish()
