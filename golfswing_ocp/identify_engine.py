@@ -193,7 +193,9 @@ def interval_graph(
     names: tuple[str, ...], substeps: int, sensor: SensorConfig | None, layout: Layout = PAPER_LAYOUT,
     driver: Driver | None = None,
 ) -> Graph:  # fmt: skip
-    """The identification interval of the hard-contact model of ``layout`` (the paper's by default).
+    """The identification interval of the hard-contact model of ``layout`` (the paper's by default),
+    with the air drag of :mod:`golfswing_ocp.aero` where ``layout.aero`` (a club with
+    ``[shaft.aero]``: its ``cd`` is then an unknown like the others).
 
     ``driver`` (gains and passes): the log's ``tau1`` is a closed loop's period-mean motor torque
     and ``U``'s third row the velocity command ``omega_ref`` held over the period; the torque
