@@ -193,15 +193,18 @@ def interval_graph(
     names: tuple[str, ...], substeps: int, sensor: SensorConfig | None, layout: Layout = PAPER_LAYOUT,
     driver: Driver | None = None,
 ) -> Graph:  # fmt: skip
-    """The identification interval of the hard-contact model of ``layout`` (the paper's by default).
+    """The identification interval of the hard-contact model of ``layout`` (the paper's by default),
+    with the air drag of :mod:`golfswing_ocp.aero` where ``layout.aero`` (a club with
+    ``[shaft.aero]``: its ``cd`` is then an unknown like the others).
 
     ``driver`` (gains and passes): the log's ``tau1`` is a closed loop's period-mean motor torque
     and ``U``'s third row the velocity command ``omega_ref`` held over the period; the torque
     inside the period is the driver's (:func:`_driver_torques`), not the held mean.
     """
     model = build_model(
-        "hard", n_modes=layout.n_modes, stiffening=layout.stiffening, kinematics=layout.kinematics
-    )
+        "hard", n_modes=layout.n_modes, stiffening=layout.stiffening, kinematics=layout.kinematics,
+        aero=layout.aero,
+    )  # fmt: skip
     nth, nx = len(names), model.layout.nx
     s, th = ca.MX.sym("s", nx), ca.MX.sym("th", nth)
     rows = 2 if driver is None else 3
