@@ -530,18 +530,55 @@ def identify_swing(
 ) -> SwingFit:
     """Estimate ``settings.params`` and the initial state from a swing log.
 
+    Output-error least squares on the model graph of the log's subject (multiple shooting,
+    Gauss-Newton), with sandwich intervals, correlations, whiteness tests and an
+    identifiability verdict (module docstring).
+
     Parameters
     ----------
-    log : a validated swing log (:func:`~golfswing_ocp.logs.read_log`).
-    settings : fit settings (default ``problems/identify_swing.toml``).
-    backend : ``'vm'`` or ``'compiled'`` (C of the mapped interval Jacobian, cached).
-    initial : starting values of the unknowns (default: the log subject's problem-file values).
-    known_sigma : the channels' noise sigmas, if known (e.g. for a predicted covariance of a
-        noise-free log): then the weights are ``1 / sigma`` throughout and ``s^2 = 1``.
-    subject : the model to fit the log with, instead of the log's own ``subject`` (default):
-        the bias study of issue 21 fits a log of a club with air drag (``R_aero``) with the same
-        robot and club without ``[shaft.aero]`` (``R_stiffened``). Its club's sensor body must
-        be the log's (``ms_kg``); the result's ``subject`` names it.
+    log : Log
+        A validated swing log (:func:`~golfswing_ocp.logs.read_log`).
+    settings : IdentifySettings, optional
+        The fit's settings (default ``problems/identify_swing.toml``,
+        :func:`~golfswing_ocp.identify_settings.load_identify_settings`).
+    backend : str, optional
+        ``'vm'`` (CasADi's virtual machine, the default) or ``'compiled'`` (C of the interval,
+        built once per settings and cached on disk).
+    initial : dict, optional
+        Starting values of the unknowns (default: the log subject's problem-file values).
+    known_sigma : dict, optional
+        The channels' noise sigmas, if known (e.g. for a predicted covariance of a noise-free
+        log): then the weights are ``1 / sigma`` throughout and ``s^2 = 1``.
+    subject : Subject, optional
+        The model to fit the log with, instead of the log's own ``subject`` (default): the bias
+        study of issue 21 fits a log of a club with air drag (``R_aero``) with the same robot and
+        club without ``[shaft.aero]`` (``R_stiffened``). Its club's sensor body must be the
+        log's (``ms_kg``); the result's ``subject`` names it.
+
+    Returns
+    -------
+    SwingFit
+        The estimates (None where unidentifiable), standard errors, intervals, correlations,
+        residual sigmas and whiteness, warnings, the fitted trajectories and a suggested
+        excitation for what is unidentifiable.
+
+    Raises
+    ------
+    LogValueError
+        The log cannot be fitted (too few samples, values out of range, no excitation, a
+        subject the log does not match, a fit that fails numerically), naming file, line, key.
+    InputError
+        A parameter the subject's club does not have (``d3`` of a two-mode club, ``cd`` of a
+        club without ``[shaft.aero]``).
+
+    Examples
+    --------
+    >>> from golfswing_ocp import find_log, identify_swing, read_log
+    >>> log = read_log(find_log("swing_R_noisy"))    # synthetic: its truth in its metadata
+    >>> fit = identify_swing(log)
+    >>> lo, hi = fit.ci95["c"]
+    >>> bool(lo <= float(log.meta["true_c"]) <= hi), round(fit.estimates["c"], 4)
+    (True, 0.045)
     """
     settings = load_identify_settings() if settings is None else settings
     t_start = time.perf_counter()

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from .errors import InputError
 from .model import Layout, state_names
-from .params import MAX_MODES, Club, TableReader, find_problem, read_toml
+from .params import MAX_MODES, Club, TableReader, open_problem
 
 __all__ = [
     "DRAG_PARAM",
@@ -161,10 +161,34 @@ def _free_states(r: TableReader) -> tuple[str, ...]:
 
 
 def load_identify_settings(name_or_path: str | Path = "identify_swing") -> IdentifySettings:
-    """Read the swing-identification settings (default: the shipped problem file)."""
-    path = find_problem(name_or_path)
-    text, data = read_toml(path)
-    top = TableReader(path, text, data)
+    """Read the swing-identification settings (default: the shipped problem file).
+
+    Parameters
+    ----------
+    name_or_path : str or Path, optional
+        A shipped settings file's name or a path (default ``problems/identify_swing.toml``).
+
+    Returns
+    -------
+    IdentifySettings
+        The parameters to estimate (``params``), the fit's sub-steps, iterations and tolerance,
+        the report's confidence level, the noise priors and the adequacy thresholds.
+
+    Raises
+    ------
+    ProblemFileError
+        The file is missing or malformed, or names a parameter that is not one of the fit's
+        (the message names the file, line and key).
+
+    Examples
+    --------
+    >>> from golfswing_ocp import load_identify_settings
+    >>> settings = load_identify_settings()
+    >>> settings.params, settings.confidence
+    (('c', 'd1', 'd2'), 0.95)
+    """
+    top = open_problem(name_or_path, None)
+    path = top.path
     e, f, r, n = top.sub("estimate"), top.sub("fit"), top.sub("report"), top.sub("noise")
     a = top.sub("adequacy")
     raw = e._get("params")

@@ -22,7 +22,7 @@ from .identify_engine import apply_unknowns, nominal_unknowns
 from .identify_settings import IdentifySettings, check_layout_params, check_params, load_identify_settings
 from .logs import Log, format_log, parse_log
 from .model import Layout, parameter_vector
-from .params import Subject, TableReader, find_problem, load_subject, read_toml
+from .params import Subject, load_subject, open_problem
 from .sensors import SensorConfig, load_sensor_config, sample_swing
 from .simulate import ResultFieldWarning, simulate
 
@@ -183,9 +183,7 @@ class SyntheticSettings:
 
 def load_synthetic_settings(name_or_path: str | Path = "identify_synthetic") -> SyntheticSettings:
     """Read the synthetic-log settings (used by data/regenerate.py and the tests)."""
-    path = find_problem(name_or_path)
-    text, data = read_toml(path)
-    top = TableReader(path, text, data)
+    top = open_problem(name_or_path, None)
     subject = load_subject(top.string("subject"))
     sensor = load_sensor_config(top.string("sensors"))
     s, r = top.sub("swing"), top.sub("ringdown")

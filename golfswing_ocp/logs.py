@@ -518,9 +518,31 @@ def read_log(path: str | Path, *, max_bytes: int = MAX_LOG_BYTES) -> Log:
 
     Files larger than ``max_bytes`` are refused before they are read.
 
+    Parameters
+    ----------
+    path : str or Path
+        The log's path (a shipped log's name goes through
+        :func:`~golfswing_ocp.shipped.find_log` first).
+    max_bytes : int, optional
+        The largest file read (:data:`MAX_LOG_BYTES`).
+
+    Returns
+    -------
+    Log
+        Its columns (SI units, by name), metadata, units and sample rate, validated against
+        SPEC 6.
+
     Raises
     ------
-    LogError : one of its subclasses, naming the file, the line and the column or key.
+    LogError
+        One of its subclasses, naming the file, the line and the column or key.
+
+    Examples
+    --------
+    >>> from golfswing_ocp import find_log, read_log
+    >>> log = read_log(find_log("swing_R_noisy"))
+    >>> log.sample_rate_hz, log.meta["subject"], "tau1" in log.columns
+    (1000.0, 'R', True)
     """
     path = Path(path)
     if path.is_dir():

@@ -17,10 +17,6 @@ import pytest
 import golfswing_ocp
 from golfswing_ocp.simulate import simulate
 
-#: TEMPORARY exemption, for the lead to remove: these names' modules (identify.py,
-#: identify_settings.py, logs.py) are being rewritten on another branch, which documents them
-EXEMPT = frozenset({"identify_swing", "load_identify_settings", "read_log"})
-
 #: the most used entry point, which is not exported at the top level yet (golfswing_ocp/__init__.py)
 EXTRA: dict[str, Callable] = {"golfswing_ocp.simulate.simulate": simulate}
 
@@ -84,18 +80,13 @@ def problems(obj: Callable) -> list[str]:
     return out
 
 
-ENTRY_POINTS = {name: getattr(golfswing_ocp, name) for name in golfswing_ocp.__all__ if name not in EXEMPT}
+ENTRY_POINTS = {name: getattr(golfswing_ocp, name) for name in golfswing_ocp.__all__}
 ENTRY_POINTS |= EXTRA
 
 
 @pytest.mark.parametrize("name", sorted(ENTRY_POINTS))
 def test_entry_point_is_documented(name: str) -> None:
     assert problems(ENTRY_POINTS[name]) == [], name
-
-
-def test_the_exemption_names_exported_names() -> None:
-    # a name dropped or renamed must leave the exemption too, or it would exempt nothing forever
-    assert set(golfswing_ocp.__all__) >= EXEMPT
 
 
 def test_the_check_finds_what_is_missing() -> None:
