@@ -39,9 +39,9 @@ def estimable(n_modes: int, aero: bool = False) -> tuple[str, ...]:
 #: Every name some layout can estimate (a club of :data:`~golfswing_ocp.params.MAX_MODES` modes
 #: with air drag); :func:`check_layout_params` narrows it to the club of a log.
 ESTIMABLE = estimable(MAX_MODES, aero=True)
-#: What a fit costs per logged sample and RK4 substep (s), for the messages of the size guards:
-#: measured on a 2-core VM, 1.3 ms (6,200 rows at 10 substeps in 78 s, issue 18) to 3.6 ms
-#: (the 326-row shipped log in 11.7 s with other jobs running); times vary 2-3x between machines.
+#: What a fit costs per logged sample and RK4 substep (s), for the messages of the size guards
+#: only: a round figure of the VM fits that benchmarks/bench_identify.py times (docs/speed.md);
+#: machines differ 2-3x.
 FIT_SECONDS_PER_STEP = 2e-3
 
 

@@ -106,9 +106,9 @@ ANGLE_QUANTISERS = ("floor", "round", "unknown")
 #: finite precision, so equality is too strict; a wrong rate is off by far more than this.
 _RATE_TOLERANCE = 1e-3
 #: The largest log :func:`read_log` reads. A 1 kHz swing log is ~40 kB per second of swing; the
-#: real ring-down recordings (20 s at ~5.6 kHz) have 2.2 MB, and `golfswing ringdown` on one
-#: takes 11 s and 174 MB; memory and time grow in proportion (a 50 MB log took 4.3 GB). 16 MB,
-#: 7 times the real recordings, keeps a fit within ~1.3 GB; a larger file is refused unread.
+#: real ring-down recordings (20 s at ~5.6 kHz) have 2.2 MB, and `golfswing ringdown` needs
+#: about 80 times a log's size in memory (174 MB for one; a 50 MB log took 4.3 GB). 16 MB, 7
+#: times the real recordings, keeps a fit within ~1.3 GB; a larger file is refused unread.
 MAX_LOG_BYTES = 16_000_000
 _BOM = "\ufeff"
 
