@@ -18,6 +18,7 @@ import json
 import statistics
 import time
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +31,9 @@ from golfswing_ocp.logs import read_log
 from golfswing_ocp.ringdown import identify_ringdown, load_ringdown_settings
 
 GOAL_S = 2.0  # issue 11: one fit of a 0.3 s log
+WARM_GOAL_S = 0.5  # issue 22: the same log, compiled, in a warm process (wall time)
+LONG_GOAL_S, LONG_SAMPLES = 10.0, 20_000  # issue 22: a log of 20,000 samples or more
+LONG_RATE_HZ = 80_000.0  # the swing sampled at 80 kHz (~24,700 samples), one RK4 step per sample
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "ringdown" / "emptybox5cm_1.csv"
 
 
@@ -85,6 +89,11 @@ def main() -> None:
             f"iterations, {fit.meta['n_evaluations']} evaluations, goal {GOAL_S:g} s on the reference "
             f"machine: {'met' if v['met'] else 'NOT met'} (scaled {v['normalised_s']:.3f} s)"
         )
+    warm = report["compiled"]["wall"]
+    report["compiled"]["goal_warm_met"] = warm["normalised_s"] <= WARM_GOAL_S
+    say(f"compiled, warm process: goal <= {WARM_GOAL_S:g} s scaled: "
+        f"{'met' if report['compiled']['goal_warm_met'] else 'NOT met'}")  # fmt: skip
+    report["long_log"] = _long_log(say, cfg, settings, gauge)
     report["rounding_kernel"] = _rounding_kernel(say)
     if REAL.is_file():
         rlog = read_log(REAL)
@@ -100,6 +109,30 @@ def main() -> None:
         )
     if args.json:
         print(json.dumps(report, indent=1))
+
+
+def _long_log(say, cfg, settings, gauge: float) -> dict:
+    """A long log: the synthetic swing sampled at :data:`LONG_RATE_HZ` (simulated at half the
+    sample period), fitted with one RK4 step per sample (the 1e-4 s step of a 1 kHz log's 10
+    substeps is coarser than such a log's period) on the compiled backend, twice (the first
+    builds its interval)."""
+    sensor = replace(cfg.sensor, sample_rate_hz=LONG_RATE_HZ)
+    cols, meta = synthetic_swing_log(cfg.subject, cfg.swing_truth, sensor, np.random.default_rng(1),
+                                     dt=0.5 / LONG_RATE_HZ)  # fmt: skip
+    log = synthetic_log(cols, meta)
+    assert log.n >= LONG_SAMPLES, log.n
+    long_settings = replace(settings, substeps=1, max_samples=max(settings.max_samples, log.n))
+    identify_swing(log, long_settings, backend="compiled")
+    t0 = time.perf_counter()
+    fit = identify_swing(log, long_settings, backend="compiled")
+    wall = time.perf_counter() - t0
+    v = goal_verdict(wall, LONG_GOAL_S, gauge)
+    verdict = "met" if v["met"] else "NOT met"
+    say(f"a {log.n:,}-sample log ({LONG_RATE_HZ / 1e3:g} kHz, 1 substep), compiled: Python wall "
+        f"{wall:.2f} s, CasADi {fit.casadi_t_wall_s:.2f} s, numpy loop / this {v['ratio_to_gauge']:.2f}; "
+        f"goal {LONG_GOAL_S:g} s: {verdict} (scaled {v['normalised_s']:.2f} s)")  # fmt: skip
+    return {"samples": log.n, "wall": v, "casadi_t_wall_s": fit.casadi_t_wall_s,
+            "estimates": fit.estimates}  # fmt: skip
 
 
 def _rounding_kernel(say, n: int = 20_000, p: int = 4, block: int = 1024) -> dict:

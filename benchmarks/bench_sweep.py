@@ -117,7 +117,7 @@ USER_WALL_GOAL_S, USER_PLOTS_GOAL_S = 2.5, 0.5  # the whole command, and its fig
 def user_sweep(draws: int, workers: int, tmp: str, plots: bool) -> dict:
     """``golfswing sweep`` of the user's sweep in a fresh process: its --json and its wall time."""
     path = Path(tmp) / f"user{draws}.toml"
-    path.write_text(USER_SWEEP.format(n=32 * draws, draws=draws), encoding="utf-8")
+    path.write_text(USER_SWEEP.format(n=256 * draws, draws=draws), encoding="utf-8")
     out = Path(tmp) / f"user{draws}_{workers}_{int(plots)}"
     cmd = [sys.executable, "-m", "golfswing_ocp.cli", "sweep", str(path), "--out", str(out), "--json",
            "--workers", str(workers), *([] if plots else ["--no-plots"])]  # fmt: skip
@@ -135,7 +135,7 @@ def user_rates(gauge_s: float) -> dict:
         user_sweep(1, 2, tmp, plots=False)  # builds the kernel once if the cache lacks it, untimed
         for draws in (4, 16, 64):
             r = user_sweep(draws, 2, tmp, plots=draws == 4)
-            out[f"user_{32 * draws}_cases_2_threads_swings_per_s"] = r["swings_per_s"]
+            out[f"user_{256 * draws}_cases_2_threads_swings_per_s"] = r["swings_per_s"]
             if draws == 4:
                 out["user_1024_cases_command_wall_s"] = r["wall_s"]
                 out["user_1024_cases_plots_s"] = r["plots_s"]

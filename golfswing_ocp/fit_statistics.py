@@ -16,10 +16,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal, stats
+from scipy import fft, signal, stats
 
 __all__ = [
     "Whiteness",
+    "autocorrelation",
     "inverse_normal_matrix",
     "ljung_box",
     "newey_west_covariance",
@@ -67,9 +68,38 @@ def ljung_box(residual: np.ndarray, lags: int = 20) -> Whiteness:
     denom = float(e @ e)
     if denom == 0.0:
         return Whiteness(0.0, lags, 1.0, np.zeros(lags))
-    rho = np.array([float(e[:-k] @ e[k:]) / denom for k in range(1, lags + 1)])
+    rho = autocorrelation(e, lags) / denom
     q = n * (n + 2) * float(np.sum(rho**2 / (n - np.arange(1, lags + 1))))
     return Whiteness(q, lags, float(stats.chi2.sf(q, lags)), rho)
+
+
+def autocorrelation(e: np.ndarray, lags: int) -> np.ndarray:
+    """The sums ``sum_t e_t e_{t+k}`` for ``k = 1 .. lags`` of a 1-D sequence, all by one FFT
+    (zero-padded to at least twice its length, so that no lag wraps around).
+
+    Parameters
+    ----------
+    e : numpy.ndarray
+        The sequence (1-D).
+    lags : int
+        The largest lag (below ``e.size``).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``lags`` sums, lag 1 first.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from golfswing_ocp.fit_statistics import autocorrelation
+    >>> e = np.array([1.0, -2.0, 3.0, 0.5])
+    >>> np.allclose(autocorrelation(e, 2), [e[:-1] @ e[1:], e[:-2] @ e[2:]])
+    True
+    """
+    m = fft.next_fast_len(2 * e.size, real=True)
+    spectrum = fft.rfft(e, m)
+    return fft.irfft(spectrum * np.conj(spectrum), m)[1 : lags + 1]
 
 
 def newey_west_covariance(J: np.ndarray, r: np.ndarray, lag: int) -> np.ndarray:
@@ -204,11 +234,14 @@ def tapered_autocorrelation_form(A: np.ndarray, residual: np.ndarray, lag: int) 
     """
     e = np.asarray(residual, dtype=float) - np.mean(residual)
     denom = float(e @ e)
-    out = A.T @ A
-    if denom == 0.0:
-        return out
-    for k in range(1, min(lag, e.size - 1) + 1):
-        rho = float(e[:-k] @ e[k:]) / denom
-        G = A[:-k].T @ A[k:]
-        out += (1.0 - k / (lag + 1.0)) * rho * (G + G.T)
-    return out
+    lag = min(lag, e.size - 1)
+    if denom == 0.0 or lag < 1:
+        return A.T @ A
+    k = np.arange(1, lag + 1)
+    c = (1.0 - k / (lag + 1.0)) * autocorrelation(e, lag) / denom
+    # A^T R A = A^T (R A), R A by one FFT convolution per column with the kernel R's rows share
+    # (R is Toeplitz): O(n log n) rather than a product A[:-k]^T A[k:] for every lag k
+    kernel = np.concatenate([c[::-1], [1.0], c])
+    RA = signal.fftconvolve(A, kernel[:, None], mode="same", axes=0)
+    out = A.T @ RA
+    return 0.5 * (out + out.T)  # symmetric but for rounding

@@ -95,6 +95,7 @@ from .identify_engine import (
     model_outputs,
     noise_model,
     nominal_unknowns,
+    resolve_backend,
     start_point,
     whiten_transpose,
 )
@@ -523,7 +524,7 @@ def identify_swing(
     log: Log,
     settings: IdentifySettings | None = None,
     *,
-    backend: str = "vm",
+    backend: str = "auto",
     initial: dict[str, float] | None = None,
     known_sigma: dict[str, float] | None = None,
     subject: Subject | None = None,
@@ -542,8 +543,12 @@ def identify_swing(
         The fit's settings (default ``problems/identify_swing.toml``,
         :func:`~golfswing_ocp.identify_settings.load_identify_settings`).
     backend : str, optional
-        ``'vm'`` (CasADi's virtual machine, the default) or ``'compiled'`` (C of the interval,
-        built once per settings and cached on disk).
+        ``'auto'`` (the default: the compiled interval where a C compiler is found and its
+        first build, announced on stderr, is estimated to take at most
+        :data:`~golfswing_ocp.identify_engine.AUTO_BUILD_MAX_S`; CasADi's virtual machine
+        otherwise), ``'vm'`` or ``'compiled'`` (C of the interval, built once per settings and
+        cached on disk). The environment variable ``GOLFSWING_IDENTIFY_BACKEND`` sets what
+        ``'auto'`` means. The result's ``meta['backend']`` says which ran.
     initial : dict, optional
         Starting values of the unknowns (default: the log subject's problem-file values).
     known_sigma : dict, optional
@@ -639,7 +644,7 @@ def identify_swing(
         used_mask={ch: prob.use[ch] > 0 for ch in setup.channels},
         channels=setup.channels, unused_columns=setup.unused, confidence=settings.confidence,
         suggestion=_suggestion(unident, setup.subject), subject=setup.subject.name,
-        meta={"n_evaluations": prob.n_eval, "backend": backend, "covariance": cov_th,
+        meta={"n_evaluations": prob.n_eval, "backend": prob.backend, "covariance": cov_th,
               "offsets": dict(zip(setup.offsets, sol.pt.off.tolist(), strict=True))},
         covariance_method=method, angle_quantiser=log.angle_quantiser, nuisance_offsets=setup.offsets,
     )  # fmt: skip
@@ -657,6 +662,7 @@ def _fit(
     p0 = parameter_vector(setup.subject)
     layout = Layout.of(p0)
     graph = interval_graph(names, settings.substeps, setup.sensor, layout, setup.driver)
+    backend = resolve_backend(backend, graph.interval)
     omega = log["omega_ref"] if setup.driver is not None else None
     prob = Problem(
         graph=graph, fn=mapped(graph.interval, n - 1, backend), p0=p0,

@@ -13,6 +13,9 @@ report are :mod:`golfswing_ocp.identify`'s.
 from __future__ import annotations
 
 import math
+import os
+import sys
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
@@ -21,12 +24,14 @@ import casadi as ca
 import numpy as np
 import scipy.linalg
 
+from .cbuild import CFLAGS, estimate_s, find_compiler
+from .errors import InputError
 from .fit_statistics import inverse_normal_matrix
 from .identify_settings import IdentifySettings
 from .logs import FORCE_COLUMNS
 from .model import PAPER_LAYOUT, Layout, build_model
 from .sensors import SensorConfig, sensor_functions
-from .simulate import on_backend
+from .simulate import buffered, on_backend
 
 __all__ = [
     "ANGLES",
@@ -253,6 +258,52 @@ def _timed(fn: ca.Function) -> ca.Function:
     return ca.Function(f"{fn.name()}_timed", args, fn.call(args), {"record_time": True})
 
 
+#: ``backend="auto"`` compiles a fit's interval where gcc takes at most this long on an idle core
+#: by :func:`golfswing_ocp.cbuild.estimate_s` (the paper's shaft: about 70 s, once, then cached);
+#: a larger graph (a stiffened three-mode club's, about 3 min; the drag club's, which took 34 min
+#: under load) is fitted on the VM unless ``compiled`` is asked for: a first fit should not wait
+#: longer for its compiler than the VM takes to fit
+AUTO_BUILD_MAX_S = 120.0
+#: the environment variable that sets what ``"auto"`` means: ``vm``, ``compiled`` or ``auto``
+BACKEND_ENV = "GOLFSWING_IDENTIFY_BACKEND"
+BACKENDS = ("auto", "vm", "compiled")
+#: bytes of generated C per instruction of an expanded interval (CasADi's code generator: 23.1
+#: on the paper's, the stiffened three-mode and the drag intervals), to estimate a build before
+#: generating its C (which takes seconds for the larger graphs)
+C_BYTES_PER_INSTRUCTION = 23.1
+
+
+def resolve_backend(backend: str, fn: ca.Function) -> str:
+    """``'vm'`` or ``'compiled'``: ``backend`` itself, or for ``'auto'`` (the default of
+    :func:`~golfswing_ocp.identify.identify_swing`) the compiled interval where a C compiler is
+    found and its first build (announced on stderr while it runs; later runs load it from the
+    cache) is estimated to take at most :data:`AUTO_BUILD_MAX_S`, else the VM.
+    :data:`BACKEND_ENV` replaces ``'auto'`` by its value (the test suite sets ``vm``)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if backend == "auto":
+        backend = os.environ.get(BACKEND_ENV, "auto").strip() or "auto"
+        if backend not in BACKENDS:
+            raise InputError(f"{BACKEND_ENV}={backend!r}: must be one of {', '.join(BACKENDS)}")
+    if backend != "auto":
+        return backend
+    if find_compiler() is None:
+        _say_once("no C compiler found (set $CC or install gcc): fitting on CasADi's virtual machine")
+        return "vm"
+    build_s = estimate_s(int(C_BYTES_PER_INSTRUCTION * fn.n_instructions()), CFLAGS)
+    if build_s > AUTO_BUILD_MAX_S:
+        _say_once(f"the compiled fit of this graph ({fn.n_instructions():,} operations) would take "
+                  f"about {build_s / 60:.0f} min to build: fitting on CasADi's virtual machine "
+                  "(--backend compiled builds it once)")  # fmt: skip
+        return "vm"
+    return "compiled"
+
+
+@lru_cache(maxsize=64)
+def _say_once(message: str) -> None:
+    print(f"golfswing_ocp: {message}", file=sys.stderr, flush=True)
+
+
 @lru_cache(maxsize=32)
 def _on_backend(fn: ca.Function, backend: str) -> ca.Function:
     """One interval (or one advance) on ``backend``: for ``'compiled'``, the C of the single
@@ -264,8 +315,11 @@ def _on_backend(fn: ca.Function, backend: str) -> ca.Function:
 
 @lru_cache(maxsize=32)
 def mapped(fn: ca.Function, n: int, backend: str) -> ca.Function:
-    """``fn`` mapped over ``n`` intervals, evaluated on ``backend``, CasADi's time recorded."""
-    return _timed(_on_backend(fn, backend).map(n))
+    """``fn`` mapped over ``n`` intervals, evaluated on ``backend`` (through buffers: the fit times
+    its calls, :func:`evaluate`): the
+    node states (input 0) and the inputs ``U`` (2) are mapped, the unknowns, parameters, step and
+    modal data are shared (given once, not repeated n times)."""
+    return _on_backend(fn, backend).map(f"{fn.name()}_map", "serial", n, [1, 3, 4, 5], [])
 
 
 def interval_inputs(
@@ -358,23 +412,28 @@ class Point:
     th: np.ndarray
     off: np.ndarray  # the angle offsets of prob.offsets (rad)
     F: np.ndarray  # (n, 3) model forces at the samples (empty without force channels)
-    Jk: np.ndarray  # (n-1, n_out, ng)
+    #: ((n-1) ng, n_out): the intervals' Jacobians, transposed, one (ng, n_out) block after the
+    #: other (the memory of CasADi's column-major n_out x (n-1) ng output, not copied)
+    JT: np.ndarray
     J0: np.ndarray  # (3, ng) point forces at sample 0
 
 
 def evaluate(prob: Problem, S: np.ndarray, th: np.ndarray, off: np.ndarray) -> Point:
-    out, J = prob.fn(S[:-1].T, th, prob.U, prob.p0, prob.h, prob.modal)
-    prob.t_wall += float(prob.fn.stats().get("t_wall_total", 0.0))
+    # through bound buffers: converting the Jacobians of a 20,000-sample log to and from DMs took
+    # longer than CasADi's evaluation of them
+    # (CasADi records no stats of a buffer's evaluation: its time is taken here, with the copies
+    # of the inputs into the buffers, a memcpy each)
+    t0 = time.perf_counter()
+    out, JT = buffered(prob.fn)(S[:-1].T, th, prob.U, prob.p0, prob.h, prob.modal)
+    prob.t_wall += time.perf_counter() - t0
     prob.n_eval += 1
-    out = np.array(out).T
-    Jk = np.array(J).reshape(prob.graph.n_out, prob.n - 1, prob.ng).transpose(1, 0, 2)
     F = np.zeros((prob.n, 3))
     J0 = np.zeros((3, prob.ng))
     if prob.graph.point is not None:
         F0, J0 = prob.graph.point(S[0], th, prob.u0, prob.p0, prob.modal)
         F[0], J0 = np.array(F0).ravel(), np.array(J0)
         F[1:] = out[:, prob.nx :]
-    return Point(S, th, np.asarray(off, dtype=float), F, Jk, J0)
+    return Point(S, th, np.asarray(off, dtype=float), F, JT, J0)
 
 
 def model_outputs(prob: Problem, S: np.ndarray, F: np.ndarray, off: np.ndarray) -> dict[str, np.ndarray]:
@@ -423,29 +482,50 @@ def residuals(prob: Problem, S: np.ndarray, F: np.ndarray, off: np.ndarray, w: W
 def sensitivities(prob: Problem, pt: Point) -> dict[str, np.ndarray]:
     """Each channel's unweighted sensitivity (n, nz) to z = (initial state, unknowns, offsets),
     condensed through the node sensitivities ``dS_k = M_k dz`` (the iterates are rollouts: no
-    continuity defects)."""
-    n, nz, nx = prob.n, prob.ng, prob.nx
-    M = np.zeros((n, nx, nz))
-    M[0, :, :nx] = np.eye(nx)
-    has_f = prob.graph.point is not None
-    JF = np.zeros((n, 3, nz))
-    if has_f:
-        JF[0] = pt.J0
-    for k in range(n - 1):
-        A, B = pt.Jk[k, :nx, :nx], pt.Jk[k, :nx, nx:]
-        M[k + 1] = A @ M[k]
-        M[k + 1, :, nx:] += B
-        if has_f:
-            JF[k + 1] = pt.Jk[k, nx:, :nx] @ M[k]
-            JF[k + 1, :, nx:] += pt.Jk[k, nx:, nx:]
+    continuity defects), the recursion ``M_{k+1} = A_k M_k + [0 B_k]`` in one call of
+    :func:`chain_function` (a Python loop over the samples took a third of a long log's fit)."""
+    n, nz, nx, n_out = prob.n, prob.ng, prob.nx, prob.graph.n_out
+    chain = _chain_mapped(nx, nz, n_out, n - 1, prob.backend)
+    M0 = np.hstack([np.eye(nx), np.zeros((nx, nz - nx))])
+    t0 = time.perf_counter()
+    MT, JFT = buffered(chain)(M0, pt.JT.T)
+    prob.t_wall += time.perf_counter() - t0
+    M = np.empty((n, nx, nz))
+    M[0] = M0
+    M[1:] = MT.reshape(n - 1, nz, nx).transpose(0, 2, 1)
     out, names = {}, Layout.of(prob.p0).state_names
+    JF = None
     for ch in prob.channels:
         sens = np.zeros((n, prob.nz))
-        sens[:, :nz] = M[:, names.index(ch), :] if ch in ANGLES else JF[:, FORCE_COLUMNS.index(ch), :]
+        if ch in ANGLES:
+            sens[:, :nz] = M[:, names.index(ch), :]
+        else:
+            if JF is None:
+                JF = np.empty((n, n_out - nx, nz))
+                JF[0] = pt.J0
+                JF[1:] = JFT.reshape(n - 1, nz, n_out - nx).transpose(0, 2, 1)
+            sens[:, :nz] = JF[:, FORCE_COLUMNS.index(ch), :]
         if ch in prob.offsets:
             sens[:, nz + prob.offsets.index(ch)] = 1.0
         out[ch] = sens
     return out
+
+
+def chain_function(nx: int, ng: int, n_out: int) -> ca.Function:
+    """One step of the condensing recursion: ``(M_k, J_k) -> (M_{k+1}, JF_{k+1})`` with the
+    interval's Jacobian ``J_k = [[A, B], [C, D]]`` (rows: the ``nx`` states, then the
+    ``n_out - nx`` forces; columns: the initial state, then the unknowns),
+    ``M_{k+1} = A M_k + [0 B]`` and the forces' sensitivity ``JF_{k+1} = C M_k + [0 D]``."""
+    M, J = ca.SX.sym("M", nx, ng), ca.SX.sym("J", n_out, ng)
+    grow = ca.horzcat(ca.SX(nx, nx), J[:nx, nx:])
+    M_next = J[:nx, :nx] @ M + grow
+    JF = J[nx:, :nx] @ M + ca.horzcat(ca.SX(n_out - nx, nx), J[nx:, nx:])
+    return ca.Function("ident_chain", [M, J], [M_next, JF], {"cse": True})
+
+
+@lru_cache(maxsize=32)
+def _chain_mapped(nx: int, ng: int, n_out: int, n: int, backend: str) -> ca.Function:
+    return _on_backend(chain_function(nx, ng, n_out), backend).mapaccum("ident_chain_roll", n)
 
 
 def condensed(prob: Problem, pt: Point, w: Weights) -> np.ndarray:

@@ -49,7 +49,8 @@ def fit_cost_text(samples: int, substeps: int) -> str:
     """The fit's rough time for ``samples`` rows at ``substeps`` per sample, in words."""
     seconds = FIT_SECONDS_PER_STEP * samples * substeps
     when = f"{seconds / 3600:.3g} h" if seconds > 3600 else f"{seconds:.3g} s"
-    return f"about {when} (~{FIT_SECONDS_PER_STEP * 1e3:g} ms per sample and substep on a 2-core machine)"
+    return (f"about {when} on CasADi's VM (~{FIT_SECONDS_PER_STEP * 1e3:g} ms per sample and substep on "
+            "a 2-core machine; about a tenth of that compiled)")  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -64,7 +64,6 @@ common-subexpression elimination that is the whole cost.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from functools import lru_cache
@@ -86,6 +85,7 @@ from .modes import (
     solve_profile_modes,
 )
 from .params import KINEMATICS, MAX_MODES, Club, Subject
+from .roots import bracketed_roots
 
 __all__ = [
     "NU",
@@ -851,30 +851,18 @@ _TIP_LIMITS: dict[tuple, float] = {}
 
 
 def within_tip_limit(subject: Subject, deflection: float) -> bool:
-    """Whether a tip deflection (m) is inside :func:`second_order_tip_limit`, by one mapped margin
-    call at that deflection instead of the limit's bisection (40 calls): the margin falls as the
-    shaft bends, so it is above :data:`MASS_MARGIN_MIN` at every wrist angle exactly while the
-    deflection is below the limit. A sweep asks this of every case, and most bend far less."""
+    """Whether a tip deflection (m) is inside :func:`second_order_tip_limit` (strictly: NaN is
+    not); the limit is found once per arm and club without EI, then cached."""
     return bool(within_tip_limits([subject], [deflection])[0])
 
 
 def within_tip_limits(subjects: Sequence[Subject], deflections: Sequence[float]) -> np.ndarray:
-    """:func:`within_tip_limit` of each (subject, deflection) pair, as a boolean array: one mapped
-    margin call per distinct arm and club without EI (the margin does not involve EI, torque or
-    name) instead of one per pair. Column for column the same numbers as the scalar call."""
-    n = 2 * _LIMIT_BETAS.size
-    groups: dict[tuple, list[int]] = {}
-    for i, s in enumerate(subjects):
-        groups.setdefault(_limit_key(s), []).append(i)
-    out = np.zeros(len(subjects), dtype=bool)
-    for key, idx in groups.items():
-        # one call per club with its parameter column broadcast: a column per lane costs more
-        # in converting the parameter block than the margin's own evaluation
-        model, p, tip, q_max = _margin_parts(key, subjects[idx[0]])
-        d = np.abs(np.asarray([deflections[i] for i in idx], dtype=float))
-        q1 = np.minimum(d / abs(tip), q_max)  # past the shaft's length: inside where the limit is inf
-        out[idx] = (_excess(model, p, np.repeat(q1, n)).reshape(len(idx), n) > 0).all(axis=1)
-    return out
+    """:func:`within_tip_limit` of each (subject, deflection) pair, as a boolean array: the limits
+    of the clubs not yet known are found together (:func:`second_order_tip_limits`), so a sweep's
+    block pays one root find for all its new clubs, and later blocks none."""
+    limits = np.asarray(second_order_tip_limits(subjects), dtype=float)
+    with np.errstate(invalid="ignore"):
+        return np.abs(np.asarray(deflections, dtype=float)) < limits
 
 
 def _limit_key(subject: Subject) -> tuple:
@@ -901,13 +889,19 @@ _PARTS: dict[tuple, tuple[Model, np.ndarray, float, float]] = {}
 
 @lru_cache(maxsize=8)
 def _margin_map(model: Model) -> ca.Function:
-    return model.mass_margin.map(2 * _LIMIT_BETAS.size)
+    """The margin at every (wrist angle, sign) of :data:`_LIMIT_BETAS` for one parameter column:
+    called with k such blocks and k columns, CasADi maps it again, converting k columns of
+    parameters rather than one per point (which cost more than the margin itself)."""
+    n = 2 * _LIMIT_BETAS.size
+    x, p = ca.SX.sym("x", model.nx, n), ca.SX.sym("p", model.mass_margin.size1_in(1))
+    # in SX, with common subexpressions: the parameters' share of the margin is evaluated once
+    margin = ca.horzcat(*(model.mass_margin(x[:, j], p) for j in range(n)))
+    return ca.Function("mass_margin_block", [x, p], [ca.cse(margin)])
 
 
 def _excess(model: Model, P: np.ndarray, q1: np.ndarray) -> np.ndarray:
     """The stiffened club's mass margin less :data:`MASS_MARGIN_MIN` at first-mode amplitudes
-    ``q1``, in blocks of every (wrist angle, sign) at once (``q1`` holds k such blocks; ``P`` one
-    parameter column, or one per entry of ``q1``), each block one mapped call inside CasADi."""
+    ``q1``: k blocks of every (wrist angle, sign), block j with parameter column j of ``P``."""
     beta = np.repeat(_LIMIT_BETAS, 2)
     sign = np.tile([1.0, -1.0], _LIMIT_BETAS.size)
     k = q1.size // beta.size
@@ -917,20 +911,25 @@ def _excess(model: Model, P: np.ndarray, q1: np.ndarray) -> np.ndarray:
 
 
 def _tip_limits(model: Model, parts: Sequence[tuple[np.ndarray, float, float]]) -> list[float]:
-    """The bisected limits of clubs ``parts`` = (p, tip, q_max) of one model, all at once."""
+    """The limits of clubs ``parts`` = (p, tip, q_max) of one model, all at once: per club, each
+    (wrist angle, sign) where the margin crosses its bound before q_max has its crossing found by
+    one bracketed root find over all of them (the margin falls as the shaft bends)."""
     n, k = 2 * _LIMIT_BETAS.size, len(parts)
-    P = np.repeat(np.stack([p for p, _, _ in parts], 1), n, axis=1)
-    tip = np.array([t for _, t, _ in parts])
+    P = np.stack([p for p, _, _ in parts], 1)
     q_max = np.repeat([q for _, _, q in parts], n)
-    crossing = (_excess(model, P, q_max) < 0).reshape(k, n)  # the margin falls below the limit there
-    lo, hi = np.zeros(n * k), q_max.copy()
-    for _ in range(40):  # q_max / 2^40 (~1e-12 m): far below any deflection's meaning
-        mid = 0.5 * (lo + hi)
-        above = _excess(model, P, mid) > 0
-        lo, hi = np.where(above, mid, lo), np.where(above, hi, mid)
-    found = (0.5 * (lo + hi)).reshape(k, n)
-    return [float(found[j][crossing[j]].min()) * abs(float(tip[j])) if crossing[j].any() else math.inf
-            for j in range(k)]  # fmt: skip
+    crossing = _excess(model, P, q_max) < 0  # the margin falls below the limit there
+    found = np.full(n * k, np.inf)
+    c = np.flatnonzero(crossing)
+
+    def excess_at(q: np.ndarray) -> np.ndarray:  # every block is evaluated: one call, k columns of P
+        full = q_max.copy()
+        full[c] = q
+        return _excess(model, P, full)[c]
+
+    if c.size:  # to 1e-10 of each amplitude: near its bound the margin's rounding noise is ~1e-7
+        found[c] = bracketed_roots(excess_at, np.zeros(c.size), q_max[c], xtol=0.0, rtol=1e-10)
+    tip = np.abs([t for _, t, _ in parts])
+    return [float(found.reshape(k, n)[j].min() * tip[j]) for j in range(k)]
 
 
 def require_drag_free(club: Club | Subject, what: str) -> None:

@@ -28,10 +28,8 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import eigh
-from scipy.optimize import brentq
-from scipy.sparse import csc_matrix
-from scipy.sparse.linalg import eigsh
+
+from .roots import bracketed_roots
 
 __all__ = [
     "ModeSet",
@@ -73,14 +71,12 @@ def wavenumbers(mu: float, eta: float, n: int = 2) -> np.ndarray:
     """The first ``n`` dimensionless roots ``z_i = lam_i L`` of the frequency equation."""
     if mu < 0 or eta < 0:
         raise ValueError(f"tip mass and inertia ratios must be >= 0, got mu={mu}, eta={eta}")
-    roots: list[float] = []
     grid = np.linspace(1e-3, 4.0 * (n + 2), 4000 * (n + 2))
-    vals = _determinant(grid, mu, eta)  # only its signs are used: the roots come from brentq
-    for k in np.flatnonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) < 0):
-        roots.append(brentq(frequency_determinant, grid[k], grid[k + 1], args=(mu, eta), xtol=1e-15))
-        if len(roots) == n:
-            return np.array(roots)
-    raise RuntimeError(f"found only {len(roots)} roots below z = {grid[-1]:.1f}")
+    vals = _determinant(grid, mu, eta)  # only its signs are used: they bracket the roots
+    k = np.flatnonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) < 0)[:n]
+    if k.size < n:
+        raise RuntimeError(f"found only {k.size} roots below z = {grid[-1]:.1f}")
+    return bracketed_roots(lambda z: _determinant(z, mu, eta), grid[k], grid[k + 1], xtol=1e-15)
 
 
 class _ModeIntegrals:
@@ -493,14 +489,20 @@ def solve_profile_modes(
     M[-1, -1] += tip_inertia
     # shift-invert about 0 (the flexibility form K^-1 M v = v / omega^2): the wanted modes are
     # its largest eigenvalues, so K's condition number (~ (L/h)^4) does not spoil them; the
-    # banded matrices make it a sparse solve
+    # banded matrices make it a sparse solve (scipy imported here: a uniform shaft's sweep never
+    # needs it, and its import costs as much as such a sweep, issue 22)
     if 2 * ne > 6 * n:
+        from scipy.sparse import csc_matrix
+        from scipy.sparse.linalg import eigsh
+
         # a fixed start vector: ARPACK's random one made two solves of one club differ by ~3e-11
         start = np.ones(K.shape[0] - 2)
         lam, vec = eigsh(
             csc_matrix(K[2:, 2:]), k=n, M=csc_matrix(M[2:, 2:]), sigma=0.0, which="LM", tol=0.0, v0=start
         )
     else:
+        from scipy.linalg import eigh
+
         lam, vec = eigh(K[2:, 2:], M[2:, 2:], subset_by_index=[0, n - 1])
     order = np.argsort(lam)
     lam, vec = lam[order], vec[:, order].T  # (n, dofs), ascending frequency

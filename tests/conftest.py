@@ -18,6 +18,12 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 
+# identify_swing's default backend, "auto", compiles each new fit graph once (a minute or more
+# each, cached): the suite fits dozens of graphs on a cold cache, so it fits on the VM unless the
+# environment says otherwise; tests/test_identify_backend.py tests "auto" itself, and the
+# compiled backend's tests ask for it by name
+os.environ.setdefault("GOLFSWING_IDENTIFY_BACKEND", "vm")
+
 
 def run_cli(*args: str, cwd: Path | str | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
     """Run ``python -m golfswing_ocp.cli ARGS`` (this checkout's package) and capture its output."""

@@ -38,3 +38,23 @@ def test_ties_and_whole_counts_apart():
                                rtol=0, atol=1e-15)  # fmt: skip
     assert quadratic_form_quantised(A, x, q)[0, 2] == pytest.approx(q * q / 12, rel=1e-14)
     assert quadratic_form_quantised(A, x, q)[0, 3] == pytest.approx(-q * q / 24, rel=1e-14)  # half a count
+
+
+def test_the_fft_autocorrelations_are_the_lagged_dot_products():
+    """Ljung-Box's and the tapered form's autocorrelations by FFT, against the direct sums and the
+    tapered form's own definition, A^T R A with R built entry by entry."""
+    from golfswing_ocp.fit_statistics import autocorrelation, ljung_box, tapered_autocorrelation_form
+
+    rng = np.random.default_rng(3)
+    e = np.cumsum(rng.standard_normal(500)) * 0.1 + rng.standard_normal(500)  # strongly coloured
+    direct = np.array([e[:-k] @ e[k:] for k in range(1, 41)])
+    np.testing.assert_allclose(autocorrelation(e, 40), direct, rtol=1e-10, atol=1e-10 * (e @ e))
+    c = e - e.mean()
+    rho = np.array([c[:-k] @ c[k:] for k in range(1, 21)]) / (c @ c)
+    np.testing.assert_allclose(ljung_box(e, 20).autocorr, rho, rtol=0, atol=1e-13)
+    A, lag = rng.standard_normal((500, 4)), 30
+    i, j = np.indices((500, 500))
+    d = np.abs(i - j)
+    full = np.concatenate([[c @ c], [c[:-k] @ c[k:] for k in range(1, 500)]]) / (c @ c)
+    R = np.where(d <= lag, (1.0 - d / (lag + 1.0)) * full[d], 0.0)
+    np.testing.assert_allclose(tapered_autocorrelation_form(A, e, lag), A.T @ R @ A, rtol=1e-11, atol=1e-11)

@@ -25,7 +25,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--settings", default="identify_swing", help="settings problem file (default: identify_swing)"
     )
-    p.add_argument("--backend", choices=("vm", "compiled"), default="vm", help="CasADi VM or generated C")
+    p.add_argument("--backend", choices=("auto", "vm", "compiled"), default="auto",
+                   help="CasADi's VM or the generated C of the fit's interval (compiled once, then "
+                   "cached); auto: the C where a compiler is found and the build takes minutes at "
+                   "most, else the VM")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     add_plot(p, "measured vs fitted channels")
     p.set_defaults(func=run)
