@@ -34,6 +34,7 @@ COMMANDS: dict[str, list[str]] = {
     "ocp": [PY, str(HERE / "bench_ocp.py")],
     "ocp_uncompiled": [PY, str(HERE / "bench_ocp.py"), "--uncompiled"],
     "sweep": [PY, str(HERE / "bench_sweep.py")],
+    "sweep_user": [PY, str(HERE / "bench_sweep.py"), "--user-only"],
     "cli": [PY, str(HERE / "bench_cli.py")],
 }
 TIMEOUT_S = 900  # one command; a hung benchmark is reported as such and the next one runs
