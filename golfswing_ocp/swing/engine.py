@@ -34,6 +34,7 @@ from .graph import (
     EVENT_POLAR,
     EVENT_POLAR_RATE,
     KERNEL_SPAN,
+    LOCATE_FIELDS,
     SCALAR_LANES,
     SPLIT_LANES,
     BufferedFunction,
@@ -43,6 +44,7 @@ from .graph import (
     chunk_function,
     compiled_lane_kernel,
     derive_step,
+    locate_function,
     mapped,
     probe_function,
     start_function,
@@ -227,50 +229,20 @@ def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, 
              check_shapes):  # fmt: skip
     """The impact and the release inside their steps, for all lanes that hit; their results."""
     L, Z, nh = ChunkAccumulator(model.nx, model.stiffening), run.Z[hit], hit.size
-    k_hit, x_k = Z[:, L["k_hit"]].astype(int), Z[:, L["x"]]
-    # the probe is mapped over all the batch's lanes, whichever hit: one map width per batch
-    # size (mapping a compiled Function costs far more than a probe: `golfswing bench`), the
-    # others compute throw-away steps
+    k_hit = Z[:, L["k_hit"]].astype(int)
+    # the root finds are mapped over all the batch's lanes, whichever hit: one map width per
+    # batch size (mapping a compiled Function costs far more than a probe: `golfswing bench`),
+    # the others compute throw-away steps
     width = len(subjects)
     lanes = np.concatenate([hit, np.full(width - nh, hit[0])])
-    # serial: CasADi's thread map costs more per lane and call than the probe itself
-    probe = buffered(mapped(probe_function(model, backend, lean), width, 1))
-    args = probe.args
-    args[2][:], args[3][:] = P[:, lanes].ravel(order="F"), PD[:, lanes].ravel(order="F")
-
-    def partial(sel: np.ndarray, X: np.ndarray, k: np.ndarray, h: np.ndarray):
-        """Partial steps of lengths h from the states X at steps k, for the lanes sel of hit;
-        the other lanes compute a throw-away step from the start state of the first."""
-        if sel.size == width:  # every lane, in order (each single swing): nothing to pad
-            Xf, kf, hf = X, k, h
-        else:
-            Xf, kf, hf = np.tile(x_k[:1], (width, 1)), np.zeros(width, dtype=int), np.zeros(width)
-            Xf[sel], kf[sel], hf[sel] = X, k, h
-        # straight into the bound buffers: C order of (lanes, ...) is CasADi's column-major
-        args[0][:], args[1][:], args[4][:] = Xf.ravel(), inputs.partial(lanes, kf, hf, dt).ravel(), hf
-        x_next, events = probe(None, None, None, None, None, copy=False)
-        return (x_next, events) if sel.size == width else (x_next[sel], events[sel])
-
-    every, seen = np.arange(nh), {}
-
-    def impact_after(h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        seen["x"], seen["events"] = partial(every, x_k, k_hit, h)
-        return seen["events"][:, EVENT_POLAR], seen["events"][:, EVENT_POLAR_RATE]
-
-    h_hit = impact_in_step(impact_after, Z[:, L["phi_k"]], Z[:, L["phi_1"]], ball, dt)
-    x_hit, at_hit = seen["x"].copy(), seen["events"].copy()  # newton_lanes ends at its roots
+    located = None
+    if backend == "compiled":
+        located = _located_in_graph(model, lean, inputs, Z, P, PD, hit, lanes, dt, ball)
+    if located is None:  # a torque the graph does not hold, or the virtual machine
+        located = _located_by_probes(model, lean, inputs, Z, P, PD, lanes, k_hit, dt, ball, backend)
+    h_hit, x_hit, at_hit, release = located
     t_hit = k_hit * dt + h_hit
-    margin_hit, speed_hit, y_hit, tau_hit = at_hit[:, 1:5].T
-    last = np.where(margin_hit > 0, k_hit + 1, Z[:, L["last"]].astype(int))
-    x_last = Z[:, L["x_last"]]
-
-    def margin_after(sel: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        events = partial(sel, x_last[sel], last[sel], h)[1]
-        return events[:, EVENT_MARGIN], events[:, EVENT_MARGIN_RATE]
-
-    # a contact that ends inside the impact step: the impact state's margin is the far end
-    m_next = np.where(last == k_hit, margin_hit, Z[:, L["m_next"]])
-    release = release_times(last, k_hit, t_hit, margin_after, (Z[:, L["m_last"]], m_next), dt)
+    speed_hit, y_hit, tau_hit = at_hit[:, 2:5].T
     omega = clamped_omega(model, P[:, hit]) if modes else np.zeros((nh, 0))
     for m, i in enumerate(hit):
         s = subjects[i]
@@ -307,6 +279,73 @@ def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, 
             ball_speed=math.nan if shapes_differ else ball_speed(speed, s.club),
             warnings=(shape_warning(s.name, shapes_differ),) if shapes_differ else (),
         )
+
+
+def _located_in_graph(model, lean, inputs, Z, P, PD, hit, lanes, dt, ball):
+    """The impacts and releases of the lanes ``hit`` (accumulators ``Z``) by one call of the
+    compiled root finds (:func:`~golfswing_ocp.swing.graph.locate_function`): (h_hit, x_hit,
+    events at it, release times); None where a lane's torque is no trapezoid or a root find
+    did not converge (the probe route then runs, and raises)."""
+    shapes = inputs.trapezoids(hit)
+    if shapes is None:
+        return None
+    L, nh, width = ChunkAccumulator(model.nx, model.stiffening), hit.size, lanes.size
+    columns = np.concatenate([np.atleast_1d(np.arange(L.nz)[L[f]]) for f in LOCATE_FIELDS])
+    pad = np.concatenate([np.arange(nh), np.zeros(width - nh, dtype=int)])
+    locate = buffered(mapped(locate_function(model, lean), width, 1))
+    h_hit, x_hit, events, release, done = locate(
+        Z[np.ix_(pad, columns)].T, P[:, lanes], PD[:, lanes], dt, ball, shapes[pad].T
+    )  # fmt: skip
+    if not done[:nh].all():
+        return None
+    return h_hit[:nh, 0], x_hit[:nh], events[:nh], release[:nh, 0]
+
+
+def _located_by_probes(model, lean, inputs, Z, P, PD, lanes, k_hit, dt, ball, backend):
+    """:func:`_located_in_graph` from Python: :func:`impact_in_step` and :func:`release_times`,
+    each iteration one call of the probe mapped over ``lanes``."""
+    L, nh, width = ChunkAccumulator(model.nx, model.stiffening), k_hit.size, lanes.size
+    x_k = Z[:, L["x"]]
+    # serial: CasADi's thread map costs more per lane and call than the probe itself
+    probe = buffered(mapped(probe_function(model, backend, lean), width, 1))
+    args = probe.args
+    args[2][:], args[3][:] = P[:, lanes].ravel(order="F"), PD[:, lanes].ravel(order="F")
+
+    def partial(sel: np.ndarray, X: np.ndarray, k: np.ndarray, h: np.ndarray):
+        """Partial steps of lengths h from the states X at steps k, for the lanes sel of hit;
+        the other lanes compute a throw-away step from the start state of the first."""
+        if sel.size == width:  # every lane, in order (each single swing): nothing to pad
+            Xf, kf, hf = X, k, h
+        else:
+            Xf, kf, hf = np.tile(x_k[:1], (width, 1)), np.zeros(width, dtype=int), np.zeros(width)
+            Xf[sel], kf[sel], hf[sel] = X, k, h
+        # straight into the bound buffers: C order of (lanes, ...) is CasADi's column-major
+        args[0][:], args[1][:], args[4][:] = Xf.ravel(), inputs.partial(lanes, kf, hf, dt).ravel(), hf
+        x_next, events = probe(None, None, None, None, None, copy=False)
+        return (x_next, events) if sel.size == width else (x_next[sel], events[sel])
+
+    every, seen = np.arange(nh), {}
+
+    def impact_after(h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        seen["x"], seen["events"] = partial(every, x_k, k_hit, h)
+        return seen["events"][:, EVENT_POLAR], seen["events"][:, EVENT_POLAR_RATE]
+
+    h_hit = impact_in_step(impact_after, Z[:, L["phi_k"]], Z[:, L["phi_1"]], ball, dt)
+    x_hit, at_hit = seen["x"].copy(), seen["events"].copy()  # newton_lanes ends at its roots
+    t_hit = k_hit * dt + h_hit
+    margin_hit = at_hit[:, EVENT_MARGIN]
+    last = np.where(margin_hit > 0, k_hit + 1, Z[:, L["last"]].astype(int))
+    x_last = Z[:, L["x_last"]]
+
+    def margin_after(sel: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        events = partial(sel, x_last[sel], last[sel], h)[1]
+        return events[:, EVENT_MARGIN], events[:, EVENT_MARGIN_RATE]
+
+    # a contact that ends inside the impact step: the impact state's margin is the far end
+    m_next = np.where(last == k_hit, margin_hit, Z[:, L["m_next"]])
+    release = release_times(last, k_hit, t_hit, margin_after, (Z[:, L["m_last"]], m_next), dt)
+    return h_hit, x_hit, at_hit, release
+
 
 
 def _shape_entries_differ(model: Model, subject: Subject, p: np.ndarray) -> tuple[str, ...]:

@@ -22,6 +22,16 @@ from ..model import (
     Model,
     rk4,
 )
+from .events import (
+    IMPACT_RTOL,
+    IMPACT_XTOL,
+    RELEASE_RTOL,
+    RELEASE_XTOL,
+    GraphOps,
+    impact_guess,
+    newton_function,
+    release_guess,
+)
 
 __all__ = [
     "BufferedFunction",
@@ -41,12 +51,14 @@ __all__ = [
     "chunk_function",
     "compiled_lane_kernel",
     "derive_step",
+    "locate_function",
     "mapped",
     "on_backend",
     "probe_function",
     "stage_inputs",
     "stage_times",
     "start_function",
+    "trapezoid_torque",
 ]
 
 TorqueFn = Callable[[np.ndarray], np.ndarray]
@@ -322,7 +334,12 @@ def probe_function(model: Model, backend: str = "vm", lean: LeanStep | None = No
     ``(x, U, p, pd, h) -> (x_next, events)``, events = (polar angle, stopper margin, the head's
     speed, tip deflection, stopper torque, and the rates of the polar angle and the margin
     along the dynamics, the Newton slopes of the in-step root finds)."""
-    lean = _step_of(model) if lean is None else lean
+    return on_backend(_probe(model, _step_of(model) if lean is None else lean), backend)
+
+
+@lru_cache(maxsize=16)
+def _probe(model: Model, lean: LeanStep) -> ca.Function:
+    """:func:`probe_function` in CasADi's virtual machine (what its compiled C is generated from)."""
     x, p, h = ca.MX.sym("x", model.nx), ca.MX.sym("p", model.step.size_in(2)), ca.MX.sym("h")
     pd, U = ca.MX.sym("pd", lean.n_pd), ca.MX.sym("U", NU, 3)
     x_next = lean.step(x, U, pd, h)
@@ -331,7 +348,105 @@ def probe_function(model: Model, backend: str = "vm", lean: LeanStep | None = No
     rates = _event_rates(model, lean)(x_next, U[:, 2], p, pd)
     events = ca.vertcat(polar, margin, ca.norm_2(v_head), y_tip, tau_stop, rates)
     name = f"swing_probe_{_shaft_tag(model)}{_variant(lean)}"
-    return on_backend(ca.Function(name, [x, U, p, pd, h], [x_next, events]), backend)
+    return ca.Function(name, [x, U, p, pd, h], [x_next, events])
+
+
+def trapezoid_torque(t: ca.MX, shape: ca.MX) -> ca.MX:
+    """The trapezoid shoulder torque at ``t`` in the graph, ``shape`` = (peak, rise_end, hold_end,
+    fall_end): :class:`~golfswing_ocp.params.TorqueProfile` as the lanes evaluate it (the peak
+    times the unit trapezoid, :class:`~golfswing_ocp.swing.lanes.LaneInputs`), by the operations
+    of ``numpy.interp`` (each piece ``slope (t - t_j) + tau_j``, the value at a knot its own), so
+    equal to its value to rounding (the C may fuse a product and a sum)."""
+    peak, rise, hold, fall = shape[0], shape[1], shape[2], shape[3]
+    up = 1.0 / rise * t  # slope (1 - 0) / (rise - 0) times (t - 0), plus 0
+    down = -1.0 / (fall - hold) * (t - hold) + 1.0
+    unit = ca.if_else(t < rise, up, ca.if_else(t < hold, 1.0, ca.if_else(t < fall, down, 0.0)))
+    return peak * ca.if_else(t < 0, 0.0, unit)
+
+
+#: the shape of a lane's torque that :func:`locate_function` takes: (peak, rise, hold, fall)
+TRAPEZOID_SIZE = 4
+#: what :func:`locate_function` reads of a lane's accumulator (:class:`ChunkAccumulator`), in order
+LOCATE_FIELDS = ("x", "x_last", "k_hit", "phi_k", "phi_1", "last", "m_last", "m_next")
+
+
+def _partial_inputs(t_k: ca.MX, h: ca.MX, shape: ca.MX) -> ca.MX:
+    """``U`` (NU x 3) of a partial step of length ``h`` from ``t_k`` under a trapezoid, no wrist
+    torque: the stage times of :meth:`~golfswing_ocp.swing.lanes.LaneInputs.partial`."""
+    ts = (t_k, t_k + h * STAGE_FRACTIONS[1], t_k + h * STAGE_FRACTIONS[2])
+    return ca.vertcat(ca.horzcat(*(trapezoid_torque(t, shape) for t in ts)), ca.DM.zeros(NU - 1, 3))
+
+
+@lru_cache(maxsize=16)
+def locate_function(model: Model, lean: LeanStep, backend: str = "compiled") -> ca.Function:
+    """The impact and the release inside their steps, both root finds in one call: what
+    :func:`~golfswing_ocp.swing.events.impact_in_step` and
+    :func:`~golfswing_ocp.swing.events.release_times` find with a probe call per iteration, for a
+    lane whose shoulder torque is a trapezoid (:func:`trapezoid_torque`) and has no wrist torque.
+
+    ``(z, p, pd, dt, ball, shape) -> (h_hit, x_hit, events, release, done)``: ``z`` the lane's
+    accumulator entries :data:`LOCATE_FIELDS` after stepping; ``h_hit`` the impact's partial step,
+    ``x_hit`` and ``events`` the probe's at it; ``release`` the release time (NaN: never); ``done``
+    1 where both root finds converged within :data:`~golfswing_ocp.swing.events.MAXITER`
+    iterations (0: the caller takes the Python route, which raises). Each root find is
+    :func:`~golfswing_ocp.swing.events.newton_function` of the probe of :func:`probe_function`:
+    the same iterations as the Python route's, on the same step.
+    """
+    nx, n_p, probe = model.nx, model.step.size1_in(2), _probe(model, lean)
+    sizes = {"x": nx, "x_last": nx}
+    z = ca.MX.sym("z", sum(sizes.get(k, 1) for k in LOCATE_FIELDS))
+    Z, k = {}, 0
+    for key in LOCATE_FIELDS:
+        Z[key] = z[k : k + sizes.get(key, 1)]
+        k += sizes.get(key, 1)
+    p, pd, shape = ca.MX.sym("p", n_p), ca.MX.sym("pd", lean.n_pd), ca.MX.sym("shape", TRAPEZOID_SIZE)
+    dt, ball, h = ca.MX.sym("dt"), ca.MX.sym("ball"), ca.MX.sym("h")
+
+    def root_find(name: str, x0: ca.MX, k0: ca.MX, value) -> ca.Function:
+        """The root find in h of ``value(x_next, events)`` after a partial step from ``x0`` at
+        step ``k0``, its constants c = (x0, k0, dt, ball, polar_k, p, pd, shape)."""
+        c = ca.vertcat(x0, k0, dt, ball, Z["phi_k"], p, pd, shape)
+        cs = ca.MX.sym("c", c.numel())
+        x_s, k_s, dt_s, ball_s, phi_s = cs[:nx], cs[nx], cs[nx + 1], cs[nx + 2], cs[nx + 3]
+        p_s, pd_s = cs[nx + 4 : nx + 4 + n_p], cs[nx + 4 + n_p : nx + 4 + n_p + lean.n_pd]
+        shape_s = cs[nx + 4 + n_p + lean.n_pd :]
+        x_next, events = probe(x_s, _partial_inputs(k_s * dt_s, h, shape_s), p_s, pd_s, h)
+        fx, slope, extra = value(x_next, events, phi_s, ball_s)
+        f = ca.Function(f"{name}_f", [h, cs], [fx, slope, extra])
+        tol = {"impact": (IMPACT_XTOL, IMPACT_RTOL), "release": (RELEASE_XTOL, RELEASE_RTOL)}[name]
+        return newton_function(f"swing_{name}", f, xtol=tol[0], rtol=tol[1]), c
+
+    def gap(x_next, events, phi_k, ball_s):
+        # unwrap_near(polar, phi_k) - ball; numpy's round (half to even) as floor(v + 1/2): the
+        # two differ only at a half turn exactly, which a head within a step of the ball never is
+        polar = events[EVENT_POLAR]
+        turns = ca.floor((phi_k - polar) / (2 * math.pi) + 0.5)
+        return polar + 2 * math.pi * turns - ball_s, events[EVENT_POLAR_RATE], ca.vertcat(x_next, events)
+
+    def margin(x_next, events, phi_k, ball_s):
+        return events[EVENT_MARGIN], events[EVENT_MARGIN_RATE], ca.MX(0, 1)
+
+    impact, c_hit = root_find("impact", Z["x"], Z["k_hit"], gap)
+    guess = impact_guess(GraphOps, Z["phi_k"], Z["phi_1"], ball, dt)
+    h_hit, done_hit, at = impact(guess, 0.0, dt, 0.0, c_hit)
+    x_hit, events = at[:nx], at[nx:]
+    # release_times, lane by lane: the last state in contact, the step from it and its guess
+    k_hit, t_hit = Z["k_hit"], Z["k_hit"] * dt + h_hit
+    margin_hit = events[EVENT_MARGIN]
+    last = ca.if_else(margin_hit > 0, k_hit + 1, Z["last"])
+    need = ca.logic_and(last >= 0, last <= k_hit)
+    within = last == k_hit  # contact ends inside the impact step: the partial step to the ball
+    span = ca.if_else(within, t_hit - dt * k_hit, dt)
+    guess = release_guess(GraphOps, span, Z["m_last"], ca.if_else(within, margin_hit, Z["m_next"]))
+    release, c_rel = root_find("release", Z["x_last"], last, margin)
+    h_rel, done_rel, _ = release(guess, span, 0.0, ca.logic_not(need), c_rel)
+    never = ca.if_else(last >= k_hit + 1, t_hit, math.nan)  # still on the stopper at impact: t_hit
+    t_rel = ca.if_else(need, dt * last + h_rel, never)
+    done = ca.logic_and(done_hit, done_rel)
+    name = f"swing_locate_{_shaft_tag(model)}{_variant(lean)}"
+    fn = ca.Function(name, [z, p, pd, dt, ball, shape], [h_hit, x_hit, events, t_rel, done],
+                     ["z", "p", "pd", "dt", "ball", "shape"], ["h_hit", "x_hit", "events", "release", "done"])
+    return on_backend(fn, backend)
 
 
 @lru_cache(maxsize=16)

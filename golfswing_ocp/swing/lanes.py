@@ -104,6 +104,21 @@ class LaneInputs:
             U[rows] = block
         return U
 
+    def trapezoids(self, lanes: np.ndarray) -> np.ndarray | None:
+        """The trapezoid of each of ``lanes``, a row (peak, rise_end, hold_end, fall_end) each, what
+        :func:`~golfswing_ocp.swing.graph.trapezoid_torque` evaluates in the graph; None unless
+        every one of them is a trapezoid with no wrist torque."""
+        shapes = np.empty((lanes.size, 4))
+        for g, (key, _) in enumerate(self.groups):
+            rows = np.flatnonzero(self.group[lanes] == g)
+            if not rows.size:
+                continue
+            if not isinstance(key, TorqueProfile):
+                return None
+            shapes[rows, 0] = self.peak[lanes[rows]]
+            shapes[rows, 1:] = key.rise_end, key.hold_end, key.fall_end
+        return shapes
+
     def at(self, lane: int, t: np.ndarray) -> np.ndarray:
         """(tau1, tau2) of one lane at the times ``t``: a (len(t), 2) array."""
         out = np.zeros((1, np.size(t), 2))
