@@ -67,13 +67,14 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from . import aero as _aero
+from .buffers import buffered
 from .errors import InputError
 from .modes import (
     ModeSet,
@@ -762,7 +763,7 @@ class Model:
     kinematics: str = "second_order"
     drag: ca.Function | None = None
 
-    @property
+    @cached_property  # frozen: built once per graph (a swing reads it a dozen times)
     def layout(self) -> Layout:
         """The graph's sizes, names and indices (:class:`Layout`)."""
         return Layout(self.n_modes, self.stiffening, self.kinematics, self.drag is not None)
@@ -913,6 +914,11 @@ def _excess(model: Model, P: np.ndarray, q1: np.ndarray) -> np.ndarray:
     k = q1.size // beta.size
     x = np.zeros((model.nx, q1.size))
     x[1], x[2] = np.tile(beta, k), np.tile(sign, k) * q1
+    if k == 1 and np.ndim(P) == 1:  # one block of one club (every single swing): a buffered call,
+        # the parameter column bound once per block (SWIG's conversion costs 4x the evaluation)
+        call = buffered(_margin_map(model))
+        call.args[0][:], call.args[1][:] = x.ravel(order="F"), np.tile(P, beta.size)
+        return call(None, None, copy=False)[0].ravel() - MASS_MARGIN_MIN
     return np.array(_margin_map(model)(x, P)).ravel() - MASS_MARGIN_MIN
 
 

@@ -38,8 +38,8 @@ from .graph import (
     SCALAR_LANES,
     SPLIT_LANES,
     BufferedFunction,
-    ChunkAccumulator,
     TorqueFn,
+    accumulator,
     buffered,
     chunk_function,
     compiled_lane_kernel,
@@ -66,11 +66,13 @@ LANE_STEP = 16
 
 @dataclass
 class _Run:
-    """What stepping a batch leaves: the accumulators, the traces and the failures."""
+    """What stepping a batch leaves: the accumulators, the traces, the failures and the head's
+    polar angle at the start of each lane."""
 
     Z: np.ndarray
     traces: list[list[np.ndarray]] | None
     non_finite: dict[int, tuple[float, float]]
+    polar0: np.ndarray
 
 
 def advance_lanes(
@@ -78,7 +80,7 @@ def advance_lanes(
     dt: float, n_max: int, ball: float, *, backend: str, threads: int, trace: bool, t0: float = 0.0,
 ) -> _Run:  # fmt: skip
     """The only simulation loop: chunks of all running lanes until each hits, fails or times out."""
-    L, lanes = ChunkAccumulator(model.nx, model.stiffening), x0.shape[0]
+    L, lanes = accumulator(model.nx, model.stiffening), x0.shape[0]
     Z = np.zeros((lanes, L.nz))
     polar0, y0, tau0, margin0 = buffered(mapped(start_function(model), lanes, 1))(x0.T, P)[0].T
     Z[:, L["x"]], Z[:, L["x_last"]] = x0, x0
@@ -136,7 +138,7 @@ def advance_lanes(
             go &= end[:, L["k_bad"]] < 0
         running[idx] = go
         done += n
-    return _Run(Z, traces, non_finite)
+    return _Run(Z, traces, non_finite, polar0)
 
 
 def run_lanes(
@@ -202,7 +204,7 @@ def run_lanes(
     n_max = int(math.ceil(t_max / dt - 1e-9))
     run = advance_lanes(model, x0, P, PD, lean, inputs, dt, n_max, ball,
                    backend=backend, threads=threads, trace=trace)  # fmt: skip
-    L, Z = ChunkAccumulator(model.nx, model.stiffening), run.Z
+    L, Z = accumulator(model.nx, model.stiffening), run.Z
     out: list[SwingResult | Exception | None] = [None] * lanes
     for i, s in enumerate(subjects):
         if model.stiffening and Z[i, L["k_bad"]] >= 0:
@@ -213,9 +215,8 @@ def run_lanes(
             out[i] = non_finite_error(s.name, t_fail, dt=dt, peak_torque=peak)
         elif Z[i, L["k_hit"]] < 0:
             out[i] = no_impact_error(s.name, ball, t_max, Z[i, L["reached"]])
-    polar0 = buffered(mapped(start_function(model), lanes, 1))(x0.T, P)[0][:, 0]
-    for i in np.flatnonzero(polar0 >= ball):  # the first step would "hit", at rest
-        out[i] = ball_behind_error(subjects[i], float(polar0[i]))
+    for i in np.flatnonzero(run.polar0 >= ball):  # the first step would "hit", at rest
+        out[i] = ball_behind_error(subjects[i], float(run.polar0[i]))
     hit = np.array([i for i in range(lanes) if out[i] is None], dtype=int)
     if hit.size:
         finished = _impacts(model, subjects, P, PD, lean, inputs, run, hit, dt, ball, backend=backend,
@@ -228,7 +229,7 @@ def run_lanes(
 def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, backend, threads, modes,
              check_shapes):  # fmt: skip
     """The impact and the release inside their steps, for all lanes that hit; their results."""
-    L, Z, nh = ChunkAccumulator(model.nx, model.stiffening), run.Z[hit], hit.size
+    L, Z, nh = accumulator(model.nx, model.stiffening), run.Z[hit], hit.size
     k_hit = Z[:, L["k_hit"]].astype(int)
     # the root finds are mapped over all the batch's lanes, whichever hit: one map width per
     # batch size (mapping a compiled Function costs far more than a probe: `golfswing bench`),
@@ -289,13 +290,13 @@ def _located_in_graph(model, lean, inputs, Z, P, PD, hit, lanes, dt, ball):
     shapes = inputs.trapezoids(hit)
     if shapes is None:
         return None
-    L, nh, width = ChunkAccumulator(model.nx, model.stiffening), hit.size, lanes.size
-    columns = np.concatenate([np.atleast_1d(np.arange(L.nz)[L[f]]) for f in LOCATE_FIELDS])
-    pad = np.concatenate([np.arange(nh), np.zeros(width - nh, dtype=int)])
+    L, nh, width = accumulator(model.nx, model.stiffening), hit.size, lanes.size
+    z = Z[:, L.columns(LOCATE_FIELDS)]
+    if width > nh:  # the other lanes repeat the first (throw-away root finds)
+        pad = np.concatenate([np.arange(nh), np.zeros(width - nh, dtype=int)])
+        z, shapes = z[pad], shapes[pad]
     locate = buffered(mapped(locate_function(model, lean), width, 1))
-    h_hit, x_hit, events, release, done = locate(
-        Z[np.ix_(pad, columns)].T, P[:, lanes], PD[:, lanes], dt, ball, shapes[pad].T
-    )  # fmt: skip
+    h_hit, x_hit, events, release, done = locate(z.T, P[:, lanes], PD[:, lanes], dt, ball, shapes.T)
     if not done[:nh].all():
         return None
     return h_hit[:nh, 0], x_hit[:nh], events[:nh], release[:nh, 0]
@@ -304,7 +305,7 @@ def _located_in_graph(model, lean, inputs, Z, P, PD, hit, lanes, dt, ball):
 def _located_by_probes(model, lean, inputs, Z, P, PD, lanes, k_hit, dt, ball, backend):
     """:func:`_located_in_graph` from Python: :func:`impact_in_step` and :func:`release_times`,
     each iteration one call of the probe mapped over ``lanes``."""
-    L, nh, width = ChunkAccumulator(model.nx, model.stiffening), k_hit.size, lanes.size
+    L, nh, width = accumulator(model.nx, model.stiffening), k_hit.size, lanes.size
     x_k = Z[:, L["x"]]
     # serial: CasADi's thread map costs more per lane and call than the probe itself
     probe = buffered(mapped(probe_function(model, backend, lean), width, 1))

@@ -1,13 +1,13 @@
 """The CasADi Functions a swing runs: the stage inputs of RK4 steps, the event step that carries
 each lane's events in the graph (:class:`ChunkAccumulator`), the chunk Function (``mapaccum``
-over steps), the in-step probe, the compiled lane kernel (:mod:`golfswing_ocp.lanekernel`), the
-backends (CasADi's virtual machine or compiled C) and the per-thread buffered calls."""
+over steps), the in-step probe, the in-step root finds in one call (:func:`locate_function`),
+the compiled lane kernel (:mod:`golfswing_ocp.lanekernel`), the backends (CasADi's virtual
+machine or compiled C) and, from :mod:`golfswing_ocp.buffers`, the per-thread buffered calls."""
 
 
 from __future__ import annotations
 
 import math
-import threading
 import warnings
 from collections.abc import Callable
 from functools import lru_cache
@@ -15,6 +15,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from ..buffers import BufferedFunction, buffered
 from ..leanstep import LeanStep, derive_for, lean_step
 from ..model import (
     MASS_MARGIN_MIN,
@@ -47,6 +48,7 @@ __all__ = [
     "STAGE_FRACTIONS",
     "TRACE_STRIDE",
     "TorqueFn",
+    "accumulator",
     "buffered",
     "chunk_function",
     "compiled_lane_kernel",
@@ -131,9 +133,37 @@ class ChunkAccumulator:
             self.slices[key] = slice(k, k + size) if size > 1 or key.startswith("x") else k
             k += size
         self.nz, self.stiffening = k, stiffening
+        self._columns: dict[tuple[str, ...], np.ndarray] = {}
 
     def __getitem__(self, key: str) -> slice | int:
         return self.slices[key]
+
+    def columns(self, keys: tuple[str, ...]) -> np.ndarray:
+        """The indices of the entries ``keys`` in ``z``, in that order (built once per ``keys``)."""
+        if keys not in self._columns:
+            every = np.arange(self.nz)
+            self._columns[keys] = np.concatenate([np.atleast_1d(every[self.slices[k]]) for k in keys])
+        return self._columns[keys]
+
+
+@lru_cache(maxsize=8)
+def accumulator(nx: int, stiffening: bool) -> ChunkAccumulator:
+    """The :class:`ChunkAccumulator` of a state size and shaft, built once (read-only; a build
+    costs as much as a swing's root finds, and the engine asks for it several times a swing).
+
+    Parameters
+    ----------
+    nx : int
+        The state size.
+    stiffening : bool
+        Whether the shaft stiffens (the entries of the first invalid state).
+
+    Returns
+    -------
+    ChunkAccumulator
+        Shared between callers: never changed.
+    """
+    return ChunkAccumulator(nx, stiffening)
 
 
 @lru_cache(maxsize=16)
@@ -262,53 +292,6 @@ def on_backend(fn: ca.Function, backend: str) -> ca.Function:
 
         return compile_function(fn)
     raise ValueError(f"backend must be 'vm' or 'compiled', got {backend!r}")
-
-
-class BufferedFunction:
-    """Zero-copy evaluation of a casadi.Function through ``Function.buffer()``.
-
-    SWIG's conversion of numpy arguments costs more than the compiled integration itself, so the
-    inputs and outputs are bound once as contiguous arrays (CasADi reads them column-major).
-    The bound arrays are its state: one instance per thread (:func:`buffered`), never shared.
-    """
-
-    def __init__(self, fn: ca.Function):
-        self.buf, self._eval = fn.buffer()
-        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
-        self.res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
-        self.shapes = [fn.size_out(i) for i in range(fn.n_out())]
-        # a memoryview, not the array: CasADi 3.6-3.7 accept only that, 3.8 both
-        for i, a in enumerate(self.args):
-            self.buf.set_arg(i, memoryview(a))
-        for i, r in enumerate(self.res):
-            self.buf.set_res(i, memoryview(r))
-
-    def __call__(self, *args: np.ndarray | float | None, copy: bool = True) -> list[np.ndarray]:
-        """Outputs as (columns, rows) arrays, i.e. transposed: one row per mapped evaluation.
-
-        An argument given as None is already in its buffer (``self.args``). With ``copy=False``
-        the outputs are views of the buffers, valid until the next call.
-        """
-        for a, v in zip(self.args, args, strict=True):
-            if v is not None:
-                a[:] = np.ravel(v, order="F")
-        self._eval()
-        out = [r.reshape(c, rw) for r, (rw, c) in zip(self.res, self.shapes, strict=True)]
-        return [o.copy() for o in out] if copy else out
-
-
-_BUFFERS = threading.local()
-
-
-def buffered(fn: ca.Function) -> BufferedFunction:
-    """The calling thread's :class:`BufferedFunction` of ``fn``, bound once (a build costs as much
-    as a swing's event location: `golfswing bench`): a thread's runs take turns, they never nest."""
-    cache = _BUFFERS.__dict__.setdefault("cache", {})
-    if fn not in cache:
-        if len(cache) >= 64:  # as many as the Function caches above hold alive
-            cache.clear()
-        cache[fn] = BufferedFunction(fn)
-    return cache[fn]
 
 
 @lru_cache(maxsize=16)

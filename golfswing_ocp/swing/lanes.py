@@ -5,6 +5,7 @@ callables evaluated at the stage times, and the tables the compiled lane kernel 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -75,14 +76,19 @@ class LaneInputs:
         """The inputs of ``n`` steps from ``t0`` of lanes ``idx`` for the lane kernel: the table
         ``(groups, n, 6)`` of each torque group's U per step (2 x 3, column-major), each lane's
         row in it and its shoulder-torque scale (its peak for a trapezoid, else 1)."""
-        ts = stage_times(t0, dt, n)
         if len(self.groups) == 1:
             present, lane_group = np.zeros(1, dtype=int), np.zeros(idx.size, dtype=int)
         else:
             present, lane_group = np.unique(self.group[idx], return_inverse=True)
+        keys = [self.groups[g][0] for g in present]
+        if all(isinstance(key, TorqueProfile) for key in keys):  # unit trapezoids: tables by value
+            tables = [_trapezoid_table(key, t0, dt, n) for key in keys]
+            table = tables[0][None] if len(tables) == 1 else np.stack(tables)
+            return table, lane_group, self.peak[idx]
+        ts = stage_times(t0, dt, n)
         table = np.empty((present.size, 3 * n, 2))
-        for row, g in enumerate(present):
-            self._eval(self.groups[g][0], ts[None, :], table[row : row + 1], None)
+        for row, key in enumerate(keys):
+            self._eval(key, ts[None, :], table[row : row + 1], None)
         return table.reshape(present.size, n, 6), lane_group, self.peak[idx]
 
     def partial(self, lanes: np.ndarray, k: np.ndarray, h: np.ndarray, dt: float) -> np.ndarray:
@@ -109,6 +115,12 @@ class LaneInputs:
         :func:`~golfswing_ocp.swing.graph.trapezoid_torque` evaluates in the graph; None unless
         every one of them is a trapezoid with no wrist torque."""
         shapes = np.empty((lanes.size, 4))
+        if len(self.groups) == 1:  # one torque shape (every single swing): no grouping
+            key = self.groups[0][0]
+            if not isinstance(key, TorqueProfile):
+                return None
+            shapes[:, 0], shapes[:, 1:] = self.peak[lanes], (key.rise_end, key.hold_end, key.fall_end)
+            return shapes
         for g, (key, _) in enumerate(self.groups):
             rows = np.flatnonzero(self.group[lanes] == g)
             if not rows.size:
@@ -124,3 +136,14 @@ class LaneInputs:
         out = np.zeros((1, np.size(t), 2))
         self._eval(self.groups[self.group[lane]][0], np.atleast_1d(t)[None, :], out, self.peak[[lane]])
         return out[0]
+
+
+@lru_cache(maxsize=16)
+def _trapezoid_table(unit: TorqueProfile, t0: float, dt: float, n: int) -> np.ndarray:
+    """:meth:`LaneInputs.table`'s rows of one unit trapezoid, (n, 6), read-only: a swing's table
+    (4,096 steps, three stages) costs a quarter of its compiled kernel to evaluate, and a single
+    swing or a sweep's block asks for the same one call after call."""
+    out = np.zeros((3 * n, 2))  # no wrist torque
+    out[:, 0] = unit(stage_times(t0, dt, n))
+    out.flags.writeable = False
+    return out.reshape(n, 6)
