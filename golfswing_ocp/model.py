@@ -812,6 +812,8 @@ def mass_margin_error(
 #: Wrist angles (rad) over which :func:`second_order_tip_limit` takes its minimum: the mass
 #: margin depends on beta (and on q), not on theta.
 _LIMIT_BETAS = np.linspace(-np.pi / 2, np.pi / 2, 13)
+#: the wrist angle and the sign of the first mode's amplitude of each column of :func:`_excess`'s block
+_LIMIT_STATES = (np.repeat(_LIMIT_BETAS, 2), np.tile([1.0, -1.0], _LIMIT_BETAS.size))
 
 
 def second_order_tip_limit(subject: Subject) -> float:
@@ -909,16 +911,16 @@ def _excess(model: Model, P: np.ndarray, q1: np.ndarray) -> np.ndarray:
     """The stiffened club's mass margin less :data:`MASS_MARGIN_MIN` at first-mode amplitudes
     ``q1``, in blocks of every (wrist angle, sign) at once (``q1`` holds k such blocks; ``P`` one
     parameter column, or one per entry of ``q1``), each block one mapped call inside CasADi."""
-    beta = np.repeat(_LIMIT_BETAS, 2)
-    sign = np.tile([1.0, -1.0], _LIMIT_BETAS.size)
+    beta, sign = _LIMIT_STATES
     k = q1.size // beta.size
+    if k == 1 and np.ndim(P) == 1:  # one block of one club (every single swing): a buffered call
+        # (SWIG's conversion costs 4x the evaluation); the states' other entries stay zero
+        call = buffered(_margin_map(model))
+        x, p = call.args[0].reshape(beta.size, model.nx), call.args[1].reshape(beta.size, -1)
+        x[:, 1], x[:, 2], p[:] = beta, sign * q1, P
+        return call(None, None, copy=False)[0].ravel() - MASS_MARGIN_MIN
     x = np.zeros((model.nx, q1.size))
     x[1], x[2] = np.tile(beta, k), np.tile(sign, k) * q1
-    if k == 1 and np.ndim(P) == 1:  # one block of one club (every single swing): a buffered call,
-        # the parameter column bound once per block (SWIG's conversion costs 4x the evaluation)
-        call = buffered(_margin_map(model))
-        call.args[0][:], call.args[1][:] = x.ravel(order="F"), np.tile(P, beta.size)
-        return call(None, None, copy=False)[0].ravel() - MASS_MARGIN_MIN
     return np.array(_margin_map(model)(x, P)).ravel() - MASS_MARGIN_MIN
 
 

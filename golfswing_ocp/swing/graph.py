@@ -23,6 +23,7 @@ from ..model import (
     Model,
     rk4,
 )
+from ..params import TorqueProfile
 from .events import (
     IMPACT_RTOL,
     IMPACT_XTOL,
@@ -47,6 +48,7 @@ __all__ = [
     "SPLIT_LANES",
     "STAGE_FRACTIONS",
     "TRACE_STRIDE",
+    "TRAPEZOID_SIZE",
     "TorqueFn",
     "accumulator",
     "buffered",
@@ -60,6 +62,7 @@ __all__ = [
     "stage_inputs",
     "stage_times",
     "start_function",
+    "trapezoid_shape",
     "trapezoid_torque",
 ]
 
@@ -334,21 +337,33 @@ def _probe(model: Model, lean: LeanStep) -> ca.Function:
     return ca.Function(name, [x, U, p, pd, h], [x_next, events])
 
 
-def trapezoid_torque(t: ca.MX, shape: ca.MX) -> ca.MX:
-    """The trapezoid shoulder torque at ``t`` in the graph, ``shape`` = (peak, rise_end, hold_end,
-    fall_end): :class:`~golfswing_ocp.params.TorqueProfile` as the lanes evaluate it (the peak
-    times the unit trapezoid, :class:`~golfswing_ocp.swing.lanes.LaneInputs`), by the operations
-    of ``numpy.interp`` (each piece ``slope (t - t_j) + tau_j``, the value at a knot its own), so
-    equal to its value to rounding (the C may fuse a product and a sum)."""
-    peak, rise, hold, fall = shape[0], shape[1], shape[2], shape[3]
-    up = 1.0 / rise * t  # slope (1 - 0) / (rise - 0) times (t - 0), plus 0
-    down = -1.0 / (fall - hold) * (t - hold) + 1.0
-    unit = ca.if_else(t < rise, up, ca.if_else(t < hold, 1.0, ca.if_else(t < fall, down, 0.0)))
+def trapezoid_torque(t: ca.SX | ca.MX, shape: ca.SX | ca.MX) -> ca.SX | ca.MX:
+    """The trapezoid shoulder torque at ``t`` in the graph, ``shape`` = :func:`trapezoid_shape`:
+    :class:`~golfswing_ocp.params.TorqueProfile` as the lanes evaluate it (the peak times the
+    unit trapezoid, :class:`~golfswing_ocp.swing.lanes.LaneInputs`), by the operations of
+    ``numpy.interp`` (each piece ``slope (t - t_j) + tau_j``, the value at a knot its own; the
+    slopes given, as CasADi would turn ``(1 / r) t`` into ``t / r``), so equal to its value (the
+    compiled C may fuse a product and a sum: to rounding)."""
+    peak, rise, hold, fall, up, down = (shape[i] for i in range(TRAPEZOID_SIZE))
+    falling = ca.if_else(t < fall, down * (t - hold) + 1.0, 0.0)
+    unit = ca.if_else(t < rise, up * t, ca.if_else(t < hold, 1.0, falling))
     return peak * ca.if_else(t < 0, 0.0, unit)
 
 
-#: the shape of a lane's torque that :func:`locate_function` takes: (peak, rise, hold, fall)
-TRAPEZOID_SIZE = 4
+#: the size of :func:`trapezoid_shape`
+TRAPEZOID_SIZE = 6
+
+
+def trapezoid_shape(torque: TorqueProfile, peak: float) -> tuple[float, ...]:
+    """What :func:`trapezoid_torque` takes of a trapezoid scaled to ``peak``: (peak, rise_end,
+    hold_end, fall_end, the unit trapezoid's rising and falling slopes as ``numpy.interp``
+    computes them, -inf where the fall takes no time)."""
+    r, h, f = torque.rise_end, torque.hold_end, torque.fall_end
+    with np.errstate(divide="ignore"):
+        down = float(np.divide(0.0 - 1.0, f - h))
+    return peak, r, h, f, (1.0 - 0.0) / (r - 0.0), down
+
+
 #: what :func:`locate_function` reads of a lane's accumulator (:class:`ChunkAccumulator`), in order
 LOCATE_FIELDS = ("x", "x_last", "k_hit", "phi_k", "phi_1", "last", "m_last", "m_next")
 

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from ..params import TorqueProfile
-from .graph import STAGE_FRACTIONS, TorqueFn, stage_times
+from .graph import STAGE_FRACTIONS, TRAPEZOID_SIZE, TorqueFn, stage_times, trapezoid_shape
 
 __all__ = [
     "LaneInputs",
@@ -111,24 +111,18 @@ class LaneInputs:
         return U
 
     def trapezoids(self, lanes: np.ndarray) -> np.ndarray | None:
-        """The trapezoid of each of ``lanes``, a row (peak, rise_end, hold_end, fall_end) each, what
-        :func:`~golfswing_ocp.swing.graph.trapezoid_torque` evaluates in the graph; None unless
-        every one of them is a trapezoid with no wrist torque."""
-        shapes = np.empty((lanes.size, 4))
-        if len(self.groups) == 1:  # one torque shape (every single swing): no grouping
-            key = self.groups[0][0]
+        """The trapezoid of each of ``lanes``, a row of :func:`~golfswing_ocp.swing.graph.trapezoid_shape`
+        each, what :func:`~golfswing_ocp.swing.graph.trapezoid_torque` evaluates in the graph; None
+        unless every one of them is a trapezoid with no wrist torque."""
+        shapes = np.empty((lanes.size, TRAPEZOID_SIZE))
+        group = self.group[lanes]
+        for g in np.unique(group):
+            key = self.groups[g][0]
             if not isinstance(key, TorqueProfile):
                 return None
-            shapes[:, 0], shapes[:, 1:] = self.peak[lanes], (key.rise_end, key.hold_end, key.fall_end)
-            return shapes
-        for g, (key, _) in enumerate(self.groups):
-            rows = np.flatnonzero(self.group[lanes] == g)
-            if not rows.size:
-                continue
-            if not isinstance(key, TorqueProfile):
-                return None
+            rows = np.flatnonzero(group == g)
+            shapes[rows] = trapezoid_shape(key, 1.0)
             shapes[rows, 0] = self.peak[lanes[rows]]
-            shapes[rows, 1:] = key.rise_end, key.hold_end, key.fall_end
         return shapes
 
     def at(self, lane: int, t: np.ndarray) -> np.ndarray:
