@@ -12,8 +12,10 @@ paper's shaft. CSE cannot see three things, which this module builds in:
   ``beta`` only through ``cos beta`` and ``sin beta`` and its first row couples to ``q`` through
   ``a1 (cos beta s + sin beta Sa q)``, so the 2x2 Schur complement
   ``S = A - C E^-1 C^T`` is a few products of the constants above. ``cos psi`` and ``sin psi``
-  (gravity) come from those of ``theta`` and ``beta`` by the angle-sum identities: four sin/cos
-  calls per stage instead of five.
+  (gravity) come from those of ``theta`` and ``beta`` by the angle-sum identities, and those of
+  the RK4 stages from the step's start by the same identities with a short polynomial of the
+  stage's small increment (:func:`_rk4_turned`): one sin/cos pair of beta (and one of theta,
+  with gravity) per step instead of per stage.
 * *The solve.* ``B`` = [[A, C], [C^T, E]] with ``E`` constant: ``Q''`` by block elimination
   with ``E^-1`` from ``pd``.
 * *Orthogonal modes.* The assumed modes are eigenmodes of the shaft with its head, so ``E`` and
@@ -163,10 +165,52 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
     f_expr = _dynamics(x, u, D, n, stiff, gravity, model.contact, diagonal)
     f = ca.Function("swing_lean_f", [x, u, pd], [f_expr], ["x", "u", "pd"], ["xdot"], {"cse": True})
     U, h = ca.SX.sym("U", NU, 3), ca.SX.sym("h")
-    x_next = rk4(f, x, U, pd, h, paired=True)
+    x_next = _rk4_turned(x, U, D, h, n, stiff, gravity, model.contact, diagonal)
     names = ["x", "U", "pd", "h"]
     step = ca.Function("swing_lean_rk4", [x, U, pd, h], [x_next], names, ["x_next"], {"cse": True})
     return LeanStep(derive, f, step, gravity, diagonal, tuple(layout))
+
+
+def _turned(cs: tuple[ca.SX, ca.SX], d: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """``(cos, sin)`` of ``a + d`` from those of ``a``: the angle-sum identities with the Taylor
+    polynomials of ``cos d`` (to ``d^6``) and ``sin d`` (to ``d^7``). Within a step the increment
+    is ``d = h x rate``: ~3e-3 rad in the shipped swings (dt = 1e-4 s, rates below 30 rad/s), where
+    the truncation (``d^8 / 8!``) is ~1e-25; it stays below double rounding up to |d| ~ 0.04 and
+    below RK4's own error in the stage (order ``d^5``) for any |d| < 1."""
+    c0, s0 = cs
+    d2 = d * d
+    cd = 1 - d2 * (1 / 2 - d2 * (1 / 24 - d2 / 720))
+    sd = d * (1 - d2 * (1 / 6 - d2 * (1 / 120 - d2 / 5040)))
+    return c0 * cd - s0 * sd, s0 * cd + c0 * sd
+
+
+def _rk4_turned(
+    x: ca.SX, U: ca.SX, D: dict, h: ca.SX, n: int, stiff: bool, gravity: bool, contact: str, diagonal: bool
+) -> ca.SX:
+    """:func:`~golfswing_ocp.model.rk4` (``paired``) of :func:`_dynamics`, with sin and cos of beta
+    (and theta, with gravity) evaluated once, at the step's start: each later stage's, at the
+    angle plus its increment ``c h k``, by :func:`_turned`. A stage's trigonometric calls are then
+    a few products on a short chain from the start's instead of libm's (or libmvec's) sincos
+    behind the stage's increment: the compiled kernel measured 10-20 % faster a step (`golfswing
+    bench`'s ``kernel_c_ms``; the VM's swing the same within the machine's noise), and no shipped
+    swing's summary moved by more than 5e-14 relative (``tests/test_leanstep.py`` holds the step
+    against ``Model.step`` to 1e-12)."""
+    lay = Layout(n, stiff)
+    angles = {"beta": lay.beta, "theta": lay.theta} if gravity else {"beta": lay.beta}
+    start = {name: (ca.cos(x[i]), ca.sin(x[i])) for name, i in angles.items()}
+
+    def stage(xs: ca.SX, u: ca.SX, fraction: ca.SX | None = None, k: ca.SX | None = None) -> ca.SX:
+        # the stage's angle is x[i] + fraction k[i]: k's entry i is that angle's rate
+        if k is None:
+            return _dynamics(xs, u, D, n, stiff, gravity, contact, diagonal, start)
+        trig = {name: _turned(start[name], fraction * k[i]) for name, i in angles.items()}
+        return _dynamics(xs, u, D, n, stiff, gravity, contact, diagonal, trig)
+
+    k1 = stage(x, U[:, 0])
+    k2 = stage(x + h / 2 * k1, U[:, 1], h / 2, k1)
+    k3 = stage(x + h / 2 * k2, U[:, 1], h / 2, k2)
+    k4 = stage(x + h * k3, U[:, 2], h, k3)
+    return x + h / 6 * ((k1 + k4) + 2 * (k2 + k3))
 
 
 def _graph_step(model: Model, gravity: bool, diagonal: bool) -> LeanStep:
@@ -191,14 +235,16 @@ def _graph_step(model: Model, gravity: bool, diagonal: bool) -> LeanStep:
 
 
 def _dynamics(
-    x: ca.SX, u: ca.SX, D: dict, n: int, stiff: bool, gravity: bool, contact: str, diagonal: bool = False
+    x: ca.SX, u: ca.SX, D: dict, n: int, stiff: bool, gravity: bool, contact: str, diagonal: bool = False,
+    trig: dict | None = None,
 ) -> ca.SX:
-    """``xdot`` in the model's state (theta, beta, q, rates), solved in (theta, psi, q)."""
+    """``xdot`` in the model's state (theta, beta, q, rates), solved in (theta, psi, q); ``trig``
+    the (cos, sin) of ``"beta"`` (and ``"theta"``) at ``x`` where known (:func:`_rk4_turned`)."""
     lay = Layout(n, stiff)
     q, qd = x[lay.q[0] : lay.nq], x[lay.q_dot[0] :]
     be, thd, bed = x[lay.beta], x[lay.theta_dot], x[lay.beta_dot]
     psid = thd - bed
-    cb, sb = ca.cos(be), ca.sin(be)
+    cb, sb = (ca.cos(be), ca.sin(be)) if trig is None else trig["beta"]
 
     # B Q'' + h: B from T in these coordinates (module docstring); h = d/dt(dT/dQ') - dT/dQ
     # worked out by hand, with X = d b12 / d beta
@@ -231,7 +277,7 @@ def _dynamics(
     rhs_p = -F_be - h_p
     rhs_q = -h_q - (D["K"] * q if diagonal else D["K"] @ q) - D["d"] * qd
     if gravity:
-        cth, sth = ca.cos(x[lay.theta]), ca.sin(x[lay.theta])
+        cth, sth = (ca.cos(x[lay.theta]), ca.sin(x[lay.theta])) if trig is None else trig["theta"]
         cps, sps = cth * cb + sth * sb, sth * cb - cth * sb  # psi = theta - beta
         g_Su = D["g0Su"]  # g0 Su(q)
         rhs_q = rhs_q - D["g0s"] * cps
