@@ -8,11 +8,15 @@ first state beyond its validity. A chunk of steps is one call, over the *lanes* 
 (subjects, parameter vectors, torques), never a Python loop per step or per lane-step: into
 CasADi's virtual machine (``Function.mapaccum``, mapped), or compiled, into the lane kernel
 (:mod:`.lanekernel`: the event step's generated C in a loop over lanes that stops at each
-block's events). Chunks are evaluated until every lane has hit or failed; Python then locates
-only the impact (SPEC section 4) and the wrist release (SPEC section 3) *inside* their steps,
-for all lanes at once, by root finding on a partial RK4 step from the step's start (Newton and
-secant steps from the step's end values, :func:`newton_lanes`), so both are as accurate as the
-integration itself.
+block's events). Chunks are evaluated until every lane has hit or failed; then only the impact
+(SPEC section 4) and the wrist release (SPEC section 3) are located *inside* their steps, for all
+lanes at once, by root finding on a partial RK4 step from the step's start (Newton and secant
+steps from the step's end values, :func:`newton_lanes`), so both are as accurate as the
+integration itself. Compiled, for a trapezoid torque (every subject's own), both root finds are
+one call of compiled C (:func:`~golfswing_ocp.swing.graph.locate_function`: the same iterations
+in the graph, a lane that has converged skipping the rest), so a single swing is the kernel's
+call, that call and the Python that assembles the result; any other torque, and the virtual
+machine, take one probe call per iteration from Python (the same roots: ``tests/test_locate.py``).
 
 :func:`run_lanes` is that engine; :func:`simulate` is its batch of one, the sweep's
 ``simulate_batch`` its batch of many, and the impedance plant's impact uses its in-step

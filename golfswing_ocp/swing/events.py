@@ -1,12 +1,18 @@
 """Event location, lane by lane: the impact (SPEC section 4) and the wrist release (SPEC
 section 3) inside their steps, by Newton and secant steps on a partial RK4 step from the step's
-start (:func:`newton_lanes`); one swing is a batch of one, a sweep's block a batch of many."""
+start (:func:`newton_lanes`); one swing is a batch of one, a sweep's block a batch of many.
+
+The iteration (:func:`_newton_update`) is written once on an array namespace: numpy's for the
+lanes, Python floats' for one lane, CasADi's for :func:`newton_function`, the same iterations
+inside a graph, which :func:`~golfswing_ocp.swing.graph.locate_function` compiles into one call
+for both root finds; their first guesses (:func:`impact_guess`, :func:`release_guess`) alike."""
 
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -14,9 +20,11 @@ import numpy as np
 from .result import unwrap_near
 
 __all__ = [
+    "GraphOps",
     "IMPACT_RTOL",
     "IMPACT_XTOL",
     "MAXITER",
+    "NumpyOps",
     "RELEASE_RTOL",
     "RELEASE_XTOL",
     "crossing_step",
@@ -220,16 +228,37 @@ def impact_in_step(
                         rtol=IMPACT_RTOL)  # fmt: skip
 
 
-def impact_guess(xp, polar_k, polar_k1, ball, dt):
-    """The first guess of the impact's partial step, linear between the step's ends (``xp``:
-    the operations, :class:`NumpyOps` or :class:`GraphOps`); mid-step where that is outside it."""
+def impact_guess(xp: type, polar_k: Any, polar_k1: Any, ball: Any, dt: Any) -> Any:
+    """The first guess of the impact's partial step, linear between the step's ends.
+
+    Parameters
+    ----------
+    xp : the operations, :class:`NumpyOps` (lanes) or :class:`GraphOps` (a graph).
+    polar_k, polar_k1 : the unwrapped polar angle at the crossing step's start and end.
+    ball, dt : the ball angle and the step.
+
+    Returns
+    -------
+    The guess, mid-step where the linear one is outside the step.
+    """
     guess = dt * (ball - polar_k) / (polar_k1 - polar_k)  # polar_k < ball <= polar_k1
     return xp.where(xp.logical_and(guess > 0, guess < dt), guess, dt / 2)
 
 
-def release_guess(xp, span, m0, m1):
-    """The first guess of the release's partial step (of at most ``span``), linear between the
-    margins ``m0 > 0`` and ``m1 <= 0`` at its ends; mid-step where that is outside it."""
+def release_guess(xp: type, span: Any, m0: Any, m1: Any) -> Any:
+    """The first guess of the release's partial step, linear between the stopper margins at its
+    ends.
+
+    Parameters
+    ----------
+    xp : the operations, :class:`NumpyOps` (lanes) or :class:`GraphOps` (a graph).
+    span : the partial step's length (a whole step, or the impact's).
+    m0, m1 : the margins at its start (> 0, in contact) and its end (<= 0).
+
+    Returns
+    -------
+    The guess, mid-span where the linear one is outside the span.
+    """
     guess = span * m0 / (m0 - m1)
     return xp.where(xp.logical_and(guess > 0, guess < span), guess, span / 2)
 
