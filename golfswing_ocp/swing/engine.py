@@ -67,12 +67,14 @@ LANE_STEP = 16
 @dataclass
 class _Run:
     """What stepping a batch leaves: the accumulators, the traces, the failures and the head's
-    polar angle at the start of each lane."""
+    polar angle at the start of each lane; ``rows``: a single lane's states traced by the lane
+    kernel straight into the rows 1, 2, ... of one array (row 0 left for the start state)."""
 
     Z: np.ndarray
     traces: list[list[np.ndarray]] | None
     non_finite: dict[int, tuple[float, float]]
     polar0: np.ndarray
+    rows: np.ndarray | None = None
 
 
 def advance_lanes(
@@ -95,6 +97,9 @@ def advance_lanes(
     runners: dict[tuple[int, int], BufferedFunction] = {}
     done = 0
     kernel = compiled_lane_kernel(model, lean, lanes < SCALAR_LANES) if backend == "compiled" else None
+    # one lane traced by the kernel: its states go straight into the rows of the result's x (a
+    # copy of a swing's states costs a tenth of its kernel); untouched rows take no memory
+    rows = np.empty((n_max + 2, model.nx)) if trace and lanes == 1 and kernel is not None else None
     while done < n_max and running.any():
         n = min(CHUNK if kernel is None else KERNEL_SPAN, n_max - done)
         idx = np.flatnonzero(running)  # lanes that hit drop out: no work after impact
@@ -102,7 +107,10 @@ def advance_lanes(
             table, lane_group, scale = inputs.table(t0 + done * dt, dt, n, idx)
             end = np.ascontiguousarray(Z[idx].T)
             rest = [P[:, idx], PD[:, idx], np.full((1, idx.size), dt), np.full((1, idx.size), ball)]
-            states = np.empty((n, model.nx, idx.size)) if traces is not None else None
+            if rows is not None:
+                states = rows[1 + done : 1 + done + n].reshape(n, model.nx, 1)
+            else:
+                states = np.empty((n, model.nx, idx.size)) if traces is not None else None
             kernel.run(end, table, lane_group, scale, rest, threads, states)
             end = end.T
             if traces is not None:
@@ -138,7 +146,7 @@ def advance_lanes(
             go &= end[:, L["k_bad"]] < 0
         running[idx] = go
         done += n
-    return _Run(Z, traces, non_finite, polar0)
+    return _Run(Z, traces, non_finite, polar0, rows)
 
 
 def run_lanes(
@@ -250,12 +258,16 @@ def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, 
         shapes_differ = _shape_entries_differ(model, s, P[:, i]) if check_shapes else ()
         if run.traces is not None:  # the grid states 0..k_hit, then the impact state
             n = k_hit[m] + 1
-            t, x = np.empty(n + 1), np.empty((n + 1, model.nx))
+            t = np.empty(n + 1)
             t[:n], t[n] = dt * np.arange(n), t_hit[m]
-            x[0], x[n], rows = initial_state(s), x_hit[m], 1
-            for piece in run.traces[i]:
-                take = min(len(piece), n - rows)
-                x[rows : rows + take], rows = piece[:take], rows + take
+            if run.rows is not None:  # the kernel's states are x's rows already
+                x = run.rows[: n + 1]
+            else:
+                x, rows = np.empty((n + 1, model.nx)), 1
+                for piece in run.traces[i]:
+                    take = min(len(piece), n - rows)
+                    x[rows : rows + take], rows = piece[:take], rows + take
+            x[0], x[n] = initial_state(s), x_hit[m]
         else:
             t, x = np.array([t_hit[m]]), x_hit[m][None, :]
         u = inputs.at(int(i), t)
