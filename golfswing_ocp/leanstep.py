@@ -21,7 +21,7 @@ paper's shaft. CSE cannot see three things, which this module builds in:
 * *Orthogonal modes.* The assumed modes are eigenmodes of the shaft with its head, so ``E`` and
   the stiffness ``k`` are diagonal up to quadrature rounding (~1e-14 of their diagonal).
   :func:`derive_for` detects that from ``p`` (:func:`orthogonal_modes`) and takes the variant
-  that applies ``E^-1`` and ``EI k`` elementwise (580 instead of 616 operations for the paper's
+  that applies ``E^-1`` and ``EI k`` elementwise (612 instead of 648 operations for the paper's
   shaft); modes that are coupled take the general step.
 
 The kinetic energy is the model's (module docstring of :mod:`golfswing_ocp.model`) rewritten in
@@ -191,7 +191,9 @@ def _rk4_turned(
     (and theta, with gravity) evaluated once, at the step's start: each later stage's, at the
     angle plus its increment ``c h k``, by :func:`_turned`. A stage's trigonometric calls are then
     a few products on a short chain from the start's instead of libm's (or libmvec's) sincos
-    behind the stage's increment: the compiled kernel measured 10-20 % faster a step (`golfswing
+    behind the stage's increment: more operations (612 against 551 for the paper's shaft, no
+    gravity) but two sin/cos calls a step instead of eight, and the compiled kernel measured
+    10-20 % faster a step (`golfswing
     bench`'s ``kernel_c_ms``; the VM's swing the same within the machine's noise), and no shipped
     swing's summary moved by more than 5e-14 relative (``tests/test_leanstep.py`` holds the step
     against ``Model.step`` to 1e-12)."""
