@@ -6,7 +6,9 @@ Python's wall time of a whole ``simulate()`` call (and its CPU time, ``*_cpu_ms`
 machine's other work inflates less), CasADi's own ``t_wall`` of the chunk calls of one swing
 (the virtual machine's route; compiled, the CasADi chunk is the route where the lane kernel does
 not build), the C time of the scalar lane kernel that the compiled route steps in
-(``kernel_c_ms``), the step's size in operations (the lean step of :mod:`.leanstep` and, for
+(``kernel_c_ms``) and a compiled swing's CPU time over it, timed in alternation
+(``ratio_swing_over_kernel_cpu``: what Python and the root finds add, load cancelled), the
+step's size in operations (the lean step of :mod:`.leanstep` and, for
 comparison, the model's own), and the per-call costs that the engine's design choices avoid or
 pay (``overheads``: cache keys, the lean step's derive, tip slopes, mode solves, buffers, maps),
 which the comments at those choices refer to. The machine's speed is measured in the same run by two
@@ -51,6 +53,7 @@ __all__ = [
     "RATIO_CONVENTION",
     "REFERENCE_GAUGE_S",
     "SWING_GOALS_MS",
+    "SWING_OVER_KERNEL_GOAL",
     "cpu_isa",
     "cpu_name",
     "cpu_vector_isa",
@@ -70,6 +73,10 @@ REFERENCE_GAUGE_S = 0.9
 
 #: Issue 13's goals for one H1 swing to impact (``simulate()``'s wall time), in ms, per backend.
 SWING_GOALS_MS = {"vm": 5.0, "compiled": 0.5}
+
+#: Issue 22 section 2's goal for what surrounds the kernel: a compiled swing's CPU time at most
+#: this many times its kernel's stepping (``ratio_swing_over_kernel_cpu``).
+SWING_OVER_KERNEL_GOAL = 1.15
 
 #: The one ratio convention of every benchmark: ``gauge / this`` (how many of this fit in one
 #: numpy RK4 loop of the H1 swing, timed in the same run); a rate r per second is a time 1/r.
@@ -188,10 +195,10 @@ def _casadi_wall_ms(subject: Subject, backend: str, n_steps: int, repeats: int) 
     return 1e3 * statistics.median(walls[1:])
 
 
-def _kernel_ms(subject: Subject, n_steps: int, repeats: int) -> float | None:
-    """Median C time of the compiled route's stepping: ``n_steps`` steps of one lane in the
+def _kernel_call(subject: Subject, n_steps: int):
+    """One run of the compiled route's stepping as a call: ``n_steps`` steps of one lane in the
     scalar lane kernel (what ``simulate(backend='compiled')`` calls; its torque table built
-    beforehand). None where the kernel does not build."""
+    beforehand, no ball to stop at). None where the kernel does not build."""
     model, p = model_for(subject), parameter_vector(subject)
     lean, pd = derive_for(model, p)
     kernel = compiled_lane_kernel(model, lean, 1 < SCALAR_LANES)
@@ -204,13 +211,42 @@ def _kernel_ms(subject: Subject, n_steps: int, repeats: int) -> float | None:
     if model.stiffening:
         z[L["k_bad"]] = -1
     rest = [p[:, None], pd[:, None], np.full((1, 1), 1e-4), np.full((1, 1), np.inf)]  # no ball: all steps
+
+    def run() -> None:
+        kernel.run(z[:, None].copy(), table, group, scale, rest, 1)
+
+    return run
+
+
+def _kernel_ms(subject: Subject, n_steps: int, repeats: int) -> float | None:
+    """Median C time of :func:`_kernel_call` (``kernel_c_ms``); None where the kernel does not build."""
+    run = _kernel_call(subject, n_steps)
+    if run is None:
+        return None
     walls = []
     for _ in range(repeats + 1):
-        Z = z[:, None].copy()
         t0 = time.perf_counter()
-        kernel.run(Z, table, group, scale, rest, 1)
+        run()
         walls.append(time.perf_counter() - t0)
     return 1e3 * statistics.median(walls[1:])
+
+
+def _swing_over_kernel(subject: Subject, n_steps: int, repeats: int) -> float | None:
+    """Issue 22's gauge of what surrounds the kernel: the median over ``repeats`` pairs of the CPU
+    time of one compiled ``simulate()`` over that of the kernel's stepping (:func:`_kernel_call`),
+    the two timed one after the other, so that a shared machine's changing load cancels."""
+    run = _kernel_call(subject, n_steps)
+    if run is None:
+        return None
+    simulate(subject, backend="compiled")  # warm-up: builds or loads what is cached
+    ratios = []
+    for _ in range(repeats):
+        c0 = time.thread_time()
+        simulate(subject, backend="compiled")
+        c1 = time.thread_time()
+        run()
+        ratios.append((c1 - c0) / (time.thread_time() - c1))
+    return statistics.median(ratios)
 
 
 def _per_call_us(fn, calls: int, repeats: int = 5) -> float:
@@ -325,6 +361,9 @@ def run_benchmark(repeats: int = 20) -> dict:
             _casadi_wall_ms(s, "compiled", full, repeats) * n_steps / full if has_cc else None
         )
         out[f"kernel_c_ms{suffix}"] = _kernel_ms(s, n_steps, repeats) if has_cc else None
+        out[f"ratio_swing_over_kernel_cpu{suffix}"] = (
+            _swing_over_kernel(s, n_steps, 5 * repeats) if has_cc else None
+        )
     model, p = model_for(subject), parameter_vector(subject)
     U = stage_inputs(subject.torque, None, 0.0, 1e-4, n_steps)
 
@@ -380,6 +419,10 @@ def format_report(r: dict) -> str:
             f"{ms(r['swing_compiled_cpu_ms' + suffix])}  {ms(r['casadi_t_wall_compiled_ms' + suffix])}"
             f"  {ms(r['kernel_c_ms' + suffix])}",
         ]
+        if r["ratio_swing_over_kernel_cpu" + suffix] is not None:
+            ratio = r["ratio_swing_over_kernel_cpu" + suffix]
+            lines.append(f"    compiled swing / its kernel (CPU time, paired): {ratio:.2f} "
+                         f"(goal <= {SWING_OVER_KERNEL_GOAL:g})")
     lines += [
         f"  yardsticks: numpy RK4 loop over Model.f {ms(r['numpy_rk4_loop_ms'])}, "
         f"Python loop of RK4 step calls {ms(r['swing_python_loop_ms'])}",
