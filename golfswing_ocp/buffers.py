@@ -1,7 +1,7 @@
 """Zero-copy calls of CasADi Functions from numpy (:class:`BufferedFunction`), one per thread and
-Function (:func:`buffered`): the swing engine's calls (:mod:`golfswing_ocp.swing.graph`) and the
-model's range check (:func:`golfswing_ocp.model.within_tip_limits`) take them, since SWIG's
-conversion of numpy arguments costs more than the evaluations themselves (`golfswing bench`)."""
+Function (:func:`buffered`): the swing engine's calls (:mod:`golfswing_ocp.swing.graph`) take
+them, since SWIG's conversion of numpy arguments costs more than the evaluations themselves
+(`golfswing bench`). Below the model, so that any job's module may take them."""
 
 from __future__ import annotations
 
