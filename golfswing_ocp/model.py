@@ -66,7 +66,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from typing import Any
 
 import casadi as ca
@@ -762,7 +762,7 @@ class Model:
     kinematics: str = "second_order"
     drag: ca.Function | None = None
 
-    @property
+    @cached_property  # frozen: built once per graph (a swing reads it a dozen times)
     def layout(self) -> Layout:
         """The graph's sizes, names and indices (:class:`Layout`)."""
         return Layout(self.n_modes, self.stiffening, self.kinematics, self.drag is not None)

@@ -34,15 +34,17 @@ from .graph import (
     EVENT_POLAR,
     EVENT_POLAR_RATE,
     KERNEL_SPAN,
+    LOCATE_FIELDS,
     SCALAR_LANES,
     SPLIT_LANES,
     BufferedFunction,
-    ChunkAccumulator,
     TorqueFn,
+    accumulator,
     buffered,
     chunk_function,
     compiled_lane_kernel,
     derive_step,
+    locate_function,
     mapped,
     probe_function,
     start_function,
@@ -64,11 +66,15 @@ LANE_STEP = 16
 
 @dataclass
 class _Run:
-    """What stepping a batch leaves: the accumulators, the traces and the failures."""
+    """What stepping a batch leaves: the accumulators, the traces, the failures and the head's
+    polar angle at the start of each lane; ``rows``: a single lane's states traced by the lane
+    kernel straight into the rows 1, 2, ... of one array (row 0 left for the start state)."""
 
     Z: np.ndarray
     traces: list[list[np.ndarray]] | None
     non_finite: dict[int, tuple[float, float]]
+    polar0: np.ndarray
+    rows: np.ndarray | None = None
 
 
 def advance_lanes(
@@ -76,7 +82,7 @@ def advance_lanes(
     dt: float, n_max: int, ball: float, *, backend: str, threads: int, trace: bool, t0: float = 0.0,
 ) -> _Run:  # fmt: skip
     """The only simulation loop: chunks of all running lanes until each hits, fails or times out."""
-    L, lanes = ChunkAccumulator(model.nx, model.stiffening), x0.shape[0]
+    L, lanes = accumulator(model.nx, model.stiffening), x0.shape[0]
     Z = np.zeros((lanes, L.nz))
     polar0, y0, tau0, margin0 = buffered(mapped(start_function(model), lanes, 1))(x0.T, P)[0].T
     Z[:, L["x"]], Z[:, L["x_last"]] = x0, x0
@@ -91,6 +97,9 @@ def advance_lanes(
     runners: dict[tuple[int, int], BufferedFunction] = {}
     done = 0
     kernel = compiled_lane_kernel(model, lean, lanes < SCALAR_LANES) if backend == "compiled" else None
+    # one lane traced by the kernel: its states go straight into the rows of the result's x (a
+    # copy of a swing's states costs a tenth of its kernel); untouched rows take no memory
+    rows = np.empty((n_max + 2, model.nx)) if trace and lanes == 1 and kernel is not None else None
     while done < n_max and running.any():
         n = min(CHUNK if kernel is None else KERNEL_SPAN, n_max - done)
         idx = np.flatnonzero(running)  # lanes that hit drop out: no work after impact
@@ -98,7 +107,10 @@ def advance_lanes(
             table, lane_group, scale = inputs.table(t0 + done * dt, dt, n, idx)
             end = np.ascontiguousarray(Z[idx].T)
             rest = [P[:, idx], PD[:, idx], np.full((1, idx.size), dt), np.full((1, idx.size), ball)]
-            states = np.empty((n, model.nx, idx.size)) if traces is not None else None
+            if rows is not None:
+                states = rows[1 + done : 1 + done + n].reshape(n, model.nx, 1)
+            else:
+                states = np.empty((n, model.nx, idx.size)) if traces is not None else None
             kernel.run(end, table, lane_group, scale, rest, threads, states)
             end = end.T
             if traces is not None:
@@ -134,7 +146,7 @@ def advance_lanes(
             go &= end[:, L["k_bad"]] < 0
         running[idx] = go
         done += n
-    return _Run(Z, traces, non_finite)
+    return _Run(Z, traces, non_finite, polar0, rows)
 
 
 def run_lanes(
@@ -200,7 +212,7 @@ def run_lanes(
     n_max = int(math.ceil(t_max / dt - 1e-9))
     run = advance_lanes(model, x0, P, PD, lean, inputs, dt, n_max, ball,
                    backend=backend, threads=threads, trace=trace)  # fmt: skip
-    L, Z = ChunkAccumulator(model.nx, model.stiffening), run.Z
+    L, Z = accumulator(model.nx, model.stiffening), run.Z
     out: list[SwingResult | Exception | None] = [None] * lanes
     for i, s in enumerate(subjects):
         if model.stiffening and Z[i, L["k_bad"]] >= 0:
@@ -211,9 +223,8 @@ def run_lanes(
             out[i] = non_finite_error(s.name, t_fail, dt=dt, peak_torque=peak)
         elif Z[i, L["k_hit"]] < 0:
             out[i] = no_impact_error(s.name, ball, t_max, Z[i, L["reached"]])
-    polar0 = buffered(mapped(start_function(model), lanes, 1))(x0.T, P)[0][:, 0]
-    for i in np.flatnonzero(polar0 >= ball):  # the first step would "hit", at rest
-        out[i] = ball_behind_error(subjects[i], float(polar0[i]))
+    for i in np.flatnonzero(run.polar0 >= ball):  # the first step would "hit", at rest
+        out[i] = ball_behind_error(subjects[i], float(run.polar0[i]))
     hit = np.array([i for i in range(lanes) if out[i] is None], dtype=int)
     if hit.size:
         finished = _impacts(model, subjects, P, PD, lean, inputs, run, hit, dt, ball, backend=backend,
@@ -226,13 +237,88 @@ def run_lanes(
 def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, backend, threads, modes,
              check_shapes):  # fmt: skip
     """The impact and the release inside their steps, for all lanes that hit; their results."""
-    L, Z, nh = ChunkAccumulator(model.nx, model.stiffening), run.Z[hit], hit.size
-    k_hit, x_k = Z[:, L["k_hit"]].astype(int), Z[:, L["x"]]
-    # the probe is mapped over all the batch's lanes, whichever hit: one map width per batch
-    # size (mapping a compiled Function costs far more than a probe: `golfswing bench`), the
-    # others compute throw-away steps
+    L, Z, nh = accumulator(model.nx, model.stiffening), run.Z[hit], hit.size
+    k_hit = Z[:, L["k_hit"]].astype(int)
+    # the root finds are mapped over all the batch's lanes, whichever hit: one map width per
+    # batch size (mapping a compiled Function costs far more than a probe: `golfswing bench`),
+    # the others compute throw-away steps
     width = len(subjects)
     lanes = np.concatenate([hit, np.full(width - nh, hit[0])])
+    located = None
+    if backend == "compiled":
+        located = _located_in_graph(model, lean, inputs, Z, P, PD, hit, lanes, dt, ball)
+    if located is None:  # a torque the graph does not hold, or the virtual machine
+        located = _located_by_probes(model, lean, inputs, Z, P, PD, lanes, k_hit, dt, ball, backend)
+    h_hit, x_hit, at_hit, release = located
+    t_hit = k_hit * dt + h_hit
+    speed_hit, y_hit, tau_hit = at_hit[:, 2:5].T
+    omega = clamped_omega(model, P[:, hit]) if modes else np.zeros((nh, 0))
+    for m, i in enumerate(hit):
+        s = subjects[i]
+        shapes_differ = _shape_entries_differ(model, s, P[:, i]) if check_shapes else ()
+        if run.traces is not None:  # the grid states 0..k_hit, then the impact state
+            n = k_hit[m] + 1
+            t = np.empty(n + 1)
+            t[:n], t[n] = dt * np.arange(n), t_hit[m]
+            if run.rows is not None:  # the kernel's states are x's rows already
+                x = run.rows[: n + 1]
+            else:
+                x, rows = np.empty((n + 1, model.nx)), 1
+                for piece in run.traces[i]:
+                    take = min(len(piece), n - rows)
+                    x[rows : rows + take], rows = piece[:take], rows + take
+            x[0], x[n] = initial_state(s), x_hit[m]
+        else:
+            t, x = np.array([t_hit[m]]), x_hit[m][None, :]
+        u = inputs.at(int(i), t)
+        speed = float(speed_hit[m])
+        yield SwingResult(
+            subject=s.name,
+            t=t,
+            x=x,
+            u=u,
+            p=P[:, i].copy(),
+            impact_time=float(t_hit[m]),
+            head_speed=speed,
+            release_time=None if math.isnan(release[m]) else float(release[m]),
+            peak_tip_deflection=float(max(Z[m, L["peak_y"]], abs(y_hit[m]))),
+            omega=omega[m],
+            peak_stopper_torque=float(max(Z[m, L["peak_tau"]], abs(tau_hit[m]))),
+            meta={"dt": dt, "backend": backend, "contact": model.contact},
+            tip_deflection_impact=float(y_hit[m]),
+            # the slope needs the shapes' phi_i'(L), the ball speed the head's mass: the club's,
+            # valid only while p describes the club's shapes and head (any EI, damping, wrist)
+            tip_slope_impact=math.nan if shapes_differ else tip_slope(s.club, x_hit[m]),
+            ball_speed=math.nan if shapes_differ else ball_speed(speed, s.club),
+            warnings=(shape_warning(s.name, shapes_differ),) if shapes_differ else (),
+        )
+
+
+def _located_in_graph(model, lean, inputs, Z, P, PD, hit, lanes, dt, ball):
+    """The impacts and releases of the lanes ``hit`` (accumulators ``Z``) by one call of the
+    compiled root finds (:func:`~golfswing_ocp.swing.graph.locate_function`): (h_hit, x_hit,
+    events at it, release times); None where a lane's torque is no trapezoid or a root find
+    did not converge (the probe route then runs, and raises)."""
+    shapes = inputs.trapezoids(hit)
+    if shapes is None:
+        return None
+    L, nh, width = accumulator(model.nx, model.stiffening), hit.size, lanes.size
+    z = Z[:, L.columns(LOCATE_FIELDS)]
+    if width > nh:  # the other lanes repeat the first (throw-away root finds)
+        pad = np.concatenate([np.arange(nh), np.zeros(width - nh, dtype=int)])
+        z, shapes = z[pad], shapes[pad]
+    locate = buffered(mapped(locate_function(model, lean), width, 1))
+    h_hit, x_hit, events, release, done = locate(z.T, P[:, lanes], PD[:, lanes], dt, ball, shapes.T)
+    if not done[:nh].all():
+        return None
+    return h_hit[:nh, 0], x_hit[:nh], events[:nh], release[:nh, 0]
+
+
+def _located_by_probes(model, lean, inputs, Z, P, PD, lanes, k_hit, dt, ball, backend):
+    """:func:`_located_in_graph` from Python: :func:`impact_in_step` and :func:`release_times`,
+    each iteration one call of the probe mapped over ``lanes``."""
+    L, nh, width = accumulator(model.nx, model.stiffening), k_hit.size, lanes.size
+    x_k = Z[:, L["x"]]
     # serial: CasADi's thread map costs more per lane and call than the probe itself
     probe = buffered(mapped(probe_function(model, backend, lean), width, 1))
     args = probe.args
@@ -260,7 +346,7 @@ def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, 
     h_hit = impact_in_step(impact_after, Z[:, L["phi_k"]], Z[:, L["phi_1"]], ball, dt)
     x_hit, at_hit = seen["x"].copy(), seen["events"].copy()  # newton_lanes ends at its roots
     t_hit = k_hit * dt + h_hit
-    margin_hit, speed_hit, y_hit, tau_hit = at_hit[:, 1:5].T
+    margin_hit = at_hit[:, EVENT_MARGIN]
     last = np.where(margin_hit > 0, k_hit + 1, Z[:, L["last"]].astype(int))
     x_last = Z[:, L["x_last"]]
 
@@ -271,42 +357,8 @@ def _impacts(model, subjects, P, PD, lean, inputs, run: _Run, hit, dt, ball, *, 
     # a contact that ends inside the impact step: the impact state's margin is the far end
     m_next = np.where(last == k_hit, margin_hit, Z[:, L["m_next"]])
     release = release_times(last, k_hit, t_hit, margin_after, (Z[:, L["m_last"]], m_next), dt)
-    omega = clamped_omega(model, P[:, hit]) if modes else np.zeros((nh, 0))
-    for m, i in enumerate(hit):
-        s = subjects[i]
-        shapes_differ = _shape_entries_differ(model, s, P[:, i]) if check_shapes else ()
-        if run.traces is not None:  # the grid states 0..k_hit, then the impact state
-            n = k_hit[m] + 1
-            t, x = np.empty(n + 1), np.empty((n + 1, model.nx))
-            t[:n], t[n] = dt * np.arange(n), t_hit[m]
-            x[0], x[n], rows = initial_state(s), x_hit[m], 1
-            for piece in run.traces[i]:
-                take = min(len(piece), n - rows)
-                x[rows : rows + take], rows = piece[:take], rows + take
-        else:
-            t, x = np.array([t_hit[m]]), x_hit[m][None, :]
-        u = inputs.at(int(i), t)
-        speed = float(speed_hit[m])
-        yield SwingResult(
-            subject=s.name,
-            t=t,
-            x=x,
-            u=u,
-            p=P[:, i].copy(),
-            impact_time=float(t_hit[m]),
-            head_speed=speed,
-            release_time=None if math.isnan(release[m]) else float(release[m]),
-            peak_tip_deflection=float(max(Z[m, L["peak_y"]], abs(y_hit[m]))),
-            omega=omega[m],
-            peak_stopper_torque=float(max(Z[m, L["peak_tau"]], abs(tau_hit[m]))),
-            meta={"dt": dt, "backend": backend, "contact": model.contact},
-            tip_deflection_impact=float(y_hit[m]),
-            # the slope needs the shapes' phi_i'(L), the ball speed the head's mass: the club's,
-            # valid only while p describes the club's shapes and head (any EI, damping, wrist)
-            tip_slope_impact=math.nan if shapes_differ else tip_slope(s.club, x_hit[m]),
-            ball_speed=math.nan if shapes_differ else ball_speed(speed, s.club),
-            warnings=(shape_warning(s.name, shapes_differ),) if shapes_differ else (),
-        )
+    return h_hit, x_hit, at_hit, release
+
 
 
 def _shape_entries_differ(model: Model, subject: Subject, p: np.ndarray) -> tuple[str, ...]:

@@ -1,13 +1,13 @@
 """The CasADi Functions a swing runs: the stage inputs of RK4 steps, the event step that carries
 each lane's events in the graph (:class:`ChunkAccumulator`), the chunk Function (``mapaccum``
-over steps), the in-step probe, the compiled lane kernel (:mod:`golfswing_ocp.lanekernel`), the
-backends (CasADi's virtual machine or compiled C) and the per-thread buffered calls."""
+over steps), the in-step probe, the in-step root finds in one call (:func:`locate_function`),
+the compiled lane kernel (:mod:`golfswing_ocp.lanekernel`), the backends (CasADi's virtual
+machine or compiled C) and, from :mod:`golfswing_ocp.buffers`, the per-thread buffered calls."""
 
 
 from __future__ import annotations
 
 import math
-import threading
 import warnings
 from collections.abc import Callable
 from functools import lru_cache
@@ -15,12 +15,24 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from ..buffers import BufferedFunction, buffered
 from ..leanstep import LeanStep, derive_for, lean_step
 from ..model import (
     MASS_MARGIN_MIN,
     NU,
     Model,
     rk4,
+)
+from ..params import TorqueProfile
+from .events import (
+    IMPACT_RTOL,
+    IMPACT_XTOL,
+    RELEASE_RTOL,
+    RELEASE_XTOL,
+    GraphOps,
+    impact_guess,
+    newton_function,
+    release_guess,
 )
 
 __all__ = [
@@ -36,17 +48,22 @@ __all__ = [
     "SPLIT_LANES",
     "STAGE_FRACTIONS",
     "TRACE_STRIDE",
+    "TRAPEZOID_SIZE",
     "TorqueFn",
+    "accumulator",
     "buffered",
     "chunk_function",
     "compiled_lane_kernel",
     "derive_step",
+    "locate_function",
     "mapped",
     "on_backend",
     "probe_function",
     "stage_inputs",
     "stage_times",
     "start_function",
+    "trapezoid_shape",
+    "trapezoid_torque",
 ]
 
 TorqueFn = Callable[[np.ndarray], np.ndarray]
@@ -119,9 +136,37 @@ class ChunkAccumulator:
             self.slices[key] = slice(k, k + size) if size > 1 or key.startswith("x") else k
             k += size
         self.nz, self.stiffening = k, stiffening
+        self._columns: dict[tuple[str, ...], np.ndarray] = {}
 
     def __getitem__(self, key: str) -> slice | int:
         return self.slices[key]
+
+    def columns(self, keys: tuple[str, ...]) -> np.ndarray:
+        """The indices of the entries ``keys`` in ``z``, in that order (built once per ``keys``)."""
+        if keys not in self._columns:
+            every = np.arange(self.nz)
+            self._columns[keys] = np.concatenate([np.atleast_1d(every[self.slices[k]]) for k in keys])
+        return self._columns[keys]
+
+
+@lru_cache(maxsize=8)
+def accumulator(nx: int, stiffening: bool) -> ChunkAccumulator:
+    """The :class:`ChunkAccumulator` of a state size and shaft, built once (read-only; a build
+    costs as much as a swing's root finds, and the engine asks for it several times a swing).
+
+    Parameters
+    ----------
+    nx : int
+        The state size.
+    stiffening : bool
+        Whether the shaft stiffens (the entries of the first invalid state).
+
+    Returns
+    -------
+    ChunkAccumulator
+        Shared between callers: never changed.
+    """
+    return ChunkAccumulator(nx, stiffening)
 
 
 @lru_cache(maxsize=16)
@@ -252,53 +297,6 @@ def on_backend(fn: ca.Function, backend: str) -> ca.Function:
     raise ValueError(f"backend must be 'vm' or 'compiled', got {backend!r}")
 
 
-class BufferedFunction:
-    """Zero-copy evaluation of a casadi.Function through ``Function.buffer()``.
-
-    SWIG's conversion of numpy arguments costs more than the compiled integration itself, so the
-    inputs and outputs are bound once as contiguous arrays (CasADi reads them column-major).
-    The bound arrays are its state: one instance per thread (:func:`buffered`), never shared.
-    """
-
-    def __init__(self, fn: ca.Function):
-        self.buf, self._eval = fn.buffer()
-        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
-        self.res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
-        self.shapes = [fn.size_out(i) for i in range(fn.n_out())]
-        # a memoryview, not the array: CasADi 3.6-3.7 accept only that, 3.8 both
-        for i, a in enumerate(self.args):
-            self.buf.set_arg(i, memoryview(a))
-        for i, r in enumerate(self.res):
-            self.buf.set_res(i, memoryview(r))
-
-    def __call__(self, *args: np.ndarray | float | None, copy: bool = True) -> list[np.ndarray]:
-        """Outputs as (columns, rows) arrays, i.e. transposed: one row per mapped evaluation.
-
-        An argument given as None is already in its buffer (``self.args``). With ``copy=False``
-        the outputs are views of the buffers, valid until the next call.
-        """
-        for a, v in zip(self.args, args, strict=True):
-            if v is not None:
-                a[:] = np.ravel(v, order="F")
-        self._eval()
-        out = [r.reshape(c, rw) for r, (rw, c) in zip(self.res, self.shapes, strict=True)]
-        return [o.copy() for o in out] if copy else out
-
-
-_BUFFERS = threading.local()
-
-
-def buffered(fn: ca.Function) -> BufferedFunction:
-    """The calling thread's :class:`BufferedFunction` of ``fn``, bound once (a build costs as much
-    as a swing's event location: `golfswing bench`): a thread's runs take turns, they never nest."""
-    cache = _BUFFERS.__dict__.setdefault("cache", {})
-    if fn not in cache:
-        if len(cache) >= 64:  # as many as the Function caches above hold alive
-            cache.clear()
-        cache[fn] = BufferedFunction(fn)
-    return cache[fn]
-
-
 @lru_cache(maxsize=16)
 def _event_rates(model: Model, lean: LeanStep) -> ca.Function:
     """``(x, u, p, pd) -> (d polar / dt, d margin / dt)`` along the dynamics at the state ``x``."""
@@ -322,7 +320,12 @@ def probe_function(model: Model, backend: str = "vm", lean: LeanStep | None = No
     ``(x, U, p, pd, h) -> (x_next, events)``, events = (polar angle, stopper margin, the head's
     speed, tip deflection, stopper torque, and the rates of the polar angle and the margin
     along the dynamics, the Newton slopes of the in-step root finds)."""
-    lean = _step_of(model) if lean is None else lean
+    return on_backend(_probe(model, _step_of(model) if lean is None else lean), backend)
+
+
+@lru_cache(maxsize=16)
+def _probe(model: Model, lean: LeanStep) -> ca.Function:
+    """:func:`probe_function` in CasADi's virtual machine (what its compiled C is generated from)."""
     x, p, h = ca.MX.sym("x", model.nx), ca.MX.sym("p", model.step.size_in(2)), ca.MX.sym("h")
     pd, U = ca.MX.sym("pd", lean.n_pd), ca.MX.sym("U", NU, 3)
     x_next = lean.step(x, U, pd, h)
@@ -331,7 +334,117 @@ def probe_function(model: Model, backend: str = "vm", lean: LeanStep | None = No
     rates = _event_rates(model, lean)(x_next, U[:, 2], p, pd)
     events = ca.vertcat(polar, margin, ca.norm_2(v_head), y_tip, tau_stop, rates)
     name = f"swing_probe_{_shaft_tag(model)}{_variant(lean)}"
-    return on_backend(ca.Function(name, [x, U, p, pd, h], [x_next, events]), backend)
+    return ca.Function(name, [x, U, p, pd, h], [x_next, events])
+
+
+def trapezoid_torque(t: ca.SX | ca.MX, shape: ca.SX | ca.MX) -> ca.SX | ca.MX:
+    """The trapezoid shoulder torque at ``t`` in the graph, ``shape`` = :func:`trapezoid_shape`:
+    :class:`~golfswing_ocp.params.TorqueProfile` as the lanes evaluate it (the peak times the
+    unit trapezoid, :class:`~golfswing_ocp.swing.lanes.LaneInputs`), by the operations of
+    ``numpy.interp`` (each piece ``slope (t - t_j) + tau_j``, the value at a knot its own; the
+    slopes given, as CasADi would turn ``(1 / r) t`` into ``t / r``), so equal to its value (the
+    compiled C may fuse a product and a sum: to rounding)."""
+    peak, rise, hold, fall, up, down = (shape[i] for i in range(TRAPEZOID_SIZE))
+    falling = ca.if_else(t < fall, down * (t - hold) + 1.0, 0.0)
+    unit = ca.if_else(t < rise, up * t, ca.if_else(t < hold, 1.0, falling))
+    return peak * ca.if_else(t < 0, 0.0, unit)
+
+
+#: the size of :func:`trapezoid_shape`
+TRAPEZOID_SIZE = 6
+
+
+def trapezoid_shape(torque: TorqueProfile, peak: float) -> tuple[float, ...]:
+    """What :func:`trapezoid_torque` takes of a trapezoid scaled to ``peak``: (peak, rise_end,
+    hold_end, fall_end, the unit trapezoid's rising and falling slopes as ``numpy.interp``
+    computes them, -inf where the fall takes no time)."""
+    r, h, f = torque.rise_end, torque.hold_end, torque.fall_end
+    with np.errstate(divide="ignore"):
+        down = float(np.divide(0.0 - 1.0, f - h))
+    return peak, r, h, f, (1.0 - 0.0) / (r - 0.0), down
+
+
+#: what :func:`locate_function` reads of a lane's accumulator (:class:`ChunkAccumulator`), in order
+LOCATE_FIELDS = ("x", "x_last", "k_hit", "phi_k", "phi_1", "last", "m_last", "m_next")
+
+
+def _partial_inputs(t_k: ca.MX, h: ca.MX, shape: ca.MX) -> ca.MX:
+    """``U`` (NU x 3) of a partial step of length ``h`` from ``t_k`` under a trapezoid, no wrist
+    torque: the stage times of :meth:`~golfswing_ocp.swing.lanes.LaneInputs.partial`."""
+    ts = (t_k, t_k + h * STAGE_FRACTIONS[1], t_k + h * STAGE_FRACTIONS[2])
+    return ca.vertcat(ca.horzcat(*(trapezoid_torque(t, shape) for t in ts)), ca.DM.zeros(NU - 1, 3))
+
+
+@lru_cache(maxsize=16)
+def locate_function(model: Model, lean: LeanStep, backend: str = "compiled") -> ca.Function:
+    """The impact and the release inside their steps, both root finds in one call: what
+    :func:`~golfswing_ocp.swing.events.impact_in_step` and
+    :func:`~golfswing_ocp.swing.events.release_times` find with a probe call per iteration, for a
+    lane whose shoulder torque is a trapezoid (:func:`trapezoid_torque`) and has no wrist torque.
+
+    ``(z, p, pd, dt, ball, shape) -> (h_hit, x_hit, events, release, done)``: ``z`` the lane's
+    accumulator entries :data:`LOCATE_FIELDS` after stepping; ``h_hit`` the impact's partial step,
+    ``x_hit`` and ``events`` the probe's at it; ``release`` the release time (NaN: never); ``done``
+    1 where both root finds converged within :data:`~golfswing_ocp.swing.events.MAXITER`
+    iterations (0: the caller takes the Python route, which raises). Each root find is
+    :func:`~golfswing_ocp.swing.events.newton_function` of the probe of :func:`probe_function`:
+    the same iterations as the Python route's, on the same step.
+    """
+    nx, n_p, probe = model.nx, model.step.size1_in(2), _probe(model, lean)
+    sizes = {"x": nx, "x_last": nx}
+    z = ca.MX.sym("z", sum(sizes.get(k, 1) for k in LOCATE_FIELDS))
+    Z, k = {}, 0
+    for key in LOCATE_FIELDS:
+        Z[key] = z[k : k + sizes.get(key, 1)]
+        k += sizes.get(key, 1)
+    p, pd, shape = ca.MX.sym("p", n_p), ca.MX.sym("pd", lean.n_pd), ca.MX.sym("shape", TRAPEZOID_SIZE)
+    dt, ball, h = ca.MX.sym("dt"), ca.MX.sym("ball"), ca.MX.sym("h")
+
+    def root_find(name: str, x0: ca.MX, k0: ca.MX, value) -> ca.Function:
+        """The root find in h of ``value(x_next, events)`` after a partial step from ``x0`` at
+        step ``k0``, its constants c = (x0, k0, dt, ball, polar_k, p, pd, shape)."""
+        c = ca.vertcat(x0, k0, dt, ball, Z["phi_k"], p, pd, shape)
+        cs = ca.MX.sym("c", c.numel())
+        x_s, k_s, dt_s, ball_s, phi_s = cs[:nx], cs[nx], cs[nx + 1], cs[nx + 2], cs[nx + 3]
+        p_s, pd_s = cs[nx + 4 : nx + 4 + n_p], cs[nx + 4 + n_p : nx + 4 + n_p + lean.n_pd]
+        shape_s = cs[nx + 4 + n_p + lean.n_pd :]
+        x_next, events = probe(x_s, _partial_inputs(k_s * dt_s, h, shape_s), p_s, pd_s, h)
+        fx, slope, extra = value(x_next, events, phi_s, ball_s)
+        f = ca.Function(f"{name}_f", [h, cs], [fx, slope, extra])
+        tol = {"impact": (IMPACT_XTOL, IMPACT_RTOL), "release": (RELEASE_XTOL, RELEASE_RTOL)}[name]
+        return newton_function(f"swing_{name}", f, xtol=tol[0], rtol=tol[1]), c
+
+    def gap(x_next, events, phi_k, ball_s):
+        # unwrap_near(polar, phi_k) - ball; numpy's round (half to even) as floor(v + 1/2): the
+        # two differ only at a half turn exactly, which a head within a step of the ball never is
+        polar = events[EVENT_POLAR]
+        turns = ca.floor((phi_k - polar) / (2 * math.pi) + 0.5)
+        return polar + 2 * math.pi * turns - ball_s, events[EVENT_POLAR_RATE], ca.vertcat(x_next, events)
+
+    def margin(x_next, events, phi_k, ball_s):
+        return events[EVENT_MARGIN], events[EVENT_MARGIN_RATE], ca.MX(0, 1)
+
+    impact, c_hit = root_find("impact", Z["x"], Z["k_hit"], gap)
+    guess = impact_guess(GraphOps, Z["phi_k"], Z["phi_1"], ball, dt)
+    h_hit, done_hit, at = impact(guess, 0.0, dt, 0.0, c_hit)
+    x_hit, events = at[:nx], at[nx:]
+    # release_times, lane by lane: the last state in contact, the step from it and its guess
+    k_hit, t_hit = Z["k_hit"], Z["k_hit"] * dt + h_hit
+    margin_hit = events[EVENT_MARGIN]
+    last = ca.if_else(margin_hit > 0, k_hit + 1, Z["last"])
+    need = ca.logic_and(last >= 0, last <= k_hit)
+    within = last == k_hit  # contact ends inside the impact step: the partial step to the ball
+    span = ca.if_else(within, t_hit - dt * k_hit, dt)
+    guess = release_guess(GraphOps, span, Z["m_last"], ca.if_else(within, margin_hit, Z["m_next"]))
+    release, c_rel = root_find("release", Z["x_last"], last, margin)
+    h_rel, done_rel, _ = release(guess, span, 0.0, ca.logic_not(need), c_rel)
+    never = ca.if_else(last >= k_hit + 1, t_hit, math.nan)  # still on the stopper at impact: t_hit
+    t_rel = ca.if_else(need, dt * last + h_rel, never)
+    done = ca.logic_and(done_hit, done_rel)
+    name = f"swing_locate_{_shaft_tag(model)}{_variant(lean)}"
+    fn = ca.Function(name, [z, p, pd, dt, ball, shape], [h_hit, x_hit, events, t_rel, done],
+                     ["z", "p", "pd", "dt", "ball", "shape"], ["h_hit", "x_hit", "events", "release", "done"])
+    return on_backend(fn, backend)
 
 
 @lru_cache(maxsize=16)
