@@ -99,14 +99,18 @@ ORTHOGONAL_RTOL = 1e-12
 
 
 @lru_cache(maxsize=32)
-def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> LeanStep:
+def lean_step(model: Model, gravity: bool = True, diagonal: bool = False, turned: bool = False) -> LeanStep:
     """The lean step of ``model`` (hard or smooth stopper law, any modes, stiffening or not).
 
     ``gravity=False`` drops the gravity terms: exact for the swings whose in-plane gravity
     ``g0`` is zero (the paper's horizontal plane), whose step then needs no sin/cos of theta.
     ``diagonal=True`` takes the flexible mass block ``Bq`` and the stiffness ``k`` as diagonal
     (their off-diagonal parameters are ignored): for modes orthogonal under both, as the
-    eigenmodes are. :func:`derive_for` picks the variant from ``p``. A fourth-order shaft's
+    eigenmodes are. ``turned=True`` takes the stages' sin and cos of the angles from the step's
+    start (:func:`_rk4_turned`): the simulator's step, whose compiled kernel is latency-bound; the
+    OCP keeps the classic stages (``turned=False``: fewer operations for its derivatives, and its
+    steps are longer than the increments :func:`_turned` is exact for). :func:`derive_for` picks
+    the variant from ``p``, turned. A fourth-order shaft's
     step, and a step with air drag (whose quadrature the hand-worked terms do not hold), is the
     graph's own (:func:`_graph_step`).
     """
@@ -165,7 +169,10 @@ def lean_step(model: Model, gravity: bool = True, diagonal: bool = False) -> Lea
     f_expr = _dynamics(x, u, D, n, stiff, gravity, model.contact, diagonal)
     f = ca.Function("swing_lean_f", [x, u, pd], [f_expr], ["x", "u", "pd"], ["xdot"], {"cse": True})
     U, h = ca.SX.sym("U", NU, 3), ca.SX.sym("h")
-    x_next = _rk4_turned(x, U, D, h, n, stiff, gravity, model.contact, diagonal)
+    if turned:
+        x_next = _rk4_turned(x, U, D, h, n, stiff, gravity, model.contact, diagonal)
+    else:
+        x_next = rk4(f, x, U, pd, h, paired=True)
     names = ["x", "U", "pd", "h"]
     step = ca.Function("swing_lean_rk4", [x, U, pd, h], [x_next], names, ["x_next"], {"cse": True})
     return LeanStep(derive, f, step, gravity, diagonal, tuple(layout))
@@ -344,7 +351,7 @@ def orthogonal_modes(model: Model, P: np.ndarray) -> bool:
 
 def _variant_for(model: Model, P: np.ndarray) -> LeanStep:
     g0 = P[model.layout.param_index("g0")]
-    return lean_step(model, bool(np.any(g0 != 0.0)), orthogonal_modes(model, P))
+    return lean_step(model, bool(np.any(g0 != 0.0)), orthogonal_modes(model, P), turned=True)
 
 
 @lru_cache(maxsize=64)

@@ -34,11 +34,14 @@ def random_cases(n, stiff, gravity, rng, count=40):
 
 @pytest.mark.parametrize("n, stiff", SHAFTS)
 @pytest.mark.parametrize("gravity", [True, False])
-def test_lean_dynamics_equal_the_model_graph(n, stiff, gravity):
+@pytest.mark.parametrize("turned", [False, True])
+def test_lean_dynamics_equal_the_model_graph(n, stiff, gravity, turned):
+    """Both stage forms: the classic (the OCP's) and the turned one (the simulator's: sin and cos
+    of a stage's angles from the step's start by the angle-sum identities)."""
     rng = np.random.default_rng(13 + n + 7 * stiff + 3 * gravity)
     for contact in ("hard", "smooth"):
         model = build_model(contact, n_modes=n, stiffening=stiff)
-        lean = lean_step(model, gravity)
+        lean = lean_step(model, gravity, turned=turned)
         for x, u, p in random_cases(n, stiff, gravity, rng, count=20):
             pd = np.asarray(lean.derive(p)).ravel()
             ref = np.asarray(model.f(x, u, p)).ravel()

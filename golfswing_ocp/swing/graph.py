@@ -229,7 +229,7 @@ def _drag_step(model: Model) -> LeanStep:
 
 def _step_of(model: Model) -> LeanStep:
     """The step the engine takes for ``model``: the lean step, or with drag the graph's own."""
-    return lean_step(model) if model.drag is None else _drag_step(model)
+    return lean_step(model, turned=True) if model.drag is None else _drag_step(model)
 
 
 def derive_step(model: Model, p: np.ndarray) -> tuple[LeanStep, np.ndarray]:
