@@ -20,6 +20,7 @@ from functools import cached_property, lru_cache
 import casadi as ca
 import numpy as np
 import scipy.linalg
+from scipy import optimize
 
 from .fit_statistics import inverse_normal_matrix
 from .identify_settings import IdentifySettings
@@ -496,12 +497,23 @@ def _lm_step(
     Js: np.ndarray, r: np.ndarray, scale: np.ndarray, mu: float, th: slice, cap: float
 ) -> np.ndarray:
     """Damped Gauss-Newton step by least squares on ``[J_s; sqrt(mu) I]`` (no normal equations:
-    the channels' weights differ by many orders, and ``J^T J`` would square the condition)."""
+    the channels' weights differ by many orders, and ``J^T J`` would square the condition).
+
+    Each unknown's (log) step is at most ``cap``: where the free step exceeds it, the step is
+    the minimiser of the same damped linear model inside that box (bounded least squares),
+    not the free step scaled down. Scaling would tie every variable's step to the largest: an
+    unknown the log hardly determines (a mode's damping running to zero, whose sensitivity
+    vanishes on the way) would then freeze the well-determined ones, and the small steps would
+    pass the step test as convergence far from the minimum (issue 20).
+    """
     A = np.vstack([Js, math.sqrt(mu) * np.eye(Js.shape[1])])
     b = np.concatenate([-r, np.zeros(Js.shape[1])])
-    dz = np.linalg.lstsq(A, b, rcond=None)[0] / scale
-    big = float(np.max(np.abs(dz[th]))) if dz[th].size else 0.0
-    return dz * (cap / big) if big > cap else dz
+    dz = np.linalg.lstsq(A, b, rcond=None)[0]
+    if not dz[th].size or float(np.max(np.abs(dz[th] / scale[th]))) <= cap:
+        return dz / scale
+    bound = np.full(dz.size, np.inf)
+    bound[th] = cap * scale[th]  # the box in the scaled variables
+    return optimize.lsq_linear(A, b, bounds=(-bound, bound), method="bvls").x / scale
 
 
 def start_point(prob: Problem, s0: np.ndarray, th: np.ndarray, off: np.ndarray) -> Point:
