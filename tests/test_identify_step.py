@@ -52,3 +52,36 @@ def test_a_step_inside_the_cap_is_the_damped_gauss_newton_step():
     assert np.max(np.abs(dz[TH])) < CAP
     assert dz == pytest.approx(ref, rel=1e-9)
     assert dz == pytest.approx(dz_true, rel=1e-2)  # mu is small against J^T J (measured 0.3 %)
+
+
+def test_a_three_mode_log_whose_d3_runs_to_zero_fits_c_as_from_its_truth():
+    """The log that missed (seed 36 of ``bench_identify_coverage.py --cases stiffened-3modes``,
+    made here at the fit's own step, where it missed alike): d3's best value is zero. Started
+    at the subject's values, the fit must reach the minimum that a fit started at the truth
+    reaches, and c's interval hold the truth; with the step scaled to the cap it stopped with c
+    5 standard errors off and theta's residual twice its noise."""
+    from dataclasses import replace
+
+    from golfswing_ocp.identify import identify_swing, load_identify_settings
+    from golfswing_ocp.identify_synthetic import load_synthetic_settings, synthetic_log, synthetic_swing_log
+    from golfswing_ocp.params import load_subject
+
+    cfg, subject = load_synthetic_settings(), load_subject("R_stiffened_3modes")
+    rng = np.random.default_rng(1036)  # the benchmark's draws: truths, zero offsets, force noise
+    ranges = {"c": (0.015, 0.06), "d1": (0.1, 0.5), "d2": (0.2, 0.8), "d3": (0.2, 0.8)}
+    truth = {k: float(rng.uniform(*r)) for k, r in ranges.items()}
+    sensor = replace(
+        cfg.sensor, angle_quantiser="round", angle_offset_counts=tuple(rng.uniform(-1, 1, 2)),
+        force_noise_sigma_n=0.05, load_cell_noise_sigma_n=0.05, force_sampling="averaged",
+    )  # fmt: skip
+    cols, meta = synthetic_swing_log(subject, truth, sensor, rng, torque=subject.torque.scaled(22.0))
+    log = synthetic_log(cols, meta)
+    settings = load_identify_settings().with_params(tuple(ranges))
+    fit = identify_swing(log, settings)
+    ref = identify_swing(log, settings, initial=truth)
+    assert "d3" in fit.unidentifiable and fit.fit_values["d3"] < 1e-3 * truth["d3"]  # it ran off
+    lo, hi = fit.ci95["c"]
+    assert lo <= truth["c"] <= hi
+    for k in ("c", "d1", "d2"):
+        assert abs(fit.fit_values[k] - ref.fit_values[k]) < 0.05 * fit.std_errors[k], k
+    assert fit.sigma["theta"] < 1.2 * ref.sigma["theta"]
