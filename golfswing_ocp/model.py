@@ -852,17 +852,48 @@ _TIP_LIMITS: dict[tuple, float] = {}
 
 def within_tip_limit(subject: Subject, deflection: float) -> bool:
     """Whether a tip deflection (m) is inside :func:`second_order_tip_limit` (strictly: NaN is
-    not); the limit is found once per arm and club without EI, then cached."""
+    not), by :func:`within_tip_limits`."""
     return bool(within_tip_limits([subject], [deflection])[0])
 
 
+#: A club (arm and club without EI) with at least this many deflections to check has its limit
+#: found (:func:`second_order_tip_limits`: about a dozen margin evaluations, then cached); one
+#: with fewer has the margin evaluated at each deflection instead (one evaluation each)
+LIMIT_FIND_LANES = 12
+
+
 def within_tip_limits(subjects: Sequence[Subject], deflections: Sequence[float]) -> np.ndarray:
-    """:func:`within_tip_limit` of each (subject, deflection) pair, as a boolean array: the limits
-    of the clubs not yet known are found together (:func:`second_order_tip_limits`), so a sweep's
-    block pays one root find for all its new clubs, and later blocks none."""
-    limits = np.asarray(second_order_tip_limits(subjects), dtype=float)
-    with np.errstate(invalid="ignore"):
-        return np.abs(np.asarray(deflections, dtype=float)) < limits
+    """:func:`within_tip_limit` of each (subject, deflection) pair, as a boolean array.
+
+    Where a club's limit is known (cached) the deflection is compared with it; a club with
+    :data:`LIMIT_FIND_LANES` deflections or more has its limit found, all such clubs in one root
+    find; the others have the margin evaluated at their deflections, all in one call (the margin
+    falls as the shaft bends, so it is above :data:`MASS_MARGIN_MIN` at every wrist angle exactly
+    while the deflection is below the limit). A sweep of a few clubs and many swings each finds
+    a few limits; one of a new arm or club per swing pays one evaluation per swing."""
+    d = np.abs(np.asarray(deflections, dtype=float))
+    keys = [_limit_key(s) for s in subjects]
+    groups: dict[tuple, list[int]] = {}
+    for i, k in enumerate(keys):
+        groups.setdefault(k, []).append(i)
+    many = [idx[0] for k, idx in groups.items() if k not in _TIP_LIMITS and len(idx) >= LIMIT_FIND_LANES]
+    second_order_tip_limits([subjects[i] for i in many])
+    out = np.zeros(d.size, dtype=bool)
+    direct: dict[Model, list[int]] = {}
+    for k, idx in groups.items():
+        if k in _TIP_LIMITS:
+            with np.errstate(invalid="ignore"):
+                out[idx] = d[idx] < _TIP_LIMITS[k]
+        else:
+            direct.setdefault(_margin_parts(k, subjects[idx[0]])[0], []).extend(idx)
+    for model, idx in direct.items():
+        parts = [_margin_parts(keys[i], subjects[i]) for i in idx]
+        P = np.stack([p for _, p, _, _ in parts], 1)
+        tip, q_max = np.array([abs(t) for _, _, t, _ in parts]), np.array([q for _, _, _, q in parts])
+        q1 = np.minimum(d[idx] / tip, q_max)  # past the shaft's length: inside where the limit is inf
+        n = 2 * _LIMIT_BETAS.size
+        out[idx] = (_excess(model, P, np.repeat(q1, n)).reshape(len(idx), n) > 0).all(axis=1)
+    return out
 
 
 def _limit_key(subject: Subject) -> tuple:

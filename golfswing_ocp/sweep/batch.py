@@ -17,6 +17,7 @@ from ..model import (
     layout_for,
     model_for,
     parameter_block,
+    second_order_tip_limits,
     within_tip_limits,
 )
 from ..params import (
@@ -264,10 +265,12 @@ def _finish(
     rules, results = ran
     out: list[dict[str, Any] | Exception] = list(results)
     done = [(i, r) for i, r in enumerate(results) if not isinstance(r, Exception)]
-    # the linear shaft's range: one root find for the block's new clubs (the limits are cached,
-    # so the warnings' texts find theirs there)
+    # the linear shaft's range: limits found (then cached) for the clubs of many lanes, one margin
+    # evaluation per lane for the others
     lanes, peaks = [subjects[i] for i, _ in done], [r.peak_tip_deflection for _, r in done]
     inside = np.ones(len(done), dtype=bool) if model.stiffening else within_tip_limits(lanes, peaks)
+    # the limits the warnings state, of all clubs passing theirs found at once (then cached)
+    second_order_tip_limits([s for s, ok in zip(lanes, inside, strict=True) if not ok])
     for (i, r), ok in zip(done, inside, strict=True):
         out[i] = sweep_row(with_notes(subjects[i], model, r, rules[i], inside=bool(ok)))
     return out
