@@ -46,8 +46,20 @@ def _skip_type_aliases(app, what, name, obj, skip, options):  # noqa: ANN001, AR
 
     if isinstance(obj, (types.GenericAlias, typing._GenericAlias)):  # noqa: SLF001
         return True
-    return skip
+    return None  # no verdict: the next handler, then autodoc's own, decide
+
+
+def _skip_foreign_functions(app, what, name, obj, skip, options):  # noqa: ANN001, ARG001
+    """A class member that is another library's function (the operation namespaces of
+    ``golfswing_ocp.swing.events`` hold numpy's and CasADi's) is documented by that library:
+    autodoc cannot read a ufunc's or a SWIG function's signature."""
+    module = getattr(obj, "__module__", None) or ""
+    foreign = callable(obj) and not isinstance(obj, type) and not module.startswith("golfswing_ocp")
+    if what == "class" and foreign:
+        return True
+    return None
 
 
 def setup(app):  # noqa: ANN001, ANN201
     app.connect("autodoc-skip-member", _skip_type_aliases)
+    app.connect("autodoc-skip-member", _skip_foreign_functions)

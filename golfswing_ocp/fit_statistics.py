@@ -74,8 +74,9 @@ def ljung_box(residual: np.ndarray, lags: int = 20) -> Whiteness:
 
 
 def autocorrelation(e: np.ndarray, lags: int) -> np.ndarray:
-    """The sums ``sum_t e_t e_{t+k}`` for ``k = 1 .. lags`` of a 1-D sequence, all by one FFT
-    (zero-padded to at least twice its length, so that no lag wraps around).
+    """The lagged sums of products of a 1-D sequence, ``sum_t e_t e_(t+k)`` for every lag ``k``
+    from 1 to ``lags``, all by one FFT (zero-padded to at least twice its length, so that no lag
+    wraps around).
 
     Parameters
     ----------
