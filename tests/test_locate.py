@@ -17,6 +17,7 @@ from dataclasses import replace
 import casadi as ca
 import numpy as np
 import pytest
+from varied_swings import h1_variants
 
 import golfswing_ocp.swing.engine as engine
 from golfswing_ocp.cbuild import find_compiler
@@ -71,10 +72,7 @@ def test_a_batch_locates_lane_by_lane_what_the_probe_route_does():
     pad the mapped call), through the trapezoid route and the callable route."""
     H1 = load_subject("H1")
     subjects = [
-        replace(H1.with_arm_mass(3.0), name="light", club=replace(H1.club, EI=3.0)),
-        replace(H1, name="robot-club"),
-        replace(H1.with_arm_mass(9.0), name="heavy", torque=H1.torque.scaled(30.0)),
-        replace(H1, name="weak", torque=H1.torque.scaled(2.0)),  # never reaches the ball
+        *h1_variants(),
         replace(H1.with_arm_mass(6.0), name="mid", torque=replace(H1.torque, hold_end=0.2, fall_end=0.3)),
     ]
     model = model_for(H1.club)

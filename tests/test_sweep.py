@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.optimize import brentq
+from varied_swings import h1_variants
 
 from golfswing_ocp import sweep as sw
 from golfswing_ocp.cli import main
@@ -112,13 +113,7 @@ def test_newton_lanes_finds_scipys_roots_on_every_lane_and_alone():
 def test_vm_batch_is_bit_identical_to_simulate():
     """simulate() is the batch engine's batch of one: both sides run the same code in this process,
     on this machine, so bit identity is the claim (no cross-machine comparison is made here)."""
-    H1 = load_subject("H1")
-    subjects = [
-        replace(H1.with_arm_mass(3.0), name="light", club=replace(H1.club, EI=3.0)),
-        replace(H1, name="robot-club"),
-        replace(H1.with_arm_mass(9.0), name="heavy", torque=H1.torque.scaled(30.0)),
-        replace(H1, name="weak", torque=H1.torque.scaled(2.0)),  # never reaches the ball
-    ]
+    subjects = h1_variants()
     out = sw.simulate_batch(subjects, t_max=0.5, backend="vm", threads=1)
     for s, got in zip(subjects, out, strict=True):
         try:
