@@ -60,6 +60,7 @@ __all__ = [
     "library_path",
     "load",
     "record_entry",
+    "say_once",
     "toolchain_key",
 ]
 
@@ -183,6 +184,13 @@ def cache_dir() -> Path:
 
 def _say(message: str) -> None:
     print(f"golfswing_ocp: {message}", file=sys.stderr, flush=True)
+
+
+@lru_cache(maxsize=64)
+def say_once(message: str) -> None:
+    """Say ``message`` on stderr (``golfswing_ocp: ...``, as the build's own notices) the first
+    time only: a choice of backend that every later call of the process would repeat."""
+    _say(message)
 
 
 def estimate_s(c_bytes: int, flags: Sequence[str]) -> float:

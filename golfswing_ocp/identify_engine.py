@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -25,7 +24,7 @@ import numpy as np
 import scipy.linalg
 from scipy import optimize
 
-from .cbuild import CFLAGS, estimate_s, find_compiler
+from .cbuild import CFLAGS, estimate_s, find_compiler, say_once
 from .errors import InputError
 from .fit_statistics import inverse_normal_matrix
 from .identify_settings import IdentifySettings
@@ -289,20 +288,15 @@ def resolve_backend(backend: str, fn: ca.Function) -> str:
     if backend != "auto":
         return backend
     if find_compiler() is None:
-        _say_once("no C compiler found (set $CC or install gcc): fitting on CasADi's virtual machine")
+        say_once("no C compiler found (set $CC or install gcc): fitting on CasADi's virtual machine")
         return "vm"
     build_s = estimate_s(int(C_BYTES_PER_INSTRUCTION * fn.n_instructions()), CFLAGS)
     if build_s > AUTO_BUILD_MAX_S:
-        _say_once(f"the compiled fit of this graph ({fn.n_instructions():,} operations) would take "
+        say_once(f"the compiled fit of this graph ({fn.n_instructions():,} operations) would take "
                   f"about {build_s / 60:.0f} min to build: fitting on CasADi's virtual machine "
                   "(--backend compiled builds it once)")  # fmt: skip
         return "vm"
     return "compiled"
-
-
-@lru_cache(maxsize=64)
-def _say_once(message: str) -> None:
-    print(f"golfswing_ocp: {message}", file=sys.stderr, flush=True)
 
 
 @lru_cache(maxsize=32)
@@ -317,9 +311,8 @@ def _on_backend(fn: ca.Function, backend: str) -> ca.Function:
 @lru_cache(maxsize=32)
 def mapped(fn: ca.Function, n: int, backend: str) -> ca.Function:
     """``fn`` mapped over ``n`` intervals, evaluated on ``backend`` (through buffers: the fit times
-    its calls, :func:`evaluate`): the
-    node states (input 0) and the inputs ``U`` (2) are mapped, the unknowns, parameters, step and
-    modal data are shared (given once, not repeated n times)."""
+    its calls, :func:`evaluate`): the node states (input 0) and the inputs ``U`` (2) are mapped,
+    the unknowns, parameters, step and modal data are shared (given once, not repeated n times)."""
     return _on_backend(fn, backend).map(f"{fn.name()}_map", "serial", n, [1, 3, 4, 5], [])
 
 

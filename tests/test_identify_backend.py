@@ -24,7 +24,7 @@ def test_auto_compiles_a_small_graph_where_a_compiler_is_found(monkeypatch, grap
 def test_auto_fits_on_the_vm_without_a_compiler_and_says_why(monkeypatch, capsys, graph):
     monkeypatch.delenv(engine.BACKEND_ENV, raising=False)
     monkeypatch.setattr(engine, "find_compiler", lambda: None)
-    engine._say_once.cache_clear()
+    engine.say_once.cache_clear()
     assert engine.resolve_backend("auto", graph) == "vm"
     assert "no C compiler" in capsys.readouterr().err
 
@@ -38,7 +38,7 @@ def test_auto_keeps_a_graph_whose_build_takes_too_long_on_the_vm(monkeypatch, ca
     build_s = engine.estimate_s(int(engine.C_BYTES_PER_INSTRUCTION * graph.n_instructions()), engine.CFLAGS)
     assert 0 < build_s < engine.AUTO_BUILD_MAX_S
     monkeypatch.setattr(engine, "AUTO_BUILD_MAX_S", 0.5 * build_s)
-    engine._say_once.cache_clear()
+    engine.say_once.cache_clear()
     assert engine.resolve_backend("auto", graph) == "vm"
     assert "--backend compiled builds it once" in capsys.readouterr().err
 

@@ -176,7 +176,7 @@ def linear_range_warnings(
         inside = within_tip_limit(subject, result.peak_tip_deflection)
     if model.stiffening or inside:
         return []
-    limit = second_order_tip_limit(subject)  # for the message (cached by within_tip_limit)
+    limit = second_order_tip_limit(subject)  # for the message: found only where it is passed
     return [
         f"{subject.name}: the paper's linear shaft bends to a tip deflection of "
         f"{result.peak_tip_deflection:.3g} m ({100 * result.peak_tip_deflection / subject.club.a3:.0f} % "
